@@ -1,0 +1,32 @@
+# The two set-up commands: `make demo` (the main job) and `make test`.
+# Each creates .venv and installs what it needs; nothing else is assumed.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: demo test lint bench clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(PY) build_fmus.py --out build/fmus
+	$(VENV)/bin/auvcosim pack --out build/AUVUnfalsified.ssp
+	$(VENV)/bin/auvcosim simulate build/AUVUnfalsified.ssp --output-file build/results/paper.csv --summary build/results/summary.json
+	$(VENV)/bin/auvcosim reproduce --output-dir build/reproduce
+	$(VENV)/bin/auvcosim verify build/AUVUnfalsified.ssp --output-dir build/verify
+	@echo "Reports: build/reproduce/index.html and build/verify/index.html"
+
+test: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(PY) -m pytest
+
+bench: $(STAMP)
+	$(PY) benchmarks/run.py --json build/bench.json
+
+clean:
+	rm -rf build $(VENV)

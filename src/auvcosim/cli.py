@@ -1,0 +1,186 @@
+"""Command line: ``auvcosim pack | simulate | verify | reproduce``.
+
+Exit codes: 0 ok, 1 the run failed (results so far are written and marked), 2 bad input.
+Each command imports what it needs only when it runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .errors import InputError as BadInput
+
+__all__ = ["main", "console_main", "BadInput"]
+
+DEFAULT_SYSTEM = "ssp"
+
+
+
+def _steps(items: list[str]) -> dict[str, float]:
+    steps = {}
+    for item in items:
+        comp, sep, value = item.partition("=")
+        try:
+            steps[comp.strip()] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep or not comp.strip():
+            raise BadInput(f"--step {item!r}: expected COMPONENT=SECONDS")
+    return steps
+
+
+def _parameter_sets(items: list[str]) -> dict[str, str]:
+    out = {}
+    for item in items:
+        comp, sep, path = item.partition("=")
+        if not sep or not comp or not path:
+            raise BadInput(f"--parameter-set {item!r}: expected COMPONENT=FILE.ssv")
+        out[comp] = path
+    return out
+
+
+def _add_system_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--set", dest="settings", action="append", default=[],
+                   metavar="COMPONENT.NAME=VALUE",
+                   help="set a parameter or the start value of an unconnected input")
+    p.add_argument("--parameter-set", action="append", default=[], metavar="COMPONENT=FILE.ssv",
+                   help="apply an SSV parameter set on top of the SSD's bindings")
+
+
+def _progress_bar(enabled: bool):
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    bar = {"bar": None}
+
+    def update(k: int, n: int) -> None:
+        if bar["bar"] is None:
+            bar["bar"] = tqdm(total=n, unit="step", mininterval=0.5, leave=False, file=sys.stderr)
+        if k % 500 == 0 or k == n:
+            bar["bar"].update(k - bar["bar"].n)
+        if k == n:
+            bar["bar"].close()
+
+    return update
+
+
+def cmd_simulate(args) -> int:
+    from .cosim import RunFailure
+    from .results import summary, write_results, write_summary
+    from .simulation import simulate
+
+    if args.output_file and Path(args.output_file).suffix not in (".csv", ".mat"):
+        raise BadInput(f"--output-file {args.output_file}: extension must be .csv or .mat")
+    kwargs = dict(engine=args.engine, algorithm=args.algorithm, stop_time=args.stop_time,
+                  base_step=args.base_step, steps=_steps(args.step), settings=args.settings,
+                  parameter_sets=_parameter_sets(args.parameter_set),
+                  progress=_progress_bar(not args.quiet and sys.stderr.isatty()))
+    try:
+        result = simulate(args.system, **kwargs)
+        failure = None
+    except RunFailure as exc:
+        result, failure = exc.result, str(exc)
+    if args.output_file:
+        write_results(result.data, Path(args.output_file), failure)
+    summ = summary(result.data, result.wall_time_s) if len(result.data) > 1 else {}
+    summ.update(engine=args.engine, algorithm=args.algorithm, steps=result.steps,
+                complete=failure is None, failure=failure)
+    if args.summary:
+        write_summary(summ, Path(args.summary))
+    if failure:
+        print(f"auvcosim simulate: {failure}", file=sys.stderr)
+        if args.output_file:
+            print(f"auvcosim simulate: results up to the failure written to {args.output_file}",
+                  file=sys.stderr)
+        return 1
+    if not args.quiet:
+        print(f"{args.engine}/{args.algorithm}: {result.data['time'][-1]:g} s simulated in "
+              f"{result.wall_time_s:.2f} s; selected {summ.get('selected')}, "
+              f"{summ.get('n_switches')} switches, settle(0.1 m) {summ.get('settle_time_0_1m')} s")
+    return 0
+
+
+def cmd_pack(args) -> int:
+    from .pack import pack
+
+    out = pack(Path(args.out), fmu_dir=Path(args.fmu_dir), system=Path(args.system))
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_verify(args) -> int:
+    from .verify import verify
+
+    return verify(args.system, settings=args.settings,
+                  parameter_sets=_parameter_sets(args.parameter_set),
+                  output_dir=Path(args.output_dir))
+
+
+def cmd_reproduce(args) -> int:
+    from .reproduce import reproduce
+
+    return reproduce(Path(args.output_dir), system=args.system, paper_cost=args.paper_cost)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="auvcosim", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("pack", help="pack the SSP archive with the built FMUs")
+    p.add_argument("--out", default="build/AUVUnfalsified.ssp")
+    p.add_argument("--fmu-dir", default="build/fmus", help="where build_fmus.py put the FMUs")
+    p.add_argument("--system", default=DEFAULT_SYSTEM, help="folder with SystemStructure.ssd")
+    p.set_defaults(func=cmd_pack)
+
+    p = sub.add_parser("simulate", help="co-simulate a system")
+    p.add_argument("system", help=".ssp archive, .ssd file or the ssp/ folder")
+    p.add_argument("--engine", choices=("fmi", "native"), default="fmi")
+    p.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default="gauss-seidel")
+    p.add_argument("--stop-time", type=float, default=None)
+    p.add_argument("--base-step", type=float, default=None,
+                   help="base step of the master (default: the SSD's baseStepSize)")
+    p.add_argument("--step", action="append", default=[], metavar="COMPONENT=H",
+                   help="communication step of one component, a multiple of the base step")
+    _add_system_options(p)
+    p.add_argument("--output-file", help="results .csv or .mat")
+    p.add_argument("--summary", help="summary .json")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("verify", help="stability verification report (python-control)")
+    p.add_argument("system", nargs="?", default=DEFAULT_SYSTEM)
+    _add_system_options(p)
+    p.add_argument("--output-dir", default="build/verify")
+    p.set_defaults(func=cmd_verify)
+
+    p = sub.add_parser("reproduce", help="the paper's tables, figures and claims")
+    p.add_argument("--output-dir", default="build/reproduce")
+    p.add_argument("--system", default=DEFAULT_SYSTEM)
+    p.add_argument("--paper-cost", action="store_true",
+                   help="also run with the paper's cost weighting alpha = 1e-8")
+    p.set_defaults(func=cmd_reproduce)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse: 2 on bad usage, 0 on --help
+        return int(exc.code or 0)
+    try:
+        return args.func(args)
+    except BadInput as exc:
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"auvcosim {args.command}: error: {msg}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"auvcosim {args.command}: interrupted", file=sys.stderr)
+        return 1
+
+
+def console_main() -> None:
+    sys.exit(main())

@@ -1,0 +1,109 @@
+"""The common shape of the three cores: parameters in, inputs set, outputs read, steps taken.
+
+A core is the numerical model of one FMU with no FMI in it. The FMU wrappers in ``fmu_src/`` and
+the native engine drive the same core objects through this interface, so the two engines differ
+only in how the calls are transported.
+
+Semantics (FMI 2.0 co-simulation):
+
+* ``outputs()`` are the outputs at the core's current time, for the inputs currently set. For a
+  core without direct feedthrough they do not depend on the inputs at all.
+* ``do_step(t, h)`` advances from ``t`` to ``t + h`` with the inputs held over the step.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import numpy as np
+
+from .parameters import ParameterError
+from .variables import Interface
+
+__all__ = ["Core", "StepError"]
+
+
+class StepError(RuntimeError):
+    """A communication step that cannot be taken (bad step size, non-finite input or state)."""
+
+
+class Core:
+    """Base class: parameter handling, input vector, cached outputs, state round trip."""
+
+    interface: Interface
+
+    def __init__(self, parameters: Mapping[str, object] | None = None):
+        values = self.interface.defaults()
+        for name, value in (parameters or {}).items():
+            if name not in values:
+                raise ParameterError(f"{self.interface.model}: unknown parameter {name!r}")
+            values[name] = value
+        self.parameters = values
+        self._configure(values)
+        self._input_start = np.array([v.start for v in self.interface.inputs], dtype=float)
+        self.reset()
+
+    # -- to implement -------------------------------------------------------------------------
+    def _configure(self, p: dict) -> None:  # validate and precompute
+        raise NotImplementedError
+
+    def _reset_state(self) -> None:
+        raise NotImplementedError
+
+    def _evaluate(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def _step(self, t: float, h: float) -> None:
+        raise NotImplementedError
+
+    _state_fields: tuple[str, ...] = ()
+
+    # -- shared -------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Back to the start values of inputs and state."""
+        self.u = self._input_start.copy()
+        self.time = 0.0
+        self._reset_state()
+        self._y = None
+
+    def set_inputs(self, index, values) -> None:
+        """``u[index] = values`` (index: int, slice or index array)."""
+        self.u[index] = values
+        if self.interface.feedthrough:
+            self._y = None
+
+    def outputs(self) -> np.ndarray:
+        """Outputs at the current time in ``interface.outputs`` order (cached; do not mutate)."""
+        if self._y is None:
+            self._y = self._evaluate()
+        return self._y
+
+    def do_step(self, t: float, h: float) -> None:
+        """Advance from ``t`` to ``t + h``; raises :class:`StepError` on a bad step."""
+        if not h > 0.0 or not math.isfinite(h):
+            raise StepError(f"{self.interface.model}: step size h = {h} must be > 0")
+        if not np.all(np.isfinite(self.u)):
+            names = self.interface.input_names
+            bad = [n for n, v in zip(names, self.u, strict=True) if not math.isfinite(v)]
+            raise StepError(f"{self.interface.model}: non-finite input {', '.join(bad)} at t = {t}")
+        self._step(t, h)
+        self.time = t + h
+        self._y = None
+
+    def get_state(self) -> dict:
+        """A deep copy of everything that changes while stepping."""
+        state = {"u": self.u.copy(), "time": self.time}
+        for f in self._state_fields:
+            v = getattr(self, f)
+            state[f] = v.copy() if isinstance(v, np.ndarray) else v
+        return state
+
+    def set_state(self, state: dict) -> None:
+        """Restore a state from :meth:`get_state` (the state is copied, not shared)."""
+        self.u = state["u"].copy()
+        self.time = state["time"]
+        for f in self._state_fields:
+            v = state[f]
+            setattr(self, f, v.copy() if isinstance(v, np.ndarray) else v)
+        self._y = None

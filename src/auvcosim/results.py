@@ -1,0 +1,135 @@
+"""Result arrays: CSV/MAT files and the summary metrics of the interface contract."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .parameters import PARAMETER_ORDER
+from .variables import DOF
+
+__all__ = [
+    "write_csv",
+    "read_csv",
+    "write_mat",
+    "write_results",
+    "tracking_error",
+    "settle_time",
+    "summary",
+    "write_summary",
+]
+
+
+def write_csv(data: np.ndarray, path: Path, comment: str | None = None) -> None:
+    """``time`` first, then ``component.variable``; a failed run adds a ``# comment`` line last."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(data.dtype.names)
+        arr = np.column_stack([data[n] for n in data.dtype.names]) if len(data) else []
+        for row in arr:
+            w.writerow([repr(float(v)) for v in row])
+        if comment:
+            f.write(f"# {comment}\n")
+
+
+def read_csv(path: Path) -> np.ndarray:
+    """Read a result CSV written by :func:`write_csv` into a structured array."""
+    with Path(path).open() as f:
+        lines = [ln for ln in f if not ln.startswith("#")]
+    names = next(csv.reader([lines[0]]))
+    rows = [[float(v) for v in r] for r in csv.reader(lines[1:])]
+    values = np.array(rows).reshape(-1, len(names))
+    return np.rec.fromarrays(values.T, names=names)
+
+
+def write_mat(data: np.ndarray, path: Path, failure: str | None = None) -> None:
+    """MATLAB file: one variable per column (dots become underscores) plus ``names``."""
+    from scipy.io import savemat
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    out = {n.replace(".", "_"): np.asarray(data[n]) for n in data.dtype.names}
+    out["names"] = np.array(data.dtype.names, dtype=object)
+    if failure:
+        out["failure"] = failure
+    savemat(path, out)
+
+
+def write_results(data: np.ndarray, path: Path, failure: str | None = None) -> None:
+    """By extension: ``.csv`` or ``.mat``."""
+    path = Path(path)
+    if path.suffix == ".mat":
+        write_mat(data, path, failure)
+    elif path.suffix == ".csv":
+        write_csv(data, path, failure and f"INCOMPLETE: {failure}")
+    else:
+        raise ValueError(f"output file {path}: extension must be .csv or .mat")
+
+
+def tracking_error(data: np.ndarray) -> np.ndarray:
+    """``eta_des - eta`` per DOF, shape (len(data), 4)."""
+    return np.column_stack(
+        [data[f"trajectory.{d}_des"] - data[f"plant.{d}"] for d in DOF]
+    )
+
+
+def settle_time(t: np.ndarray, err_norm: np.ndarray, threshold: float) -> float | None:
+    """First time after which ``err_norm`` stays below ``threshold`` (None if never)."""
+    above = np.nonzero(err_norm >= threshold)[0]
+    if len(above) == 0:
+        return float(t[0])
+    last = above[-1]
+    if last == len(t) - 1:
+        return None
+    return float(t[last + 1])
+
+
+def _switches(data: np.ndarray) -> tuple[list[float], np.ndarray]:
+    sel = data["supervisor.selected"]
+    idx = np.nonzero(np.diff(sel) != 0)[0] + 1
+    return [float(data["time"][i]) for i in idx], sel
+
+
+def summary(data: np.ndarray, wall_time_s: float | None = None, window: float = 5.0) -> dict:
+    """The contract's summary metrics of a closed-loop result."""
+    t = data["time"]
+    err = tracking_error(data)
+    norm = np.linalg.norm(err, axis=1)
+    switch_times, sel = _switches(data)
+    last = t >= t[-1] - window
+    out = {
+        "selected": int(sel[-1]),
+        "estimates": {p: float(data[f"supervisor.{p}_hat"][-1]) for p in PARAMETER_ORDER},
+        "n_switches": len(switch_times),
+        "switch_times": switch_times,
+        "settle_time_0_1m": settle_time(t, norm, 0.1),
+        "settle_time_1cm": settle_time(t, norm, 0.01),
+        "steady_error_rms": {d: float(np.sqrt(np.mean(err[last, i] ** 2)))
+                             for i, d in enumerate(DOF)},
+        "peak_force": {d: float(np.max(np.abs(data[f"supervisor.T{d}"]))) for d in DOF},
+        "final_time": float(t[-1]),
+        "wall_time_s": wall_time_s,
+    }
+    return out
+
+
+def write_summary(summary_: dict, path: Path) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+
+    def clean(v):
+        if isinstance(v, float) and not math.isfinite(v):
+            return None
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in v.items()}
+        if isinstance(v, list):
+            return [clean(x) for x in v]
+        return v
+
+    path.write_text(json.dumps(clean(summary_), indent=2) + "\n")

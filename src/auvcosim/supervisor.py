@@ -1,0 +1,272 @@
+"""The unfalsified supervisor: candidate bank, fictitious references, costs, hysteresis switching.
+
+For every candidate ``i`` with parameters ``(Mh_i, Dh_i)`` the fictitious reference ``r_i`` of the
+paper's eq. 20 (with ``r(0) = eta(0)``, ``r_d(0) = eta_d(0)``) is
+
+    r_dd + L1 r_d + L2 r = Mh^-1 (T - Dh |eta_d| eta_d) + L1 eta_d + L2 eta.
+
+Its fictitious error ``e = r - eta`` obeys ``e_dd + L1 e_d + L2 e = w`` with the filtered equation
+error ``w = Mh^-1 (T - Dh |eta_d| eta_d) - eta_dd``, zero for a candidate equal to the plant. The
+supervisor pairs the force it applied over the last interval with the acceleration measured at
+its end (computed by the plant with that force), holds ``w`` over the interval and propagates
+``(e, e_d)`` with the exact zero-order-hold discretisation, so the true candidate's fictitious
+error is zero (to rounding) at any step size. The cost is the paper's eq. 31,
+
+    J_i(t) = (int |e_i|^2 + alpha int |T|^2) / (int |r_i|^2 + rho),
+
+(trapezoidal integrals; ``T`` is held over each interval), and the candidate in the loop changes
+to ``argmin J`` only when ``J_current > (1 + hysteresis) min J`` (Hespanha's hysteresis switching).
+All candidates are updated together as ``(n, 4)`` arrays.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .controller import computed_torque
+from .core import Core
+from .parameters import (
+    PARAMETER_ORDER,
+    ParameterError,
+    check_bounds,
+    check_finite,
+    check_positive,
+)
+from .variables import SUPERVISOR
+
+__all__ = [
+    "draw_bank",
+    "load_bank",
+    "write_bank",
+    "filter_matrices",
+    "expm",
+    "hysteresis_switch",
+    "Supervisor",
+]
+
+_M_COLS = [PARAMETER_ORDER.index(f"M{i}{i}") for i in range(1, 5)]
+_D_COLS = [PARAMETER_ORDER.index(f"D{i}{i}") for i in range(1, 5)]
+
+
+def draw_bank(bounds: dict[str, tuple[float, float]], n: int, seed: int) -> np.ndarray:
+    """``n`` candidates (rows, ``PARAMETER_ORDER`` columns) uniform in ``bounds``."""
+    bounds = check_bounds(bounds)
+    lo = np.array([bounds[p][0] for p in PARAMETER_ORDER])
+    hi = np.array([bounds[p][1] for p in PARAMETER_ORDER])
+    rng = np.random.default_rng(seed)
+    return lo + (hi - lo) * rng.random((n, len(PARAMETER_ORDER)))
+
+
+def load_bank(path: str | Path) -> np.ndarray:
+    """Read a bank CSV (header ``M11,D11,M22,D22,M33,D33,M44,D44``); errors name file and line."""
+    path = Path(path)
+    try:
+        with path.open(newline="") as f:
+            rows = list(csv.reader(f))
+    except OSError as exc:
+        raise ParameterError(f"bank_file {path}: cannot read ({exc.strerror})") from None
+    rows = [r for r in rows if r and any(c.strip() for c in r)]
+    if not rows:
+        raise ParameterError(f"bank_file {path}: empty")
+    header = [c.strip() for c in rows[0]]
+    if sorted(header) != sorted(PARAMETER_ORDER):
+        raise ParameterError(
+            f"bank_file {path}: header must be {','.join(PARAMETER_ORDER)}, got {','.join(header)}"
+        )
+    cols = [header.index(p) for p in PARAMETER_ORDER]
+    bank = []
+    for lineno, row in enumerate(rows[1:], start=2):
+        if len(row) != len(header):
+            raise ParameterError(f"bank_file {path}, line {lineno}: expected {len(header)} values")
+        try:
+            values = [float(row[c]) for c in cols]
+        except ValueError:
+            raise ParameterError(f"bank_file {path}, line {lineno}: not a number") from None
+        for p, v in zip(PARAMETER_ORDER, values, strict=True):
+            if not (math.isfinite(v) and v > 0):
+                raise ParameterError(f"bank_file {path}, line {lineno}: {p} = {v} must be > 0")
+        bank.append(values)
+    if not bank:
+        raise ParameterError(f"bank_file {path}: no candidate rows")
+    return np.array(bank)
+
+
+def write_bank(path: str | Path, bank: np.ndarray) -> None:
+    """Write a bank in the CSV format that :func:`load_bank` reads."""
+    with Path(path).open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(PARAMETER_ORDER)
+        w.writerows([[repr(float(v)) for v in row] for row in bank])
+
+
+def expm(a: np.ndarray) -> np.ndarray:
+    """Matrix exponential by scaling and squaring of a Taylor series (numpy only)."""
+    a = np.asarray(a, dtype=float)
+    norm = np.max(np.sum(np.abs(a), axis=1))
+    s = max(0, math.ceil(math.log2(norm / 0.25))) if norm > 0.25 else 0
+    x = a / 2.0**s
+    result = np.eye(len(a))
+    term = np.eye(len(a))
+    for k in range(1, 20):
+        term = term @ x / k
+        result = result + term
+    for _ in range(s):
+        result = result @ result
+    return result
+
+
+def filter_matrices(lambda1: float, lambda2: float, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact ZOH discretisation ``(Ad, Bd)`` of ``e_dd + L1 e_d + L2 e = w`` over a step ``h``."""
+    aug = np.zeros((3, 3))
+    aug[0, 1] = 1.0
+    aug[1, 0], aug[1, 1], aug[1, 2] = -lambda2, -lambda1, 1.0
+    phi = expm(aug * h)
+    return phi[:2, :2], phi[:2, 2]
+
+
+def hysteresis_switch(current: int, costs: np.ndarray, hysteresis: float) -> int:
+    """The candidate in the loop after one look at ``costs``.
+
+    Switch to ``argmin costs`` (lowest index on ties) only if
+    ``costs[current] > (1 + hysteresis) * min(costs)``.
+    """
+    best = int(np.argmin(costs))
+    if costs[current] > (1.0 + hysteresis) * costs[best]:
+        return best
+    return current
+
+
+class Supervisor(Core):
+    """Supervisor core. Inputs: measured ``eta, eta_d, eta_dd`` and the reference with its two
+    derivatives; outputs: ``T``, ``selected``, the estimates, costs and the selected candidate's
+    fictitious error. ``T`` depends directly on the inputs (direct feedthrough).
+
+    State is committed at each ``do_step(t, h)`` with the inputs of time ``t``; ``outputs()``
+    evaluate the update pending since the last commit without changing the state.
+    """
+
+    interface = SUPERVISOR
+    _state_fields = (
+        "E", "Ed", "Ie", "Ir", "IT", "e2", "r2", "T_prev", "selected", "n_switches",
+        "h_last", "started", "switch_times",
+    )
+
+    def _configure(self, p: dict) -> None:
+        self.lambda1 = check_positive("Lambda1", p["Lambda1"])
+        self.lambda2 = check_positive("Lambda2", p["Lambda2"])
+        self.alpha = check_finite("alpha", p["alpha"])
+        if self.alpha < 0:
+            raise ParameterError(f"parameter alpha must be >= 0, got {self.alpha}")
+        self.rho = check_positive("rho", p["rho"])
+        self.hysteresis = check_finite("hysteresis", p["hysteresis"])
+        if self.hysteresis < 0:
+            raise ParameterError(f"parameter hysteresis must be >= 0, got {self.hysteresis}")
+        bank_file = str(p["bank_file"] or "")
+        if bank_file:
+            bank = load_bank(bank_file)
+        else:
+            n = p["n_candidates"]
+            if isinstance(n, float) and n.is_integer():
+                n = int(n)
+            if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+                raise ParameterError(f"parameter n_candidates must be an integer >= 1, got {n!r}")
+            seed = p["seed"]
+            if isinstance(seed, float) and seed.is_integer():
+                seed = int(seed)
+            if not isinstance(seed, int) or seed < 0:
+                raise ParameterError(f"parameter seed must be an integer >= 0, got {seed!r}")
+            bounds = {q: (p[f"{q}_min"], p[f"{q}_max"]) for q in PARAMETER_ORDER}
+            bank = draw_bank(bounds, n, seed)
+        self.bank = bank
+        self.Mh = np.ascontiguousarray(bank[:, _M_COLS])
+        self.Dh = np.ascontiguousarray(bank[:, _D_COLS])
+        self._filters: dict[float, tuple] = {}
+
+    @property
+    def n(self) -> int:
+        return len(self.bank)
+
+    def _reset_state(self) -> None:
+        n = self.n
+        self.E = np.zeros((n, 4))
+        self.Ed = np.zeros((n, 4))
+        self.Ie = np.zeros(n)
+        self.Ir = np.zeros(n)
+        self.IT = 0.0
+        self.e2 = np.zeros(n)
+        self.r2 = np.zeros(n)
+        self.T_prev = np.zeros(4)
+        self.selected = 0
+        self.n_switches = 0
+        self.h_last = 0.0
+        self.started = False
+        self.switch_times = ()
+        self.pending = None
+
+    def _filter(self, h: float):
+        f = self._filters.get(h)
+        if f is None:
+            Ad, Bd = filter_matrices(self.lambda1, self.lambda2, h)
+            f = self._filters[h] = (Ad[0, 0], Ad[0, 1], Ad[1, 0], Ad[1, 1], Bd[0], Bd[1])
+        return f
+
+    def _pending(self) -> dict:
+        """The update from the committed state to the current inputs (state is not changed)."""
+        u = self.u
+        eta, eta_d, eta_dd = u[0:4], u[4:8], u[8:12]
+        if self.started:
+            h = self.h_last
+            a00, a01, a10, a11, b0, b1 = self._filter(h)
+            w = (self.T_prev - self.Dh * (np.abs(eta_d) * eta_d)) / self.Mh - eta_dd
+            E = a00 * self.E + a01 * self.Ed + b0 * w
+            Ed = a10 * self.E + a11 * self.Ed + b1 * w
+            r = E + eta
+            e2 = np.einsum("ij,ij->i", E, E)
+            r2 = np.einsum("ij,ij->i", r, r)
+            Ie = self.Ie + (0.5 * h) * (self.e2 + e2)
+            Ir = self.Ir + (0.5 * h) * (self.r2 + r2)
+            IT = self.IT + h * float(self.T_prev @ self.T_prev)
+        else:  # t0: r(0) = eta(0), r_d(0) = eta_d(0), all integrals zero
+            E, Ed = self.E, self.Ed
+            e2 = self.e2
+            r2 = np.full(self.n, float(eta @ eta))
+            Ie, Ir, IT = self.Ie, self.Ir, self.IT
+        J = (Ie + self.alpha * IT) / (Ir + self.rho)
+        selected = hysteresis_switch(self.selected, J, self.hysteresis)
+        T = computed_torque(
+            self.Mh[selected], self.Dh[selected], self.lambda1, self.lambda2,
+            eta, eta_d, u[12:16], u[16:20], u[20:24],
+        )
+        return {
+            "E": E, "Ed": Ed, "Ie": Ie, "Ir": Ir, "IT": IT, "e2": e2, "r2": r2, "J": J,
+            "selected": selected, "T": T,
+        }
+
+    def _evaluate(self) -> np.ndarray:
+        p = self.pending = self._pending()
+        sel = p["selected"]
+        n_sw = self.n_switches + (sel != self.selected)
+        e_sel = math.sqrt(float(p["e2"][sel]))
+        return np.concatenate([
+            p["T"], [sel], self.bank[sel], [p["J"][sel], float(np.min(p["J"])), n_sw, e_sel],
+        ])
+
+    def _step(self, t: float, h: float) -> None:
+        if self._y is None:
+            self.outputs()
+        p = self.pending
+        if p["selected"] != self.selected:
+            self.n_switches += 1
+            self.switch_times = (*self.switch_times, t)
+            self.selected = p["selected"]
+        self.E, self.Ed = p["E"], p["Ed"]
+        self.Ie, self.Ir, self.IT = p["Ie"], p["Ir"], p["IT"]
+        self.e2, self.r2 = p["e2"], p["r2"]
+        self.T_prev = p["T"]
+        self.h_last = h
+        self.started = True
+        self.pending = None

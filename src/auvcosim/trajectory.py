@@ -1,0 +1,48 @@
+"""The reference trajectory of the paper's eq. 37: a circle at constant depth and heading.
+
+``x_des = xc + R sin(w t)``, ``y_des = yc + R cos(w t)``, ``z_des = depth``, ``psi_des = heading``.
+The paper prints psi_des garbled; we use pi/3 (the fraction legible in it).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .core import Core
+from .parameters import check_finite, check_positive
+from .variables import TRAJECTORY
+
+__all__ = ["circle", "Trajectory"]
+
+
+def circle(t, radius=10.0, omega=1.0, x_center=0.0, y_center=0.0, depth=10.0, heading=np.pi / 3):
+    """``(eta_des, eta_des_dot, eta_des_ddot)``, each shape (4,) or (4, len(t)) for array t."""
+    t = np.asarray(t, dtype=float)
+    s, c = np.sin(omega * t), np.cos(omega * t)
+    zero = np.zeros_like(t)
+    pos = np.array([x_center + radius * s, y_center + radius * c, depth + zero, heading + zero])
+    vel = np.array([radius * omega * c, -radius * omega * s, zero, zero])
+    acc = np.array([-radius * omega**2 * s, -radius * omega**2 * c, zero, zero])
+    return pos, vel, acc
+
+
+class Trajectory(Core):
+    """Reference generator core: no inputs; outputs ``eta_des``, its first and second derivative."""
+
+    interface = TRAJECTORY
+
+    def _configure(self, p: dict) -> None:
+        self.shape = {
+            "radius": check_positive("radius", p["radius"]),
+            "omega": check_finite("omega", p["omega"]),
+            **{k: check_finite(k, p[k]) for k in ("x_center", "y_center", "depth", "heading")},
+        }
+
+    def _reset_state(self) -> None:
+        pass
+
+    def _evaluate(self) -> np.ndarray:
+        return np.concatenate(circle(self.time, **self.shape))
+
+    def _step(self, t: float, h: float) -> None:
+        pass
