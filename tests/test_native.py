@@ -1,0 +1,129 @@
+"""The native engine, the SSP files it reads, the summary metrics and the CLI's bad input."""
+
+import ast
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from auvcosim.cli import main
+from auvcosim.results import read_csv, settle_time, summary
+from auvcosim.simulation import simulate
+from auvcosim.ssp import load_system, write_system_folder
+
+SRC = Path(__file__).resolve().parents[1] / "src" / "auvcosim"
+REPO = SRC.parents[1]
+CORES = ("parameters", "errors", "variables", "core", "plant", "trajectory", "controller",
+         "supervisor")
+
+
+@pytest.mark.parametrize("module", CORES)
+def test_cores_import_numpy_only(module):
+    tree = ast.parse((SRC / f"{module}.py").read_text())
+    imported = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            imported |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0:
+            imported.add(node.module.split(".")[0])
+    allowed = {"numpy", "math", "csv", "pathlib", "dataclasses", "collections", "__future__"}
+    assert imported <= allowed, f"{module} imports {imported - allowed}"
+
+
+def test_committed_ssp_folder_is_what_the_generator_writes(tmp_path):
+    write_system_folder(tmp_path)
+    for f in ["SystemStructure.ssd", *[f"resources/{p.name}" for p in
+                                      (tmp_path / "resources").glob("*.ssv")]]:
+        assert (REPO / "ssp" / f).read_bytes() == (tmp_path / f).read_bytes(), f
+
+
+def test_system_loads_with_its_bindings():
+    spec = load_system(REPO / "ssp")
+    assert set(spec.components) == {"plant", "supervisor", "trajectory"}
+    assert spec.components["plant"].parameters["M11"] == 100.0
+    assert spec.components["supervisor"].parameters["Lambda2"] == 625.0
+    assert len(spec.connections) == 12 + 12 + 4
+
+
+def test_time_is_drift_free_and_rows_cover_the_run():
+    res = simulate(REPO / "ssp", engine="native", stop_time=0.5)
+    k = np.arange(len(res.data))
+    np.testing.assert_array_equal(res["time"], k * 1e-3)
+    assert res["time"][-1] == 0.5
+
+
+def test_plant_step_of_10ms_with_1ms_internal_step_changes_nothing():
+    """Inputs are held over the supervisor's 10 ms step, so stepping the plant 10 x 1 ms or
+    1 x 10 ms (with 1 ms internal RK4 steps) is the same arithmetic up to rounding."""
+    common = dict(engine="native", stop_time=2.0)
+    a = simulate(REPO / "ssp", steps={"supervisor": 0.01, "plant": 0.001}, **common)
+    b = simulate(REPO / "ssp", steps={"supervisor": 0.01, "plant": 0.01}, **common)
+    np.testing.assert_array_equal(a["time"], b["time"])
+    for d in ("x", "y", "z", "psi", "x_dot", "psi_dot", "x_ddot"):
+        # compare at the plant's 10 ms communication points (held in between in b)
+        np.testing.assert_allclose(a[f"plant.{d}"][::10], b[f"plant.{d}"][::10],
+                                   rtol=1e-12, atol=1e-9)
+
+
+def test_disturbance_start_value_reaches_the_plant():
+    free = simulate(REPO / "ssp", engine="native", stop_time=0.2)
+    pushed = simulate(REPO / "ssp", engine="native", stop_time=0.2, settings=["plant.TEx=5000"])
+    assert pushed["plant.x"][-1] > free["plant.x"][-1]
+
+
+def test_settle_time_definition():
+    t = np.arange(10.0)
+    err = np.array([5, 3, 0.5, 0.05, 0.2, 0.05, 0.01, 0.0, 0.0, 0.0])
+    assert settle_time(t, err, 0.1) == 5.0
+    assert settle_time(t, err, 1e-9) == 7.0
+    assert settle_time(t, np.ones(10), 0.5) is None
+
+
+def test_summary_matches_the_result_columns():
+    res = simulate(REPO / "ssp", engine="native", stop_time=2.0)
+    s = summary(res.data, res.wall_time_s, window=1.0)
+    sel = res["supervisor.selected"]
+    assert s["selected"] == int(sel[-1])
+    assert s["n_switches"] == int(np.count_nonzero(np.diff(sel)))
+    tail = res["time"] >= 1.0
+    err_x = res["trajectory.x_des"][tail] - res["plant.x"][tail]
+    assert s["steady_error_rms"]["x"] == pytest.approx(np.sqrt(np.mean(err_x**2)))
+    assert s["peak_force"]["y"] == pytest.approx(np.max(np.abs(res["supervisor.Ty"])))
+
+
+def test_cli_native_run_writes_csv_and_summary(tmp_path, capsys):
+    out, summ = tmp_path / "r.csv", tmp_path / "s.json"
+    rc = main(["simulate", str(REPO / "ssp"), "--engine", "native", "--stop-time", "0.3",
+               "--output-file", str(out), "--summary", str(summ), "--quiet"])
+    assert rc == 0
+    data = read_csv(out)
+    assert data.dtype.names[0] == "time" and "supervisor.Tx" in data.dtype.names
+    s = json.loads(summ.read_text())
+    for key in ("selected", "estimates", "n_switches", "switch_times", "settle_time_0_1m",
+                "settle_time_1cm", "steady_error_rms", "peak_force", "wall_time_s"):
+        assert key in s
+
+
+@pytest.mark.parametrize(("args", "match"), [
+    (["--set", "plant.M11=-3"], "M11"),
+    (["--set", "plant.M99=3"], "M99"),
+    (["--set", "plant.Tx=3"], "connected"),
+    (["--set", "rudder.x=3"], "rudder"),
+    (["--set", "supervisor.n_candidates=2.5"], "n_candidates"),
+    (["--step", "plant=0.0015"], "multiple"),
+    (["--step", "plant=-0.001"], "> 0"),
+    (["--step", "hull=0.001"], "hull"),
+    (["--stop-time", "-1"], "stop time"),
+    (["--set", "supervisor.bank_file=/nonexistent/bank.csv"], "bank.csv"),
+])
+def test_cli_bad_input_exits_2_with_one_line(args, match, capsys):
+    rc = main(["simulate", str(REPO / "ssp"), "--engine", "native", "--quiet", *args])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2
+    assert len(err.splitlines()) == 1 and match in err
+
+
+def test_cli_missing_system(tmp_path, capsys):
+    assert main(["simulate", str(tmp_path / "none.ssd"), "--engine", "native"]) == 2
+    assert "none.ssd" in capsys.readouterr().err
