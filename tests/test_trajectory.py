@@ -26,6 +26,15 @@ def test_derivatives_match_finite_differences():
     np.testing.assert_allclose(acc, (pp - 2 * pos + pm) / step**2, atol=1e-3)
 
 
+def test_core_outputs_are_the_vectorised_circle():
+    shape = dict(radius=3.0, omega=0.7, x_center=1.0, y_center=-2.0, depth=5.0, heading=0.2)
+    traj = Trajectory(shape)
+    for t in (0.0, 1.3, 7.9):
+        traj.time, traj._y = t, None
+        np.testing.assert_allclose(traj.outputs(), np.concatenate(circle(t, **shape)),
+                                   rtol=1e-15, atol=1e-15)
+
+
 def test_time_follows_the_steps():
     traj = Trajectory()
     traj.do_step(0.0, 0.5)

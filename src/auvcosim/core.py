@@ -83,7 +83,7 @@ class Core:
         """Advance from ``t`` to ``t + h``; raises :class:`StepError` on a bad step."""
         if not h > 0.0 or not math.isfinite(h):
             raise StepError(f"{self.interface.model}: step size h = {h} must be > 0")
-        if not np.all(np.isfinite(self.u)):
+        if not np.isfinite(self.u).all():
             names = self.interface.input_names
             bad = [n for n, v in zip(names, self.u, strict=True) if not math.isfinite(v)]
             raise StepError(f"{self.interface.model}: non-finite input {', '.join(bad)} at t = {t}")

@@ -35,24 +35,30 @@ def dynamics(t: float, x: np.ndarray, u: np.ndarray, params: dict) -> np.ndarray
 def rk4_advance(eta, eta_d, force, M, D, h, n):
     """``n`` classical RK4 steps of size ``h`` with ``force`` held; returns new (eta, eta_d).
 
-    The position derivative is the velocity, so each stage evaluates only the acceleration.
-    Inputs are not modified.
+    The four DOFs are decoupled (diagonal M and D), so each is integrated on its own, on Python
+    floats (faster than numpy for 4-vectors). The position derivative is the velocity, so each
+    stage evaluates only the acceleration ``a(v) = (T - D |v| v) / M``. Inputs are not modified.
     """
-    fm = force / M
-    dm = D / M
-    p, v = eta, eta_d
     h2, h6 = 0.5 * h, h / 6.0
-    for _ in range(n):
-        a1 = fm - dm * np.abs(v) * v
-        v2 = v + h2 * a1
-        a2 = fm - dm * np.abs(v2) * v2
-        v3 = v + h2 * a2
-        a3 = fm - dm * np.abs(v3) * v3
-        v4 = v + h * a3
-        a4 = fm - dm * np.abs(v4) * v4
-        p = p + h6 * (v + 2.0 * (v2 + v3) + v4)
-        v = v + h6 * (a1 + 2.0 * (a2 + a3) + a4)
-    return p, v
+    pos, vel = [], []
+    for p, v, f, m, d in zip(np.asarray(eta, dtype=float).tolist(),
+                             np.asarray(eta_d, dtype=float).tolist(),
+                             np.asarray(force, dtype=float).tolist(),
+                             np.asarray(M).tolist(), np.asarray(D).tolist(), strict=True):
+        fm, dm = f / m, d / m
+        for _ in range(n):
+            a1 = fm - dm * abs(v) * v
+            v2 = v + h2 * a1
+            a2 = fm - dm * abs(v2) * v2
+            v3 = v + h2 * a2
+            a3 = fm - dm * abs(v3) * v3
+            v4 = v + h * a3
+            a4 = fm - dm * abs(v4) * v4
+            p = p + h6 * (v + 2.0 * (v2 + v3) + v4)
+            v = v + h6 * (a1 + 2.0 * (a2 + a3) + a4)
+        pos.append(p)
+        vel.append(v)
+    return np.array(pos), np.array(vel)
 
 
 class Plant(Core):
@@ -90,7 +96,7 @@ class Plant(Core):
         force = self.u[:4] + self.u[4:]
         n = self.substeps(h)
         eta, eta_d = rk4_advance(self.eta, self.eta_d, force, self.M, self.D, h / n, n)
-        if not (np.all(np.isfinite(eta)) and np.all(np.isfinite(eta_d))):
+        if not (np.isfinite(eta).all() and np.isfinite(eta_d).all()):
             raise StepError(f"AuvPlant: state became non-finite in the step from t = {t}")
         self.eta, self.eta_d = eta, eta_d
         self.eta_dd = acceleration(eta_d, force, self.M, self.D)

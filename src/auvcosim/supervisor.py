@@ -151,7 +151,7 @@ class Supervisor(Core):
 
     interface = SUPERVISOR
     _state_fields = (
-        "E", "Ed", "Ie", "Ir", "IT", "e2", "r2", "T_prev", "selected", "n_switches",
+        "Z", "Ie", "Ir", "IT", "e2", "r2", "T_prev", "selected", "n_switches",
         "h_last", "started", "switch_times",
     )
 
@@ -184,6 +184,8 @@ class Supervisor(Core):
         self.bank = bank
         self.Mh = np.ascontiguousarray(bank[:, _M_COLS])
         self.Dh = np.ascontiguousarray(bank[:, _D_COLS])
+        self.invM = 1.0 / self.Mh
+        self.DM = self.Dh / self.Mh
         self._filters: dict[float, tuple] = {}
 
     @property
@@ -192,8 +194,7 @@ class Supervisor(Core):
 
     def _reset_state(self) -> None:
         n = self.n
-        self.E = np.zeros((n, 4))
-        self.Ed = np.zeros((n, 4))
+        self.Z = np.zeros((2, n * 4))  # [e; e_d] of all candidates, row-major (n, 4) each
         self.Ie = np.zeros(n)
         self.Ir = np.zeros(n)
         self.IT = 0.0
@@ -207,23 +208,28 @@ class Supervisor(Core):
         self.switch_times = ()
         self.pending = None
 
-    def _filter(self, h: float):
+    def _filter(self, h: float) -> tuple[np.ndarray, np.ndarray]:
         f = self._filters.get(h)
         if f is None:
             Ad, Bd = filter_matrices(self.lambda1, self.lambda2, h)
-            f = self._filters[h] = (Ad[0, 0], Ad[0, 1], Ad[1, 0], Ad[1, 1], Bd[0], Bd[1])
+            f = self._filters[h] = (Ad, Bd[:, None])
         return f
 
     def _pending(self) -> dict:
-        """The update from the committed state to the current inputs (state is not changed)."""
+        """The update from the committed state to the current inputs (state is not changed).
+
+        ``Z = [e; e_d]`` is kept as one (2, n*4) array so the filter is one 2x2 product.
+        """
         u = self.u
         eta, eta_d, eta_dd = u[0:4], u[4:8], u[8:12]
+        n = self.n
         if self.started:
             h = self.h_last
-            a00, a01, a10, a11, b0, b1 = self._filter(h)
-            w = (self.T_prev - self.Dh * (np.abs(eta_d) * eta_d)) / self.Mh - eta_dd
-            E = a00 * self.E + a01 * self.Ed + b0 * w
-            Ed = a10 * self.E + a11 * self.Ed + b1 * w
+            Ad, Bd = self._filter(h)
+            # w = Mh^-1 (T - Dh |eta_d| eta_d) - eta_dd, for every candidate
+            w = self.invM * self.T_prev - self.DM * (np.abs(eta_d) * eta_d) - eta_dd
+            Z = Ad @ self.Z + Bd * w.reshape(1, -1)
+            E = Z[0].reshape(n, 4)
             r = E + eta
             e2 = np.einsum("ij,ij->i", E, E)
             r2 = np.einsum("ij,ij->i", r, r)
@@ -231,9 +237,9 @@ class Supervisor(Core):
             Ir = self.Ir + (0.5 * h) * (self.r2 + r2)
             IT = self.IT + h * float(self.T_prev @ self.T_prev)
         else:  # t0: r(0) = eta(0), r_d(0) = eta_d(0), all integrals zero
-            E, Ed = self.E, self.Ed
-            e2 = self.e2
-            r2 = np.full(self.n, float(eta @ eta))
+            Z, e2 = self.Z, self.e2
+            E = Z[0].reshape(n, 4)
+            r2 = np.full(n, float(eta @ eta))
             Ie, Ir, IT = self.Ie, self.Ir, self.IT
         J = (Ie + self.alpha * IT) / (Ir + self.rho)
         selected = hysteresis_switch(self.selected, J, self.hysteresis)
@@ -241,10 +247,8 @@ class Supervisor(Core):
             self.Mh[selected], self.Dh[selected], self.lambda1, self.lambda2,
             eta, eta_d, u[12:16], u[16:20], u[20:24],
         )
-        return {
-            "E": E, "Ed": Ed, "Ie": Ie, "Ir": Ir, "IT": IT, "e2": e2, "r2": r2, "J": J,
-            "selected": selected, "T": T,
-        }
+        return {"Z": Z, "E": E, "Ie": Ie, "Ir": Ir, "IT": IT, "e2": e2, "r2": r2, "J": J,
+                "selected": selected, "T": T}
 
     def _evaluate(self) -> np.ndarray:
         p = self.pending = self._pending()
@@ -263,7 +267,7 @@ class Supervisor(Core):
             self.n_switches += 1
             self.switch_times = (*self.switch_times, t)
             self.selected = p["selected"]
-        self.E, self.Ed = p["E"], p["Ed"]
+        self.Z = p["Z"]
         self.Ie, self.Ir, self.IT = p["Ie"], p["Ir"], p["IT"]
         self.e2, self.r2 = p["e2"], p["r2"]
         self.T_prev = p["T"]

@@ -6,6 +6,8 @@ The paper prints psi_des garbled; we use pi/3 (the fraction legible in it).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .core import Core
@@ -42,7 +44,15 @@ class Trajectory(Core):
         pass
 
     def _evaluate(self) -> np.ndarray:
-        return np.concatenate(circle(self.time, **self.shape))
+        s = self.shape
+        w, r = s["omega"], s["radius"]
+        sin, cos = math.sin(w * self.time), math.cos(w * self.time)
+        # the scalar form of circle(): x, y, z, psi; their rates; their accelerations
+        return np.array([
+            s["x_center"] + r * sin, s["y_center"] + r * cos, s["depth"], s["heading"],
+            r * w * cos, -r * w * sin, 0.0, 0.0,
+            -r * w * w * sin, -r * w * w * cos, 0.0, 0.0,
+        ])
 
     def _step(self, t: float, h: float) -> None:
         pass
