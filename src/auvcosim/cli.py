@@ -122,7 +122,8 @@ def cmd_verify(args) -> int:
 def cmd_reproduce(args) -> int:
     from .reproduce import reproduce
 
-    return reproduce(Path(args.output_dir), system=args.system, paper_cost=args.paper_cost)
+    return reproduce(Path(args.output_dir), system=args.system, paper_cost=args.paper_cost,
+                     study=not args.no_study)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -161,6 +162,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--system", default=DEFAULT_SYSTEM)
     p.add_argument("--paper-cost", action="store_true",
                    help="also run with the paper's cost weighting alpha = 1e-8")
+    p.add_argument("--no-study", action="store_true",
+                   help="skip the study of the supervisor's step (16 runs)")
     p.set_defaults(func=cmd_reproduce)
     return parser
 

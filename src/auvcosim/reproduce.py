@@ -1,0 +1,354 @@
+"""``auvcosim reproduce``: the paper's experiment, its tables, figures and claims, measured.
+
+Runs the paper's scenario (20 candidates drawn uniformly in the bounds of Tables 1 and 2, 20 s,
+L1 = 25, L2 = 625, eta(0) = [1, 1, 0.5, 0.1]) with the working defaults, the paper's own cost
+weighting (alpha = 1e-8) beside it, and a study of the supervisor's communication step, and
+writes ``index.html`` with everything, the figures as PNG, and the numbers as JSON/CSV.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .parameters import (
+    BOUNDS,
+    NOMINAL,
+    PAPER_COST,
+    PAPER_ESTIMATES,
+    PARAMETER_ORDER,
+    SUPERVISOR_DEFAULTS,
+    UNITS,
+)
+from .results import summary, tracking_error, write_csv, write_summary
+from .simulation import simulate
+from .ssp import load_system
+from .variables import DOF
+
+__all__ = ["CostRecorder", "run_scenario", "step_study", "reproduce"]
+
+PAPER_CONVERGENCE_S = 7.0
+STUDY_STEPS = (1e-3, 2e-3, 5e-3, 1e-2)
+STUDY_SEEDS = (1, 2, 3, 4)
+
+
+class CostRecorder:
+    """Observer that keeps every candidate's cost J_i(t) (every ``every``-th point)."""
+
+    def __init__(self, every: int = 10):
+        self.every = every
+        self.t: list[float] = []
+        self.J: list[np.ndarray] = []
+
+    def __call__(self, k: int, t: float, units) -> None:
+        if k % self.every:
+            return
+        sup = units["supervisor"].core
+        if sup.pending is not None:
+            self.t.append(t)
+            self.J.append(sup.pending["J"].copy())
+
+    def array(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.array(self.t), np.array(self.J)
+
+
+def run_scenario(system, settings=(), steps=None, record_costs=False):
+    """One run on the native engine (it agrees with the FMUs to 1e-9, see tests/test_master.py
+    and it exposes every candidate's cost); returns (result, summary, (t, J) or None, bank)."""
+    rec = CostRecorder() if record_costs else None
+    banks = {}
+
+    def observer(k, t, units):
+        if k == 0:
+            banks["bank"] = units["supervisor"].core.bank.copy()
+        if rec is not None:
+            rec(k, t, units)
+
+    res = simulate(system, engine="native", settings=list(settings), steps=steps,
+                   observer=observer)
+    summ = summary(res.data, res.wall_time_s)
+    return res, summ, (rec.array() if rec else None), banks.get("bank")
+
+
+def _settle_match(ref: dict, s: dict) -> bool:
+    """Same candidate, settle time (0.1 m) within 20 ms and steady errors within 25 %."""
+    if s["selected"] != ref["selected"] or s["settle_time_0_1m"] is None:
+        return False
+    if abs(s["settle_time_0_1m"] - ref["settle_time_0_1m"]) > 0.02:
+        return False
+    return all(abs(s["steady_error_rms"][d] - ref["steady_error_rms"][d])
+               <= 0.25 * ref["steady_error_rms"][d] + 1e-6 for d in ("x", "y"))
+
+
+def step_study(system, steps=STUDY_STEPS, seeds=STUDY_SEEDS) -> list[dict]:
+    """Selection, settle time and steady error against the supervisor's step, per seed."""
+    rows = []
+    for seed in seeds:
+        ref = None
+        for h in steps:
+            _, s, _, _ = run_scenario(system, settings=[f"supervisor.seed={seed}"],
+                                      steps={"supervisor": h})
+            ref = ref or s
+            rows.append({
+                "seed": seed, "supervisor_step_ms": round(h * 1e3, 6),
+                "selected": s["selected"], "n_switches": s["n_switches"],
+                "settle_time_0_1m": s["settle_time_0_1m"], "settle_time_1cm": s["settle_time_1cm"],
+                "steady_rms_x_mm": 1e3 * s["steady_error_rms"]["x"],
+                "steady_rms_y_mm": 1e3 * s["steady_error_rms"]["y"],
+                "matches_1ms": _settle_match(ref, s),
+            })
+    return rows
+
+
+# ----------------------------------------------------------------------------- figures
+
+
+def _figures(res, t_J, out: Path) -> dict[str, str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    d, t = res.data, res.data["time"]
+    files = {}
+
+    def save(fig, name, caption):
+        fig.tight_layout()
+        fig.savefig(out / name, dpi=110)
+        plt.close(fig)
+        files[name] = caption
+
+    for fig_no, prefix, title in ((3, "M", "mass"), (4, "D", "damping")):
+        fig, axes = plt.subplots(4, 1, figsize=(7, 7), sharex=True)
+        for ax, i in zip(axes, range(1, 5), strict=True):
+            p = f"{prefix}{i}{i}"
+            ax.plot(t, d[f"supervisor.{p}_hat"], label=f"{p} estimate")
+            ax.axhline(NOMINAL[p], color="k", ls="--", lw=1, label="nominal")
+            ax.axhline(PAPER_ESTIMATES[p], color="tab:red", ls=":", lw=1, label="paper's estimate")
+            ax.set_ylabel(f"{p} [{UNITS[p]}]")
+            ax.set_ylim(*BOUNDS[p])
+        axes[0].legend(fontsize=7, loc="upper right")
+        axes[0].set_xscale("symlog", linthresh=0.1)
+        axes[0].set_xlim(0.0, t[-1])
+        axes[-1].set_xlabel("time [s] (symlog)")
+        fig.suptitle(f"Figure {fig_no}: {title} parameter switching")
+        save(fig, f"fig{fig_no}_{title}_switching.png",
+             f"Figure {fig_no}: {title} estimates of the candidate in the loop")
+
+    fig, axes = plt.subplots(4, 1, figsize=(7, 7), sharex=True)
+    for ax, dof in zip(axes, DOF, strict=True):
+        ax.plot(t, d[f"trajectory.{dof}_des"], "k--", lw=1, label="desired")
+        ax.plot(t, d[f"plant.{dof}"], label="AUV")
+        ax.set_ylabel(dof + (" [rad]" if dof == "psi" else " [m]"))
+    axes[0].legend(fontsize=7)
+    axes[-1].set_xlabel("time [s]")
+    fig.suptitle("Figure 5: tracking per DOF")
+    save(fig, "fig5_tracking.png", "Figure 5: tracking along x, y, z and psi")
+
+    fig, ax = plt.subplots(figsize=(5.5, 5.5))
+    ax.plot(d["trajectory.x_des"], d["trajectory.y_des"], "k--", lw=1, label="desired")
+    ax.plot(d["plant.x"], d["plant.y"], label="AUV")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.legend()
+    ax.set_title("Figure 6: circular trajectory")
+    save(fig, "fig6_circle.png", "Figure 6: the circle in the x-y plane")
+
+    err = tracking_error(d)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for i, dof in enumerate(DOF):
+        ax.semilogy(t, np.abs(err[:, i]) + 1e-12, lw=1, label=f"|e_{dof}|")
+    ax.semilogy(t, np.linalg.norm(err, axis=1) + 1e-12, "k", lw=1.5, label="||eta_des - eta||")
+    ax.axhline(0.1, color="gray", ls="--", lw=1)
+    ax.axhline(0.01, color="gray", ls=":", lw=1)
+    ax.axvline(PAPER_CONVERGENCE_S, color="tab:red", ls=":", lw=1, label="paper: 7 s")
+    ax.set_ylim(1e-8, 10)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("tracking error")
+    ax.legend(fontsize=7, ncol=3)
+    ax.set_title("Figure 7: error convergence")
+    save(fig, "fig7_error.png", "Figure 7: tracking error (log scale), 0.1 m and 1 cm lines")
+
+    if t_J is not None:
+        tj, J = t_J
+        fig, ax = plt.subplots(figsize=(7, 4))
+        ax.semilogy(tj[1:], J[1:] + 1e-300, lw=0.8)
+        sel = d["supervisor.selected"].astype(int)
+        ax.semilogy(t[1:], d["supervisor.J_selected"][1:] + 1e-300, "k", lw=2, label="in the loop")
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("J_i(t), eq. 31")
+        ax.set_title(f"Costs of all {J.shape[1]} candidates (final: {sel[-1]})")
+        ax.legend()
+        save(fig, "costs.png", "Cost J_i(t) of every candidate; black: the one in the loop")
+    return files
+
+
+# ----------------------------------------------------------------------------- tables
+
+
+def _parameter_table(summ: dict) -> list[dict]:
+    rows = []
+    for p in PARAMETER_ORDER:
+        est = summ["estimates"][p]
+        rows.append({
+            "parameter": p, "unit": UNITS[p], "nominal": NOMINAL[p], "min": BOUNDS[p][0],
+            "max": BOUNDS[p][1], "estimate": est, "abs_error": abs(est - NOMINAL[p]),
+            "paper_estimate": PAPER_ESTIMATES[p],
+            "paper_abs_error": abs(PAPER_ESTIMATES[p] - NOMINAL[p]),
+        })
+    return rows
+
+
+def _nearness(bank: np.ndarray, selected: int) -> dict:
+    """Distance of each candidate to nominal, normalised by the bound widths; rank of the
+    selected one (0 = the candidate closest to nominal)."""
+    nominal = np.array([NOMINAL[p] for p in PARAMETER_ORDER])
+    width = np.array([BOUNDS[p][1] - BOUNDS[p][0] for p in PARAMETER_ORDER])
+    dist = np.linalg.norm((bank - nominal) / width, axis=1)
+    order = np.argsort(dist)
+    return {"distance": float(dist[selected]), "rank": int(np.nonzero(order == selected)[0][0]),
+            "best": int(order[0]), "best_distance": float(dist[order[0]]),
+            "median_distance": float(np.median(dist))}
+
+
+def cost_spread(t_J) -> float:
+    """``max J / min J - 1`` over the bank at the end of the run: below the hysteresis constant
+    the supervisor can no longer switch."""
+    _, J = t_J
+    return float(J[-1].max() / J[-1].min() - 1.0)
+
+
+def _claims(summ: dict, paper_summ: dict | None, near: dict, n: int, spreads: dict,
+            hysteresis: float) -> list[dict]:
+    s01, s1cm = summ["settle_time_0_1m"], summ["settle_time_1cm"]
+    claims = [
+        {"claim": "Parameter estimates near nominal (Tables 1, 2)",
+         "measured": f"selected candidate {summ['selected']}: normalised distance to nominal "
+                     f"{near['distance']:.3f} (rank {near['rank']} of {n}; closest candidate "
+                     f"{near['best']} at {near['best_distance']:.3f}, median "
+                     f"{near['median_distance']:.3f})",
+         "verdict": "holds" if near["distance"] <= near["median_distance"] else "does not hold"},
+        {"claim": "Convergence in 7 s",
+         "measured": f"||eta_des - eta|| < 0.1 m from {s01} s; < 1 cm from {s1cm} s",
+         "verdict": ("holds (much faster, to 0.1 m)" if s01 is not None and s01 <= 7.0
+                     else "does not hold")
+                    + ("; to 1 cm only after 7 s" if s1cm is None or s1cm > 7.0 else "")},
+        {"claim": "Finite switching, at most n - 1 switches",
+         "measured": f"{summ['n_switches']} switches (n - 1 = {n - 1}), last at "
+                     f"{summ['switch_times'][-1] if summ['switch_times'] else '-'} s",
+         "verdict": "holds" if summ["n_switches"] <= n - 1 else "does not hold"},
+    ]
+    if paper_summ is not None:
+        def err(s):
+            e = s["steady_error_rms"]
+            return f"steady error x {1e3 * e['x']:.2f} mm, y {1e3 * e['y']:.2f} mm rms"
+
+        frozen = spreads["paper"] < hysteresis
+        claims.append({
+            "claim": "The paper's cost weighting (alpha = 1e-8) discriminates the candidates",
+            "measured": f"alpha = 1e-8 ends on candidate {paper_summ['selected']} "
+                        f"({err(paper_summ)}; final cost spread max/min - 1 = "
+                        f"{spreads['paper']:.2g}) vs candidate "
+                        f"{summ['selected']} with alpha = 1e-14 ({err(summ)}; spread "
+                        f"{spreads['working']:.2g}). The alpha int|T|^2 term is the same for "
+                        "every candidate and swamps int|e|^2, so the costs differ by less than "
+                        "the hysteresis and the supervisor freezes on its early choice.",
+            "verdict": (f"does not hold (spread < hysteresis {hysteresis})" if frozen
+                        else "holds")})
+    return claims
+
+
+def _html_table(rows: list[dict], fmt=None) -> str:
+    if not rows:
+        return "<p>(none)</p>"
+    head = "".join(f"<th>{k}</th>" for k in rows[0])
+
+    def cell(v):
+        if isinstance(v, float):
+            return f"{v:.6g}"
+        return "-" if v is None else str(v)
+
+    body = "".join("<tr>" + "".join(f"<td>{cell(v)}</td>" for v in r.values()) + "</tr>"
+                   for r in rows)
+    return f"<table><tr>{head}</tr>{body}</table>"
+
+
+def _write_rows(path: Path, rows: list[dict]) -> None:
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
+def reproduce(output_dir: Path, system="ssp", paper_cost: bool = True, study: bool = True) -> int:
+    """Run everything and write the report; returns the exit code."""
+    out = Path(output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    res, summ, t_J, bank = run_scenario(system, record_costs=True)
+    hysteresis = float(load_system(system).components["supervisor"].parameters.get(
+        "hysteresis", SUPERVISOR_DEFAULTS["hysteresis"]))
+    write_csv(res.data, out / "paper_scenario.csv")
+    write_summary(summ, out / "summary.json")
+    paper, spreads = None, {"working": cost_spread(t_J)}
+    if paper_cost:
+        _, paper, paper_J, _ = run_scenario(system, record_costs=True,
+                                            settings=[f"supervisor.{k}={v}" for k, v in
+                                                      PAPER_COST.items()])
+        spreads["paper"] = cost_spread(paper_J)
+        write_summary(paper, out / "summary_paper_cost.json")
+    table = _parameter_table(summ)
+    _write_rows(out / "tables_1_2.csv", table)
+    near = _nearness(bank, summ["selected"])
+    claims = _claims(summ, paper, near, len(bank), spreads, hysteresis)
+    study_rows = step_study(system) if study else []
+    if study_rows:
+        _write_rows(out / "step_study.csv", study_rows)
+    figures = _figures(res, t_J, out)
+    (out / "claims.json").write_text(json.dumps(
+        {"claims": claims, "nearness": near, "summary": summ, "paper_cost_summary": paper,
+         "step_study": study_rows}, indent=2) + "\n")
+    _write_html(out / "index.html", summ, table, claims, study_rows, paper, figures)
+    print(f"wrote {out / 'index.html'}")
+    return 0
+
+
+def _write_html(path, summ, table, claims, study_rows, paper, figures) -> None:
+    import base64
+
+    def data_uri(name):
+        png = (path.parent / name).read_bytes()
+        return "data:image/png;base64," + base64.b64encode(png).decode()
+
+    figs = "".join(
+        f"<figure><img src='{data_uri(name)}' alt='{cap}'>"
+        f"<figcaption>{cap}</figcaption></figure>" for name, cap in figures.items())
+    paper_row = ""
+    if paper:
+        paper_row = (f"<p>With the paper's alpha = 1e-8 the supervisor ends on candidate "
+                     f"{paper['selected']} (estimates: "
+                     + ", ".join(f"{k} {v:.4g}" for k, v in paper["estimates"].items())
+                     + f"); settle 0.1 m: {paper['settle_time_0_1m']} s.</p>")
+    html = f"""<!doctype html><html><head><meta charset='utf-8'>
+<title>auvcosim: the paper's experiment reproduced</title>
+<style>body{{font-family:sans-serif;max-width:60em;margin:auto}}table{{border-collapse:collapse}}
+td,th{{border:1px solid #ccc;padding:2px 6px;font-size:90%}}img{{max-width:100%}}</style>
+</head><body>
+<h1>The paper's experiment, reproduced</h1>
+<p>Scenario: 20 candidates uniform in the bounds (seed {1}), 20 s, L1 = 25, L2 = 625,
+eta(0) = [1, 1, 0.5, 0.1], psi_des = pi/3 (garbled in the paper's eq. 37), working cost
+alpha = 1e-14, rho = 1, hysteresis 0.05. Final candidate: {summ['selected']},
+{summ['n_switches']} switches at {summ['switch_times']} s.</p>
+<h2>Claims against measurements</h2>{_html_table(claims)}
+<h2>Tables 1 and 2: estimates</h2>{_html_table(table)}
+{paper_row}
+<h2>Supervisor step</h2>
+<p>Selection, settle time and steady error against the supervisor's communication step (plant
+1 ms); "matches_1ms": same candidate, settle time within 20 ms, steady error within 25 %.</p>
+{_html_table(study_rows)}
+<h2>Figures</h2>{figs}
+</body></html>"""
+    path.write_text(html)
