@@ -12,7 +12,9 @@ steps from ``t_k`` to ``t_k + m h_base``; in between its inputs and outputs are 
   unit with direct feedthrough (the supervisor) sees this point's outputs of its sources before
   its own outputs are read (``T(t_k)`` from ``eta(t_k)``).
 * ``jacobi``: at each point every unit's outputs are read first, then all inputs are set from
-  them, as libcosim's fixed-step algorithm does (a feedthrough output lags one step).
+  them, as libcosim's fixed-step algorithm does (a feedthrough output lags one step). As in
+  libcosim, a connection between units with steps ``m1`` and ``m2`` base steps transfers only at
+  points ``k % lcm(m1, m2) == 0`` (the same as "latest value" when one step divides the other).
 
 Initialization (FMI 2.0 initialization mode at ``t0``) propagates values in dependency order for
 both algorithms. Connections are any objects with ``src, src_var, dst, dst_var``.
@@ -137,7 +139,7 @@ def run(
     order = _dependency_order(units, connections)
 
     # Wiring: for each destination, (source, source indices, destination indices).
-    wiring: dict[str, list[tuple[str, np.ndarray, np.ndarray]]] = {n: [] for n in units}
+    wiring: dict[str, list[tuple[str, np.ndarray, np.ndarray, int]]] = {n: [] for n in units}
     grouped: dict[tuple[str, str], tuple[list, list]] = {}
     for c in connections:
         src_i = list(units[c.src].output_names).index(c.src_var)
@@ -146,7 +148,8 @@ def run(
         g[0].append(src_i)
         g[1].append(dst_i)
     for (dst, src), (si, di) in grouped.items():
-        wiring[dst].append((src, np.array(si), np.array(di)))
+        wiring[dst].append((src, np.array(si), np.array(di),
+                            math.lcm(multiples[src], multiples[dst])))
 
     columns = ["time"] + [f"{n}.{v}" for n in units for v in units[n].output_names]
     offsets, col = {}, 1
@@ -156,9 +159,10 @@ def run(
     rows = np.full((n_points + 1, len(columns)), np.nan)
     cache: dict[str, np.ndarray] = {}
 
-    def set_inputs(name: str) -> None:
-        for src, si, di in wiring[name]:
-            units[name].set_inputs(di, cache[src][si])
+    def set_inputs(name: str, k: int = 0) -> None:
+        for src, si, di, period in wiring[name]:
+            if k % period == 0:
+                units[name].set_inputs(di, cache[src][si])
 
     def read(name: str) -> None:
         cache[name] = np.array(units[name].get_outputs(), dtype=float)
@@ -177,7 +181,7 @@ def run(
             for n in due:
                 read(n)
             for n in due:
-                set_inputs(n)
+                set_inputs(n, k)
 
     def record(k: int, t: float) -> None:
         row = rows[k]
