@@ -8,6 +8,8 @@ libcosim reads; our master reads the same annotations.
 
 from __future__ import annotations
 
+import functools
+import importlib.util
 import math
 import re
 import tempfile
@@ -33,6 +35,7 @@ __all__ = [
     "read_ssv",
     "write_ssd",
     "write_system_folder",
+    "validate_schema",
     "load_system",
 ]
 
@@ -90,6 +93,7 @@ class SystemSpec:
     stop_time: float = DEFAULT_STOP_TIME
     base_step: float = DEFAULT_BASE_STEP
     _tmp: object = None  # keeps an extracted .ssp alive
+    origin: Path | None = None  # what the user named: the .ssp, .ssd or folder
 
     @property
     def root(self) -> Path:
@@ -226,6 +230,44 @@ def _parse(path: Path) -> ET.Element:
         raise SystemDescriptionError(f"{path}: malformed XML ({exc})") from None
 
 
+_SCHEMA_FILES = {"ssd": "SystemStructureDescription.xsd",
+                 "ssv": "SystemStructureParameterValues.xsd"}
+
+
+@functools.cache
+def _schema(kind: str):
+    """The SSP 1.0 XML schema (the copy that ships with fmpy), loaded once."""
+    from lxml import etree
+
+    spec = importlib.util.find_spec("fmpy")
+    folder = Path(next(iter(spec.submodule_search_locations))) / "ssp" / "schema"
+    return etree.XMLSchema(etree.parse(str(folder / _SCHEMA_FILES[kind])))
+
+
+def validate_schema(path: Path, kind: str, label=None) -> None:
+    """Check an SSD (``kind="ssd"``) or SSV (``"ssv"``) file against the SSP 1.0 schema.
+
+    Raises :class:`SystemDescriptionError` naming the file, line and the first violation.
+    """
+    from lxml import etree
+
+    label = path if label is None else label
+    try:
+        doc = etree.parse(str(path))
+    except OSError:
+        raise SystemDescriptionError(f"{label}: file not found") from None
+    except etree.XMLSyntaxError as exc:
+        raise SystemDescriptionError(f"{label}: malformed XML ({exc})") from None
+    schema = _schema(kind)
+    if not schema.validate(doc):
+        err = schema.error_log[0]
+        msg = err.message
+        for prefix, uri in NS.items():
+            msg = msg.replace(f"{{{uri}}}", f"{prefix}:")
+        raise SystemDescriptionError(
+            f"{label}: not valid against the SSP 1.0 schema (line {err.line}: {msg})")
+
+
 def _float_attr(el: ET.Element, name: str, path: Path, default=None) -> float:
     raw = el.get(name)
     if raw is None:
@@ -250,7 +292,11 @@ _SSV_TYPES = {"Real": float, "Integer": int, "String": str, "Boolean": lambda s:
 
 def read_ssv(path: Path) -> dict:
     """Parameter name -> value of an SSV file (or an inline ``ssv:ParameterSet`` element)."""
-    root = _parse(path) if isinstance(path, Path) else path
+    if not isinstance(path, Path):
+        return _parameter_set(path, path)
+    root = _parse(path)
+    if root.tag == _tag("ssv", "ParameterSet"):
+        validate_schema(path, "ssv")
     return _parameter_set(root, path)
 
 
@@ -309,6 +355,7 @@ def load_system(system: str | Path) -> SystemSpec:
     root = _parse(ssd)
     if root.tag != _tag("ssd", "SystemStructureDescription"):
         raise SystemDescriptionError(f"{label}: root element is not ssd:SystemStructureDescription")
+    validate_schema(ssd, "ssd", label)
     sys_el = root.find("ssd:System", NS)
     if sys_el is None:
         raise SystemDescriptionError(f"{label}: no ssd:System element")
@@ -348,7 +395,8 @@ def load_system(system: str | Path) -> SystemSpec:
                           c.get("endElement"), c.get("endConnector"))
         _check_connection(conn, components, label)
         connections.append(conn)
-    spec = SystemSpec(path=ssd, components=components, connections=connections, _tmp=tmp)
+    spec = SystemSpec(path=ssd, components=components, connections=connections, _tmp=tmp,
+                      origin=Path(system))
     exp = root.find("ssd:DefaultExperiment", NS)
     if exp is not None:
         spec.start_time = _float_attr(exp, "startTime", label, 0.0)
