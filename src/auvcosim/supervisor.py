@@ -16,7 +16,14 @@ error is zero (to rounding) at any step size. The cost is the paper's eq. 31,
 
 (trapezoidal integrals; ``T`` is held over each interval), and the candidate in the loop changes
 to ``argmin J`` only when ``J_current > (1 + hysteresis) min J`` (Hespanha's hysteresis switching).
-All candidates are updated together as ``(n, 4)`` arrays.
+
+The bank is filtered as a whole: ``w_i = Mh_i^-1 T - (Mh_i^-1 Dh_i) |eta_d| eta_d - eta_dd`` is
+linear in the candidate's coefficients, and so (the filter being linear and shared) is ``e_i``:
+
+    e_i = Mh_i^-1 F[T] - (Mh_i^-1 Dh_i) F[|eta_d| eta_d] - F[eta_dd],
+
+where ``F`` is the error filter applied per DOF. Three filtered 4-vectors serve every candidate;
+per step the bank costs one (n, 4) combination and the cost integrals.
 """
 
 from __future__ import annotations
@@ -151,7 +158,7 @@ class Supervisor(Core):
 
     interface = SUPERVISOR
     _state_fields = (
-        "Z", "Ie", "Ir", "IT", "e2", "r2", "T_prev", "selected", "n_switches",
+        "Zs", "Ie", "Ir", "IT", "e2", "r2", "T_prev", "selected", "n_switches",
         "h_last", "started", "switch_times",
     )
 
@@ -184,8 +191,8 @@ class Supervisor(Core):
         self.bank = bank
         self.Mh = np.ascontiguousarray(bank[:, _M_COLS])
         self.Dh = np.ascontiguousarray(bank[:, _D_COLS])
-        self.invM = 1.0 / self.Mh
-        self.DM = self.Dh / self.Mh
+        # coefficients of the channels T, |eta_d| eta_d, eta_dd in w_i: (3, n, 4)
+        self.coefficients = np.stack([1.0 / self.Mh, -self.Dh / self.Mh, -np.ones_like(self.Mh)])
         self._filters: dict[float, tuple] = {}
 
     @property
@@ -194,7 +201,7 @@ class Supervisor(Core):
 
     def _reset_state(self) -> None:
         n = self.n
-        self.Z = np.zeros((2, n * 4))  # [e; e_d] of all candidates, row-major (n, 4) each
+        self.Zs = np.zeros((2, 12))  # filter states of the shared channels T, |v| v, eta_dd
         self.Ie = np.zeros(n)
         self.Ir = np.zeros(n)
         self.IT = 0.0
@@ -218,18 +225,18 @@ class Supervisor(Core):
     def _pending(self) -> dict:
         """The update from the committed state to the current inputs (state is not changed).
 
-        ``Z = [e; e_d]`` is kept as one (2, n*4) array so the filter is one 2x2 product.
+        ``Zs = [F; F_dot]`` (2, 12) holds the filter states of the three shared channels
+        ``T, |eta_d| eta_d, eta_dd`` (4 each).
         """
         u = self.u
         eta, eta_d, eta_dd = u[0:4], u[4:8], u[8:12]
-        n = self.n
         if self.started:
             h = self.h_last
             Ad, Bd = self._filter(h)
-            # w = Mh^-1 (T - Dh |eta_d| eta_d) - eta_dd, for every candidate
-            w = self.invM * self.T_prev - self.DM * (np.abs(eta_d) * eta_d) - eta_dd
-            Z = Ad @ self.Z + Bd * w.reshape(1, -1)
-            E = Z[0].reshape(n, 4)
+            channels = np.concatenate([self.T_prev, np.abs(eta_d) * eta_d, eta_dd])
+            Zs = Ad @ self.Zs + Bd * channels
+            # e_i = Mh_i^-1 F[T] - (Dh_i / Mh_i) F[|eta_d| eta_d] - F[eta_dd]
+            E = np.einsum("kij,kj->ij", self.coefficients, Zs[0].reshape(3, 4))
             r = E + eta
             e2 = np.einsum("ij,ij->i", E, E)
             r2 = np.einsum("ij,ij->i", r, r)
@@ -237,9 +244,9 @@ class Supervisor(Core):
             Ir = self.Ir + (0.5 * h) * (self.r2 + r2)
             IT = self.IT + h * float(self.T_prev @ self.T_prev)
         else:  # t0: r(0) = eta(0), r_d(0) = eta_d(0), all integrals zero
-            Z, e2 = self.Z, self.e2
-            E = Z[0].reshape(n, 4)
-            r2 = np.full(n, float(eta @ eta))
+            Zs, e2 = self.Zs, self.e2
+            E = np.zeros((self.n, 4))
+            r2 = np.full(self.n, float(eta @ eta))
             Ie, Ir, IT = self.Ie, self.Ir, self.IT
         J = (Ie + self.alpha * IT) / (Ir + self.rho)
         selected = hysteresis_switch(self.selected, J, self.hysteresis)
@@ -247,7 +254,7 @@ class Supervisor(Core):
             self.Mh[selected], self.Dh[selected], self.lambda1, self.lambda2,
             eta, eta_d, u[12:16], u[16:20], u[20:24],
         )
-        return {"Z": Z, "E": E, "Ie": Ie, "Ir": Ir, "IT": IT, "e2": e2, "r2": r2, "J": J,
+        return {"Zs": Zs, "E": E, "Ie": Ie, "Ir": Ir, "IT": IT, "e2": e2, "r2": r2, "J": J,
                 "selected": selected, "T": T}
 
     def _evaluate(self) -> np.ndarray:
@@ -267,7 +274,7 @@ class Supervisor(Core):
             self.n_switches += 1
             self.switch_times = (*self.switch_times, t)
             self.selected = p["selected"]
-        self.Z = p["Z"]
+        self.Zs = p["Zs"]
         self.Ie, self.Ir, self.IT = p["Ie"], p["Ir"], p["IT"]
         self.e2, self.r2 = p["e2"], p["r2"]
         self.T_prev = p["T"]
