@@ -25,6 +25,7 @@ from collections.abc import Mapping, Sequence
 
 import control
 import numpy as np
+import scipy.integrate
 import scipy.linalg
 
 from .controller import computed_torque
@@ -381,31 +382,40 @@ def chi_terms(eta_d, eta_dd, phi, phi_hat, box_lo, box_hi, t_e) -> dict:
     }
 
 
-def peak_to_peak_gain(sys: control.StateSpace, n_points: int = 12001,
-                      decades: float = 30.0) -> dict:
+def peak_to_peak_gain(sys: control.StateSpace, n_points: int = 6001, decades: float = 30.0,
+                      max_points: int = 200001) -> dict:
     """``gamma_1 = int_0^inf ||C e^{A t} B||_2 dt`` from ``control.impulse_response``.
 
     For ``zeta_dot = A zeta + B w`` this is the induced gain from ``sup ||w(t)||_2`` to
     ``sup ||zeta(t)||_2`` (Young's inequality): ``||zeta(t)|| <= ||e^{A (t - t1)}|| ||zeta(t1)||
-    + gamma_1 sup_{[t1, t]} ||w||``. The integral is a trapezoidal sum over ``[0, decades /
-    decay rate]`` (the neglected tail is below ``e^-decades`` of the peak).
+    + gamma_1 sup_{[t1, t]} ||w||``. The integral is Simpson's rule over ``[0, decades /
+    decay rate]`` (the neglected tail is below ``e^-decades`` of the peak) on a grid that
+    resolves the fastest mode (step <= 0.02 / max |eig|, at most ``max_points`` samples).
 
     Returns
     -------
     dict
-        ``gain``, ``t`` and ``sigma`` (``||C e^{A t} B||_2`` on the grid), ``t_final``.
+        ``gain``, ``t`` and ``sigma`` (``||C e^{A t} B||_2`` on the grid), ``t_final``,
+        ``quadrature_error_estimate`` (difference to Simpson on every second sample).
         ``gain`` is ``inf`` when ``A`` is not Hurwitz.
     """
-    rate = -float(np.max(np.linalg.eigvals(sys.A).real))
+    lam = np.linalg.eigvals(sys.A)
+    rate = -float(np.max(lam.real))
     if rate <= 0:
-        return {"gain": math.inf, "t": np.zeros(0), "sigma": np.zeros(0), "t_final": math.inf}
+        return {"gain": math.inf, "t": np.zeros(0), "sigma": np.zeros(0), "t_final": math.inf,
+                "quadrature_error_estimate": math.nan}
     t_final = decades / rate
-    t = np.linspace(0.0, t_final, n_points)
+    # resolve the fastest mode too (at most max_points samples)
+    n = max(n_points, min(max_points, math.ceil(t_final * float(np.max(np.abs(lam))) / 0.02)))
+    n += (n + 1) % 2  # odd, for Simpson's rule
+    t = np.linspace(0.0, t_final, n)
     resp = control.impulse_response(sys, timepts=t)
     y = np.asarray(resp.outputs).reshape(sys.noutputs, sys.ninputs, len(t))
     sigma = np.linalg.norm(np.transpose(y, (2, 0, 1)), ord=2, axis=(1, 2))
-    gain = float(np.sum(0.5 * (sigma[1:] + sigma[:-1]) * np.diff(t)))
-    return {"gain": gain, "t": t, "sigma": sigma, "t_final": t_final}
+    gain = float(scipy.integrate.simpson(sigma, x=t))
+    coarse = float(scipy.integrate.simpson(sigma[::2], x=t[::2]))
+    return {"gain": gain, "t": t, "sigma": sigma, "t_final": t_final,
+            "quadrature_error_estimate": abs(gain - coarse)}
 
 
 def ultimate_bounds(lyap: Mapping, Q, B, chi_max: float, gamma: float,

@@ -404,6 +404,17 @@ def run_verification(
         Bad input (exit code 2 in the CLI).
     """
     spec = load_system(system)
+    try:
+        return _run(spec, system, settings, parameter_sets, q_diag, q_scale, stop_time,
+                    tail_start)
+    finally:
+        tmp = getattr(spec, "_tmp", None)  # an extracted .ssp archive
+        if tmp is not None:
+            tmp.cleanup()
+
+
+def _run(spec, system, settings, parameter_sets, q_diag, q_scale, stop_time,
+         tail_start) -> Verification:
     for comp, ssv in (parameter_sets or {}).items():
         if comp not in spec.components:
             raise SettingError(f"--parameter-set {comp}: unknown component")
@@ -428,6 +439,10 @@ def run_verification(
     Q = stab.weight_matrix(q_diag, q_scale)
     stop = _check_time("stop time", stop_time)
     tail_start = _check_time("tail start", tail_start)
+    run_end = stop if stop is not None else spec.stop_time
+    if tail_start is not None and tail_start >= run_end:
+        raise SettingError(f"tail start {tail_start:g}: must be before the end of the run "
+                           f"({run_end:g} s)")
 
     failures: list[str] = []
     report: dict = {
@@ -483,8 +498,15 @@ def run_verification(
         report["failures"] = failures
         report["exit_code"] = EXIT_FAILED
         return Verification(report=report, result=result, failures=failures)
-    arrays = _data_sections(report, data, rec, names, plant, t_e, l1, l2, Q, sys_, ly,
-                            tail_start, failures)
+    try:
+        arrays = _data_sections(report, data, rec, names, plant, t_e, l1, l2, Q, sys_, ly,
+                                tail_start, failures)
+    except (ValueError, FloatingPointError, np.linalg.LinAlgError):
+        if sim_failure is None:
+            raise
+        arrays = {}  # a failed run's partial data may not be analysable: the failure says why
+        for key in ("chi", "bounds", "linearization", "claims"):
+            report.pop(key, None)
     report["failures"] = failures
     report["exit_code"] = EXIT_FAILED if failures else EXIT_OK
     return Verification(report=report, arrays=arrays, result=result, failures=failures)
@@ -576,10 +598,9 @@ def _data_sections(report, data, rec, names, plant, t_e, l1, l2, Q, sys_, ly, ta
     }
 
     gain = stab.peak_to_peak_gain(sys_)
-    coarse = stab.peak_to_peak_gain(sys_, n_points=(len(gain["t"]) - 1) // 2 + 1)
     report["peak_to_peak_gain"] = {
         "gain": gain["gain"], "t_final": gain["t_final"],
-        "quadrature_error_estimate": abs(gain["gain"] - coarse["gain"]),
+        "quadrature_error_estimate": gain["quadrature_error_estimate"],
         "formula": "gamma_1 = int_0^inf ||e^{A_C t} B||_2 dt (control.impulse_response)",
     }
     bounds = []
@@ -612,6 +633,10 @@ def _data_sections(report, data, rec, names, plant, t_e, l1, l2, Q, sys_, ly, ta
         if b["valid"] and b["held"] is False:
             failures.append(f"proven bound violated: {b['name']} ({b['chi_source']} chi) = "
                             f"{b['value']:.4g} < max ||zeta|| on the tail {zeta_tail_max:.4g}")
+    if tail["empty"]:
+        failures.append(f"no tail to test the ultimate bounds on: it would start at "
+                        f"{tail['t_tail']:.4g} s, after the end of the run ({tail['t_end']:.4g} "
+                        "s); simulate longer")
     k_w = int(np.argmax(win))
     env = _p2p_envelope(sys_.A, t, zeta, w_norm, gain["gain"], k_w)
     if not env["held"]:
