@@ -160,11 +160,15 @@ def run(
     cache: dict[str, np.ndarray] = {}
 
     def set_inputs(name: str, k: int = 0) -> None:
+        nonlocal current
+        current = name
         for src, si, di, period in wiring[name]:
             if k % period == 0:
                 units[name].set_inputs(di, cache[src][si])
 
     def read(name: str) -> None:
+        nonlocal current
+        current = name
         cache[name] = np.array(units[name].get_outputs(), dtype=float)
 
     def exchange(k: int, initial: bool) -> None:
@@ -199,32 +203,35 @@ def run(
                            failure=failure)
 
     t_wall = _time.perf_counter()
-    k, current = -1, None
+    k, current, t_now = -1, None, start  # last recorded point, unit being called, its time
     try:
-        current = "initialization"
         for n in order:
+            current = n
             units[n].enter_initialization(start)
         exchange(0, initial=True)
         for n in order:
+            current = n
             units[n].exit_initialization()
+        current = None
         record(0, start)
         k = 0
         for k1 in range(1, n_points + 1):
-            t = start + (k1 - 1) * base_step
+            t_now = t = start + (k1 - 1) * base_step
             for n in order:
                 m = multiples[n]
                 if (k1 - 1) % m == 0:
                     current = n
                     units[n].do_step(t, m * base_step)
-            current = "exchange"
+            t_now = start + k1 * base_step
             exchange(k1, initial=False)
-            record(k1, start + k1 * base_step)
+            current = None
+            record(k1, t_now)
             k = k1
             if progress is not None:
                 progress(k1, n_points)
     except Exception as exc:
         wall = _time.perf_counter() - t_wall
-        t_fail = start + max(k, 0) * base_step
+        t_fail = t_now
         where = current if current in units else "system"
         msg = f"{where} failed at t = {t_fail:g} s: {exc}"
         raise RunFailure(msg, where, t_fail, result(k, False, msg, wall)) from exc

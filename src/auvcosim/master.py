@@ -23,6 +23,7 @@ on fmpy's ctypes function pointers with value-reference and value buffers alloca
 from __future__ import annotations
 
 import ctypes
+import itertools
 import math
 import shutil
 import weakref
@@ -160,19 +161,53 @@ def _coerce(v, value, where: str):
     raise FmuError(f"{where}: variables of type {v.type} are not supported")
 
 
-def _make_logger(log: deque):
-    def logger(env, instance, status, category, message) -> None:
-        try:
-            text = message.decode("utf-8", "replace") if message else ""
-            cat = category.decode("utf-8", "replace") if category else ""
-            log.append(f"[{_label(status)}] {cat + ': ' if cat else ''}{text}")
-        except Exception:  # noqa: BLE001 - an exception must not cross the C boundary
-            pass
-
-    return logger
+# FMU log messages. fmpy's native logger proxy (which formats the printf-style arguments that
+# ctypes cannot pass to Python) forwards to ONE process-wide Python logger, so every FMU gets the
+# same dispatcher and a unique componentEnvironment that routes its messages to its own log.
+_LOGS: dict[int, deque] = {}
+_ENVIRONMENTS = itertools.count(1)
+_DISPATCHER = None
 
 
-def _cleanup(fmu, folder: str, state: dict) -> None:
+def _dispatch(env, instance, status, category, message) -> None:
+    try:
+        log = _LOGS.get(env or 0)
+        if log is None:
+            return
+        text = message.decode("utf-8", "replace") if message else ""
+        cat = category.decode("utf-8", "replace") if category else ""
+        cat = "" if cat.startswith("logStatus") else cat  # the status says it already
+        log.append(f"[{_label(status)}] {cat + ': ' if cat else ''}{text}")
+    except Exception:  # noqa: BLE001 - an exception must not cross the C boundary
+        pass
+
+
+def _callbacks(log: deque):
+    """fmi2CallbackFunctions whose log messages end up in ``log``; returns (struct, env id)."""
+    global _DISPATCHER
+    from fmpy import calloc, free
+    from fmpy.fmi2 import (
+        fmi2CallbackAllocateMemoryTYPE,
+        fmi2CallbackFreeMemoryTYPE,
+        fmi2CallbackFunctions,
+        fmi2CallbackLoggerTYPE,
+    )
+    from fmpy.logging import addLoggerProxy
+
+    if _DISPATCHER is None:
+        _DISPATCHER = fmi2CallbackLoggerTYPE(_dispatch)
+    env = next(_ENVIRONMENTS)
+    _LOGS[env] = log
+    cb = fmi2CallbackFunctions()
+    cb.logger = _DISPATCHER
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    cb.componentEnvironment = env
+    addLoggerProxy(ctypes.byref(cb))  # (re)points the proxy at _DISPATCHER, cb.logger at it
+    return cb, env
+
+
+def _cleanup(fmu, folder: str, state: dict, env: int | None = None) -> None:
     """Free the instance and remove the extracted FMU (also run if a unit is garbage collected)."""
     if not state.get("freed"):
         state["freed"] = True
@@ -181,6 +216,7 @@ def _cleanup(fmu, folder: str, state: dict) -> None:
                 fmu.freeInstance()
         except Exception:  # noqa: BLE001 - freeing must not hide the error that got us here
             pass
+    _LOGS.pop(env, None)
     shutil.rmtree(folder, ignore_errors=True)
 
 
@@ -209,15 +245,8 @@ class FmuUnit:
 
     def __init__(self, name: str, path: Path, md=None, settings: Mapping | None = None,
                  interface: Interface | None = None, log_size: int = 20):
-        from fmpy import calloc, extract, free
-        from fmpy.fmi2 import (
-            FMU2Slave,
-            fmi2CallbackAllocateMemoryTYPE,
-            fmi2CallbackFreeMemoryTYPE,
-            fmi2CallbackFunctions,
-            fmi2CallbackLoggerTYPE,
-        )
-        from fmpy.logging import addLoggerProxy
+        from fmpy import extract
+        from fmpy.fmi2 import FMU2Slave
 
         self.name = name
         self.path = Path(path)
@@ -256,17 +285,9 @@ class FmuUnit:
         except Exception as exc:  # noqa: BLE001 - fmpy raises bare Exception
             shutil.rmtree(self._folder, ignore_errors=True)
             raise FmuError(f"component {name}: cannot load {self.path}: {exc}") from None
-        self._finalizer = weakref.finalize(self, _cleanup, self.fmu, self._folder, state)
-
-        # The logger keeps this FMU's messages; fmpy's native proxy formats the variadic args.
-        # (A closure over the deque, not a bound method: the FMU must not keep ``self`` alive.)
-        self._logger = fmi2CallbackLoggerTYPE(_make_logger(self.log))
-        cb = fmi2CallbackFunctions()
-        cb.logger = self._logger
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(ctypes.byref(cb))
+        cb, env = _callbacks(self.log)
         self._callbacks = cb
+        self._finalizer = weakref.finalize(self, _cleanup, self.fmu, self._folder, state, env)
         try:
             self.fmu.instantiate(callbacks=cb, loggingOn=True)
         except Exception:  # noqa: BLE001 - fmpy: "Failed to instantiate model"
@@ -384,12 +405,11 @@ class FmuUnit:
             text = "..." + text[-limit:]
         return f"{before}{text}{after}"
 
-    def _fail(self, call: str, status: int, t: float | None = None) -> None:
+    def _fail(self, call: str, status: int) -> None:
         if status >= _FATAL:
             self._fatal = True
-        when = f" at t = {t:g} s" if t is not None else ""
-        raise FmuCallError(f"{self.name} ({self.path.name}): {call}{when} returned "
-                           f"{_label(status)}{self._log_tail()}")
+        raise FmuCallError(f"{self.path.name}: {call} returned {_label(status)}"
+                           f"{self._log_tail()}")
 
     # -- the unit interface ---------------------------------------------------------------
     def enter_initialization(self, t0: float) -> None:
@@ -411,7 +431,7 @@ class FmuUnit:
         try:
             fn()
         except FMICallException as exc:
-            self._fail(f"fmi2{what[0].upper()}{what[1:]}", exc.status, self.time)
+            self._fail(f"fmi2{what[0].upper()}{what[1:]}", exc.status)
 
     def set_inputs(self, index: np.ndarray, values: np.ndarray) -> None:
         slot = self._slots.get(id(index))
@@ -421,14 +441,14 @@ class FmuUnit:
         view[:] = values
         status = self._set_real(self._c, vr, n, buf)
         if status > _OK_OR_WARNING:
-            self._fail("fmi2SetReal", status, self.time)
+            self._fail("fmi2SetReal", status)
 
     def get_outputs(self) -> np.ndarray:
         vr, n, buf, view, pos = self._out_real
         if n:
             status = self._get_real(self._c, vr, n, buf)
             if status > _OK_OR_WARNING:
-                self._fail("fmi2GetReal", status, self.time)
+                self._fail("fmi2GetReal", status)
         if self._all_real:
             return view
         y = self._y
@@ -439,15 +459,14 @@ class FmuUnit:
             if n:
                 status = fn(self._c, vr, n, buf)
                 if status > _OK_OR_WARNING:
-                    self._fail(call, status, self.time)
+                    self._fail(call, status)
                 y[pos] = view
         return y
 
     def do_step(self, t: float, h: float) -> None:
         status = self._do_step(self._c, t, h, 1)
         if status > _OK_OR_WARNING:
-            self.time = t
-            self._fail("fmi2DoStep", status, t)
+            self._fail(f"fmi2DoStep(t = {t:g} s, h = {h:g} s)", status)
         self.time = t + h
 
     def terminate(self) -> None:
