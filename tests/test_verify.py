@@ -251,3 +251,22 @@ def test_a_run_too_short_for_a_tail_fails_verification_and_bad_tail_is_input_err
     assert all(b["held"] is None for b in rep["bounds"]["entries"])
     with pytest.raises(InputError, match="tail start"):
         verify("ssp", stop_time=0.5, tail_start=0.6, output_dir=tmp_path)
+
+
+def test_supervisor_step_longer_than_the_base_step(tmp_path):
+    from auvcosim.ssp import write_ssd, write_system_folder
+
+    write_system_folder(tmp_path)
+    write_ssd(tmp_path / "SystemStructure.ssd", steps={"supervisor": 0.005})
+    v = run_verification(tmp_path, stop_time=1.5, tail_start=1.0)
+    assert v.report["simulation"]["steps"]["supervisor"] == 0.005
+    # the cost is held between the supervisor's points, and eq. 17 holds at its points
+    J = v.arrays["J"]
+    assert len(J) == len(v.result.data)
+    np.testing.assert_array_equal(J[1:5], np.repeat(J[1:2], 4, axis=0))
+    assert v.report["chi"]["eq17_identity_max_rel_error"] < 1e-10
+    # a bound is only called proven when its chi level covers the measured forcing
+    levels = v.report["chi"]["levels"]
+    for b in v.report["bounds"]["entries"]:
+        if b["valid"]:
+            assert levels[b["chi_source"]]["covers_measured"]

@@ -110,12 +110,14 @@ class _Recorder:
     def __init__(self, name: str):
         self.name = name
         self.rows: dict[str, list] = {k: [] for k in ("J", "E_sel", "e2", "r2", "Ir")}
+        self.fresh: list[bool] = []  # True at the supervisor's own communication points
         self.core = None
 
     def __call__(self, k: int, t: float, units: Mapping) -> None:
         core = units[self.name].core
         self.core = core
         p = core.pending
+        self.fresh.append(p is not None)
         if p is None:  # supervisor between its communication points: values are held
             for v in self.rows.values():
                 v.append(v[-1])
@@ -127,7 +129,8 @@ class _Recorder:
             self.rows[key].append(np.array(p[key], dtype=float))
 
     def arrays(self) -> dict[str, np.ndarray]:
-        return {k: np.array(v) for k, v in self.rows.items()}
+        return {**{k: np.array(v) for k, v in self.rows.items()},
+                "fresh": np.array(self.fresh, dtype=bool)}
 
 
 def _cols(data, comp: str, names: Sequence[str]) -> np.ndarray:
@@ -552,7 +555,10 @@ def _data_sections(report, data, rec, names, plant, t_e, l1, l2, Q, sys_, ly, ta
     cp = stab.chi_terms(v, a_plus, phi, phi_hat, lo, hi, t_e)
     bound_sel = np.maximum(cm["bound_selected"], cp["bound_selected"])
     bound_box = np.maximum(cm["bound_box"], cp["bound_box"])
-    ident = float(np.max(np.abs(cp["chi"] - w_plus)) / max(1.0, float(np.max(np.abs(w_plus)))))
+    # eq. 17 holds where the force was just computed from the state: the supervisor's points
+    fresh = cost["fresh"]
+    ident = float(np.max(np.abs(cp["chi"][fresh] - w_plus[fresh]))
+                  / max(1.0, float(np.max(np.abs(w_plus[fresh])))))
     pointwise = {
         side: {
             "chi_le_selected_bound": bool(np.all(c["chi_norm"] <= c["bound_selected"]
@@ -955,7 +961,8 @@ def _html(v: Verification, figs: dict[str, str]) -> str:
         body += rp.paragraph(
             "Pointwise checks of eq. 29 at every sample (both sides): ||chi|| <= selected bound: "
             f"{le_sel}; selected bound <= box bound: {le_box}. Eq. 17 identity (chi from the "
-            "regressor vs e_dd + L1 e_d + L2 e): max relative "
+            "regressor vs e_dd + L1 e_d + L2 e, at the supervisor's communication points): max "
+            "relative "
             f"error {c['eq17_identity_max_rel_error']:.3g}.")
         sections.append(("chi and its bound (eq. 23, 29)", body + figs.get("chi", "")))
 
@@ -1019,8 +1026,9 @@ def _html(v: Verification, figs: dict[str, str]) -> str:
         rows = [[c["claim"], c["paper"], c["measured"], c["criterion"],
                  rp.badge(c["holds"])] for c in r["claims"]]
         body = rp.table(rows, header=["claim", "paper", "measured", "criterion", "verdict"])
-        note = next((c["note"] for c in r["claims"] if "note" in c), "")
-        body += rp.paragraph(note)
+        notes = [c for c in r["claims"] if c.get("note")]
+        body += "<ul>" + "".join(f"<li><b>{html.escape(c['claim'])}</b>: "
+                                 f"{html.escape(c['note'])}</li>" for c in notes) + "</ul>"
         sections.append(("The paper's claims", body + figs.get("costs", "")
                          + figs.get("errors", "")))
     sections.append(("What is and is not verified", rp.paragraph(
