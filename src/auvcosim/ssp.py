@@ -12,7 +12,9 @@ import functools
 import importlib.util
 import math
 import re
+import shutil
 import tempfile
+import weakref
 import xml.etree.ElementTree as ET
 import zipfile
 from dataclasses import dataclass, field
@@ -321,6 +323,19 @@ def _parameter_set(root: ET.Element, path) -> dict:
     return values
 
 
+class _Extracted:
+    """A temporary folder holding an extracted ``.ssp``: removed by :meth:`cleanup` or, silently,
+    when the :class:`SystemSpec` that holds it is garbage collected (``TemporaryDirectory``
+    warns in that case, which a test suite with ``filterwarnings = error`` turns into noise)."""
+
+    def __init__(self, prefix: str):
+        self.name = tempfile.mkdtemp(prefix=prefix)
+        self._finalizer = weakref.finalize(self, shutil.rmtree, self.name, ignore_errors=True)
+
+    def cleanup(self) -> None:
+        self._finalizer()
+
+
 def _resolve(system: str | Path) -> tuple[Path, object]:
     p = Path(system)
     if not p.exists():
@@ -331,7 +346,7 @@ def _resolve(system: str | Path) -> tuple[Path, object]:
             raise SystemDescriptionError(f"{p}: folder has no SystemStructure.ssd")
         return ssd, None
     if p.suffix == ".ssp":
-        tmp = tempfile.TemporaryDirectory(prefix="auvcosim-ssp-")
+        tmp = _Extracted(prefix="auvcosim-ssp-")
         try:
             with zipfile.ZipFile(p) as z:
                 z.extractall(tmp.name)

@@ -1,0 +1,138 @@
+"""libcosim (the Open Simulation Platform's engine, through libcosimpy) as an independent second
+master: it loads the packed ``.ssp`` on its own (SSD, ParameterBindings, OSP step-size
+annotations, FMUs) and must agree with our ``jacobi`` run, which is meant to be its algorithm."""
+
+import ctypes
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from auvcosim.pack import pack
+from auvcosim.simulation import simulate
+from auvcosim.ssp import write_ssd
+from auvcosim.variables import PLANT
+
+libcosimpy = pytest.importorskip("libcosimpy")
+
+from libcosimpy._internal import libcosimc  # noqa: E402
+from libcosimpy.CosimEnums import CosimVariableType  # noqa: E402
+from libcosimpy.CosimExecution import CosimExecution  # noqa: E402
+from libcosimpy.CosimLogging import CosimLogLevel, log_output_level  # noqa: E402
+from libcosimpy.CosimObserver import CosimObserver  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+PLANT_OUTPUTS = [f"plant.{n}" for n in PLANT.output_names]
+FORCES = [f"supervisor.T{d}" for d in ("x", "y", "z", "psi")]
+
+
+def run_libcosim(ssp: Path, stop: float, columns: list[str]) -> dict:
+    """Run ``ssp`` with libcosim to ``stop``; ``column -> (step numbers, times, values)``.
+
+    Samples are read with libcosimc's ``cosim_observer_slave_get_*_samples`` directly
+    (libcosimpy 0.0.6's wrapper drops samples whose step number is 0).
+    """
+    log_output_level(CosimLogLevel.ERROR)
+    execution = CosimExecution.from_ssp_file(str(ssp))
+    n_max = int(round(stop / 1e-3)) + 10
+    observer = CosimObserver.create_time_series(buffer_size=n_max)
+    assert execution.add_observer(observer)
+    index = {s.name.decode(): s.index for s in execution.slave_infos()}
+    refs = {(comp, v.name.decode()): (v.reference, CosimVariableType(v.type))
+            for comp, i in index.items() for v in execution.slave_variables(i)}
+    for col in columns:
+        comp, var = col.split(".", 1)
+        ref, kind = refs[(comp, var)]
+        assert observer.start_time_series(index[comp], ref, kind)
+    assert execution.simulate_until(int(round(stop * 1e9))), execution.status()
+
+    lib, ptr = libcosimc(), observer._CosimObserver__ptr
+    out = {}
+    for col in columns:
+        comp, var = col.split(".", 1)
+        ref, kind = refs[(comp, var)]
+        real = kind == CosimVariableType.REAL
+        ctype = ctypes.c_double if real else ctypes.c_int
+        fn = lib.cosim_observer_slave_get_real_samples if real else \
+            lib.cosim_observer_slave_get_integer_samples
+        values = (ctype * n_max)()
+        steps, times = (ctypes.c_int64 * n_max)(), (ctypes.c_int64 * n_max)()
+        fn.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_uint32, ctypes.c_int64,
+                       ctypes.c_size_t, ctype * n_max, ctypes.c_int64 * n_max,
+                       ctypes.c_int64 * n_max]
+        fn.restype = ctypes.c_int64
+        n = fn(ptr, index[comp], ref, 0, n_max, values, steps, times)
+        assert n > 0, col
+        out[col] = (np.array(steps[:n]), np.array(times[:n]) * 1e-9,
+                    np.array(values[:n], dtype=float))
+    del execution, observer
+    return out
+
+
+@pytest.fixture(scope="module")
+def archive(built_fmus, tmp_path_factory) -> Path:
+    """The archive ``auvcosim pack`` writes from the committed ``ssp/`` and the built FMUs."""
+    return pack(tmp_path_factory.mktemp("ssp") / "AUVUnfalsified.ssp",
+                fmu_dir=built_fmus["AuvPlant"].parent, system=REPO / "ssp")
+
+
+@pytest.mark.slow
+def test_libcosim_runs_the_packed_archive_and_agrees_with_jacobi(archive):
+    """The paper's scenario (20 s, default steps): every plant output to 1e-9, the forces to
+    rounding, the same candidate at every step."""
+    columns = PLANT_OUTPUTS + FORCES + ["supervisor.selected", "trajectory.x_des"]
+    lc = run_libcosim(archive, 20.0, columns)
+    ours = simulate(archive, engine="fmi", algorithm="jacobi")
+    steps, times, _ = lc["plant.x"]
+    np.testing.assert_array_equal(steps, np.arange(20001))  # initial values and every step
+    np.testing.assert_allclose(times, ours["time"], rtol=0, atol=1e-12)
+    for col in PLANT_OUTPUTS + ["trajectory.x_des"]:
+        np.testing.assert_allclose(ours[col][lc[col][0]], lc[col][2], rtol=0, atol=1e-9,
+                                   err_msg=col)
+    for col in FORCES:
+        np.testing.assert_allclose(ours[col][lc[col][0]], lc[col][2], rtol=1e-9, atol=1e-6,
+                                   err_msg=col)
+    np.testing.assert_array_equal(ours["supervisor.selected"], lc["supervisor.selected"][2])
+    # the comparison has teeth: Gauss-Seidel (no lag of the feedthrough) is not libcosim
+    gs = simulate(archive, engine="fmi", stop_time=1.0)
+    assert np.max(np.abs(gs["plant.x"] - lc["plant.x"][2][:1001])) > 1e-6
+
+
+@pytest.mark.parametrize("steps", [
+    {"plant": 0.01, "supervisor": 0.01, "trajectory": 0.001},
+    {"plant": 0.002, "supervisor": 0.003, "trajectory": 0.001},  # neither divides the other
+])
+def test_libcosim_honours_step_size_hints_and_parameter_bindings(steps, built_fmus, tmp_path):
+    """An SSD with per-component ``osp:StepSizeHint`` and a changed plant parameter set:
+    libcosim steps each FMU at its hint (samples only at its communication points), applies
+    the ParameterBinding, and still agrees with our jacobi run of the same archive."""
+    system = tmp_path / "system"
+    shutil.copytree(REPO / "ssp", system)
+    write_ssd(system / "SystemStructure.ssd", steps=steps)
+    ssv = system / "resources" / "plant_nominal.ssv"
+    text = ssv.read_text()
+    for name, old, new in (("x0", "1.0", "2.0"), ("M11", "100.0", "150.0")):
+        anchor = f'<ssv:Parameter name="{name}">\n      <ssv:Real value="{old}" />'
+        assert anchor in text
+        text = text.replace(anchor, anchor.replace(f'"{old}"', f'"{new}"'))
+    ssv.write_text(text)
+    archive = pack(tmp_path / "multi.ssp", fmu_dir=built_fmus["AuvPlant"].parent, system=system)
+
+    stop = 1.2
+    columns = PLANT_OUTPUTS + FORCES + ["supervisor.selected"]
+    lc = run_libcosim(archive, stop, columns)
+    ours = simulate(archive, engine="fmi", algorithm="jacobi", stop_time=stop)
+    assert ours.steps == steps
+    for comp, h in steps.items():
+        col = next(c for c in columns + ["trajectory.x_des"] if c.startswith(comp + "."))
+        if col in lc:
+            m = int(round(h / 1e-3))
+            np.testing.assert_array_equal(lc[col][0], np.arange(0, round(stop / h) + 1) * m)
+    assert lc["plant.x"][2][0] == 2.0  # the binding reached libcosim's plant
+    for col in PLANT_OUTPUTS:
+        np.testing.assert_allclose(ours[col][lc[col][0]], lc[col][2], rtol=0, atol=1e-9,
+                                   err_msg=col)
+    for col in FORCES:
+        np.testing.assert_allclose(ours[col][lc[col][0]], lc[col][2], rtol=1e-9, atol=1e-6,
+                                   err_msg=col)
