@@ -1,6 +1,7 @@
 """Command line: ``auvcosim pack | simulate | verify | reproduce``.
 
-Exit codes: 0 ok, 1 the run failed (results so far are written and marked), 2 bad input.
+Exit codes: 0 ok, 1 the run failed (results so far are written and marked) or, for ``verify``,
+the verification failed (e.g. A_C not Hurwitz; the report is still written), 2 bad input.
 Each command imports what it needs only when it runs.
 """
 
@@ -116,7 +117,8 @@ def cmd_verify(args) -> int:
 
     return verify(args.system, settings=args.settings,
                   parameter_sets=_parameter_sets(args.parameter_set),
-                  output_dir=Path(args.output_dir))
+                  output_dir=Path(args.output_dir), q_diag=args.q_diag, q_scale=args.q_scale,
+                  stop_time=args.stop_time, tail_start=args.tail_start)
 
 
 def cmd_reproduce(args) -> int:
@@ -155,6 +157,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("system", nargs="?", default=DEFAULT_SYSTEM)
     _add_system_options(p)
     p.add_argument("--output-dir", default="build/verify")
+    p.add_argument("--q-diag", default=None, metavar="Q[,Q...]",
+                   help="diagonal of the Lyapunov weight Q for zeta = [e; e_d]: 1 value (q I), "
+                        "2 (q_e,q_ed) or 8; default identity")
+    p.add_argument("--q-scale", type=float, default=1.0, help="factor on Q")
+    p.add_argument("--stop-time", type=float, default=None)
+    p.add_argument("--tail-start", type=float, default=None,
+                   help="start of the tail on which ultimate bounds are checked")
     p.set_defaults(func=cmd_verify)
 
     p = sub.add_parser("reproduce", help="the paper's tables, figures and claims")

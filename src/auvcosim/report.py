@@ -24,6 +24,7 @@ import html
 import io
 import math
 from collections.abc import Iterable, Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -52,16 +53,24 @@ def new_figure(width: float = 8.0, height: float = 4.5):
     return fig
 
 
-def figure_to_data_uri(fig, dpi: int = 100) -> str:
-    """``data:image/png;base64,...`` of a matplotlib figure."""
+def _png(fig, dpi: int) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)
-    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+    return buf.getvalue()
 
 
-def figure(fig, caption: str = "", alt: str | None = None, dpi: int = 100) -> str:
-    """An ``<figure>`` with the PNG embedded and an optional caption."""
-    uri = figure_to_data_uri(fig, dpi=dpi)
+def figure_to_data_uri(fig, dpi: int = 100, save_to=None) -> str:
+    """``data:image/png;base64,...`` of a matplotlib figure (also written to ``save_to``)."""
+    png = _png(fig, dpi)
+    if save_to is not None:
+        Path(save_to).write_bytes(png)
+    return "data:image/png;base64," + base64.b64encode(png).decode("ascii")
+
+
+def figure(fig, caption: str = "", alt: str | None = None, dpi: int = 100, save_to=None) -> str:
+    """An ``<figure>`` with the PNG embedded and an optional caption; ``save_to`` also writes
+    the PNG to that file."""
+    uri = figure_to_data_uri(fig, dpi=dpi, save_to=save_to)
     alt = html.escape(alt if alt is not None else caption, quote=True)
     cap = f"<figcaption>{html.escape(caption)}</figcaption>" if caption else ""
     return f'<figure><img src="{uri}" alt="{alt}">{cap}</figure>\n'

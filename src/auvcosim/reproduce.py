@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import report
 from .parameters import (
     BOUNDS,
     NOMINAL,
@@ -106,23 +107,17 @@ def step_study(system, steps=STUDY_STEPS, seeds=STUDY_SEEDS) -> list[dict]:
 # ----------------------------------------------------------------------------- figures
 
 
-def _figures(res, t_J, out: Path) -> dict[str, str]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+def _figures(res, t_J, out: Path) -> list[str]:
+    """Figures 3 to 7 and the costs, as embedded ``<figure>`` HTML; each also saved as PNG."""
     d, t = res.data, res.data["time"]
-    files = {}
+    html = []
 
     def save(fig, name, caption):
-        fig.tight_layout()
-        fig.savefig(out / name, dpi=110)
-        plt.close(fig)
-        files[name] = caption
+        html.append(report.figure(fig, caption, dpi=110, save_to=out / name))
 
     for fig_no, prefix, title in ((3, "M", "mass"), (4, "D", "damping")):
-        fig, axes = plt.subplots(4, 1, figsize=(7, 7), sharex=True)
+        fig = report.new_figure(7, 7)
+        axes = fig.subplots(4, 1, sharex=True)
         for ax, i in zip(axes, range(1, 5), strict=True):
             p = f"{prefix}{i}{i}"
             ax.plot(t, d[f"supervisor.{p}_hat"], label=f"{p} estimate")
@@ -138,7 +133,8 @@ def _figures(res, t_J, out: Path) -> dict[str, str]:
         save(fig, f"fig{fig_no}_{title}_switching.png",
              f"Figure {fig_no}: {title} estimates of the candidate in the loop")
 
-    fig, axes = plt.subplots(4, 1, figsize=(7, 7), sharex=True)
+    fig = report.new_figure(7, 7)
+    axes = fig.subplots(4, 1, sharex=True)
     for ax, dof in zip(axes, DOF, strict=True):
         ax.plot(t, d[f"trajectory.{dof}_des"], "k--", lw=1, label="desired")
         ax.plot(t, d[f"plant.{dof}"], label="AUV")
@@ -148,7 +144,8 @@ def _figures(res, t_J, out: Path) -> dict[str, str]:
     fig.suptitle("Figure 5: tracking per DOF")
     save(fig, "fig5_tracking.png", "Figure 5: tracking along x, y, z and psi")
 
-    fig, ax = plt.subplots(figsize=(5.5, 5.5))
+    fig = report.new_figure(5.5, 5.5)
+    ax = fig.add_subplot()
     ax.plot(d["trajectory.x_des"], d["trajectory.y_des"], "k--", lw=1, label="desired")
     ax.plot(d["plant.x"], d["plant.y"], label="AUV")
     ax.set_aspect("equal")
@@ -159,7 +156,8 @@ def _figures(res, t_J, out: Path) -> dict[str, str]:
     save(fig, "fig6_circle.png", "Figure 6: the circle in the x-y plane")
 
     err = tracking_error(d)
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig = report.new_figure(7, 4)
+    ax = fig.add_subplot()
     for i, dof in enumerate(DOF):
         ax.semilogy(t, np.abs(err[:, i]) + 1e-12, lw=1, label=f"|e_{dof}|")
     ax.semilogy(t, np.linalg.norm(err, axis=1) + 1e-12, "k", lw=1.5, label="||eta_des - eta||")
@@ -175,16 +173,17 @@ def _figures(res, t_J, out: Path) -> dict[str, str]:
 
     if t_J is not None:
         tj, J = t_J
-        fig, ax = plt.subplots(figsize=(7, 4))
+        fig = report.new_figure(7, 4)
+        ax = fig.add_subplot()
         ax.semilogy(tj[1:], J[1:] + 1e-300, lw=0.8)
-        sel = d["supervisor.selected"].astype(int)
         ax.semilogy(t[1:], d["supervisor.J_selected"][1:] + 1e-300, "k", lw=2, label="in the loop")
         ax.set_xlabel("time [s]")
         ax.set_ylabel("J_i(t), eq. 31")
-        ax.set_title(f"Costs of all {J.shape[1]} candidates (final: {sel[-1]})")
+        ax.set_title(f"Costs of all {J.shape[1]} candidates "
+                     f"(final: {int(d['supervisor.selected'][-1])})")
         ax.legend()
         save(fig, "costs.png", "Cost J_i(t) of every candidate; black: the one in the loop")
-    return files
+    return html
 
 
 # ----------------------------------------------------------------------------- tables
@@ -262,19 +261,10 @@ def _claims(summ: dict, paper_summ: dict | None, near: dict, n: int, spreads: di
     return claims
 
 
-def _html_table(rows: list[dict], fmt=None) -> str:
+def _table(rows: list[dict]) -> str:
     if not rows:
-        return "<p>(none)</p>"
-    head = "".join(f"<th>{k}</th>" for k in rows[0])
-
-    def cell(v):
-        if isinstance(v, float):
-            return f"{v:.6g}"
-        return "-" if v is None else str(v)
-
-    body = "".join("<tr>" + "".join(f"<td>{cell(v)}</td>" for v in r.values()) + "</tr>"
-                   for r in rows)
-    return f"<table><tr>{head}</tr>{body}</table>"
+        return report.paragraph("(none)")
+    return report.table([list(r.values()) for r in rows], header=list(rows[0]), digits=6)
 
 
 def _write_rows(path: Path, rows: list[dict]) -> None:
@@ -317,38 +307,24 @@ def reproduce(output_dir: Path, system="ssp", paper_cost: bool = True, study: bo
 
 
 def _write_html(path, summ, table, claims, study_rows, paper, figures) -> None:
-    import base64
-
-    def data_uri(name):
-        png = (path.parent / name).read_bytes()
-        return "data:image/png;base64," + base64.b64encode(png).decode()
-
-    figs = "".join(
-        f"<figure><img src='{data_uri(name)}' alt='{cap}'>"
-        f"<figcaption>{cap}</figcaption></figure>" for name, cap in figures.items())
-    paper_row = ""
+    intro = report.paragraph(
+        "Scenario: 20 candidates uniform in the bounds of Tables 1 and 2 (seed 1), 20 s, "
+        "L1 = 25, L2 = 625, eta(0) = [1, 1, 0.5, 0.1], psi_des = pi/3 (garbled in the paper's "
+        "eq. 37), working cost alpha = 1e-14, rho = 1, hysteresis 0.05, all steps 1 ms, native "
+        f"engine. Final candidate: {summ['selected']}, {summ['n_switches']} switches at "
+        f"{summ['switch_times']} s.")
+    sections = [("Claims against measurements", _table(claims)),
+                ("Tables 1 and 2: estimates", _table(table))]
     if paper:
-        paper_row = (f"<p>With the paper's alpha = 1e-8 the supervisor ends on candidate "
-                     f"{paper['selected']} (estimates: "
-                     + ", ".join(f"{k} {v:.4g}" for k, v in paper["estimates"].items())
-                     + f"); settle 0.1 m: {paper['settle_time_0_1m']} s.</p>")
-    html = f"""<!doctype html><html><head><meta charset='utf-8'>
-<title>auvcosim: the paper's experiment reproduced</title>
-<style>body{{font-family:sans-serif;max-width:60em;margin:auto}}table{{border-collapse:collapse}}
-td,th{{border:1px solid #ccc;padding:2px 6px;font-size:90%}}img{{max-width:100%}}</style>
-</head><body>
-<h1>The paper's experiment, reproduced</h1>
-<p>Scenario: 20 candidates uniform in the bounds (seed {1}), 20 s, L1 = 25, L2 = 625,
-eta(0) = [1, 1, 0.5, 0.1], psi_des = pi/3 (garbled in the paper's eq. 37), working cost
-alpha = 1e-14, rho = 1, hysteresis 0.05. Final candidate: {summ['selected']},
-{summ['n_switches']} switches at {summ['switch_times']} s.</p>
-<h2>Claims against measurements</h2>{_html_table(claims)}
-<h2>Tables 1 and 2: estimates</h2>{_html_table(table)}
-{paper_row}
-<h2>Supervisor step</h2>
-<p>Selection, settle time and steady error against the supervisor's communication step (plant
-1 ms); "matches_1ms": same candidate, settle time within 20 ms, steady error within 25 %.</p>
-{_html_table(study_rows)}
-<h2>Figures</h2>{figs}
-</body></html>"""
-    path.write_text(html)
+        sections.append(("The paper's cost weighting", report.paragraph(
+            f"With alpha = 1e-8 the supervisor ends on candidate {paper['selected']} (estimates "
+            + ", ".join(f"{k} {v:.4g}" for k, v in paper["estimates"].items())
+            + f"); settle to 0.1 m: {paper['settle_time_0_1m']} s.")))
+    if study_rows:
+        sections.append(("Supervisor step", report.paragraph(
+            "Selection, settle time and steady error against the supervisor's communication "
+            "step (plant 1 ms). matches_1ms: same candidate, settle time within 20 ms, steady "
+            "error within 25 %.") + _table(study_rows)))
+    sections.append(("Figures", "".join(figures)))
+    path.write_text(report.html_page("auvcosim: the paper's experiment reproduced", sections,
+                                     intro=intro))
