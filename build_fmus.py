@@ -1,0 +1,13 @@
+"""Build the three FMUs: ``python build_fmus.py [--out build/fmus]``.
+
+Thin on purpose: the build lives in :mod:`auvcosim.build`; this script only points it at the
+``fmu_src/`` folder next to it. Exit code 0 on success, 2 on a broken source.
+"""
+
+import sys
+from pathlib import Path
+
+from auvcosim.build import main
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:], source_dir=Path(__file__).resolve().parent / "fmu_src"))
