@@ -17,7 +17,10 @@ steps from ``t_k`` to ``t_k + m h_base``; in between its inputs and outputs are 
   points ``k % lcm(m1, m2) == 0`` (the same as "latest value" when one step divides the other).
 
 Initialization (FMI 2.0 initialization mode at ``t0``) propagates values in dependency order for
-both algorithms. Connections are any objects with ``src, src_var, dst, dst_var``.
+both algorithms (libcosim iterates set/get as often as there are units, which reaches the same
+values for feedthrough chains without loops); after ``exit_initialization`` the outputs are read
+and passed on once more (in dependency order, or all at once for ``jacobi``, as libcosim).
+Connections are any objects with ``src, src_var, dst, dst_var``.
 """
 
 from __future__ import annotations
@@ -212,6 +215,9 @@ def run(
         for n in order:
             current = n
             units[n].exit_initialization()
+        # Outputs as they are after initialization (an FMU may finalise them in
+        # exitInitializationMode), passed on as libcosim does before its first step.
+        exchange(0, initial=algorithm == "gauss-seidel")
         current = None
         record(0, start)
         k = 0
