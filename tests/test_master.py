@@ -338,3 +338,47 @@ def test_cli_missing_system_description(tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     assert main(["simulate", str(tmp_path / "empty")]) == 2
     assert "SystemStructure.ssd" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------ algorithm details
+
+
+class _Counter:
+    """A unit whose output is finalised in exitInitializationMode and counts its steps."""
+
+    def __init__(self, name, feedthrough=False):
+        self.name, self.feedthrough = name, feedthrough
+        self.input_names, self.output_names = ("u",), ("y",)
+        self.y, self.u, self.seen = 0.0, 0.0, []
+
+    def enter_initialization(self, t0):
+        self.y = -1.0  # provisional value during initialization
+
+    def exit_initialization(self):
+        self.y = 0.0
+
+    def set_inputs(self, index, values):
+        self.u = float(values[0])
+
+    def get_outputs(self):
+        return np.array([self.y])
+
+    def do_step(self, t, h):
+        self.seen.append((round(t, 12), self.u))
+        self.y += 1.0
+
+    def terminate(self):
+        pass
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_outputs_after_initialization_are_what_the_first_step_sees(algorithm):
+    from auvcosim.cosim import run
+    from auvcosim.ssp import Connection
+
+    a, b = _Counter("a"), _Counter("b")
+    res = run({"a": a, "b": b}, [Connection("a", "y", "b", "u"), Connection("b", "y", "a", "u")],
+              start=0.0, stop=0.003, base_step=0.001, steps={}, algorithm=algorithm)
+    np.testing.assert_array_equal(res["a.y"], [0, 1, 2, 3])
+    assert a.seen[0] == (0.0, 0.0) and b.seen[0] == (0.0, 0.0)  # not the provisional -1
+    assert b.seen[1:] == [(0.001, 1.0), (0.002, 2.0)]  # each step sees the last point's output
