@@ -210,9 +210,8 @@ def test_supervisor_outputs_do_not_depend_on_undeclared_inputs(built_fmus):
                 assert y[i] == base[i], f"{out} moved with {name}"
         for d in DOF:
             if name in (f"{d}_des", f"{d}_des_dot", f"{d}_des_ddot"):
-                assert y[SUPERVISOR.output_names.index(f"T{d}")] != base[
-                    SUPERVISOR.output_names.index(f"T{d}")]
-    core.set_inputs(slice(None), u)
+                i = SUPERVISOR.output_names.index(f"T{d}")
+                assert y[i] != base[i], f"T{d} does not move with {name}"
 
 
 # ------------------------------------------------------------------------------ simulations

@@ -278,13 +278,17 @@ def _run_pythonfmu(script: Path, package: Path, dest: Path) -> Path:
 
     model = script.stem
     saved_path = list(sys.path)
-    sys.modules.pop(model, None)
+    # A module of that name may be the script of an FMU loaded in this process: keep it aside
+    # (the builder must import this script) and put it back afterwards.
+    loaded = sys.modules.pop(model, None)
     try:
         return Path(FmuBuilder.build_FMU(script, dest=dest, project_files=[package],
                                          **FMU_OPTIONS))
     finally:
         sys.path[:] = saved_path
         sys.modules.pop(model, None)
+        if loaded is not None:
+            sys.modules[model] = loaded
 
 
 def build_fmu(script: Path, out_dir: Path, package: Path | None = None) -> Path:

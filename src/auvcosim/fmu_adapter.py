@@ -69,10 +69,11 @@ def keep_module_alive(namespace: dict) -> None:
     that it never took (``Py_DECREF`` of the borrowed ``PyModule_GetDict``). A script whose
     namespace holds few references (one that only imports its class) is freed after one or two
     instances and the next ``fmi2Instantiate`` crashes. This call runs again at each of those
-    re-executions and stores one more reference to the namespace in the namespace itself, which
-    exactly balances the binary's extra release.
+    re-executions and takes one reference that nothing owns, which exactly balances the
+    binary's extra release (the one taken at the first, ordinary import keeps the namespace of
+    a loaded FMU script alive for the life of the process).
     """
-    namespace.setdefault("_pythonfmu_namespace_refs", []).append(namespace)
+    ctypes.pythonapi.Py_IncRef(ctypes.py_object(namespace))
 
 
 def _fatal_safe(method):
