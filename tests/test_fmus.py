@@ -678,3 +678,30 @@ def test_state_codec_round_trips_exactly():
     assert back["started"] is True and back["switch_times"] == (0.05, 0.087)
     assert back["nested"] == {"core": None} and back["bank_file"] == ""
     assert "invalid" in state_from_bytes(b"\xff not json")
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_slave_class_without_a_build(model):
+    """The ``fmu_src`` class driven directly (as pythonfmu's C layer would), no FMU involved."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(f"_unit_{model}", REPO / "fmu_src" /
+                                                  f"{model}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    slave = getattr(module, model)(instance_name="unit")
+    itf = INTERFACES[model]
+    assert [(vr, v.name) for vr, v in slave.vars.items()] == list(
+        enumerate(v.name for v in itf.variables))
+    reals = [vr for vr, v in slave.vars.items()
+             if itf[v.name].type == "Real" and itf[v.name].causality == "parameter"]
+    assert slave.get_real(reals) == [itf[slave.vars[vr].name].start for vr in reals]
+    slave.setup_experiment(0.0, None, None)
+    slave.enter_initialization_mode()
+    slave.exit_initialization_mode()
+    outputs = [vr for vr, v in slave.vars.items() if itf[v.name].causality == "output"
+               and itf[v.name].type == "Real"]
+    assert len(slave.get_real(outputs)) == len(outputs)
+    assert slave.do_step(0.0, 1e-3) is True
+    assert slave.do_step(1e-3, 0.0) is False
+    assert slave.log_queue[-1].status == DISCARD and "step size" in slave.log_queue[-1].msg
