@@ -88,3 +88,11 @@ def test_bad_steps_are_refused():
     plant.set_inputs(0, float("nan"))
     with pytest.raises(StepError, match="Tx"):
         plant.do_step(0.0, 1e-3)
+
+
+def test_a_step_to_a_non_finite_acceleration_is_refused_and_keeps_the_state():
+    plant = Plant({"x_dot0": 1e153})
+    before = plant.get_state()
+    with pytest.raises(StepError, match="non-finite"):
+        plant.do_step(0.0, 1e-3)
+    np.testing.assert_array_equal(plant.eta_d, before["eta_d"])

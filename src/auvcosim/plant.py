@@ -96,7 +96,7 @@ class Plant(Core):
         force = self.u[:4] + self.u[4:]
         n = self.substeps(h)
         eta, eta_d = rk4_advance(self.eta, self.eta_d, force, self.M, self.D, h / n, n)
-        if not (np.isfinite(eta).all() and np.isfinite(eta_d).all()):
+        eta_dd = acceleration(eta_d, force, self.M, self.D)
+        if not (np.isfinite(eta).all() and np.isfinite(eta_d).all() and np.isfinite(eta_dd).all()):
             raise StepError(f"AuvPlant: state became non-finite in the step from t = {t}")
-        self.eta, self.eta_d = eta, eta_d
-        self.eta_dd = acceleration(eta_d, force, self.M, self.D)
+        self.eta, self.eta_d, self.eta_dd = eta, eta_d, eta_dd

@@ -218,6 +218,8 @@ class Supervisor(Core):
     def _filter(self, h: float) -> tuple[np.ndarray, np.ndarray]:
         f = self._filters.get(h)
         if f is None:
+            if len(self._filters) >= 16:  # a variable-step master: keep the cache bounded
+                self._filters.clear()
             Ad, Bd = filter_matrices(self.lambda1, self.lambda2, h)
             f = self._filters[h] = (Ad, Bd[:, None])
         return f
