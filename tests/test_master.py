@@ -204,7 +204,7 @@ def test_unit_of_an_fmu_that_is_not_ours_checks_its_model_description(built_fmus
         FmuUnit("sup", path, settings={"gain": 1.0})
     with pytest.raises(FmuError, match="output"):
         FmuUnit("sup", path, settings={"Tx": 1.0})
-    with pytest.raises(FmuError, match="not a Integer"):
+    with pytest.raises(FmuError, match="is not an Integer"):
         FmuUnit("sup", path, settings={"seed": 2.5})
     unit = FmuUnit("sup", path, settings={"seed": 3, "bank_file": "", "alpha": 1e-15})
     try:

@@ -36,7 +36,7 @@ import numpy as np
 
 from .errors import InputError
 from .ssp import ComponentSpec, SystemDescriptionError, SystemSpec
-from .variables import INTERFACES, Interface
+from .variables import INTERFACES, Interface, coerce
 
 __all__ = [
     "FMU_FALLBACK_DIR",
@@ -136,29 +136,9 @@ def check_connectors(comp: ComponentSpec, md, path: Path) -> None:
 def _coerce(v, value, where: str):
     """A setting as the model description's type of ``v`` wants it."""
     try:
-        if v.type == "Real":
-            x = float(value)
-            if not math.isfinite(x):
-                raise ValueError
-            return x
-        if v.type in ("Integer", "Enumeration"):
-            x = float(value)
-            if not x.is_integer():
-                raise ValueError
-            return int(x)
-        if v.type == "Boolean":
-            if isinstance(value, str):
-                if value.lower() not in ("true", "false", "1", "0"):
-                    raise ValueError
-                return value.lower() in ("true", "1")
-            if value not in (0, 1):
-                raise ValueError
-            return bool(value)
-        if v.type == "String":
-            return str(value)
-    except (TypeError, ValueError):
-        raise FmuError(f"{where}: {value!r} is not a {v.type}") from None
-    raise FmuError(f"{where}: variables of type {v.type} are not supported")
+        return coerce(v.type, value)
+    except ValueError as exc:
+        raise FmuError(f"{where}: {exc}") from None
 
 
 # FMU log messages. fmpy's native logger proxy (which formats the printf-style arguments that

@@ -24,6 +24,8 @@ from .errors import InputError
 
 __all__ = [
     "PARAMETER_ORDER",
+    "M_COLUMNS",
+    "D_COLUMNS",
     "NOMINAL",
     "BOUNDS",
     "UNITS",
@@ -40,6 +42,10 @@ __all__ = [
 #: Order of the parameter vector phi = [phi_1 .. phi_8] of the paper's eq. 36, and of the
 #: columns of a bank CSV file.
 PARAMETER_ORDER: tuple[str, ...] = ("M11", "D11", "M22", "D22", "M33", "D33", "M44", "D44")
+
+#: Columns of the mass and damping parameters in a ``PARAMETER_ORDER`` vector or bank row.
+M_COLUMNS: tuple[int, ...] = tuple(PARAMETER_ORDER.index(f"M{i}{i}") for i in range(1, 5))
+D_COLUMNS: tuple[int, ...] = tuple(PARAMETER_ORDER.index(f"D{i}{i}") for i in range(1, 5))
 
 #: Nominal plant parameters (paper's Tables 1 and 2).
 NOMINAL: dict[str, float] = {

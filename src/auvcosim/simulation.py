@@ -7,7 +7,6 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 
@@ -15,7 +14,7 @@ from . import cosim
 from .cosim import CosimResult
 from .errors import InputError
 from .ssp import SystemDescriptionError, SystemSpec, load_system, read_ssv
-from .variables import INTERFACES
+from .variables import INTERFACES, coerce
 
 __all__ = ["SettingError", "parse_assignments", "split_settings", "simulate", "ENGINES"]
 
@@ -36,23 +35,6 @@ def parse_assignments(items: Iterable[str], what: str = "--set") -> dict[str, di
             raise SettingError(f"{what} {item!r}: expected COMPONENT.NAME=VALUE")
         out.setdefault(comp, {})[name] = value.strip()
     return out
-
-
-def _coerce(var, raw, where: str):
-    if var.type == "String":
-        return str(raw)
-    try:
-        if var.type == "Integer":
-            v = float(raw)
-            if not v.is_integer():
-                raise ValueError
-            return int(v)
-        v = float(raw)
-    except (TypeError, ValueError):
-        raise SettingError(f"{where}: {raw!r} is not a {var.type}") from None
-    if not math.isfinite(v):
-        raise SettingError(f"{where}: {raw!r} is not finite")
-    return v
 
 
 def split_settings(spec: SystemSpec, overrides: Mapping[str, Mapping[str, object]]) -> dict:
@@ -87,7 +69,10 @@ def split_settings(spec: SystemSpec, overrides: Mapping[str, Mapping[str, object
                 if var.causality == "input" and (name, var_name) in connected:
                     raise SettingError(f"{where}: input {var_name} is connected; only "
                                        "unconnected inputs take a start value")
-                merged[var_name] = _coerce(var, raw, where)
+                try:
+                    merged[var_name] = coerce(var.type, raw)
+                except ValueError as exc:
+                    raise SettingError(f"{where}: {exc}") from None
         settings[name] = merged
     return settings
 

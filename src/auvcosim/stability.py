@@ -30,7 +30,7 @@ import scipy.linalg
 
 from .controller import computed_torque
 from .errors import InputError
-from .parameters import PARAMETER_ORDER, vector
+from .parameters import D_COLUMNS, M_COLUMNS, PARAMETER_ORDER, vector
 from .plant import dynamics as plant_dynamics
 
 __all__ = [
@@ -57,8 +57,7 @@ __all__ = [
     "cost_monotonicity",
 ]
 
-_M = [PARAMETER_ORDER.index(f"M{i}{i}") for i in range(1, 5)]
-_D = [PARAMETER_ORDER.index(f"D{i}{i}") for i in range(1, 5)]
+_M, _D = list(M_COLUMNS), list(D_COLUMNS)
 
 
 class WeightError(InputError):

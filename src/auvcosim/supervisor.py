@@ -37,6 +37,8 @@ import numpy as np
 from .controller import computed_torque
 from .core import Core
 from .parameters import (
+    D_COLUMNS,
+    M_COLUMNS,
     PARAMETER_ORDER,
     ParameterError,
     check_bounds,
@@ -55,8 +57,6 @@ __all__ = [
     "Supervisor",
 ]
 
-_M_COLS = [PARAMETER_ORDER.index(f"M{i}{i}") for i in range(1, 5)]
-_D_COLS = [PARAMETER_ORDER.index(f"D{i}{i}") for i in range(1, 5)]
 
 
 def draw_bank(bounds: dict[str, tuple[float, float]], n: int, seed: int) -> np.ndarray:
@@ -189,8 +189,8 @@ class Supervisor(Core):
             bounds = {q: (p[f"{q}_min"], p[f"{q}_max"]) for q in PARAMETER_ORDER}
             bank = draw_bank(bounds, n, seed)
         self.bank = bank
-        self.Mh = np.ascontiguousarray(bank[:, _M_COLS])
-        self.Dh = np.ascontiguousarray(bank[:, _D_COLS])
+        self.Mh = np.ascontiguousarray(bank[:, M_COLUMNS])
+        self.Dh = np.ascontiguousarray(bank[:, D_COLUMNS])
         # coefficients of the channels T, |eta_d| eta_d, eta_dd in w_i: (3, n, 4)
         self.coefficients = np.stack([1.0 / self.Mh, -self.Dh / self.Mh, -np.ones_like(self.Mh)])
         self._filters: dict[float, tuple] = {}

@@ -20,6 +20,7 @@ __all__ = [
     "TRAJECTORY",
     "INTERFACES",
     "COMPONENT_MODELS",
+    "coerce",
 ]
 
 #: Degrees of freedom, in the order of eta.
@@ -97,6 +98,34 @@ class Interface:
             if v.name == name:
                 return v
         raise KeyError(name)
+
+
+def coerce(type_name: str, value):
+    """``value`` (a string from ``--set`` or an SSV, or a number) as an FMI scalar of
+    ``type_name`` (Real, Integer, Enumeration, Boolean, String); ``ValueError`` if it is not."""
+    if type_name == "String":
+        return str(value)
+    if type_name == "Boolean":
+        if isinstance(value, str):
+            if value.lower() not in ("true", "false", "1", "0"):
+                raise ValueError(f"{value!r} is not a Boolean")
+            return value.lower() in ("true", "1")
+        if value not in (0, 1):
+            raise ValueError(f"{value!r} is not a Boolean")
+        return bool(value)
+    if type_name not in ("Real", "Integer", "Enumeration"):
+        raise ValueError(f"variables of type {type_name} are not supported")
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{value!r} is not a {type_name}") from None
+    if not math.isfinite(x):
+        raise ValueError(f"{value!r} is not finite")
+    if type_name == "Real":
+        return x
+    if not x.is_integer():
+        raise ValueError(f"{value!r} is not an {type_name}")
+    return int(x)
 
 
 def _signals(causality: str, suffix: str, units: dict, what: str) -> list[Variable]:
