@@ -17,7 +17,7 @@ demo: $(STAMP)
 	$(PY) build_fmus.py --out build/fmus
 	$(VENV)/bin/auvcosim pack --out build/AUVUnfalsified.ssp
 	$(VENV)/bin/auvcosim simulate build/AUVUnfalsified.ssp --output-file build/results/paper.csv --summary build/results/summary.json
-	$(VENV)/bin/auvcosim reproduce --output-dir build/reproduce
+	$(VENV)/bin/auvcosim reproduce --output-dir build/reproduce --paper-cost
 	$(VENV)/bin/auvcosim verify build/AUVUnfalsified.ssp --output-dir build/verify
 	@echo "Reports: build/reproduce/index.html and build/verify/index.html"
 
