@@ -2,7 +2,6 @@
 master: it loads the packed ``.ssp`` on its own (SSD, ParameterBindings, OSP step-size
 annotations, FMUs) and must agree with our ``jacobi`` run, which is meant to be its algorithm."""
 
-import ctypes
 import shutil
 from pathlib import Path
 
@@ -14,60 +13,13 @@ from auvcosim.simulation import simulate
 from auvcosim.ssp import write_ssd
 from auvcosim.variables import PLANT
 
-libcosimpy = pytest.importorskip("libcosimpy")
+pytest.importorskip("libcosimpy")
 
-from libcosimpy._internal import libcosimc  # noqa: E402
-from libcosimpy.CosimEnums import CosimVariableType  # noqa: E402
-from libcosimpy.CosimExecution import CosimExecution  # noqa: E402
-from libcosimpy.CosimLogging import CosimLogLevel, log_output_level  # noqa: E402
-from libcosimpy.CosimObserver import CosimObserver  # noqa: E402
+from auvcosim.libcosim import run_columns as run_libcosim  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 PLANT_OUTPUTS = [f"plant.{n}" for n in PLANT.output_names]
 FORCES = [f"supervisor.T{d}" for d in ("x", "y", "z", "psi")]
-
-
-def run_libcosim(ssp: Path, stop: float, columns: list[str]) -> dict:
-    """Run ``ssp`` with libcosim to ``stop``; ``column -> (step numbers, times, values)``.
-
-    Samples are read with libcosimc's ``cosim_observer_slave_get_*_samples`` directly
-    (libcosimpy 0.0.6's wrapper drops samples whose step number is 0).
-    """
-    log_output_level(CosimLogLevel.ERROR)
-    execution = CosimExecution.from_ssp_file(str(ssp))
-    n_max = int(round(stop / 1e-3)) + 10
-    observer = CosimObserver.create_time_series(buffer_size=n_max)
-    assert execution.add_observer(observer)
-    index = {s.name.decode(): s.index for s in execution.slave_infos()}
-    refs = {(comp, v.name.decode()): (v.reference, CosimVariableType(v.type))
-            for comp, i in index.items() for v in execution.slave_variables(i)}
-    for col in columns:
-        comp, var = col.split(".", 1)
-        ref, kind = refs[(comp, var)]
-        assert observer.start_time_series(index[comp], ref, kind)
-    assert execution.simulate_until(int(round(stop * 1e9))), execution.status()
-
-    lib, ptr = libcosimc(), observer._CosimObserver__ptr
-    out = {}
-    for col in columns:
-        comp, var = col.split(".", 1)
-        ref, kind = refs[(comp, var)]
-        real = kind == CosimVariableType.REAL
-        ctype = ctypes.c_double if real else ctypes.c_int
-        fn = lib.cosim_observer_slave_get_real_samples if real else \
-            lib.cosim_observer_slave_get_integer_samples
-        values = (ctype * n_max)()
-        steps, times = (ctypes.c_int64 * n_max)(), (ctypes.c_int64 * n_max)()
-        fn.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_uint32, ctypes.c_int64,
-                       ctypes.c_size_t, ctype * n_max, ctypes.c_int64 * n_max,
-                       ctypes.c_int64 * n_max]
-        fn.restype = ctypes.c_int64
-        n = fn(ptr, index[comp], ref, 0, n_max, values, steps, times)
-        assert n > 0, col
-        out[col] = (np.array(steps[:n]), np.array(times[:n]) * 1e-9,
-                    np.array(values[:n], dtype=float))
-    del execution, observer
-    return out
 
 
 @pytest.fixture(scope="module")
