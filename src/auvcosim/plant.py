@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from .core import Core, StepError
+from .core import Core, StepError, all_finite
 from .parameters import PARAMETER_ORDER, check_finite, check_positive, vector
 from .variables import DOF, PLANT
 
@@ -36,29 +36,36 @@ def rk4_advance(eta, eta_d, force, M, D, h, n):
     """``n`` classical RK4 steps of size ``h`` with ``force`` held; returns new (eta, eta_d).
 
     The four DOFs are decoupled (diagonal M and D), so each is integrated on its own, on Python
-    floats (faster than numpy for 4-vectors). The position derivative is the velocity, so each
-    stage evaluates only the acceleration ``a(v) = (T - D |v| v) / M``. Inputs are not modified.
+    floats (faster than numpy for 4-vectors): see :func:`_rk4_dof`. Inputs are not modified.
     """
-    h2, h6 = 0.5 * h, h / 6.0
     pos, vel = [], []
     for p, v, f, m, d in zip(np.asarray(eta, dtype=float).tolist(),
                              np.asarray(eta_d, dtype=float).tolist(),
                              np.asarray(force, dtype=float).tolist(),
                              np.asarray(M).tolist(), np.asarray(D).tolist(), strict=True):
-        fm, dm = f / m, d / m
-        for _ in range(n):
-            a1 = fm - dm * abs(v) * v
-            v2 = v + h2 * a1
-            a2 = fm - dm * abs(v2) * v2
-            v3 = v + h2 * a2
-            a3 = fm - dm * abs(v3) * v3
-            v4 = v + h * a3
-            a4 = fm - dm * abs(v4) * v4
-            p = p + h6 * (v + 2.0 * (v2 + v3) + v4)
-            v = v + h6 * (a1 + 2.0 * (a2 + a3) + a4)
+        p, v = _rk4_dof(p, v, f / m, d / m, h, n)
         pos.append(p)
         vel.append(v)
     return np.array(pos), np.array(vel)
+
+
+def _rk4_dof(p: float, v: float, fm: float, dm: float, h: float, n: int) -> tuple[float, float]:
+    """``n`` RK4 steps of one DOF, ``p_dot = v``, ``v_dot = a(v) = T/M - (D/M) |v| v``.
+
+    The position derivative is the velocity, so each stage evaluates only the acceleration.
+    """
+    h2, h6 = 0.5 * h, h / 6.0
+    for _ in range(n):
+        a1 = fm - dm * abs(v) * v
+        v2 = v + h2 * a1
+        a2 = fm - dm * abs(v2) * v2
+        v3 = v + h2 * a2
+        a3 = fm - dm * abs(v3) * v3
+        v4 = v + h * a3
+        a4 = fm - dm * abs(v4) * v4
+        p = p + h6 * (v + 2.0 * (v2 + v3) + v4)
+        v = v + h6 * (a1 + 2.0 * (a2 + a3) + a4)
+    return p, v
 
 
 class Plant(Core):
@@ -79,6 +86,8 @@ class Plant(Core):
         self.h_int = check_positive("h_int", p["h_int"])
         self.eta0 = np.array([check_finite(f"{d}0", p[f"{d}0"]) for d in DOF])
         self.eta_d0 = np.array([check_finite(f"{d}_dot0", p[f"{d}_dot0"]) for d in DOF])
+        self._MD = list(zip(self.M.tolist(), self.D.tolist(), strict=True))
+        self._substeps: dict[float, int] = {}
 
     def _reset_state(self) -> None:
         self.eta = self.eta0.copy()
@@ -92,11 +101,26 @@ class Plant(Core):
         """Number of equal RK4 steps that a communication step ``h`` is split into."""
         return max(1, math.ceil(h / self.h_int - 1e-9))
 
-    def _step(self, t: float, h: float) -> None:
-        force = self.u[:4] + self.u[4:]
-        n = self.substeps(h)
-        eta, eta_d = rk4_advance(self.eta, self.eta_d, force, self.M, self.D, h / n, n)
-        eta_dd = acceleration(eta_d, force, self.M, self.D)
-        if not (np.isfinite(eta).all() and np.isfinite(eta_d).all() and np.isfinite(eta_dd).all()):
+    def _step(self, t: float, h: float) -> np.ndarray:
+        n = self._substeps.get(h)
+        if n is None:
+            if len(self._substeps) >= 16:  # a variable-step master: keep the cache bounded
+                self._substeps.clear()
+            n = self._substeps[h] = self.substeps(h)
+        u = self.u.tolist()
+        pos, vel, acc = [], [], []
+        # per DOF: RK4 with the force T + T_E held, then the acceleration at the end of the step
+        # (acceleration() on floats: the same operations in the same order)
+        for p, v, tau, te, (m, d) in zip(self.eta.tolist(), self.eta_d.tolist(), u[:4], u[4:],
+                                         self._MD, strict=True):
+            f = tau + te
+            p, v = _rk4_dof(p, v, f / m, d / m, h / n, n)
+            pos.append(p)
+            vel.append(v)
+            acc.append((f - d * abs(v) * v) / m)
+        y = np.array(pos + vel + acc)  # the outputs at t + h: eta, eta_d, eta_dd
+        if not all_finite(y):
             raise StepError(f"AuvPlant: state became non-finite in the step from t = {t}")
-        self.eta, self.eta_d, self.eta_dd = eta, eta_d, eta_dd
+        y.flags.writeable = False  # the state is a view of it
+        self.eta, self.eta_d, self.eta_dd = y[0:4], y[4:8], y[8:12]
+        return y

@@ -34,7 +34,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .controller import computed_torque
 from .core import Core
 from .parameters import (
     D_COLUMNS,
@@ -141,8 +140,9 @@ def hysteresis_switch(current: int, costs: np.ndarray, hysteresis: float) -> int
     Switch to ``argmin costs`` (lowest index on ties) only if
     ``costs[current] > (1 + hysteresis) * min(costs)``.
     """
-    best = int(np.argmin(costs))
-    if costs[current] > (1.0 + hysteresis) * costs[best]:
+    costs = np.asarray(costs)
+    best = int(costs.argmin())
+    if costs.item(current) > (1.0 + hysteresis) * costs.item(best):
         return best
     return current
 
@@ -194,6 +194,9 @@ class Supervisor(Core):
         # coefficients of the channels T, |eta_d| eta_d, eta_dd in w_i: (3, n, 4)
         self.coefficients = np.stack([1.0 / self.Mh, -self.Dh / self.Mh, -np.ones_like(self.Mh)])
         self._filters: dict[float, tuple] = {}
+        # per candidate, as floats: (Mh, Dh) for the force, the bank row for the outputs
+        self._gains = list(zip(self.Mh.tolist(), self.Dh.tolist(), strict=True))
+        self._rows = bank.tolist()
 
     @property
     def n(self) -> int:
@@ -231,11 +234,13 @@ class Supervisor(Core):
         ``T, |eta_d| eta_d, eta_dd`` (4 each).
         """
         u = self.u
-        eta, eta_d, eta_dd = u[0:4], u[4:8], u[8:12]
+        eta = u[0:4]
+        v = u.tolist()
         if self.started:
             h = self.h_last
             Ad, Bd = self._filter(h)
-            channels = np.concatenate([self.T_prev, np.abs(eta_d) * eta_d, eta_dd])
+            # the shared channels T (held over the interval), |eta_d| eta_d, eta_dd
+            channels = np.array(self.T_prev.tolist() + [abs(x) * x for x in v[4:8]] + v[8:12])
             Zs = Ad @ self.Zs + Bd * channels
             # e_i = Mh_i^-1 F[T] - (Dh_i / Mh_i) F[|eta_d| eta_d] - F[eta_dd]
             E = np.einsum("kij,kj->ij", self.coefficients, Zs[0].reshape(3, 4))
@@ -252,21 +257,28 @@ class Supervisor(Core):
             Ie, Ir, IT = self.Ie, self.Ir, self.IT
         J = (Ie + self.alpha * IT) / (Ir + self.rho)
         selected = hysteresis_switch(self.selected, J, self.hysteresis)
-        T = computed_torque(
-            self.Mh[selected], self.Dh[selected], self.lambda1, self.lambda2,
-            eta, eta_d, u[12:16], u[16:20], u[20:24],
-        )
+        T = np.array(self._force(selected, v))
         return {"Zs": Zs, "E": E, "Ie": Ie, "Ir": Ir, "IT": IT, "e2": e2, "r2": r2, "J": J,
                 "selected": selected, "T": T}
+
+    def _force(self, selected: int, v: list) -> list:
+        """:func:`~auvcosim.controller.computed_torque` (eq. 13) of one candidate on the inputs
+        ``v`` as floats: ``Mh (eta_des_dd + L1 e_d + L2 e) + Dh |eta_d| eta_d``, the same
+        operations in the same order (a 4-vector is faster on floats than in numpy)."""
+        l1, l2 = self.lambda1, self.lambda2
+        Mh, Dh = self._gains[selected]
+        return [m * (a_des + l1 * (v_des - vel) + l2 * (p_des - pos)) + d * abs(vel) * vel
+                for m, d, pos, vel, p_des, v_des, a_des in zip(
+                    Mh, Dh, v[0:4], v[4:8], v[12:16], v[16:20], v[20:24], strict=True)]
 
     def _evaluate(self) -> np.ndarray:
         p = self.pending = self._pending()
         sel = p["selected"]
         n_sw = self.n_switches + (sel != self.selected)
-        e_sel = math.sqrt(float(p["e2"][sel]))
-        return np.concatenate([
-            p["T"], [sel], self.bank[sel], [p["J"][sel], float(np.min(p["J"])), n_sw, e_sel],
-        ])
+        J = p["J"]
+        e_sel = math.sqrt(p["e2"].item(sel))
+        return np.array(p["T"].tolist() + [sel] + self._rows[sel]
+                        + [J.item(sel), J.min().item(), n_sw, e_sel])
 
     def _step(self, t: float, h: float) -> None:
         if self._y is None:
