@@ -127,3 +127,87 @@ def test_cli_bad_input_exits_2_with_one_line(args, match, capsys):
 def test_cli_missing_system(tmp_path, capsys):
     assert main(["simulate", str(tmp_path / "none.ssd"), "--engine", "native"]) == 2
     assert "none.ssd" in capsys.readouterr().err
+
+
+def _edited_system(tmp_path, old, new):
+    """A copy of ssp/ with one text replacement in its SSD."""
+    import shutil
+
+    dst = tmp_path / "sys"
+    shutil.copytree(REPO / "ssp", dst)
+    ssd = dst / "SystemStructure.ssd"
+    text = ssd.read_text()
+    assert old in text
+    ssd.write_text(text.replace(old, new, 1))
+    return dst
+
+
+def test_second_connection_into_one_input_is_refused(tmp_path, capsys):
+    sys_ = _edited_system(
+        tmp_path, '<ssd:Connection startElement="plant" startConnector="y" endElement="supervisor" '
+                  'endConnector="y" />',
+        '<ssd:Connection startElement="plant" startConnector="y" endElement="supervisor" '
+        'endConnector="x" />')
+    assert main(["simulate", str(sys_), "--engine", "native", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "supervisor.x is already driven by plant.x" in err and len(err.splitlines()) == 1
+
+
+def test_algebraic_loop_is_bad_input(tmp_path, capsys):
+    sys_ = _edited_system(
+        tmp_path, '<ssd:Connection startElement="plant" startConnector="x" endElement="supervisor" '
+                  'endConnector="x" />',
+        '<ssd:Connection startElement="supervisor" startConnector="Tx" endElement="supervisor" '
+        'endConnector="x" />')
+    assert main(["simulate", str(sys_), "--engine", "native", "--quiet"]) == 2
+    assert "algebraic loop" in capsys.readouterr().err
+
+
+def test_parameter_set_errors_name_the_file(tmp_path, capsys):
+    sys_ = _edited_system(tmp_path, "x", "x")
+    ssv = sys_ / "resources" / "plant_nominal.ssv"
+    ssv.write_text(ssv.read_text().replace('name="M11"', 'name="M99"'))
+    assert main(["simulate", str(sys_), "--engine", "native", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "plant_nominal.ssv" in err and "M99" in err
+
+
+def test_parameter_sets_do_not_change_the_loaded_system(tmp_path):
+    from auvcosim.simulation import apply_parameter_sets
+
+    spec = load_system(REPO / "ssp")
+    paper = REPO / "ssp" / "resources" / "supervisor_paper_cost.ssv"
+    alt = apply_parameter_sets(spec, {"supervisor": paper})
+    assert alt.components["supervisor"].parameters["alpha"] == 1e-8
+    assert spec.components["supervisor"].parameters["alpha"] == 1e-14
+
+
+def test_stop_time_must_be_a_whole_number_of_every_step(capsys):
+    rc = main(["simulate", str(REPO / "ssp"), "--engine", "native", "--quiet",
+               "--stop-time", "0.015", "--step", "plant=0.01"])
+    assert rc == 2 and "past the stop time" in capsys.readouterr().err
+
+
+def test_relative_bank_file_is_found_beside_the_ssd(tmp_path):
+    from auvcosim.parameters import BOUNDS
+    from auvcosim.supervisor import draw_bank, write_bank
+
+    sys_ = _edited_system(tmp_path, "x", "x")
+    bank = draw_bank(BOUNDS, 3, seed=5)
+    write_bank(sys_ / "resources" / "bank.csv", bank)
+    res = simulate(sys_, engine="native", stop_time=0.05,
+                   settings=["supervisor.bank_file=resources/bank.csv"])
+    assert res["supervisor.M11_hat"][0] in bank[:, 0]
+
+
+@pytest.mark.parametrize("args", [
+    ["simulate", "ssp", "--engine", "native", "--output-file", "/proc/auvcosim.csv"],
+    ["simulate", "ssp", "--engine", "native", "--summary", "/proc/auvcosim.json"],
+    ["verify", "ssp", "--output-dir", "/proc/auvcosim-verify"],
+    ["reproduce", "--output-dir", "/proc/auvcosim-reproduce"],
+])
+def test_unwritable_outputs_are_bad_input_before_the_run(args, capsys):
+    args = [str(REPO / a) if a == "ssp" else a for a in args]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "/proc/auvcosim" in err

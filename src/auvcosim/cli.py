@@ -32,6 +32,43 @@ def _steps(items: list[str]) -> dict[str, float]:
     return steps
 
 
+def _writable(path: str | None, flag: str) -> Path | None:
+    """Check before a run that ``path`` can be written (its folder is created)."""
+    if not path:
+        return None
+    p = Path(path)
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise BadInput(f"{flag} {path}: cannot create its folder ({exc.strerror})") from None
+    if p.is_dir():
+        raise BadInput(f"{flag} {path}: is a folder")
+    existed = p.exists()
+    try:
+        with p.open("a"):
+            pass
+    except OSError as exc:
+        raise BadInput(f"{flag} {path}: cannot write ({exc.strerror})") from None
+    if not existed:
+        p.unlink()
+    return p
+
+
+def _output_dir(path: str, flag: str = "--output-dir") -> Path:
+    p = Path(path)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise BadInput(f"{flag} {path}: cannot create it ({exc.strerror})") from None
+    probe = p / ".auvcosim-write-check"
+    try:
+        probe.touch()
+        probe.unlink()
+    except OSError as exc:
+        raise BadInput(f"{flag} {path}: not writable ({exc.strerror})") from None
+    return p
+
+
 def _parameter_sets(items: list[str]) -> dict[str, str]:
     out = {}
     for item in items:
@@ -75,6 +112,8 @@ def cmd_simulate(args) -> int:
 
     if args.output_file and Path(args.output_file).suffix not in (".csv", ".mat"):
         raise BadInput(f"--output-file {args.output_file}: extension must be .csv or .mat")
+    _writable(args.output_file, "--output-file")
+    _writable(args.summary, "--summary")
     kwargs = dict(engine=args.engine, algorithm=args.algorithm, stop_time=args.stop_time,
                   base_step=args.base_step, steps=_steps(args.step), settings=args.settings,
                   parameter_sets=_parameter_sets(args.parameter_set),
@@ -107,6 +146,7 @@ def cmd_simulate(args) -> int:
 def cmd_pack(args) -> int:
     from .pack import pack
 
+    _writable(args.out, "--out")
     out = pack(Path(args.out), fmu_dir=Path(args.fmu_dir), system=Path(args.system))
     print(f"wrote {out}")
     return 0
@@ -117,14 +157,14 @@ def cmd_verify(args) -> int:
 
     return verify(args.system, settings=args.settings,
                   parameter_sets=_parameter_sets(args.parameter_set),
-                  output_dir=Path(args.output_dir), q_diag=args.q_diag, q_scale=args.q_scale,
+                  output_dir=_output_dir(args.output_dir), q_diag=args.q_diag, q_scale=args.q_scale,
                   stop_time=args.stop_time, tail_start=args.tail_start)
 
 
 def cmd_reproduce(args) -> int:
     from .reproduce import reproduce
 
-    return reproduce(Path(args.output_dir), system=args.system, paper_cost=args.paper_cost,
+    return reproduce(_output_dir(args.output_dir), system=args.system, paper_cost=args.paper_cost,
                      study=not args.no_study)
 
 
@@ -189,6 +229,9 @@ def main(argv: list[str] | None = None) -> int:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"auvcosim {args.command}: error: {msg}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a file that could not be written or read after the checks
+        print(f"auvcosim {args.command}: error: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"auvcosim {args.command}: interrupted", file=sys.stderr)
         return 1

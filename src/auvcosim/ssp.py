@@ -80,8 +80,14 @@ class ComponentSpec:
     source: str  # as written in the SSD, relative to the SSD's folder
     model: str  # FMU model name (stem of the source)
     parameters: dict = field(default_factory=dict)  # from the ParameterBindings, in order
+    parameter_origin: dict = field(default_factory=dict)  # name -> the file that set it
     connectors: dict = field(default_factory=dict)  # name -> kind
     step: float | None = None
+
+    def set_parameters(self, values: dict, origin: str) -> None:
+        """Apply a parameter set on top of the current values, remembering where each came from."""
+        self.parameters.update(values)
+        self.parameter_origin.update(dict.fromkeys(values, origin))
 
 
 @dataclass
@@ -101,8 +107,6 @@ class SystemSpec:
     def root(self) -> Path:
         return self.path.parent
 
-    def fmu_path(self, component: str) -> Path:
-        return self.root / self.components[component].source
 
 
 #: The closed loop: measured signals and the reference into the supervisor, forces back.
@@ -289,7 +293,13 @@ def _local(tag: str) -> str:
     return tag.rsplit("}", 1)[-1]
 
 
-_SSV_TYPES = {"Real": float, "Integer": int, "String": str, "Boolean": lambda s: s == "true"}
+def _ssv_boolean(raw: str) -> bool:
+    if raw not in ("true", "false", "1", "0"):
+        raise ValueError(raw)
+    return raw in ("true", "1")
+
+
+_SSV_TYPES = {"Real": float, "Integer": int, "String": str, "Boolean": _ssv_boolean}
 
 
 def read_ssv(path: Path) -> dict:
@@ -392,11 +402,11 @@ def load_system(system: str | Path) -> SystemSpec:
                 if not ssv.exists():
                     raise SystemDescriptionError(
                         f"{label}: component {name}: parameter set {src} not found")
-                spec.parameters.update(read_ssv(ssv))
+                spec.set_parameters(read_ssv(ssv), str(ssv) if tmp is None else f"{src} in {label}")
             else:
                 inline = b.find("ssd:ParameterValues/ssv:ParameterSet", NS)
                 if inline is not None:
-                    spec.parameters.update(_parameter_set(inline, f"{label} ({name})"))
+                    spec.set_parameters(_parameter_set(inline, f"{label} ({name})"), str(label))
         hint = el.find(f"ssd:Annotations/ssc:Annotation[@type='{OSP_ANNOTATION}']/osp:StepSizeHint",
                        NS)
         if hint is not None:
@@ -404,11 +414,17 @@ def load_system(system: str | Path) -> SystemSpec:
         components[name] = spec
     if not components:
         raise SystemDescriptionError(f"{label}: the system has no components")
-    connections = []
+    connections, driven = [], {}
     for c in sys_el.findall("ssd:Connections/ssd:Connection", NS):
         conn = Connection(c.get("startElement"), c.get("startConnector"),
                           c.get("endElement"), c.get("endConnector"))
         _check_connection(conn, components, label)
+        end = (conn.dst, conn.dst_var)
+        if end in driven:
+            raise SystemDescriptionError(
+                f"{label}: connection {conn}: input {conn.dst}.{conn.dst_var} is already "
+                f"driven by {driven[end]} (one connection per input)")
+        driven[end] = f"{conn.src}.{conn.src_var}"
         connections.append(conn)
     spec = SystemSpec(path=ssd, components=components, connections=connections, _tmp=tmp,
                       origin=Path(system))

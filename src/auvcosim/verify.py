@@ -38,8 +38,14 @@ from .controller import error_poles
 from .cosim import RunFailure
 from .parameters import PARAMETER_ORDER, check_finite, vector
 from .results import settle_time
-from .simulation import SettingError, parse_assignments, simulate, split_settings
-from .ssp import SystemDescriptionError, load_system, read_ssv
+from .simulation import (
+    SettingError,
+    apply_parameter_sets,
+    parse_assignments,
+    simulate,
+    split_settings,
+)
+from .ssp import SystemDescriptionError, load_system
 from .variables import DOF, PLANT, SUPERVISOR, TRAJECTORY
 
 __all__ = [
@@ -418,10 +424,7 @@ def run_verification(
 
 def _run(spec, system, settings, parameter_sets, q_diag, q_scale, stop_time,
          tail_start) -> Verification:
-    for comp, ssv in (parameter_sets or {}).items():
-        if comp not in spec.components:
-            raise SettingError(f"--parameter-set {comp}: unknown component")
-        spec.components[comp].parameters.update(read_ssv(Path(ssv)))
+    spec = apply_parameter_sets(spec, parameter_sets)
     overrides = settings if isinstance(settings, Mapping) else parse_assignments(settings)
     typed = split_settings(spec, overrides)
     names = {
