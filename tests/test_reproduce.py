@@ -27,7 +27,7 @@ def test_reproduce_report_is_consistent_with_its_own_run(tmp_path):
         assert abs(err - abs(est - NOMINAL[p])) < 1e-12
     html = (tmp_path / "index.html").read_text()
     assert html.count("data:image/png;base64,") >= 6
-    assert "Convergence in 7 s" in html
+    assert "absolute convergence of the tracking error in 7 s" in html
 
 
 def test_reproduce_paper_cost_claim_is_measured(tmp_path, capsys):

@@ -14,7 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
+from . import claims as claims_
 from . import report
+from .claims import PAPER_CONVERGENCE_TIME, verdict
 from .parameters import (
     BOUNDS,
     NOMINAL,
@@ -28,38 +30,18 @@ from .results import summary, tracking_error, write_csv, write_summary
 from .simulation import simulate
 from .ssp import load_system
 from .variables import DOF
+from .verify import BankRecorder
 
-__all__ = ["CostRecorder", "run_scenario", "step_study", "reproduce"]
+__all__ = ["run_scenario", "step_study", "reproduce"]
 
-PAPER_CONVERGENCE_S = 7.0
 STUDY_STEPS = (1e-3, 2e-3, 5e-3, 1e-2)
 STUDY_SEEDS = (1, 2, 3, 4)
-
-
-class CostRecorder:
-    """Observer that keeps every candidate's cost J_i(t) (every ``every``-th point)."""
-
-    def __init__(self, every: int = 10):
-        self.every = every
-        self.t: list[float] = []
-        self.J: list[np.ndarray] = []
-
-    def __call__(self, k: int, t: float, units) -> None:
-        if k % self.every:
-            return
-        sup = units["supervisor"].core
-        if sup.pending is not None:
-            self.t.append(t)
-            self.J.append(sup.pending["J"].copy())
-
-    def array(self) -> tuple[np.ndarray, np.ndarray]:
-        return np.array(self.t), np.array(self.J)
 
 
 def run_scenario(system, settings=(), steps=None, record_costs=False):
     """One run on the native engine (it agrees with the FMUs to 1e-9, see tests/test_master.py
     and it exposes every candidate's cost); returns (result, summary, (t, J) or None, bank)."""
-    rec = CostRecorder() if record_costs else None
+    rec = BankRecorder("supervisor") if record_costs else None
     banks = {}
 
     def observer(k, t, units):
@@ -71,7 +53,7 @@ def run_scenario(system, settings=(), steps=None, record_costs=False):
     res = simulate(system, engine="native", settings=list(settings), steps=steps,
                    observer=observer)
     summ = summary(res.data, res.wall_time_s)
-    return res, summ, (rec.array() if rec else None), banks.get("bank")
+    return res, summ, ((res["time"], rec.arrays()["J"]) if rec else None), banks.get("bank")
 
 
 def _settle_match(ref: dict, s: dict) -> bool:
@@ -163,7 +145,7 @@ def _figures(res, t_J, out: Path) -> list[str]:
     ax.semilogy(t, np.linalg.norm(err, axis=1) + 1e-12, "k", lw=1.5, label="||eta_des - eta||")
     ax.axhline(0.1, color="gray", ls="--", lw=1)
     ax.axhline(0.01, color="gray", ls=":", lw=1)
-    ax.axvline(PAPER_CONVERGENCE_S, color="tab:red", ls=":", lw=1, label="paper: 7 s")
+    ax.axvline(PAPER_CONVERGENCE_TIME, color="tab:red", ls=":", lw=1, label="paper: 7 s")
     ax.set_ylim(1e-8, 10)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("tracking error")
@@ -221,25 +203,26 @@ def cost_spread(t_J) -> float:
     return float(J[-1].max() / J[-1].min() - 1.0)
 
 
-def _claims(summ: dict, paper_summ: dict | None, near: dict, n: int, spreads: dict,
+def _claims(data, summ: dict, paper_summ: dict | None, near: dict, n: int, spreads: dict,
             hysteresis: float) -> list[dict]:
-    s01, s1cm = summ["settle_time_0_1m"], summ["settle_time_1cm"]
+    """Claim, measured, criterion, verdict. Convergence and switching are the shared
+    definitions of :mod:`auvcosim.claims` (the verification report gives the same verdicts)."""
+    t = data["time"]
+    keys = ("claim", "measured", "criterion", "verdict")
+    near_ok = near["distance"] <= near["median_distance"]
     claims = [
         {"claim": "Parameter estimates near nominal (Tables 1, 2)",
          "measured": f"selected candidate {summ['selected']}: normalised distance to nominal "
-                     f"{near['distance']:.3f} (rank {near['rank']} of {n}; closest candidate "
-                     f"{near['best']} at {near['best_distance']:.3f}, median "
+                     f"{near['distance']:.3f} (position {near['rank'] + 1} of {n}; closest "
+                     f"candidate {near['best']} at {near['best_distance']:.3f}, median "
                      f"{near['median_distance']:.3f})",
-         "verdict": "holds" if near["distance"] <= near["median_distance"] else "does not hold"},
-        {"claim": "Convergence in 7 s",
-         "measured": f"||eta_des - eta|| < 0.1 m from {s01} s; < 1 cm from {s1cm} s",
-         "verdict": ("holds (much faster, to 0.1 m)" if s01 is not None and s01 <= 7.0
-                     else "does not hold")
-                    + ("; to 1 cm only after 7 s" if s1cm is None or s1cm > 7.0 else "")},
-        {"claim": "Finite switching, at most n - 1 switches",
-         "measured": f"{summ['n_switches']} switches (n - 1 = {n - 1}), last at "
-                     f"{summ['switch_times'][-1] if summ['switch_times'] else '-'} s",
-         "verdict": "holds" if summ["n_switches"] <= n - 1 else "does not hold"},
+         "criterion": "holds if the selected candidate is at most the median distance from "
+                      "nominal (distance normalised by the bound widths)",
+         "verdict": verdict(near_ok)},
+        {k: v for k, v in claims_.convergence(t, tracking_error(data), t >= t[-1] - 5.0).items()
+         if k in keys},
+        {k: v for k, v in claims_.switching(t, data["supervisor.selected"], n).items()
+         if k in keys},
     ]
     if paper_summ is not None:
         def err(s):
@@ -256,8 +239,8 @@ def _claims(summ: dict, paper_summ: dict | None, near: dict, n: int, spreads: di
                         f"{spreads['working']:.2g}). The alpha int|T|^2 term is the same for "
                         "every candidate and swamps int|e|^2, so the costs differ by less than "
                         "the hysteresis and the supervisor freezes on its early choice.",
-            "verdict": (f"does not hold (spread < hysteresis {hysteresis})" if frozen
-                        else "holds")})
+            "criterion": f"holds if the final cost spread exceeds the hysteresis {hysteresis}",
+            "verdict": verdict(not frozen)})
     return claims
 
 
@@ -274,7 +257,7 @@ def _write_rows(path: Path, rows: list[dict]) -> None:
         w.writerows(rows)
 
 
-def reproduce(output_dir: Path, system="ssp", paper_cost: bool = True, study: bool = True) -> int:
+def reproduce(output_dir: Path, system="ssp", paper_cost: bool = False, study: bool = True) -> int:
     """Run everything and write the report; returns the exit code."""
     out = Path(output_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -293,7 +276,7 @@ def reproduce(output_dir: Path, system="ssp", paper_cost: bool = True, study: bo
     table = _parameter_table(summ)
     _write_rows(out / "tables_1_2.csv", table)
     near = _nearness(bank, summ["selected"])
-    claims = _claims(summ, paper, near, len(bank), spreads, hysteresis)
+    claims = _claims(res.data, summ, paper, near, len(bank), spreads, hysteresis)
     study_rows = step_study(system) if study else []
     if study_rows:
         _write_rows(out / "step_study.csv", study_rows)

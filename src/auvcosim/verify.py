@@ -34,10 +34,10 @@ import numpy as np
 from . import __version__
 from . import report as rp
 from . import stability as stab
+from .claims import PAPER_CONVERGENCE_TIME, convergence, switching, verdict
 from .controller import error_poles
 from .cosim import RunFailure
 from .parameters import PARAMETER_ORDER, check_finite, vector
-from .results import settle_time
 from .simulation import (
     SettingError,
     apply_parameter_sets,
@@ -53,6 +53,7 @@ __all__ = [
     "EXIT_FAILED",
     "LYAPUNOV_RTOL",
     "PAPER_CONVERGENCE_TIME",
+    "BankRecorder",
     "Verification",
     "run_verification",
     "write_report",
@@ -64,7 +65,6 @@ EXIT_FAILED = 1
 #: Largest accepted ``||P A + A^T P + Q||_F / ||Q||_F`` and ``max|P - P_scipy| / ||P||``.
 LYAPUNOV_RTOL = 1e-9
 #: "absolute convergence is attained in 7 s" (paper, section 5).
-PAPER_CONVERGENCE_TIME = 7.0
 #: Time constants of ``A_C`` between the last switch and the start of the tail, and between the
 #: start of the forcing window and the start of the tail.
 TAIL_TIME_CONSTANTS = 10.0
@@ -110,7 +110,7 @@ def _check_time(name: str, value) -> float | None:
     return v
 
 
-class _Recorder:
+class BankRecorder:
     """Co-simulation observer: every candidate's cost and fictitious error at each point."""
 
     def __init__(self, name: str):
@@ -262,58 +262,10 @@ def _linearization_points(data, names: dict, t: np.ndarray, t_e: np.ndarray,
             for k in idx]
 
 
-def _verdict(ok: bool | None) -> str:
-    return {True: "holds", False: "does not hold", None: "not evaluated"}[ok]
-
-
 def _claims(t, e_norm, e, zeta_norm, selected, n, mono, jdot_frac, r_err_norm, tail, lin,
             s_zeta_value, stop_time) -> list[dict]:
-    claims = []
-    st = {thr: settle_time(t, e_norm, thr) for thr in (0.1, 0.01, 0.001)}
     tail_mask = t >= tail["t_tail"] if not tail["empty"] else t >= t[-1]
-    rms = np.sqrt(np.mean(e[tail_mask] ** 2, axis=0))
-    ok = st[0.001] is not None and st[0.001] <= PAPER_CONVERGENCE_TIME
-
-    def s(v):
-        return "never (within the run)" if v is None else f"{v:.3g} s"
-
-    claims.append({
-        "key": "convergence_time",
-        "claim": "absolute convergence of the tracking error in 7 s (section 5)",
-        "paper": f"{PAPER_CONVERGENCE_TIME:g} s",
-        "measured": (f"||eta_des - eta|| stays below 0.1 m from {s(st[0.1])}, below 1 cm from "
-                     f"{s(st[0.01])}, below 1 mm from {s(st[0.001])}; tail RMS per DOF "
-                     + ", ".join(f"{d} {v:.3g}" for d, v in zip(DOF, rms, strict=True))),
-        "criterion": "holds if the error stays below 1 mm from some t <= 7 s on",
-        "settle_time_0_1m": st[0.1], "settle_time_1cm": st[0.01], "settle_time_1mm": st[0.001],
-        "tail_rms": rms,
-        "holds": bool(ok),
-        "verdict": _verdict(ok),
-    })
-    sel = np.asarray(selected).astype(int)
-    changes = np.nonzero(np.diff(sel) != 0)[0] + 1
-    visited, revisits, seen = [int(sel[0])], 0, {int(sel[0])}
-    for k in changes:
-        c = int(sel[k])
-        revisits += c in seen
-        seen.add(c)
-        visited.append(c)
-    n_sw = len(changes)
-    ok = n_sw <= n - 1
-    claims.append({
-        "key": "finite_switching",
-        "claim": "finite switching: at most n - 1 switches (section 4.5)",
-        "paper": f"<= n - 1 = {n - 1}",
-        "measured": (f"{n_sw} switches in {stop_time:g} s at t = "
-                     + ", ".join(f"{t[k]:.4g}" for k in changes[:10])
-                     + (" ..." if n_sw > 10 else "")
-                     + f"; candidates visited {visited[:12]}{' ...' if len(visited) > 12 else ''}"
-                     f"; {revisits} switches back to an earlier candidate"),
-        "criterion": "holds if n_switches <= n - 1 within the run",
-        "n_switches": n_sw, "switch_times": [float(t[k]) for k in changes],
-        "visited": visited, "revisits": revisits,
-        "holds": bool(ok), "verdict": _verdict(ok),
-    })
+    claims = [convergence(t, e, tail_mask), switching(t, selected, n)]
     viol = mono["n_violating"]
     worst = int(np.argmax(mono["max_relative_drawdown"]))
     frac_dec = float(np.median(mono["fraction_decreasing"]))
@@ -330,7 +282,7 @@ def _claims(t, e_norm, e, zeta_norm, selected, n, mono, jdot_frac, r_err_norm, t
                      f"{100 * jdot_frac:.3g}% of the points (median)"),
         "criterion": "holds if no J_i ever decreases (relative tolerance 1e-12 per step)",
         "n_violating": viol,
-        "holds": bool(viol == 0), "verdict": _verdict(viol == 0),
+        "holds": bool(viol == 0), "verdict": verdict(viol == 0),
         "note": "eq. 31 is a ratio: dJ/dt = (|e|^2 + alpha |T|^2 - J |r|^2) / (int |r|^2 + "
                 "rho), negative whenever J |r|^2 > |e|^2 + alpha |T|^2; eq. 33 is only an "
                 "upper bound on dJ/dt and does not show monotonicity",
@@ -346,7 +298,7 @@ def _claims(t, e_norm, e, zeta_norm, selected, n, mono, jdot_frac, r_err_norm, t
         "criterion": "holds if some candidate is Hurwitz at every linearization point "
                      "(frozen-time: necessary evidence, not a proof for the time-varying loop)",
         "holds": bool(n_stab >= 1) if lin else None,
-        "verdict": _verdict(bool(n_stab >= 1) if lin else None),
+        "verdict": verdict(bool(n_stab >= 1) if lin else None),
     })
     sup_all = float(np.max(zeta_norm))
     ok = sup_all <= s_zeta_value
@@ -358,7 +310,7 @@ def _claims(t, e_norm, e, zeta_norm, selected, n, mono, jdot_frac, r_err_norm, t
         "measured": f"sup ||zeta(t)|| over the run = {sup_all:.4g} (||zeta(0)|| = "
                     f"{zeta_norm[0]:.4g})",
         "criterion": "holds if ||zeta(t)|| <= 2 Gamma ||P|| / lambda_min(Q) for all t",
-        "holds": bool(ok), "verdict": _verdict(ok),
+        "holds": bool(ok), "verdict": verdict(ok),
     })
     if r_err_norm is not None and not tail["empty"]:
         m = t >= tail["t_tail"]
@@ -374,7 +326,7 @@ def _claims(t, e_norm, e, zeta_norm, selected, n, mono, jdot_frac, r_err_norm, t
             "note": "for the candidate in the loop eq. 20 reduces to r_dd + L1 r_d + L2 r = "
                     "eta_des_dd + L1 eta_des_d + L2 eta_des, so r_f -> eta_des by construction "
                     "(whatever the tracking error); the residual is the sampled filter's",
-            "holds": bool(ok), "verdict": _verdict(ok),
+            "holds": bool(ok), "verdict": verdict(ok),
         })
     return claims
 
@@ -485,7 +437,7 @@ def _run(spec, system, settings, parameter_sets, q_diag, q_scale, stop_time,
         return Verification(report=report, failures=failures)
     failures += _lyap_failures(ly)
 
-    rec = _Recorder(names["supervisor"])
+    rec = BankRecorder(names["supervisor"])
     sim_failure = None
     try:
         result = simulate(spec, engine="native", settings=overrides, stop_time=stop,
