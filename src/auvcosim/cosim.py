@@ -121,6 +121,50 @@ def _dependency_order(units: dict[str, Unit], connections: Sequence) -> list[str
     return order
 
 
+# Operations of a communication point's exchange (see :func:`_exchange_plan`).
+_HOLD, _READ, _SET = 0, 1, 2
+
+#: Plans are cached per phase ``k % cycle`` when the cycle of the step multiples is at most this
+#: long, else per pattern of due units and transfers.
+_MAX_CYCLE = 4096
+
+
+def _exchange_plan(k: int, initial: bool, *, algorithm: str, order: Sequence[str], units: dict,
+                   multiples: dict, wiring: dict, offsets: dict) -> list[tuple]:
+    """The operations of the exchange at point ``k``, in the order the algorithm makes them.
+
+    ``(_HOLD, None, None, a, b)``: a unit not at a communication point keeps its outputs (columns
+    ``a:b`` copied from the previous row); ``(_READ, name, get_outputs, a, b)``: its outputs go
+    to columns ``a:b`` of this row; ``(_SET, name, set_inputs, index, cols)``: one call sets
+    every input transferred to ``name`` now, from columns ``cols`` of this row.
+    """
+    due = [n for n in order if k % multiples[n] == 0]
+    ops: list[tuple] = [(_HOLD, None, None, *offsets[n]) for n in order if n not in due]
+
+    def set_op(name: str, jacobi_k: int | None) -> None:
+        groups = [(cols, di) for _, cols, di, period in wiring[name]
+                  if jacobi_k is None or jacobi_k % period == 0]
+        if groups:
+            cols = np.concatenate([c for c, _ in groups])
+            index = np.concatenate([d for _, d in groups])
+            ops.append((_SET, name, units[name].set_inputs, index, cols))
+
+    if algorithm == "gauss-seidel" or initial:
+        for n in due:
+            if units[n].feedthrough:
+                set_op(n, None)
+            ops.append((_READ, n, units[n].get_outputs, *offsets[n]))
+        for n in due:
+            if not units[n].feedthrough:
+                set_op(n, None)
+    else:  # jacobi
+        for n in due:
+            ops.append((_READ, n, units[n].get_outputs, *offsets[n]))
+        for n in due:
+            set_op(n, k)
+    return ops
+
+
 def run(
     units: dict[str, Unit],
     connections: Sequence,
@@ -133,7 +177,14 @@ def run(
     observer: Callable[[int, float, dict[str, Unit]], None] | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> CosimResult:
-    """Co-simulate ``units`` from ``start`` to ``stop``; see the module docstring."""
+    """Co-simulate ``units`` from ``start`` to ``stop``; see the module docstring.
+
+    The result rows are the buffer the units' outputs are written into: at each point every
+    unit at a communication point writes its outputs into its columns of the row, the others'
+    are copied from the previous row, and inputs are set from the row. What happens at a point
+    depends only on its phase in the cycle of the step multiples, so the calls of each phase
+    are worked out once (:func:`_exchange_plan`) and replayed.
+    """
     if algorithm not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {algorithm!r} (choose {', '.join(ALGORITHMS)})")
     steps = {name: steps.get(name, base_step) for name in units}
@@ -141,69 +192,61 @@ def run(
     multiples, n_points = checked["multiples"], checked["n_points"]
     order = _dependency_order(units, connections)
 
-    # Wiring: for each destination, (source, source indices, destination indices).
+    columns = ["time"] + [f"{n}.{v}" for n in units for v in units[n].output_names]
+    offsets, col = {}, 1
+    for n in units:
+        offsets[n] = (col, col + len(units[n].output_names))
+        col += len(units[n].output_names)
+
+    # Wiring: for each destination, (source, source columns in the row, destination input
+    # indices, transfer period of jacobi), one entry per source.
     wiring: dict[str, list[tuple[str, np.ndarray, np.ndarray, int]]] = {n: [] for n in units}
     grouped: dict[tuple[str, str], tuple[list, list]] = {}
     for c in connections:
         src_i = list(units[c.src].output_names).index(c.src_var)
         dst_i = list(units[c.dst].input_names).index(c.dst_var)
         g = grouped.setdefault((c.dst, c.src), ([], []))
-        g[0].append(src_i)
+        g[0].append(offsets[c.src][0] + src_i)
         g[1].append(dst_i)
     for (dst, src), (si, di) in grouped.items():
-        wiring[dst].append((src, np.array(si), np.array(di),
+        wiring[dst].append((src, np.array(si, dtype=np.intp), np.array(di, dtype=np.intp),
                             math.lcm(multiples[src], multiples[dst])))
 
-    columns = ["time"] + [f"{n}.{v}" for n in units for v in units[n].output_names]
-    offsets, col = {}, 1
-    for n in units:
-        offsets[n] = (col, col + len(units[n].output_names))
-        col += len(units[n].output_names)
     rows = np.full((n_points + 1, len(columns)), np.nan)
-    cache: dict[str, np.ndarray] = {}
+    rows[:, 0] = start + np.arange(n_points + 1) * base_step  # t_k = t0 + k h, as in the loop
+    dtype = np.rec.fromarrays(rows[:0].T, names=columns).dtype
+    context = dict(algorithm=algorithm, order=order, units=units, multiples=multiples,
+                   wiring=wiring, offsets=offsets)
+    cycle = math.lcm(*multiples.values()) if multiples else 1
+    by_phase = cycle <= _MAX_CYCLE
+    exchange_plans: dict = {}
+    step_plans: dict = {}
 
-    def set_inputs(name: str, k: int = 0) -> None:
-        nonlocal current
-        current = name
-        for src, si, di, period in wiring[name]:
-            if k % period == 0:
-                units[name].set_inputs(di, cache[src][si])
+    def phase_key(k: int):
+        if by_phase:
+            return k % cycle
+        return tuple(k % m == 0 for m in multiples.values()) + tuple(
+            k % period == 0 for w in wiring.values() for *_, period in w)
 
-    def read(name: str) -> None:
-        nonlocal current
-        current = name
-        cache[name] = np.array(units[name].get_outputs(), dtype=float)
+    def exchange_plan(k: int) -> list[tuple]:
+        key = phase_key(k)
+        plan = exchange_plans.get(key)
+        if plan is None:
+            plan = exchange_plans[key] = _exchange_plan(k, False, **context)
+        return plan
 
-    def exchange(k: int, initial: bool) -> None:
-        due = [n for n in order if k % multiples[n] == 0]
-        if algorithm == "gauss-seidel" or initial:
-            for n in due:
-                if units[n].feedthrough:
-                    set_inputs(n)
-                read(n)
-            for n in due:
-                if not units[n].feedthrough:
-                    set_inputs(n)
-        else:  # jacobi
-            for n in due:
-                read(n)
-            for n in due:
-                set_inputs(n, k)
-
-    def record(k: int, t: float) -> None:
-        row = rows[k]
-        row[0] = t
-        for n, (a, b) in offsets.items():
-            row[a:b] = cache[n]
-        if observer is not None:
-            observer(k, t, units)
+    def step_plan(k: int) -> list[tuple]:
+        key = phase_key(k)
+        plan = step_plans.get(key)
+        if plan is None:
+            plan = step_plans[key] = [(n, units[n].do_step, multiples[n] * base_step)
+                                      for n in order if k % multiples[n] == 0]
+        return plan
 
     def result(k_done: int, complete: bool, failure: str | None, wall: float) -> CosimResult:
-        data = np.rec.fromarrays(rows[: k_done + 1].T, names=columns) if k_done >= 0 else \
-            np.rec.fromarrays(rows[:0].T, names=columns)
-        return CosimResult(data=np.asarray(data), algorithm=algorithm, steps=steps,
-                           base_step=base_step, wall_time_s=wall, complete=complete,
-                           failure=failure)
+        data = np.asarray(rows[: max(k_done + 1, 0)].view(dtype).reshape(-1))
+        return CosimResult(data=data, algorithm=algorithm, steps=steps, base_step=base_step,
+                           wall_time_s=wall, complete=complete, failure=failure)
 
     t_wall = _time.perf_counter()
     k, current, t_now = -1, None, start  # last recorded point, unit being called, its time
@@ -211,28 +254,46 @@ def run(
         for n in order:
             current = n
             units[n].enter_initialization(start)
-        exchange(0, initial=True)
-        for n in order:
-            current = n
-            units[n].exit_initialization()
-        # Outputs as they are after initialization (an FMU may finalise them in
-        # exitInitializationMode), passed on as libcosim does before its first step.
-        exchange(0, initial=algorithm == "gauss-seidel")
+        row = rows[0]
+        initial = _exchange_plan(0, True, **context)
+        # initialization mode, then the outputs as they are after initialization (an FMU may
+        # finalise them in exitInitializationMode), passed on as libcosim does before its first
+        # step
+        for phase in ("init", "exit", "after"):
+            if phase == "exit":
+                for n in order:
+                    current = n
+                    units[n].exit_initialization()
+                continue
+            ops = initial if phase == "init" or algorithm == "gauss-seidel" else exchange_plan(0)
+            for kind, current, fn, x, y in ops:  # noqa: B007 - named by a failure
+                if kind == _READ:
+                    row[x:y] = fn()
+                elif kind == _SET:
+                    fn(x, row[y])
         current = None
-        record(0, start)
+        if observer is not None:
+            observer(0, start, units)
         k = 0
+        previous = row
         for k1 in range(1, n_points + 1):
             t_now = t = start + (k1 - 1) * base_step
-            for n in order:
-                m = multiples[n]
-                if (k1 - 1) % m == 0:
-                    current = n
-                    units[n].do_step(t, m * base_step)
+            for current, fn, h in step_plan(k1 - 1):  # noqa: B007 - named by a failure
+                fn(t, h)
             t_now = start + k1 * base_step
-            exchange(k1, initial=False)
+            row = rows[k1]
+            for kind, current, fn, x, y in exchange_plan(k1):  # noqa: B007 - named by a failure
+                if kind == _READ:
+                    row[x:y] = fn()
+                elif kind == _SET:
+                    fn(x, row[y])
+                else:
+                    row[x:y] = previous[x:y]
             current = None
-            record(k1, t_now)
+            if observer is not None:
+                observer(k1, t_now, units)
             k = k1
+            previous = row
             if progress is not None:
                 progress(k1, n_points)
     except Exception as exc:

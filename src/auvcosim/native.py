@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from .core import Core
@@ -25,21 +27,16 @@ class CoreUnit:
         self.input_names = core.interface.input_names
         self.output_names = core.interface.output_names
         self.feedthrough = core.interface.feedthrough
+        # the per-step calls go straight to the core (no extra call per step)
+        self.set_inputs: Callable[[np.ndarray, np.ndarray], None] = core.set_inputs
+        self.get_outputs: Callable[[], np.ndarray] = core.outputs
+        self.do_step: Callable[[float, float], None] = core.do_step
 
     def enter_initialization(self, t0: float) -> None:
         self.core.time = t0
 
     def exit_initialization(self) -> None:
         pass
-
-    def set_inputs(self, index: np.ndarray, values: np.ndarray) -> None:
-        self.core.set_inputs(index, values)
-
-    def get_outputs(self) -> np.ndarray:
-        return self.core.outputs()
-
-    def do_step(self, t: float, h: float) -> None:
-        self.core.do_step(t, h)
 
     def terminate(self) -> None:
         pass
