@@ -41,7 +41,7 @@ from pythonfmu import Fmi2Slave, Integer, Real, String
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 
 from . import __version__
-from .core import Core, StepError
+from .core import Core, StepError, all_finite
 from .errors import InputError
 
 __all__ = ["CoreSlave", "keep_module_alive", "state_to_bytes", "state_from_bytes"]
@@ -197,6 +197,7 @@ class CoreSlave(Fmi2Slave):
                 self._where[vr] = ("y", outputs.index(v.name))
         self._types = {vr: itf[var.name].type for vr, var in self.vars.items()}
         self._plans: dict[tuple, np.ndarray | None] = {}
+        self._hot: dict[str, tuple[list, object]] = {}
 
     # -- life cycle -----------------------------------------------------------------------
     @_fatal_safe
@@ -234,12 +235,14 @@ class CoreSlave(Fmi2Slave):
                      Fmi2Status.discard)
             return False
         try:
-            if np.isfinite(core.u).all() and not np.isfinite(y := _evaluate(core)).all():
+            core.check_step(t, h)  # step size and inputs
+            y = _evaluate(core)  # what the step commits (cached: the master has read it)
+            if not all_finite(y):
                 bad = [n for n, v in zip(self.interface.output_names, y, strict=True)
                        if not math.isfinite(v)]
                 raise StepError(f"{model}: non-finite {', '.join(bad)} at t = {t}; the step "
                                 "would commit a non-finite state")
-            core.do_step(t, h)
+            core.advance(t, h)
         except StepError as exc:
             self.log(f"{exc} (step rejected, state kept at t = {t})", Fmi2Status.discard)
             return False
@@ -274,6 +277,20 @@ class CoreSlave(Fmi2Slave):
             self._fail(f"{self.interface.model}: {name} is not a {expected} variable")
         return where
 
+    def _hot_plan(self, call: str, vrs, typ: str, kind: str):
+        """:meth:`_plan` for the per-step calls of a master, which repeat one list per call:
+        the last list and its plan are kept, so a repeat costs one list comparison. The plan is
+        a slice where the indices are a contiguous run."""
+        hot = self._hot.get(call)
+        if hot is not None and hot[0] == vrs:
+            return hot[1]
+        plan = self._plan(vrs, typ, kind)
+        if plan is not None and len(plan) and np.array_equal(
+                plan, np.arange(plan[0], plan[0] + len(plan))):
+            plan = slice(int(plan[0]), int(plan[0]) + len(plan))
+        self._hot[call] = (list(vrs), plan)
+        return plan
+
     def _plan(self, vrs, typ: str, kind: str) -> np.ndarray | None:
         """Indices (into the outputs or the inputs) if every vr is a ``typ`` of ``kind``, else
         None; cached per value-reference list, as a master repeats the same few lists."""
@@ -298,7 +315,7 @@ class CoreSlave(Fmi2Slave):
     # -- getters and setters (what pythonfmu's C layer calls) -----------------------------
     @_fatal_safe
     def get_real(self, vrs):
-        outputs = self._plan(vrs, "Real", "y")
+        outputs = self._hot_plan("get_real", vrs, "Real", "y")
         if outputs is not None:  # the per-step call of a master: outputs only
             return self._outputs()[outputs].tolist()
         out = []
@@ -317,7 +334,7 @@ class CoreSlave(Fmi2Slave):
 
     @_fatal_safe
     def set_real(self, vrs, values):
-        inputs = self._plan(vrs, "Real", "u")
+        inputs = self._hot_plan("set_real", vrs, "Real", "u")
         if inputs is not None and self._core is not None:  # the per-step call: inputs only
             self._core.set_inputs(inputs, values)
             return
@@ -339,6 +356,9 @@ class CoreSlave(Fmi2Slave):
 
     @_fatal_safe
     def get_integer(self, vrs):
+        outputs = self._hot_plan("get_integer", vrs, "Integer", "y")
+        if outputs is not None:  # the per-step call of a master: outputs only
+            return [round(v) for v in self._outputs()[outputs].tolist()]
         out = []
         for vr in vrs:
             kind, key = self._check_type(vr, "Integer")
