@@ -22,6 +22,7 @@ on fmpy's ctypes function pointers with value-reference and value buffers alloca
 
 from __future__ import annotations
 
+import atexit
 import ctypes
 import itertools
 import math
@@ -187,13 +188,65 @@ def _callbacks(log: deque):
     return cb, env
 
 
+def _release_pythonfmu(dll) -> bool:
+    """Drop the interpreter state a pythonfmu 0.7 binary keeps (if ``dll`` is one).
+
+    Its binary keeps a global ``std::shared_ptr`` to a state object and resets it again in a
+    library destructor. The library is never unloaded (its C++ code has GNU unique symbols, so
+    ``dlclose`` leaves it in place), so that destructor runs at process exit, after the C++
+    exit handlers have already destroyed the shared pointer: the second reset releases freed
+    memory, and with a few dozen FMUs loaded the process now and then aborts at exit with a
+    corrupted heap ("corrupted double-linked list"; valgrind: invalid read in
+    ``finalizePythonInterpreter`` of a block freed by ``__run_exit_handlers``). Calling the
+    binary's own ``finalizePythonInterpreter`` while the process is alive resets the pointer
+    cleanly; both later resets then find it empty. Instances still alive keep their own reference.
+    """
+    try:
+        fn = dll.finalizePythonInterpreter
+    except AttributeError:
+        return False
+    fn.argtypes, fn.restype = [], None
+    fn()
+    return True
+
+
+def release_pythonfmu_states() -> int:
+    """:func:`_release_pythonfmu` for every FMU binary loaded in this process (also those that
+    fmpy or libcosim loaded); registered to run at interpreter exit. Returns how many."""
+    import os
+
+    try:
+        with open("/proc/self/maps") as f:
+            fields = [line.split(None, 5) for line in f]
+        paths = {p[5].strip() for p in fields if len(p) == 6}
+    except OSError:  # not Linux: the binaries are unloaded normally
+        return 0
+    count = 0
+    for path in sorted(paths):
+        path = path.removesuffix(" (deleted)")
+        if "/binaries/" not in path or not path.endswith(".so"):
+            continue
+        try:  # a handle to the loaded library only (RTLD_NOLOAD), never loads a new one
+            dll = ctypes.CDLL(path, mode=os.RTLD_NOLOAD | os.RTLD_LAZY)
+        except OSError:
+            continue
+        count += _release_pythonfmu(dll)
+    return count
+
+
+atexit.register(release_pythonfmu_states)
+
+
 def _cleanup(fmu, folder: str, state: dict, env: int | None = None) -> None:
     """Free the instance and remove the extracted FMU (also run if a unit is garbage collected)."""
     if not state.get("freed"):
         state["freed"] = True
         try:
             if fmu.component is not None:
-                fmu.freeInstance()
+                fmu.fmi2FreeInstance(fmu.component)
+                fmu.component = None
+                _release_pythonfmu(fmu.dll)
+                fmu.freeLibrary()
         except Exception:  # noqa: BLE001 - freeing must not hide the error that got us here
             pass
     _LOGS.pop(env, None)
