@@ -34,7 +34,9 @@ from auvcosim.variables import DOF, INTERFACES, PLANT, SUPERVISOR, TRAJECTORY
 REPO = Path(__file__).resolve().parents[1]
 MODELS = tuple(INTERFACES)
 DISCARD, ERROR, FATAL = 2, 3, 4
-MEASURED = tuple(f"{d}{s}" for s in ("", "_dot", "_ddot") for d in DOF)
+#: the supervisor's measured inputs: eta, eta_d, eta_dd and the force applied at the plant
+MEASURED = tuple(f"{d}{s}" for s in ("", "_dot", "_ddot") for d in DOF) + tuple(
+    f"T{d}_applied" for d in DOF)
 
 pytestmark = pytest.mark.slow
 
@@ -119,8 +121,10 @@ def _measured_inputs(t: float) -> dict:
     ref = [10 * math.sin(t), 10 * math.cos(t), 10.0, math.pi / 3,
            10 * math.cos(t), -10 * math.sin(t), 0.0, 0.0,
            -10 * math.sin(t), -10 * math.cos(t), 0.0, 0.0]
+    applied = [200.0 * math.cos(t), -150.0, 30.0, 4.0 * math.sin(2 * t)]
     names = list(MEASURED) + list(TRAJECTORY.output_names)
-    return dict(zip(names, eta + eta_d + eta_dd + ref, strict=True))
+    values = dict(zip(names, eta + eta_d + eta_dd + applied + ref, strict=True))
+    return {n: values[n] for n in SUPERVISOR.input_names}  # in the FMU's input order
 
 
 def _plant_inputs(t: float) -> dict:

@@ -18,8 +18,10 @@ pytest.importorskip("libcosimpy")
 from auvcosim.libcosim import run_columns as run_libcosim  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-PLANT_OUTPUTS = [f"plant.{n}" for n in PLANT.output_names]
-FORCES = [f"supervisor.T{d}" for d in ("x", "y", "z", "psi")]
+# the plant's state outputs (to 1e-9) and the forces, commanded and applied (to rounding)
+PLANT_OUTPUTS = [f"plant.{n}" for n in PLANT.output_names if not n.endswith("_applied")]
+FORCES = [f"{c}.T{d}{s}" for c, s in (("supervisor", ""), ("plant", "_applied"))
+          for d in ("x", "y", "z", "psi")]
 
 
 @pytest.fixture(scope="module")

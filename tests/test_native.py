@@ -43,7 +43,7 @@ def test_system_loads_with_its_bindings():
     assert set(spec.components) == {"plant", "supervisor", "trajectory"}
     assert spec.components["plant"].parameters["M11"] == 100.0
     assert spec.components["supervisor"].parameters["Lambda2"] == 625.0
-    assert len(spec.connections) == 12 + 12 + 4
+    assert len(spec.connections) == 16 + 12 + 4  # measured + applied force, reference, force
 
 
 def test_time_is_drift_free_and_rows_cover_the_run():

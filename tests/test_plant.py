@@ -37,7 +37,8 @@ def test_plant_matches_solve_ivp_under_constant_force(h_int):
     y = plant.outputs()
     np.testing.assert_allclose(y[:8], ref.y[:, -1], atol=1e-8, rtol=0)
     # the acceleration output belongs to the end state and the held force
-    np.testing.assert_allclose(y[8:], dynamics(0, ref.y[:, -1], u, NOMINAL)[4:], atol=1e-8)
+    np.testing.assert_allclose(y[8:12], dynamics(0, ref.y[:, -1], u, NOMINAL)[4:], atol=1e-8)
+    np.testing.assert_array_equal(y[12:16], force)  # the control force held over the step
 
 
 def test_rk4_does_not_mutate_its_arguments():

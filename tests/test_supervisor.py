@@ -5,7 +5,15 @@ import pytest
 import scipy.linalg
 from scipy.integrate import solve_ivp
 
-from auvcosim.parameters import BOUNDS, NOMINAL, PARAMETER_ORDER, ParameterError
+from auvcosim.controller import computed_torque
+from auvcosim.parameters import (
+    BOUNDS,
+    D_COLUMNS,
+    M_COLUMNS,
+    NOMINAL,
+    PARAMETER_ORDER,
+    ParameterError,
+)
 from auvcosim.simulation import simulate
 from auvcosim.supervisor import (
     Supervisor,
@@ -170,17 +178,64 @@ def _write(tmp_path, bank):
     return path
 
 
-def test_cost_is_the_papers_ratio():
-    sup = Supervisor({"n_candidates": 4, "seed": 2, "alpha": 1e-6, "rho": 2.0})
-    u = np.zeros(24)
-    u[:4] = [1, 1, 0.5, 0.1]
-    sup.set_inputs(slice(None), u)
-    sup.outputs()
-    sup.do_step(0.0, 0.01)
-    u[8:12] = [0.3, -0.1, 0.2, 0.0]
-    sup.set_inputs(slice(None), u)
-    sup.outputs()
-    p = sup.pending
-    np.testing.assert_allclose(p["J"], (p["Ie"] + 1e-6 * p["IT"]) / (p["Ir"] + 2.0))
-    # trapezoid of |e|^2 over one interval (e(0) = 0)
-    np.testing.assert_allclose(p["Ie"], 0.005 * np.sum(p["E"] ** 2, axis=1))
+def test_costs_and_force_match_an_independent_implementation():
+    """Eq. 20 filtered per candidate and per DOF with scipy's expm, trapezoidal integrals of
+    |e|^2 and |r|^2, the applied force held over each interval, eq. 31 and eq. 13: written out
+    here candidate by candidate, against the supervisor's vectorised, shared-channel form."""
+    rng = np.random.default_rng(4)
+    n, L1, L2, h, alpha, rho = 5, 25.0, 625.0, 0.004, 1e-6, 2.0
+    sup = Supervisor({"n_candidates": n, "seed": 3, "alpha": alpha, "rho": rho,
+                      "hysteresis": 0.0})
+    Mh, Dh = sup.bank[:, M_COLUMNS], sup.bank[:, D_COLUMNS]
+    phi = scipy.linalg.expm(np.array([[0, 1, 0], [-L2, -L1, 1], [0, 0, 0.0]]) * h)
+    z = np.zeros((n, 4, 2))
+    Ie, Ir, IT = np.zeros(n), np.zeros(n), 0.0
+    e2_prev = r2_prev = None
+    for k in range(30):
+        u = rng.normal(size=28) * np.repeat([1.0, 2.0, 5.0, 10.0, 3.0, 4.0, 300.0], 4)
+        sup.set_inputs(slice(None), u)
+        y = sup.outputs()
+        eta, v, a, applied = u[0:4], u[4:8], u[8:12], u[24:28]
+        if k == 0:
+            e2, r2 = np.zeros(n), np.full(n, eta @ eta)
+        else:
+            w = (applied - Dh * np.abs(v) * v) / Mh - a  # eq. 20 minus eta's own dynamics
+            for i in range(n):
+                for d in range(4):
+                    z[i, d] = (phi @ [z[i, d, 0], z[i, d, 1], w[i, d]])[:2]
+            E = z[:, :, 0]
+            e2, r2 = (E**2).sum(1), ((E + eta) ** 2).sum(1)
+            Ie += 0.5 * h * (e2_prev + e2)
+            Ir += 0.5 * h * (r2_prev + r2)
+            IT += h * applied @ applied
+        J = (Ie + alpha * IT) / (Ir + rho)
+        np.testing.assert_allclose(sup.pending["J"], J, rtol=1e-9, atol=1e-300)
+        sel = int(np.argmin(J)) if k else 0
+        assert y[4] == sel
+        np.testing.assert_allclose(y[:4], computed_torque(Mh[sel], Dh[sel], L1, L2, eta, v,
+                                                          u[12:16], u[16:20], u[20:24]),
+                                   rtol=1e-13)
+        e2_prev, r2_prev = e2, r2
+        sup.do_step(k * h, h)
+
+
+@pytest.mark.parametrize(("algorithm", "measured_force", "premise_holds"), [
+    ("jacobi", 1, True), ("jacobi", 0, False)])
+def test_measured_force_keeps_the_premise_under_jacobi(tmp_path, algorithm, measured_force,
+                                                       premise_holds):
+    """Under Jacobi (libcosim's algorithm) the plant receives the force read before the
+    supervisor saw the new measurement, not the one the supervisor committed: only the force
+    measured at the plant pairs correctly with the measured acceleration."""
+    path = _bank_with_truth(tmp_path)
+    worst = []
+
+    def observe(k, t, units):
+        p = units["supervisor"].core.pending
+        if p is not None:
+            worst.append(float(np.max(np.abs(p["E"][7]))))
+
+    res = simulate("ssp", engine="native", algorithm=algorithm, stop_time=3.0, observer=observe,
+                   settings=[f"supervisor.bank_file={path}",
+                             f"supervisor.measured_force={measured_force}"])
+    assert (max(worst) < 1e-6) == premise_holds
+    assert (res["supervisor.selected"][-1] == 7) == premise_holds

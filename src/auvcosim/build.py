@@ -165,7 +165,8 @@ def output_dependencies(itf: Interface) -> dict[str, tuple[str, ...]]:
 
     The plant's and the trajectory's outputs depend on no input (the plant's acceleration is that
     of the end of the last step). The supervisor evaluates its pending update from the measured
-    ``eta, eta_d, eta_dd``, which every output depends on (through the costs and the switching);
+    ``eta, eta_d, eta_dd`` and the applied force ``T<dof>_applied``, which every output depends
+    on (through the costs and the switching);
     its force ``T<dof>`` depends in addition on that DOF's reference ``<dof>_des``,
     ``<dof>_des_dot``, ``<dof>_des_ddot`` (computed torque, eq. 13), and on no other reference.
     """
@@ -175,6 +176,7 @@ def output_dependencies(itf: Interface) -> dict[str, tuple[str, ...]]:
         raise BuildError(f"{itf.model}: declared with feedthrough but no dependency rule in "
                          f"{Path(__file__).name}")
     measured = tuple(f"{d}{s}" for s in ("", "_dot", "_ddot") for d in DOF)
+    measured += tuple(f"T{d}_applied" for d in DOF)  # the force paired with the measurement
     deps = {}
     for name in itf.output_names:
         extra = ()

@@ -69,14 +69,16 @@ def _rk4_dof(p: float, v: float, fm: float, dm: float, h: float, n: int) -> tupl
 
 
 class Plant(Core):
-    """The AUV plant core: inputs ``T, T_E``; outputs ``eta, eta_d, eta_dd``.
+    """The AUV plant core: inputs ``T, T_E``; outputs ``eta, eta_d, eta_dd, T_applied``.
 
     ``eta_dd`` is the acceleration at the end of the last step, computed with the input held over
     that step (so there is no direct feedthrough); at the start it is the force-free value.
+    ``T_applied`` is the control force held over the last step (zero at the start): with
+    ``eta_dd`` it is the measured input/output pair ``{T, Upsilon}`` the supervisor needs.
     """
 
     interface = PLANT
-    _state_fields = ("eta", "eta_d", "eta_dd")
+    _state_fields = ("eta", "eta_d", "eta_dd", "T_applied")
 
     def _configure(self, p: dict) -> None:
         for name in PARAMETER_ORDER:
@@ -93,9 +95,10 @@ class Plant(Core):
         self.eta = self.eta0.copy()
         self.eta_d = self.eta_d0.copy()
         self.eta_dd = acceleration(self.eta_d, np.zeros(4), self.M, self.D)
+        self.T_applied = np.zeros(4)
 
     def _evaluate(self) -> np.ndarray:
-        return np.concatenate([self.eta, self.eta_d, self.eta_dd])
+        return np.concatenate([self.eta, self.eta_d, self.eta_dd, self.T_applied])
 
     def substeps(self, h: float) -> int:
         """Number of equal RK4 steps that a communication step ``h`` is split into."""
@@ -118,9 +121,10 @@ class Plant(Core):
             pos.append(p)
             vel.append(v)
             acc.append((f - d * abs(v) * v) / m)
-        y = np.array(pos + vel + acc)  # the outputs at t + h: eta, eta_d, eta_dd
+        # the outputs at t + h: eta, eta_d, eta_dd and the control force held over the step
+        y = np.array(pos + vel + acc + u[:4])
         if not all_finite(y):
             raise StepError(f"AuvPlant: state became non-finite in the step from t = {t}")
         y.flags.writeable = False  # the state is a view of it
-        self.eta, self.eta_d, self.eta_dd = y[0:4], y[4:8], y[8:12]
+        self.eta, self.eta_d, self.eta_dd, self.T_applied = y[0:4], y[4:8], y[8:12], y[12:16]
         return y

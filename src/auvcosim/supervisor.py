@@ -172,6 +172,10 @@ class Supervisor(Core):
         self.hysteresis = check_finite("hysteresis", p["hysteresis"])
         if self.hysteresis < 0:
             raise ParameterError(f"parameter hysteresis must be >= 0, got {self.hysteresis}")
+        if p["measured_force"] not in (0, 1):
+            raise ParameterError(f"parameter measured_force must be 0 or 1, got "
+                                 f"{p['measured_force']!r}")
+        self.measured_force = bool(p["measured_force"])
         bank_file = str(p["bank_file"] or "")
         if bank_file:
             bank = load_bank(bank_file)
@@ -239,8 +243,10 @@ class Supervisor(Core):
         if self.started:
             h = self.h_last
             Ad, Bd = self._filter(h)
+            # the force applied over the interval: measured at the plant, or our own last output
+            force = v[24:28] if self.measured_force else self.T_prev.tolist()
             # the shared channels T (held over the interval), |eta_d| eta_d, eta_dd
-            channels = np.array(self.T_prev.tolist() + [abs(x) * x for x in v[4:8]] + v[8:12])
+            channels = np.array(force + [abs(x) * x for x in v[4:8]] + v[8:12])
             Zs = Ad @ self.Zs + Bd * channels
             # e_i = Mh_i^-1 F[T] - (Dh_i / Mh_i) F[|eta_d| eta_d] - F[eta_dd]
             E = np.einsum("kij,kj->ij", self.coefficients, Zs[0].reshape(3, 4))
@@ -249,7 +255,7 @@ class Supervisor(Core):
             r2 = np.einsum("ij,ij->i", r, r)
             Ie = self.Ie + (0.5 * h) * (self.e2 + e2)
             Ir = self.Ir + (0.5 * h) * (self.r2 + r2)
-            IT = self.IT + h * float(self.T_prev @ self.T_prev)
+            IT = self.IT + h * sum(f * f for f in force)
         else:  # t0: r(0) = eta(0), r_d(0) = eta_d(0), all integrals zero
             Zs, e2 = self.Zs, self.e2
             E = np.zeros((self.n, 4))

@@ -151,9 +151,9 @@ def _reference(causality: str) -> list[Variable]:
     )
 
 
-def _forces(causality: str, prefix: str, what: str) -> list[Variable]:
+def _forces(causality: str, prefix: str, what: str, suffix: str = "") -> list[Variable]:
     return [
-        Variable(f"{prefix}{d}", causality, start=0.0, unit=_FORCE_UNIT[d],
+        Variable(f"{prefix}{d}{suffix}", causality, start=0.0, unit=_FORCE_UNIT[d],
                  description=f"{what} {d}")
         for d in DOF
     ]
@@ -168,6 +168,8 @@ PLANT = Interface(
         _forces("input", "T", "control force/torque along")
         + _forces("input", "TE", "environmental disturbance along")
         + _measured("output")
+        + _forces("output", "T", "control force/torque held over the last step along",
+                  suffix="_applied")
         + [
             Variable(p, "parameter", start=NOMINAL[p], unit=UNITS[p], description=f"plant {p}")
             for p in PARAMETER_ORDER
@@ -196,6 +198,9 @@ SUPERVISOR = Interface(
     variables=tuple(
         _measured("input", "measured ")
         + _reference("input")
+        + _forces("input", "T", "force/torque applied at the plant over the last interval "
+                                "(measured; paired with the acceleration at its end) along",
+                  suffix="_applied")
         + _forces("output", "T", "commanded force/torque along")
         + [Variable("selected", "output", type="Integer", start=0,
                     description="0-based index (bank row) of the candidate in the loop")]
@@ -217,6 +222,11 @@ SUPERVISOR = Interface(
                      description="bank size when drawn from the bounds"),
             Variable("seed", "parameter", type="Integer", start=1,
                      description="random seed of the bank draw (numpy default_rng)"),
+            Variable("measured_force", "parameter", type="Integer", start=1,
+                     description="1: the fictitious references are driven by the measured "
+                                 "force T*_applied (right under any master algorithm); 0: by "
+                                 "this supervisor's own last output (right only when the plant "
+                                 "receives it unchanged, e.g. Gauss-Seidel)"),
             Variable("bank_file", "parameter", type="String", start="",
                      description="CSV M11,D11,M22,D22,M33,D33,M44,D44 one candidate a row; "
                                  "overrides n_candidates/seed when set"),
