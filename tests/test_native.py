@@ -27,7 +27,8 @@ def test_cores_import_numpy_only(module):
             imported |= {a.name.split(".")[0] for a in node.names}
         elif isinstance(node, ast.ImportFrom) and node.level == 0:
             imported.add(node.module.split(".")[0])
-    allowed = {"numpy", "math", "csv", "pathlib", "dataclasses", "collections", "__future__"}
+    allowed = {"numpy", "math", "re", "csv", "pathlib", "dataclasses", "collections",
+               "__future__"}
     assert imported <= allowed, f"{module} imports {imported - allowed}"
 
 

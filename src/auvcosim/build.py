@@ -29,7 +29,6 @@ from __future__ import annotations
 import argparse
 import ast
 import os
-import re
 import shutil
 import sys
 import tempfile
@@ -41,6 +40,7 @@ from pathlib import Path
 from . import __version__
 from .errors import InputError
 from .variables import DOF, INTERFACES, SUPERVISOR, Interface
+from .variables import base_unit as variables_base_unit
 
 __all__ = [
     "MODELS",
@@ -190,28 +190,12 @@ def output_dependencies(itf: Interface) -> dict[str, tuple[str, ...]]:
     return deps
 
 
-_BASE_FACTORS = {
-    "1": {}, "m": {"m": 1}, "s": {"s": 1}, "kg": {"kg": 1}, "rad": {"rad": 1},
-    "N": {"kg": 1, "m": 1, "s": -2},
-}
-_BASE_ORDER = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
-
-
 def base_unit(unit: str) -> dict[str, int]:
-    """SI base-unit exponents of a unit written like ``N.s2/m2`` (factors joined by ``.``, an
-    integer exponent after the symbol, at most one ``/``)."""
-    exps: dict[str, int] = {}
-    num, _, den = unit.partition("/")
-    for part, sign in ((num, 1), (den, -1)):
-        for factor in filter(None, part.split(".")):
-            m = re.fullmatch(r"([A-Za-z]+|1)(-?\d+)?", factor)
-            if m is None or m.group(1) not in _BASE_FACTORS:
-                raise BuildError(f"unit {unit!r}: unknown factor {factor!r} (known: "
-                                 f"{', '.join(_BASE_FACTORS)})")
-            power = sign * int(m.group(2) or 1)
-            for base, e in _BASE_FACTORS[m.group(1)].items():
-                exps[base] = exps.get(base, 0) + e * power
-    return {b: exps[b] for b in _BASE_ORDER if exps.get(b)}
+    """:func:`auvcosim.variables.base_unit`, raising :class:`BuildError`."""
+    try:
+        return variables_base_unit(unit)
+    except ValueError as exc:
+        raise BuildError(str(exc)) from None
 
 
 def complete_model_description(xml: bytes, itf: Interface, label: str = "") -> bytes:

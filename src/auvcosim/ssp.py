@@ -22,7 +22,15 @@ from pathlib import Path
 
 from .errors import InputError
 from .parameters import PAPER_COST
-from .variables import COMPONENT_MODELS, INTERFACES, PLANT, SUPERVISOR, TRAJECTORY, Interface
+from .variables import (
+    COMPONENT_MODELS,
+    INTERFACES,
+    PLANT,
+    SUPERVISOR,
+    TRAJECTORY,
+    Interface,
+    base_unit,
+)
 
 __all__ = [
     "NS",
@@ -152,13 +160,6 @@ def _write_xml(root: ET.Element, path: Path) -> None:
     Path(path).write_bytes(ET.tostring(root, encoding="UTF-8", xml_declaration=True) + b"\n")
 
 
-_UNIT_BASE = {
-    "m": {"m": "1"}, "rad": {"rad": "1"}, "m/s": {"m": "1", "s": "-1"},
-    "rad/s": {"rad": "1", "s": "-1"}, "m/s2": {"m": "1", "s": "-2"},
-    "rad/s2": {"rad": "1", "s": "-2"}, "N": {"kg": "1", "m": "1", "s": "-2"},
-    "N.m": {"kg": "1", "m": "2", "s": "-2"}, "kg": {"kg": "1"}, "kg.m2": {"kg": "1", "m": "2"},
-    "N.s2/m2": {"kg": "1", "m": "-1"}, "N.m.s2": {"kg": "1", "m": "2"},
-}
 
 
 def write_ssd(path: Path, steps: dict | None = None, base_step: float = DEFAULT_BASE_STEP,
@@ -200,7 +201,8 @@ def write_ssd(path: Path, steps: dict | None = None, base_step: float = DEFAULT_
     units = ET.SubElement(root, _tag("ssd", "Units"))
     for u in sorted(used_units):
         unit = ET.SubElement(units, _tag("ssc", "Unit"), {"name": u})
-        ET.SubElement(unit, _tag("ssc", "BaseUnit"), _UNIT_BASE[u])
+        ET.SubElement(unit, _tag("ssc", "BaseUnit"),
+                      {k: str(e) for k, e in base_unit(u).items()})
     exp = ET.SubElement(root, _tag("ssd", "DefaultExperiment"),
                         {"startTime": "0.0", "stopTime": _fmt(float(stop_time))})
     ann = ET.SubElement(ET.SubElement(exp, _tag("ssd", "Annotations")),

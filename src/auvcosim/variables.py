@@ -7,6 +7,7 @@ these tables, so a variable is named, typed and documented exactly once.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 
 from .parameters import BOUNDS, NOMINAL, PARAMETER_ORDER, SUPERVISOR_DEFAULTS, UNITS
@@ -21,6 +22,7 @@ __all__ = [
     "INTERFACES",
     "COMPONENT_MODELS",
     "coerce",
+    "base_unit",
 ]
 
 #: Degrees of freedom, in the order of eta.
@@ -98,6 +100,30 @@ class Interface:
             if v.name == name:
                 return v
         raise KeyError(name)
+
+
+_BASE_FACTORS = {
+    "1": {}, "m": {"m": 1}, "s": {"s": 1}, "kg": {"kg": 1}, "rad": {"rad": 1},
+    "N": {"kg": 1, "m": 1, "s": -2},
+}
+_BASE_ORDER = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+
+
+def base_unit(unit: str) -> dict[str, int]:
+    """SI base-unit exponents of a unit written like ``N.s2/m2`` (factors joined by ``.``, an
+    integer exponent after the symbol, at most one ``/``)."""
+    exps: dict[str, int] = {}
+    num, _, den = unit.partition("/")
+    for part, sign in ((num, 1), (den, -1)):
+        for factor in filter(None, part.split(".")):
+            m = re.fullmatch(r"([A-Za-z]+|1)(-?\d+)?", factor)
+            if m is None or m.group(1) not in _BASE_FACTORS:
+                raise ValueError(f"unit {unit!r}: unknown factor {factor!r} (known: "
+                                 f"{', '.join(_BASE_FACTORS)})")
+            power = sign * int(m.group(2) or 1)
+            for base, e in _BASE_FACTORS[m.group(1)].items():
+                exps[base] = exps.get(base, 0) + e * power
+    return {b: exps[b] for b in _BASE_ORDER if exps.get(b)}
 
 
 def coerce(type_name: str, value):
