@@ -78,7 +78,8 @@ def test_bad_bank_files_name_file_and_line(tmp_path, text, match):
 
 @pytest.mark.parametrize(("name", "value"), [("Lambda1", 0.0), ("Lambda2", -1.0), ("rho", 0.0),
                                              ("alpha", -1e-9), ("hysteresis", -0.1),
-                                             ("n_candidates", 0), ("M22_min", float("nan"))])
+                                             ("n_candidates", 0), ("n_candidates", 10**11),
+                                             ("M22_min", float("nan"))])
 def test_bad_supervisor_parameters_name_the_parameter(name, value):
     with pytest.raises(ParameterError, match=name):
         Supervisor({name: value})

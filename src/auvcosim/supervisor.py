@@ -58,6 +58,10 @@ __all__ = [
 
 
 
+#: Largest bank drawn from the bounds (about 0.5 GB of working arrays).
+MAX_CANDIDATES = 1_000_000
+
+
 def draw_bank(bounds: dict[str, tuple[float, float]], n: int, seed: int) -> np.ndarray:
     """``n`` candidates (rows, ``PARAMETER_ORDER`` columns) uniform in ``bounds``."""
     bounds = check_bounds(bounds)
@@ -183,8 +187,9 @@ class Supervisor(Core):
             n = p["n_candidates"]
             if isinstance(n, float) and n.is_integer():
                 n = int(n)
-            if not isinstance(n, int) or isinstance(n, bool) or n < 1:
-                raise ParameterError(f"parameter n_candidates must be an integer >= 1, got {n!r}")
+            if not isinstance(n, int) or isinstance(n, bool) or not 1 <= n <= MAX_CANDIDATES:
+                raise ParameterError(f"parameter n_candidates must be an integer in 1.."
+                                     f"{MAX_CANDIDATES}, got {n!r}")
             seed = p["seed"]
             if isinstance(seed, float) and seed.is_integer():
                 seed = int(seed)
