@@ -212,3 +212,28 @@ def test_unwritable_outputs_are_bad_input_before_the_run(args, capsys):
     assert main(args) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "/proc/auvcosim" in err
+
+
+@pytest.mark.parametrize(("algorithm", "lag"), [("gauss-seidel", 0), ("jacobi", 1)])
+def test_force_is_the_computed_torque_of_this_or_the_previous_point(algorithm, lag):
+    """Gauss-Seidel: T(t_k) is eq. 13 on eta(t_k); Jacobi (libcosim's algorithm): the force the
+    plant receives at t_k was computed from the values exchanged at t_{k-1}."""
+    from auvcosim.controller import computed_torque
+
+    res = simulate(REPO / "ssp", engine="native", algorithm=algorithm, stop_time=0.5)
+    d = res.data
+    k = np.arange(1 + lag, len(d))
+
+    def cols(fmt, at):
+        return np.column_stack([d[fmt.format(x)][at] for x in ("x", "y", "z", "psi")])
+
+    Mh = np.column_stack([d[f"supervisor.M{i}{i}_hat"][k] for i in range(1, 5)])
+    Dh = np.column_stack([d[f"supervisor.D{i}{i}_hat"][k] for i in range(1, 5)])
+    j = k - lag
+    T = computed_torque(Mh, Dh, 25.0, 625.0, cols("plant.{}", j), cols("plant.{}_dot", j),
+                        cols("trajectory.{}_des", j), cols("trajectory.{}_des_dot", j),
+                        cols("trajectory.{}_des_ddot", j))
+    np.testing.assert_allclose(cols("supervisor.T{}", k), T, rtol=1e-12, atol=1e-9)
+    # and the plant reports the force it was given
+    np.testing.assert_array_equal(cols("plant.T{}_applied", k[1:]),
+                                  cols("supervisor.T{}", k[1:] - 1))
