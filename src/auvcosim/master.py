@@ -330,8 +330,19 @@ class FmuUnit:
 
         f = self.fmu._functions
         self._c = self.fmu.component
-        self._set_real, self._get_real = f["fmi2SetReal"], f["fmi2GetReal"]
-        self._get_int, self._get_bool = f["fmi2GetInteger"], f["fmi2GetBoolean"]
+        self._cp = ctypes.c_void_p(self._c)  # the component as a ctypes object, made once
+        dll = self.fmu.dll
+
+        def raw(name: str):
+            """``fmi2Get*``/``fmi2Set*(c, vr[], nvr, value[])`` without argtypes: called with
+            ctypes objects made once (component, buffers, sizes), so ctypes converts nothing
+            (fmpy's pointer argtypes check and convert every argument: a quarter of a call)."""
+            fn = type(f[name])((name, dll))
+            fn.restype = ctypes.c_int
+            return fn
+
+        self._set_real, self._get_real = raw("fmi2SetReal"), raw("fmi2GetReal")
+        self._get_int, self._get_bool = raw("fmi2GetInteger"), raw("fmi2GetBoolean")
         self._do_step = f["fmi2DoStep"]
 
         try:
@@ -399,11 +410,14 @@ class FmuUnit:
             vr = (fmi2ValueReference * len(idx))(*[outputs[i].valueReference for i in idx])
             buf = (ctype * len(idx))()
             view = np.ctypeslib.as_array(buf) if idx else np.zeros(0)
-            return vr, len(idx), buf, view, np.array(idx, dtype=np.intp)
+            return vr, ctypes.c_size_t(len(idx)), buf, view, np.array(idx, dtype=np.intp)
 
         self._out_real = buffers(real, fmi2Real)
-        self._out_int = buffers(ints, fmi2Integer)
-        self._out_bool = buffers(bools, fmi2Integer)  # fmi2Boolean is an int
+        # the other types, read after the reals (fmi2Boolean is an int)
+        self._out_other = [(fn, call, *buffers(idx, fmi2Integer))
+                           for idx, fn, call in ((ints, self._get_int, "fmi2GetInteger"),
+                                                 (bools, self._get_bool, "fmi2GetBoolean"))
+                           if idx]
 
     def _slot(self, index: np.ndarray) -> tuple:
         """Value-reference and value buffers for one index array of the master (made once)."""
@@ -416,7 +430,7 @@ class FmuUnit:
             raise FmuCallError(f"{self.name}: only Real inputs can be connected ({', '.join(bad)})")
         vr = (fmi2ValueReference * len(idx))(*[v.valueReference for v in variables])
         buf = (fmi2Real * len(idx))()
-        slot = (index, vr, len(idx), buf, np.ctypeslib.as_array(buf))
+        slot = (index, vr, ctypes.c_size_t(len(idx)), buf, np.ctypeslib.as_array(buf))
         self._slots[id(index)] = slot
         return slot
 
@@ -472,28 +486,25 @@ class FmuUnit:
             slot = self._slot(index)
         _, vr, n, buf, view = slot
         view[:] = values
-        status = self._set_real(self._c, vr, n, buf)
+        status = self._set_real(self._cp, vr, n, buf)
         if status > _OK_OR_WARNING:
             self._fail("fmi2SetReal", status)
 
     def get_outputs(self) -> np.ndarray:
         vr, n, buf, view, pos = self._out_real
-        if n:
-            status = self._get_real(self._c, vr, n, buf)
+        if n.value:
+            status = self._get_real(self._cp, vr, n, buf)
             if status > _OK_OR_WARNING:
                 self._fail("fmi2GetReal", status)
         if self._all_real:
             return view
         y = self._y
         y[pos] = view
-        for (vr, n, buf, view, pos), fn, call in ((self._out_int, self._get_int, "fmi2GetInteger"),
-                                                  (self._out_bool, self._get_bool,
-                                                   "fmi2GetBoolean")):
-            if n:
-                status = fn(self._c, vr, n, buf)
-                if status > _OK_OR_WARNING:
-                    self._fail(call, status)
-                y[pos] = view
+        for fn, call, vr, n, buf, view, pos in self._out_other:
+            status = fn(self._cp, vr, n, buf)
+            if status > _OK_OR_WARNING:
+                self._fail(call, status)
+            y[pos] = view
         return y
 
     def do_step(self, t: float, h: float) -> None:
