@@ -91,9 +91,7 @@ def _fatal_safe(method):
         try:
             return method(self, *args)
         except BaseException:
-            if self._in_fmu:
-                for obj in (type(self), self, self.log_queue):
-                    ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
+            self._keep_references()
             raise
 
     return wrapper
@@ -221,34 +219,43 @@ class CoreSlave(Fmi2Slave):
                 self._fail(str(exc))
         self._mode = STEPPING
 
-    @_fatal_safe
     def do_step(self, current_time: float, step_size: float) -> bool:
-        core = self._core
-        model = self.interface.model
-        if self._mode != STEPPING or core is None:
-            self.log(f"{model}: do_step called before initialization was completed",
-                     Fmi2Status.error)
-            return False
-        t, h = float(current_time), float(step_size)
-        if abs(t - core.time) > _TIME_TOL * max(1.0, abs(t)):
-            self.log(f"{model}: step from t = {t!r} rejected: the FMU is at t = {core.time!r}",
-                     Fmi2Status.discard)
-            return False
-        try:
-            core.check_step(t, h)  # step size and inputs
-            y = _evaluate(core)  # what the step commits (cached: the master has read it)
-            if not all_finite(y):
-                bad = [n for n, v in zip(self.interface.output_names, y, strict=True)
-                       if not math.isfinite(v)]
-                raise StepError(f"{model}: non-finite {', '.join(bad)} at t = {t}; the step "
-                                "would commit a non-finite state")
-            core.advance(t, h)
-        except StepError as exc:
-            self.log(f"{exc} (step rejected, state kept at t = {t})", Fmi2Status.discard)
-            return False
-        return True
+        try:  # what _fatal_safe does, inline: this is called on every step
+            core = self._core
+            model = self.interface.model
+            if self._mode != STEPPING or core is None:
+                self.log(f"{model}: do_step called before initialization was completed",
+                         Fmi2Status.error)
+                return False
+            t, h = float(current_time), float(step_size)
+            if abs(t - core.time) > _TIME_TOL * max(1.0, abs(t)):
+                self.log(f"{model}: step from t = {t!r} rejected: the FMU is at t = "
+                         f"{core.time!r}", Fmi2Status.discard)
+                return False
+            try:
+                core.check_step(t, h)  # step size and inputs
+                y = _evaluate(core)  # what the step commits (cached: the master has read it)
+                if not all_finite(y):
+                    bad = [n for n, v in zip(self.interface.output_names, y, strict=True)
+                           if not math.isfinite(v)]
+                    raise StepError(f"{model}: non-finite {', '.join(bad)} at t = {t}; the "
+                                    "step would commit a non-finite state")
+                core.advance(t, h)
+            except StepError as exc:
+                self.log(f"{exc} (step rejected, state kept at t = {t})", Fmi2Status.discard)
+                return False
+            return True
+        except BaseException:
+            self._keep_references()
+            raise
 
     # -- helpers --------------------------------------------------------------------------
+    def _keep_references(self) -> None:
+        """Before an exception leaves an FMI entry point: see :func:`_fatal_safe`."""
+        if self._in_fmu:
+            for obj in (type(self), self, self.log_queue):
+                ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
+
     def _build(self) -> None:
         """(Re)build the core from the current parameters, keeping the inputs set so far."""
         core = self.core_class(dict(self._params))
@@ -313,8 +320,43 @@ class CoreSlave(Fmi2Slave):
         self._params[name] = value
 
     # -- getters and setters (what pythonfmu's C layer calls) -----------------------------
-    @_fatal_safe
+    # The per-step calls of a master repeat the last list of the same call: that case is
+    # served first, protected inline (as _fatal_safe would, without its extra call); any other
+    # goes the general, decorated way.
     def get_real(self, vrs):
+        try:
+            hot = self._hot.get("get_real")
+            if hot is not None and hot[1] is not None and hot[0] == vrs:
+                return self._outputs()[hot[1]].tolist()
+        except BaseException:
+            self._keep_references()
+            raise
+        return self._get_real_any(vrs)
+
+    def set_real(self, vrs, values):
+        try:
+            hot = self._hot.get("set_real")
+            if hot is not None and hot[1] is not None and self._core is not None \
+                    and hot[0] == vrs:
+                self._core.set_inputs(hot[1], values)
+                return
+        except BaseException:
+            self._keep_references()
+            raise
+        self._set_real_any(vrs, values)
+
+    def get_integer(self, vrs):
+        try:
+            hot = self._hot.get("get_integer")
+            if hot is not None and hot[1] is not None and hot[0] == vrs:
+                return [round(v) for v in self._outputs()[hot[1]].tolist()]
+        except BaseException:
+            self._keep_references()
+            raise
+        return self._get_integer_any(vrs)
+
+    @_fatal_safe
+    def _get_real_any(self, vrs):
         outputs = self._hot_plan("get_real", vrs, "Real", "y")
         if outputs is not None:  # the per-step call of a master: outputs only
             return self._outputs()[outputs].tolist()
@@ -333,7 +375,7 @@ class CoreSlave(Fmi2Slave):
         return out
 
     @_fatal_safe
-    def set_real(self, vrs, values):
+    def _set_real_any(self, vrs, values):
         inputs = self._hot_plan("set_real", vrs, "Real", "u")
         if inputs is not None and self._core is not None:  # the per-step call: inputs only
             self._core.set_inputs(inputs, values)
@@ -355,7 +397,7 @@ class CoreSlave(Fmi2Slave):
                 self._u0[idx] = vals
 
     @_fatal_safe
-    def get_integer(self, vrs):
+    def _get_integer_any(self, vrs):
         outputs = self._hot_plan("get_integer", vrs, "Integer", "y")
         if outputs is not None:  # the per-step call of a master: outputs only
             return [round(v) for v in self._outputs()[outputs].tolist()]
