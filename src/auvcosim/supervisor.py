@@ -138,14 +138,16 @@ def filter_matrices(lambda1: float, lambda2: float, h: float) -> tuple[np.ndarra
     return phi[:2, :2], phi[:2, 2]
 
 
-def hysteresis_switch(current: int, costs: np.ndarray, hysteresis: float) -> int:
+def hysteresis_switch(current: int, costs: np.ndarray, hysteresis: float,
+                      best: int | None = None) -> int:
     """The candidate in the loop after one look at ``costs``.
 
-    Switch to ``argmin costs`` (lowest index on ties) only if
+    Switch to ``argmin costs`` (lowest index on ties; ``best`` if the caller has it) only if
     ``costs[current] > (1 + hysteresis) * min(costs)``.
     """
     costs = np.asarray(costs)
-    best = int(costs.argmin())
+    if best is None:
+        best = int(costs.argmin())
     if costs.item(current) > (1.0 + hysteresis) * costs.item(best):
         return best
     return current
@@ -211,14 +213,46 @@ class Supervisor(Core):
     def n(self) -> int:
         return len(self.bank)
 
+    # |e_i|^2, |r_i|^2 at the last commit and their integrals are kept stacked, (2, n), so that
+    # one operation updates both; the state fields e2, r2, Ie, Ir are their rows.
+    @property
+    def e2(self) -> np.ndarray:
+        return self._q[0]
+
+    @e2.setter
+    def e2(self, value) -> None:
+        self._q = np.stack([value, self._q[1]])
+
+    @property
+    def r2(self) -> np.ndarray:
+        return self._q[1]
+
+    @r2.setter
+    def r2(self, value) -> None:
+        self._q = np.stack([self._q[0], value])
+
+    @property
+    def Ie(self) -> np.ndarray:
+        return self._I[0]
+
+    @Ie.setter
+    def Ie(self, value) -> None:
+        self._I = np.stack([value, self._I[1]])
+
+    @property
+    def Ir(self) -> np.ndarray:
+        return self._I[1]
+
+    @Ir.setter
+    def Ir(self, value) -> None:
+        self._I = np.stack([self._I[0], value])
+
     def _reset_state(self) -> None:
         n = self.n
         self.Zs = np.zeros((2, 12))  # filter states of the shared channels T, |v| v, eta_dd
-        self.Ie = np.zeros(n)
-        self.Ir = np.zeros(n)
+        self._I = np.zeros((2, n))  # [int |e_i|^2; int |r_i|^2]
         self.IT = 0.0
-        self.e2 = np.zeros(n)
-        self.r2 = np.zeros(n)
+        self._q = np.zeros((2, n))  # [|e_i|^2; |r_i|^2]
         self.T_prev = np.zeros(4)
         self.selected = 0
         self.n_switches = 0
@@ -245,6 +279,7 @@ class Supervisor(Core):
         u = self.u
         eta = u[0:4]
         v = u.tolist()
+        n = self.n
         if self.started:
             h = self.h_last
             Ad, Bd = self._filter(h)
@@ -252,25 +287,26 @@ class Supervisor(Core):
             force = v[24:28] if self.measured_force else self.T_prev.tolist()
             # the shared channels T (held over the interval), |eta_d| eta_d, eta_dd
             channels = np.array(force + [abs(x) * x for x in v[4:8]] + v[8:12])
-            Zs = Ad @ self.Zs + Bd * channels
+            Zs = Ad.dot(self.Zs) + Bd * channels
+            # [e_i; r_i = e_i + eta], (2, n, 4), with
             # e_i = Mh_i^-1 F[T] - (Dh_i / Mh_i) F[|eta_d| eta_d] - F[eta_dd]
-            E = np.einsum("kij,kj->ij", self.coefficients, Zs[0].reshape(3, 4))
-            r = E + eta
-            e2 = np.einsum("ij,ij->i", E, E)
-            r2 = np.einsum("ij,ij->i", r, r)
-            Ie = self.Ie + (0.5 * h) * (self.e2 + e2)
-            Ir = self.Ir + (0.5 * h) * (self.r2 + r2)
+            ER = np.empty((2, n, 4))
+            np.einsum("kij,kj->ij", self.coefficients, Zs[0].reshape(3, 4), out=ER[0])
+            np.add(ER[0], eta, out=ER[1])
+            q = np.einsum("kij,kij->ki", ER, ER)  # [|e_i|^2; |r_i|^2]
+            I = self._I + (0.5 * h) * (self._q + q)  # trapezoidal integrals of both
             IT = self.IT + h * sum(f * f for f in force)
         else:  # t0: r(0) = eta(0), r_d(0) = eta_d(0), all integrals zero
-            Zs, e2 = self.Zs, self.e2
-            E = np.zeros((self.n, 4))
-            r2 = np.full(self.n, float(eta @ eta))
-            Ie, Ir, IT = self.Ie, self.Ir, self.IT
-        J = (Ie + self.alpha * IT) / (Ir + self.rho)
-        selected = hysteresis_switch(self.selected, J, self.hysteresis)
+            Zs = self.Zs
+            ER = np.zeros((1, n, 4))
+            q = np.stack([self._q[0], np.full(n, float(eta @ eta))])
+            I, IT = self._I, self.IT
+        J = (I[0] + self.alpha * IT) / (I[1] + self.rho)
+        best = int(J.argmin())
+        selected = hysteresis_switch(self.selected, J, self.hysteresis, best)
         T = np.array(self._force(selected, v))
-        return {"Zs": Zs, "E": E, "Ie": Ie, "Ir": Ir, "IT": IT, "e2": e2, "r2": r2, "J": J,
-                "selected": selected, "T": T}
+        return {"Zs": Zs, "E": ER[0], "Ie": I[0], "Ir": I[1], "IT": IT, "e2": q[0], "r2": q[1],
+                "J": J, "J_min": J.item(best), "selected": selected, "T": T, "I": I, "q": q}
 
     def _force(self, selected: int, v: list) -> list:
         """:func:`~auvcosim.controller.computed_torque` (eq. 13) of one candidate on the inputs
@@ -289,7 +325,7 @@ class Supervisor(Core):
         J = p["J"]
         e_sel = math.sqrt(p["e2"].item(sel))
         return np.array(p["T"].tolist() + [sel] + self._rows[sel]
-                        + [J.item(sel), J.min().item(), n_sw, e_sel])
+                        + [J.item(sel), p["J_min"], n_sw, e_sel])
 
     def _step(self, t: float, h: float) -> None:
         if self._y is None:
@@ -300,8 +336,7 @@ class Supervisor(Core):
             self.switch_times = (*self.switch_times, t)
             self.selected = p["selected"]
         self.Zs = p["Zs"]
-        self.Ie, self.Ir, self.IT = p["Ie"], p["Ir"], p["IT"]
-        self.e2, self.r2 = p["e2"], p["r2"]
+        self._I, self.IT, self._q = p["I"], p["IT"], p["q"]
         self.T_prev = p["T"]
         self.h_last = h
         self.started = True
