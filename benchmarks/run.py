@@ -58,9 +58,11 @@ SECTIONS = ("scenario", "fmu_step", "supervisor_scaling", "memory")
 
 #: What ``--quick`` changes (a smoke test of the whole benchmark in a few seconds).
 FULL = {"stop": 20.0, "repeat": 5, "external_repeat": 3, "unit_steps": 5000,
-        "scaling_steps": 1000, "leak_runs": 200, "leak_every": 20, "leak_stop": 0.2}
+        "scaling_steps": 1000, "scaling_repeat": 5,
+        "leak_runs": 200, "leak_every": 20, "leak_stop": 0.2}
 QUICK = {"stop": 0.2, "repeat": 1, "external_repeat": 1, "unit_steps": 200,
-         "scaling_steps": 30, "leak_runs": 10, "leak_every": 5, "leak_stop": 0.05}
+         "scaling_steps": 30, "scaling_repeat": 1,
+         "leak_runs": 10, "leak_every": 5, "leak_stop": 0.05}
 
 
 # ------------------------------------------------------------------------------ helpers
@@ -364,33 +366,34 @@ def bench_fmu_step(ssp: Path, reference, cfg: dict) -> dict:
 
 
 def bench_supervisor(ssp: Path, reference, cfg: dict) -> dict:
+    """The supervisor alone (core in process and FMU), driven by the recorded measurements,
+    for each bank size; the sizes take turns over the repetitions (best of them is kept), so
+    that a change of load on the machine does not bend the curve."""
     spec = load_system(ssp)
     h = spec.base_step
     index, values = _inputs_of("supervisor", spec, reference)
     n = min(cfg["scaling_steps"], len(reference) - 1)
     settings = split_settings(spec, {})
-    out = {"steps": n, "sizes": {}}
-    for size in CANDIDATES:
-        entry = {}
-        params = {k: v for k, v in settings["supervisor"].items()
-                  if k in Supervisor.interface.defaults()}
-        params["n_candidates"] = size
-        times = []
-        for _ in range(3):
-            unit = native.CoreUnit("supervisor", Supervisor(params))
+    params = {k: v for k, v in settings["supervisor"].items()
+              if k in Supervisor.interface.defaults()}
+    times: dict[tuple[int, str], list[float]] = {}
+    for _ in range(cfg["scaling_repeat"]):
+        for size in CANDIDATES:
+            unit = native.CoreUnit("supervisor", Supervisor({**params, "n_candidates": size}))
             unit.enter_initialization(0.0)
-            times.append(_drive(unit, index, values, n, h))
-        entry["native_us"] = 1e6 * min(times)
-        sets = {k: dict(v) for k, v in settings.items()}
-        sets["supervisor"]["n_candidates"] = size
-        times = []
-        for _ in range(3):
+            times.setdefault((size, "native"), []).append(_drive(unit, index, values, n, h))
+            sets = {k: dict(v) for k, v in settings.items()}
+            sets["supervisor"]["n_candidates"] = size
             units = _fresh_units("fmi", spec, sets, {"supervisor"})
             try:
-                times.append(_drive(units["supervisor"], index, values, n, h))
+                times.setdefault((size, "fmi"), []).append(
+                    _drive(units["supervisor"], index, values, n, h))
             finally:
                 units["supervisor"].terminate()
-        entry["fmi_us"] = 1e6 * min(times)
+    out = {"steps": n, "repeat": cfg["scaling_repeat"], "sizes": {}}
+    for size in CANDIDATES:
+        entry = {"native_us": 1e6 * min(times[(size, "native")]),
+                 "fmi_us": 1e6 * min(times[(size, "fmi")])}
         out["sizes"][str(size)] = entry
         _progress(f"supervisor {size} candidates: native {entry['native_us']:.1f} us, "
                   f"fmi {entry['fmi_us']:.1f} us")
@@ -398,7 +401,7 @@ def bench_supervisor(ssp: Path, reference, cfg: dict) -> dict:
     for entry in out["sizes"].values():
         entry["native_ratio_to_20"] = entry["native_us"] / base["native_us"]
         entry["fmi_ratio_to_20"] = entry["fmi_us"] / base["fmi_us"]
-    # growth: least-squares slope of the native cost in the candidate count
+    # growth: least-squares line of the core's cost in the candidate count
     xs = np.array(CANDIDATES, dtype=float)
     ys = np.array([out["sizes"][str(s)]["native_us"] for s in CANDIDATES])
     slope, intercept = np.polyfit(xs, ys, 1)
@@ -409,7 +412,48 @@ def bench_supervisor(ssp: Path, reference, cfg: dict) -> dict:
 # ------------------------------------------------------------------------------ memory
 
 
-def bench_memory(ssp: Path, cfg: dict) -> dict:
+_PEAK_SCRIPT = """
+import json, resource, sys
+import fmpy.fmi2, auvcosim.master, auvcosim.native  # imported before the first reading
+from auvcosim.simulation import simulate
+before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+simulate(sys.argv[1], engine=sys.argv[2], stop_time=float(sys.argv[3]))
+after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+print(json.dumps({"before": before, "after": after}))
+"""
+
+
+def _fresh_process_peak(ssp: Path, engine: str, stop: float) -> dict:
+    """Peak RSS of one run in a new interpreter (imports included, then the run's own rise)."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(REPO / "src"), *filter(None, [os.environ.get("PYTHONPATH")])]))
+    proc = subprocess.run([sys.executable, "-c", _PEAK_SCRIPT, str(ssp), engine, str(stop)],
+                          capture_output=True, text=True, env=env, check=False)
+    if proc.returncode != 0:
+        return {"error": proc.stderr.strip().splitlines()[-1:] or [f"exit {proc.returncode}"]}
+    d = json.loads(proc.stdout.strip().splitlines()[-1])
+    unit = 2**20 if sys.platform == "darwin" else 2**10  # ru_maxrss: bytes on macOS, else KiB
+    return {"peak_rss_mib": d["after"] / unit,
+            "run_rise_mib": (d["after"] - d["before"]) / unit}
+
+
+def _open_fds() -> int | None:
+    try:
+        return len(os.listdir("/proc/self/fd"))
+    except OSError:
+        return None
+
+
+def _mapped_fmu_binaries() -> int | None:
+    try:
+        with open("/proc/self/maps") as f:
+            return len({line.split(None, 5)[5].strip() for line in f
+                        if len(line.split(None, 5)) == 6 and "/binaries/" in line})
+    except OSError:
+        return None
+
+
+def bench_memory(ssp: Path, cfg: dict, scratch: Path) -> dict:
     out = {}
     gc.collect()
     rss_before = _rss_mib()
@@ -422,20 +466,29 @@ def bench_memory(ssp: Path, cfg: dict) -> dict:
                   "tracemalloc_peak_mib": peak / 2**20,
                   "result_mib": res.data.nbytes / 2**20,
                   "rss_before_mib": rss_before, "rss_after_mib": _rss_mib(),
-                  "ru_maxrss_mib": _maxrss_mib()}
+                  "ru_maxrss_mib": _maxrss_mib(),
+                  "fresh_process": {e: _fresh_process_peak(ssp, e, cfg["stop"])
+                                    for e in ("native", "fmi")}}
     del res
     gc.collect()
 
+    # the repeated runs extract into a private temporary folder: what is left there is theirs
     runs, every, stop = cfg["leak_runs"], cfg["leak_every"], cfg["leak_stop"]
+    private = scratch / "leak_tmp"
+    private.mkdir()
+    saved, tempfile.tempdir = tempfile.tempdir, str(private)
+    fds_before, maps_before = _open_fds(), _mapped_fmu_binaries()
     samples = [(0, _rss_mib())]
-    tmp_before = len(os.listdir(tempfile.gettempdir()))
     t0 = time.perf_counter()
-    for i in range(1, runs + 1):
-        simulate(ssp, engine="fmi", stop_time=stop)
-        if i % every == 0:
-            gc.collect()
-            samples.append((i, _rss_mib()))
-            _progress(f"leak run {i}: rss {samples[-1][1]:.1f} MiB")
+    try:
+        for i in range(1, runs + 1):
+            simulate(ssp, engine="fmi", stop_time=stop)
+            if i % every == 0:
+                gc.collect()
+                samples.append((i, _rss_mib()))
+                _progress(f"leak run {i}: rss {samples[-1][1]:.1f} MiB")
+    finally:
+        tempfile.tempdir = saved
     wall = time.perf_counter() - t0
     xs = np.array([i for i, _ in samples[1:]], dtype=float)
     ys = np.array([r for _, r in samples[1:]])
@@ -445,7 +498,9 @@ def bench_memory(ssp: Path, cfg: dict) -> dict:
         "rss_mib": [[i, r] for i, r in samples],
         "slope_kib_per_run": slope * 1024,  # fitted after the first sample (warm-up excluded)
         "growth_mib": float(ys[-1] - ys[0]) if len(ys) else 0.0,
-        "temp_entries_left": len(os.listdir(tempfile.gettempdir())) - tmp_before,
+        "temp_entries_left": len(os.listdir(private)),
+        "open_fds": [fds_before, _open_fds()],
+        "mapped_fmu_binaries": [maps_before, _mapped_fmu_binaries()],
         "wall_s": wall,
     }
     return out
@@ -548,10 +603,16 @@ def print_table(report: dict, file=sys.stdout) -> None:
           f"{r['tracemalloc_peak_mib']:.1f} MiB (result {r['result_mib']:.1f} MiB), RSS "
           f"{r['rss_before_mib']:.0f} -> {r['rss_after_mib']:.0f} MiB, peak RSS "
           f"{r['ru_maxrss_mib']:.0f} MiB")
+        fp = r.get("fresh_process", {})
+        p("  peak RSS of one run in a fresh process: " + ", ".join(
+            f"{e} {v['peak_rss_mib']:.0f} MiB (+{v['run_rise_mib']:.0f} MiB for the run)"
+            for e, v in fp.items() if "peak_rss_mib" in v))
         p(f"{rr['runs']} runs of {rr['stop_time']:g} s: RSS "
           + " ".join(f"{i}:{v:.1f}" for i, v in rr["rss_mib"])
-          + f" MiB; slope {rr['slope_kib_per_run']:.2f} KiB/run, temp entries left "
-            f"{rr['temp_entries_left']}")
+          + f" MiB; slope {rr['slope_kib_per_run']:.2f} KiB/run; temp entries left "
+            f"{rr['temp_entries_left']}; open fds {rr['open_fds'][0]} -> {rr['open_fds'][1]}; "
+            f"FMU binaries mapped {rr['mapped_fmu_binaries'][0]} -> "
+            f"{rr['mapped_fmu_binaries'][1]}")
     p("\nTargets")
     for t in report["targets"]:
         mark = {True: "met", False: "MISSED", None: "n/a"}[t["met"]]
@@ -601,7 +662,7 @@ def main(argv=None) -> int:
         if "supervisor_scaling" in only:
             report["supervisor_scaling"] = bench_supervisor(ssp, reference, cfg)
         if "memory" in only:
-            report["memory"] = bench_memory(ssp, cfg)
+            report["memory"] = bench_memory(ssp, cfg, tmp)
     report["targets"] = targets(report)
     report["meta"]["benchmark_wall_s"] = time.perf_counter() - t_start
     print_table(report)

@@ -95,6 +95,9 @@ def test_memory_and_targets(quick):
     assert rep["runs"] >= 2 and len(rep["rss_mib"]) == rep["runs"] // rep["sample_every"] + 1
     assert all(_positive(rss) for _, rss in rep["rss_mib"])
     assert math.isfinite(rep["slope_kib_per_run"])
+    assert rep["temp_entries_left"] == 0  # every extraction removed
+    for engine in ("native", "fmi"):
+        assert _positive(run["fresh_process"][engine]["peak_rss_mib"])
     targets = report["targets"]
     assert len(targets) >= 5
     for t in targets:
