@@ -147,7 +147,24 @@ def _fmpy_ssp(ssp: Path, stop: float, base: float):
     return run
 
 
-def _fmpy_checks(rows, reference, stop: float, base: float) -> dict:
+def _bindings_differing(ssp: Path) -> list[str]:
+    """Bound parameter values (ParameterBindings) that differ from the FMU's start value."""
+    spec = load_system(ssp)
+    out = []
+    for name, comp in spec.components.items():
+        itf = INTERFACES.get(comp.model)
+        for var, value in comp.parameters.items():
+            start = itf[var].start if itf is not None else None
+            try:
+                same = float(start) == float(value)
+            except (TypeError, ValueError):
+                same = str(start) == str(value)
+            if not same:
+                out.append(f"{name}.{var}")
+    return out
+
+
+def _fmpy_checks(rows, reference, stop: float, base: float, ssp: Path) -> dict:
     """How fmpy's run relates to ours (it runs a different system; say how)."""
     n = len(rows)
     out = {"rows": n, "expected_rows": int(round(stop / base)) + 1,
@@ -160,12 +177,13 @@ def _fmpy_checks(rows, reference, stop: float, base: float) -> dict:
     out["unconnected_TE_follow_supervisor_Tpsi"] = bool(
         all(np.array_equal(rows[c], rows["supervisor.Tpsi"]) for c in te)
         and np.any(rows["supervisor.Tpsi"] != 0))
+    out["bindings_differing_from_start_values"] = _bindings_differing(ssp)
     return out
 
 
 FMPY_NOTES = [
     "fmpy.ssp.simulation.simulate_ssp ignores ParameterBindings (the FMUs run on their start "
-    "values; for this archive the bound values are the same as the start values)",
+    "values; checks.bindings_differing_from_start_values lists where that matters here)",
     "fmpy 0.3.32's get_connections binds every unconnected input to the source of the "
     "connection found last (start_p left over from the previous loop iteration): the plant's "
     "disturbance inputs TEx..TEpsi are driven by supervisor.Tpsi, so it simulates a different "
@@ -250,7 +268,8 @@ def bench_scenario(ssp: Path, cfg: dict, skip: set) -> dict:
         entry["notes"] = FMPY_NOTES
         if "fmpy-simulate_ssp" in kept and reference is not None:
             entry["status"] = "ran (different system, see notes)"
-            entry["checks"] = _fmpy_checks(kept["fmpy-simulate_ssp"], reference, stop, base)
+            entry["checks"] = _fmpy_checks(kept["fmpy-simulate_ssp"], reference, stop, base,
+                                           ssp)
     for name in ("libcosim", "libcosim-no-observer", "libcosim-one-cpu"):
         if name in kept and reference is not None:
             lc = kept[name]
