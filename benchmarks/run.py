@@ -432,28 +432,31 @@ def bench_supervisor(ssp: Path, reference, cfg: dict) -> dict:
 
 
 _PEAK_SCRIPT = """
-import json, resource, sys
+import json, sys
 import fmpy.fmi2, auvcosim.master, auvcosim.native  # imported before the first reading
 from auvcosim.simulation import simulate
-before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+def status(key):  # kB; VmHWM is the peak of this process image (getrusage keeps the parent's
+    with open("/proc/self/status") as f:  # peak across fork and exec)
+        return next(int(line.split()[1]) for line in f if line.startswith(key + ":"))
+
+before = status("VmRSS")
 simulate(sys.argv[1], engine=sys.argv[2], stop_time=float(sys.argv[3]))
-after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-print(json.dumps({"before": before, "after": after}))
+print(json.dumps({"before": before, "peak": status("VmHWM")}))
 """
 
 
 def _fresh_process_peak(ssp: Path, engine: str, stop: float) -> dict:
-    """Peak RSS of one run in a new interpreter (imports included, then the run's own rise)."""
+    """Peak RSS of one run in a new interpreter (Linux): the peak, and its rise over the RSS
+    after the imports."""
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
         [str(REPO / "src"), *filter(None, [os.environ.get("PYTHONPATH")])]))
     proc = subprocess.run([sys.executable, "-c", _PEAK_SCRIPT, str(ssp), engine, str(stop)],
                           capture_output=True, text=True, env=env, check=False)
     if proc.returncode != 0:
-        return {"error": proc.stderr.strip().splitlines()[-1:] or [f"exit {proc.returncode}"]}
+        return {"error": (proc.stderr.strip().splitlines() or [f"exit {proc.returncode}"])[-1]}
     d = json.loads(proc.stdout.strip().splitlines()[-1])
-    unit = 2**20 if sys.platform == "darwin" else 2**10  # ru_maxrss: bytes on macOS, else KiB
-    return {"peak_rss_mib": d["after"] / unit,
-            "run_rise_mib": (d["after"] - d["before"]) / unit}
+    return {"peak_rss_mib": d["peak"] / 1024, "run_rise_mib": (d["peak"] - d["before"]) / 1024}
 
 
 def _open_fds() -> int | None:
