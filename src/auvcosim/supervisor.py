@@ -164,7 +164,7 @@ class Supervisor(Core):
 
     interface = SUPERVISOR
     _state_fields = (
-        "Zs", "Ie", "Ir", "IT", "e2", "r2", "T_prev", "selected", "n_switches",
+        "Zs", "_I", "IT", "_q", "T_prev", "selected", "n_switches",
         "h_last", "started", "switch_times",
     )
 
@@ -213,43 +213,10 @@ class Supervisor(Core):
     def n(self) -> int:
         return len(self.bank)
 
-    # |e_i|^2, |r_i|^2 at the last commit and their integrals are kept stacked, (2, n), so that
-    # one operation updates both; the state fields e2, r2, Ie, Ir are their rows.
-    @property
-    def e2(self) -> np.ndarray:
-        return self._q[0]
-
-    @e2.setter
-    def e2(self, value) -> None:
-        self._q = np.stack([value, self._q[1]])
-
-    @property
-    def r2(self) -> np.ndarray:
-        return self._q[1]
-
-    @r2.setter
-    def r2(self, value) -> None:
-        self._q = np.stack([self._q[0], value])
-
-    @property
-    def Ie(self) -> np.ndarray:
-        return self._I[0]
-
-    @Ie.setter
-    def Ie(self, value) -> None:
-        self._I = np.stack([value, self._I[1]])
-
-    @property
-    def Ir(self) -> np.ndarray:
-        return self._I[1]
-
-    @Ir.setter
-    def Ir(self, value) -> None:
-        self._I = np.stack([self._I[0], value])
-
     def _reset_state(self) -> None:
         n = self.n
         self.Zs = np.zeros((2, 12))  # filter states of the shared channels T, |v| v, eta_dd
+        # kept stacked, (2, n), so one operation updates both rows
         self._I = np.zeros((2, n))  # [int |e_i|^2; int |r_i|^2]
         self.IT = 0.0
         self._q = np.zeros((2, n))  # [|e_i|^2; |r_i|^2]
