@@ -248,6 +248,7 @@ def bench_scenario(ssp: Path, cfg: dict, skip: set) -> dict:
         loops = [lp for _, lp in samples[name] if lp is not None]
         entry = {"status": "ok" if walls else ("unavailable" if name not in errors else "failed"),
                  "runs": len(walls), "wall_s": _median(walls), "loop_s": _median(loops),
+                 "best_wall_s": min(walls) if walls else None,
                  "wall_samples_s": walls, "loop_samples_s": loops}
         if name in errors:
             entry["error"] = errors[name]
@@ -259,6 +260,7 @@ def bench_scenario(ssp: Path, cfg: dict, skip: set) -> dict:
     for entry in runs.values():
         if entry.get("wall_s") and nat.get("wall_s"):
             entry["ratio_to_native"] = entry["wall_s"] / nat["wall_s"]
+            entry["best_ratio_to_native"] = entry["best_wall_s"] / nat["best_wall_s"]
             if entry.get("loop_s") and nat.get("loop_s"):
                 entry["loop_ratio_to_native"] = entry["loop_s"] / nat["loop_s"]
 
@@ -590,13 +592,15 @@ def print_table(report: dict, file=sys.stdout) -> None:
     if sc:
         p(f"\nScenario: {sc['stop_time']:g} s simulated, base step {sc['base_step']:g} s, "
           f"{sc['n_points']} points (median of the runs)")
-        p(f"{'engine':<22}{'runs':>5}{'wall s':>9}{'loop s':>9}{'x real':>9}{'/native':>9}"
-          f"{'us/step':>9}  status")
+        p(f"{'engine':<22}{'runs':>5}{'wall s':>9}{'best s':>9}{'loop s':>9}{'x real':>9}"
+          f"{'/native':>9}{'us/step':>9}  status")
         for name, e in sc["runs"].items():
-            p(f"{name:<22}{e['runs']:>5}{_fmt(e.get('wall_s')):>9}{_fmt(e.get('loop_s')):>9}"
-              f"{_fmt(e.get('real_time_factor')):>9}{_fmt(e.get('ratio_to_native')):>9}"
-              f"{_fmt(e.get('step_us'), '.1f'):>9}  {e['status']}"
-              + (f" ({e['error']})" if e.get("error") else ""))
+            p(f"{name:<22}{e['runs']:>5}{_fmt(e.get('wall_s')):>9}{_fmt(e.get('best_wall_s')):>9}"
+              f"{_fmt(e.get('loop_s')):>9}{_fmt(e.get('real_time_factor')):>9}"
+              f"{_fmt(e.get('ratio_to_native')):>9}{_fmt(e.get('step_us'), '.1f'):>9}  "
+              f"{e['status']}" + (f" ({e['error']})" if e.get("error") else ""))
+        p("(wall: median of the runs, loading included; best: fastest run; loop: stepping "
+          "alone; x real and /native from the medians)")
     fs = report.get("fmu_step")
     if fs:
         p(f"\nOne communication step per FMU (set + get + doStep, {fs['steps']} steps, us)")
