@@ -33,6 +33,7 @@ __all__ = [
     "SUPERVISOR_DEFAULTS",
     "PAPER_COST",
     "ParameterError",
+    "finite_float",
     "check_finite",
     "check_positive",
     "check_bounds",
@@ -114,15 +115,24 @@ class ParameterError(InputError):
     """A parameter value that the model cannot use (names the parameter)."""
 
 
-def check_finite(name: str, value: float) -> float:
-    """Return ``value`` as float, or raise :class:`ParameterError` naming ``name``."""
+def finite_float(value) -> float:
+    """``value`` as a finite float; ``ValueError`` saying why not (the one number check that
+    parameters, settings and the Lyapunov weight share)."""
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise ParameterError(f"parameter {name}: {value!r} is not a number") from None
+        raise ValueError(f"{value!r} is not a number") from None
     if not math.isfinite(v):
-        raise ParameterError(f"parameter {name}: {v} is not finite")
+        raise ValueError(f"{v} is not finite")
     return v
+
+
+def check_finite(name: str, value: float) -> float:
+    """Return ``value`` as float, or raise :class:`ParameterError` naming ``name``."""
+    try:
+        return finite_float(value)
+    except ValueError as exc:
+        raise ParameterError(f"parameter {name}: {exc}") from None
 
 
 def check_positive(name: str, value: float) -> float:

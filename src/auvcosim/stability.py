@@ -30,7 +30,7 @@ import scipy.linalg
 
 from .controller import computed_torque
 from .errors import InputError
-from .parameters import D_COLUMNS, M_COLUMNS, PARAMETER_ORDER, vector
+from .parameters import D_COLUMNS, M_COLUMNS, PARAMETER_ORDER, finite_float, vector
 from .plant import dynamics as plant_dynamics
 
 __all__ = [
@@ -75,12 +75,9 @@ def _numbers(q, name: str) -> list[float]:
     out = []
     for i, p in enumerate(parts):
         try:
-            v = float(p)
-        except (TypeError, ValueError):
-            raise WeightError(f"{name}: entry {i + 1} = {p!r} is not a number") from None
-        if not math.isfinite(v):
-            raise WeightError(f"{name}: entry {i + 1} = {v} is not finite")
-        out.append(v)
+            out.append(finite_float(p))
+        except ValueError as exc:
+            raise WeightError(f"{name}: entry {i + 1}: {exc}") from None
     return out
 
 

@@ -10,7 +10,7 @@ import math
 import re
 from dataclasses import dataclass
 
-from .parameters import BOUNDS, NOMINAL, PARAMETER_ORDER, SUPERVISOR_DEFAULTS, UNITS
+from .parameters import BOUNDS, NOMINAL, PARAMETER_ORDER, SUPERVISOR_DEFAULTS, UNITS, finite_float
 
 __all__ = [
     "Variable",
@@ -142,11 +142,9 @@ def coerce(type_name: str, value):
     if type_name not in ("Real", "Integer", "Enumeration"):
         raise ValueError(f"variables of type {type_name} are not supported")
     try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{value!r} is not a {type_name}") from None
-    if not math.isfinite(x):
-        raise ValueError(f"{value!r} is not finite")
+        x = finite_float(value)
+    except ValueError as exc:
+        raise ValueError(f"{value!r} is not a finite {type_name}: {exc}") from None
     if type_name == "Real":
         return x
     if not x.is_integer():
