@@ -35,7 +35,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
 from .ssp import ComponentSpec, SystemDescriptionError, SystemSpec
 from .variables import INTERFACES, Interface, coerce
 
@@ -532,16 +531,10 @@ class FmuUnit:
 def _check_values(model: str, component: str, values: dict) -> None:
     """For our models, build the core with these parameters: the same checks and one-line
     messages as the native engine, before any FMU is loaded."""
-    from .native import CORES
+    from .native import CORES, build_core
 
-    cls = CORES.get(model)
-    if cls is None:
-        return
-    params = {k: v for k, v in values.items() if k in cls.interface.defaults()}
-    try:
-        cls(params)
-    except InputError as exc:
-        raise type(exc)(f"component {component}: {exc}") from None
+    if model in CORES:
+        build_core(model, component, values)
 
 
 def make_units(spec: SystemSpec, settings: dict[str, dict[str, object]]) -> dict[str, FmuUnit]:

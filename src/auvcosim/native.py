@@ -12,7 +12,7 @@ from .plant import Plant
 from .supervisor import Supervisor
 from .trajectory import Trajectory
 
-__all__ = ["CORES", "CoreUnit"]
+__all__ = ["CORES", "CoreUnit", "build_core", "make_units"]
 
 #: FMU model name -> core class.
 CORES: dict[str, type[Core]] = {c.interface.model: c for c in (Plant, Supervisor, Trajectory)}
@@ -48,17 +48,22 @@ def make_units(spec, settings: dict[str, dict[str, object]]) -> dict[str, CoreUn
     ``settings`` maps component -> {name: value} for parameters and start values of unconnected
     inputs, already checked by :func:`auvcosim.simulation.split_settings`.
     """
-    units = {}
-    for name, comp in spec.components.items():
-        cls = CORES[comp.model]
-        params = {k: v for k, v in settings[name].items() if k in cls.interface.defaults()}
-        try:
-            core = cls(params)
-        except InputError as exc:
-            raise type(exc)(f"component {name}: {exc}") from None
-        for var, value in settings[name].items():
-            if var in core.interface.input_names:
-                core._input_start[core.interface.input_names.index(var)] = float(value)
-        core.reset()
-        units[name] = CoreUnit(name, core)
-    return units
+    return {name: CoreUnit(name, build_core(comp.model, name, settings[name]))
+            for name, comp in spec.components.items()}
+
+
+def build_core(model: str, component: str, values: dict) -> Core:
+    """The core of ``model`` with these parameters and input start values; a bad value raises
+    the core's :class:`~auvcosim.errors.InputError` prefixed with the component's name."""
+    cls = CORES[model]
+    params = {k: v for k, v in values.items() if k in cls.interface.defaults()}
+    try:
+        core = cls(params)
+    except InputError as exc:
+        raise type(exc)(f"component {component}: {exc}") from None
+    inputs = core.interface.input_names
+    for var, value in values.items():
+        if var in inputs:
+            core._input_start[inputs.index(var)] = float(value)
+    core.reset()
+    return core
