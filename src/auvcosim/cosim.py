@@ -33,7 +33,8 @@ from typing import Protocol
 
 import numpy as np
 
-__all__ = ["Unit", "RunFailure", "CosimResult", "check_steps", "run", "ALGORITHMS"]
+__all__ = ["Unit", "RunFailure", "CosimResult", "check_steps", "dependency_order", "run",
+           "ALGORITHMS"]
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 
@@ -103,7 +104,7 @@ def check_steps(steps: dict[str, float], base_step: float, start: float, stop: f
     return {"multiples": multiples, "n_points": int(round(n_points))}
 
 
-def _dependency_order(units: dict[str, Unit], connections: Sequence) -> list[str]:
+def dependency_order(units: dict[str, Unit], connections: Sequence) -> list[str]:
     """Units sorted so that every feedthrough unit comes after the sources of its inputs."""
     deps = {name: set() for name in units}
     for c in connections:
@@ -190,7 +191,7 @@ def run(
     steps = {name: steps.get(name, base_step) for name in units}
     checked = check_steps(steps, base_step, start, stop)
     multiples, n_points = checked["multiples"], checked["n_points"]
-    order = _dependency_order(units, connections)
+    order = dependency_order(units, connections)
 
     columns = ["time"] + [f"{n}.{v}" for n in units for v in units[n].output_names]
     offsets, col = {}, 1

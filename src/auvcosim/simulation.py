@@ -121,7 +121,7 @@ def _check_feedthrough_loops(spec: SystemSpec) -> None:
                  for n, c in spec.components.items() if c.model in INTERFACES}
     if len(stand_ins) == len(spec.components):
         try:
-            cosim._dependency_order(stand_ins, spec.connections)
+            cosim.dependency_order(stand_ins, spec.connections)
         except ValueError as exc:
             raise SystemDescriptionError(f"{spec.origin}: {exc}") from None
 
