@@ -244,6 +244,18 @@ def run(
                                       for n in order if k % multiples[n] == 0]
         return plan
 
+    def replay(ops: list[tuple], row: np.ndarray, previous: np.ndarray) -> None:
+        """Run one exchange plan on a result row: read outputs into it, set inputs from it,
+        or hold a unit's outputs from the previous row."""
+        nonlocal current
+        for kind, current, fn, x, y in ops:  # noqa: B007 - ``current`` names a failure
+            if kind == _READ:
+                row[x:y] = fn()
+            elif kind == _SET:
+                fn(x, row[y])
+            else:
+                row[x:y] = previous[x:y]
+
     def result(k_done: int, complete: bool, failure: str | None, wall: float) -> CosimResult:
         data = np.asarray(rows[: max(k_done + 1, 0)].view(dtype).reshape(-1))
         return CosimResult(data=data, algorithm=algorithm, steps=steps, base_step=base_step,
@@ -257,21 +269,13 @@ def run(
             units[n].enter_initialization(start)
         row = rows[0]
         initial = _exchange_plan(0, True, **context)
-        # initialization mode, then the outputs as they are after initialization (an FMU may
-        # finalise them in exitInitializationMode), passed on as libcosim does before its first
-        # step
-        for phase in ("init", "exit", "after"):
-            if phase == "exit":
-                for n in order:
-                    current = n
-                    units[n].exit_initialization()
-                continue
-            ops = initial if phase == "init" or algorithm == "gauss-seidel" else exchange_plan(0)
-            for kind, current, fn, x, y in ops:  # noqa: B007 - named by a failure
-                if kind == _READ:
-                    row[x:y] = fn()
-                elif kind == _SET:
-                    fn(x, row[y])
+        replay(initial, row, row)  # in initialization mode
+        for n in order:
+            current = n
+            units[n].exit_initialization()
+        # the outputs as they are after initialization (an FMU may finalise them in
+        # exitInitializationMode), passed on as libcosim does before its first step
+        replay(initial if algorithm == "gauss-seidel" else exchange_plan(0), row, row)
         current = None
         if observer is not None:
             observer(0, start, units)
@@ -283,13 +287,7 @@ def run(
                 fn(t, h)
             t_now = start + k1 * base_step
             row = rows[k1]
-            for kind, current, fn, x, y in exchange_plan(k1):  # noqa: B007 - named by a failure
-                if kind == _READ:
-                    row[x:y] = fn()
-                elif kind == _SET:
-                    fn(x, row[y])
-                else:
-                    row[x:y] = previous[x:y]
+            replay(exchange_plan(k1), row, previous)
             current = None
             if observer is not None:
                 observer(k1, t_now, units)
