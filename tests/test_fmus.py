@@ -76,8 +76,8 @@ class Instance:
     def read(self) -> np.ndarray:
         return np.array(self.get(*self.outputs), dtype=float)
 
-    def initialize(self, start=0.0, **values) -> None:
-        self.fmu.setupExperiment(startTime=start)
+    def initialize(self, start=0.0, stop=None, **values) -> None:
+        self.fmu.setupExperiment(startTime=start, stopTime=stop)
         self.set(**values)
         self.fmu.enterInitializationMode()
         self.fmu.exitInitializationMode()
@@ -478,6 +478,21 @@ def test_do_step_rejects_bad_steps_and_keeps_the_state(open_fmu):
     with pytest.raises(FMICallException) as exc:
         sup.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=1e-3)
     assert exc.value.status == DISCARD and "Tx" in sup.messages(DISCARD)[-1]
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_a_step_past_the_stop_time_is_rejected(open_fmu, model):
+    inst = open_fmu(model)
+    inst.initialize(stop=0.02)
+    inst.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=0.01)
+    inst.fmu.doStep(currentCommunicationPoint=0.01, communicationStepSize=0.01)  # ends at stop
+    with pytest.raises(FMICallException) as exc:
+        inst.fmu.doStep(currentCommunicationPoint=0.02, communicationStepSize=0.01)
+    assert exc.value.status == DISCARD and "stop time" in inst.messages(DISCARD)[-1]
+    free = open_fmu(model)
+    free.initialize()  # no stop time given: no limit
+    for k in range(3):
+        free.fmu.doStep(currentCommunicationPoint=0.01 * k, communicationStepSize=0.01)
 
 
 def test_reset_restores_the_start_values(open_fmu):

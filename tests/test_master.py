@@ -351,7 +351,7 @@ class _Counter:
         self.input_names, self.output_names = ("u",), ("y",)
         self.y, self.u, self.seen = 0.0, 0.0, []
 
-    def enter_initialization(self, t0):
+    def enter_initialization(self, t0, stop=None):
         self.y = -1.0  # provisional value during initialization
 
     def exit_initialization(self):

@@ -45,7 +45,7 @@ class Unit(Protocol):
     output_names: Sequence[str]
     feedthrough: bool
 
-    def enter_initialization(self, t0: float) -> None: ...
+    def enter_initialization(self, t0: float, stop: float | None = None) -> None: ...
     def exit_initialization(self) -> None: ...
     def set_inputs(self, index: np.ndarray, values: np.ndarray) -> None: ...
     def get_outputs(self) -> np.ndarray: ...
@@ -266,7 +266,7 @@ def run(
     try:
         for n in order:
             current = n
-            units[n].enter_initialization(start)
+            units[n].enter_initialization(start, stop)
         row = rows[0]
         initial = _exchange_plan(0, True, **context)
         replay(initial, row, row)  # in initialization mode

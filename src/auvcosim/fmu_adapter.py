@@ -172,6 +172,7 @@ class CoreSlave(Fmi2Slave):
         self._built: dict | None = None  # parameters the core was built from
         self._mode = INSTANTIATED
         self._t0 = 0.0
+        self._t_stop = None  # stop time of setupExperiment, if the master gave one
 
         # value reference -> (kind, key); kind p: parameter name, u: input index, y: output index
         self._where: dict[int, tuple[str, object]] = {}
@@ -201,6 +202,7 @@ class CoreSlave(Fmi2Slave):
     @_fatal_safe
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self._t0 = float(start_time)
+        self._t_stop = None if stop_time is None else float(stop_time)
 
     @_fatal_safe
     def enter_initialization_mode(self):
@@ -231,6 +233,11 @@ class CoreSlave(Fmi2Slave):
             if abs(t - core.time) > _TIME_TOL * max(1.0, abs(t)):
                 self.log(f"{model}: step from t = {t!r} rejected: the FMU is at t = "
                          f"{core.time!r}", Fmi2Status.discard)
+                return False
+            stop = self._t_stop
+            if stop is not None and t + h > stop + _TIME_TOL * max(1.0, abs(stop)):
+                self.log(f"{model}: step from t = {t!r} by h = {h!r} rejected: it ends past "
+                         f"the stop time {stop!r} of setupExperiment", Fmi2Status.discard)
                 return False
             try:
                 core.check_step(t, h)  # step size and inputs

@@ -458,10 +458,10 @@ class FmuUnit:
                            f"{self._log_tail()}")
 
     # -- the unit interface ---------------------------------------------------------------
-    def enter_initialization(self, t0: float) -> None:
+    def enter_initialization(self, t0: float, stop: float | None = None) -> None:
         self.time = t0
         self._call("setupExperiment", lambda: self.fmu.fmi2SetupExperiment(
-            self._c, 0, 0.0, t0, 0, 0.0))
+            self._c, 0, 0.0, t0, int(stop is not None), 0.0 if stop is None else stop))
         self._call("enterInitializationMode", lambda: self.fmu.fmi2EnterInitializationMode(
             self._c))
         self._state = "initialization"

@@ -32,7 +32,7 @@ class CoreUnit:
         self.get_outputs: Callable[[], np.ndarray] = core.outputs
         self.do_step: Callable[[float, float], None] = core.do_step
 
-    def enter_initialization(self, t0: float) -> None:
+    def enter_initialization(self, t0: float, stop: float | None = None) -> None:
         self.core.time = t0
 
     def exit_initialization(self) -> None:
