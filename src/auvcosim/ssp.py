@@ -24,6 +24,7 @@ from .errors import InputError
 from .parameters import PAPER_COST
 from .variables import (
     COMPONENT_MODELS,
+    DOF,
     INTERFACES,
     PLANT,
     SUPERVISOR,
@@ -121,7 +122,7 @@ class SystemSpec:
 def _closed_loop() -> list[Connection]:
     conns = [Connection("plant", n, "supervisor", n) for n in PLANT.output_names]
     conns += [Connection("trajectory", n, "supervisor", n) for n in TRAJECTORY.output_names]
-    conns += [Connection("supervisor", f"T{d}", "plant", f"T{d}") for d in ("x", "y", "z", "psi")]
+    conns += [Connection("supervisor", f"T{d}", "plant", f"T{d}") for d in DOF]
     return conns
 
 

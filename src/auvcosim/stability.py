@@ -32,6 +32,7 @@ from .controller import computed_torque
 from .errors import InputError
 from .parameters import D_COLUMNS, M_COLUMNS, PARAMETER_ORDER, finite_float, vector
 from .plant import dynamics as plant_dynamics
+from .variables import DOF
 
 __all__ = [
     "WeightError",
@@ -166,12 +167,11 @@ def input_matrix(n_dof: int = 4) -> np.ndarray:
     return np.vstack([np.zeros((n_dof, n_dof)), np.eye(n_dof)])
 
 
-_DOF = ("x", "y", "z", "psi")
 
 
 def error_system(lambda1: float, lambda2: float, n_dof: int = 4) -> control.StateSpace:
     """The error dynamics ``zeta_dot = A_C zeta + B w``, output ``zeta``, as ``control.ss``."""
-    dofs = _DOF[:n_dof] if n_dof <= 4 else tuple(str(i) for i in range(n_dof))
+    dofs = DOF[:n_dof] if n_dof <= 4 else tuple(str(i) for i in range(n_dof))
     states = [f"e_{d}" for d in dofs] + [f"e_{d}_dot" for d in dofs]
     return control.ss(
         error_matrix(lambda1, lambda2, n_dof), input_matrix(n_dof), np.eye(2 * n_dof),
@@ -507,10 +507,10 @@ def plant_system(plant_params: Mapping) -> control.NonlinearIOSystem:
 
     States ``[eta, eta_d]``, inputs ``[T, T_E]``, outputs the states.
     """
-    names = [f"{d}" for d in _DOF] + [f"{d}_dot" for d in _DOF]
+    names = [f"{d}" for d in DOF] + [f"{d}_dot" for d in DOF]
     return control.nlsys(
         plant_dynamics, None, states=names, outputs=names,
-        inputs=[f"T{d}" for d in _DOF] + [f"TE{d}" for d in _DOF],
+        inputs=[f"T{d}" for d in DOF] + [f"TE{d}" for d in DOF],
         params=_plant_params(plant_params), name="plant",
     )
 
@@ -547,9 +547,9 @@ def closed_loop_system(plant_params: Mapping, candidate, lambda1: float,
     c = np.asarray(candidate, dtype=float)
     params = {**_plant_params(plant_params), "Mh": c[_M], "Dh": c[_D],
               "Lambda1": float(lambda1), "Lambda2": float(lambda2)}
-    names = [f"{d}" for d in _DOF] + [f"{d}_dot" for d in _DOF]
-    inputs = ([f"{d}_des" for d in _DOF] + [f"{d}_des_dot" for d in _DOF]
-              + [f"{d}_des_ddot" for d in _DOF] + [f"TE{d}" for d in _DOF])
+    names = [f"{d}" for d in DOF] + [f"{d}_dot" for d in DOF]
+    inputs = ([f"{d}_des" for d in DOF] + [f"{d}_des_dot" for d in DOF]
+              + [f"{d}_des_ddot" for d in DOF] + [f"TE{d}" for d in DOF])
     return control.nlsys(_closed_loop_rhs, None, states=names, outputs=names, inputs=inputs,
                          params=params, name="closed_loop")
 
