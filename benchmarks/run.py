@@ -45,13 +45,13 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO / "src") not in sys.path:  # run from a checkout without installing
     sys.path.insert(0, str(REPO / "src"))
 
-from auvcosim import master, native  # noqa: E402
 from auvcosim.build import build_fmus  # noqa: E402
-from auvcosim.pack import pack  # noqa: E402
-from auvcosim.simulation import simulate, split_settings  # noqa: E402
+from auvcosim.cosim import native  # noqa: E402
+from auvcosim.model.supervisor import Supervisor  # noqa: E402
+from auvcosim.model.variables import INTERFACES  # noqa: E402
+from auvcosim.simulation import make_units, simulate, split_settings  # noqa: E402
 from auvcosim.ssp import load_system  # noqa: E402
-from auvcosim.supervisor import Supervisor  # noqa: E402
-from auvcosim.variables import INTERFACES  # noqa: E402
+from auvcosim.ssp.pack import pack  # noqa: E402
 
 CANDIDATES = (20, 100, 1000, 5000)
 SECTIONS = ("scenario", "fmu_step", "supervisor_scaling", "memory")
@@ -126,7 +126,7 @@ def _ours(ssp: Path, engine: str, algorithm: str, stop: float):
 
 
 def _libcosim(ssp: Path, stop: float, observer: str, pin_cpu: int | None):
-    from auvcosim import libcosim
+    from auvcosim.cosim import libcosim
 
     def run():
         t = time.perf_counter()
@@ -206,7 +206,7 @@ def bench_scenario(ssp: Path, cfg: dict, skip: set) -> dict:
     if "fmpy" not in skip:
         external["fmpy-simulate_ssp"] = _fmpy_ssp(ssp, stop, base)
     if "libcosim" not in skip:
-        from auvcosim import libcosim
+        from auvcosim.cosim import libcosim
 
         if libcosim.available():
             # like with like: every output recorded at every step, as our engines do
@@ -340,8 +340,7 @@ def _drive(unit, index, values, n: int, h: float, split: bool = False):
 
 
 def _fresh_units(engine: str, spec, settings, names=None) -> dict:
-    make = master.make_units if engine == "fmi" else native.make_units
-    units = make(spec, settings)
+    units = make_units(spec, settings, engine)
     for u in units.values():
         u.enter_initialization(spec.start_time)
     for u in units.values():
@@ -435,7 +434,7 @@ def bench_supervisor(ssp: Path, reference, cfg: dict) -> dict:
 
 _PEAK_SCRIPT = """
 import json, sys
-import fmpy.fmi2, auvcosim.master, auvcosim.native  # imported before the first reading
+import fmpy.fmi2, auvcosim.cosim.fmi, auvcosim.cosim.native  # imported before the first reading
 from auvcosim.simulation import simulate
 
 def status(key):  # kB; VmHWM is the peak of this process image (getrusage keeps the parent's

@@ -4,10 +4,10 @@ import control
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from auvcosim.controller import computed_torque, error_poles
-from auvcosim.parameters import NOMINAL, vector
-from auvcosim.plant import dynamics
-from auvcosim.trajectory import circle
+from auvcosim.model.controller import computed_torque, error_poles
+from auvcosim.model.parameters import NOMINAL, vector
+from auvcosim.model.plant import dynamics
+from auvcosim.model.trajectory import circle
 
 M, D = vector(NOMINAL, "M"), vector(NOMINAL, "D")
 L1, L2 = 25.0, 625.0

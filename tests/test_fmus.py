@@ -24,12 +24,14 @@ from fmpy.simulation import instantiate_fmu
 from fmpy.validation import validate_fmu
 from scipy.integrate import solve_ivp
 
-from auvcosim.build import BuildError, base_unit, core_modules, main
-from auvcosim.fmu_adapter import state_from_bytes, state_to_bytes
+from auvcosim.build import embed, main
+from auvcosim.build.model_description import base_unit
+from auvcosim.errors import BuildError
+from auvcosim.model.slave import state_from_bytes, state_to_bytes
+from auvcosim.model.supervisor import Supervisor
+from auvcosim.model.variables import DOF, INTERFACES, PLANT, SUPERVISOR, TRAJECTORY
 from auvcosim.simulation import simulate, split_settings
 from auvcosim.ssp import load_system
-from auvcosim.supervisor import Supervisor
-from auvcosim.variables import DOF, INTERFACES, PLANT, SUPERVISOR, TRAJECTORY
 
 REPO = Path(__file__).resolve().parents[1]
 MODELS = tuple(INTERFACES)
@@ -595,7 +597,11 @@ for model, d in dirs.items():
         g.doStep(0.0, 0.01)
         f.freeInstance()
         g.freeInstance()
-mods = {m: sys.modules[m].__file__ for m in ("auvcosim", "auvcosim.supervisor", "pythonfmu")}
+assert "auvcosim" not in sys.modules
+private = [m for m in sys.modules if m.startswith("auvcosim_model_") and "." not in m]
+assert len(private) == 1, private
+mods = {m: sys.modules[m].__file__ for m in (private[0], private[0] + ".supervisor",
+                                            "pythonfmu")}
 out["modules"] = mods
 print(json.dumps(out))
 '''
@@ -640,7 +646,7 @@ def test_build_script_builds_valid_fmus_and_can_be_rerun(tmp_path):
 @pytest.mark.parametrize(("broken", "match"), [
     ("def broken(:\n", r"AuvPlant\.py:1: SyntaxError"),
     ("import no_such_module_for_auvcosim\n", "no_such_module_for_auvcosim"),
-    ("from auvcosim.fmu_adapter import CoreSlave\nfrom auvcosim.plant import Plant\n\n\n"
+    ("from auvcosim.model.slave import CoreSlave\nfrom auvcosim.model.plant import Plant\n\n\n"
      "class Plant2(CoreSlave):\n    core_class = Plant\n", "named like its model"),
     (None, "no such file"),
 ])
@@ -664,11 +670,15 @@ def test_broken_source_gives_one_line_error_and_exit_2(built_fmus, tmp_path, cap
     assert not list(out.glob(".*partial"))
 
 
-def test_fmu_cores_are_the_numpy_only_closure():
-    mods = set(core_modules())
-    assert {"fmu_adapter", "core", "plant", "supervisor", "trajectory", "variables"} <= mods
-    assert not mods & {"cli", "simulation", "cosim", "master", "ssp", "build", "native",
-                       "stability", "results", "report", "reproduce"}
+def test_the_staged_package_is_the_model_package_whole(tmp_path):
+    """Every module of auvcosim.model, byte for byte, and nothing else, under the private name."""
+    name, pkg = embed.stage(tmp_path)
+    assert name == embed.private_name() and name.startswith("auvcosim_model_")
+    model = REPO / "src" / "auvcosim" / "model"
+    assert sorted(p.name for p in pkg.iterdir()) == sorted(p.name for p in model.glob("*.py"))
+    for path in model.glob("*.py"):
+        if path.name != "__init__.py":
+            assert (pkg / path.name).read_bytes() == path.read_bytes(), path.name
 
 
 def test_base_units_of_the_unit_strings():

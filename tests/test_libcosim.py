@@ -8,14 +8,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from auvcosim.pack import pack
+from auvcosim.model.variables import PLANT
 from auvcosim.simulation import simulate
 from auvcosim.ssp import write_ssd
-from auvcosim.variables import PLANT
+from auvcosim.ssp.pack import pack
 
 pytest.importorskip("libcosimpy")
 
-from auvcosim.libcosim import run_columns as run_libcosim  # noqa: E402
+from auvcosim.cosim.libcosim import run_columns as run_libcosim  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 # the plant's state outputs (to 1e-9) and the forces, commanded and applied (to rounding)

@@ -7,13 +7,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from auvcosim.analysis.results import read_csv
 from auvcosim.cli import main
-from auvcosim.master import FmuError, FmuUnit, locate_fmu
-from auvcosim.pack import pack
-from auvcosim.results import read_csv
+from auvcosim.cosim.fmi import FmuUnit
+from auvcosim.errors import FmuError
+from auvcosim.model.variables import PLANT, SUPERVISOR
 from auvcosim.simulation import simulate
 from auvcosim.ssp import load_system
-from auvcosim.variables import PLANT, SUPERVISOR
+from auvcosim.ssp.pack import pack
+from auvcosim.ssp.read import locate_fmu
 
 REPO = Path(__file__).resolve().parents[1]
 PLANT_OUTPUTS = [f"plant.{n}" for n in PLANT.output_names]
@@ -240,7 +242,7 @@ def test_fmu_failing_mid_run_exits_1_with_partial_marked_results(system, tmp_pat
 
 
 def test_run_failure_keeps_the_partial_result(system):
-    from auvcosim.cosim import RunFailure
+    from auvcosim.errors import RunFailure
 
     with pytest.raises(RunFailure) as info:
         simulate(system, engine="fmi", settings=["plant.TEx=5e9"], stop_time=1.0)
@@ -373,7 +375,7 @@ class _Counter:
 
 @pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
 def test_outputs_after_initialization_are_what_the_first_step_sees(algorithm):
-    from auvcosim.cosim import run
+    from auvcosim.cosim.algorithm import run
     from auvcosim.ssp import Connection
 
     a, b = _Counter("a"), _Counter("b")

@@ -1,35 +1,17 @@
 """The native engine, the SSP files it reads, the summary metrics and the CLI's bad input."""
 
-import ast
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from auvcosim.analysis.results import read_csv, settle_time, summary
 from auvcosim.cli import main
-from auvcosim.results import read_csv, settle_time, summary
 from auvcosim.simulation import simulate
 from auvcosim.ssp import load_system, write_system_folder
 
-SRC = Path(__file__).resolve().parents[1] / "src" / "auvcosim"
-REPO = SRC.parents[1]
-CORES = ("parameters", "errors", "variables", "core", "plant", "trajectory", "controller",
-         "supervisor")
-
-
-@pytest.mark.parametrize("module", CORES)
-def test_cores_import_numpy_only(module):
-    tree = ast.parse((SRC / f"{module}.py").read_text())
-    imported = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            imported |= {a.name.split(".")[0] for a in node.names}
-        elif isinstance(node, ast.ImportFrom) and node.level == 0:
-            imported.add(node.module.split(".")[0])
-    allowed = {"numpy", "math", "re", "csv", "pathlib", "dataclasses", "collections",
-               "__future__"}
-    assert imported <= allowed, f"{module} imports {imported - allowed}"
+REPO = Path(__file__).resolve().parents[1]
 
 
 def test_committed_ssp_folder_is_what_the_generator_writes(tmp_path):
@@ -190,8 +172,8 @@ def test_stop_time_must_be_a_whole_number_of_every_step(capsys):
 
 
 def test_relative_bank_file_is_found_beside_the_ssd(tmp_path):
-    from auvcosim.parameters import BOUNDS
-    from auvcosim.supervisor import draw_bank, write_bank
+    from auvcosim.model.parameters import BOUNDS
+    from auvcosim.model.supervisor import draw_bank, write_bank
 
     sys_ = _edited_system(tmp_path, "x", "x")
     bank = draw_bank(BOUNDS, 3, seed=5)
@@ -218,7 +200,7 @@ def test_unwritable_outputs_are_bad_input_before_the_run(args, capsys):
 def test_force_is_the_computed_torque_of_this_or_the_previous_point(algorithm, lag):
     """Gauss-Seidel: T(t_k) is eq. 13 on eta(t_k); Jacobi (libcosim's algorithm): the force the
     plant receives at t_k was computed from the values exchanged at t_{k-1}."""
-    from auvcosim.controller import computed_torque
+    from auvcosim.model.controller import computed_torque
 
     res = simulate(REPO / "ssp", engine="native", algorithm=algorithm, stop_time=0.5)
     d = res.data

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from auvcosim.core import StepError
-from auvcosim.parameters import NOMINAL, ParameterError, vector
-from auvcosim.plant import Plant, acceleration, dynamics, rk4_advance
+from auvcosim.errors import StepError
+from auvcosim.model.parameters import NOMINAL, ParameterError, vector
+from auvcosim.model.plant import Plant, acceleration, dynamics, rk4_advance
 
 M, D = vector(NOMINAL, "M"), vector(NOMINAL, "D")
 

@@ -4,13 +4,13 @@ import json
 
 import numpy as np
 
+from auvcosim.analysis.results import read_csv
 from auvcosim.cli import main
-from auvcosim.parameters import NOMINAL
-from auvcosim.results import read_csv
+from auvcosim.model.parameters import NOMINAL
 
 
 def test_reproduce_report_is_consistent_with_its_own_run(tmp_path):
-    from auvcosim.reproduce import reproduce
+    from auvcosim.analysis.reproduce import reproduce
 
     assert reproduce(tmp_path, study=False) == 0
     data = read_csv(tmp_path / "paper_scenario.csv")

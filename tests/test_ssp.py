@@ -9,8 +9,8 @@ import pytest
 from lxml import etree
 
 from auvcosim.cli import main
-from auvcosim.pack import pack
 from auvcosim.ssp import load_system, write_system_folder
+from auvcosim.ssp.pack import pack
 
 REPO = Path(__file__).resolve().parents[1]
 SCHEMA_DIR = Path(next(iter(importlib.util.find_spec("fmpy").submodule_search_locations))) \

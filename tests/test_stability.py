@@ -10,10 +10,10 @@ import pytest
 import scipy.integrate
 import scipy.linalg
 
-from auvcosim import stability as stab
+from auvcosim.analysis import stability as stab
 from auvcosim.errors import InputError
-from auvcosim.parameters import BOUNDS, NOMINAL, PARAMETER_ORDER
-from auvcosim.plant import dynamics
+from auvcosim.model.parameters import BOUNDS, NOMINAL, PARAMETER_ORDER
+from auvcosim.model.plant import dynamics
 
 GAINS = [(25.0, 625.0), (3.0, 1.0), (10.0, 4.0), (0.5, 900.0)]
 PHI = np.array([NOMINAL[p] for p in PARAMETER_ORDER])

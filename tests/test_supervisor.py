@@ -5,8 +5,8 @@ import pytest
 import scipy.linalg
 from scipy.integrate import solve_ivp
 
-from auvcosim.controller import computed_torque
-from auvcosim.parameters import (
+from auvcosim.model.controller import computed_torque
+from auvcosim.model.parameters import (
     BOUNDS,
     D_COLUMNS,
     M_COLUMNS,
@@ -14,8 +14,7 @@ from auvcosim.parameters import (
     PARAMETER_ORDER,
     ParameterError,
 )
-from auvcosim.simulation import simulate
-from auvcosim.supervisor import (
+from auvcosim.model.supervisor import (
     Supervisor,
     draw_bank,
     expm,
@@ -24,6 +23,7 @@ from auvcosim.supervisor import (
     load_bank,
     write_bank,
 )
+from auvcosim.simulation import simulate
 
 TRUE = np.array([NOMINAL[p] for p in PARAMETER_ORDER])
 
@@ -139,7 +139,7 @@ def test_true_candidate_has_zero_fictitious_error_and_is_selected(tmp_path, supe
     def observe(k, t, units):
         sup = units["supervisor"].core
         if sup.pending is not None:
-            worst.append(float(np.max(np.abs(sup.pending["E"][7]))))
+            worst.append(float(np.max(np.abs(sup.pending.E[7]))))
 
     res = simulate("ssp", engine="native", stop_time=10.0,
                    steps={"supervisor": supervisor_step, "trajectory": supervisor_step},
@@ -166,7 +166,7 @@ def test_candidates_are_independent_of_the_rest_of_the_bank(tmp_path):
         # drive both with the same force: the bank's own choice would differ
         big.outputs()
         single.outputs()
-        np.testing.assert_allclose(big.pending["E"][13], single.pending["E"][0],
+        np.testing.assert_allclose(big.pending.E[13], single.pending.E[0],
                                    rtol=1e-12, atol=1e-15)
         big.do_step(k * 1e-3, 1e-3)
         single.do_step(k * 1e-3, 1e-3)
@@ -210,7 +210,7 @@ def test_costs_and_force_match_an_independent_implementation():
             Ir += 0.5 * h * (r2_prev + r2)
             IT += h * applied @ applied
         J = (Ie + alpha * IT) / (Ir + rho)
-        np.testing.assert_allclose(sup.pending["J"], J, rtol=1e-9, atol=1e-300)
+        np.testing.assert_allclose(sup.pending.J, J, rtol=1e-9, atol=1e-300)
         sel = int(np.argmin(J)) if k else 0
         assert y[4] == sel
         np.testing.assert_allclose(y[:4], computed_torque(Mh[sel], Dh[sel], L1, L2, eta, v,
@@ -233,7 +233,7 @@ def test_measured_force_keeps_the_premise_under_jacobi(tmp_path, algorithm, meas
     def observe(k, t, units):
         p = units["supervisor"].core.pending
         if p is not None:
-            worst.append(float(np.max(np.abs(p["E"][7]))))
+            worst.append(float(np.max(np.abs(p.E[7]))))
 
     res = simulate("ssp", engine="native", algorithm=algorithm, stop_time=3.0, observer=observe,
                    settings=[f"supervisor.bank_file={path}",

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from auvcosim.trajectory import Trajectory, circle
+from auvcosim.model.trajectory import Trajectory, circle
 
 
 def test_default_is_the_papers_circle():

@@ -9,12 +9,11 @@ import re
 import numpy as np
 import pytest
 
+from auvcosim.analysis.verify import run_verification, verify, write_report
 from auvcosim.cli import main
-from auvcosim.errors import InputError
-from auvcosim.parameters import BOUNDS, NOMINAL, PARAMETER_ORDER
-from auvcosim.stability import WeightError
-from auvcosim.variables import DOF
-from auvcosim.verify import run_verification, verify, write_report
+from auvcosim.errors import InputError, WeightError
+from auvcosim.model.parameters import BOUNDS, NOMINAL, PARAMETER_ORDER
+from auvcosim.model.variables import DOF
 
 STOP = 3.0
 

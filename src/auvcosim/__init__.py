@@ -1,8 +1,20 @@
 """auvcosim: FMI/SSP co-simulation of the adaptive unfalsified AUV controller.
 
-The cores (``parameters``, ``plant``, ``trajectory``, ``controller``, ``supervisor``) are numpy
-only; ``fmu_src/`` wraps them as pythonfmu FMUs; :mod:`auvcosim.simulation` runs a system from
-its SSP description on the native or the FMI engine.
+The package is layered; a module imports only from its own layer or those below it (a test
+checks the import graph):
+
+* :mod:`auvcosim.model`: the paper's equations as numpy cores, and the pythonfmu slave adapter
+  (what goes into an FMU);
+* :mod:`auvcosim.errors`, :mod:`auvcosim.files`, :mod:`auvcosim.fmu`: the error hierarchy,
+  atomic and reproducible files, FMU model descriptions;
+* :mod:`auvcosim.ssp`, :mod:`auvcosim.cosim`, :mod:`auvcosim.build`: SSP read/write/pack, the
+  co-simulation algorithm and its units, the FMU builds;
+* :mod:`auvcosim.simulation`: load a system, apply settings, pick an engine, run;
+* :mod:`auvcosim.analysis`: results, stability, claims, the verification and reproduction
+  reports;
+* :mod:`auvcosim.cli`: the command line.
 """
 
-__version__ = "0.1.0"
+from .model import __version__
+
+__all__ = ["__version__"]

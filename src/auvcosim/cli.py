@@ -18,17 +18,17 @@ __all__ = ["main", "console_main", "BadInput"]
 DEFAULT_SYSTEM = "ssp"
 
 
-
 def _steps(items: list[str]) -> dict[str, float]:
+    from .model.parameters import finite_float
+    from .simulation import parse_pairs
+
     steps = {}
-    for item in items:
-        comp, sep, value = item.partition("=")
+    for comp, value in parse_pairs(items, "--step", "COMPONENT=SECONDS").items():
         try:
-            steps[comp.strip()] = float(value)
-        except ValueError:
-            sep = ""
-        if not sep or not comp.strip():
-            raise BadInput(f"--step {item!r}: expected COMPONENT=SECONDS")
+            steps[comp] = finite_float(value)
+        except ValueError as exc:
+            raise BadInput(f"--step {comp}={value}: expected COMPONENT=SECONDS ({exc})") \
+                from None
     return steps
 
 
@@ -70,13 +70,9 @@ def _output_dir(path: str, flag: str = "--output-dir") -> Path:
 
 
 def _parameter_sets(items: list[str]) -> dict[str, str]:
-    out = {}
-    for item in items:
-        comp, sep, path = item.partition("=")
-        if not sep or not comp or not path:
-            raise BadInput(f"--parameter-set {item!r}: expected COMPONENT=FILE.ssv")
-        out[comp] = path
-    return out
+    from .simulation import parse_pairs
+
+    return parse_pairs(items, "--parameter-set", "COMPONENT=FILE.ssv")
 
 
 def _add_system_options(p: argparse.ArgumentParser) -> None:
@@ -106,8 +102,8 @@ def _progress_bar(enabled: bool):
 
 
 def cmd_simulate(args) -> int:
-    from .cosim import RunFailure
-    from .results import summary, write_results, write_summary
+    from .analysis.results import summary, write_results, write_summary
+    from .errors import RunFailure
     from .simulation import simulate
 
     if args.output_file and Path(args.output_file).suffix not in (".csv", ".mat"):
@@ -144,7 +140,7 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_pack(args) -> int:
-    from .pack import pack
+    from .ssp.pack import pack
 
     _writable(args.out, "--out")
     out = pack(Path(args.out), fmu_dir=Path(args.fmu_dir), system=Path(args.system))
@@ -153,7 +149,7 @@ def cmd_pack(args) -> int:
 
 
 def cmd_verify(args) -> int:
-    from .verify import verify
+    from .analysis.verify import verify
 
     return verify(args.system, settings=args.settings,
                   parameter_sets=_parameter_sets(args.parameter_set),
@@ -162,7 +158,7 @@ def cmd_verify(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
-    from .reproduce import reproduce
+    from .analysis.reproduce import reproduce
 
     return reproduce(_output_dir(args.output_dir), system=args.system, paper_cost=args.paper_cost,
                      study=not args.no_study)

@@ -12,31 +12,47 @@ from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from types import SimpleNamespace
 
-from . import cosim
-from .cosim import CosimResult
-from .errors import InputError
-from .ssp import SystemDescriptionError, SystemSpec, load_system, read_ssv
-from .variables import INTERFACES, coerce
+from .cosim import algorithm as master
+from .cosim.algorithm import CosimResult, Unit
+from .errors import SettingError, SystemDescriptionError
+from .model.variables import INTERFACES, coerce
+from .ssp.read import load_system, locate_fmu, read_ssv
+from .ssp.system import SystemSpec
 
-__all__ = ["SettingError", "parse_assignments", "apply_parameter_sets", "split_settings",
-           "prepare", "simulate", "ENGINES"]
+__all__ = ["SettingError", "parse_pairs", "parse_assignments", "apply_parameter_sets",
+           "split_settings", "make_units", "prepare", "simulate", "ENGINES"]
 
 ENGINES = ("fmi", "native")
 
 
-class SettingError(InputError):
-    """A ``--set``, ``--step`` or parameter-set entry that does not fit the system."""
-
-
-def parse_assignments(items: Iterable[str], what: str = "--set") -> dict[str, dict[str, str]]:
-    """``["plant.M11=100", ...]`` -> ``{"plant": {"M11": "100"}}``."""
-    out: dict[str, dict[str, str]] = {}
+def parse_pairs(items: Iterable[str], flag: str, form: str = "COMPONENT=VALUE",
+                allow_empty: bool = False) -> dict[str, str]:
+    """``["plant=0.01", ...]`` -> ``{"plant": "0.01"}``: the one parser of ``KEY=VALUE``
+    options. A missing ``=``, an empty key, an empty value (unless ``allow_empty``) or a key
+    given twice raises :class:`SettingError` naming ``flag`` and the expected ``form``."""
+    out: dict[str, str] = {}
     for item in items:
         key, sep, value = item.partition("=")
-        comp, dot, name = key.strip().partition(".")
-        if not sep or not dot or not comp or not name:
-            raise SettingError(f"{what} {item!r}: expected COMPONENT.NAME=VALUE")
-        out.setdefault(comp, {})[name] = value.strip()
+        key, value = key.strip(), value.strip()
+        if not sep or not key or not (value or allow_empty):
+            raise SettingError(f"{flag} {item!r}: expected {form}")
+        if key in out:
+            raise SettingError(f"{flag} {item!r}: {key} is given twice "
+                               f"({out[key]!r} and {value!r}); give it once")
+        out[key] = value
+    return out
+
+
+def parse_assignments(items: Iterable[str], flag: str = "--set"
+                      ) -> dict[str, dict[str, str]]:
+    """``["plant.M11=100", ...]`` -> ``{"plant": {"M11": "100"}}``."""
+    out: dict[str, dict[str, str]] = {}
+    form = "COMPONENT.NAME=VALUE"
+    for key, value in parse_pairs(items, flag, form, allow_empty=True).items():
+        comp, dot, name = key.partition(".")
+        if not dot or not comp or not name:
+            raise SettingError(f"{flag} {key}={value!r}: expected {form}")
+        out.setdefault(comp, {})[name] = value
     return out
 
 
@@ -65,7 +81,7 @@ def _resolve_bank_file(spec: SystemSpec, value: str) -> str:
 
 
 def split_settings(spec: SystemSpec, overrides: Mapping[str, Mapping[str, object]],
-                   engine: str = "native") -> dict:
+                   engine: str = "native") -> dict[str, dict[str, object]]:
     """Merge ParameterBindings and overrides into ``{component: {name: typed value}}``.
 
     For our models every name must be a parameter or an unconnected input (checked against the
@@ -88,12 +104,13 @@ def split_settings(spec: SystemSpec, overrides: Mapping[str, Mapping[str, object
                     f"{comp.source}) has no native core; use --engine fmi")
             settings[name] = {k: v for _, values in sets for k, v in values.items()}
             continue
-        merged = {}
+        merged: dict[str, object] = {}
         for origin, values in sets:
             for var_name, raw in values.items():
+                label = origin
                 if origin == "parameter set":
-                    origin = f"parameter set {comp.parameter_origin.get(var_name, '')}".rstrip()
-                where = f"{origin}: {name}.{var_name}"
+                    label = f"parameter set {comp.parameter_origin.get(var_name, '')}".rstrip()
+                where = f"{label}: {name}.{var_name}"
                 try:
                     var = itf[var_name]
                 except KeyError:
@@ -121,19 +138,54 @@ def _check_feedthrough_loops(spec: SystemSpec) -> None:
                  for n, c in spec.components.items() if c.model in INTERFACES}
     if len(stand_ins) == len(spec.components):
         try:
-            cosim.dependency_order(stand_ins, spec.connections)
+            master.dependency_order(stand_ins, spec.connections)
         except ValueError as exc:
             raise SystemDescriptionError(f"{spec.origin}: {exc}") from None
 
 
-def _engine(engine: str) -> Callable:
+def _native_units(spec: SystemSpec, settings: dict[str, dict[str, object]]) -> dict[str, Unit]:
+    from .cosim.native import CoreUnit, build_core
+
+    return {name: CoreUnit(name, build_core(comp.model, name, settings[name]))
+            for name, comp in spec.components.items()}
+
+
+def _fmi_units(spec: SystemSpec, settings: dict[str, dict[str, object]]) -> dict[str, Unit]:
+    """Every FMU located, read and checked (and our models' parameters checked by building
+    their cores: the native engine's one-line messages), before any is loaded."""
+    from .cosim.fmi import FmuUnit
+    from .cosim.native import CORES, build_core
+    from .fmu import check_connectors, read_model_description
+
+    paths = {name: locate_fmu(spec, name) for name in spec.components}
+    descriptions = {}
+    for name, comp in spec.components.items():
+        md = read_model_description(paths[name], name)
+        check_connectors(name, comp.connectors, md, paths[name])
+        descriptions[name] = md
+        if comp.model in CORES:
+            build_core(comp.model, name, settings.get(name, {}))
+    units: dict[str, Unit] = {}
+    try:
+        for name, comp in spec.components.items():
+            units[name] = FmuUnit(name, paths[name], descriptions[name], settings.get(name, {}),
+                                  interface=INTERFACES.get(comp.model))
+    except BaseException:
+        for unit in units.values():
+            unit.terminate()
+        raise
+    return units
+
+
+def make_units(spec: SystemSpec, settings: dict[str, dict[str, object]],
+               engine: str) -> dict[str, Unit]:
+    """One unit per component of ``spec``: a core in process (``native``) or an FMU
+    (``fmi``); ``settings`` are typed by :func:`split_settings`."""
     if engine == "native":
-        from .native import make_units
-    elif engine == "fmi":
-        from .master import make_units
-    else:
-        raise SettingError(f"unknown engine {engine!r} (choose {', '.join(ENGINES)})")
-    return make_units
+        return _native_units(spec, settings)
+    if engine == "fmi":
+        return _fmi_units(spec, settings)
+    raise SettingError(f"unknown engine {engine!r} (choose {', '.join(ENGINES)})")
 
 
 def simulate(
@@ -146,35 +198,60 @@ def simulate(
     steps: Mapping[str, float] | None = None,
     settings: Iterable[str] | Mapping[str, Mapping[str, object]] = (),
     parameter_sets: Mapping[str, str | Path] | None = None,
-    observer: Callable | None = None,
+    observer: Callable[[int, float, dict[str, Unit]], None] | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> CosimResult:
-    """Run the system and return its result (raises :class:`auvcosim.cosim.RunFailure` with the
-    partial result if a unit fails mid-run)."""
-    spec, typed, run_args = prepare(system, engine=engine, algorithm=algorithm,
-                                    stop_time=stop_time, base_step=base_step, steps=steps,
-                                    settings=settings, parameter_sets=parameter_sets)
-    units = _engine(engine)(spec, typed)
-    result = cosim.run(units, spec.connections, algorithm=algorithm, observer=observer,
-                       progress=progress, **run_args)
+    """Run the system and return its result (raises :class:`auvcosim.errors.RunFailure` with
+    the partial result if a unit fails mid-run, :class:`auvcosim.errors.InputError` on bad
+    input)."""
+    prepared = prepare(system, engine=engine, algorithm=algorithm, stop_time=stop_time,
+                       base_step=base_step, steps=steps, settings=settings,
+                       parameter_sets=parameter_sets)
+    units = make_units(prepared.spec, prepared.settings, engine)
+    result = _run(prepared, units, observer, progress)
     result.extra["engine"] = engine
     return result
 
 
-def prepare(system, *, engine="fmi", algorithm="gauss-seidel", stop_time=None, base_step=None,
-            steps=None, settings=(), parameter_sets=None):
-    """Everything :func:`simulate` checks before a unit is made: returns the system (with the
-    parameter sets applied), the typed settings per component and the arguments of
-    :func:`auvcosim.cosim.run` (start, stop, base_step, steps)."""
+def _run(prepared: Prepared, units: dict[str, Unit],
+         observer: Callable[[int, float, dict[str, Unit]], None] | None,
+         progress: Callable[[int, int], None] | None) -> CosimResult:
+    return master.run(units, prepared.spec.connections, algorithm=prepared.algorithm,
+                         observer=observer, progress=progress, start=prepared.start,
+                         stop=prepared.stop, base_step=prepared.base_step,
+                         steps=prepared.steps)
+
+
+@dataclasses.dataclass
+class Prepared:
+    """A run checked and ready: the system (parameter sets applied), the typed settings per
+    component, and the arguments of :func:`auvcosim.cosim.algorithm.run`."""
+
+    spec: SystemSpec
+    settings: dict[str, dict[str, object]]
+    overrides: Mapping[str, Mapping[str, object]]
+    algorithm: str
+    start: float
+    stop: float
+    base_step: float
+    steps: dict[str, float]
+
+
+def prepare(system: str | Path | SystemSpec, *, engine: str = "fmi",
+            algorithm: str = "gauss-seidel", stop_time: float | None = None,
+            base_step: float | None = None, steps: Mapping[str, float] | None = None,
+            settings: Iterable[str] | Mapping[str, Mapping[str, object]] = (),
+            parameter_sets: Mapping[str, str | Path] | None = None) -> Prepared:
+    """Everything :func:`simulate` checks before a unit is made."""
     if engine not in ENGINES:
         raise SettingError(f"unknown engine {engine!r} (choose {', '.join(ENGINES)})")
-    if algorithm not in cosim.ALGORITHMS:
+    if algorithm not in master.ALGORITHMS:
         raise SettingError(f"unknown algorithm {algorithm!r} (choose "
-                           f"{', '.join(cosim.ALGORITHMS)})")
+                           f"{', '.join(master.ALGORITHMS)})")
     spec = system if isinstance(system, SystemSpec) else load_system(system)
     spec = apply_parameter_sets(spec, parameter_sets)
     _check_feedthrough_loops(spec)
-    overrides = parse_assignments(settings) if not isinstance(settings, Mapping) else settings
+    overrides = settings if isinstance(settings, Mapping) else parse_assignments(settings)
     typed = split_settings(spec, overrides, engine)
     base = spec.base_step if base_step is None else float(base_step)
     all_steps = {n: (c.step if c.step is not None else base) for n, c in spec.components.items()}
@@ -185,7 +262,7 @@ def prepare(system, *, engine="fmi", algorithm="gauss-seidel", stop_time=None, b
         all_steps[comp] = float(h)
     stop = spec.stop_time if stop_time is None else float(stop_time)
     try:
-        cosim.check_steps(all_steps, base, spec.start_time, stop)
+        master.check_steps(all_steps, base, spec.start_time, stop)
     except ValueError as exc:
         raise SettingError(str(exc)) from None
     for comp, h in all_steps.items():
@@ -193,5 +270,5 @@ def prepare(system, *, engine="fmi", algorithm="gauss-seidel", stop_time=None, b
         if abs(n - round(n)) > 1e-9 * max(1.0, n):
             raise SettingError(f"--stop-time {stop:g}: not a whole number of {comp}'s steps "
                                f"({h:g} s); a step would run past the stop time")
-    return spec, typed, {"start": spec.start_time, "stop": stop, "base_step": base,
-                         "steps": all_steps}
+    return Prepared(spec=spec, settings=typed, overrides=overrides, algorithm=algorithm,
+                    start=spec.start_time, stop=stop, base_step=base, steps=all_steps)

@@ -13,8 +13,8 @@ follow from ``V = zeta^T P zeta``, the peak-to-peak gain of the error filter, fr
 linearizations of the plant and of every candidate's closed loop, and the monotonicity of the
 costs (cost detectability, Lemma 4).
 
-All functions are pure (inputs in, numbers out). Only this module and :mod:`auvcosim.verify`
-import python-control; the FMU cores never do.
+All functions are pure (inputs in, numbers out). Only this module and
+:mod:`auvcosim.analysis.verify` import python-control; the FMU cores never do.
 """
 
 from __future__ import annotations
@@ -28,11 +28,11 @@ import numpy as np
 import scipy.integrate
 import scipy.linalg
 
-from .controller import computed_torque
-from .errors import InputError
-from .parameters import D_COLUMNS, M_COLUMNS, PARAMETER_ORDER, finite_float, vector
-from .plant import dynamics as plant_dynamics
-from .variables import DOF
+from ..errors import WeightError
+from ..model.controller import computed_torque
+from ..model.parameters import D_COLUMNS, M_COLUMNS, PARAMETER_ORDER, finite_float, vector
+from ..model.plant import dynamics as plant_dynamics
+from ..model.variables import DOF
 
 __all__ = [
     "WeightError",
@@ -59,10 +59,6 @@ __all__ = [
 ]
 
 _M, _D = list(M_COLUMNS), list(D_COLUMNS)
-
-
-class WeightError(InputError):
-    """A Lyapunov weight ``Q`` that is not a finite, symmetric, positive definite matrix."""
 
 
 # ------------------------------------------------------------------------------ the weight Q
@@ -503,7 +499,7 @@ def _plant_params(params: Mapping) -> dict:
 
 
 def plant_system(plant_params: Mapping) -> control.NonlinearIOSystem:
-    """The plant as ``control.nlsys`` from :func:`auvcosim.plant.dynamics`.
+    """The plant as ``control.nlsys`` from :func:`auvcosim.model.plant.dynamics`.
 
     States ``[eta, eta_d]``, inputs ``[T, T_E]``, outputs the states.
     """

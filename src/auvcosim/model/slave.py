@@ -1,8 +1,10 @@
-"""A core as an FMI 2.0 co-simulation slave: the FMI twin of :class:`auvcosim.native.CoreUnit`.
+"""A core as an FMI 2.0 co-simulation slave: the FMI twin of the native engine's unit
+(``auvcosim.cosim.native.CoreUnit``).
 
 ``fmu_src/<Model>.py`` holds one small :class:`CoreSlave` subclass per FMU that names its core
-class; everything else is here, generated from the core's :class:`~auvcosim.variables.Interface`
-(the one declaration of every variable), so the FMU surface cannot drift from the native engine.
+class; everything else is here, generated from the core's
+:class:`~auvcosim.model.variables.Interface` (the one declaration of every variable), so the FMU
+surface cannot drift from the native engine.
 
 Life cycle (FMI 2.0 co-simulation)
 ----------------------------------
@@ -41,8 +43,8 @@ from pythonfmu import Fmi2Slave, Integer, Real, String
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 
 from . import __version__
-from .core import Core, StepError, all_finite
-from .errors import InputError
+from .core import Core, all_finite
+from .errors import InputError, StepError
 
 __all__ = ["CoreSlave", "keep_module_alive", "state_to_bytes", "state_from_bytes"]
 
@@ -221,40 +223,37 @@ class CoreSlave(Fmi2Slave):
                 self._fail(str(exc))
         self._mode = STEPPING
 
+    @_fatal_safe
     def do_step(self, current_time: float, step_size: float) -> bool:
-        try:  # what _fatal_safe does, inline: this is called on every step
-            core = self._core
-            model = self.interface.model
-            if self._mode != STEPPING or core is None:
-                self.log(f"{model}: do_step called before initialization was completed",
-                         Fmi2Status.error)
-                return False
-            t, h = float(current_time), float(step_size)
-            if abs(t - core.time) > _TIME_TOL * max(1.0, abs(t)):
-                self.log(f"{model}: step from t = {t!r} rejected: the FMU is at t = "
-                         f"{core.time!r}", Fmi2Status.discard)
-                return False
-            stop = self._t_stop
-            if stop is not None and t + h > stop + _TIME_TOL * max(1.0, abs(stop)):
-                self.log(f"{model}: step from t = {t!r} by h = {h!r} rejected: it ends past "
-                         f"the stop time {stop!r} of setupExperiment", Fmi2Status.discard)
-                return False
-            try:
-                core.check_step(t, h)  # step size and inputs
-                y = _evaluate(core)  # what the step commits (cached: the master has read it)
-                if not all_finite(y):
-                    bad = [n for n, v in zip(self.interface.output_names, y, strict=True)
-                           if not math.isfinite(v)]
-                    raise StepError(f"{model}: non-finite {', '.join(bad)} at t = {t}; the "
-                                    "step would commit a non-finite state")
-                core.advance(t, h)
-            except StepError as exc:
-                self.log(f"{exc} (step rejected, state kept at t = {t})", Fmi2Status.discard)
-                return False
-            return True
-        except BaseException:
-            self._keep_references()
-            raise
+        core = self._core
+        model = self.interface.model
+        if self._mode != STEPPING or core is None:
+            self.log(f"{model}: do_step called before initialization was completed",
+                     Fmi2Status.error)
+            return False
+        t, h = float(current_time), float(step_size)
+        if abs(t - core.time) > _TIME_TOL * max(1.0, abs(t)):
+            self.log(f"{model}: step from t = {t!r} rejected: the FMU is at t = "
+                     f"{core.time!r}", Fmi2Status.discard)
+            return False
+        stop = self._t_stop
+        if stop is not None and t + h > stop + _TIME_TOL * max(1.0, abs(stop)):
+            self.log(f"{model}: step from t = {t!r} by h = {h!r} rejected: it ends past "
+                     f"the stop time {stop!r} of setupExperiment", Fmi2Status.discard)
+            return False
+        try:
+            core.check_step(t, h)  # step size and inputs
+            y = _evaluate(core)  # what the step commits (cached: the master has read it)
+            if not all_finite(y):
+                bad = [n for n, v in zip(self.interface.output_names, y, strict=True)
+                       if not math.isfinite(v)]
+                raise StepError(f"{model}: non-finite {', '.join(bad)} at t = {t}; the "
+                                "step would commit a non-finite state")
+            core.advance(t, h)
+        except StepError as exc:
+            self.log(f"{exc} (step rejected, state kept at t = {t})", Fmi2Status.discard)
+            return False
+        return True
 
     # -- helpers --------------------------------------------------------------------------
     def _keep_references(self) -> None:
@@ -328,41 +327,29 @@ class CoreSlave(Fmi2Slave):
 
     # -- getters and setters (what pythonfmu's C layer calls) -----------------------------
     # The per-step calls of a master repeat the last list of the same call: that case is
-    # served first, protected inline (as _fatal_safe would, without its extra call); any other
-    # goes the general, decorated way.
+    # served first (see _hot_plan); any other goes the general way.
+    @_fatal_safe
     def get_real(self, vrs):
-        try:
-            hot = self._hot.get("get_real")
-            if hot is not None and hot[1] is not None and hot[0] == vrs:
-                return self._outputs()[hot[1]].tolist()
-        except BaseException:
-            self._keep_references()
-            raise
+        hot = self._hot.get("get_real")
+        if hot is not None and hot[1] is not None and hot[0] == vrs:
+            return self._outputs()[hot[1]].tolist()
         return self._get_real_any(vrs)
 
+    @_fatal_safe
     def set_real(self, vrs, values):
-        try:
-            hot = self._hot.get("set_real")
-            if hot is not None and hot[1] is not None and self._core is not None \
-                    and hot[0] == vrs:
-                self._core.set_inputs(hot[1], values)
-                return
-        except BaseException:
-            self._keep_references()
-            raise
+        hot = self._hot.get("set_real")
+        if hot is not None and hot[1] is not None and self._core is not None and hot[0] == vrs:
+            self._core.set_inputs(hot[1], values)
+            return
         self._set_real_any(vrs, values)
 
+    @_fatal_safe
     def get_integer(self, vrs):
-        try:
-            hot = self._hot.get("get_integer")
-            if hot is not None and hot[1] is not None and hot[0] == vrs:
-                return [round(v) for v in self._outputs()[hot[1]].tolist()]
-        except BaseException:
-            self._keep_references()
-            raise
+        hot = self._hot.get("get_integer")
+        if hot is not None and hot[1] is not None and hot[0] == vrs:
+            return [round(v) for v in self._outputs()[hot[1]].tolist()]
         return self._get_integer_any(vrs)
 
-    @_fatal_safe
     def _get_real_any(self, vrs):
         outputs = self._hot_plan("get_real", vrs, "Real", "y")
         if outputs is not None:  # the per-step call of a master: outputs only
@@ -381,7 +368,6 @@ class CoreSlave(Fmi2Slave):
                 out.append(float(self._params[key]))
         return out
 
-    @_fatal_safe
     def _set_real_any(self, vrs, values):
         inputs = self._hot_plan("set_real", vrs, "Real", "u")
         if inputs is not None and self._core is not None:  # the per-step call: inputs only
@@ -403,7 +389,6 @@ class CoreSlave(Fmi2Slave):
             else:
                 self._u0[idx] = vals
 
-    @_fatal_safe
     def _get_integer_any(self, vrs):
         outputs = self._hot_plan("get_integer", vrs, "Integer", "y")
         if outputs is not None:  # the per-step call of a master: outputs only

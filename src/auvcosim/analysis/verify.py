@@ -4,7 +4,7 @@
 ``--set`` overrides, analyses the error dynamics ``A_C`` of the paper's eq. 19 from the gains
 *before* simulating, runs the closed loop with the native engine (recording every candidate's
 cost through the co-simulation observer), evaluates chi, the ultimate bounds, frozen-time
-linearizations and the paper's claims with :mod:`auvcosim.stability`, and writes
+linearizations and the paper's claims with :mod:`auvcosim.analysis.stability`, and writes
 ``DIR/verification.json`` and a self-contained ``DIR/index.html``.
 
 Exit codes (returned, the CLI passes them on):
@@ -22,7 +22,6 @@ Exit codes (returned, the CLI passes them on):
 from __future__ import annotations
 
 import html
-import json
 import math
 import sys
 from collections.abc import Iterable, Mapping, Sequence
@@ -31,29 +30,24 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
+from .. import __version__
+from ..errors import RunFailure, SettingError, SystemDescriptionError
+from ..model.controller import error_poles
+from ..model.parameters import PARAMETER_ORDER, check_finite, vector
+from ..model.variables import DOF, PLANT, SUPERVISOR, TRAJECTORY
+from ..simulation import apply_parameter_sets, parse_assignments, simulate, split_settings
+from ..ssp.read import load_system
 from . import report as rp
 from . import stability as stab
+from .bank import BankRecorder
 from .claims import PAPER_CONVERGENCE_TIME, convergence, switching, verdict
-from .controller import error_poles
-from .cosim import RunFailure
-from .parameters import PARAMETER_ORDER, check_finite, vector
-from .simulation import (
-    SettingError,
-    apply_parameter_sets,
-    parse_assignments,
-    simulate,
-    split_settings,
-)
-from .ssp import SystemDescriptionError, load_system
-from .variables import DOF, PLANT, SUPERVISOR, TRAJECTORY
+from .results import write_json
 
 __all__ = [
     "EXIT_OK",
     "EXIT_FAILED",
     "LYAPUNOV_RTOL",
     "PAPER_CONVERGENCE_TIME",
-    "BankRecorder",
     "Verification",
     "run_verification",
     "write_report",
@@ -108,35 +102,6 @@ def _check_time(name: str, value) -> float | None:
     if not math.isfinite(v) or v <= 0:
         raise SettingError(f"{name} {value!r}: must be a finite time > 0")
     return v
-
-
-class BankRecorder:
-    """Co-simulation observer: every candidate's cost and fictitious error at each point."""
-
-    def __init__(self, name: str):
-        self.name = name
-        self.rows: dict[str, list] = {k: [] for k in ("J", "E_sel", "e2", "r2", "Ir")}
-        self.fresh: list[bool] = []  # True at the supervisor's own communication points
-        self.core = None
-
-    def __call__(self, k: int, t: float, units: Mapping) -> None:
-        core = units[self.name].core
-        self.core = core
-        p = core.pending
-        self.fresh.append(p is not None)
-        if p is None:  # supervisor between its communication points: values are held
-            for v in self.rows.values():
-                v.append(v[-1])
-            return
-        sel = int(p["selected"])
-        self.rows["J"].append(np.array(p["J"], dtype=float))
-        self.rows["E_sel"].append(np.array(p["E"][sel], dtype=float))
-        for key in ("e2", "r2", "Ir"):
-            self.rows[key].append(np.array(p[key], dtype=float))
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        return {**{k: np.array(v) for k, v in self.rows.items()},
-                "fresh": np.array(self.fresh, dtype=bool)}
 
 
 def _cols(data, comp: str, names: Sequence[str]) -> np.ndarray:
@@ -352,7 +317,7 @@ def run_verification(
     parameter_sets : mapping, optional
         Component -> ``.ssv`` file applied on top of the SSD's bindings.
     q_diag, q_scale
-        The Lyapunov weight ``Q`` (see :func:`auvcosim.stability.weight_matrix`; default
+        The Lyapunov weight ``Q`` (see :func:`auvcosim.analysis.stability.weight_matrix`; default
         identity).
     stop_time : float, optional
         Simulated time (default: the SSD's stop time).
@@ -684,27 +649,6 @@ def _data_sections(report, data, rec, names, plant, t_e, l1, l2, Q, sys_, ly, ta
 # -------------------------------------------------------------------------------- output
 
 
-def _jsonable(obj):
-    if isinstance(obj, Mapping):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, (complex, np.complexfloating)):
-        return {"re": _jsonable(float(obj.real)), "im": _jsonable(float(obj.imag))}
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
-
-
 def _bins_max(t, y, n=3000):
     """Max of ``y`` over ``n`` bins of ``t`` (keeps peaks when plotting long series)."""
     t, y = np.asarray(t), np.asarray(y)
@@ -1002,7 +946,7 @@ def write_report(v: Verification, output_dir: Path) -> tuple[Path, Path]:
     out = Path(output_dir)
     out.mkdir(parents=True, exist_ok=True)
     j = out / "verification.json"
-    j.write_text(json.dumps(_jsonable(v.report), indent=1) + "\n")
+    write_json(v.report, j, indent=1)
     h = out / "index.html"
     h.write_text(_html(v, _figures(v)))
     return j, h

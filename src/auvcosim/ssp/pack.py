@@ -13,23 +13,18 @@ exist and match its connectors (names and causalities) in the SSD; any problem i
 
 from __future__ import annotations
 
-import os
-import tempfile
 import xml.etree.ElementTree as ET
-import zipfile
 from pathlib import Path, PurePosixPath
 
-from .errors import InputError
-from .master import FmuNotFoundError, check_connectors, read_fmu
-from .ssp import NS, SystemDescriptionError, load_system, validate_schema
+from ..errors import PackError, SystemDescriptionError
+from ..files import write_zip
+from ..fmu import check_connectors, read_model_description
+from .read import load_system, locate_fmu, validate_schema
+from .system import NS
 
-__all__ = ["PackError", "pack", "SSD_NAME"]
+__all__ = ["pack", "SSD_NAME"]
 
 SSD_NAME = "SystemStructure.ssd"
-
-
-class PackError(InputError):
-    """The archive cannot be written as asked (bad paths, unwritable output)."""
 
 
 def _relative_member(source: str, ssd: Path, what: str) -> str:
@@ -42,8 +37,8 @@ def _relative_member(source: str, ssd: Path, what: str) -> str:
 
 def _binding_sources(ssd: Path) -> list[str]:
     root = ET.parse(ssd).getroot()
-    return [b.get("source") for b in root.iter(f"{{{NS['ssd']}}}ParameterBinding")
-            if b.get("source")]
+    return [s for b in root.iter(f"{{{NS['ssd']}}}ParameterBinding")
+            if (s := b.get("source"))]
 
 
 def pack(out: Path, fmu_dir: Path, system: Path) -> Path:
@@ -52,10 +47,11 @@ def pack(out: Path, fmu_dir: Path, system: Path) -> Path:
     Parameters
     ----------
     out
-        The archive to write (parent folders are created; written atomically).
+        The archive to write (parent folders are created; written atomically and
+        reproducibly: the same inputs give the same bytes).
     fmu_dir
-        Where ``build_fmus.py`` put the FMUs; a component's FMU is ``fmu_dir / <name of its
-        source>``, or else the file at its ``source`` next to the SSD.
+        Where ``build_fmus.py`` put the FMUs; a component's FMU is found by
+        :func:`auvcosim.ssp.read.locate_fmu` (``fmu_dir`` first).
     system
         A folder holding ``SystemStructure.ssd`` (``ssp/``) or an ``.ssd`` file.
 
@@ -74,7 +70,7 @@ def pack(out: Path, fmu_dir: Path, system: Path) -> Path:
     spec = load_system(ssd)  # reads and schema-checks the bound SSVs, checks the connections
     root = ssd.parent
 
-    members: dict[str, Path] = {SSD_NAME: ssd}
+    members: dict[str, bytes | Path] = {SSD_NAME: ssd}
     ssvs = [_relative_member(s, ssd, "parameter set") for s in _binding_sources(ssd)]
     ssvs += [f"resources/{p.name}" for p in sorted((root / "resources").glob("*.ssv"))]
     for member in ssvs:
@@ -84,29 +80,12 @@ def pack(out: Path, fmu_dir: Path, system: Path) -> Path:
 
     for name, comp in spec.components.items():
         member = _relative_member(comp.source, ssd, f"component {name}: source")
-        candidates = [fmu_dir / PurePosixPath(member).name, root / member]
-        path = next((p for p in candidates if p.is_file()), None)
-        if path is None:
-            raise FmuNotFoundError(
-                f"FMU not found: {candidates[0]} (component {name}, source {comp.source}); "
-                f"build it with `python build_fmus.py --out {fmu_dir}`")
-        check_connectors(comp, read_fmu(path, name), path)
+        path = locate_fmu(spec, name, fmu_dir)
+        check_connectors(name, comp.connectors, read_model_description(path, name), path)
         members[member] = path
 
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", dir=out.parent)
+        return write_zip(out, members)
     except OSError as exc:
         raise PackError(f"--out {out}: cannot write ({exc.strerror})") from None
-    os.close(fd)
-    try:
-        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as z:
-            for member, path in members.items():
-                # FMUs are zips already: store them as they are
-                kind = zipfile.ZIP_STORED if member.endswith(".fmu") else zipfile.ZIP_DEFLATED
-                z.write(path, member, compress_type=kind)
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return out

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import csv
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -43,6 +44,7 @@ from .parameters import (
     check_bounds,
     check_finite,
     check_positive,
+    check_whole,
 )
 from .variables import SUPERVISOR
 
@@ -53,6 +55,7 @@ __all__ = [
     "filter_matrices",
     "expm",
     "hysteresis_switch",
+    "PendingUpdate",
     "Supervisor",
 ]
 
@@ -153,6 +156,51 @@ def hysteresis_switch(current: int, costs: np.ndarray, hysteresis: float,
     return current
 
 
+@dataclass(frozen=True, slots=True)
+class PendingUpdate:
+    """What the supervisor's next ``do_step`` commits: its update from the committed state to
+    the current inputs. ``n`` is the bank size."""
+
+    #: filter states ``[F; F_dot]`` of the shared channels ``T, |eta_d| eta_d, eta_dd``, (2, 12)
+    Zs: np.ndarray
+    #: every candidate's fictitious error ``e_i = r_i - eta``, (n, 4); zero at the start
+    E: np.ndarray
+    #: ``[int |e_i|^2; int |r_i|^2]`` (trapezoidal), (2, n)
+    I: np.ndarray
+    #: ``[|e_i|^2; |r_i|^2]`` at this point, (2, n)
+    q: np.ndarray
+    #: ``int |T|^2``
+    IT: float
+    #: every candidate's cost of eq. 31, (n,)
+    J: np.ndarray
+    #: ``argmin J`` (lowest index on ties)
+    best: int
+    #: the candidate in the loop after hysteresis switching
+    selected: int
+    #: its computed-torque force (eq. 13), (4,)
+    T: np.ndarray
+
+    @property
+    def J_min(self) -> float:
+        """The smallest cost in the bank."""
+        return float(self.J.item(self.best))
+
+    @property
+    def e2(self) -> np.ndarray:
+        """``|e_i|^2`` (n,)."""
+        return self.q[0]
+
+    @property
+    def r2(self) -> np.ndarray:
+        """``|r_i|^2`` (n,)."""
+        return self.q[1]
+
+    @property
+    def Ir(self) -> np.ndarray:
+        """``int |r_i|^2`` (n,)."""
+        return self.I[1]
+
+
 class Supervisor(Core):
     """Supervisor core. Inputs: measured ``eta, eta_d, eta_dd`` and the reference with its two
     derivatives; outputs: ``T``, ``selected``, the estimates, costs and the selected candidate's
@@ -186,17 +234,8 @@ class Supervisor(Core):
         if bank_file:
             bank = load_bank(bank_file)
         else:
-            n = p["n_candidates"]
-            if isinstance(n, float) and n.is_integer():
-                n = int(n)
-            if not isinstance(n, int) or isinstance(n, bool) or not 1 <= n <= MAX_CANDIDATES:
-                raise ParameterError(f"parameter n_candidates must be an integer in 1.."
-                                     f"{MAX_CANDIDATES}, got {n!r}")
-            seed = p["seed"]
-            if isinstance(seed, float) and seed.is_integer():
-                seed = int(seed)
-            if not isinstance(seed, int) or seed < 0:
-                raise ParameterError(f"parameter seed must be an integer >= 0, got {seed!r}")
+            n = check_whole("n_candidates", p["n_candidates"], 1, MAX_CANDIDATES)
+            seed = check_whole("seed", p["seed"], 0)
             bounds = {q: (p[f"{q}_min"], p[f"{q}_max"]) for q in PARAMETER_ORDER}
             bank = draw_bank(bounds, n, seed)
         self.bank = bank
@@ -237,7 +276,7 @@ class Supervisor(Core):
             f = self._filters[h] = (Ad, Bd[:, None])
         return f
 
-    def _pending(self) -> dict:
+    def _pending(self) -> PendingUpdate:
         """The update from the committed state to the current inputs (state is not changed).
 
         ``Zs = [F; F_dot]`` (2, 12) holds the filter states of the three shared channels
@@ -272,12 +311,12 @@ class Supervisor(Core):
         best = int(J.argmin())
         selected = hysteresis_switch(self.selected, J, self.hysteresis, best)
         T = np.array(self._force(selected, v))
-        return {"Zs": Zs, "E": ER[0], "Ie": I[0], "Ir": I[1], "IT": IT, "e2": q[0], "r2": q[1],
-                "J": J, "J_min": J.item(best), "selected": selected, "T": T, "I": I, "q": q}
+        return PendingUpdate(Zs=Zs, E=ER[0], I=I, q=q, IT=IT, J=J, best=best,
+                             selected=selected, T=T)
 
     def _force(self, selected: int, v: list) -> list:
-        """:func:`~auvcosim.controller.computed_torque` (eq. 13) of one candidate on the inputs
-        ``v`` as floats: ``Mh (eta_des_dd + L1 e_d + L2 e) + Dh |eta_d| eta_d``, the same
+        """:func:`~auvcosim.model.controller.computed_torque` (eq. 13) of one candidate on the
+        inputs ``v`` as floats: ``Mh (eta_des_dd + L1 e_d + L2 e) + Dh |eta_d| eta_d``, the same
         operations in the same order (a 4-vector is faster on floats than in numpy)."""
         l1, l2 = self.lambda1, self.lambda2
         Mh, Dh = self._gains[selected]
@@ -287,24 +326,24 @@ class Supervisor(Core):
 
     def _evaluate(self) -> np.ndarray:
         p = self.pending = self._pending()
-        sel = p["selected"]
+        sel = p.selected
         n_sw = self.n_switches + (sel != self.selected)
-        J = p["J"]
-        e_sel = math.sqrt(p["e2"].item(sel))
-        return np.array(p["T"].tolist() + [sel] + self._rows[sel]
-                        + [J.item(sel), p["J_min"], n_sw, e_sel])
+        e_sel = math.sqrt(p.q.item(0, sel))
+        return np.array(p.T.tolist() + [sel] + self._rows[sel]
+                        + [p.J.item(sel), p.J_min, n_sw, e_sel])
 
     def _step(self, t: float, h: float) -> None:
         if self._y is None:
             self.outputs()
         p = self.pending
-        if p["selected"] != self.selected:
+        assert p is not None  # outputs() made it
+        if p.selected != self.selected:
             self.n_switches += 1
             self.switch_times = (*self.switch_times, t)
-            self.selected = p["selected"]
-        self.Zs = p["Zs"]
-        self._I, self.IT, self._q = p["I"], p["IT"], p["q"]
-        self.T_prev = p["T"]
+            self.selected = p.selected
+        self.Zs = p.Zs
+        self._I, self.IT, self._q = p.I, p.IT, p.q
+        self.T_prev = p.T
         self.h_last = h
         self.started = True
         self.pending = None

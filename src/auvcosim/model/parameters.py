@@ -20,7 +20,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from .errors import InputError
+from .errors import ParameterError
 
 __all__ = [
     "PARAMETER_ORDER",
@@ -37,6 +37,7 @@ __all__ = [
     "check_finite",
     "check_positive",
     "check_bounds",
+    "check_whole",
     "vector",
 ]
 
@@ -111,10 +112,6 @@ SUPERVISOR_DEFAULTS: dict[str, float] = {
 PAPER_COST: dict[str, float] = {"alpha": 1e-8, "rho": 1.0}
 
 
-class ParameterError(InputError):
-    """A parameter value that the model cannot use (names the parameter)."""
-
-
 def finite_float(value) -> float:
     """``value`` as a finite float; ``ValueError`` saying why not (the one number check that
     parameters, settings and the Lyapunov weight share)."""
@@ -141,6 +138,18 @@ def check_positive(name: str, value: float) -> float:
     if v <= 0.0:
         raise ParameterError(f"parameter {name} must be > 0, got {v}")
     return v
+
+
+def check_whole(name: str, value: object, lo: int, hi: int | None = None) -> int:
+    """``value`` as an int in ``lo..hi`` (a float with an integral value is accepted, a bool is
+    not), or :class:`ParameterError` naming ``name``."""
+    if isinstance(value, float) and value.is_integer():
+        value = int(value)
+    if not isinstance(value, int) or isinstance(value, bool) or value < lo \
+            or (hi is not None and value > hi):
+        span = f"in {lo}..{hi}" if hi is not None else f">= {lo}"
+        raise ParameterError(f"parameter {name} must be an integer {span}, got {value!r}")
+    return value
 
 
 def check_bounds(bounds: Mapping[str, tuple[float, float]]) -> dict[str, tuple[float, float]]:

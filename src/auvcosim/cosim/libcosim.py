@@ -4,7 +4,7 @@ libcosim loads the archive on its own (SSD, ParameterBindings, OSP step-size ann
 and runs its fixed-step algorithm, which is what our ``jacobi`` algorithm reproduces. Used by
 ``tests/test_libcosim.py`` (agreement) and ``benchmarks/run.py`` (speed).
 
->>> from auvcosim import libcosim
+>>> from auvcosim.cosim import libcosim
 >>> run = libcosim.run("build/AUVUnfalsified.ssp", 1.0, ["plant.x"])  # doctest: +SKIP
 >>> steps, times, values = run.samples["plant.x"]                     # doctest: +SKIP
 
@@ -25,16 +25,14 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import LibcosimError
+
 __all__ = ["OBSERVERS", "LibcosimError", "LibcosimResult", "available", "run"]
 
 #: ``time-series``: record ``columns`` at every step (what our engines do for every output);
 #: ``last-value``: libcosim's last-value observer (reads every variable each step, keeps the
 #: latest); ``none``: no observer (libcosim still transfers the connected variables).
 OBSERVERS = ("time-series", "last-value", "none")
-
-
-class LibcosimError(RuntimeError):
-    """libcosim could not load or run the archive."""
 
 
 @dataclass

@@ -1,233 +1,45 @@
-"""SSP 1.0 system descriptions: write the closed loop's SSD and SSV files, read them back.
+"""Read SSP 1.0 systems: an ``.ssp`` archive, an ``.ssd`` file or a folder, with their SSVs.
 
-The SSD is generated from the variable tables (``variables.py``) so connectors, units and
-connections can never disagree with the FMUs. Step sizes are written in the Open Simulation
-Platform's annotations (``osp:FixedStepAlgorithm baseStepSize``, ``osp:StepSizeHint``), which
-libcosim reads; our master reads the same annotations.
+Every SSD and SSV is checked against the SSP 1.0 schema (fmpy's copy) on load. Step sizes are
+read from the Open Simulation Platform's annotations, as libcosim does. :func:`locate_fmu` is
+the one place that decides where a component's FMU file is.
 """
 
 from __future__ import annotations
 
 import functools
 import importlib.util
-import math
 import re
 import shutil
 import tempfile
 import weakref
 import xml.etree.ElementTree as ET
 import zipfile
-from dataclasses import dataclass, field
 from pathlib import Path
 
-from .errors import InputError
-from .parameters import PAPER_COST
-from .variables import (
-    COMPONENT_MODELS,
-    DOF,
-    INTERFACES,
-    PLANT,
-    SUPERVISOR,
-    TRAJECTORY,
-    Interface,
-    base_unit,
+from ..errors import FmuNotFoundError, SystemDescriptionError
+from ..model.parameters import finite_float
+from .system import (
+    DEFAULT_STOP_TIME,
+    NS,
+    OSP_ANNOTATION,
+    ComponentSpec,
+    Connection,
+    SystemSpec,
+    tag,
 )
 
 __all__ = [
-    "NS",
-    "SystemDescriptionError",
-    "Connection",
-    "ComponentSpec",
-    "SystemSpec",
-    "DEFAULT_STEPS",
-    "DEFAULT_BASE_STEP",
-    "CONNECTIONS",
-    "write_ssv",
-    "read_ssv",
-    "write_ssd",
-    "write_system_folder",
+    "FMU_FALLBACK_DIR",
     "validate_schema",
+    "read_ssv",
     "load_system",
+    "fmu_candidates",
+    "locate_fmu",
 ]
 
-NS = {
-    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
-    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
-    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
-    "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
-}
-for _p, _u in NS.items():
-    ET.register_namespace(_p, _u)
-
-OSP_ANNOTATION = "com.opensimulationplatform"
-SYSTEM_NAME = "AUVUnfalsified"
-
-#: Default communication steps [s] (chosen by measurement, see README "Step sizes").
-DEFAULT_BASE_STEP = 1e-3
-DEFAULT_STEPS = {"trajectory": 1e-3, "supervisor": 1e-3, "plant": 1e-3}
-DEFAULT_STOP_TIME = 20.0
-
-
-class SystemDescriptionError(InputError):
-    """A system description that cannot be used (names the file and the element)."""
-
-
-@dataclass(frozen=True)
-class Connection:
-    src: str
-    src_var: str
-    dst: str
-    dst_var: str
-
-    def __str__(self) -> str:
-        return f"{self.src}.{self.src_var} -> {self.dst}.{self.dst_var}"
-
-
-@dataclass
-class ComponentSpec:
-    name: str
-    source: str  # as written in the SSD, relative to the SSD's folder
-    model: str  # FMU model name (stem of the source)
-    parameters: dict = field(default_factory=dict)  # from the ParameterBindings, in order
-    parameter_origin: dict = field(default_factory=dict)  # name -> the file that set it
-    connectors: dict = field(default_factory=dict)  # name -> kind
-    step: float | None = None
-
-    def set_parameters(self, values: dict, origin: str) -> None:
-        """Apply a parameter set on top of the current values, remembering where each came from."""
-        self.parameters.update(values)
-        self.parameter_origin.update(dict.fromkeys(values, origin))
-
-
-@dataclass
-class SystemSpec:
-    """A loaded system: where it came from, its components, connections and experiment."""
-
-    path: Path  # the SSD file
-    components: dict[str, ComponentSpec]
-    connections: list[Connection]
-    start_time: float = 0.0
-    stop_time: float = DEFAULT_STOP_TIME
-    base_step: float = DEFAULT_BASE_STEP
-    _tmp: object = None  # keeps an extracted .ssp alive
-    origin: Path | None = None  # what the user named: the .ssp, .ssd or folder
-
-    @property
-    def root(self) -> Path:
-        return self.path.parent
-
-
-
-#: The closed loop: measured signals and the reference into the supervisor, forces back.
-def _closed_loop() -> list[Connection]:
-    conns = [Connection("plant", n, "supervisor", n) for n in PLANT.output_names]
-    conns += [Connection("trajectory", n, "supervisor", n) for n in TRAJECTORY.output_names]
-    conns += [Connection("supervisor", f"T{d}", "plant", f"T{d}") for d in DOF]
-    return conns
-
-
-CONNECTIONS: list[Connection] = _closed_loop()
-
-_PARAMETER_SETS = {
-    "plant": ("plant_nominal.ssv", "plant_nominal"),
-    "supervisor": ("supervisor_defaults.ssv", "supervisor_defaults"),
-    "trajectory": ("trajectory_circle.ssv", "trajectory_circle"),
-}
-
-
-def _tag(prefix: str, name: str) -> str:
-    return f"{{{NS[prefix]}}}{name}"
-
-
-def _fmt(value) -> str:
-    if isinstance(value, float):
-        return repr(value)
-    return str(value)
-
-
-def write_ssv(path: Path, name: str, values: dict, interface: Interface) -> None:
-    """Write an SSV parameter set; types come from the interface table."""
-    root = ET.Element(_tag("ssv", "ParameterSet"), {"version": "1.0", "name": name})
-    params = ET.SubElement(root, _tag("ssv", "Parameters"))
-    for pname, value in values.items():
-        var = interface[pname]
-        p = ET.SubElement(params, _tag("ssv", "Parameter"), {"name": pname})
-        ET.SubElement(p, _tag("ssv", var.type), {"value": _fmt(value)})
-    _write_xml(root, path)
-
-
-def _write_xml(root: ET.Element, path: Path) -> None:
-    ET.indent(root)
-    Path(path).write_bytes(ET.tostring(root, encoding="UTF-8", xml_declaration=True) + b"\n")
-
-
-
-
-def write_ssd(path: Path, steps: dict | None = None, base_step: float = DEFAULT_BASE_STEP,
-              stop_time: float = DEFAULT_STOP_TIME, fmu_dir: str = "resources") -> None:
-    """Write the closed loop's ``SystemStructure.ssd`` (SSP 1.0)."""
-    steps = {**DEFAULT_STEPS, **(steps or {})}
-    root = ET.Element(_tag("ssd", "SystemStructureDescription"),
-                      {"version": "1.0", "name": SYSTEM_NAME})
-    system = ET.SubElement(root, _tag("ssd", "System"),
-                           {"name": "closed_loop",
-                            "description": "AUV plant, unfalsified supervisor, reference"})
-    elements = ET.SubElement(system, _tag("ssd", "Elements"))
-    used_units: set[str] = set()
-    for comp, model in COMPONENT_MODELS.items():
-        itf = INTERFACES[model]
-        el = ET.SubElement(elements, _tag("ssd", "Component"), {
-            "name": comp, "type": "application/x-fmu-sharedlibrary",
-            "source": f"{fmu_dir}/{model}.fmu"})
-        connectors = ET.SubElement(el, _tag("ssd", "Connectors"))
-        for v in itf.inputs + itf.outputs:
-            c = ET.SubElement(connectors, _tag("ssd", "Connector"),
-                              {"name": v.name, "kind": v.causality})
-            attrs = {}
-            if v.type == "Real" and v.unit:
-                attrs["unit"] = v.unit
-                used_units.add(v.unit)
-            ET.SubElement(c, _tag("ssc", v.type), attrs)
-        bindings = ET.SubElement(el, _tag("ssd", "ParameterBindings"))
-        ET.SubElement(bindings, _tag("ssd", "ParameterBinding"),
-                      {"source": f"resources/{_PARAMETER_SETS[comp][0]}"})
-        ann = ET.SubElement(ET.SubElement(el, _tag("ssd", "Annotations")),
-                            _tag("ssc", "Annotation"), {"type": OSP_ANNOTATION})
-        ET.SubElement(ann, _tag("osp", "StepSizeHint"), {"value": _fmt(float(steps[comp]))})
-    conns = ET.SubElement(system, _tag("ssd", "Connections"))
-    for c in CONNECTIONS:
-        ET.SubElement(conns, _tag("ssd", "Connection"), {
-            "startElement": c.src, "startConnector": c.src_var,
-            "endElement": c.dst, "endConnector": c.dst_var})
-    units = ET.SubElement(root, _tag("ssd", "Units"))
-    for u in sorted(used_units):
-        unit = ET.SubElement(units, _tag("ssc", "Unit"), {"name": u})
-        ET.SubElement(unit, _tag("ssc", "BaseUnit"),
-                      {k: str(e) for k, e in base_unit(u).items()})
-    exp = ET.SubElement(root, _tag("ssd", "DefaultExperiment"),
-                        {"startTime": "0.0", "stopTime": _fmt(float(stop_time))})
-    ann = ET.SubElement(ET.SubElement(exp, _tag("ssd", "Annotations")),
-                        _tag("ssc", "Annotation"), {"type": OSP_ANNOTATION})
-    alg = ET.SubElement(ann, _tag("osp", "Algorithm"))
-    ET.SubElement(alg, _tag("osp", "FixedStepAlgorithm"), {"baseStepSize": _fmt(float(base_step))})
-    _write_xml(root, path)
-
-
-def write_system_folder(folder: Path) -> None:
-    """Write ``SystemStructure.ssd`` and the parameter sets into ``folder`` (e.g. ``ssp/``)."""
-    folder = Path(folder)
-    (folder / "resources").mkdir(parents=True, exist_ok=True)
-    write_ssd(folder / "SystemStructure.ssd")
-    res = folder / "resources"
-    write_ssv(res / "plant_nominal.ssv", "plant_nominal", PLANT.defaults(), PLANT)
-    sup = {k: v for k, v in SUPERVISOR.defaults().items() if k != "bank_file"}
-    write_ssv(res / "supervisor_defaults.ssv", "supervisor_defaults", sup, SUPERVISOR)
-    write_ssv(res / "supervisor_paper_cost.ssv", "supervisor_paper_cost",
-              {**sup, **PAPER_COST}, SUPERVISOR)
-    write_ssv(res / "trajectory_circle.ssv", "trajectory_circle", TRAJECTORY.defaults(), TRAJECTORY)
-
-
-# ---------------------------------------------------------------------------------- reading
+#: Where ``build_fmus.py`` puts the FMUs; searched when the SSD's folder does not hold them.
+FMU_FALLBACK_DIR = Path("build") / "fmus"
 
 
 def _parse(path: Path) -> ET.Element:
@@ -277,23 +89,20 @@ def validate_schema(path: Path, kind: str, label=None) -> None:
             f"{label}: not valid against the SSP 1.0 schema (line {err.line}: {msg})")
 
 
-def _float_attr(el: ET.Element, name: str, path: Path, default=None) -> float:
+def _float_attr(el: ET.Element, name: str, path: Path, default: float | None = None) -> float:
     raw = el.get(name)
     if raw is None:
         if default is None:
             raise SystemDescriptionError(f"{path}: <{_local(el.tag)}> needs attribute {name}")
         return default
     try:
-        v = float(raw)
-    except ValueError:
-        raise SystemDescriptionError(f"{path}: {name}={raw!r} is not a number") from None
-    if not math.isfinite(v):
-        raise SystemDescriptionError(f"{path}: {name}={raw!r} is not finite")
-    return v
+        return finite_float(raw)
+    except ValueError as exc:
+        raise SystemDescriptionError(f"{path}: {name}={raw!r}: {exc}") from None
 
 
-def _local(tag: str) -> str:
-    return tag.rsplit("}", 1)[-1]
+def _local(name: str) -> str:
+    return name.rsplit("}", 1)[-1]
 
 
 def _ssv_boolean(raw: str) -> bool:
@@ -310,13 +119,13 @@ def read_ssv(path: Path) -> dict:
     if not isinstance(path, Path):
         return _parameter_set(path, path)
     root = _parse(path)
-    if root.tag == _tag("ssv", "ParameterSet"):
+    if root.tag == tag("ssv", "ParameterSet"):
         validate_schema(path, "ssv")
     return _parameter_set(root, path)
 
 
 def _parameter_set(root: ET.Element, path) -> dict:
-    if root.tag != _tag("ssv", "ParameterSet"):
+    if root.tag != tag("ssv", "ParameterSet"):
         raise SystemDescriptionError(f"{path}: root element is not ssv:ParameterSet")
     values = {}
     params = root.find("ssv:Parameters", NS)
@@ -381,7 +190,7 @@ def load_system(system: str | Path) -> SystemSpec:
     ssd, tmp = _resolve(system)
     label = Path(system) if tmp is not None else ssd
     root = _parse(ssd)
-    if root.tag != _tag("ssd", "SystemStructureDescription"):
+    if root.tag != tag("ssd", "SystemStructureDescription"):
         raise SystemDescriptionError(f"{label}: root element is not ssd:SystemStructureDescription")
     validate_schema(ssd, "ssd", label)
     sys_el = root.find("ssd:System", NS)
@@ -455,3 +264,45 @@ def _check_connection(conn: Connection, components: dict, label) -> None:
             raise SystemDescriptionError(
                 f"{label}: connection {conn}: {comp}.{var} is an {kind}, cannot be the {end}")
 
+
+def fmu_candidates(spec: SystemSpec, component: str,
+                   fmu_dir: str | Path | None = None) -> list[Path]:
+    """Where the FMU of ``component`` may be, in the order they are tried.
+
+    1. ``fmu_dir / <name of the source>``, if a folder of built FMUs is given (``auvcosim pack
+       --fmu-dir``);
+    2. the component's ``source``, relative to the SSD;
+    3. with no ``fmu_dir``, for a folder or an ``.ssd`` (not an archive, which is
+       self-contained): ``build/fmus/<name>`` from the working directory, then
+       ``build/fmus/<name>`` beside the SSD's folder (so ``auvcosim simulate
+       /path/to/repo/ssp`` works from anywhere).
+    """
+    source = spec.components[component].source
+    name = Path(source).name
+    found: list[Path] = []
+    if fmu_dir is not None:
+        found.append(Path(fmu_dir) / name)
+    found.append(spec.root / source)
+    if fmu_dir is None and not spec.is_archive:
+        found += [FMU_FALLBACK_DIR / name, spec.root.parent / FMU_FALLBACK_DIR / name]
+    unique: list[Path] = []
+    for p in found:
+        if p.resolve() not in {q.resolve() for q in unique}:
+            unique.append(p)
+    return unique
+
+
+def locate_fmu(spec: SystemSpec, component: str, fmu_dir: str | Path | None = None) -> Path:
+    """The first of :func:`fmu_candidates` that exists, or :class:`FmuNotFoundError`."""
+    looked = fmu_candidates(spec, component, fmu_dir)
+    for path in looked:
+        if path.is_file():
+            return path
+    source = spec.components[component].source
+    if spec.is_archive and fmu_dir is None:
+        where = f"not in the archive {spec.origin or spec.path}"
+    else:
+        build_dir = fmu_dir if fmu_dir is not None else FMU_FALLBACK_DIR
+        where = (f"looked in {', '.join(str(p) for p in looked)}; build them with "
+                 f"`python build_fmus.py --out {build_dir}`")
+    raise FmuNotFoundError(f"FMU not found: {source} (component {component}; {where})")

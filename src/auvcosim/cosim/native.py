@@ -6,20 +6,21 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .core import Core
-from .errors import InputError
-from .plant import Plant
-from .supervisor import Supervisor
-from .trajectory import Trajectory
+from ..errors import InputError
+from ..model.core import Core
+from ..model.plant import Plant
+from ..model.supervisor import Supervisor
+from ..model.trajectory import Trajectory
 
-__all__ = ["CORES", "CoreUnit", "build_core", "make_units"]
+__all__ = ["CORES", "CoreUnit", "build_core"]
 
 #: FMU model name -> core class.
 CORES: dict[str, type[Core]] = {c.interface.model: c for c in (Plant, Supervisor, Trajectory)}
 
 
 class CoreUnit:
-    """A core presented as a co-simulation unit (the interface of :mod:`auvcosim.cosim`)."""
+    """A core presented as a co-simulation unit (the interface of
+    :mod:`auvcosim.cosim.algorithm`)."""
 
     def __init__(self, name: str, core: Core):
         self.name = name
@@ -42,17 +43,7 @@ class CoreUnit:
         pass
 
 
-def make_units(spec, settings: dict[str, dict[str, object]]) -> dict[str, CoreUnit]:
-    """Units for every component of ``spec`` (a :class:`~auvcosim.ssp.SystemSpec`).
-
-    ``settings`` maps component -> {name: value} for parameters and start values of unconnected
-    inputs, already checked by :func:`auvcosim.simulation.split_settings`.
-    """
-    return {name: CoreUnit(name, build_core(comp.model, name, settings[name]))
-            for name, comp in spec.components.items()}
-
-
-def build_core(model: str, component: str, values: dict) -> Core:
+def build_core(model: str, component: str, values: dict[str, object]) -> Core:
     """The core of ``model`` with these parameters and input start values; a bad value raises
     the core's :class:`~auvcosim.errors.InputError` prefixed with the component's name."""
     cls = CORES[model]
@@ -64,6 +55,6 @@ def build_core(model: str, component: str, values: dict) -> Core:
     inputs = core.interface.input_names
     for var, value in values.items():
         if var in inputs:
-            core._input_start[inputs.index(var)] = float(value)
+            core._input_start[inputs.index(var)] = float(value)  # type: ignore[arg-type]
     core.reset()
     return core

@@ -5,12 +5,15 @@ from __future__ import annotations
 import csv
 import json
 import math
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from .parameters import PARAMETER_ORDER
-from .variables import DOF
+from ..files import write_atomic
+from ..model.parameters import PARAMETER_ORDER
+from ..model.variables import DOF
 
 __all__ = [
     "write_csv",
@@ -21,6 +24,8 @@ __all__ = [
     "settle_time",
     "summary",
     "write_summary",
+    "jsonable",
+    "write_json",
 ]
 
 
@@ -119,17 +124,36 @@ def summary(data: np.ndarray, wall_time_s: float | None = None, window: float = 
     return out
 
 
-def write_summary(summary_: dict, path: Path) -> None:
+def jsonable(obj: Any) -> Any:
+    """``obj`` with numpy arrays and scalars, tuples, paths and complex numbers turned into
+    what JSON holds; a non-finite float becomes ``null`` (the one JSON sanitizer)."""
+    if isinstance(obj, Mapping):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, (complex, np.complexfloating)):
+        return {"re": jsonable(float(obj.real)), "im": jsonable(float(obj.imag))}
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+def write_json(obj: Any, path: Path, indent: int = 2) -> Path:
+    """:func:`jsonable` of ``obj`` written atomically to ``path`` (folders created)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    return write_atomic(path, json.dumps(jsonable(obj), indent=indent) + "\n")
 
-    def clean(v):
-        if isinstance(v, float) and not math.isfinite(v):
-            return None
-        if isinstance(v, dict):
-            return {k: clean(x) for k, x in v.items()}
-        if isinstance(v, list):
-            return [clean(x) for x in v]
-        return v
 
-    path.write_text(json.dumps(clean(summary_), indent=2) + "\n")
+def write_summary(summary_: dict[str, Any], path: Path) -> None:
+    """The summary JSON of a run."""
+    write_json(summary_, path)

@@ -18,7 +18,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from .parameters import ParameterError
+from .errors import ParameterError, StepError
 from .variables import Interface
 
 __all__ = ["Core", "StepError", "all_finite"]
@@ -34,10 +34,6 @@ def all_finite(a: np.ndarray) -> bool:
     """
     values = a.tolist()
     return math.isfinite(sum(values)) or all(map(math.isfinite, values))
-
-
-class StepError(RuntimeError):
-    """A communication step that cannot be taken (bad step size, non-finite input or state)."""
 
 
 class Core:

@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..model.variables import DOF
 from .results import settle_time
-from .variables import DOF
 
 __all__ = ["PAPER_CONVERGENCE_TIME", "verdict", "convergence", "switching"]
 

@@ -9,15 +9,11 @@ writes ``index.html`` with everything, the figures as PNG, and the numbers as JS
 from __future__ import annotations
 
 import csv
-import json
 from pathlib import Path
 
 import numpy as np
 
-from . import claims as claims_
-from . import report
-from .claims import PAPER_CONVERGENCE_TIME, verdict
-from .parameters import (
+from ..model.parameters import (
     BOUNDS,
     NOMINAL,
     PAPER_COST,
@@ -26,11 +22,14 @@ from .parameters import (
     SUPERVISOR_DEFAULTS,
     UNITS,
 )
-from .results import summary, tracking_error, write_csv, write_summary
-from .simulation import simulate
-from .ssp import load_system
-from .variables import DOF
-from .verify import BankRecorder
+from ..model.variables import DOF
+from ..simulation import simulate
+from ..ssp.read import load_system
+from . import claims as claims_
+from . import report
+from .bank import BankRecorder
+from .claims import PAPER_CONVERGENCE_TIME, verdict
+from .results import summary, tracking_error, write_csv, write_json, write_summary
 
 __all__ = ["run_scenario", "step_study", "reproduce"]
 
@@ -206,7 +205,8 @@ def cost_spread(t_J) -> float:
 def _claims(data, summ: dict, paper_summ: dict | None, near: dict, n: int, spreads: dict,
             hysteresis: float) -> list[dict]:
     """Claim, measured, criterion, verdict. Convergence and switching are the shared
-    definitions of :mod:`auvcosim.claims` (the verification report gives the same verdicts)."""
+    definitions of :mod:`auvcosim.analysis.claims` (the verification report gives the same
+    verdicts)."""
     t = data["time"]
     keys = ("claim", "measured", "criterion", "verdict")
     near_ok = near["distance"] <= near["median_distance"]
@@ -281,9 +281,8 @@ def reproduce(output_dir: Path, system="ssp", paper_cost: bool = False, study: b
     if study_rows:
         _write_rows(out / "step_study.csv", study_rows)
     figures = _figures(res, t_J, out)
-    (out / "claims.json").write_text(json.dumps(
-        {"claims": claims, "nearness": near, "summary": summ, "paper_cost_summary": paper,
-         "step_study": study_rows}, indent=2) + "\n")
+    write_json({"claims": claims, "nearness": near, "summary": summ,
+                "paper_cost_summary": paper, "step_study": study_rows}, out / "claims.json")
     _write_html(out / "index.html", summ, table, claims, study_rows, paper, figures)
     print(f"wrote {out / 'index.html'}")
     return 0

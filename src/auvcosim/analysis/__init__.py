@@ -1,0 +1,10 @@
+"""What the runs mean: results, stability, the paper's claims, and the reports.
+
+* :mod:`~auvcosim.analysis.results`: result files (CSV, MAT), the summary metrics, JSON;
+* :mod:`~auvcosim.analysis.stability`: python-control checks of A_C, Lyapunov and the bounds;
+* :mod:`~auvcosim.analysis.claims`: the paper's claims, one definition each;
+* :mod:`~auvcosim.analysis.bank`: every candidate's cost over a run (an observer);
+* :mod:`~auvcosim.analysis.report`: self-contained HTML pages and embedded figures;
+* :mod:`~auvcosim.analysis.verify`: ``auvcosim verify``;
+* :mod:`~auvcosim.analysis.reproduce`: ``auvcosim reproduce``.
+"""

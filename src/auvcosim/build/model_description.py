@@ -1,0 +1,136 @@
+"""Complete the model description that pythonfmu 0.7 writes, from the variable tables.
+
+pythonfmu leaves out units and ``ModelStructure/InitialUnknowns``, writes start values with 16
+digits (they do not round-trip), a random guid and the build time. :func:`complete` adds units
+and ``UnitDefinitions`` (SI base-unit exponents) from :mod:`auvcosim.model.variables`, exact
+start values (``repr``), ``Outputs`` with their direct dependencies on inputs (none for the plant
+and the trajectory; see :func:`output_dependencies` for the supervisor) and ``InitialUnknowns``
+(every output, on the same inputs and on the parameters); it names the auvcosim version that
+built the FMU in ``generationTool``, drops ``generationDateAndTime`` and sets the guid from the
+content (:func:`content_guid`), so the same sources give the same model description.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import uuid
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+from ..errors import BuildError
+from ..model import __version__
+from ..model.variables import DOF, SUPERVISOR, Interface
+from ..model.variables import base_unit as variables_base_unit
+
+__all__ = ["output_dependencies", "base_unit", "content_guid", "complete"]
+
+#: Namespace of the content-derived guids (a uuid5 of the FMU's content hash).
+GUID_NAMESPACE = uuid.UUID("8f6e1c52-5d1f-4a3e-9a53-0c2b7d4e6a10")
+
+
+def content_guid(*parts: bytes) -> str:
+    """A guid derived from the bytes an FMU is made of: the same content, the same guid."""
+    digest = hashlib.sha256()
+    for p in parts:
+        digest.update(len(p).to_bytes(8, "little"))
+        digest.update(p)
+    return "{" + str(uuid.uuid5(GUID_NAMESPACE, digest.hexdigest())) + "}"
+
+
+def output_dependencies(itf: Interface) -> dict[str, tuple[str, ...]]:
+    """For each output, the inputs it depends on at the same instant (direct feedthrough).
+
+    The plant's and the trajectory's outputs depend on no input (the plant's acceleration is that
+    of the end of the last step). The supervisor evaluates its pending update from the measured
+    ``eta, eta_d, eta_dd`` and the applied force ``T<dof>_applied``, which every output depends
+    on (through the costs and the switching);
+    its force ``T<dof>`` depends in addition on that DOF's reference ``<dof>_des``,
+    ``<dof>_des_dot``, ``<dof>_des_ddot`` (computed torque, eq. 13), and on no other reference.
+    """
+    if not itf.feedthrough:
+        return {name: () for name in itf.output_names}
+    if itf.model != SUPERVISOR.model:
+        raise BuildError(f"{itf.model}: declared with feedthrough but no dependency rule in "
+                         f"{Path(__file__).name}")
+    measured = tuple(f"{d}{s}" for s in ("", "_dot", "_ddot") for d in DOF)
+    measured += tuple(f"T{d}_applied" for d in DOF)  # the force paired with the measurement
+    deps = {}
+    for name in itf.output_names:
+        extra = ()
+        if name in {f"T{d}" for d in DOF}:
+            d = name[1:]
+            extra = (f"{d}_des", f"{d}_des_dot", f"{d}_des_ddot")
+        deps[name] = measured + extra
+    missing = {n for ds in deps.values() for n in ds} - set(itf.input_names)
+    if missing:
+        raise BuildError(f"{itf.model}: dependency rule names unknown inputs {sorted(missing)}")
+    return deps
+
+
+def base_unit(unit: str) -> dict[str, int]:
+    """:func:`auvcosim.model.variables.base_unit`, raising :class:`BuildError`."""
+    try:
+        return variables_base_unit(unit)
+    except ValueError as exc:
+        raise BuildError(str(exc)) from None
+
+
+def complete(xml: bytes, itf: Interface, label: str = "", guid: str | None = None,
+             tool: str = "") -> bytes:
+    """Add units, ``UnitDefinitions`` and a complete ``ModelStructure`` to pythonfmu's output;
+    set ``guid`` and ``generationTool`` (``tool``) and drop ``generationDateAndTime``.
+
+    Checks first that the variables are those of ``itf`` (names, order, causality, type); a
+    mismatch raises :class:`BuildError` mentioning ``label`` (the script).
+    """
+    root = ET.fromstring(xml)
+    if guid is not None:
+        root.set("guid", guid)
+    if tool:
+        root.set("generationTool", tool)
+    root.attrib.pop("generationDateAndTime", None)
+    where = label or itf.model
+    svs = root.findall("./ModelVariables/ScalarVariable")
+    names = [sv.get("name") for sv in svs]
+    if names != [v.name for v in itf.variables]:
+        raise BuildError(f"{where}: the FMU's variables {names} are not those of "
+                         f"variables.py {[v.name for v in itf.variables]}")
+    index = {}
+    units = []
+    for i, (sv, v) in enumerate(zip(svs, itf.variables, strict=True), start=1):
+        typ = sv[0]
+        if sv.get("causality") != v.causality or typ.tag != v.type:
+            raise BuildError(f"{where}: variable {v.name} is a {sv.get('causality')} "
+                             f"{typ.tag}, variables.py says {v.causality} {v.type}")
+        index[v.name] = i
+        if v.causality != "output":  # pythonfmu writes %.16g, which does not round-trip
+            typ.set("start", repr(float(v.start)) if v.type == "Real" else str(v.start))
+        if v.unit:
+            typ.set("unit", v.unit)
+            if v.unit not in units:
+                units.append(v.unit)
+
+    if units:
+        defs = ET.Element("UnitDefinitions")
+        for unit in units:
+            ET.SubElement(ET.SubElement(defs, "Unit", name=unit), "BaseUnit",
+                          {k: str(e) for k, e in base_unit(unit).items()})
+        position = list(root).index(root.find("CoSimulation")) + 1
+        root.insert(position, defs)
+
+    structure = root.find("ModelStructure")
+    structure.clear()
+    deps = output_dependencies(itf)
+    parameters = [index[v.name] for v in itf.parameters]
+    outputs = ET.SubElement(structure, "Outputs")
+    initial = ET.SubElement(structure, "InitialUnknowns")
+    for name in itf.output_names:  # Unknowns in the order of ModelVariables
+        on = sorted(index[n] for n in deps[name])
+        ET.SubElement(outputs, "Unknown", index=str(index[name]),
+                      dependencies=" ".join(map(str, on)))
+        ET.SubElement(initial, "Unknown", index=str(index[name]),
+                      dependencies=" ".join(map(str, sorted(on + parameters))))
+    ET.indent(root, space="  ")
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True) + b"\n"
+
+

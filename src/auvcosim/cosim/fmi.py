@@ -1,0 +1,343 @@
+"""The FMI engine's unit: an FMI 2.0 co-simulation FMU loaded with fmpy, stepped by
+:mod:`auvcosim.cosim.algorithm`.
+
+:class:`FmuUnit` has the same small interface as the native engine's
+:class:`~auvcosim.cosim.native.CoreUnit`, so both engines run the one algorithm.
+
+Per step an :class:`FmuUnit` makes one ``fmi2SetReal`` per connected source, one ``fmi2DoStep``
+and one ``fmi2GetReal`` (plus one ``fmi2GetInteger`` if it has Integer outputs), called directly
+on ctypes function pointers of the FMU's library, with value-reference and value buffers
+allocated once.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import shutil
+import weakref
+from collections import deque
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import FmuCallError, FmuError
+from ..fmu import read_model_description
+from ..model.variables import Interface, coerce
+from . import fmilog
+
+__all__ = ["FmuUnit"]
+
+_OK_OR_WARNING = 1
+_FATAL = 4
+
+
+def _raw(dll: Any, name: str) -> Any:
+    """``name`` of ``dll`` as a ctypes function returning ``int`` with no argtypes: called with
+    ctypes objects made once (component, buffers, sizes), so ctypes converts nothing (argtypes
+    that check and convert every argument cost a quarter of a call)."""
+    return ctypes.CFUNCTYPE(ctypes.c_int)((name, dll))
+
+
+def _coerce(v: Any, value: object, where: str) -> Any:
+    """A setting as the model description's type of ``v`` wants it."""
+    try:
+        return coerce(v.type, value)
+    except ValueError as exc:
+        raise FmuError(f"{where}: {exc}") from None
+
+
+def _log_tail(log: deque[str], before: str = "; log: ", after: str = "", n: int = 3,
+              limit: int = 600) -> str:
+    """The last ``n`` log messages on one line (tracebacks reduced to their last line)."""
+    if not log:
+        return ""
+    parts = []
+    for entry in list(log)[-n:]:
+        lines = [ln.strip() for ln in entry.splitlines() if ln.strip()]
+        if lines:
+            parts.append(lines[0] if len(lines) == 1 else f"{lines[0]} ... {lines[-1]}")
+    text = " | ".join(parts)
+    if len(text) > limit:
+        text = "..." + text[-limit:]
+    return f"{before}{text}{after}"
+
+
+def _cleanup(fmu: Any, folder: str, state: dict[str, bool], env: int | None = None) -> None:
+    """Free the instance and remove the extracted FMU (also run if a unit is garbage collected)."""
+    if not state.get("freed"):
+        state["freed"] = True
+        try:
+            if fmu.component is not None:
+                fmu.fmi2FreeInstance(fmu.component)
+                fmu.component = None
+                fmilog.release_pythonfmu(fmu.dll)
+                fmu.freeLibrary()
+        except Exception:  # noqa: BLE001 - freeing must not hide the error that got us here
+            pass
+    fmilog.forget(env)
+    shutil.rmtree(folder, ignore_errors=True)
+
+
+def feedthrough(md: Any, inputs: Sequence[Any], interface: Interface | None) -> bool:
+    """True if some output depends directly on an input (FMI ModelStructure)."""
+    if not inputs:
+        return False
+    unknowns = md.outputs
+    if unknowns and all(u.dependencies is not None for u in unknowns):
+        input_ids = {id(v) for v in inputs}
+        return any(id(d) in input_ids for u in unknowns for d in u.dependencies)
+    if interface is not None:
+        return interface.feedthrough
+    return True  # FMI 2.0: no dependencies declared means "depends on everything"
+
+
+class _Outputs:
+    """Reads every output of an FMU into one float array, one call per variable type."""
+
+    def __init__(self, outputs: Sequence[Any], component: ctypes.c_void_p,
+                 functions: Mapping[str, Any], fail: Callable[[str, int], None]):
+        from fmpy.fmi2 import fmi2Integer, fmi2Real, fmi2ValueReference
+
+        self._cp, self._fail = component, fail
+        n = len(outputs)
+        real = [i for i, v in enumerate(outputs) if v.type == "Real"]
+        ints = [i for i, v in enumerate(outputs) if v.type in ("Integer", "Enumeration")]
+        bools = [i for i, v in enumerate(outputs) if v.type == "Boolean"]
+        self._y = np.zeros(n)
+        self._all_real = len(real) == n
+
+        def buffers(idx: list[int], ctype: Any) -> tuple[Any, ...]:
+            vr = (fmi2ValueReference * len(idx))(*[outputs[i].valueReference for i in idx])
+            buf = (ctype * len(idx))()
+            view = np.ctypeslib.as_array(buf) if idx else np.zeros(0)
+            return vr, ctypes.c_size_t(len(idx)), buf, view, np.array(idx, dtype=np.intp)
+
+        self._get_real = functions["fmi2GetReal"]
+        self._real = buffers(real, fmi2Real)
+        # the other types, read after the reals (fmi2Boolean is an int)
+        self._other = [(functions[call], call, *buffers(idx, fmi2Integer))
+                       for idx, call in ((ints, "fmi2GetInteger"), (bools, "fmi2GetBoolean"))
+                       if idx]
+
+    def read(self) -> np.ndarray:
+        vr, n, buf, view, pos = self._real
+        if n.value:
+            status = self._get_real(self._cp, vr, n, buf)
+            if status > _OK_OR_WARNING:
+                self._fail("fmi2GetReal", status)
+        if self._all_real:
+            return view
+        y = self._y
+        y[pos] = view
+        for fn, call, vr, n, buf, view, pos in self._other:
+            status = fn(self._cp, vr, n, buf)
+            if status > _OK_OR_WARNING:
+                self._fail(call, status)
+            y[pos] = view
+        return y
+
+
+class FmuUnit:
+    """An FMI 2.0 co-simulation FMU presented as a unit of :mod:`auvcosim.cosim.algorithm`.
+
+    Parameters
+    ----------
+    name
+        Component (instance) name.
+    path
+        The ``.fmu`` file.
+    md
+        Its model description (read if None).
+    settings
+        ``{variable: value}`` for parameters and start values of unconnected inputs, set in
+        the *instantiated* state (FMI 2.0 section 4.2.4), each checked against the model
+        description and converted to the variable's type.
+    interface
+        Our table for the model, if it is one of ours: fixes the order of inputs and outputs
+        (the same as the native engine) and the feedthrough flag when the FMU declares no
+        output dependencies.
+    log_size
+        How many of the FMU's log messages to keep for error messages.
+    """
+
+    def __init__(self, name: str, path: Path, md: Any = None,
+                 settings: Mapping[str, object] | None = None,
+                 interface: Interface | None = None, log_size: int = 20):
+        self.name = name
+        self.path = Path(path)
+        md = read_model_description(self.path, name) if md is None else md
+        self.model_description = md
+        self.log: deque[str] = deque(maxlen=log_size)
+        self.time = math.nan
+        self._fatal = False
+        self._state = "instantiated"
+        self._finalizer: weakref.finalize | None = None
+
+        variables = {v.name: v for v in md.modelVariables}
+        inputs, outputs = self._bind(md, variables, interface)
+        self.input_names = tuple(v.name for v in inputs)
+        self.output_names = tuple(v.name for v in outputs)
+        self.feedthrough = feedthrough(md, inputs, interface)
+        self._inputs = inputs
+        self._load(md)
+        try:
+            self._apply_settings(dict(settings or {}), variables)
+        except BaseException:
+            self.terminate()
+            raise
+        self._outputs = _Outputs(outputs, self._cp, self._functions, self._fail)
+        self.get_outputs: Callable[[], np.ndarray] = self._outputs.read
+        self._slots: dict[int, tuple[Any, ...]] = {}
+
+    # -- construction ---------------------------------------------------------------------
+    def _bind(self, md: Any, variables: dict[str, Any],
+              interface: Interface | None) -> tuple[list[Any], list[Any]]:
+        """The input and output variables, in our table's order if the model is ours."""
+        if interface is None:
+            return ([v for v in md.modelVariables if v.causality == "input"],
+                    [v for v in md.modelVariables if v.causality == "output"
+                     and v.type != "String"])
+        missing = [n for n in interface.input_names + interface.output_names
+                   if n not in variables]
+        if missing:
+            raise FmuError(f"component {self.name}: {self.path} lacks {', '.join(missing)} of "
+                           f"{interface.model}")
+        return ([variables[n] for n in interface.input_names],
+                [variables[n] for n in interface.output_names])
+
+    def _load(self, md: Any) -> None:
+        """Extract, load and instantiate the FMU; bind the FMI functions the unit calls."""
+        from fmpy import extract
+        from fmpy.fmi2 import FMU2Slave
+
+        folder = str(extract(str(self.path)))
+        state: dict[str, bool] = {}
+        try:
+            self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=folder,
+                                 modelIdentifier=md.coSimulation.modelIdentifier,
+                                 instanceName=self.name)
+        except Exception as exc:  # noqa: BLE001 - fmpy raises bare Exception
+            shutil.rmtree(folder, ignore_errors=True)
+            raise FmuError(f"component {self.name}: cannot load {self.path}: {exc}") from None
+        cb, env = fmilog.callbacks(self.log)
+        self._callbacks = cb
+        self._finalizer = weakref.finalize(self, _cleanup, self.fmu, folder, state, env)
+        try:
+            self.fmu.instantiate(callbacks=cb, loggingOn=True)
+        except Exception:  # noqa: BLE001 - fmpy: "Failed to instantiate model"
+            self.terminate()
+            raise FmuError(f"component {self.name}: {self.path} could not be instantiated"
+                           f"{_log_tail(self.log, ' (log: ', ')')}") from None
+        self._c = self.fmu.component
+        self._cp = ctypes.c_void_p(self._c)  # the component as a ctypes object, made once
+        dll = self.fmu.dll
+        self._functions = {name: _raw(dll, name) for name in (
+            "fmi2SetReal", "fmi2GetReal", "fmi2GetInteger", "fmi2GetBoolean", "fmi2SetInteger",
+            "fmi2SetBoolean", "fmi2SetString")}
+        self._set_real = self._functions["fmi2SetReal"]
+        self._do_step = dll.fmi2DoStep  # fmpy gave it its argtypes
+        self._do_step.restype = ctypes.c_int
+
+    def _apply_settings(self, settings: dict[str, object], variables: dict[str, Any]) -> None:
+        from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2String, fmi2ValueReference
+
+        groups: dict[str, list[tuple[str, int, Any]]] = {}
+        for var_name, value in settings.items():
+            where = f"{self.name}.{var_name}"
+            v = variables.get(var_name)
+            if v is None:
+                raise FmuError(f"{where}: {self.path.name} has no variable {var_name!r}")
+            if v.causality not in ("parameter", "input") or v.variability == "constant":
+                raise FmuError(f"{where}: {v.causality} {v.variability} variable of "
+                               f"{self.path.name} cannot be set")
+            kind = "Integer" if v.type == "Enumeration" else v.type
+            groups.setdefault(kind, []).append((var_name, v.valueReference,
+                                                _coerce(v, value, where)))
+        ctypes_of = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean,
+                     "String": fmi2String}
+        for kind, items in groups.items():
+            values = [x.encode("utf-8") if kind == "String" else x for _, _, x in items]
+            vr = (fmi2ValueReference * len(items))(*[r for _, r, _ in items])
+            buf = (ctypes_of[kind] * len(items))(*values)
+            status = self._functions[f"fmi2Set{kind}"](self._cp, vr, ctypes.c_size_t(len(items)),
+                                                       buf)
+            if status > _OK_OR_WARNING:
+                names = ", ".join(n for n, _, _ in items)
+                raise FmuError(f"component {self.name}: fmi2Set{kind} of {names} returned "
+                               f"{fmilog.status_label(status)}"
+                               f"{_log_tail(self.log, ' (log: ', ')')}")
+
+    def _slot(self, index: np.ndarray) -> tuple[Any, ...]:
+        """Value-reference and value buffers for one index array of the master (made once)."""
+        from fmpy.fmi2 import fmi2Real, fmi2ValueReference
+
+        idx = np.asarray(index, dtype=np.intp).reshape(-1)
+        variables = [self._inputs[i] for i in idx]
+        bad = [v.name for v in variables if v.type != "Real"]
+        if bad:
+            raise FmuCallError(f"{self.name}: only Real inputs can be connected ({', '.join(bad)})")
+        vr = (fmi2ValueReference * len(idx))(*[v.valueReference for v in variables])
+        buf = (fmi2Real * len(idx))()
+        slot = (index, vr, ctypes.c_size_t(len(idx)), buf, np.ctypeslib.as_array(buf))
+        self._slots[id(index)] = slot
+        return slot
+
+    # -- failures -------------------------------------------------------------------------
+    def _fail(self, call: str, status: int) -> None:
+        if status >= _FATAL:
+            self._fatal = True
+        raise FmuCallError(f"{self.path.name}: {call} returned {fmilog.status_label(status)}"
+                           f"{_log_tail(self.log)}")
+
+    def _call(self, what: str, fn: Callable[[], object]) -> None:
+        from fmpy.fmi1 import FMICallException
+
+        try:
+            fn()
+        except FMICallException as exc:
+            self._fail(f"fmi2{what[0].upper()}{what[1:]}", exc.status)
+
+    # -- the unit interface ---------------------------------------------------------------
+    def enter_initialization(self, t0: float, stop: float | None = None) -> None:
+        self.time = t0
+        self._call("setupExperiment", lambda: self.fmu.fmi2SetupExperiment(
+            self._c, 0, 0.0, t0, int(stop is not None), 0.0 if stop is None else stop))
+        self._call("enterInitializationMode", lambda: self.fmu.fmi2EnterInitializationMode(
+            self._c))
+        self._state = "initialization"
+
+    def exit_initialization(self) -> None:
+        self._call("exitInitializationMode",
+                   lambda: self.fmu.fmi2ExitInitializationMode(self._c))
+        self._state = "running"
+
+    def set_inputs(self, index: np.ndarray, values: np.ndarray) -> None:
+        slot = self._slots.get(id(index))
+        if slot is None or slot[0] is not index:
+            slot = self._slot(index)
+        _, vr, n, buf, view = slot
+        view[:] = values
+        status = self._set_real(self._cp, vr, n, buf)
+        if status > _OK_OR_WARNING:
+            self._fail("fmi2SetReal", status)
+
+    def do_step(self, t: float, h: float) -> None:
+        status = self._do_step(self._c, t, h, 1)
+        if status > _OK_OR_WARNING:
+            self._fail(f"fmi2DoStep(t = {t:g} s, h = {h:g} s)", status)
+        self.time = t + h
+
+    def terminate(self) -> None:
+        """Terminate (if initialised and not fatal), free the instance, remove the extraction."""
+        if self._finalizer is None or not self._finalizer.alive:
+            return
+        try:
+            if self._state != "instantiated" and not self._fatal:
+                self.fmu.fmi2Terminate(self._c)
+        except Exception:  # noqa: BLE001 - still free the instance
+            pass
+        finally:
+            self._finalizer()
