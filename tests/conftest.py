@@ -11,15 +11,33 @@
 
     The files are shared by every test of the session: read them, copy them, extract them,
     but do not modify or delete them. Building takes well under a second.
+
+Every test runs in a fresh, empty working directory (``_isolated_cwd``), so no test depends on
+where pytest was started: name files through ``REPO`` (the checkout) or ``tmp_path``.
 """
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+def assert_bad_input(rc: int, capsys, match: str) -> str:
+    """The CLI's answer to bad input: exit 2 and one line on stderr containing ``match``."""
+    err = capsys.readouterr().err.strip()
+    assert rc == 2, err
+    assert len(err.splitlines()) == 1 and match in err, err
+    return err
+
+
+@pytest.fixture(autouse=True)
+def _isolated_cwd(tmp_path_factory, monkeypatch):
+    """Each test starts in an empty folder of its own (relative paths resolve nowhere)."""
+    monkeypatch.chdir(tmp_path_factory.mktemp("cwd"))
 
 
 @pytest.fixture(scope="session")
@@ -28,3 +46,14 @@ def built_fmus(tmp_path_factory) -> dict[str, Path]:
     from auvcosim.build import build_fmus
 
     return build_fmus(tmp_path_factory.mktemp("fmus"), REPO / "fmu_src")
+
+
+@pytest.fixture(scope="session")
+def system_with_fmus(built_fmus, tmp_path_factory) -> Path:
+    """A copy of the committed ``ssp/`` folder with the freshly built FMUs in its
+    ``resources/`` (where the SSD's sources point). Read it; copy it to change it."""
+    folder = tmp_path_factory.mktemp("system")
+    shutil.copytree(REPO / "ssp", folder, dirs_exist_ok=True)
+    for fmu in built_fmus.values():
+        shutil.copy(fmu, folder / "resources" / fmu.name)
+    return folder

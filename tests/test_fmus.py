@@ -40,7 +40,6 @@ DISCARD, ERROR, FATAL = 2, 3, 4
 MEASURED = tuple(f"{d}{s}" for s in ("", "_dot", "_ddot") for d in DOF) + tuple(
     f"T{d}_applied" for d in DOF)
 
-pytestmark = pytest.mark.slow
 
 
 class Instance:
@@ -641,6 +640,70 @@ def test_build_script_builds_valid_fmus_and_can_be_rerun(tmp_path):
     assert sorted(p.name for p in out.iterdir()) == sorted(f"{m}.fmu" for m in MODELS)
     for m in MODELS:
         assert validate_fmu(str(out / f"{m}.fmu")) == []
+
+
+def test_builds_are_reproducible_and_the_guid_follows_the_content(built_fmus, tmp_path):
+    """The same sources give byte-identical FMUs and archives; a changed source changes the
+    guid (derived from the content, not drawn at random)."""
+    from auvcosim.build import build_fmus
+    from auvcosim.ssp.pack import pack
+
+    again = build_fmus(tmp_path / "again", REPO / "fmu_src")
+    for model, path in built_fmus.items():
+        assert again[model].read_bytes() == path.read_bytes(), model
+    a = pack(tmp_path / "a.ssp", fmu_dir=tmp_path / "again", system=REPO / "ssp")
+    b = pack(tmp_path / "b.ssp", fmu_dir=built_fmus["AuvPlant"].parent, system=REPO / "ssp")
+    assert a.read_bytes() == b.read_bytes()
+    assert a.stat().st_mode & 0o777 == 0o644 & ~_umask()
+    src = tmp_path / "src"
+    shutil.copytree(REPO / "fmu_src", src, ignore=shutil.ignore_patterns("__pycache__"))
+    (src / "AuvPlant.py").write_text((src / "AuvPlant.py").read_text() + "# changed\n")
+    changed = build_fmus(tmp_path / "changed", src, models=["AuvPlant"])["AuvPlant"]
+    guids = {read_model_description(str(p)).guid for p in (changed, built_fmus["AuvPlant"])}
+    assert len(guids) == 2
+
+
+def _umask() -> int:
+    import os
+
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def test_model_description_names_the_auvcosim_version_and_model_package(built_fmus):
+    from auvcosim import __version__
+
+    for path in built_fmus.values():
+        tool = read_model_description(str(path)).generationTool
+        assert f"auvcosim {__version__}" in tool and embed.private_name() in tool, tool
+
+
+def test_an_fmu_runs_the_code_it_carries_not_the_installed_copy(built_fmus, monkeypatch):
+    """In this process auvcosim.model is imported (the installed copy). Changing its plant
+    changes the native core but not the FMU, which runs its own embedded, privately named
+    copy."""
+    import auvcosim.model.plant as installed
+    from auvcosim.model.plant import Plant
+
+    def fmu_x():
+        r = simulate_fmu(str(built_fmus["AuvPlant"]), stop_time=0.2, output_interval=0.01,
+                         start_values={"Tx": 100.0})
+        return np.asarray(r["x"])
+
+    def core_x():
+        core = Plant({})
+        core.set_inputs(0, 100.0)
+        for k in range(200):
+            core.do_step(k * 1e-3, 1e-3)
+        return float(core.outputs()[0])
+
+    before_fmu, before_core = fmu_x(), core_x()
+    original = installed._rk4_dof
+    monkeypatch.setattr(installed, "_rk4_dof",  # the installed code now doubles the force
+                        lambda p, v, fm, dm, h, n: original(p, v, 2.0 * fm, dm, h, n))
+    assert core_x() != before_core  # the change is real for code that uses the installed copy
+    np.testing.assert_array_equal(fmu_x(), before_fmu)
 
 
 @pytest.mark.parametrize(("broken", "match"), [

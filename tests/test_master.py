@@ -22,13 +22,9 @@ PLANT_OUTPUTS = [f"plant.{n}" for n in PLANT.output_names]
 
 
 @pytest.fixture(scope="module")
-def system(built_fmus, tmp_path_factory) -> Path:
+def system(system_with_fmus) -> Path:
     """The committed ``ssp/`` folder with the freshly built FMUs in its ``resources/``."""
-    folder = tmp_path_factory.mktemp("system")
-    shutil.copytree(REPO / "ssp", folder, dirs_exist_ok=True)
-    for fmu in built_fmus.values():
-        shutil.copy(fmu, folder / "resources" / fmu.name)
-    return folder
+    return system_with_fmus
 
 
 def _copy_system(src: Path, dst: Path) -> Path:
@@ -307,28 +303,6 @@ def test_cli_bad_system_description_exits_2(edit, match, system, tmp_path, capsy
     sysdir = _copy_system(system, tmp_path / "s")
     edit(sysdir)
     rc = main(["simulate", str(sysdir), "--quiet"])
-    err = capsys.readouterr().err.strip()
-    assert rc == 2
-    assert len(err.splitlines()) == 1 and match in err, err
-
-
-@pytest.mark.parametrize(("args", "match"), [
-    (["--set", "plant.M99=3"], "M99"),
-    (["--set", "plant.M11=-3"], "M11"),
-    (["--set", "plant.x0=nan"], "not finite"),
-    (["--set", "plant.x"], "COMPONENT.NAME=VALUE"),
-    (["--set", "plant.x=1"], "output"),
-    (["--set", "supervisor.x=1"], "connected"),
-    (["--set", "supervisor.bank_file=/nonexistent/bank.csv"], "bank.csv"),
-    (["--step", "plant=0.0015"], "multiple"),
-    (["--step", "plant=0"], "> 0"),
-    (["--step", "plant=-0.001"], "> 0"),
-    (["--base-step", "0"], "> 0"),
-    (["--stop-time", "-1"], "stop time"),
-    (["--stop-time", "0"], "stop time"),
-])
-def test_cli_bad_settings_exit_2(args, match, system, capsys):
-    rc = main(["simulate", str(system), "--quiet", *args])
     err = capsys.readouterr().err.strip()
     assert rc == 2
     assert len(err.splitlines()) == 1 and match in err, err

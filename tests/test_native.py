@@ -88,25 +88,6 @@ def test_cli_native_run_writes_csv_and_summary(tmp_path, capsys):
         assert key in s
 
 
-@pytest.mark.parametrize(("args", "match"), [
-    (["--set", "plant.M11=-3"], "M11"),
-    (["--set", "plant.M99=3"], "M99"),
-    (["--set", "plant.Tx=3"], "connected"),
-    (["--set", "rudder.x=3"], "rudder"),
-    (["--set", "supervisor.n_candidates=2.5"], "n_candidates"),
-    (["--step", "plant=0.0015"], "multiple"),
-    (["--step", "plant=-0.001"], "> 0"),
-    (["--step", "hull=0.001"], "hull"),
-    (["--stop-time", "-1"], "stop time"),
-    (["--set", "supervisor.bank_file=/nonexistent/bank.csv"], "bank.csv"),
-])
-def test_cli_bad_input_exits_2_with_one_line(args, match, capsys):
-    rc = main(["simulate", str(REPO / "ssp"), "--engine", "native", "--quiet", *args])
-    err = capsys.readouterr().err.strip()
-    assert rc == 2
-    assert len(err.splitlines()) == 1 and match in err
-
-
 def test_cli_missing_system(tmp_path, capsys):
     assert main(["simulate", str(tmp_path / "none.ssd"), "--engine", "native"]) == 2
     assert "none.ssd" in capsys.readouterr().err

@@ -1,18 +1,23 @@
 """``auvcosim reproduce``: its tables and claims agree with the result it wrote."""
 
 import json
+from pathlib import Path
 
 import numpy as np
+import pytest
 
 from auvcosim.analysis.results import read_csv
 from auvcosim.cli import main
 from auvcosim.model.parameters import NOMINAL
 
+REPO = Path(__file__).resolve().parents[1]
 
+
+@pytest.mark.slow
 def test_reproduce_report_is_consistent_with_its_own_run(tmp_path):
     from auvcosim.analysis.reproduce import reproduce
 
-    assert reproduce(tmp_path, study=False) == 0
+    assert reproduce(tmp_path, system=REPO / "ssp", study=False) == 0
     data = read_csv(tmp_path / "paper_scenario.csv")
     claims = json.loads((tmp_path / "claims.json").read_text())
     summ = claims["summary"]
@@ -30,8 +35,10 @@ def test_reproduce_report_is_consistent_with_its_own_run(tmp_path):
     assert "absolute convergence of the tracking error in 7 s" in html
 
 
+@pytest.mark.slow
 def test_reproduce_paper_cost_claim_is_measured(tmp_path, capsys):
-    assert main(["reproduce", "--output-dir", str(tmp_path), "--paper-cost", "--no-study"]) == 0
+    assert main(["reproduce", "--output-dir", str(tmp_path), "--system", str(REPO / "ssp"),
+                 "--paper-cost", "--no-study"]) == 0
     claims = json.loads((tmp_path / "claims.json").read_text())
     last = claims["claims"][-1]
     assert "alpha = 1e-8" in last["claim"]

@@ -7,7 +7,6 @@ import math
 import control
 import numpy as np
 import pytest
-import scipy.integrate
 import scipy.linalg
 
 from auvcosim.analysis import stability as stab
@@ -121,18 +120,31 @@ def test_weight_matrix_choices_and_errors():
         stab.check_weight([[1.0, 2.0], [2.0, 1.0]])
 
 
+def _impulse_closed_form(l1: float, l2: float, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``e^{A t} b = [g, g']`` for ``A = [[0, 1], [-L2, -L1]]``, ``b = [0, 1]``: g is the
+    impulse response of ``1 / (s^2 + L1 s + L2)``, written from its poles."""
+    disc = l1 * l1 - 4.0 * l2
+    if disc < 0:  # underdamped: poles -s +- j wd
+        s, wd = l1 / 2.0, math.sqrt(-disc) / 2.0
+        e = np.exp(-s * t)
+        return e * np.sin(wd * t) / wd, e * (np.cos(wd * t) - s / wd * np.sin(wd * t))
+    r1, r2 = (-l1 + math.sqrt(disc)) / 2.0, (-l1 - math.sqrt(disc)) / 2.0  # overdamped
+    e1, e2 = np.exp(r1 * t), np.exp(r2 * t)
+    return (e1 - e2) / (r1 - r2), (r1 * e1 - r2 * e2) / (r1 - r2)
+
+
 @pytest.mark.parametrize("l1, l2", [(25.0, 625.0), (10.0, 4.0)])
-def test_peak_to_peak_gain_against_quadrature_of_the_2x2_impulse_response(l1, l2):
-    A2 = np.array([[0.0, 1.0], [-l2, -l1]])
-    b = np.array([0.0, 1.0])
-    rate = -np.linalg.eigvals(A2).real.max()
-
-    def norm(t):
-        return np.linalg.norm(scipy.linalg.expm(A2 * t) @ b)
-
-    edges = np.linspace(0, 40 / rate, 41)
-    ref = sum(scipy.integrate.quad(norm, a, c, limit=200)[0]
-              for a, c in zip(edges[:-1], edges[1:], strict=True))
+def test_peak_to_peak_gain_against_the_closed_form_impulse_response(l1, l2):
+    """gamma_1 = int ||e^{A t} b|| dt with e^{A t} b in closed form, integrated by
+    Gauss-Legendre on short panels (an integrand with no kinks: g and g' never vanish
+    together), against python-control's impulse response and Simpson's rule."""
+    rate = l1 / 2.0 if l1 * l1 < 4.0 * l2 else (l1 - math.sqrt(l1 * l1 - 4.0 * l2)) / 2.0
+    nodes, weights = np.polynomial.legendre.leggauss(16)
+    edges = np.linspace(0.0, 40.0 / rate, 801)
+    half = np.diff(edges)[:, None] / 2.0
+    t = (edges[:-1, None] + half * (nodes + 1.0)).ravel()
+    g, dg = _impulse_closed_form(l1, l2, t)
+    ref = float(np.sum((half * weights).ravel() * np.hypot(g, dg)))
     gain = stab.peak_to_peak_gain(stab.error_system(l1, l2))
     assert gain["gain"] == pytest.approx(ref, rel=1e-5)
     # and the bound it gives really bounds a forced response of the linear filter

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from .errors import InputError as BadInput
 
@@ -83,20 +85,22 @@ def _add_system_options(p: argparse.ArgumentParser) -> None:
                    help="apply an SSV parameter set on top of the SSD's bindings")
 
 
-def _progress_bar(enabled: bool):
+def _progress_bar(enabled: bool) -> Callable[[int, int], None] | None:
     if not enabled:
         return None
     from tqdm import tqdm
 
-    bar = {"bar": None}
+    bars: list[Any] = []
 
     def update(k: int, n: int) -> None:
-        if bar["bar"] is None:
-            bar["bar"] = tqdm(total=n, unit="step", mininterval=0.5, leave=False, file=sys.stderr)
+        if not bars:
+            bars.append(tqdm(total=n, unit="step", mininterval=0.5, leave=False,
+                             file=sys.stderr))
+        bar = bars[0]
         if k % 500 == 0 or k == n:
-            bar["bar"].update(k - bar["bar"].n)
+            bar.update(k - bar.n)
         if k == n:
-            bar["bar"].close()
+            bar.close()
 
     return update
 

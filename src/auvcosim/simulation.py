@@ -90,9 +90,9 @@ def split_settings(spec: SystemSpec, overrides: Mapping[str, Mapping[str, object
     """
     connected = {(c.dst, c.dst_var) for c in spec.connections}
     settings: dict[str, dict[str, object]] = {}
-    for comp in overrides:
-        if comp not in spec.components:
-            raise SettingError(f"--set {comp}.*: unknown component {comp!r} "
+    for comp_name in overrides:
+        if comp_name not in spec.components:
+            raise SettingError(f"--set {comp_name}.*: unknown component {comp_name!r} "
                                f"(have {', '.join(spec.components)})")
     for name, comp in spec.components.items():
         itf = INTERFACES.get(comp.model)
@@ -126,7 +126,7 @@ def split_settings(spec: SystemSpec, overrides: Mapping[str, Mapping[str, object
                 except ValueError as exc:
                     raise SettingError(f"{where}: {exc}") from None
                 if var_name == "bank_file":
-                    value = _resolve_bank_file(spec, value)
+                    value = _resolve_bank_file(spec, str(value))
                 merged[var_name] = value
         settings[name] = merged
     return settings

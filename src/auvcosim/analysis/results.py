@@ -29,14 +29,22 @@ __all__ = [
 ]
 
 
+def _names(data: np.ndarray) -> tuple[str, ...]:
+    names = data.dtype.names
+    if names is None:
+        raise ValueError("a result is a structured array with named columns")
+    return names
+
+
 def write_csv(data: np.ndarray, path: Path, comment: str | None = None) -> None:
     """``time`` first, then ``component.variable``; a failed run adds a ``# comment`` line last."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    names = _names(data)
     with path.open("w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(data.dtype.names)
-        arr = np.column_stack([data[n] for n in data.dtype.names]) if len(data) else []
+        w.writerow(names)
+        arr = np.column_stack([data[n] for n in names]) if len(data) else np.zeros((0, 0))
         for row in arr:
             w.writerow([repr(float(v)) for v in row])
         if comment:
@@ -50,7 +58,10 @@ def read_csv(path: Path) -> np.ndarray:
     names = next(csv.reader([lines[0]]))
     rows = [[float(v) for v in r] for r in csv.reader(lines[1:])]
     values = np.array(rows).reshape(-1, len(names))
-    return np.rec.fromarrays(values.T, names=names)
+    out = np.empty(len(values), dtype=[(n, float) for n in names])
+    for i, n in enumerate(names):
+        out[n] = values[:, i]
+    return out.view(np.recarray)
 
 
 def write_mat(data: np.ndarray, path: Path, failure: str | None = None) -> None:
@@ -59,8 +70,9 @@ def write_mat(data: np.ndarray, path: Path, failure: str | None = None) -> None:
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    out = {n.replace(".", "_"): np.asarray(data[n]) for n in data.dtype.names}
-    out["names"] = np.array(data.dtype.names, dtype=object)
+    names = _names(data)
+    out: dict[str, object] = {n.replace(".", "_"): np.asarray(data[n]) for n in names}
+    out["names"] = np.array(names, dtype=object)
     if failure:
         out["failure"] = failure
     savemat(path, out)

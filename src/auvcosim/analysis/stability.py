@@ -621,7 +621,7 @@ def linearized_checks(plant_params: Mapping, bank, lambda1: float, lambda2: floa
                 A - closed_loop_jacobian(plant_params, cand, lambda1, lambda2, x[4:])))))
             eig[i, j] = np.linalg.eigvals(A)
     max_re = np.max(eig.real, axis=2)
-    wi, wj = np.unravel_index(int(np.argmax(max_re)), max_re.shape)
+    wi, wj = (int(i) for i in np.unravel_index(int(np.argmax(max_re)), max_re.shape))
     return {
         "t": np.array([float(p["t"]) for p in points]),
         "plant": plant_rows,

@@ -103,11 +103,12 @@ def rewrite_script(source: str, name: str) -> str:
     tree = ast.parse(source)
     lines = source.splitlines(keepends=True)
     for node in ast.walk(tree):
-        modules = []
         if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
             modules = [node.module]
         elif isinstance(node, ast.Import):
             modules = [a.name for a in node.names]
+        else:
+            continue
         for module in modules:
             if module == PUBLIC_NAME or module.startswith(PUBLIC_NAME + "."):
                 for i in range(node.lineno - 1, (node.end_lineno or node.lineno)):

@@ -54,9 +54,9 @@ def output_dependencies(itf: Interface) -> dict[str, tuple[str, ...]]:
                          f"{Path(__file__).name}")
     measured = tuple(f"{d}{s}" for s in ("", "_dot", "_ddot") for d in DOF)
     measured += tuple(f"T{d}_applied" for d in DOF)  # the force paired with the measurement
-    deps = {}
+    deps: dict[str, tuple[str, ...]] = {}
     for name in itf.output_names:
-        extra = ()
+        extra: tuple[str, ...] = ()
         if name in {f"T{d}" for d in DOF}:
             d = name[1:]
             extra = (f"{d}_des", f"{d}_des_dot", f"{d}_des_ddot")
@@ -104,7 +104,8 @@ def complete(xml: bytes, itf: Interface, label: str = "", guid: str | None = Non
                              f"{typ.tag}, variables.py says {v.causality} {v.type}")
         index[v.name] = i
         if v.causality != "output":  # pythonfmu writes %.16g, which does not round-trip
-            typ.set("start", repr(float(v.start)) if v.type == "Real" else str(v.start))
+            typ.set("start", repr(float(v.start)) if isinstance(v.start, (int, float))
+                    and v.type == "Real" else str(v.start))
         if v.unit:
             typ.set("unit", v.unit)
             if v.unit not in units:
@@ -115,10 +116,12 @@ def complete(xml: bytes, itf: Interface, label: str = "", guid: str | None = Non
         for unit in units:
             ET.SubElement(ET.SubElement(defs, "Unit", name=unit), "BaseUnit",
                           {k: str(e) for k, e in base_unit(unit).items()})
-        position = list(root).index(root.find("CoSimulation")) + 1
-        root.insert(position, defs)
+        cosim = root.find("CoSimulation")
+        assert cosim is not None, "pythonfmu writes a CoSimulation element"
+        root.insert(list(root).index(cosim) + 1, defs)
 
     structure = root.find("ModelStructure")
+    assert structure is not None, "pythonfmu writes a ModelStructure element"
     structure.clear()
     deps = output_dependencies(itf)
     parameters = [index[v.name] for v in itf.parameters]

@@ -50,10 +50,16 @@ _MAX_CYCLE = 4096
 
 
 class Unit(Protocol):
-    name: str
-    input_names: Sequence[str]
-    output_names: Sequence[str]
-    feedthrough: bool
+    """What the algorithm steps: a core in process or an FMU (read-only attributes)."""
+
+    @property
+    def name(self) -> str: ...
+    @property
+    def input_names(self) -> Sequence[str]: ...
+    @property
+    def output_names(self) -> Sequence[str]: ...
+    @property
+    def feedthrough(self) -> bool: ...
 
     def enter_initialization(self, t0: float, stop: float | None = None) -> None: ...
     def exit_initialization(self) -> None: ...
@@ -64,10 +70,16 @@ class Unit(Protocol):
 
 
 class Connection(Protocol):
-    src: str
-    src_var: str
-    dst: str
-    dst_var: str
+    """A connection from ``src.src_var`` to ``dst.dst_var``."""
+
+    @property
+    def src(self) -> str: ...
+    @property
+    def src_var(self) -> str: ...
+    @property
+    def dst(self) -> str: ...
+    @property
+    def dst_var(self) -> str: ...
 
 
 @dataclass
@@ -149,16 +161,16 @@ class Read(NamedTuple):
 
 
 class Set(NamedTuple):
-    """One call sets every input transferred to ``unit`` now: inputs ``index`` from columns
+    """One call sets every input transferred to ``unit`` now: inputs ``inputs`` from columns
     ``columns`` of this point's row."""
 
     unit: str
     set_inputs: Callable[[np.ndarray, np.ndarray], None]
-    index: np.ndarray
+    inputs: np.ndarray
     columns: np.ndarray
 
     def apply(self, row: np.ndarray, previous: np.ndarray) -> None:
-        self.set_inputs(self.index, row[self.columns])
+        self.set_inputs(self.inputs, row[self.columns])
 
 
 class Hold(NamedTuple):
@@ -181,7 +193,7 @@ class Wire(NamedTuple):
 
     src: str
     columns: np.ndarray  # source columns in the result row
-    index: np.ndarray  # destination input indices
+    inputs: np.ndarray  # destination input indices
     period: int  # jacobi transfers at k % period == 0 (lcm of the two steps)
 
 
@@ -236,7 +248,7 @@ class ExchangePlanner:
         if not wires:
             return []
         return [Set(name, self.units[name].set_inputs,
-                    np.concatenate([w.index for w in wires]),
+                    np.concatenate([w.inputs for w in wires]),
                     np.concatenate([w.columns for w in wires]))]
 
     def plan(self, k: int, initial: bool = False) -> list[Operation]:
@@ -325,7 +337,7 @@ def run(
     planner = ExchangePlanner(units, connections, algorithm, multiples, base_step)
     rows = np.full((n_points + 1, len(planner.columns)), np.nan)
     rows[:, 0] = start + np.arange(n_points + 1) * base_step  # t_k = t0 + k h, as in the loop
-    dtype = np.rec.fromarrays(rows[:0].T, names=planner.columns).dtype
+    dtype = np.dtype([(name, float) for name in planner.columns])
 
     def result(complete: bool, failure: str | None, wall: float) -> CosimResult:
         data = np.asarray(rows[: max(cursor.k + 1, 0)].view(dtype).reshape(-1))

@@ -140,6 +140,7 @@ def run(
             if kind not in (CosimVariableType.REAL, CosimVariableType.INTEGER):
                 raise LibcosimError(f"{col}: only Real and Integer variables are recorded")
             refs[col] = (index[comp], v.reference, kind == CosimVariableType.REAL)
+            assert obs is not None  # a time-series observer when there are columns
             if not obs.start_time_series(index[comp], v.reference, kind):
                 raise LibcosimError(f"libcosim cannot observe {col}")
         t1 = time.perf_counter()

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -40,6 +41,9 @@ class Core:
     """Base class: parameter handling, input vector, cached outputs, state round trip."""
 
     interface: Interface
+    _y: np.ndarray | None
+    u: np.ndarray
+    time: float
 
     def __init__(self, parameters: Mapping[str, object] | None = None):
         values = self.interface.defaults()
@@ -53,7 +57,7 @@ class Core:
         self.reset()
 
     # -- to implement -------------------------------------------------------------------------
-    def _configure(self, p: dict) -> None:  # validate and precompute
+    def _configure(self, p: dict[str, Any]) -> None:  # validate and precompute
         raise NotImplementedError
 
     def _reset_state(self) -> None:
@@ -76,7 +80,7 @@ class Core:
         self._reset_state()
         self._y = None
 
-    def set_inputs(self, index, values) -> None:
+    def set_inputs(self, index: Any, values: Any) -> None:
         """``u[index] = values`` (index: int, slice or index array)."""
         self.u[index] = values
         if self.interface.feedthrough:
@@ -84,9 +88,10 @@ class Core:
 
     def outputs(self) -> np.ndarray:
         """Outputs at the current time in ``interface.outputs`` order (cached; do not mutate)."""
-        if self._y is None:
-            self._y = self._evaluate()
-        return self._y
+        y = self._y
+        if y is None:
+            y = self._y = self._evaluate()
+        return y
 
     def check_step(self, t: float, h: float) -> None:
         """Raise :class:`StepError` if a step ``h`` from ``t`` cannot be taken with these inputs."""
@@ -108,15 +113,15 @@ class Core:
         self.time = t + h
         self._y = y
 
-    def get_state(self) -> dict:
+    def get_state(self) -> dict[str, Any]:
         """A deep copy of everything that changes while stepping."""
-        state = {"u": self.u.copy(), "time": self.time}
+        state: dict[str, Any] = {"u": self.u.copy(), "time": self.time}
         for f in self._state_fields:
             v = getattr(self, f)
             state[f] = v.copy() if isinstance(v, np.ndarray) else v
         return state
 
-    def set_state(self, state: dict) -> None:
+    def set_state(self, state: dict[str, Any]) -> None:
         """Restore a state from :meth:`get_state` (the state is copied, not shared)."""
         self.u = state["u"].copy()
         self.time = state["time"]

@@ -112,11 +112,11 @@ SUPERVISOR_DEFAULTS: dict[str, float] = {
 PAPER_COST: dict[str, float] = {"alpha": 1e-8, "rho": 1.0}
 
 
-def finite_float(value) -> float:
+def finite_float(value: object) -> float:
     """``value`` as a finite float; ``ValueError`` saying why not (the one number check that
     parameters, settings and the Lyapunov weight share)."""
     try:
-        v = float(value)
+        v = float(value)  # type: ignore[arg-type]
     except (TypeError, ValueError):
         raise ValueError(f"{value!r} is not a number") from None
     if not math.isfinite(v):

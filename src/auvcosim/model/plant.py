@@ -7,8 +7,11 @@ second-order equations. The state is ``x = [eta, eta_d]`` (8,).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .core import Core, StepError, all_finite
 from .parameters import PARAMETER_ORDER, check_finite, check_positive, vector
@@ -19,10 +22,12 @@ __all__ = ["acceleration", "dynamics", "rk4_advance", "Plant"]
 
 def acceleration(eta_d: np.ndarray, force: np.ndarray, M: np.ndarray, D: np.ndarray) -> np.ndarray:
     """``eta_dd = M^-1 (T + T_E - D |eta_d| eta_d)``; ``force`` is ``T + T_E``."""
-    return (force - D * np.abs(eta_d) * eta_d) / M
+    a: np.ndarray = (force - D * np.abs(eta_d) * eta_d) / M
+    return a
 
 
-def dynamics(t: float, x: np.ndarray, u: np.ndarray, params: dict) -> np.ndarray:
+def dynamics(t: float, x: np.ndarray, u: np.ndarray, params: Mapping[str, float]
+             ) -> np.ndarray:
     """Right-hand side ``f(t, x, u, params)`` (python-control's ``nlsys`` convention).
 
     ``x = [eta, eta_d]`` (8,), ``u = [T, T_E]`` (8,), ``params`` has M11..D44.
@@ -32,7 +37,8 @@ def dynamics(t: float, x: np.ndarray, u: np.ndarray, params: dict) -> np.ndarray
     return np.concatenate([eta_d, acceleration(eta_d, np.asarray(u[:4]) + u[4:], M, D)])
 
 
-def rk4_advance(eta, eta_d, force, M, D, h, n):
+def rk4_advance(eta: ArrayLike, eta_d: ArrayLike, force: ArrayLike, M: ArrayLike, D: ArrayLike,
+                h: float, n: int) -> tuple[np.ndarray, np.ndarray]:
     """``n`` classical RK4 steps of size ``h`` with ``force`` held; returns new (eta, eta_d).
 
     The four DOFs are decoupled (diagonal M and D), so each is integrated on its own, on Python
@@ -80,7 +86,7 @@ class Plant(Core):
     interface = PLANT
     _state_fields = ("eta", "eta_d", "eta_dd", "T_applied")
 
-    def _configure(self, p: dict) -> None:
+    def _configure(self, p: dict[str, Any]) -> None:
         for name in PARAMETER_ORDER:
             check_positive(name, p[name])
         self.M = vector(p, "M")

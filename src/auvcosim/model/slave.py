@@ -37,6 +37,8 @@ import ctypes
 import functools
 import json
 import math
+from collections.abc import Callable, Sequence
+from typing import Any, NoReturn, TypeVar, cast
 
 import numpy as np
 from pythonfmu import Fmi2Slave, Integer, Real, String
@@ -62,7 +64,7 @@ INSTANTIATED, INITIALIZATION, STEPPING = "instantiated", "initialization", "step
 _TIME_TOL = 1e-9
 
 
-def keep_module_alive(namespace: dict) -> None:
+def keep_module_alive(namespace: dict[str, Any]) -> None:
     """Work around a reference-count bug of pythonfmu 0.7's FMU binary; call it at module level
     of every FMU script as ``keep_module_alive(globals())``.
 
@@ -78,7 +80,12 @@ def keep_module_alive(namespace: dict) -> None:
     ctypes.pythonapi.Py_IncRef(ctypes.py_object(namespace))
 
 
-def _fatal_safe(method):
+_Method = TypeVar("_Method", bound=Callable[..., Any])
+#: Where a value reference's value lives: indices into the outputs or inputs, or a slice.
+_Plan = np.ndarray | slice
+
+
+def _fatal_safe(method: _Method) -> _Method:
     """Let an exception out of an FMI entry point without corrupting the host's memory.
 
     pythonfmu 0.7's binary turns an exception into ``fmi2Fatal`` and on the way releases its
@@ -89,14 +96,14 @@ def _fatal_safe(method):
     """
 
     @functools.wraps(method)
-    def wrapper(self, *args):
+    def wrapper(self: CoreSlave, *args: Any) -> Any:
         try:
             return method(self, *args)
         except BaseException:
             self._keep_references()
             raise
 
-    return wrapper
+    return cast(_Method, wrapper)
 
 
 def _evaluate(core: Core) -> np.ndarray:
@@ -112,7 +119,7 @@ def _evaluate(core: Core) -> np.ndarray:
 # ------------------------------------------------------------------------------ state codec
 
 
-def _encode(value):
+def _encode(value: Any) -> Any:
     if isinstance(value, np.ndarray):
         return {"__ndarray__": value.tolist(), "dtype": value.dtype.str, "shape": value.shape}
     if isinstance(value, tuple):
@@ -126,7 +133,7 @@ def _encode(value):
     return value
 
 
-def _decode(obj: dict):
+def _decode(obj: dict[str, Any]) -> Any:
     if "__ndarray__" in obj:
         return np.array(obj["__ndarray__"], dtype=obj["dtype"]).reshape(obj["shape"])
     if "__tuple__" in obj:
@@ -134,16 +141,17 @@ def _decode(obj: dict):
     return obj
 
 
-def state_to_bytes(state: dict) -> bytes:
+def state_to_bytes(state: dict[str, Any]) -> bytes:
     """JSON bytes of an FMU state; floats round-trip exactly (``repr``), arrays keep dtype/shape."""
     return json.dumps(_encode(state), separators=(",", ":")).encode("utf-8")
 
 
-def state_from_bytes(data: bytes) -> dict:
+def state_from_bytes(data: bytes) -> dict[str, Any]:
     """Inverse of :func:`state_to_bytes`; bytes it cannot read give ``{"invalid": reason}``
     (rejected by :meth:`CoreSlave._set_fmu_state`: the class-level hook must not raise)."""
     try:
-        return json.loads(bytes(data).decode("utf-8"), object_hook=_decode)
+        state: dict[str, Any] = json.loads(bytes(data).decode("utf-8"), object_hook=_decode)
+        return state
     except (ValueError, TypeError, KeyError) as exc:
         return {"invalid": f"{type(exc).__name__}: {exc}"}
 
@@ -156,7 +164,7 @@ class CoreSlave(Fmi2Slave):
 
     core_class: type[Core]
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: Any):
         super().__init__(**kwargs)
         itf = self.core_class.interface
         if type(self).__name__ != itf.model:
@@ -168,16 +176,16 @@ class CoreSlave(Fmi2Slave):
         self.version = __version__
         self.author = "auvcosim"
 
-        self._params: dict[str, object] = itf.defaults()
+        self._params: dict[str, Any] = itf.defaults()
         self._u0 = np.array([v.start for v in itf.inputs], dtype=float)
         self._core: Core | None = None
-        self._built: dict | None = None  # parameters the core was built from
+        self._built: dict[str, Any] | None = None  # parameters the core was built from
         self._mode = INSTANTIATED
         self._t0 = 0.0
-        self._t_stop = None  # stop time of setupExperiment, if the master gave one
+        self._t_stop: float | None = None  # stop time of setupExperiment, if any
 
         # value reference -> (kind, key); kind p: parameter name, u: input index, y: output index
-        self._where: dict[int, tuple[str, object]] = {}
+        self._where: dict[int, tuple[str, Any]] = {}
         inputs, outputs = itf.input_names, itf.output_names
         for v in itf.variables:
             fmi_var = _VARIABLE_TYPES[v.type](
@@ -197,17 +205,18 @@ class CoreSlave(Fmi2Slave):
             else:
                 self._where[vr] = ("y", outputs.index(v.name))
         self._types = {vr: itf[var.name].type for vr, var in self.vars.items()}
-        self._plans: dict[tuple, np.ndarray | None] = {}
-        self._hot: dict[str, tuple[list, object]] = {}
+        self._plans: dict[tuple[tuple[int, ...], str, str], np.ndarray | None] = {}
+        self._hot: dict[str, tuple[list[int], _Plan | None]] = {}
 
     # -- life cycle -----------------------------------------------------------------------
     @_fatal_safe
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+    def setup_experiment(self, start_time: float, stop_time: float | None = None,
+                         tolerance: float | None = None) -> None:
         self._t0 = float(start_time)
         self._t_stop = None if stop_time is None else float(stop_time)
 
     @_fatal_safe
-    def enter_initialization_mode(self):
+    def enter_initialization_mode(self) -> None:
         self._mode = INITIALIZATION
         try:
             self._build()
@@ -215,7 +224,7 @@ class CoreSlave(Fmi2Slave):
             self._core = None  # maybe fixed in initialization mode; checked at exit
 
     @_fatal_safe
-    def exit_initialization_mode(self):
+    def exit_initialization_mode(self) -> None:
         if self._core is None or self._params != self._built:
             try:
                 self._build()
@@ -271,7 +280,7 @@ class CoreSlave(Fmi2Slave):
         self._core = core
         self._built = dict(self._params)
 
-    def _fail(self, message: str):
+    def _fail(self, message: str) -> NoReturn:
         self.log(message, Fmi2Status.error)
         raise InputError(message)
 
@@ -281,45 +290,47 @@ class CoreSlave(Fmi2Slave):
                 self._build()
             except InputError as exc:
                 self._fail(str(exc))
+        assert self._core is not None
         return _evaluate(self._core)
 
-    def _check_type(self, vr: int, expected: str) -> tuple[str, object]:
+    def _check_type(self, vr: int, expected: str) -> tuple[str, Any]:
         where = self._where.get(vr)
         if where is None or self._types[vr] != expected:
             name = self.vars[vr].name if vr in self.vars else f"valueReference {vr}"
             self._fail(f"{self.interface.model}: {name} is not a {expected} variable")
         return where
 
-    def _hot_plan(self, call: str, vrs, typ: str, kind: str):
+    def _hot_plan(self, call: str, vrs: Sequence[int], typ: str, kind: str) -> _Plan | None:
         """:meth:`_plan` for the per-step calls of a master, which repeat one list per call:
         the last list and its plan are kept, so a repeat costs one list comparison. The plan is
         a slice where the indices are a contiguous run."""
         hot = self._hot.get(call)
         if hot is not None and hot[0] == vrs:
             return hot[1]
-        plan = self._plan(vrs, typ, kind)
-        if plan is not None and len(plan) and np.array_equal(
-                plan, np.arange(plan[0], plan[0] + len(plan))):
-            plan = slice(int(plan[0]), int(plan[0]) + len(plan))
+        index = self._plan(vrs, typ, kind)
+        plan: _Plan | None = index
+        if index is not None and len(index) and np.array_equal(
+                index, np.arange(index[0], index[0] + len(index))):
+            plan = slice(int(index[0]), int(index[0]) + len(index))
         self._hot[call] = (list(vrs), plan)
         return plan
 
-    def _plan(self, vrs, typ: str, kind: str) -> np.ndarray | None:
+    def _plan(self, vrs: Sequence[int], typ: str, kind: str) -> np.ndarray | None:
         """Indices (into the outputs or the inputs) if every vr is a ``typ`` of ``kind``, else
         None; cached per value-reference list, as a master repeats the same few lists."""
         key = (tuple(vrs), typ, kind)
-        plan = self._plans.get(key, False)
-        if plan is False:
-            where = [self._check_type(vr, typ) for vr in key[0]]
-            plan = None
-            if where and all(k == kind for k, _ in where):
-                plan = np.array([i for _, i in where], dtype=np.intp)
-            if len(self._plans) > 256:
-                self._plans.clear()
-            self._plans[key] = plan
+        if key in self._plans:
+            return self._plans[key]
+        where = [self._check_type(vr, typ) for vr in key[0]]
+        plan = None
+        if where and all(k == kind for k, _ in where):
+            plan = np.array([i for _, i in where], dtype=np.intp)
+        if len(self._plans) > 256:
+            self._plans.clear()
+        self._plans[key] = plan
         return plan
 
-    def _set_parameter(self, name: str, value) -> None:
+    def _set_parameter(self, name: str, value: object) -> None:
         if self._mode == STEPPING:
             self._fail(f"{self.interface.model}: parameter {name} is fixed and cannot be set "
                        "after initialization")
@@ -329,14 +340,15 @@ class CoreSlave(Fmi2Slave):
     # The per-step calls of a master repeat the last list of the same call: that case is
     # served first (see _hot_plan); any other goes the general way.
     @_fatal_safe
-    def get_real(self, vrs):
+    def get_real(self, vrs: Sequence[int]) -> list[float]:
         hot = self._hot.get("get_real")
         if hot is not None and hot[1] is not None and hot[0] == vrs:
-            return self._outputs()[hot[1]].tolist()
+            values: list[float] = self._outputs()[hot[1]].tolist()
+            return values
         return self._get_real_any(vrs)
 
     @_fatal_safe
-    def set_real(self, vrs, values):
+    def set_real(self, vrs: Sequence[int], values: Sequence[float]) -> None:
         hot = self._hot.get("set_real")
         if hot is not None and hot[1] is not None and self._core is not None and hot[0] == vrs:
             self._core.set_inputs(hot[1], values)
@@ -344,16 +356,17 @@ class CoreSlave(Fmi2Slave):
         self._set_real_any(vrs, values)
 
     @_fatal_safe
-    def get_integer(self, vrs):
+    def get_integer(self, vrs: Sequence[int]) -> list[int]:
         hot = self._hot.get("get_integer")
         if hot is not None and hot[1] is not None and hot[0] == vrs:
             return [round(v) for v in self._outputs()[hot[1]].tolist()]
         return self._get_integer_any(vrs)
 
-    def _get_real_any(self, vrs):
+    def _get_real_any(self, vrs: Sequence[int]) -> list[float]:
         outputs = self._hot_plan("get_real", vrs, "Real", "y")
         if outputs is not None:  # the per-step call of a master: outputs only
-            return self._outputs()[outputs].tolist()
+            values: list[float] = self._outputs()[outputs].tolist()
+            return values
         out = []
         y = None
         for vr in vrs:
@@ -368,7 +381,7 @@ class CoreSlave(Fmi2Slave):
                 out.append(float(self._params[key]))
         return out
 
-    def _set_real_any(self, vrs, values):
+    def _set_real_any(self, vrs: Sequence[int], values: Sequence[float]) -> None:
         inputs = self._hot_plan("set_real", vrs, "Real", "u")
         if inputs is not None and self._core is not None:  # the per-step call: inputs only
             self._core.set_inputs(inputs, values)
@@ -389,7 +402,7 @@ class CoreSlave(Fmi2Slave):
             else:
                 self._u0[idx] = vals
 
-    def _get_integer_any(self, vrs):
+    def _get_integer_any(self, vrs: Sequence[int]) -> list[int]:
         outputs = self._hot_plan("get_integer", vrs, "Integer", "y")
         if outputs is not None:  # the per-step call of a master: outputs only
             return [round(v) for v in self._outputs()[outputs].tolist()]
@@ -403,7 +416,7 @@ class CoreSlave(Fmi2Slave):
         return out
 
     @_fatal_safe
-    def set_integer(self, vrs, values):
+    def set_integer(self, vrs: Sequence[int], values: Sequence[int]) -> None:
         for vr, value in zip(vrs, values, strict=True):
             kind, key = self._check_type(vr, "Integer")
             if kind != "p":
@@ -411,25 +424,25 @@ class CoreSlave(Fmi2Slave):
             self._set_parameter(key, int(value))
 
     @_fatal_safe
-    def get_string(self, vrs):
+    def get_string(self, vrs: Sequence[int]) -> list[str]:
         return [str(self._params[self._check_type(vr, "String")[1]]) for vr in vrs]
 
     @_fatal_safe
-    def set_string(self, vrs, values):
+    def set_string(self, vrs: Sequence[int], values: Sequence[str]) -> None:
         for vr, value in zip(vrs, values, strict=True):
             self._set_parameter(self._check_type(vr, "String")[1], str(value))
 
     @_fatal_safe
-    def get_boolean(self, vrs):
+    def get_boolean(self, vrs: Sequence[int]) -> list[bool]:
         self._fail(f"{self.interface.model} has no Boolean variables")
 
     @_fatal_safe
-    def set_boolean(self, vrs, values):
+    def set_boolean(self, vrs: Sequence[int], values: Sequence[bool]) -> None:
         self._fail(f"{self.interface.model} has no Boolean variables")
 
     # -- FMU state ------------------------------------------------------------------------
     @_fatal_safe
-    def _get_fmu_state(self) -> dict:
+    def _get_fmu_state(self) -> dict[str, Any]:
         return {
             "model": self.interface.model,
             "mode": self._mode,
@@ -440,7 +453,7 @@ class CoreSlave(Fmi2Slave):
         }
 
     @_fatal_safe
-    def _set_fmu_state(self, state: dict) -> None:
+    def _set_fmu_state(self, state: dict[str, Any]) -> None:
         if "invalid" in state:
             self._fail(f"{self.interface.model}: unreadable serialized FMU state "
                        f"({state['invalid']})")
@@ -460,20 +473,21 @@ class CoreSlave(Fmi2Slave):
             except InputError as exc:
                 self._fail(str(exc))
         self._params = params
+        assert self._core is not None  # built above
         self._core.set_state(state["core"])
 
     @staticmethod
-    def _fmu_state_to_bytes(state: dict) -> bytes:
+    def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
         return state_to_bytes(state)
 
     @staticmethod
-    def _fmu_state_from_bytes(data: bytes) -> dict:
+    def _fmu_state_from_bytes(data: bytes) -> dict[str, Any]:
         return state_from_bytes(data)
 
 
-def _no_getter():  # pragma: no cover - CoreSlave.get_* never calls the variables' getters
+def _no_getter() -> NoReturn:  # pragma: no cover - CoreSlave.get_* never calls it
     raise AssertionError("unreachable")
 
 
-def _no_setter(value):  # pragma: no cover - CoreSlave.set_* never calls the variables' setters
+def _no_setter(value: object) -> NoReturn:  # pragma: no cover - CoreSlave.set_* never calls it
     raise AssertionError("unreachable")

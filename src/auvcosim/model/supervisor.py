@@ -32,6 +32,7 @@ import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -71,7 +72,8 @@ def draw_bank(bounds: dict[str, tuple[float, float]], n: int, seed: int) -> np.n
     lo = np.array([bounds[p][0] for p in PARAMETER_ORDER])
     hi = np.array([bounds[p][1] for p in PARAMETER_ORDER])
     rng = np.random.default_rng(seed)
-    return lo + (hi - lo) * rng.random((n, len(PARAMETER_ORDER)))
+    bank: np.ndarray = lo + (hi - lo) * rng.random((n, len(PARAMETER_ORDER)))
+    return bank
 
 
 def load_bank(path: str | Path) -> np.ndarray:
@@ -188,17 +190,20 @@ class PendingUpdate:
     @property
     def e2(self) -> np.ndarray:
         """``|e_i|^2`` (n,)."""
-        return self.q[0]
+        row: np.ndarray = self.q[0]
+        return row
 
     @property
     def r2(self) -> np.ndarray:
         """``|r_i|^2`` (n,)."""
-        return self.q[1]
+        row: np.ndarray = self.q[1]
+        return row
 
     @property
     def Ir(self) -> np.ndarray:
         """``int |r_i|^2`` (n,)."""
-        return self.I[1]
+        row: np.ndarray = self.I[1]
+        return row
 
 
 class Supervisor(Core):
@@ -211,12 +216,13 @@ class Supervisor(Core):
     """
 
     interface = SUPERVISOR
+    pending: PendingUpdate | None
     _state_fields = (
         "Zs", "_I", "IT", "_q", "T_prev", "selected", "n_switches",
         "h_last", "started", "switch_times",
     )
 
-    def _configure(self, p: dict) -> None:
+    def _configure(self, p: dict[str, Any]) -> None:
         self.lambda1 = check_positive("Lambda1", p["Lambda1"])
         self.lambda2 = check_positive("Lambda2", p["Lambda2"])
         self.alpha = check_finite("alpha", p["alpha"])
@@ -243,7 +249,7 @@ class Supervisor(Core):
         self.Dh = np.ascontiguousarray(bank[:, D_COLUMNS])
         # coefficients of the channels T, |eta_d| eta_d, eta_dd in w_i: (3, n, 4)
         self.coefficients = np.stack([1.0 / self.Mh, -self.Dh / self.Mh, -np.ones_like(self.Mh)])
-        self._filters: dict[float, tuple] = {}
+        self._filters: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         # per candidate, as floats: (Mh, Dh) for the force, the bank row for the outputs
         self._gains = list(zip(self.Mh.tolist(), self.Dh.tolist(), strict=True))
         self._rows = bank.tolist()
@@ -264,7 +270,7 @@ class Supervisor(Core):
         self.n_switches = 0
         self.h_last = 0.0
         self.started = False
-        self.switch_times = ()
+        self.switch_times: tuple[float, ...] = ()
         self.pending = None
 
     def _filter(self, h: float) -> tuple[np.ndarray, np.ndarray]:
@@ -314,7 +320,7 @@ class Supervisor(Core):
         return PendingUpdate(Zs=Zs, E=ER[0], I=I, q=q, IT=IT, J=J, best=best,
                              selected=selected, T=T)
 
-    def _force(self, selected: int, v: list) -> list:
+    def _force(self, selected: int, v: list[float]) -> list[float]:
         """:func:`~auvcosim.model.controller.computed_torque` (eq. 13) of one candidate on the
         inputs ``v`` as floats: ``Mh (eta_des_dd + L1 e_d + L2 e) + Dh |eta_d| eta_d``, the same
         operations in the same order (a 4-vector is faster on floats than in numpy)."""

@@ -7,8 +7,10 @@ The paper prints psi_des garbled; we use pi/3 (the fraction legible in it).
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .core import Core
 from .parameters import check_finite, check_positive
@@ -17,7 +19,9 @@ from .variables import TRAJECTORY
 __all__ = ["circle", "Trajectory"]
 
 
-def circle(t, radius=10.0, omega=1.0, x_center=0.0, y_center=0.0, depth=10.0, heading=np.pi / 3):
+def circle(t: ArrayLike, radius: float = 10.0, omega: float = 1.0, x_center: float = 0.0,
+           y_center: float = 0.0, depth: float = 10.0, heading: float = np.pi / 3
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(eta_des, eta_des_dot, eta_des_ddot)``, each shape (4,) or (4, len(t)) for array t."""
     t = np.asarray(t, dtype=float)
     s, c = np.sin(omega * t), np.cos(omega * t)
@@ -33,7 +37,7 @@ class Trajectory(Core):
 
     interface = TRAJECTORY
 
-    def _configure(self, p: dict) -> None:
+    def _configure(self, p: dict[str, Any]) -> None:
         self.shape = {
             "radius": check_positive("radius", p["radius"]),
             "omega": check_finite("omega", p["omega"]),

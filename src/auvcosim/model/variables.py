@@ -91,7 +91,7 @@ class Interface:
     def output_names(self) -> tuple[str, ...]:
         return tuple(v.name for v in self.outputs)
 
-    def defaults(self) -> dict[str, float | int | str]:
+    def defaults(self) -> dict[str, object]:
         """Parameter name -> start value."""
         return {v.name: v.start for v in self.parameters}
 
@@ -126,7 +126,7 @@ def base_unit(unit: str) -> dict[str, int]:
     return {b: exps[b] for b in _BASE_ORDER if exps.get(b)}
 
 
-def coerce(type_name: str, value):
+def coerce(type_name: str, value: object) -> float | int | bool | str:
     """``value`` (a string from ``--set`` or an SSV, or a number) as an FMI scalar of
     ``type_name`` (Real, Integer, Enumeration, Boolean, String); ``ValueError`` if it is not."""
     if type_name == "String":
@@ -152,7 +152,7 @@ def coerce(type_name: str, value):
     return int(x)
 
 
-def _signals(causality: str, suffix: str, units: dict, what: str) -> list[Variable]:
+def _signals(causality: str, suffix: str, units: dict[str, str], what: str) -> list[Variable]:
     return [
         Variable(f"{d}{suffix}", causality, start=0.0, unit=units[d], description=f"{what} {d}")
         for d in DOF

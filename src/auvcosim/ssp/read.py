@@ -15,7 +15,9 @@ import tempfile
 import weakref
 import xml.etree.ElementTree as ET
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from ..errors import FmuNotFoundError, SystemDescriptionError
 from ..model.parameters import finite_float
@@ -56,16 +58,17 @@ _SCHEMA_FILES = {"ssd": "SystemStructureDescription.xsd",
 
 
 @functools.cache
-def _schema(kind: str):
+def _schema(kind: str) -> Any:
     """The SSP 1.0 XML schema (the copy that ships with fmpy), loaded once."""
     from lxml import etree
 
     spec = importlib.util.find_spec("fmpy")
+    assert spec is not None and spec.submodule_search_locations is not None
     folder = Path(next(iter(spec.submodule_search_locations))) / "ssp" / "schema"
     return etree.XMLSchema(etree.parse(str(folder / _SCHEMA_FILES[kind])))
 
 
-def validate_schema(path: Path, kind: str, label=None) -> None:
+def validate_schema(path: Path, kind: str, label: object = None) -> None:
     """Check an SSD (``kind="ssd"``) or SSV (``"ssv"``) file against the SSP 1.0 schema.
 
     Raises :class:`SystemDescriptionError` naming the file, line and the first violation.
@@ -111,10 +114,11 @@ def _ssv_boolean(raw: str) -> bool:
     return raw in ("true", "1")
 
 
-_SSV_TYPES = {"Real": float, "Integer": int, "String": str, "Boolean": _ssv_boolean}
+_SSV_TYPES: dict[str, Callable[[str], object]] = {
+    "Real": float, "Integer": int, "String": str, "Boolean": _ssv_boolean}
 
 
-def read_ssv(path: Path) -> dict:
+def read_ssv(path: Path | ET.Element) -> dict[str, object]:
     """Parameter name -> value of an SSV file (or an inline ``ssv:ParameterSet`` element)."""
     if not isinstance(path, Path):
         return _parameter_set(path, path)
@@ -124,7 +128,7 @@ def read_ssv(path: Path) -> dict:
     return _parameter_set(root, path)
 
 
-def _parameter_set(root: ET.Element, path) -> dict:
+def _parameter_set(root: ET.Element, path: object) -> dict[str, object]:
     if root.tag != tag("ssv", "ParameterSet"):
         raise SystemDescriptionError(f"{path}: root element is not ssv:ParameterSet")
     values = {}
@@ -198,47 +202,14 @@ def load_system(system: str | Path) -> SystemSpec:
         raise SystemDescriptionError(f"{label}: no ssd:System element")
     components: dict[str, ComponentSpec] = {}
     for el in sys_el.findall("ssd:Elements/ssd:Component", NS):
-        name, source = el.get("name"), el.get("source")
-        if not name or not source:
-            raise SystemDescriptionError(f"{label}: a Component needs name and source")
-        if name in components:
-            raise SystemDescriptionError(f"{label}: component {name!r} declared twice")
-        model = re.sub(r"\.fmu$", "", Path(source).name)
-        spec = ComponentSpec(name=name, source=source, model=model)
-        for c in el.findall("ssd:Connectors/ssd:Connector", NS):
-            spec.connectors[c.get("name")] = c.get("kind")
-        for b in el.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
-            src = b.get("source")
-            if src:
-                ssv = ssd.parent / src
-                if not ssv.exists():
-                    raise SystemDescriptionError(
-                        f"{label}: component {name}: parameter set {src} not found")
-                spec.set_parameters(read_ssv(ssv), str(ssv) if tmp is None else f"{src} in {label}")
-            else:
-                inline = b.find("ssd:ParameterValues/ssv:ParameterSet", NS)
-                if inline is not None:
-                    spec.set_parameters(_parameter_set(inline, f"{label} ({name})"), str(label))
-        hint = el.find(f"ssd:Annotations/ssc:Annotation[@type='{OSP_ANNOTATION}']/osp:StepSizeHint",
-                       NS)
-        if hint is not None:
-            spec.step = _float_attr(hint, "value", label)
-        components[name] = spec
+        comp = _component(el, ssd, label, archive=tmp is not None)
+        if comp.name in components:
+            raise SystemDescriptionError(f"{label}: component {comp.name!r} declared twice")
+        components[comp.name] = comp
     if not components:
         raise SystemDescriptionError(f"{label}: the system has no components")
-    connections, driven = [], {}
-    for c in sys_el.findall("ssd:Connections/ssd:Connection", NS):
-        conn = Connection(c.get("startElement"), c.get("startConnector"),
-                          c.get("endElement"), c.get("endConnector"))
-        _check_connection(conn, components, label)
-        end = (conn.dst, conn.dst_var)
-        if end in driven:
-            raise SystemDescriptionError(
-                f"{label}: connection {conn}: input {conn.dst}.{conn.dst_var} is already "
-                f"driven by {driven[end]} (one connection per input)")
-        driven[end] = f"{conn.src}.{conn.src_var}"
-        connections.append(conn)
-    spec = SystemSpec(path=ssd, components=components, connections=connections, _tmp=tmp,
+    spec = SystemSpec(path=ssd, components=components,
+                      connections=_connections(sys_el, components, label), _tmp=tmp,
                       origin=Path(system))
     exp = root.find("ssd:DefaultExperiment", NS)
     if exp is not None:
@@ -251,7 +222,55 @@ def load_system(system: str | Path) -> SystemSpec:
     return spec
 
 
-def _check_connection(conn: Connection, components: dict, label) -> None:
+def _component(el: ET.Element, ssd: Path, label: Path, archive: bool) -> ComponentSpec:
+    """One ``ssd:Component``: source, connectors, parameter bindings and step-size hint."""
+    name, source = el.get("name"), el.get("source")
+    if not name or not source:
+        raise SystemDescriptionError(f"{label}: a Component needs name and source")
+    model = re.sub(r"\.fmu$", "", Path(source).name)
+    comp = ComponentSpec(name=name, source=source, model=model)
+    for c in el.findall("ssd:Connectors/ssd:Connector", NS):
+        comp.connectors[c.get("name") or ""] = c.get("kind")
+    for b in el.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
+        src = b.get("source")
+        if src:
+            ssv = ssd.parent / src
+            if not ssv.exists():
+                raise SystemDescriptionError(
+                    f"{label}: component {name}: parameter set {src} not found")
+            comp.set_parameters(read_ssv(ssv), f"{src} in {label}" if archive else str(ssv))
+        else:
+            inline = b.find("ssd:ParameterValues/ssv:ParameterSet", NS)
+            if inline is not None:
+                comp.set_parameters(_parameter_set(inline, f"{label} ({name})"), str(label))
+    hint = el.find(f"ssd:Annotations/ssc:Annotation[@type='{OSP_ANNOTATION}']/osp:StepSizeHint",
+                   NS)
+    if hint is not None:
+        comp.step = _float_attr(hint, "value", label)
+    return comp
+
+
+def _connections(sys_el: ET.Element, components: dict[str, ComponentSpec],
+                 label: Path) -> list[Connection]:
+    """The system's connections, each checked; at most one into any input."""
+    connections: list[Connection] = []
+    driven: dict[tuple[str, str], str] = {}
+    for c in sys_el.findall("ssd:Connections/ssd:Connection", NS):
+        conn = Connection(c.get("startElement") or "", c.get("startConnector") or "",
+                          c.get("endElement") or "", c.get("endConnector") or "")
+        _check_connection(conn, components, label)
+        end = (conn.dst, conn.dst_var)
+        if end in driven:
+            raise SystemDescriptionError(
+                f"{label}: connection {conn}: input {conn.dst}.{conn.dst_var} is already "
+                f"driven by {driven[end]} (one connection per input)")
+        driven[end] = f"{conn.src}.{conn.src_var}"
+        connections.append(conn)
+    return connections
+
+
+def _check_connection(conn: Connection, components: dict[str, ComponentSpec],
+                      label: object) -> None:
     for comp, var, kinds, end in ((conn.src, conn.src_var, ("output", "parameter"), "start"),
                                   (conn.dst, conn.dst_var, ("input",), "end")):
         if comp not in components:

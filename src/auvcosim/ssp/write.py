@@ -108,10 +108,10 @@ def write_ssd(path: Path, steps: dict | None = None, base_step: float = DEFAULT_
                             _tag("ssc", "Annotation"), {"type": OSP_ANNOTATION})
         ET.SubElement(ann, _tag("osp", "StepSizeHint"), {"value": _fmt(float(steps[comp]))})
     conns = ET.SubElement(system, _tag("ssd", "Connections"))
-    for c in CONNECTIONS:
+    for conn in CONNECTIONS:
         ET.SubElement(conns, _tag("ssd", "Connection"), {
-            "startElement": c.src, "startConnector": c.src_var,
-            "endElement": c.dst, "endConnector": c.dst_var})
+            "startElement": conn.src, "startConnector": conn.src_var,
+            "endElement": conn.dst, "endConnector": conn.dst_var})
     units = ET.SubElement(root, _tag("ssd", "Units"))
     for u in sorted(used_units):
         unit = ET.SubElement(units, _tag("ssc", "Unit"), {"name": u})

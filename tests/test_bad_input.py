@@ -1,0 +1,48 @@
+"""Bad input, one table: every case is refused before the run with exit 2 and one line that
+names the file, component or parameter, on both engines."""
+
+from __future__ import annotations
+
+import pytest
+from conftest import assert_bad_input
+
+from auvcosim.cli import main
+
+#: ``auvcosim simulate SYSTEM <args>``: (args, text the one-line message must contain).
+BAD_SETTINGS = [
+    (["--set", "plant.M99=3"], "M99"),
+    (["--set", "plant.M11=-3"], "M11"),
+    (["--set", "plant.x0=nan"], "not finite"),
+    (["--set", "plant.x"], "COMPONENT.NAME=VALUE"),
+    (["--set", "plant.x=1"], "output"),
+    (["--set", "plant.Tx=3"], "connected"),
+    (["--set", "supervisor.x=1"], "connected"),
+    (["--set", "rudder.x=3"], "rudder"),
+    (["--set", "supervisor.n_candidates=2.5"], "n_candidates"),
+    (["--set", "supervisor.bank_file=/nonexistent/bank.csv"], "bank.csv"),
+    (["--set", "plant.M11=100", "--set", "plant.M11=101"], "given twice"),
+    (["--step", "plant=0.0015"], "multiple"),
+    (["--step", "plant=0"], "> 0"),
+    (["--step", "plant=-0.001"], "> 0"),
+    (["--step", "plant=fast"], "COMPONENT=SECONDS"),
+    (["--step", "hull=0.001"], "hull"),
+    (["--base-step", "0"], "> 0"),
+    (["--stop-time", "-1"], "stop time"),
+    (["--stop-time", "0"], "stop time"),
+    (["--parameter-set", "plant"], "COMPONENT=FILE.ssv"),
+    (["--parameter-set", "hull=x.ssv"], "hull"),
+]
+
+
+@pytest.mark.parametrize("engine", ["native", "fmi"])
+@pytest.mark.parametrize(("args", "match"), BAD_SETTINGS)
+def test_simulate_refuses_bad_settings(engine, args, match, system_with_fmus, capsys):
+    rc = main(["simulate", str(system_with_fmus), "--engine", engine, "--quiet", *args])
+    assert_bad_input(rc, capsys, match)
+
+
+@pytest.mark.parametrize(("args", "match"), [
+    (a, m) for a, m in BAD_SETTINGS if a[0] in ("--set", "--parameter-set")])
+def test_verify_refuses_the_same_settings(args, match, system_with_fmus, tmp_path, capsys):
+    rc = main(["verify", str(system_with_fmus), "--output-dir", str(tmp_path / "v"), *args])
+    assert_bad_input(rc, capsys, match)
