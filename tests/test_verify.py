@@ -1,31 +1,53 @@
 """``auvcosim verify``: the report's numbers recomputed from the result array and from
 independent references; exit codes and bad input."""
 
+import copy
+import dataclasses
 import itertools
 import json
 import math
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from auvcosim.analysis import verify as verify_module
 from auvcosim.analysis.verify import run_verification, verify, write_report
+from auvcosim.analysis.verify_claims import (
+    claims_section,
+    costs_section,
+    linearization_section,
+    s_zeta_radius,
+)
+from auvcosim.analysis.verify_records import run_columns
+from auvcosim.analysis.verify_sections import (
+    bounds_section,
+    chi_section,
+    error_dynamics_section,
+    error_signals,
+    gain_section,
+    lyapunov_section,
+    tail_section,
+)
 from auvcosim.cli import main
 from auvcosim.errors import InputError, WeightError
 from auvcosim.model.parameters import BOUNDS, NOMINAL, PARAMETER_ORDER
 from auvcosim.model.variables import DOF
+from auvcosim.ssp.read import load_system
 
 STOP = 3.0
+SSP = Path(__file__).resolve().parents[1] / "ssp"  # tests run in an empty folder (conftest)
 
 
 @pytest.fixture(scope="module")
 def ver():
-    return run_verification("ssp", stop_time=STOP)
+    return run_verification(SSP, stop_time=STOP)
 
 
 @pytest.fixture(scope="module")
 def ver_disturbed():
-    return run_verification("ssp", settings=["plant.TEx=50", "plant.TEpsi=-5"],
+    return run_verification(SSP, settings=["plant.TEx=50", "plant.TEpsi=-5"],
                             q_diag=[2.0, 0.5], stop_time=2.0)
 
 
@@ -186,7 +208,8 @@ def test_disturbance_and_chosen_q_reach_the_analysis(ver_disturbed):
 
 
 def test_negative_gain_is_reported_not_hurwitz_exit_1(tmp_path, capsys):
-    code = main(["verify", "--set", "supervisor.Lambda1=-5", "--output-dir", str(tmp_path)])
+    code = main(["verify", str(SSP), "--set", "supervisor.Lambda1=-5", "--output-dir",
+                 str(tmp_path)])
     assert code == 1
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "Lambda1 = -5" in err and "not Hurwitz" in err
@@ -200,8 +223,8 @@ def test_negative_gain_is_reported_not_hurwitz_exit_1(tmp_path, capsys):
 
 @pytest.mark.parametrize("args, match", [
     (["verify", "no/such/system"], "no such file"),
-    (["verify", "--set", "supervisor.Lambda1=abc"], "Lambda1"),
-    (["verify", "--set", "supervisor.nonsense=1"], "nonsense"),
+    (["verify", str(SSP), "--set", "supervisor.Lambda1=abc"], "Lambda1"),
+    (["verify", str(SSP), "--set", "supervisor.nonsense=1"], "nonsense"),
 ])
 def test_cli_bad_input_exits_2_with_one_line(args, match, tmp_path, capsys):
     assert main([*args, "--output-dir", str(tmp_path)]) == 2
@@ -219,7 +242,7 @@ def test_cli_bad_input_exits_2_with_one_line(args, match, tmp_path, capsys):
 ])
 def test_bad_q_and_times_raise_one_line_input_errors(kwargs, match, tmp_path):
     with pytest.raises(InputError, match=match) as exc:
-        verify("ssp", output_dir=tmp_path, **kwargs)
+        verify(SSP, output_dir=tmp_path, **kwargs)
     assert "\n" not in str(exc.value)
     if "q_diag" in kwargs or "q_scale" in kwargs:
         assert isinstance(exc.value, WeightError)
@@ -227,9 +250,8 @@ def test_bad_q_and_times_raise_one_line_input_errors(kwargs, match, tmp_path):
 
 def test_ssp_archive_and_ssd_file_are_accepted(tmp_path):
     import zipfile
-    from pathlib import Path
 
-    ssp = Path(__file__).resolve().parents[1] / "ssp"
+    ssp = SSP
     archive = tmp_path / "sys.ssp"
     with zipfile.ZipFile(archive, "w") as z:
         for f in ssp.rglob("*"):
@@ -243,13 +265,13 @@ def test_ssp_archive_and_ssd_file_are_accepted(tmp_path):
 
 def test_a_run_too_short_for_a_tail_fails_verification_and_bad_tail_is_input_error(tmp_path,
                                                                                   capsys):
-    assert verify("ssp", stop_time=0.5, output_dir=tmp_path) == 1
+    assert verify(SSP, stop_time=0.5, output_dir=tmp_path) == 1
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "no tail" in err
     rep = json.loads((tmp_path / "verification.json").read_text())
     assert all(b["held"] is None for b in rep["bounds"]["entries"])
     with pytest.raises(InputError, match="tail start"):
-        verify("ssp", stop_time=0.5, tail_start=0.6, output_dir=tmp_path)
+        verify(SSP, stop_time=0.5, tail_start=0.6, output_dir=tmp_path)
 
 
 def test_supervisor_step_longer_than_the_base_step(tmp_path):
@@ -269,3 +291,70 @@ def test_supervisor_step_longer_than_the_base_step(tmp_path):
     for b in v.report["bounds"]["entries"]:
         if b["valid"]:
             assert levels[b["chi_source"]]["covers_measured"]
+
+
+def _assert_same(a, b, where="inputs"):
+    """``a`` and ``b`` equal all the way down (records, mappings, sequences, arrays)."""
+    if dataclasses.is_dataclass(a) and not isinstance(a, type):
+        assert type(a) is type(b), where
+        for f in dataclasses.fields(a):
+            _assert_same(getattr(a, f.name), getattr(b, f.name), f"{where}.{f.name}")
+    elif isinstance(a, dict):
+        assert list(a) == list(b), where
+        for k in a:
+            _assert_same(a[k], b[k], f"{where}[{k!r}]")
+    elif isinstance(a, (list, tuple)):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _assert_same(x, y, f"{where}[{i}]")
+    elif isinstance(a, np.ndarray):
+        assert a.dtype == b.dtype and a.shape == b.shape, where
+        np.testing.assert_array_equal(a, b, err_msg=where)
+    elif hasattr(a, "A") and hasattr(a, "B"):  # control.StateSpace
+        for m in ("A", "B", "C", "D"):
+            np.testing.assert_array_equal(getattr(a, m), getattr(b, m), err_msg=where)
+    elif isinstance(a, float) and math.isnan(a):
+        assert isinstance(b, float) and math.isnan(b), where
+    else:
+        assert a == b, where
+
+
+def _pure(section, *args, **kwargs):
+    """``section(*args, **kwargs)`` twice: its arguments are unchanged after each call (against a
+    deep copy taken before) and both calls give the same record, which is returned."""
+    snapshot = copy.deepcopy((args, kwargs))
+    first = section(*args, **kwargs)
+    _assert_same(snapshot, (args, kwargs), f"{section.__name__} arguments")
+    second = section(*args, **kwargs)
+    _assert_same(snapshot, (args, kwargs), f"{section.__name__} arguments")
+    _assert_same(first, second, f"{section.__name__} result")
+    return first
+
+
+def test_sections_do_not_change_their_inputs_and_repeat_exactly():
+    """Every section, chained as in the orchestrator, leaves the records it is given as they
+    were and returns the same record when called again."""
+    spec = load_system(SSP)
+    setup = verify_module._setup(spec, ["plant.TEx=20"], [2.0, 0.5], 1.0, 1.5, 1.0)
+    sim = verify_module._simulate(spec, setup)
+    run = run_columns(sim.result.data, setup.components, sim.recorder)
+    ac = _pure(error_dynamics_section, setup.lambda1, setup.lambda2)
+    ly = _pure(lyapunov_section, ac.A, setup.Q, setup.lambda1, setup.lambda2)
+    signals = _pure(error_signals, run, setup)
+    tail = _pure(tail_section, run.t, run.switch_times(), ac.decay_rate, setup.tail_start)
+    chi = _pure(chi_section, run, setup, signals, tail)
+    gain = _pure(gain_section, ac)
+    bounds = _pure(bounds_section, signals=signals, tail=tail, chi=chi, gain=gain, lyapunov=ly,
+                   error_dynamics=ac)
+    lin = _pure(linearization_section, run, setup, ac, chi)
+    costs = _pure(costs_section, run, signals)
+    _pure(claims_section, run, signals, tail, lin, costs, s_zeta_radius(ly, chi.gamma))
+    assert bounds.entries and not bounds.failures and not tail.empty
+
+
+def test_a_run_too_short_to_analyse_fails_verification_with_a_reason(tmp_path, capsys):
+    assert verify(SSP, stop_time=0.001, output_dir=tmp_path) == 1
+    err = capsys.readouterr().err
+    assert "too short to analyse" in err and len(err.strip().splitlines()) == 1
+    report = json.loads((tmp_path / "verification.json").read_text())
+    assert report["exit_code"] == 1 and "too short" in report["failures"][-1]

@@ -5,6 +5,9 @@
 * :mod:`~auvcosim.analysis.claims`: the paper's claims, one definition each;
 * :mod:`~auvcosim.analysis.bank`: every candidate's cost over a run (an observer);
 * :mod:`~auvcosim.analysis.report`: self-contained HTML pages and embedded figures;
-* :mod:`~auvcosim.analysis.verify`: ``auvcosim verify``;
+* :mod:`~auvcosim.analysis.verify`: ``auvcosim verify``, over ``verify_records`` (its typed
+  inputs and results), ``verify_sections`` and ``verify_claims`` (pure section functions
+  returning records), ``verify_figures`` and ``verify_html`` (one function per figure and per
+  HTML section);
 * :mod:`~auvcosim.analysis.reproduce`: ``auvcosim reproduce``.
 """

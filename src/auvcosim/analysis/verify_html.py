@@ -1,0 +1,226 @@
+"""The ``auvcosim verify`` page: one function per section, :func:`page` lists them.
+
+Each ``_html_*`` function reads the report's JSON layout (``Verification.report``) and returns
+``(title, body)``: the set-up, the error dynamics ``A_C`` of eq. 19, the Lyapunov equation
+(eq. 27), chi and its bound (eq. 23, 29), the ultimate bounds against the simulated
+``||zeta||`` (eq. 28-30), the linearized loops, the paper's claims and what is and is not
+verified. Sections the report does not have (nothing simulated or analysable) are left out.
+"""
+
+from __future__ import annotations
+
+import html
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from .. import __version__
+from ..model.parameters import PARAMETER_ORDER
+from . import report as rp
+from .verify_sections import STATES
+
+__all__ = ["page"]
+
+Section = tuple[str, str]
+Report = Mapping[str, Any]
+Figures = Mapping[str, str]
+
+
+def _cplx_rows(eig: np.ndarray, wn: np.ndarray, zeta: np.ndarray) -> list[list[Any]]:
+    return [[i + 1, complex(x), w, z] for i, (x, w, z) in enumerate(zip(eig, wn, zeta,
+                                                                     strict=True))]
+
+
+def _html_intro(r: Report, failures: Sequence[str]) -> str:
+    ok = not failures
+    intro = (f"<p>{rp.badge(ok, 'verified (exit 0)', 'verification failed (exit 1)')} "
+             f"system <code>{html.escape(r['system'])}</code>, settings "
+             f"<code>{html.escape(' '.join(r['settings']) or '(none)')}</code>.</p>")
+    if failures:
+        intro += "<ul>" + "".join(f"<li>{html.escape(f)}</li>" for f in failures) + "</ul>"
+    return intro + rp.paragraph(
+        "Exit codes: 0 verified (A_C Hurwitz, P > 0 solves the Lyapunov equation, the run "
+        "completed and every proven bound held on the tail); 1 verification failed (reasons "
+        "above); 2 bad input. Claims of the paper that the data contradict are reported below "
+        "and do not change the exit code.")
+
+
+def _html_setup(r: Report, figs: Figures) -> Section:
+    par = r["parameters"]
+    rows = [["Lambda1", par["Lambda1"]], ["Lambda2", par["Lambda2"]],
+            ["T_E", ", ".join(rp.fmt(x) for x in par["T_E"])],
+            ["Q diagonal", ", ".join(rp.fmt(x) for x in np.diag(par["Q"]))]]
+    rows += [[f"plant {k}", val] for k, val in par["plant"].items()]
+    rows += [[f"bounds {k}", f"[{rp.fmt(lo)}, {rp.fmt(hi)}]"]
+             for k, (lo, hi) in par["bounds"].items()]
+    rows += [[f"supervisor {k}", str(val)] for k, val in par["supervisor"].items()]
+    sim = r["simulation"]
+    if sim.get("simulated"):
+        rows += [["engine", "native (in-process cores)"], ["steps", str(sim["steps"])],
+                 ["final time", sim["final_time"]]]
+    return "Set-up", rp.table(rows, header=["parameter", "value"])
+
+
+def _html_error_dynamics(r: Report, figs: Figures) -> Section:
+    ac = r["error_dynamics"]
+    body = rp.pre(ac["formula"])
+    body += rp.matrix(ac["A_C"], row_labels=STATES, col_labels=STATES, digits=4,
+                      caption="A_C (built with control.ss)")
+    body += rp.table(_cplx_rows(ac["eigenvalues"], ac["natural_frequency"],
+                                ac["damping_ratio"]),
+                     header=["#", "eigenvalue", "natural frequency [rad/s]", "damping ratio"],
+                     caption="Eigenvalues (control.damp)")
+    body += ("<p>" + rp.badge(ac["hurwitz"], "Hurwitz", "not Hurwitz") + html.escape(
+        f" max Re = {ac['max_real_part']:.6g}; decay rate {ac['decay_rate']:.6g} 1/s; the "
+        f"roots of s^2 + L1 s + L2 agree to {ac['closed_form_max_abs_diff']:.2g}.") + "</p>")
+    return "Error dynamics A_C (eq. 19)", body + figs.get("poles", "")
+
+
+def _html_lyapunov(r: Report, figs: Figures) -> Section:
+    ly = r["lyapunov"]
+    body = rp.pre(ly["equation"] + "\nclosed form per DOF (A = [[0, 1], [-L2, -L1]], "
+                  "Q = diag(q_e, q_ed)):\n  p12 = q_e/(2 L2), p22 = (q_e/L2 + q_ed)/(2 L1), "
+                  "p11 = L1 q_e/(2 L2) + (q_e + L2 q_ed)/(2 L1)")
+    if not ly.get("solvable"):
+        return "Lyapunov equation (eq. 27)", body + rp.paragraph(ly.get("reason", "no solution"))
+    body += rp.matrix(ly["P"], row_labels=STATES, col_labels=STATES, digits=5, caption="P")
+    rows = [
+        ["residual ||P A_C + A_C^T P + Q||_F", ly["residual"]],
+        ["relative residual (/ ||Q||_F)", ly["relative_residual"]],
+        ["symmetry max|P - P^T|", ly["symmetry_error"]],
+        ["positive definite", rp.badge(ly["positive_definite"], "yes", "no")],
+        ["eigenvalues of P", ", ".join(rp.fmt(x, 6) for x in ly["eigenvalues"])],
+        ["||P||_2", ly["norm"]],
+        ["condition number", ly["condition_number"]],
+        ["max |P - scipy solve_continuous_lyapunov|", ly["scipy_max_abs_diff"]],
+        ["max |P - Kronecker solve|", ly["kron_max_abs_diff"]],
+        ["max |P - closed form|", ly.get("closed_form_max_abs_diff")],
+        ["method", ly["method"]],
+    ]
+    body += rp.table(rows, header=["check", "value"], digits=4)
+    return "Lyapunov equation (eq. 27)", body
+
+
+def _html_chi(r: Report, figs: Figures) -> Section:
+    c = r["chi"]
+    body = rp.paragraph(c["definition"])
+    body += rp.paragraph(
+        f"Gamma = max ||Mh^-1|| over the box = {c['Gamma']:.6g} 1/kg; T_Emax = "
+        f"||T_E|| = {c['T_E_max']:.6g}. The box is the candidate bounds, widened to contain "
+        "every bank row; max ||Y e_phi|| over it is exact (rows of Y use disjoint "
+        "parameters, and each row is largest at a corner).")
+    rows = [[lv["name"], lv["formula"], lv["sup_run"], lv["sup_window"], lv["sup_tail"]]
+            for lv in c["levels"].values()]
+    body += rp.table(rows, header=["chi level", "formula", "sup over the run",
+                                   "sup over the forcing window", "sup over the tail"])
+    pw = c["pointwise"]
+    le_sel = all(s["chi_le_selected_bound"] for s in pw.values())
+    le_box = all(s["selected_bound_le_box_bound"] for s in pw.values())
+    body += rp.paragraph(
+        "Pointwise checks of eq. 29 at every sample (both sides): ||chi|| <= selected bound: "
+        f"{le_sel}; selected bound <= box bound: {le_box}. Eq. 17 identity (chi from the "
+        "regressor vs e_dd + L1 e_d + L2 e, at the supervisor's communication points): max "
+        "relative "
+        f"error {c['eq17_identity_max_rel_error']:.3g}.")
+    return "chi and its bound (eq. 23, 29)", body + figs.get("chi", "")
+
+
+def _html_bounds(r: Report, figs: Figures) -> Section:
+    b = r["bounds"]
+    tl = b["tail"]
+    body = rp.paragraph(tl["definition"])
+    body += rp.paragraph(
+        f"Tail [{tl['t_tail']:.4g}, {tl['t_end']:.4g}] s, forcing window from "
+        f"{tl['t_forcing']:.4g} s (tau = {tl['time_constant']:.4g} s, last switch "
+        f"{tl['last_switch']:.4g} s). ||zeta(0)|| = {b['zeta_norm_initial']:.4g}, "
+        f"max ||zeta|| over the run {b['zeta_norm_max_run']:.4g}, over the tail "
+        f"{rp.fmt(b['zeta_norm_max_tail'])}. ||P B|| = {rp.fmt(b['norm_PB'])}, "
+        f"sqrt(lambda_max(P)/lambda_min(P)) = {rp.fmt(b['level_set_factor'])}, "
+        f"lambda_min(Q) = {b['lambda_min_Q']:.4g}, gamma_1 = "
+        f"{r['peak_to_peak_gain']['gain']:.6g} (quadrature error "
+        f"{r['peak_to_peak_gain']['quadrature_error_estimate']:.2g}).")
+    rows = [[e_["name"], e_["formula"], e_["chi_source"] or "-", e_["chi_max"], e_["value"],
+             rp.badge(e_["valid"], "proven", "not a bound"), e_["zeta_tail_max"],
+             rp.badge(e_["held"], "held", "violated"), e_["ratio"]]
+            for e_ in b["entries"]]
+    body += rp.table(rows, header=["bound", "formula", "chi", "chi_max", "value", "status",
+                                   "max ||zeta|| tail", "on the tail", "value / max"])
+    body += "<ul>" + "".join(
+        f"<li><b>{html.escape(e_['name'])}</b>: {html.escape(e_['assumptions'])}</li>"
+        for e_ in b["entries"] if e_["chi_source"] in (None, "box")) + "</ul>"
+    ft = b["finite_time_peak_to_peak"]
+    body += ("<p>" + rp.badge(ft["held"], "held", "violated") + " " + html.escape(
+        f"{ft['statement']}: max ||zeta|| / envelope = {ft['max_ratio']:.4g} from "
+        f"t1 = {ft['t1']:.4g} s.") + "</p>")
+    return ("Ultimate bounds vs the simulated ||zeta|| (eq. 28-30)",
+            body + figs.get("zeta", ""))
+
+
+def _html_linearization(r: Report, figs: Figures) -> Section:
+    li = r["linearization"]
+    body = rp.paragraph(li["method"])
+    body += rp.paragraph(
+        f"Points t = {', '.join(rp.fmt(x) for x in li['t'])} s. Linearized plant vs "
+        f"analytic Jacobian: max deviation {li['plant_jacobian_max_abs_diff']:.2g}; closed "
+        f"loops: {li['closed_loop_jacobian_max_abs_diff']:.2g}; the linearized closed loop "
+        f"with the true parameters equals A_C to "
+        f"{li['true_parameters_jacobian_vs_A_C_max_abs_diff']:.2g} at every point.")
+    mr = li["candidates_max_real_part"]
+    bank = r["bank"]
+    rows = [[i, *(rp.fmt(x, 5) for x in bank[i]), float(np.max(mr[i])),
+             float(np.min(mr[i])), rp.badge(bool(li["candidates_hurwitz_all"][i]),
+                                            "yes", "no")]
+            for i in range(len(mr))]
+    body += rp.table(rows, header=["candidate", *PARAMETER_ORDER, "max Re (worst point)",
+                                   "max Re (best point)", "Hurwitz at all points"])
+    w = li["worst"]
+    body += rp.paragraph(
+        f"Worst case in the bank: max Re = {w['max_real_part']:.5g} (candidate "
+        f"{w['candidate']}, t = {w['t']:.4g} s). Worst case over the whole candidate box "
+        "(41 x 41 grid per DOF) at each point: "
+        + ", ".join(rp.fmt(x, 5) for x in li["box_worst_max_real_part"])
+        + f". Selected candidate at the points: {li['selected_at_points']}.")
+    return "Linearized plant and candidate closed loops", body
+
+
+def _html_claims(r: Report, figs: Figures) -> Section:
+    rows = [[c["claim"], c["paper"], c["measured"], c["criterion"],
+             rp.badge(c["holds"])] for c in r["claims"]]
+    body = rp.table(rows, header=["claim", "paper", "measured", "criterion", "verdict"])
+    notes = [c for c in r["claims"] if c.get("note")]
+    body += "<ul>" + "".join(f"<li><b>{html.escape(c['claim'])}</b>: "
+                             f"{html.escape(c['note'])}</li>" for c in notes) + "</ul>"
+    return "The paper's claims", body + figs.get("costs", "") + figs.get("errors", "")
+
+
+def _html_scope(r: Report, figs: Figures) -> Section:
+    return "What is and is not verified", rp.paragraph(
+        "All analysis is of the continuous-time error dynamics of eq. 19 evaluated on the "
+        "sampled simulation (plant RK4, force held over each supervisor step): chi is evaluated "
+        "on both sides of each sample but not between samples; frozen-time linearizations are "
+        "evidence, not a proof, for the time-varying switched loop; the claims are measured "
+        "over the simulated horizon only.")
+
+
+#: The page's sections in order, each with the report key it needs (``None``: always shown).
+SECTIONS: tuple[tuple[str | None, Callable[[Report, Figures], Section]], ...] = (
+    (None, _html_setup),
+    (None, _html_error_dynamics),
+    (None, _html_lyapunov),
+    ("chi", _html_chi),
+    ("bounds", _html_bounds),
+    ("linearization", _html_linearization),
+    ("claims", _html_claims),
+    (None, _html_scope),
+)
+
+
+def page(report: Report, failures: Sequence[str], figs: Figures) -> str:
+    """The self-contained HTML page of a verification (``figs`` from
+    :func:`auvcosim.analysis.verify_figures.figures`)."""
+    sections = [fn(report, figs) for key, fn in SECTIONS if key is None or key in report]
+    return rp.html_page("auvcosim stability verification", sections,
+                        intro=_html_intro(report, failures),
+                        footer=f"auvcosim {__version__}; python-control analysis of section 4.4 "
+                               "of Rasul and Mukherjee (JEMS 2024)")
