@@ -2,6 +2,14 @@
 
 ``M eta_dd + D |eta_d| eta_d = T + T_E`` with diagonal ``M`` and ``D``: four decoupled
 second-order equations. The state is ``x = [eta, eta_d]`` (8,).
+
+A changing plant (a payload dropped or taken on): with ``change_time = t_c >= 0`` the parameters
+are ``M11..D44`` before ``t_c`` and ``M11_after..D44_after`` from ``t_c`` on. A communication
+step that contains ``t_c`` is integrated in two pieces, ``[t, t_c]`` with the old and
+``[t_c, t + h]`` with the new parameters (each split into ``ceil(length / h_int)`` equal RK4
+steps, force held), so the change is exact in time; a ``t_c`` within ``1e-9 h`` of a
+communication point counts as that point. The acceleration output is the new plant's from
+``t_c`` on. A negative ``change_time`` (the default, ``variables.NEVER``) means never.
 """
 
 from __future__ import annotations
@@ -96,6 +104,10 @@ class Plant(Core):
         self.eta_d0 = np.array([check_finite(f"{d}_dot0", p[f"{d}_dot0"]) for d in DOF])
         self._MD = list(zip(self.M.tolist(), self.D.tolist(), strict=True))
         self._substeps: dict[float, int] = {}
+        self.change_time = check_finite("change_time", p["change_time"])
+        after = {q: check_positive(f"{q}_after", p[f"{q}_after"]) for q in PARAMETER_ORDER}
+        self._MD_after = list(zip(vector(after, "M").tolist(), vector(after, "D").tolist(),
+                                  strict=True))
 
     def _reset_state(self) -> None:
         self.eta = self.eta0.copy()
@@ -111,6 +123,8 @@ class Plant(Core):
         return max(1, math.ceil(h / self.h_int - 1e-9))
 
     def _step(self, t: float, h: float) -> np.ndarray:
+        if self.change_time >= 0.0 and t + h > self.change_time + 1e-9 * h:
+            return self._step_changing(t, h)
         n = self._substeps.get(h)
         if n is None:
             if len(self._substeps) >= 16:  # a variable-step master: keep the cache bounded
@@ -128,9 +142,29 @@ class Plant(Core):
             vel.append(v)
             acc.append((f - d * abs(v) * v) / m)
         # the outputs at t + h: eta, eta_d, eta_dd and the control force held over the step
-        y = np.array(pos + vel + acc + u[:4])
+        return self._commit(np.array(pos + vel + acc + u[:4]), t)
+
+    def _commit(self, y: np.ndarray, t: float) -> np.ndarray:
+        """Take the outputs ``y`` at ``t + h`` as the state (refused if not finite)."""
         if not all_finite(y):
             raise StepError(f"AuvPlant: state became non-finite in the step from t = {t}")
         y.flags.writeable = False  # the state is a view of it
         self.eta, self.eta_d, self.eta_dd, self.T_applied = y[0:4], y[4:8], y[8:12], y[12:16]
         return y
+
+    def _step_changing(self, t: float, h: float) -> np.ndarray:
+        """A step that ends after ``change_time``: the part before it with ``M, D``, the part
+        from it with the parameters after (see the module docstring)."""
+        tc = self.change_time
+        pieces = [(h, self._MD_after)] if t >= tc - 1e-9 * h else \
+            [(tc - t, self._MD), (t + h - tc, self._MD_after)]
+        u = self.u.tolist()
+        pos, vel = self.eta.tolist(), self.eta_d.tolist()
+        for length, md in pieces:
+            n = self.substeps(length)
+            for i, (m, d) in enumerate(md):
+                f = u[i] + u[4 + i]
+                pos[i], vel[i] = _rk4_dof(pos[i], vel[i], f / m, d / m, length / n, n)
+        acc = [(u[i] + u[4 + i] - d * abs(vel[i]) * vel[i]) / m
+               for i, (m, d) in enumerate(self._MD_after)]
+        return self._commit(np.array(pos + vel + acc + u[:4]), t)

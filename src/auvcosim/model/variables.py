@@ -16,6 +16,7 @@ __all__ = [
     "Variable",
     "Interface",
     "DOF",
+    "NEVER",
     "PLANT",
     "SUPERVISOR",
     "TRAJECTORY",
@@ -185,6 +186,9 @@ def _forces(causality: str, prefix: str, what: str, suffix: str = "") -> list[Va
 
 _ETA0 = {"x": 1.0, "y": 1.0, "z": 0.5, "psi": 0.1}
 
+#: ``change_time`` of a plant that never changes (any negative time means never).
+NEVER = -1.0
+
 PLANT = Interface(
     model="AuvPlant",
     description="4-DOF AUV M eta_dd + D |eta_d| eta_d = T + T_E (paper eq. 4, 35, 36), RK4",
@@ -211,6 +215,14 @@ PLANT = Interface(
         + [Variable("h_int", "parameter", start=1e-3, unit="s",
                     description="internal RK4 step (each communication step is split into "
                                 "ceil(h/h_int) equal RK4 steps)")]
+        + [Variable("change_time", "parameter", start=NEVER, unit="s",
+                    description="time at which M11..D44 step to M11_after..D44_after "
+                                "(negative: never, the default)")]
+        + [
+            Variable(f"{p}_after", "parameter", start=NOMINAL[p], unit=UNITS[p],
+                     description=f"plant {p} from change_time on")
+            for p in PARAMETER_ORDER
+        ]
     ),
     feedthrough=False,
 )
@@ -240,6 +252,12 @@ SUPERVISOR = Interface(
                      description="switches since the start"),
             Variable("e_fict_selected", "output", start=0.0, unit="m",
                      description="norm of the selected candidate's fictitious error r - eta"),
+        ]
+        + [
+            Variable(f"selected_{d}", "output", type="Integer", start=0,
+                     description=f"bank row whose (M, D) of DOF {d} is in the loop (-1: a "
+                                 "continuous candidate, continuous = 1)")
+            for d in DOF
         ]
         + [
             Variable("n_candidates", "parameter", type="Integer", start=20,
@@ -272,6 +290,25 @@ SUPERVISOR = Interface(
                      description="regularisation of the cost's denominator (eq. 31)"),
             Variable("hysteresis", "parameter", start=SUPERVISOR_DEFAULTS["hysteresis"],
                      description="switch only when J_current > (1 + hysteresis) min J"),
+            Variable("selection", "parameter", type="Integer", start=0,
+                     description="0: joint (the paper: one bank row for all DOFs, output "
+                                 "selected); 1: per DOF (each DOF's cost ranks its own (M, D), "
+                                 "outputs selected_x..selected_psi)"),
+            Variable("forgetting", "parameter", start=0.0, unit="1/s",
+                     description="fading memory of the cost integrals of eq. 31: weight "
+                                 "exp(-forgetting (t - s)); 0: none (the paper)"),
+            Variable("cost_form", "parameter", type="Integer", start=0,
+                     description="0: each candidate's own integrals (the paper); 1: per DOF the "
+                                 "4x4 Gram matrix of [F[T], F[|v|v], -F[eta_dd], eta], from "
+                                 "which any candidate's cost follows"),
+            Variable("refine_period", "parameter", start=0.0, unit="s",
+                     description="every refine_period the worst refine_fraction of the bank is "
+                                 "redrawn around the best (needs cost_form = 1); 0: never"),
+            Variable("refine_fraction", "parameter", start=0.25,
+                     description="fraction of the bank replaced at each refinement"),
+            Variable("continuous", "parameter", type="Integer", start=0,
+                     description="1: the challenger is the minimiser of the cost over the box "
+                                 "of bounds, per DOF (needs cost_form = 1); 0: the bank's best"),
         ]
     ),
     feedthrough=True,
