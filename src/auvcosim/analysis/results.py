@@ -108,8 +108,13 @@ def settle_time(t: np.ndarray, err_norm: np.ndarray, threshold: float) -> float 
 
 
 def _switches(data: np.ndarray) -> tuple[list[float], np.ndarray]:
+    """Times at which the candidate in the loop changed: its bank row (``selected``, and
+    ``selected_x..psi`` per DOF) or its parameters (a continuous candidate has no row)."""
     sel = data["supervisor.selected"]
-    idx = np.nonzero(np.diff(sel) != 0)[0] + 1
+    names = ["supervisor.selected", *(f"supervisor.selected_{d}" for d in DOF),
+             *(f"supervisor.{p}_hat" for p in PARAMETER_ORDER)]
+    cols = np.column_stack([data[n] for n in names if n in _names(data)])
+    idx = np.nonzero(np.any(np.diff(cols, axis=0) != 0, axis=1))[0] + 1
     return [float(data["time"][i]) for i in idx], sel
 
 
@@ -122,6 +127,8 @@ def summary(data: np.ndarray, wall_time_s: float | None = None, window: float = 
     last = t >= t[-1] - window
     out = {
         "selected": int(sel[-1]),
+        "selected_per_dof": {d: int(data[f"supervisor.selected_{d}"][-1]) for d in DOF
+                             if f"supervisor.selected_{d}" in _names(data)},
         "estimates": {p: float(data[f"supervisor.{p}_hat"][-1]) for p in PARAMETER_ORDER},
         "n_switches": len(switch_times),
         "switch_times": switch_times,
