@@ -97,3 +97,55 @@ def test_a_step_to_a_non_finite_acceleration_is_refused_and_keeps_the_state():
     with pytest.raises(StepError, match="non-finite"):
         plant.do_step(0.0, 1e-3)
     np.testing.assert_array_equal(plant.eta_d, before["eta_d"])
+
+
+#: A changed plant (+30 % mass in x, y, z, other damping in psi) for the change tests.
+AFTER = {p: NOMINAL[p] * (1.3 if p in ("M11", "M22", "M33") else 1.0) for p in NOMINAL}
+AFTER["D44"] = 2.5
+
+
+@pytest.mark.parametrize("change_time", [0.05, 0.0537])  # at a communication point; inside one
+def test_parameter_change_matches_solve_ivp_with_the_switched_parameters(change_time):
+    """Before ``change_time`` the plant is ``M, D``; from it on ``M_after, D_after``: the
+    reference integrates the two pieces with scipy (DOP853) and restarts at the change."""
+    force = np.array([500.0, -800.0, 300.0, 20.0])
+    x0 = np.array([1.0, 1.0, 0.5, 0.1, 0.3, -0.2, 0.0, 0.05])
+    params = {f"{d}0": v for d, v in zip(("x", "y", "z", "psi"), x0[:4], strict=True)}
+    params |= {f"{d}_dot0": v for d, v in zip(("x", "y", "z", "psi"), x0[4:], strict=True)}
+    params |= {f"{p}_after": v for p, v in AFTER.items()} | {"change_time": change_time}
+    plant = Plant(params)
+    plant.set_inputs(slice(0, 4), force)
+    h, n = 0.01, 20
+    for k in range(n):
+        plant.do_step(k * h, h)
+    u = np.concatenate([force, np.zeros(4)])
+    mid = solve_ivp(lambda t, x: dynamics(t, x, u, NOMINAL), (0, change_time), x0,
+                    method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
+    ref = solve_ivp(lambda t, x: dynamics(t, x, u, AFTER), (change_time, n * h), mid,
+                    method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
+    y = plant.outputs()
+    np.testing.assert_allclose(y[:8], ref, atol=1e-8, rtol=0)
+    np.testing.assert_allclose(y[8:12], dynamics(0, ref, u, AFTER)[4:], atol=1e-8)
+    # the unchanged plant ends elsewhere: the change is seen
+    unchanged = Plant({**params, "change_time": -1.0})
+    unchanged.set_inputs(slice(0, 4), force)
+    for k in range(n):
+        unchanged.do_step(k * h, h)
+    assert np.max(np.abs(unchanged.outputs()[:8] - ref)) > 1e-4
+
+
+def test_negative_change_time_means_never():
+    params = {f"{p}_after": v for p, v in AFTER.items()}
+    plants = [Plant({**params, "change_time": -1.0}), Plant()]
+    for plant in plants:
+        plant.set_inputs(slice(0, 4), np.array([500.0, -800.0, 300.0, 20.0]))
+        for k in range(50):
+            plant.do_step(k * 1e-3, 1e-3)
+    np.testing.assert_array_equal(plants[0].outputs(), plants[1].outputs())
+
+
+@pytest.mark.parametrize(("name", "value"), [("M22_after", 0.0), ("D11_after", -1.0),
+                                             ("change_time", float("nan"))])
+def test_bad_change_parameters_name_the_parameter(name, value):
+    with pytest.raises(ParameterError, match=name):
+        Plant({name: value})
