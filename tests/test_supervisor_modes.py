@@ -112,8 +112,9 @@ def _truth_bank(tmp_path: Path, row: int = 7) -> str:
 
 
 def _term_scale(sup: Supervisor, G: np.ndarray) -> np.ndarray:
-    """``sum |terms|`` of every candidate's Gram form of ``int e^2`` (n, 4)."""
-    a, b = sup.coefficients[0], sup.coefficients[1]
+    """``sum |terms|`` of every candidate's Gram form of ``int e^2`` (4, n)."""
+    a, b = sup.coefficients[0].T, sup.coefficients[1].T
+    G = G[:, :, :, None]
     g = [G[:, 0, 0], 2 * G[:, 0, 1], G[:, 1, 1], 2 * G[:, 0, 2], 2 * G[:, 1, 2], G[:, 2, 2]]
     mono = [a * a, a * b, b * b, a, b, np.ones_like(a)]
     return sum(np.abs(m * gk) for m, gk in zip(mono, g, strict=True))
@@ -250,7 +251,7 @@ def test_per_dof_selection_is_joint_selection_on_each_dof_alone(recorded, cost_f
             sup.set_inputs(slice(None), np.where(masks[d], u[k], 0.0))
             got.append(sup.outputs()[4])
             if k:
-                np.testing.assert_allclose(sup.pending.J, per_dof.pending.modes.J_dof[:, d],
+                np.testing.assert_allclose(sup.pending.J, per_dof.pending.modes.J_dof[d],
                                            rtol=1e-13)
         rows["alone"].append(got)
         for sup in (per_dof, *alone):

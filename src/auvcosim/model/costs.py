@@ -85,13 +85,23 @@ def gram_update(G: np.ndarray, gg_prev: np.ndarray, g: np.ndarray, h: float,
 
 
 def monomials(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``[a^2, 2ab, b^2, 2a, 2b, 1]`` (..., 6) of candidates' ``a = 1/M``, ``b = -D/M``."""
-    return np.stack([a * a, 2.0 * a * b, b * b, 2.0 * a, 2.0 * b, np.ones_like(a)], axis=-1)
+    """``[a^2, 2ab, b^2, 2a, 2b, 1]`` of candidates' ``a = 1/M``, ``b = -D/M`` (n, 4): one row
+    per DOF and monomial (row ``6 d + k``), one column per candidate, (24, n)."""
+    n = len(a)
+    m = np.stack([a * a, 2.0 * a * b, b * b, 2.0 * a, 2.0 * b, np.ones_like(a)])  # (6, n, 4)
+    out: np.ndarray = np.ascontiguousarray(m.transpose(2, 0, 1).reshape(24, n))
+    return out
 
 
 #: Positions of ``G00, G01, G11, G02, G12, G22`` and of ``G03, G13, G23`` in a row of 16.
-_GE = [0, 1, 5, 2, 6, 10]
-_GR = [3, 7, 11]
+_GE = np.array([0, 1, 5, 2, 6, 10])
+_GR = np.array([3, 7, 11])
+#: The (8, 24) weight matrix of :func:`quadratic_forms`: row d takes ``int e^2`` of DOF d from
+#: its monomials (columns ``6 d .. 6 d + 5``), row 4 + d ``int r^2 - int e^2`` from the last three.
+_ROWS_E = np.repeat(np.arange(4), 6)
+_COLS_E = np.arange(24)
+_ROWS_R = np.repeat(np.arange(4, 8), 3)
+_COLS_R = (6 * np.arange(4)[:, None] + np.arange(3, 6)).ravel()
 
 
 def gram_forms(G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -105,13 +115,20 @@ def gram_forms(G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def quadratic_forms(mono: np.ndarray, G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(int e^2, int r^2)`` per candidate and DOF, each (n, 4), of candidates with
-    :func:`monomials` ``mono`` (n, 4, 6). ``int e^2`` is clipped at 0 (it is a sum of squares;
-    a negative value is the rounding of a difference of large terms)."""
+    """``(int e^2, int r^2)`` per DOF and candidate, each (4, n), of candidates with
+    :func:`monomials` ``mono`` (24, n). ``int e^2`` is clipped at 0 (it is a sum of squares;
+    a negative value is the rounding of a difference of large terms).
+
+    One matrix product: the (8, 24) weights of :func:`gram_forms` times ``mono`` (six products
+    per form, in one BLAS call whatever the bank size).
+    """
     ge, gr = gram_forms(G)
-    Ie = np.einsum("ndk,dk->nd", mono, ge)
-    Ir = Ie + np.einsum("ndk,dk->nd", mono[:, :, 3:], gr)
-    return np.maximum(Ie, 0.0), Ir
+    W = np.zeros((8, 24))
+    W[_ROWS_E, _COLS_E] = ge.ravel()
+    W[_ROWS_R, _COLS_R] = gr.ravel()
+    R = W @ mono
+    Ie = R[:4]
+    return np.maximum(Ie, 0.0), Ie + R[4:]
 
 
 def candidate_forms(G: list[list[float]], a: float, b: float) -> tuple[float, float, float]:

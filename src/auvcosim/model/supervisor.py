@@ -258,8 +258,10 @@ class BankArrays:
     Dh: np.ndarray
     #: coefficients of the channels ``T, |eta_d| eta_d, eta_dd`` in ``w_i``: (3, n, 4)
     coefficients: np.ndarray
-    #: :func:`~auvcosim.model.costs.monomials` of every candidate, (n, 4, 6) (cost_form 1)
+    #: :func:`~auvcosim.model.costs.monomials` of every candidate, (24, n) (cost_form 1)
     mono: np.ndarray
+    #: ``a = 1/Mh``, ``b = -Dh/Mh`` DOF-major, (2, 4, n)
+    ab: np.ndarray
     #: per candidate ``(Mh, Dh)`` as float lists (the force) and the bank row (the outputs)
     gains: list[tuple[list[float], list[float]]]
     rows: list[list[float]]
@@ -272,7 +274,8 @@ class BankArrays:
         a, b = 1.0 / Mh, -Dh / Mh
         return cls(bank=bank, Mh=Mh, Dh=Dh,
                    coefficients=np.stack([a, b, -np.ones_like(Mh)]),
-                   mono=monomials(a, b) if gram else np.zeros((0, 4, 6)),
+                   mono=monomials(a, b) if gram else np.zeros((24, 0)),
+                   ab=np.ascontiguousarray(np.stack([a.T, b.T])),
                    gains=list(zip(Mh.tolist(), Dh.tolist(), strict=True)), rows=bank.tolist())
 
 
@@ -285,7 +288,7 @@ class Modes:
     #: cost_form 1: the Gram matrices ``G_d`` and ``g_d g_d^T`` at this point, (4, 4, 4)
     G: np.ndarray | None
     gg: np.ndarray | None
-    #: per DOF: ``Ie_id``, ``Ir_id`` (n, 4) and, selection 1, the costs ``J_id`` (n, 4)
+    #: per DOF: ``Ie_id``, ``Ir_id`` (4, n) and, selection 1, the costs ``J_id`` (4, n)
     Ie: np.ndarray
     Ir: np.ndarray
     J_dof: np.ndarray | None
@@ -310,7 +313,7 @@ class PendingUpdate:
     #: every candidate's fictitious error ``e_i = r_i - eta``, (n, 4); zero at the start
     #: (``None`` with cost_form 1: see :meth:`errors`)
     E: np.ndarray | None
-    #: ``[int |e_i|^2; int |r_i|^2]`` (trapezoidal), (2, n) joint or (2, n, 4) per DOF
+    #: ``[int |e_i|^2; int |r_i|^2]`` (trapezoidal), (2, n) joint or (2, 4, n) per DOF
     #: (``None`` with cost_form 1: ``modes.Ie``, ``modes.Ir``)
     I: np.ndarray | None
     #: ``[|e_i|^2; |r_i|^2]`` at this point, the shape of ``I`` (``None`` with cost_form 1)
@@ -377,7 +380,7 @@ class PendingUpdate:
     def Ir(self) -> np.ndarray:
         """``int |r_i|^2`` (n,)."""
         if self.modes is not None:
-            out: np.ndarray = self.modes.Ir.sum(axis=1)
+            out: np.ndarray = self.modes.Ir.sum(axis=0)
             return out
         assert self.I is not None
         row: np.ndarray = self.I[1]
@@ -398,10 +401,10 @@ _EPS = float(np.finfo(float).eps)
 class _Costs:
     """The costs of one point that the switching rules read."""
 
-    Ie: np.ndarray  # (n, 4)
-    Ir: np.ndarray  # (n, 4)
+    Ie: np.ndarray  # (4, n)
+    Ir: np.ndarray  # (4, n)
     J: np.ndarray  # joint, (n,)
-    J_dof: np.ndarray | None  # per DOF, (n, 4)
+    J_dof: np.ndarray | None  # per DOF, (4, n)
     Gl: list[list[list[float]]] | None  # the Gram matrices as nested lists (cost_form 1)
     IT: float
     IT_dof: list[float]
@@ -499,8 +502,8 @@ class Supervisor(Core):
         self._set_arrays(self._initial)
         n = self.n
         self.Zs = np.zeros((2, 12))  # filter states of the shared channels T, |v| v, eta_dd
-        # kept stacked, (2, n) joint or (2, n, 4) per DOF, so one operation updates both rows
-        shape = (2, 0) if self.cost_form else (2, n, 4) if self.selection else (2, n)
+        # kept stacked, (2, n) joint or (2, 4, n) per DOF, so one operation updates both rows
+        shape = (2, 0) if self.cost_form else (2, 4, n) if self.selection else (2, n)
         self._I = np.zeros(shape)  # [int |e_i|^2; int |r_i|^2]
         self.IT = 0.0
         self._q = np.zeros(shape)  # [|e_i|^2; |r_i|^2]
@@ -617,18 +620,21 @@ class Supervisor(Core):
                 Ie, Ir = quadratic_forms(arrays.mono, G)
             Gl = G.tolist()
         else:  # each candidate's own integrals, per DOF
-            if self.started:
-                E = np.einsum("kij,kj->ij", arrays.coefficients, F)
-                q = np.stack([E * E, (E + eta) ** 2])
+            if self.started:  # e_i, DOF-major (4, n)
+                ET = arrays.ab[0] * F[0][:, None] + arrays.ab[1] * F[1][:, None] \
+                    - F[2][:, None]
+                R = ET + eta[:, None]
+                q = np.stack([ET * ET, R * R])
                 I = fading_integral(self._I, self._q, q, h, delta)
+                E = ET.T
             else:
                 E = np.zeros((self.n, 4))
-                q = np.stack([self._q[0], np.broadcast_to(eta * eta, (self.n, 4))])
+                q = np.stack([self._q[0], np.repeat((eta * eta)[:, None], self.n, axis=1)])
                 I = self._I
             Ie, Ir = I[0], I[1]
-        J = (Ie.sum(axis=1) + self.alpha * IT) / (Ir.sum(axis=1) + self.rho)
+        J = (Ie.sum(axis=0) + self.alpha * IT) / (Ir.sum(axis=0) + self.rho)
         best = int(J.argmin())
-        J_dof = (Ie + self.alpha * IT_dof) / (Ir + self.rho) if self.selection else None
+        J_dof = (Ie + self.alpha * IT_dof[:, None]) / (Ir + self.rho) if self.selection else None
         costs = _Costs(Ie=Ie, Ir=Ir, J=J, J_dof=J_dof, Gl=Gl, IT=IT, IT_dof=IT_dof.tolist())
         rows, M, D = self._select(arrays, costs, best)
         Fl = F.tolist()
@@ -652,7 +658,7 @@ class Supervisor(Core):
                 return self.loop_rows, self.loop_M, self.loop_D
             return self._continuous(c)
         if c.J_dof is not None:  # per DOF: hysteresis on each DOF's own costs
-            rows = tuple(self._switch_row(r, c.J_dof[:, d], c, arrays, (d,))
+            rows = tuple(self._switch_row(r, c.J_dof[d], c, arrays, (d,))
                          for d, r in enumerate(self.loop_rows))
         else:
             rows = (self._switch_row(self.loop_rows[0], c.J, c, arrays, range(4), best),) * 4
@@ -725,7 +731,7 @@ class Supervisor(Core):
         Ie = Ir = 0.0
         for d, (r, m, dd) in enumerate(zip(rows, M, D, strict=True)):
             if r >= 0:
-                Ie, Ir = Ie + c.Ie.item(r, d), Ir + c.Ir.item(r, d)
+                Ie, Ir = Ie + c.Ie.item(d, r), Ir + c.Ir.item(d, r)
             else:
                 assert c.Gl is not None
                 fe, fr, _ = candidate_forms(c.Gl[d], 1.0 / m, -dd / m)
@@ -743,14 +749,14 @@ class Supervisor(Core):
         bank = arrays.bank.copy()
         k = self.n_refinements
         if self.selection == 0:
-            J = (Ie.sum(axis=1) + self.alpha * IT) / (Ir.sum(axis=1) + self.rho)
+            J = (Ie.sum(axis=0) + self.alpha * IT) / (Ir.sum(axis=0) + self.rho)
             keep = tuple(r for r in self.loop_rows[:1] if r >= 0)
             bank, _ = refine(bank, J, keep, self.refine_fraction, self._lo, self._hi,
                              np.random.default_rng([self.seed, k, 0]))
         else:
             for d in range(4):
                 cols = [M_COLUMNS[d], D_COLUMNS[d]]
-                Jd = (Ie[:, d] + self.alpha * IT_dof[d]) / (Ir[:, d] + self.rho)
+                Jd = (Ie[d] + self.alpha * IT_dof[d]) / (Ir[d] + self.rho)
                 keep = tuple(r for r in self.loop_rows[d:d + 1] if r >= 0)
                 bank[:, cols], _ = refine(bank[:, cols], Jd, keep, self.refine_fraction,
                                           self._lo[cols], self._hi[cols],
