@@ -17,7 +17,7 @@ REPO = Path(__file__).resolve().parents[1]
 def test_reproduce_report_is_consistent_with_its_own_run(tmp_path):
     from auvcosim.analysis.reproduce import reproduce
 
-    assert reproduce(tmp_path, system=REPO / "ssp", study=False) == 0
+    assert reproduce(tmp_path, system=REPO / "ssp", study=False, beyond=False) == 0
     data = read_csv(tmp_path / "paper_scenario.csv")
     claims = json.loads((tmp_path / "claims.json").read_text())
     summ = claims["summary"]
@@ -38,7 +38,7 @@ def test_reproduce_report_is_consistent_with_its_own_run(tmp_path):
 @pytest.mark.slow
 def test_reproduce_paper_cost_claim_is_measured(tmp_path, capsys):
     assert main(["reproduce", "--output-dir", str(tmp_path), "--system", str(REPO / "ssp"),
-                 "--paper-cost", "--no-study"]) == 0
+                 "--paper-cost", "--no-study", "--no-beyond"]) == 0
     claims = json.loads((tmp_path / "claims.json").read_text())
     last = claims["claims"][-1]
     assert "alpha = 1e-8" in last["claim"]

@@ -165,7 +165,7 @@ def cmd_reproduce(args) -> int:
     from .analysis.reproduce import reproduce
 
     return reproduce(_output_dir(args.output_dir), system=args.system, paper_cost=args.paper_cost,
-                     study=not args.no_study)
+                     study=not args.no_study, beyond=not args.no_beyond)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -213,6 +213,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also run with the paper's cost weighting alpha = 1e-8")
     p.add_argument("--no-study", action="store_true",
                    help="skip the study of the supervisor's step (16 runs)")
+    p.add_argument("--no-beyond", action="store_true",
+                   help="skip the section 'Beyond the paper' (the supervisor's modes and a "
+                        "changing plant, about 30 runs)")
     p.set_defaults(func=cmd_reproduce)
     return parser
 

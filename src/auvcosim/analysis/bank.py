@@ -25,9 +25,10 @@ class CostHistory:
     Attributes
     ----------
     J : ndarray, shape (N, n)
-        Every candidate's cost ``J_i(t)`` of eq. 31.
+        Every candidate's cost ``J_i(t)`` of eq. 31 (the joint cost, whatever the selection).
     E_sel : ndarray, shape (N, 4)
-        The fictitious error of the candidate in the loop.
+        The fictitious error of the candidate in the loop (per DOF or continuous: of the
+        parameters in the loop, not necessarily a bank row).
     e2, r2 : ndarray, shape (N, n)
         ``|e_i|^2`` and ``|r_i|^2`` at the point (the integrands of eq. 31).
     Ir : ndarray, shape (N, n)
@@ -69,7 +70,7 @@ class BankRecorder:
                 v.append(v[-1])
             return
         self.rows["J"].append(np.array(p.J, dtype=float))
-        self.rows["E_sel"].append(np.array(p.E[p.selected], dtype=float))
+        self.rows["E_sel"].append(np.array(p.E_loop, dtype=float))
         self.rows["e2"].append(np.array(p.e2, dtype=float))
         self.rows["r2"].append(np.array(p.r2, dtype=float))
         self.rows["Ir"].append(np.array(p.Ir, dtype=float))

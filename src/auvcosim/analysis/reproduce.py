@@ -3,7 +3,9 @@
 Runs the paper's scenario (20 candidates drawn uniformly in the bounds of Tables 1 and 2, 20 s,
 L1 = 25, L2 = 625, eta(0) = [1, 1, 0.5, 0.1]) with the working defaults, the paper's own cost
 weighting (alpha = 1e-8) beside it, and a study of the supervisor's communication step, and
-writes ``index.html`` with everything, the figures as PNG, and the numbers as JSON/CSV.
+writes ``index.html`` with everything, the figures as PNG, and the numbers as JSON/CSV. The
+section "Beyond the paper" (the supervisor's modes, a changing plant) is
+:mod:`auvcosim.analysis.beyond`.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from ..ssp.read import load_system
 from . import claims as claims_
 from . import report
 from .bank import BankRecorder
+from .beyond import beyond as beyond_section
 from .claims import PAPER_CONVERGENCE_TIME, verdict
 from .results import summary, tracking_error, write_csv, write_json, write_summary
 
@@ -257,8 +260,10 @@ def _write_rows(path: Path, rows: list[dict]) -> None:
         w.writerows(rows)
 
 
-def reproduce(output_dir: Path, system="ssp", paper_cost: bool = False, study: bool = True) -> int:
-    """Run everything and write the report; returns the exit code."""
+def reproduce(output_dir: Path, system="ssp", paper_cost: bool = False, study: bool = True,
+              beyond: bool = True) -> int:
+    """Run everything and write the report; returns the exit code. ``beyond``: also the section
+    "Beyond the paper" (about 30 runs)."""
     out = Path(output_dir)
     out.mkdir(parents=True, exist_ok=True)
     res, summ, t_J, bank = run_scenario(system, record_costs=True)
@@ -281,14 +286,15 @@ def reproduce(output_dir: Path, system="ssp", paper_cost: bool = False, study: b
     if study_rows:
         _write_rows(out / "step_study.csv", study_rows)
     figures = _figures(res, t_J, out)
+    extra = [beyond_section(system, out)] if beyond else []
     write_json({"claims": claims, "nearness": near, "summary": summ,
                 "paper_cost_summary": paper, "step_study": study_rows}, out / "claims.json")
-    _write_html(out / "index.html", summ, table, claims, study_rows, paper, figures)
+    _write_html(out / "index.html", summ, table, claims, study_rows, paper, figures, extra)
     print(f"wrote {out / 'index.html'}")
     return 0
 
 
-def _write_html(path, summ, table, claims, study_rows, paper, figures) -> None:
+def _write_html(path, summ, table, claims, study_rows, paper, figures, extra=()) -> None:
     intro = report.paragraph(
         "Scenario: 20 candidates uniform in the bounds of Tables 1 and 2 (seed 1), 20 s, "
         "L1 = 25, L2 = 625, eta(0) = [1, 1, 0.5, 0.1], psi_des = pi/3 (garbled in the paper's "
@@ -308,5 +314,6 @@ def _write_html(path, summ, table, claims, study_rows, paper, figures) -> None:
             "step (plant 1 ms). matches_1ms: same candidate, settle time within 20 ms, steady "
             "error within 25 %.") + _table(study_rows)))
     sections.append(("Figures", "".join(figures)))
+    sections.extend(extra)
     path.write_text(report.html_page("auvcosim: the paper's experiment reproduced", sections,
                                      intro=intro))
