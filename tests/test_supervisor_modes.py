@@ -518,3 +518,56 @@ def test_fmi_engine_agrees_with_native_in_the_new_modes(system_with_fmus):
     for col in NEW_COLUMNS + ("supervisor.n_switches",):
         np.testing.assert_array_equal(fmi[col], native[col])
     assert native["supervisor.n_switches"][-1] > 0
+
+
+# ------------------------------------------------------------------ verify
+
+
+def _closed_form_max_re(plant: dict, phi: np.ndarray, v: np.ndarray, l1=25.0, l2=625.0):
+    """Per DOF, the roots of s^2 + a1 s + a0 of the frozen computed-torque loop:
+    a1 = (Mh/M) L1 + 2 (D - Dh) |v| / M, a0 = (Mh/M) L2."""
+    out = []
+    for i in range(4):
+        M, D = plant[f"M{i + 1}{i + 1}"], plant[f"D{i + 1}{i + 1}"]
+        mh, dh = phi[2 * i], phi[2 * i + 1]
+        roots = np.roots([1.0, (mh / M) * l1 + 2 * (D - dh) * abs(v[i]) / M, (mh / M) * l2])
+        out.append(float(np.max(roots.real)))
+    return np.array(out)
+
+
+@pytest.mark.slow
+def test_verify_checks_the_candidate_in_the_loop_per_dof():
+    """With continuous per-DOF selection the frozen-time check follows the parameters actually
+    in the loop (no bank row): its per-DOF real parts are the closed-form roots; with the
+    paper's joint selection it is the selected bank candidate's check."""
+    from auvcosim.analysis.verify import run_verification
+
+    v = run_verification(REPO / "ssp", stop_time=2.0,
+                         settings=[GRAM, PER_DOF, CONTINUOUS, "supervisor.alpha=0"])
+    li = v.report["linearization"]["in_loop"]
+    data, t = v.result.data, v.result.data["time"]
+    for j, tj in enumerate(v.report["linearization"]["t"]):
+        k = int(np.searchsorted(t, tj - 1e-12))
+        phi = np.array([data[f"supervisor.{p}_hat"][k] for p in PARAMETER_ORDER])
+        np.testing.assert_array_equal(li["parameters"][j], phi)
+        vel = np.array([data[f"plant.{d}_dot"][k] for d in DOF])
+        np.testing.assert_allclose(li["max_real_part_per_dof"][j],
+                                   _closed_form_max_re(NOMINAL, phi, vel), rtol=1e-6)
+    assert (np.asarray(li["rows_per_dof"])[-1] == -1).all()
+    assert li["hurwitz_all"]
+
+    joint = run_verification(REPO / "ssp", stop_time=1.0).report["linearization"]
+    sel = joint["selected_at_points"]
+    np.testing.assert_allclose(joint["in_loop"]["max_real_part"],
+                               [joint["candidates_max_real_part"][s][j]
+                                for j, s in enumerate(sel)], rtol=1e-12)
+
+
+def test_verify_refuses_a_changing_plant(tmp_path, capsys):
+    from conftest import assert_bad_input
+
+    from auvcosim.cli import main
+
+    rc = main(["verify", str(REPO / "ssp"), "--output-dir", str(tmp_path / "v"), "--set",
+               "plant.change_time=10"])
+    assert_bad_input(rc, capsys, "change_time")

@@ -54,6 +54,7 @@ __all__ = [
     "closed_loop_system",
     "closed_loop_jacobian",
     "linearized_checks",
+    "in_loop_checks",
     "box_worst_real_part",
     "cost_monotonicity",
 ]
@@ -634,6 +635,43 @@ def linearized_checks(plant_params: Mapping, bank, lambda1: float, lambda2: floa
         "worst": {"max_real_part": float(max_re[wi, wj]), "candidate": int(wi),
                   "t": float(points[wj]["t"])},
     }
+
+
+def in_loop_checks(plant_params: Mapping, phis, lambda1: float, lambda2: float,
+                   points: Sequence[Mapping]) -> dict:
+    """Frozen-time linearization of the loop with the candidate actually in the loop at each
+    point: ``phis[j]`` (``PARAMETER_ORDER``) at ``points[j]`` (as in :func:`linearized_checks`).
+
+    Per-DOF selection and continuous minimisation put a different ``(Mh, Dh)`` in each DOF,
+    none of them necessarily a bank row: the checks follow the parameters in the loop. The loops
+    decouple, so each DOF's pair of eigenvalues is that of its 2x2 block of the Jacobian.
+
+    Returns
+    -------
+    dict
+        ``max_real_part`` (n_points,), ``max_real_part_per_dof`` (n_points, 4), ``eigenvalues``
+        (n_points, 8), ``jacobian_max_abs_diff`` (vs :func:`closed_loop_jacobian`) and
+        ``hurwitz_all``.
+    """
+    phis = np.atleast_2d(np.asarray(phis, dtype=float))
+    m = len(points)
+    eig = np.zeros((m, 8), dtype=complex)
+    per_dof = np.zeros((m, 4))
+    diff = 0.0
+    for j, p in enumerate(points):
+        x = np.asarray(p["x"], dtype=float)
+        u = np.concatenate([np.asarray(p["ref"], dtype=float), np.asarray(p["T_E"], dtype=float)])
+        A = control.linearize(closed_loop_system(plant_params, phis[j], lambda1, lambda2),
+                              x, u).A
+        diff = max(diff, float(np.max(np.abs(
+            A - closed_loop_jacobian(plant_params, phis[j], lambda1, lambda2, x[4:])))))
+        eig[j] = np.linalg.eigvals(A)
+        for i in range(4):
+            block = A[np.ix_([i, 4 + i], [i, 4 + i])]
+            per_dof[j, i] = float(np.max(np.linalg.eigvals(block).real))
+    max_re = np.max(eig.real, axis=1)
+    return {"max_real_part": max_re, "max_real_part_per_dof": per_dof, "eigenvalues": eig,
+            "jacobian_max_abs_diff": diff, "hurwitz_all": bool(np.all(max_re < 0))}
 
 
 def box_worst_real_part(plant_params: Mapping, box_lo, box_hi, lambda1: float, lambda2: float,

@@ -149,6 +149,10 @@ def _setup(spec: SystemSpec, settings: Iterable[str] | Mapping[str, Mapping[str,
     sup = {**sup_defaults, **{k: v for k, v in sup_set.items() if k in sup_defaults}}
     plant_all = {**plant_defaults, **{k: v for k, v in plant_set.items() if k in plant_defaults}}
     plant = {p: check_finite(p, plant_all[p]) for p in PARAMETER_ORDER}
+    if check_finite("change_time", plant_all["change_time"]) >= 0:
+        raise SettingError(f"component {names.plant}: change_time = {plant_all['change_time']} "
+                           "(a changing plant): verify analyses one plant; simulate a changing "
+                           "plant with 'auvcosim simulate' (or leave change_time negative)")
     t_e = np.array([check_finite(f"TE{d}", plant_set.get(f"TE{d}", 0.0)) for d in DOF])
     l1 = check_finite("Lambda1", sup["Lambda1"])
     l2 = check_finite("Lambda2", sup["Lambda2"])

@@ -5,7 +5,8 @@ frozen record with ``to_json()``, none changes its inputs):
 
 * :func:`linearization_section`: the plant and every candidate's closed loop (computed torque
   with ``(Mh_i, Dh_i)``) linearized at frozen times of the simulated trajectory, with the worst
-  case over the candidate box (Lemma 2, feasibility);
+  case over the candidate box (Lemma 2, feasibility), and the loop with the candidate actually
+  in it at each point (per DOF, or a continuous candidate: not necessarily a bank row);
 * :func:`costs_section`: every candidate's cost ``J_i(t)`` of eq. 31, its monotonicity
   (Lemma 4, cost detectability) and the sign of ``dJ_i/dt``;
 * :func:`claims_section`: the paper's claims, each with a measured value, one criterion and a
@@ -56,6 +57,9 @@ class Linearization:
     selected_at_points: list[int]
     box_worst_max_real_part: list[float]
     true_parameters_jacobian_vs_A_C_max_abs_diff: float
+    #: the candidate actually in the loop at each point (:func:`stability.in_loop_checks`), its
+    #: bank row per DOF (-1: continuous) and its parameters
+    in_loop: dict[str, Any]
 
     def to_json(self) -> dict[str, Any]:
         lin = self.checks
@@ -77,6 +81,7 @@ class Linearization:
             "box_worst_max_real_part": self.box_worst_max_real_part,
             "true_parameters_jacobian_vs_A_C_max_abs_diff":
                 self.true_parameters_jacobian_vs_A_C_max_abs_diff,
+            "in_loop": self.in_loop,
         }
 
 
@@ -106,10 +111,17 @@ def linearization_section(run: RunColumns, setup: Setup, error_dynamics: ErrorDy
         for p in points)
     box_worst = [stab.box_worst_real_part(setup.plant, chi.box_lo, chi.box_hi, l1, l2,
                                           p["x"][4:]) for p in points]
+    idx = [p["index"] for p in points]
+    in_loop = {"method": "the same frozen-time linearization with the parameters in the loop at "
+                         "each point (per DOF they may come from different bank rows, or from "
+                         "no row: continuous minimisation)",
+               **stab.in_loop_checks(setup.plant, run.phi_hat[idx], l1, l2, points),
+               "rows_per_dof": run.selected_dof[idx], "parameters": run.phi_hat[idx]}
     return Linearization(checks=lin,
                          selected_at_points=[int(run.selected[p["index"]]) for p in points],
                          box_worst_max_real_part=box_worst,
-                         true_parameters_jacobian_vs_A_C_max_abs_diff=true_diff)
+                         true_parameters_jacobian_vs_A_C_max_abs_diff=true_diff,
+                         in_loop=in_loop)
 
 
 # -------------------------------------------------------------------------------- costs

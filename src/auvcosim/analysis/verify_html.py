@@ -17,6 +17,7 @@ import numpy as np
 
 from .. import __version__
 from ..model.parameters import PARAMETER_ORDER
+from ..model.variables import DOF
 from . import report as rp
 from .verify_sections import STATES
 
@@ -181,6 +182,16 @@ def _html_linearization(r: Report, figs: Figures) -> Section:
         "(41 x 41 grid per DOF) at each point: "
         + ", ".join(rp.fmt(x, 5) for x in li["box_worst_max_real_part"])
         + f". Selected candidate at the points: {li['selected_at_points']}.")
+    il = li["in_loop"]
+    body += rp.paragraph(
+        "The candidate actually in the loop: " + il["method"] + ". Closed loops vs analytic "
+        f"Jacobian: max deviation {il['jacobian_max_abs_diff']:.2g}.")
+    rows = [[rp.fmt(t, 4), " / ".join(str(int(r)) for r in il["rows_per_dof"][j]),
+             *(rp.fmt(x, 5) for x in il["max_real_part_per_dof"][j]),
+             rp.badge(bool(il["max_real_part"][j] < 0), "yes", "no")]
+            for j, t in enumerate(li["t"])]
+    body += rp.table(rows, header=["t [s]", "rows x / y / z / psi (-1: continuous)",
+                                   *(f"max Re {d}" for d in DOF), "Hurwitz"])
     return "Linearized plant and candidate closed loops", body
 
 

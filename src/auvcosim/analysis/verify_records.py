@@ -164,6 +164,9 @@ class RunColumns:
     phi_hat : ndarray, shape (N, 8)
         Parameters of the candidate in the loop.
     selected : ndarray of int, shape (N,)
+        The bank row in the loop (joint selection; -1 when no single row is).
+    selected_dof : ndarray of int, shape (N, 4)
+        Per DOF the bank row whose ``(M, D)`` is in the loop (-1: a continuous candidate).
     bank : ndarray, shape (n, 8)
         The candidates.
     costs : CostHistory
@@ -182,6 +185,7 @@ class RunColumns:
     T: np.ndarray
     phi_hat: np.ndarray
     selected: np.ndarray
+    selected_dof: np.ndarray
     bank: np.ndarray
     costs: CostHistory
     alpha: float
@@ -192,8 +196,11 @@ class RunColumns:
         return len(self.bank)
 
     def switch_times(self) -> list[float]:
-        """Times at which the candidate in the loop changes."""
-        return [float(self.t[k]) for k in np.nonzero(np.diff(self.selected) != 0)[0] + 1]
+        """Times at which the candidate in the loop changes (its row in any DOF, or its
+        parameters: a continuous candidate has no row)."""
+        cols = np.column_stack([self.selected, self.selected_dof, self.phi_hat])
+        return [float(self.t[k]) for k in np.nonzero(np.any(np.diff(cols, axis=0) != 0,
+                                                            axis=1))[0] + 1]
 
 
 def _cols(data: np.ndarray, comp: str, names: Sequence[str]) -> np.ndarray:
@@ -215,6 +222,7 @@ def run_columns(data: np.ndarray, components: Components, recorder: BankRecorder
         T=_cols(data, su, [f"T{d}" for d in DOF]),
         phi_hat=_cols(data, su, [f"{p}_hat" for p in PARAMETER_ORDER]),
         selected=np.asarray(data[f"{su}.selected"]).astype(int),
+        selected_dof=_cols(data, su, [f"selected_{d}" for d in DOF]).astype(int),
         bank=np.asarray(core.bank, dtype=float),
         costs=recorder.history(),
         alpha=float(core.alpha),
