@@ -13,7 +13,9 @@ that it runs and writes sane values):
 * ``fmu_step``: the cost of one communication step (set inputs + doStep + get outputs) of each
   FMU through fmpy (the FMI engine's ``FmuUnit``), and of the same core in process.
 * ``supervisor_scaling``: the supervisor's cost per step with 20, 100, 1000 and 5000 candidates
-  (core in process and FMU), and the ratio to 20.
+  (core in process and FMU), and the ratio to 20; and per mode of the supervisor (paper, per
+  DOF, Gram joint / per DOF, refinement, continuous) with 20, 1000 and 5000 candidates (core in
+  process), with the ratio to the paper's supervisor at the same size.
 * ``memory``: peak memory of one run (tracemalloc and RSS), and the RSS over 200 consecutive
   short runs of the FMI engine in this process (sampled every 20 runs; slope per run).
 * ``targets``: the targets of issue 6, each with the measured value and whether it is met.
@@ -54,6 +56,18 @@ from auvcosim.ssp import load_system  # noqa: E402
 from auvcosim.ssp.pack import pack  # noqa: E402
 
 CANDIDATES = (20, 100, 1000, 5000)
+MODE_CANDIDATES = (20, 1000, 5000)
+#: The supervisor's modes (issue 13), as core parameters.
+SUPERVISOR_MODES = {
+    "paper": {},
+    "per DOF": {"selection": 1},
+    "Gram, joint": {"cost_form": 1},
+    "Gram, per DOF": {"cost_form": 1, "selection": 1},
+    "Gram, per DOF, forgetting": {"cost_form": 1, "selection": 1, "forgetting": 3.0},
+    "refinement, per DOF": {"cost_form": 1, "selection": 1, "refine_period": 0.5,
+                            "refine_fraction": 0.5},
+    "continuous, per DOF": {"cost_form": 1, "selection": 1, "continuous": 1},
+}
 SECTIONS = ("scenario", "fmu_step", "supervisor_scaling", "memory")
 
 #: What ``--quick`` changes (a smoke test of the whole benchmark in a few seconds).
@@ -426,6 +440,30 @@ def bench_supervisor(ssp: Path, reference, cfg: dict) -> dict:
     ys = np.array([out["sizes"][str(s)]["native_us"] for s in CANDIDATES])
     slope, intercept = np.polyfit(xs, ys, 1)
     out["native_fit"] = {"us_per_candidate": float(slope), "fixed_us": float(intercept)}
+    out["modes"] = _bench_modes(params, index, values, n, h, cfg["scaling_repeat"])
+    return out
+
+
+def _bench_modes(params: dict, index, values, n: int, h: float, repeat: int) -> dict:
+    """Core cost per step of each supervisor mode and bank size; modes and sizes take turns
+    over the repetitions (best kept). With refinement the steps include its redraws."""
+    times: dict[tuple[str, int], list[float]] = {}
+    for _ in range(repeat):
+        for size in MODE_CANDIDATES:
+            for mode, extra in SUPERVISOR_MODES.items():
+                core = Supervisor({**params, **extra, "n_candidates": size})
+                unit = native.CoreUnit("supervisor", core)
+                unit.enter_initialization(0.0)
+                times.setdefault((mode, size), []).append(_drive(unit, index, values, n, h))
+    out: dict = {}
+    for mode in SUPERVISOR_MODES:
+        out[mode] = {}
+        for size in MODE_CANDIDATES:
+            us = 1e6 * min(times[(mode, size)])
+            out[mode][str(size)] = {"us": us, "ratio_to_paper": us / (
+                1e6 * min(times[("paper", size)]))}
+        _progress(f"supervisor mode {mode}: " + ", ".join(
+            f"{s}: {out[mode][str(s)]['us']:.1f} us" for s in MODE_CANDIDATES))
     return out
 
 
@@ -621,6 +659,13 @@ def print_table(report: dict, file=sys.stdout) -> None:
         for size, e in ss["sizes"].items():
             p(f"{size:>10}{e['native_us']:>10.1f}{e['native_ratio_to_20']:>7.2f}"
               f"{e['fmi_us']:>10.1f}{e['fmi_ratio_to_20']:>7.2f}")
+        p(f"\nSupervisor step per mode (core, {ss['steps']} steps, us; in brackets: / paper at "
+          "the same size)")
+        p(f"{'mode':<28}" + "".join(f"{s:>18}" for s in MODE_CANDIDATES))
+        for mode, e in ss["modes"].items():
+            p(f"{mode:<28}" + "".join(
+                f"{e[str(s)]['us']:>10.1f} ({e[str(s)]['ratio_to_paper']:4.2f})"
+                for s in MODE_CANDIDATES))
     m = report.get("memory")
     if m:
         r, rr = m["run"], m["repeated_runs"]

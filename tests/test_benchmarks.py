@@ -39,7 +39,7 @@ def test_quick_run_reports_every_section(quick):
                            "targets"}
     assert report["meta"]["quick"] is True and report["meta"]["cpus"] >= 1
     for title in ("Scenario", "One communication step per FMU", "Supervisor step vs candidates",
-                  "Memory", "Targets"):
+                  "Supervisor step per mode", "Memory", "Targets"):
         assert title in stdout
 
 
@@ -84,6 +84,13 @@ def test_fmu_step_and_supervisor_scaling_figures(quick):
         assert _positive(e["native_us"]) and _positive(e["fmi_us"])
         assert _positive(e["native_ratio_to_20"]) and _positive(e["fmi_ratio_to_20"])
     assert sizes["20"]["native_ratio_to_20"] == 1.0
+    modes = report["supervisor_scaling"]["modes"]
+    assert {"paper", "per DOF", "Gram, per DOF", "refinement, per DOF",
+            "continuous, per DOF"} <= set(modes)
+    for e in modes.values():
+        assert list(e) == ["20", "1000", "5000"]
+        assert all(_positive(v["us"]) and _positive(v["ratio_to_paper"]) for v in e.values())
+    assert all(v["ratio_to_paper"] == 1.0 for v in modes["paper"].values())
 
 
 @pytest.mark.slow
