@@ -226,7 +226,8 @@ def _analyse(setup: Setup, ac: ErrorDynamics, ly: Lyapunov, sim: Simulation) -> 
         failures += bounds.failures
         lin = linearization_section(run, setup, ac, chi)
         parts["linearization"] = lin.to_json()
-        costs = costs_section(run, signals)
+        costs = costs_section(run, signals,
+                              refined=float(setup.supervisor["refine_period"]) > 0)
         parts["costs"] = costs.to_json()
         claims = claims_section(run, signals, tail, lin, costs, s_zeta_radius(ly, chi.gamma))
         parts["claims"] = claims.to_json()

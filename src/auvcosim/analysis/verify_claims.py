@@ -141,20 +141,32 @@ class Costs:
     J_max: np.ndarray
     derivative_negative_fraction_median: float
     r_err: np.ndarray
+    #: the bank was refined during the run: a row's history holds several candidates
+    refined: bool = False
 
     def to_json(self) -> dict[str, Any]:
-        return {
+        out = {
             "n_candidates": self.n_candidates, "alpha": self.alpha, "rho": self.rho,
             "monotonicity": self.monotonicity,
             "J_final": self.J_final,
             "J_max": self.J_max,
             "derivative_negative_fraction_median": self.derivative_negative_fraction_median,
         }
+        if self.refined:
+            out["note"] = REFINED_NOTE
+        return out
 
 
-def costs_section(run: RunColumns, signals: Signals) -> Costs:
+#: What the cost histories mean when the bank was refined during the run.
+REFINED_NOTE = ("the bank was refined during the run (refine_period > 0): the history of a bank "
+                "row holds the costs of the candidates that held that row in turn (each drawn "
+                "with its whole-history cost), and the bank shown is the final one")
+
+
+def costs_section(run: RunColumns, signals: Signals, refined: bool = False) -> Costs:
     """Eq. 31 is a ratio, ``dJ/dt = (|e|^2 + alpha |T|^2 - J |r|^2) / (int |r|^2 + rho)``:
-    count where its numerator is negative, beside the monotonicity of the recorded ``J_i``."""
+    count where its numerator is negative, beside the monotonicity of the recorded ``J_i``.
+    ``refined``: the bank changed during the run (said in the section and the claim)."""
     c = run.costs
     mono = stab.cost_monotonicity(run.t, c.J)
     jdot_num = c.e2 + run.alpha * np.sum(run.T * run.T, axis=1)[:, None] - c.J * c.r2
@@ -162,7 +174,7 @@ def costs_section(run: RunColumns, signals: Signals) -> Costs:
     return Costs(n_candidates=run.n_candidates, alpha=run.alpha, rho=run.rho,
                  monotonicity=mono, J_final=c.J[-1], J_max=c.J.max(axis=0),
                  derivative_negative_fraction_median=jdot_frac,
-                 r_err=np.linalg.norm(c.E_sel - signals.e, axis=1))
+                 r_err=np.linalg.norm(c.E_sel - signals.e, axis=1), refined=refined)
 
 
 # ------------------------------------------------------------------------------- claims
@@ -201,7 +213,8 @@ def _claim_monotone(costs: Costs) -> dict[str, Any]:
         "holds": bool(viol == 0), "verdict": verdict(viol == 0),
         "note": "eq. 31 is a ratio: dJ/dt = (|e|^2 + alpha |T|^2 - J |r|^2) / (int |r|^2 + "
                 "rho), negative whenever J |r|^2 > |e|^2 + alpha |T|^2; eq. 33 is only an "
-                "upper bound on dJ/dt and does not show monotonicity",
+                "upper bound on dJ/dt and does not show monotonicity"
+                + (f"; {REFINED_NOTE}" if costs.refined else ""),
     }
 
 

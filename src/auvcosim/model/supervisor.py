@@ -78,6 +78,15 @@ candidate until its own cost is beaten by the margin; the loop then uses DOF ``d
 ``(M_dd, D_dd)`` of bank row ``sel_d`` (outputs ``selected_x .. selected_psi``; ``selected`` is
 -1). A DOF without excitation (equal costs) keeps its candidate.
 
+*Rounding floor* (``cost_form = 1`` only; the paper's integrals are sums of squares and need
+none). A switch from ``cur`` to ``new`` also needs
+``J_cur > (1 + hysteresis) J_new + ROUNDING eps sqrt(k + 1) (S_cur / (Ir_cur + rho)
++ (1 + hysteresis) S_new / (Ir_new + rho))``, with ``S`` the sum of the absolute terms of
+``Ie`` (over the DOFs compared), ``k`` the points so far and ``ROUNDING = 8``: costs closer than
+the Gram form's rounding are not told apart (measured, the true candidate's ``Ie`` stays below
+``0.35 eps sqrt(k + 1) S``). Without it, at ``alpha = 0`` a loop near the truth switches on
+rounding every few steps.
+
 *Continuous* (``continuous = 1``, needs ``cost_form = 1``). The challenger of DOF ``d`` is the
 minimiser ``(M*, D*)`` of ``J_d`` over the box ``[M_dd_min, M_dd_max] x [D_dd_min, D_dd_max]``
 (:func:`auvcosim.model.boxmin.box_minimum`: exact, interior generalized eigenvector or edge
