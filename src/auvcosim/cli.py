@@ -1,4 +1,4 @@
-"""Command line: ``auvcosim pack | simulate | verify | reproduce``.
+"""Command line: ``auvcosim pack | simulate | verify | reproduce | campaign``.
 
 Exit codes: 0 ok, 1 the run failed (results so far are written and marked) or, for ``verify``,
 the verification failed (e.g. A_C not Hurwitz; the report is still written), 2 bad input.
@@ -168,6 +168,40 @@ def cmd_reproduce(args) -> int:
                      study=not args.no_study)
 
 
+def cmd_campaign(args) -> int:
+    from .campaign import run
+
+    result = run(args.spec, output_dir=args.output_dir and _output_dir(args.output_dir),
+                 workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                 keep_traces=args.keep_traces, progress=not args.quiet and sys.stderr.isatty())
+    failed = len(result.failed)
+    if not args.quiet:
+        print(f"campaign {result.spec.title}: {len(result.rows)} of {len(result.spec.runs)} runs "
+              f"({result.executed} run now, {result.skipped} already done), {failed} failed; "
+              f"wrote {result.output_dir / 'index.html'}")
+    if failed:
+        print(f"auvcosim campaign: {failed} runs failed; their messages are in "
+              f"{result.output_dir / 'runs.csv'}", file=sys.stderr)
+    return 1 if failed or not result.complete else 0
+
+
+def _add_campaign_parser(sub) -> None:
+    p = sub.add_parser("campaign", help="many runs of a TOML spec, on Dask")
+    p.add_argument("spec", help="campaign spec (.toml)")
+    p.add_argument("--output-dir", default=None,
+                   help="where the table, the runs and index.html go "
+                        "(default build/campaign/<spec name>)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="local worker processes (default: one per core; 1: in this process)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run on an existing Dask cluster, e.g. tcp://host:8786")
+    p.add_argument("--resume", action="store_true", help="run only what DIR is missing")
+    p.add_argument("--keep-traces", action="store_true",
+                   help="also write each run's result CSV to DIR/runs/<id>/results.csv")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_campaign)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="auvcosim", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -214,6 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-study", action="store_true",
                    help="skip the study of the supervisor's step (16 runs)")
     p.set_defaults(func=cmd_reproduce)
+    _add_campaign_parser(sub)
     return parser
 
 

@@ -81,22 +81,24 @@ def _resolve_bank_file(spec: SystemSpec, value: str) -> str:
 
 
 def split_settings(spec: SystemSpec, overrides: Mapping[str, Mapping[str, object]],
-                   engine: str = "native") -> dict[str, dict[str, object]]:
+                   engine: str = "native", source: str = "--set"
+                   ) -> dict[str, dict[str, object]]:
     """Merge ParameterBindings and overrides into ``{component: {name: typed value}}``.
 
     For our models every name must be a parameter or an unconnected input (checked against the
     variable table). A model that is not ours can only run on the FMI engine, which checks its
-    settings against the FMU's model description; its values pass through untyped.
+    settings against the FMU's model description; its values pass through untyped. ``source``
+    names where the overrides came from in messages (``--set``, a campaign spec's table).
     """
     connected = {(c.dst, c.dst_var) for c in spec.connections}
     settings: dict[str, dict[str, object]] = {}
     for comp_name in overrides:
         if comp_name not in spec.components:
-            raise SettingError(f"--set {comp_name}.*: unknown component {comp_name!r} "
+            raise SettingError(f"{source} {comp_name}.*: unknown component {comp_name!r} "
                                f"(have {', '.join(spec.components)})")
     for name, comp in spec.components.items():
         itf = INTERFACES.get(comp.model)
-        sets = (("parameter set", comp.parameters), ("--set", overrides.get(name, {})))
+        sets = (("parameter set", comp.parameters), (source, overrides.get(name, {})))
         if itf is None:
             if engine != "fmi":
                 raise SystemDescriptionError(
@@ -241,8 +243,10 @@ def prepare(system: str | Path | SystemSpec, *, engine: str = "fmi",
             algorithm: str = "gauss-seidel", stop_time: float | None = None,
             base_step: float | None = None, steps: Mapping[str, float] | None = None,
             settings: Iterable[str] | Mapping[str, Mapping[str, object]] = (),
-            parameter_sets: Mapping[str, str | Path] | None = None) -> Prepared:
-    """Everything :func:`simulate` checks before a unit is made."""
+            parameter_sets: Mapping[str, str | Path] | None = None,
+            source: str = "--set") -> Prepared:
+    """Everything :func:`simulate` checks before a unit is made (``source`` names where the
+    settings came from in messages, see :func:`split_settings`)."""
     if engine not in ENGINES:
         raise SettingError(f"unknown engine {engine!r} (choose {', '.join(ENGINES)})")
     if algorithm not in master.ALGORITHMS:
@@ -252,7 +256,7 @@ def prepare(system: str | Path | SystemSpec, *, engine: str = "fmi",
     spec = apply_parameter_sets(spec, parameter_sets)
     _check_feedthrough_loops(spec)
     overrides = settings if isinstance(settings, Mapping) else parse_assignments(settings)
-    typed = split_settings(spec, overrides, engine)
+    typed = split_settings(spec, overrides, engine, source)
     base = spec.base_step if base_step is None else float(base_step)
     all_steps = {n: (c.step if c.step is not None else base) for n, c in spec.components.items()}
     for comp, h in (steps or {}).items():

@@ -1,0 +1,428 @@
+"""A campaign spec (TOML): what to run, read, checked against the system and expanded into runs.
+
+::
+
+    title = "How many candidates?"        # optional, the report's title
+    system = "../build/AUVUnfalsified.ssp" # relative to the spec file
+    engine = "native"                      # "fmi" (default) or "native"
+    algorithm = "gauss-seidel"             # or "jacobi"
+    base_step = 0.001                      # optional, default the SSD's
+    stop_time = 10.0                       # optional, default the SSD's
+    steps = { supervisor = 0.002 }         # optional, fixed communication steps
+    [set]                                  # fixed for every run
+    "supervisor.alpha" = 1e-14
+    [grid]                                 # every combination (first key varies slowest)
+    "supervisor.seed" = [1, 2, 3, 4]
+    "steps.supervisor" = [0.001, 0.002]
+    "parameter_set.supervisor" = ["", "../ssp/resources/supervisor_paper_cost.ssv"]
+    [random]                               # n seeded samples, crossed with the grid
+    n = 50
+    seed = 7
+    "plant.TEx" = { uniform = [-50.0, 50.0] }
+
+A key is a ``--set`` target exactly as on the command line (``component.name``), or
+``steps.component`` (a communication step, as ``--step``), or ``parameter_set.component`` (an
+SSV file relative to the spec file, as ``--parameter-set``; ``""`` keeps the system's own
+bindings). Dotted keys may be written unquoted (TOML nests them; they are joined again).
+
+Distributions of ``[random]`` (each an inline table with one key):
+
+* ``uniform = [lo, hi]``: uniform in ``[lo, hi)``;
+* ``loguniform = [lo, hi]``: ``exp`` of uniform in ``[ln lo, ln hi)``, ``0 < lo < hi``;
+* ``normal = [mean, std]``: Gaussian, ``std >= 0``;
+* ``integers = [lo, hi]``: uniform integers in ``[lo, hi]`` (both included);
+* ``choice = [v1, v2, ...]``: one of the values, each equally likely.
+
+Each key draws its ``n`` samples from its own generator,
+``numpy.random.default_rng(SeedSequence([seed, crc32(key)]))``, so adding or removing a key
+leaves the other keys' samples unchanged.
+
+Every name is checked against the system before any run starts (through
+:func:`auvcosim.simulation.prepare`, and by building our models' cores, which check values):
+a bad spec raises :class:`~auvcosim.errors.SettingError` naming the spec file, its table and
+the key. Each run gets a stable id: a hash of everything that determines its result (the
+system archive's bytes, engine, algorithm, steps, stop time, every setting and the parameter
+sets' bytes), so the same spec gives the same ids on any machine and a resumed campaign knows
+which runs it already has.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+import sys
+import zlib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError, SettingError
+from ..model.variables import INTERFACES
+from ..simulation import ENGINES, prepare
+from ..ssp.read import load_system
+from ..ssp.system import SystemSpec
+from .payload import Payload, system_payload
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+__all__ = ["CampaignSpec", "RunTask", "load_spec", "parse_spec", "DISTRIBUTIONS", "TOP_KEYS"]
+
+#: Keys allowed at the top of a spec.
+TOP_KEYS = ("title", "system", "engine", "algorithm", "base_step", "stop_time", "steps", "set",
+            "grid", "random")
+DISTRIBUTIONS = ("uniform", "loguniform", "normal", "integers", "choice")
+_SCALAR = (bool, int, float, str)
+
+
+@dataclass(frozen=True)
+class RunTask:
+    """One run, everything a worker needs (small: the system travels once, in the payload).
+
+    ``settings`` is ``{component: {name: value}}`` (fixed and factors merged),
+    ``parameter_sets`` ``{component: payload file name}``, ``factors`` the values of the
+    campaign's factors for this run (key -> value, in spec order).
+    """
+
+    run_id: str
+    index: int
+    digest: str
+    engine: str
+    algorithm: str
+    stop_time: float | None
+    base_step: float | None
+    steps: dict[str, float]
+    settings: dict[str, dict[str, Any]]
+    parameter_sets: dict[str, str]
+    factors: dict[str, Any]
+    keep_traces: bool = False
+
+
+@dataclass
+class CampaignSpec:
+    """A checked spec: its runs in order, and the payload every worker receives once."""
+
+    path: Path
+    title: str
+    engine: str
+    algorithm: str
+    stop_time: float | None
+    base_step: float | None
+    factors: list[str]
+    runs: list[RunTask]
+    payload: Payload
+    fingerprint: str
+    raw: dict[str, Any] = field(default_factory=dict)
+
+
+def load_spec(path: str | Path) -> CampaignSpec:
+    """Read and check the TOML spec at ``path`` (see the module docstring)."""
+    p = Path(path)
+    try:
+        text = p.read_bytes().decode("utf-8")
+    except OSError as exc:
+        raise SettingError(f"{p}: cannot read the campaign spec ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise SettingError(f"{p}: the campaign spec is not UTF-8 text") from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SettingError(f"{p}: not valid TOML ({exc})") from None
+    return parse_spec(raw, p)
+
+
+# ----------------------------------------------------------------------------- reading
+
+
+def _flatten(table: Mapping[str, Any], where: str, leaf: Any = None) -> dict[str, Any]:
+    """``{"supervisor": {"seed": 1}}`` -> ``{"supervisor.seed": 1}``; ``leaf(value)`` says
+    whether a table is a value (a distribution) rather than a namespace."""
+    out: dict[str, Any] = {}
+    for key, value in table.items():
+        if isinstance(value, Mapping) and not (leaf and leaf(value)):
+            for sub, v in _flatten(value, where, leaf).items():
+                out[f"{key}.{sub}"] = v
+        else:
+            out[key] = value
+    return out
+
+
+def _number(where: str, value: Any, positive: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) \
+            or not math.isfinite(value) or (positive and value <= 0):
+        raise SettingError(f"{where}: expected a {'positive ' if positive else ''}finite "
+                           f"number, got {value!r}")
+    return float(value)
+
+
+def _choice(where: str, value: Any, choices: tuple[str, ...]) -> str:
+    if value not in choices:
+        raise SettingError(f"{where}: expected one of {', '.join(choices)}, got {value!r}")
+    return str(value)
+
+
+def _table(raw: Mapping[str, Any], name: str, label: str) -> Mapping[str, Any]:
+    value = raw.get(name, {})
+    if not isinstance(value, Mapping):
+        raise SettingError(f"{label}: {name} must be a table ([{name}])")
+    return value
+
+
+def _top(raw: Mapping[str, Any], label: str) -> dict[str, Any]:
+    unknown = [k for k in raw if k not in TOP_KEYS]
+    if unknown:
+        raise SettingError(f"{label}: unknown key {unknown[0]!r} (allowed: {', '.join(TOP_KEYS)})")
+    if "system" not in raw:
+        raise SettingError(f"{label}: system is missing (the .ssp, .ssd or folder to run)")
+    if not isinstance(raw["system"], str) or not raw["system"]:
+        raise SettingError(f"{label}: system must be a path (a string)")
+    title = raw.get("title", "")
+    if not isinstance(title, str):
+        raise SettingError(f"{label}: title must be a string")
+    return {
+        "title": title,
+        "engine": _choice(f"{label}: engine", raw.get("engine", "fmi"), ENGINES),
+        "algorithm": _choice(f"{label}: algorithm", raw.get("algorithm", "gauss-seidel"),
+                             ("gauss-seidel", "jacobi")),
+        "stop_time": (None if "stop_time" not in raw
+                      else _number(f"{label}: stop_time", raw["stop_time"], positive=True)),
+        "base_step": (None if "base_step" not in raw
+                      else _number(f"{label}: base_step", raw["base_step"], positive=True)),
+    }
+
+
+def _is_distribution(value: Mapping[str, Any]) -> bool:
+    return len(value) == 1 and next(iter(value)) in DISTRIBUTIONS
+
+
+# ----------------------------------------------------------------------------- checking
+
+
+class _Checker:
+    """Checks keys and values against the loaded system; makes the run settings."""
+
+    def __init__(self, label: str, spec_dir: Path, system: SystemSpec, top: dict[str, Any]):
+        self.label, self.spec_dir, self.system, self.top = label, spec_dir, system, top
+        self.ssv_files: dict[str, Path] = {}  # payload name -> file
+
+    def kind(self, where: str, key: str) -> tuple[str, str, str]:
+        """``(kind, component, name)`` of a key: kind is ``set``, ``steps`` or
+        ``parameter_set``."""
+        head, dot, rest = key.partition(".")
+        if not dot or not head or not rest:
+            raise SettingError(f"{where}: expected component.name, steps.component or "
+                               "parameter_set.component")
+        if head in ("steps", "parameter_set"):
+            if rest not in self.system.components:
+                raise SettingError(f"{where}: unknown component {rest!r} (have "
+                                   f"{', '.join(self.system.components)})")
+            return head, rest, ""
+        if head not in self.system.components:
+            raise SettingError(f"{where}: unknown component {head!r} (have "
+                               f"{', '.join(self.system.components)})")
+        return "set", head, rest
+
+    def value(self, where: str, key: str, value: Any) -> Any:
+        """``value`` checked for the TOML type the key takes; returns it as given."""
+        kind, comp, name = self.kind(where, key)
+        if not isinstance(value, _SCALAR):
+            raise SettingError(f"{where}: expected a number, boolean or string, got "
+                               f"{type(value).__name__}")
+        if kind == "steps":
+            return _number(where, value, positive=True)
+        if kind == "parameter_set":
+            if not isinstance(value, str):
+                raise SettingError(f"{where}: expected a path to an .ssv file (a string)")
+            if value:
+                self.ssv(where, value)
+            return value
+        itf = INTERFACES.get(self.system.components[comp].model)
+        var = next((v for v in itf.variables if v.name == name), None) if itf else None
+        if var is None:
+            return value  # an unknown name: prepare() names it; a foreign model's: passed on
+        expected = {"Real": (int, float), "Integer": (int,), "Enumeration": (int,),
+                    "Boolean": (bool,), "String": (str,)}.get(var.type, _SCALAR)
+        if isinstance(value, bool) is not (var.type == "Boolean") \
+                or not isinstance(value, expected):
+            raise SettingError(f"{where}: {comp}.{name} is {var.type}, got "
+                               f"{type(value).__name__} {value!r}")
+        return value
+
+    def ssv(self, where: str, value: str) -> str:
+        """The payload name of a parameter-set file (relative to the spec file)."""
+        path = Path(value) if Path(value).is_absolute() else self.spec_dir / value
+        if not path.is_file():
+            raise SettingError(f"{where}: parameter set {value} not found (looked at {path})")
+        digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+        name = f"ssv/{digest}/{path.name}"
+        self.ssv_files[name] = path
+        return name
+
+    def task_args(self, where: str, values: Mapping[str, Any]) -> dict[str, Any]:
+        """Settings, steps and parameter sets of one run from its keys -> values."""
+        settings: dict[str, dict[str, Any]] = {}
+        steps: dict[str, float] = {}
+        psets: dict[str, str] = {}
+        for key, value in values.items():
+            kind, comp, name = self.kind(where, key)
+            if kind == "steps":
+                steps[comp] = float(value)
+            elif kind == "parameter_set":
+                if value:
+                    psets[comp] = self.ssv(f"{where} {key}", value)
+            else:
+                settings.setdefault(comp, {})[name] = value
+        return {"settings": settings, "steps": steps, "parameter_sets": psets}
+
+    def check_run(self, where: str, args: Mapping[str, Any]) -> None:
+        """``prepare`` the run (names, types, steps) and build our models' cores (values)."""
+        from ..cosim.native import CORES, build_core
+
+        top = self.top
+        try:
+            prepared = prepare(self.system, engine=top["engine"], algorithm=top["algorithm"],
+                               stop_time=top["stop_time"], base_step=top["base_step"],
+                               steps=args["steps"], settings=args["settings"],
+                               parameter_sets={c: self.ssv_files[n] for c, n in
+                                               args["parameter_sets"].items()},
+                               source=where)
+            for name, comp in prepared.spec.components.items():
+                if comp.model in CORES:
+                    build_core(comp.model, name, prepared.settings.get(name, {}))
+        except InputError as exc:
+            msg = str(exc)
+            raise SettingError(msg if msg.startswith(where) else f"{where}: {msg}") from None
+
+
+# ----------------------------------------------------------------------------- expansion
+
+
+def _grid(label: str, checker: _Checker, raw: Mapping[str, Any]) -> dict[str, list[Any]]:
+    grid: dict[str, list[Any]] = {}
+    for key, values in _flatten(_table(raw, "grid", label), "grid").items():
+        where = f"{label}: [grid] {key}"
+        if not isinstance(values, list):
+            raise SettingError(f"{where}: expected a list of values")
+        if not values:
+            raise SettingError(f"{where}: empty list (the grid would have no runs)")
+        grid[key] = [checker.value(f"{where}[{i}]", key, v) for i, v in enumerate(values)]
+    return grid
+
+
+def _draw(where: str, dist: str, args: Any, n: int, rng: np.random.Generator) -> list[Any]:
+    if not isinstance(args, list) or not args:
+        raise SettingError(f"{where}: {dist} takes a list of values")
+    if dist == "choice":
+        return [args[int(i)] for i in rng.integers(0, len(args), size=n)]
+    if len(args) != 2:
+        raise SettingError(f"{where}: {dist} takes [a, b], got {args!r}")
+    a, b = (_number(where, v) for v in args)
+    if dist == "integers":
+        if not all(isinstance(v, int) and not isinstance(v, bool) for v in args) or a > b:
+            raise SettingError(f"{where}: integers takes [lo, hi], integers with lo <= hi")
+        return [int(v) for v in rng.integers(int(a), int(b), size=n, endpoint=True)]
+    if dist == "normal":
+        if b < 0:
+            raise SettingError(f"{where}: normal takes [mean, std] with std >= 0")
+        return [float(v) for v in rng.normal(a, b, size=n)]
+    if not a < b or (dist == "loguniform" and a <= 0):
+        raise SettingError(f"{where}: {dist} takes [lo, hi] with "
+                           f"{'0 < ' if dist == 'loguniform' else ''}lo < hi")
+    if dist == "loguniform":
+        return [float(v) for v in np.exp(rng.uniform(math.log(a), math.log(b), size=n))]
+    return [float(v) for v in rng.uniform(a, b, size=n)]
+
+
+def _random(label: str, checker: _Checker, raw: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """The ``n`` samples of ``[random]`` (key -> value each), or ``[{}]`` without it."""
+    table = dict(_table(raw, "random", label))
+    if not table:
+        return [{}]
+    n, seed = table.pop("n", None), table.pop("seed", 0)
+    where = f"{label}: [random]"
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise SettingError(f"{where} n: expected the number of samples (an integer >= 1), "
+                           f"got {n!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise SettingError(f"{where} seed: expected an integer >= 0, got {seed!r}")
+    keys = _flatten(table, "random", _is_distribution)
+    if not keys:
+        raise SettingError(f"{where}: no key to sample (give component.name = "
+                           "{ uniform = [lo, hi] })")
+    samples: list[dict[str, Any]] = [{} for _ in range(n)]
+    for key, spec in keys.items():
+        kwhere = f"{where} {key}"
+        if not isinstance(spec, Mapping) or not _is_distribution(spec):
+            raise SettingError(f"{kwhere}: expected a distribution, one of "
+                               f"{{ {' | '.join(f'{d} = [...]' for d in DISTRIBUTIONS)} }}")
+        dist, args = next(iter(spec.items()))
+        rng = np.random.default_rng(np.random.SeedSequence([seed, zlib.crc32(key.encode())]))
+        for sample, v in zip(samples, _draw(kwhere, dist, args, n, rng), strict=True):
+            sample[key] = checker.value(kwhere, key, v)
+    return samples
+
+
+def _digest(obj: Any) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def parse_spec(raw: Mapping[str, Any], path: str | Path) -> CampaignSpec:
+    """Check a spec already read from TOML (``path`` names it in messages and anchors
+    relative paths) and expand it into runs."""
+    path = Path(path)
+    label = str(path)
+    top = _top(raw, label)
+    system_path = Path(raw["system"])
+    if not system_path.is_absolute():
+        system_path = path.parent / system_path
+    try:
+        system = load_system(system_path)
+    except InputError as exc:
+        raise SettingError(f"{label}: system: {exc}") from None
+    checker = _Checker(label, path.parent, system, top)
+    fixed = dict(_flatten(_table(raw, "set", label), "set"))
+    steps_table = _table(raw, "steps", label)
+    fixed.update({f"steps.{k}": v for k, v in steps_table.items()})
+    for key, value in fixed.items():
+        fixed[key] = checker.value(f"{label}: [set] {key}", key, value)
+    grid = _grid(label, checker, raw)
+    samples = _random(label, checker, raw)
+    factors = list(grid) + [k for k in samples[0] if k not in grid]
+    clash = [k for k in factors if k in fixed]
+    if clash:
+        raise SettingError(f"{label}: {clash[0]} is both fixed ([set]) and a factor")
+    checker.check_run(f"{label}: [set]", checker.task_args(f"{label}: [set]", fixed))
+    combos = [dict(zip(grid, c, strict=True)) for c in itertools.product(*grid.values())]
+    expanded = [{**g, **s} for g in combos for s in samples]
+    for key in grid:  # each value alone first, so a bad value names its key
+        for v in dict.fromkeys(map(repr, grid[key])):
+            value = next(x for x in grid[key] if repr(x) == v)
+            where = f"{label}: [grid] {key} = {value!r}"
+            checker.check_run(where, checker.task_args(where, {**fixed, key: value}))
+    payload = system_payload(system, system_path, top["engine"], checker.ssv_files)
+    base = {"system": payload.digest, **top, "title": None, "fixed": fixed}
+    fingerprint = _digest(base)
+    runs = []
+    for i, values in enumerate(expanded):
+        where = f"{label}: run {i} (" + ", ".join(f"{k} = {v!r}" for k, v in values.items()) + ")"
+        args = checker.task_args(where, {**fixed, **values})
+        checker.check_run(where, args)
+        run_id = _digest({**base, "factors": values})[:12]
+        runs.append(RunTask(run_id=run_id, index=i, digest=payload.digest,
+                            engine=top["engine"], algorithm=top["algorithm"],
+                            stop_time=top["stop_time"], base_step=top["base_step"], **args,
+                            factors=values))
+    system.close()
+    if len({r.run_id for r in runs}) != len(runs):
+        raise SettingError(f"{label}: two runs are the same (a factor repeats a value)")
+    return CampaignSpec(path=path, title=top["title"] or path.stem, engine=top["engine"],
+                        algorithm=top["algorithm"], stop_time=top["stop_time"],
+                        base_step=top["base_step"], factors=factors, runs=runs,
+                        payload=payload, fingerprint=fingerprint, raw=dict(raw))
