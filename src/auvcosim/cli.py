@@ -18,6 +18,7 @@ from .errors import InputError as BadInput
 __all__ = ["main", "console_main", "BadInput"]
 
 DEFAULT_SYSTEM = "ssp"
+BANK_STUDY = "ssp/campaigns/bank_study.toml"
 
 
 def _steps(items: list[str]) -> dict[str, float]:
@@ -164,8 +165,21 @@ def cmd_verify(args) -> int:
 def cmd_reproduce(args) -> int:
     from .analysis.reproduce import reproduce
 
-    return reproduce(_output_dir(args.output_dir), system=args.system, paper_cost=args.paper_cost,
-                     study=not args.no_study)
+    out = _output_dir(args.output_dir)
+    bank_dir, failed = None, 0
+    if args.bank_study:
+        from .campaign import run
+
+        bank_dir = out / "bank_study"
+        result = run(args.bank_study, output_dir=bank_dir, workers=args.workers,
+                     progress=sys.stderr.isatty())
+        failed = len(result.failed)
+        if failed:
+            print(f"auvcosim reproduce: {failed} bank-study runs failed (see "
+                  f"{bank_dir / 'runs.csv'})", file=sys.stderr)
+    code = reproduce(out, system=args.system, paper_cost=args.paper_cost,
+                     study=not args.no_study, bank_study=bank_dir)
+    return code or (1 if failed else 0)
 
 
 def cmd_campaign(args) -> int:
@@ -247,6 +261,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also run with the paper's cost weighting alpha = 1e-8")
     p.add_argument("--no-study", action="store_true",
                    help="skip the study of the supervisor's step (16 runs)")
+    p.add_argument("--bank-study", nargs="?", const=BANK_STUDY, default=None, metavar="SPEC",
+                   help="also run the bank-size campaign (default spec "
+                        f"{BANK_STUDY}: 60 runs) and add its section")
+    p.add_argument("--workers", type=int, default=None,
+                   help="worker processes for --bank-study (default: one per core)")
     p.set_defaults(func=cmd_reproduce)
     _add_campaign_parser(sub)
     return parser

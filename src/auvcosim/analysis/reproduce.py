@@ -25,6 +25,7 @@ from ..model.parameters import (
 from ..model.variables import DOF
 from ..simulation import simulate
 from ..ssp.read import load_system
+from . import bank_study as bank_study_
 from . import claims as claims_
 from . import report
 from .bank import BankRecorder
@@ -257,8 +258,11 @@ def _write_rows(path: Path, rows: list[dict]) -> None:
         w.writerows(rows)
 
 
-def reproduce(output_dir: Path, system="ssp", paper_cost: bool = False, study: bool = True) -> int:
-    """Run everything and write the report; returns the exit code."""
+def reproduce(output_dir: Path, system="ssp", paper_cost: bool = False, study: bool = True,
+              bank_study: Path | None = None) -> int:
+    """Run everything and write the report; returns the exit code. ``bank_study`` is the
+    folder of a finished bank-size campaign (:mod:`auvcosim.analysis.bank_study`) whose section
+    the report adds."""
     out = Path(output_dir)
     out.mkdir(parents=True, exist_ok=True)
     res, summ, t_J, bank = run_scenario(system, record_costs=True)
@@ -283,12 +287,13 @@ def reproduce(output_dir: Path, system="ssp", paper_cost: bool = False, study: b
     figures = _figures(res, t_J, out)
     write_json({"claims": claims, "nearness": near, "summary": summ,
                 "paper_cost_summary": paper, "step_study": study_rows}, out / "claims.json")
-    _write_html(out / "index.html", summ, table, claims, study_rows, paper, figures)
+    extra = [bank_study_.section(bank_study, out)] if bank_study is not None else []
+    _write_html(out / "index.html", summ, table, claims, study_rows, paper, figures, extra)
     print(f"wrote {out / 'index.html'}")
     return 0
 
 
-def _write_html(path, summ, table, claims, study_rows, paper, figures) -> None:
+def _write_html(path, summ, table, claims, study_rows, paper, figures, extra=()) -> None:
     intro = report.paragraph(
         "Scenario: 20 candidates uniform in the bounds of Tables 1 and 2 (seed 1), 20 s, "
         "L1 = 25, L2 = 625, eta(0) = [1, 1, 0.5, 0.1], psi_des = pi/3 (garbled in the paper's "
@@ -307,6 +312,7 @@ def _write_html(path, summ, table, claims, study_rows, paper, figures) -> None:
             "Selection, settle time and steady error against the supervisor's communication "
             "step (plant 1 ms). matches_1ms: same candidate, settle time within 20 ms, steady "
             "error within 25 %.") + _table(study_rows)))
+    sections += list(extra)
     sections.append(("Figures", "".join(figures)))
     path.write_text(report.html_page("auvcosim: the paper's experiment reproduced", sections,
                                      intro=intro))

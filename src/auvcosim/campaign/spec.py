@@ -202,6 +202,12 @@ def _is_distribution(value: Mapping[str, Any]) -> bool:
     return len(value) == 1 and next(iter(value)) in DISTRIBUTIONS
 
 
+def _is_leaf(value: Mapping[str, Any]) -> bool:
+    """A table of ``[random]`` that is a value (``{ uniform = [lo, hi] }``, or a misspelt
+    distribution), not a namespace of further keys."""
+    return not any(isinstance(v, Mapping) for v in value.values())
+
+
 # ----------------------------------------------------------------------------- checking
 
 
@@ -318,7 +324,7 @@ def _grid(label: str, checker: _Checker, raw: Mapping[str, Any]) -> dict[str, li
 
 def _draw(where: str, dist: str, args: Any, n: int, rng: np.random.Generator) -> list[Any]:
     if not isinstance(args, list) or not args:
-        raise SettingError(f"{where}: {dist} takes a list of values")
+        raise SettingError(f"{where}: {dist} takes a list of values, got {args!r}")
     if dist == "choice":
         return [args[int(i)] for i in rng.integers(0, len(args), size=n)]
     if len(args) != 2:
@@ -352,7 +358,7 @@ def _random(label: str, checker: _Checker, raw: Mapping[str, Any]) -> list[dict[
                            f"got {n!r}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise SettingError(f"{where} seed: expected an integer >= 0, got {seed!r}")
-    keys = _flatten(table, "random", _is_distribution)
+    keys = _flatten(table, "random", _is_leaf)
     if not keys:
         raise SettingError(f"{where}: no key to sample (give component.name = "
                            "{ uniform = [lo, hi] })")
