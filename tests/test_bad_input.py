@@ -46,3 +46,34 @@ def test_simulate_refuses_bad_settings(engine, args, match, system_with_fmus, ca
 def test_verify_refuses_the_same_settings(args, match, system_with_fmus, tmp_path, capsys):
     rc = main(["verify", str(system_with_fmus), "--output-dir", str(tmp_path / "v"), *args])
     assert_bad_input(rc, capsys, match)
+
+
+def _toml_value(text: str) -> str:
+    """A ``--set``/``--step`` value as the TOML a campaign spec would hold (a number if it
+    reads as one, else a string)."""
+    for kind in (int, float):
+        try:
+            kind(text)
+        except ValueError:
+            continue
+        return text
+    return f'"{text}"'
+
+
+_FLAG_TO_KEY = {"--set": "{}", "--step": "steps.{}", "--parameter-set": "parameter_set.{}"}
+
+
+@pytest.mark.parametrize(("args", "match"), [
+    (a, m) for a, m in BAD_SETTINGS
+    if len(a) == 2 and "=" in a[1] and not m.startswith(("COMPONENT", "given"))])
+def test_campaign_refuses_the_same_settings(args, match, tmp_path, capsys):
+    """A campaign's keys are the ``--set`` / ``--step`` / ``--parameter-set`` targets: the same
+    bad values get the same exit 2 naming them, before any run."""
+    from conftest import REPO
+
+    key, _, value = args[1].partition("=")
+    spec = tmp_path / "c.toml"
+    spec.write_text(f'system = "{REPO / "ssp"}"\nengine = "native"\nstop_time = 1.0\n[grid]\n'
+                    f'"{_FLAG_TO_KEY[args[0]].format(key)}" = [{_toml_value(value)}]\n')
+    rc = main(["campaign", str(spec), "--workers", "1", "--output-dir", str(tmp_path / "o")])
+    assert_bad_input(rc, capsys, match)

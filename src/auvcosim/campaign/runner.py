@@ -103,6 +103,7 @@ def _start(spec: CampaignSpec, out: Path, resume: bool) -> dict[str, dict[str, A
     manifest = out / "campaign.json"
     done: dict[str, dict[str, Any]] = {}
     if resume:
+        journal.repair()
         done = journal.read()
     else:
         if manifest.exists() and (out / "runs").is_dir():

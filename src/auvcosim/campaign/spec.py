@@ -157,8 +157,8 @@ def _flatten(table: Mapping[str, Any], where: str, leaf: Any = None) -> dict[str
 def _number(where: str, value: Any, positive: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) \
             or not math.isfinite(value) or (positive and value <= 0):
-        raise SettingError(f"{where}: expected a {'positive ' if positive else ''}finite "
-                           f"number, got {value!r}")
+        raise SettingError(f"{where}: expected a finite number{' > 0' if positive else ''}, "
+                           f"got {value!r}")
     return float(value)
 
 

@@ -98,6 +98,15 @@ class Journal:
                     rows[row["run_id"]] = row
         return rows
 
+    def repair(self) -> None:
+        """Cut a torn last line (a client killed mid-write), so the next row starts a line."""
+        if not self.path.exists():
+            return
+        data = self.path.read_bytes()
+        if data and not data.endswith(b"\n"):
+            with self.path.open("r+b") as f:
+                f.truncate(data.rfind(b"\n") + 1)
+
     def reset(self) -> None:
         write_atomic(self.path, "")
 
