@@ -17,9 +17,9 @@ demo: $(STAMP)
 	$(PY) build_fmus.py --out build/fmus
 	$(VENV)/bin/auvcosim pack --out build/AUVUnfalsified.ssp
 	$(VENV)/bin/auvcosim simulate build/AUVUnfalsified.ssp --output-file build/results/paper.csv --summary build/results/summary.json
-	$(VENV)/bin/auvcosim reproduce --output-dir build/reproduce --paper-cost
+	$(VENV)/bin/auvcosim reproduce --output-dir build/reproduce --paper-cost --bank-study
 	$(VENV)/bin/auvcosim verify build/AUVUnfalsified.ssp --output-dir build/verify
-	@echo "Reports: build/reproduce/index.html and build/verify/index.html"
+	@echo "Reports: build/reproduce/index.html (bank study: build/reproduce/bank_study/index.html) and build/verify/index.html"
 
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
@@ -28,6 +28,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/run.py --json build/bench.json
+	$(PY) benchmarks/campaign.py --json build/bench_campaign.json
 
 clean:
 	rm -rf build $(VENV)

@@ -103,3 +103,21 @@ def test_memory_and_targets(quick):
     for t in targets:
         assert set(t) >= {"target", "value", "goal", "met"}
         assert t["met"] in (True, False, None)
+
+
+@pytest.mark.slow
+def test_campaign_benchmark_quick_run(tmp_path):
+    """``benchmarks/campaign.py --quick``: runs to the end and reports sane figures (no timing
+    asserted), and the 1- and 2-worker tables are equal."""
+    out = tmp_path / "campaign.json"
+    proc = subprocess.run(
+        [sys.executable, str(REPO / "benchmarks" / "campaign.py"), "--quick", "--json", str(out)],
+        cwd=tmp_path, capture_output=True, text=True, timeout=600, check=False)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    report = json.loads(out.read_text())
+    for key in ("loop_s", "campaign_1_s", "campaign_2_s", "campaign_2_with_startup_s",
+                "mean_run_s", "speedup_2"):
+        assert _positive(report[key]), key
+    assert math.isfinite(report["overhead_1_pct"]) and math.isfinite(report["overhead_2_pct"])
+    assert report["tables_equal"] is True
+    assert "Campaign benchmark" in proc.stdout and "targets" in proc.stdout

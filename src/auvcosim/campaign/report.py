@@ -5,7 +5,8 @@ that completed, each key metric against each factor (a point per run, the median
 of the factor as a line), a heatmap of the median of key metrics over two factors (the first
 two with 2 to 40 distinct values), the failed runs with their messages, and the runs
 themselves (the first 200; all are in ``runs.csv``). Figures use matplotlib's Agg canvas
-through :mod:`auvcosim.analysis.report`, never pyplot.
+through :mod:`auvcosim.analysis.report`, never pyplot; each is also saved as a PNG in
+``figures/`` beside the page.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from __future__ import annotations
 import math
 import statistics
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -34,6 +36,10 @@ KEY_METRICS: dict[str, tuple[str, bool]] = {
 _MAX_ROWS = 200
 
 
+def _slug(name: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in name)
+
+
 def _numeric(values: Sequence[Any]) -> bool:
     return all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
 
@@ -47,7 +53,7 @@ def _log_ok(values: Sequence[float], log: bool) -> bool:
     return log and len(values) > 0 and min(values) > 0
 
 
-def _distributions(ok: Sequence[dict[str, Any]]) -> str:
+def _distributions(ok: Sequence[dict[str, Any]], save: Path) -> str:
     fig = html.new_figure(10, 5.5)
     axes = fig.subplots(2, 3).ravel()
     for ax, (col, (label, log)) in zip(axes, KEY_METRICS.items(), strict=True):
@@ -63,7 +69,8 @@ def _distributions(ok: Sequence[dict[str, Any]]) -> str:
         ax.set_xlabel(label, fontsize=9)
         ax.set_ylabel("runs", fontsize=9)
     fig.suptitle(f"Distribution over {len(ok)} completed runs")
-    return html.figure(fig, "Distribution of each key metric over the runs that completed")
+    return html.figure(fig, "Distribution of each key metric over the runs that completed",
+                       save_to=save / "distributions.png")
 
 
 def _positions(values: Sequence[Any]) -> tuple[list[float], list[Any] | None]:
@@ -74,7 +81,7 @@ def _positions(values: Sequence[Any]) -> tuple[list[float], list[Any] | None]:
     return [float(cats.index(str(v))) for v in values], cats
 
 
-def _against(ok: Sequence[dict[str, Any]], factor: str) -> str:
+def _against(ok: Sequence[dict[str, Any]], factor: str, save: Path) -> str:
     fig = html.new_figure(10, 5.5)
     axes = fig.subplots(2, 3).ravel()
     xs_all = [r[factor] for r in ok]
@@ -102,7 +109,8 @@ def _against(ok: Sequence[dict[str, Any]], factor: str) -> str:
         ax.set_xlabel(factor, fontsize=9)
         ax.set_ylabel(label, fontsize=9)
     fig.suptitle(f"Key metrics against {factor} (dots: runs; line: median per value)")
-    return html.figure(fig, f"Each key metric against {factor}")
+    return html.figure(fig, f"Each key metric against {factor}",
+                       save_to=save / f"against_{_slug(factor)}.png")
 
 
 def heatmap_factors(factors: Sequence[str], rows: Sequence[dict[str, Any]]) -> list[str]:
@@ -115,7 +123,7 @@ def heatmap_factors(factors: Sequence[str], rows: Sequence[dict[str, Any]]) -> l
     return picked[:2]
 
 
-def _heatmap(ok: Sequence[dict[str, Any]], fx: str, fy: str) -> str:
+def _heatmap(ok: Sequence[dict[str, Any]], fx: str, fy: str, save: Path) -> str:
     metrics = ["settle_time_0_1m", "steady_rms_x", "estimate_distance"]
     xv = sorted({r[fx] for r in ok}, key=lambda v: (str(type(v)), v))
     yv = sorted({r[fy] for r in ok}, key=lambda v: (str(type(v)), v))
@@ -136,7 +144,7 @@ def _heatmap(ok: Sequence[dict[str, Any]], fx: str, fy: str) -> str:
         ax.set_ylabel(fy, fontsize=9)
         ax.set_title(f"median {KEY_METRICS[col][0]}", fontsize=9)
     return html.figure(fig, f"Median of key metrics over {fx} and {fy} (blank: no completed "
-                            "run)")
+                            "run)", save_to=save / "heatmap.png")
 
 
 def _setup(result: Any) -> str:
@@ -172,15 +180,18 @@ def write_report(result: Any) -> None:
     ok = [r for r in rows if r["status"] == "ok"]
     failed = [r for r in rows if r["status"] != "ok"]
     sections = [("Set-up", _setup(result))]
+    save = result.output_dir / "figures"
+    save.mkdir(exist_ok=True)
     if ok:
-        sections.append(("Metric distributions", _distributions(ok)))
+        sections.append(("Metric distributions", _distributions(ok, save)))
         varied = [f for f in spec.factors if len({repr(r.get(f)) for r in ok}) > 1]
         if varied:
             sections.append(("Metrics against each factor",
-                             "".join(_against(ok, f) for f in varied)))
+                             "".join(_against(ok, f, save) for f in varied)))
         pair = heatmap_factors(varied, ok)
-        sections.append(("Heatmap over two factors", _heatmap(ok, *pair) if len(pair) == 2
-                         else html.paragraph("Needs two factors with 2 to 40 values each.")))
+        sections.append(("Heatmap over two factors",
+                         _heatmap(ok, pair[0], pair[1], save) if len(pair) == 2 else
+                         html.paragraph("Needs two factors with 2 to 40 values each.")))
     sections.append(("Failed runs", _rows_table(result, failed, ["message"]) if failed
                      else html.paragraph("None.")))
     sections.append(("Runs", _rows_table(result, rows, [

@@ -1,0 +1,161 @@
+"""Benchmark of campaigns: N runs of the paper scenario as a plain loop, on 1 worker, on 2.
+
+    python benchmarks/campaign.py [--runs 40] [--stop-time 10] [--engine fmi|native]
+                                  [--json out.json] [--quick]
+
+Side by side in one process and one invocation (the machine's load affects all alike):
+
+* ``loop``: ``simulate`` + ``summary`` for each seed, one after the other, in this process (what
+  a user would write by hand);
+* ``campaign_1``: ``auvcosim.campaign.run(spec, workers=1)``: the same runs in this process,
+  through the campaign (spec checks, payload, journal, tables, report included);
+* ``campaign_2``: on a ``LocalCluster`` of 2 single-threaded worker processes, timed once with
+  the cluster already up (``client=``) and once including its start-up (``workers=2``).
+
+Figures: each wall time, the speed-up over the loop, and the per-task overhead, that is the
+extra time per run over the loop's mean run: ``(T_1 - T_loop) / N`` for one worker and
+``(2 T_2 - T_loop) / N`` for two (the share of a worker's time that is not the run), as a
+percentage of the mean run. Targets: 2 workers at least 1.8x the loop; overhead below 5 %.
+The spec is one factor, ``supervisor.seed`` = 1..N, so every run is different.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO / "src") not in sys.path:  # run from a checkout without installing
+    sys.path.insert(0, str(REPO / "src"))
+
+from auvcosim.analysis.results import summary  # noqa: E402
+from auvcosim.build import build_fmus  # noqa: E402
+from auvcosim.campaign import load_spec, run  # noqa: E402
+from auvcosim.campaign.report import write_report  # noqa: E402
+from auvcosim.simulation import simulate  # noqa: E402
+from auvcosim.ssp.pack import pack  # noqa: E402
+
+
+def _spec(folder: Path, ssp: Path, n: int, stop: float, engine: str) -> Path:
+    path = folder / "bench.toml"
+    seeds = ", ".join(str(s) for s in range(1, n + 1))
+    path.write_text(f'system = "{ssp}"\nengine = "{engine}"\nstop_time = {stop}\n'
+                    f'[grid]\n"supervisor.seed" = [{seeds}]\n')
+    return path
+
+
+def _loop(ssp: Path, n: int, stop: float, engine: str) -> float:
+    t0 = time.perf_counter()
+    for seed in range(1, n + 1):
+        res = simulate(ssp, engine=engine, stop_time=stop, settings=[f"supervisor.seed={seed}"])
+        summary(res.data, res.wall_time_s)
+    return time.perf_counter() - t0
+
+
+def _campaign(spec: Path, out: Path, **kwargs) -> tuple[float, list, object]:
+    """Wall time of a campaign without its report (timed apart: a fixed cost per campaign,
+    not per task)."""
+    kept = []
+    t0 = time.perf_counter()
+    result = run(spec, output_dir=out, report=kept.append, **kwargs)
+    wall = time.perf_counter() - t0
+    if result.failed or not result.complete:
+        raise SystemExit(f"campaign in {out}: {len(result.failed)} runs failed")
+    return wall, result.rows, result
+
+
+def measure(n: int, stop: float, engine: str, scratch: Path) -> dict:
+    from distributed import Client, LocalCluster
+
+    fmus = scratch / "fmus"
+    build_fmus(fmus, REPO / "fmu_src")
+    ssp = pack(scratch / "AUVUnfalsified.ssp", fmu_dir=fmus, system=REPO / "ssp")
+    spec = _spec(scratch, ssp, n, stop, engine)
+    t0 = time.perf_counter()
+    load_spec(spec)
+    spec_s = time.perf_counter() - t0
+    print(f"{n} runs of {stop:g} s ({engine}): loop ...", file=sys.stderr, flush=True)
+    loop = _loop(ssp, n, stop, engine)
+    print("campaign on 1 worker (in process) ...", file=sys.stderr, flush=True)
+    one, rows1, result1 = _campaign(spec, scratch / "c1", workers=1)
+    t0 = time.perf_counter()
+    write_report(result1)
+    report_s = time.perf_counter() - t0
+    print("campaign on 2 workers ...", file=sys.stderr, flush=True)
+    t0 = time.perf_counter()
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        client.wait_for_workers(2)
+        startup = time.perf_counter() - t0
+        two, rows2, _ = _campaign(spec, scratch / "c2", client=client)
+    two_cold, _, _ = _campaign(spec, scratch / "c3", workers=2)
+    run_mean = loop / n
+    in_task = sum(r["wall_time_s"] for r in rows2) / n
+    return {
+        "meta": {"runs": n, "stop_time": stop, "engine": engine, "cpus": os.cpu_count(),
+                 "spec_check_s": spec_s, "report_s": report_s},
+        "loop_s": loop, "campaign_1_s": one, "campaign_2_s": two,
+        "campaign_2_with_startup_s": two_cold, "cluster_startup_s": startup,
+        "mean_run_s": run_mean, "mean_task_on_2_workers_s": in_task,
+        "mean_task_on_1_worker_s": sum(r["wall_time_s"] for r in rows1) / n,
+        "speedup_2": loop / two, "speedup_2_with_startup": loop / two_cold,
+        "speedup_1": loop / one,
+        "overhead_1_pct": 100 * (one - loop) / n / run_mean,
+        "overhead_2_pct": 100 * (2 * two - loop) / n / run_mean,
+        "tables_equal": [{k: v for k, v in r.items() if k not in ("wall_time_s", "worker")}
+                         for r in rows1] == [{k: v for k, v in r.items()
+                                              if k not in ("wall_time_s", "worker")}
+                                             for r in rows2],
+    }
+
+
+def print_report(r: dict) -> None:
+    m = r["meta"]
+    print(f"Campaign benchmark: {m['runs']} runs x {m['stop_time']:g} s, {m['engine']} engine, "
+          f"{m['cpus']} cpus")
+    rows = [("plain loop (simulate + summary)", r["loop_s"], 1.0),
+            ("campaign, 1 worker (in process)", r["campaign_1_s"], r["speedup_1"]),
+            ("campaign, 2 workers (cluster up)", r["campaign_2_s"], r["speedup_2"]),
+            ("campaign, 2 workers (with start-up)", r["campaign_2_with_startup_s"],
+             r["speedup_2_with_startup"])]
+    print(f"  {'':40s} {'wall [s]':>9s} {'x loop':>7s}")
+    for name, wall, speed in rows:
+        print(f"  {name:40s} {wall:9.2f} {speed:7.2f}")
+    print(f"  mean run {r['mean_run_s']:.3f} s (loop); mean task on 2 workers "
+          f"{r['mean_task_on_2_workers_s']:.3f} s; cluster start-up {r['cluster_startup_s']:.2f} s;"
+          f" spec check {r['meta']['spec_check_s']:.3f} s; report (once per campaign, not in the"
+          f" walls above) {r['meta']['report_s']:.2f} s")
+    print(f"  per-task overhead: 1 worker {r['overhead_1_pct']:.1f} %, 2 workers "
+          f"{r['overhead_2_pct']:.1f} % of a run")
+    print(f"  targets: 2 workers >= 1.8x the loop: {'met' if r['speedup_2'] >= 1.8 else 'missed'}"
+          f" ({r['speedup_2']:.2f}x); overhead < 5 %: "
+          f"{'met' if max(r['overhead_1_pct'], r['overhead_2_pct']) < 5 else 'missed'}")
+    print(f"  tables of 1 and 2 workers equal (timing aside): {r['tables_equal']}")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=40)
+    parser.add_argument("--stop-time", type=float, default=10.0)
+    parser.add_argument("--engine", choices=("fmi", "native"), default="fmi")
+    parser.add_argument("--json", type=Path, help="write the figures to this file")
+    parser.add_argument("--quick", action="store_true", help="4 runs of 0.5 s (a smoke run)")
+    args = parser.parse_args(argv)
+    n, stop = (4, 0.5) if args.quick else (args.runs, args.stop_time)
+    with tempfile.TemporaryDirectory(prefix="auvcosim-bench-campaign-") as tmp:
+        report = measure(n, stop, args.engine, Path(tmp))
+    report["meta"]["quick"] = args.quick
+    print_report(report)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(report, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
