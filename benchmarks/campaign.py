@@ -76,6 +76,7 @@ def measure(n: int, stop: float, engine: str, scratch: Path) -> dict:
     build_fmus(fmus, REPO / "fmu_src")
     ssp = pack(scratch / "AUVUnfalsified.ssp", fmu_dir=fmus, system=REPO / "ssp")
     spec = _spec(scratch, ssp, n, stop, engine)
+    load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
     load_spec(spec)
     spec_s = time.perf_counter() - t0
@@ -96,13 +97,19 @@ def measure(n: int, stop: float, engine: str, scratch: Path) -> dict:
     two_cold, _, _ = _campaign(spec, scratch / "c3", workers=2)
     run_mean = loop / n
     in_task = sum(r["wall_time_s"] for r in rows2) / n
+    in_task_1 = sum(r["wall_time_s"] for r in rows1) / n
     return {
         "meta": {"runs": n, "stop_time": stop, "engine": engine, "cpus": os.cpu_count(),
-                 "spec_check_s": spec_s, "report_s": report_s},
+                 "spec_check_s": spec_s, "report_s": report_s,
+                 "loadavg_1min_start": load0, "loadavg_1min_end": os.getloadavg()[0]},
         "loop_s": loop, "campaign_1_s": one, "campaign_2_s": two,
         "campaign_2_with_startup_s": two_cold, "cluster_startup_s": startup,
         "mean_run_s": run_mean, "mean_task_on_2_workers_s": in_task,
-        "mean_task_on_1_worker_s": sum(r["wall_time_s"] for r in rows1) / n,
+        "mean_task_on_1_worker_s": in_task_1,
+        # what the campaign adds around the runs themselves, per run, against the time a run
+        # took there (independent of how much CPU the machine's other load left the workers)
+        "dispatch_1_pct": 100 * (one - n * in_task_1) / n / in_task_1,
+        "dispatch_2_pct": 100 * (2 * two - n * in_task) / n / in_task,
         "speedup_2": loop / two, "speedup_2_with_startup": loop / two_cold,
         "speedup_1": loop / one,
         "overhead_1_pct": 100 * (one - loop) / n / run_mean,
@@ -130,8 +137,12 @@ def print_report(r: dict) -> None:
           f"{r['mean_task_on_2_workers_s']:.3f} s; cluster start-up {r['cluster_startup_s']:.2f} s;"
           f" spec check {r['meta']['spec_check_s']:.3f} s; report (once per campaign, not in the"
           f" walls above) {r['meta']['report_s']:.2f} s")
-    print(f"  per-task overhead: 1 worker {r['overhead_1_pct']:.1f} %, 2 workers "
-          f"{r['overhead_2_pct']:.1f} % of a run")
+    print(f"  per-task overhead against the loop's run: 1 worker {r['overhead_1_pct']:.1f} %, "
+          f"2 workers {r['overhead_2_pct']:.1f} %")
+    print(f"  campaign time around the runs (wall x workers - time in the runs), per run: "
+          f"1 worker {r['dispatch_1_pct']:.1f} %, 2 workers {r['dispatch_2_pct']:.1f} % of a run")
+    print(f"  load average (1 min) {m['loadavg_1min_start']:.2f} at start, "
+          f"{m['loadavg_1min_end']:.2f} at end, on {m['cpus']} cpus")
     print(f"  targets: 2 workers >= 1.8x the loop: {'met' if r['speedup_2'] >= 1.8 else 'missed'}"
           f" ({r['speedup_2']:.2f}x); overhead < 5 %: "
           f"{'met' if max(r['overhead_1_pct'], r['overhead_2_pct']) < 5 else 'missed'}")
