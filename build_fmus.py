@@ -1,4 +1,4 @@
-"""Build the three FMUs: ``python build_fmus.py [--out build/fmus]``.
+"""Build the FMUs: ``python build_fmus.py [--out build/fmus]``.
 
 Thin on purpose: the build lives in :mod:`auvcosim.build`; this script only points it at the
 ``fmu_src/`` folder next to it. Exit code 0 on success, 2 on a broken source.

@@ -29,7 +29,15 @@ from auvcosim.build.model_description import base_unit
 from auvcosim.errors import BuildError
 from auvcosim.model.slave import state_from_bytes, state_to_bytes
 from auvcosim.model.supervisor import Supervisor
-from auvcosim.model.variables import DOF, INTERFACES, PLANT, SUPERVISOR, TRAJECTORY
+from auvcosim.model.variables import (
+    ADAPTIVE_CONTROLLER,
+    DOF,
+    INTERFACES,
+    PLANT,
+    SENSOR,
+    SUPERVISOR,
+    TRAJECTORY,
+)
 from auvcosim.simulation import simulate, split_settings
 from auvcosim.ssp import load_system
 
@@ -123,18 +131,43 @@ def _measured_inputs(t: float) -> dict:
            10 * math.cos(t), -10 * math.sin(t), 0.0, 0.0,
            -10 * math.sin(t), -10 * math.cos(t), 0.0, 0.0]
     applied = [200.0 * math.cos(t), -150.0, 30.0, 4.0 * math.sin(2 * t)]
-    names = list(MEASURED) + list(TRAJECTORY.output_names)
-    values = dict(zip(names, eta + eta_d + eta_dd + applied + ref, strict=True))
+    current = [0.1 * math.sin(t), -0.05, 0.02]
+    names = list(MEASURED) + list(TRAJECTORY.output_names) + ["vc_x", "vc_y", "vc_z"]
+    values = dict(zip(names, eta + eta_d + eta_dd + applied + ref + current, strict=True))
     return {n: values[n] for n in SUPERVISOR.input_names}  # in the FMU's input order
 
 
 def _plant_inputs(t: float) -> dict:
     return {"Tx": 200.0 * math.cos(t), "Ty": -150.0, "Tz": 30.0, "Tpsi": 4.0 * math.sin(2 * t),
-            "TEx": 10.0, "TEy": 0.0, "TEz": -5.0, "TEpsi": 0.0}
+            "TEx": 10.0, "TEy": 0.0, "TEz": -5.0, "TEpsi": 0.0,
+            "vc_x": 0.2, "vc_y": -0.1 * math.cos(t), "vc_z": 0.0}
+
+
+def _model_inputs(itf):
+    """Inputs of ``itf`` taken by name from the supervisor's test inputs (the sensor's
+    ``<name>_true`` from ``<name>``), in the FMU's input order."""
+    def inputs(t: float) -> dict:
+        u = _measured_inputs(t)
+        return {n: u[n.removesuffix("_true")] for n in itf.input_names}
+    return inputs
+
+
+def _position_inputs(t: float) -> dict:
+    return {"x": 10.0 * math.sin(t), "y": 10.0 * math.cos(t), "z": 5.0 + t}
 
 
 INPUTS = {"AuvPlant": _plant_inputs, "UnfalsifiedSupervisor": _measured_inputs,
-          "ReferenceTrajectory": None}
+          "ReferenceTrajectory": None, "Environment": _position_inputs,
+          "Sensor": _model_inputs(SENSOR), "AdaptiveController": _model_inputs(ADAPTIVE_CONTROLLER)}
+#: Parameters that make each model's outputs move (noise, waves, a current, adaptation).
+LIVELY = {
+    "AuvPlant": {}, "UnfalsifiedSupervisor": {}, "ReferenceTrajectory": {},
+    "Environment": {"Hs": 2.0, "n_waves": 20, "wave_direction": 0.5, "current_sigma": 0.1,
+                    "vc_x_mean": 0.3},
+    "Sensor": {"sigma_x": 0.01, "sigma_y_dot": 0.02, "quantum_z": 0.001, "delay_velocity": 3,
+               "dropout_acceleration": 0.3, "sigma_psi_ddot": 0.1},
+    "AdaptiveController": {},
+}
 
 
 # ------------------------------------------------------------------------------ descriptions
@@ -173,6 +206,29 @@ def test_model_description_is_the_variable_table(built_fmus, model):
         assert (n.kg, n.m, n.s) == (1, 1, -2)
 
 
+def _expected_dependencies(model: str) -> dict[str, set[str]]:
+    """Each output's direct dependencies, written out here from the models' equations."""
+    itf = INTERFACES[model]
+    if model == SUPERVISOR.model:  # the pending update on every measurement; T on its reference
+        common = set(MEASURED) | {"vc_x", "vc_y", "vc_z"}
+        return {n: common | ({f"{n[1:]}_des", f"{n[1:]}_des_dot", f"{n[1:]}_des_ddot"}
+                             if n in {f"T{d}" for d in DOF} else set())
+                for n in itf.output_names}
+    if model == "Environment":  # waves at the vehicle's position; the current is a state
+        return {n: {"x", "y", "z"} if n in ("TEx", "TEy", "TEz") else {"x", "y"}
+                if n == "zeta" else set() for n in itf.output_names}
+    if model == "Sensor":  # each channel on its own true value
+        return {n: {f"{n}_true"} for n in itf.output_names}
+    if model == "AdaptiveController":  # per DOF; the estimates are a state
+        out: dict[str, set[str]] = {n: set() for n in itf.output_names}
+        for d in DOF:
+            out[f"s_{d}"] = {d, f"{d}_dot", f"{d}_des", f"{d}_des_dot"}
+            out[f"T{d}"] = out[f"s_{d}"] | {f"{d}_des_ddot"} | (
+                {f"vc_{d}"} if d != "psi" else set())
+        return out
+    return {n: set() for n in itf.output_names}  # no feedthrough: the current state only
+
+
 @pytest.mark.parametrize("model", MODELS)
 def test_model_structure_declares_direct_feedthrough(built_fmus, model):
     md = read_model_description(str(built_fmus[model]))
@@ -181,42 +237,48 @@ def test_model_structure_declares_direct_feedthrough(built_fmus, model):
     initial = {u.variable.name: {d.name for d in u.dependencies} for u in md.initialUnknowns}
     assert list(outputs) == list(itf.output_names) == list(initial)
     parameters = {v.name for v in itf.parameters}
+    expected = _expected_dependencies(model)
     for name, deps in outputs.items():
-        if model == SUPERVISOR.model:
-            expected = set(MEASURED)
-            if name in {f"T{d}" for d in DOF}:
-                d = name[1:]
-                expected |= {f"{d}_des", f"{d}_des_dot", f"{d}_des_ddot"}
-        else:
-            expected = set()  # no feedthrough: outputs of the current state only
-        assert deps == expected, name
-        assert initial[name] == expected | parameters, name
+        assert deps == expected[name], name
+        assert initial[name] == expected[name] | parameters, name
 
 
-def test_supervisor_outputs_do_not_depend_on_undeclared_inputs(built_fmus):
-    """Perturb each input of a running supervisor core: an output that declares no dependency
-    on it must not move; the force must move with its own DOF's reference."""
-    md = read_model_description(str(built_fmus[SUPERVISOR.model]))
+@pytest.mark.parametrize("model", [m for m in MODELS if INTERFACES[m].feedthrough])
+def test_outputs_do_not_depend_on_undeclared_inputs(built_fmus, model):
+    """Perturb each input of a running core: an output that declares no dependency on it must
+    not move; every Real output with declared dependencies moves with one of them."""
+    from auvcosim.cosim.native import CORES
+
+    md = read_model_description(str(built_fmus[model]))
     declared = {u.variable.name: {d.name for d in u.dependencies} for u in md.outputs}
-    core = Supervisor()
+    itf = INTERFACES[model]
+    core = CORES[model]({**LIVELY[model], **({"delay_velocity": 0} if model == "Sensor" else {})})
+    inputs = INPUTS[model]
     for k in range(30):
-        core.set_inputs(slice(None), list(_measured_inputs(k * 1e-3).values()))
+        core.set_inputs(slice(None), list(inputs(k * 1e-3).values()))
         core.do_step(k * 1e-3, 1e-3)
-    u = list(_measured_inputs(0.03).values())
+    u = list(inputs(0.03).values())
     core.set_inputs(slice(None), u)
     base = core.outputs().copy()
-    for j, name in enumerate(SUPERVISOR.input_names):
+    moved: set[str] = set()
+    for j, name in enumerate(itf.input_names):
         bumped = list(u)
         bumped[j] += 1e-3 * (1.0 + abs(u[j]))
         core.set_inputs(slice(None), bumped)
         y = core.outputs()
-        for i, out in enumerate(SUPERVISOR.output_names):
+        for i, out in enumerate(itf.output_names):
             if name not in declared[out]:
                 assert y[i] == base[i], f"{out} moved with {name}"
+            elif y[i] != base[i]:
+                moved.add(out)
         for d in DOF:
-            if name in (f"{d}_des", f"{d}_des_dot", f"{d}_des_ddot"):
-                i = SUPERVISOR.output_names.index(f"T{d}")
+            if model == SUPERVISOR.model and name in (f"{d}_des", f"{d}_des_dot",
+                                                      f"{d}_des_ddot"):
+                i = itf.output_names.index(f"T{d}")
                 assert y[i] != base[i], f"T{d} does not move with {name}"
+    lively = {n for n in itf.output_names if declared[n] and itf[n].type == "Real"
+              and not (model == SUPERVISOR.model and n not in {f"T{d}" for d in DOF})}
+    assert lively <= moved, lively - moved
 
 
 # ------------------------------------------------------------------------------ simulations
@@ -293,7 +355,8 @@ def test_supervisor_fed_the_native_history_outputs_the_native_forces_and_selecti
     native = simulate(spec, engine="native", stop_time=stop)
     params = split_settings(spec, {})["supervisor"]
     feeds = [c for c in spec.connections if c.dst == "supervisor"]
-    assert {c.dst_var for c in feeds} == set(SUPERVISOR.input_names)
+    unfed = set(SUPERVISOR.input_names) - {c.dst_var for c in feeds}
+    assert unfed == {"vc_x", "vc_y", "vc_z"}  # no known current: the start values, 0
     table = np.zeros(len(native.data), dtype=[("time", float)] +
                      [(c.dst_var, float) for c in feeds])
     table["time"] = native["time"]
@@ -335,8 +398,11 @@ def test_supervisor_fed_the_native_history_outputs_the_native_forces_and_selecti
 @pytest.mark.parametrize("model", MODELS)
 def test_state_round_trip_and_serialisation(open_fmu, model):
     inst = open_fmu(model)
-    params = {"AuvPlant": {"M11": 95.0, "x0": 0.0}, "UnfalsifiedSupervisor": {"seed": 7},
-              "ReferenceTrajectory": {"radius": 4.0}}[model]
+    params = {"AuvPlant": {"M11": 95.0, "x0": 0.0, "T_max_y": 100.0},
+              "UnfalsifiedSupervisor": {"seed": 7},
+              "ReferenceTrajectory": {"radius": 4.0}, "Environment": {"seed": 3},
+              "Sensor": {"seed": 5}, "AdaptiveController": {"Lambda": 10.0}}[model]
+    params = {**LIVELY[model], **params}
     h, inputs = 1e-3, INPUTS[model]
     inst.initialize(**params)
     for k in range(20):
@@ -362,7 +428,11 @@ def test_state_round_trip_and_serialisation(open_fmu, model):
 def test_two_instances_in_one_process_are_independent(open_fmu, model):
     params = {"AuvPlant": ({"M11": 80.0}, {"M11": 120.0, "x0": 3.0}),
               "UnfalsifiedSupervisor": ({"seed": 1}, {"seed": 2, "Lambda1": 10.0}),
-              "ReferenceTrajectory": ({"omega": 0.5}, {"omega": 2.0})}[model]
+              "ReferenceTrajectory": ({"omega": 0.5}, {"omega": 2.0}),
+              "Environment": ({"seed": 1}, {"seed": 2, "Tp": 6.0}),
+              "Sensor": ({"seed": 1}, {"seed": 2}),
+              "AdaptiveController": ({"Kd_x": 100.0}, {"Gamma_M11": 0.0})}[model]
+    params = tuple({**LIVELY[model], **p} for p in params)
     h, inputs = 1e-3, INPUTS[model]
     alone = []
     for p in params:
@@ -442,8 +512,8 @@ def test_outputs_are_available_in_initialization_mode(open_fmu):
     for i, d in enumerate(DOF):  # computed torque, eq. 13, with the selected candidate
         m, dd = sup.get(f"M{i + 1}{i + 1}_hat", f"D{i + 1}{i + 1}_hat")
         e, e_d = u[f"{d}_des"] - u[d], u[f"{d}_des_dot"] - u[f"{d}_dot"]
-        expected = (m * (u[f"{d}_des_ddot"] + lam1 * e_d + lam2 * e)
-                    + dd * abs(u[f"{d}_dot"]) * u[f"{d}_dot"])
+        rel = u[f"{d}_dot"] - u.get(f"vc_{d}", 0.0)  # relative to the known current
+        expected = m * (u[f"{d}_des_ddot"] + lam1 * e_d + lam2 * e) + dd * abs(rel) * rel
         assert sup.get(f"T{d}")[0] == pytest.approx(expected, rel=1e-12)
     sup.fmu.exitInitializationMode()
 
@@ -578,7 +648,8 @@ for model, d in dirs.items():
     md = read_model_description(d)
     vr = {v.name: v.valueReference for v in md.modelVariables}
     bad = {"AuvPlant": "h_int", "UnfalsifiedSupervisor": "rho",
-           "ReferenceTrajectory": "radius"}[model]
+           "ReferenceTrajectory": "radius", "Environment": "Tp",
+           "Sensor": "dropout_position", "AdaptiveController": "Lambda"}[model]
     for k in range(6):
         f = instantiate_fmu(d, md, fmi_type="CoSimulation")
         g = instantiate_fmu(d, md, fmi_type="CoSimulation")
@@ -701,7 +772,7 @@ def test_an_fmu_runs_the_code_it_carries_not_the_installed_copy(built_fmus, monk
     before_fmu, before_core = fmu_x(), core_x()
     original = installed._rk4_dof
     monkeypatch.setattr(installed, "_rk4_dof",  # the installed code now doubles the force
-                        lambda p, v, fm, dm, h, n: original(p, v, 2.0 * fm, dm, h, n))
+                        lambda p, v, fm, dm, h, n, c: original(p, v, 2.0 * fm, dm, h, n, c))
     assert core_x() != before_core  # the change is real for code that uses the installed copy
     np.testing.assert_array_equal(fmu_x(), before_fmu)
 

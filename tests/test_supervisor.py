@@ -159,10 +159,10 @@ def test_candidates_are_independent_of_the_rest_of_the_bank(tmp_path):
     res = simulate(REPO / "ssp", engine="native", stop_time=1.0)
     big = Supervisor({"n_candidates": 50, "seed": 9})
     single = Supervisor({"bank_file": str(_write(tmp_path, big.bank[[13]]))})
-    names = big.interface.input_names
+    names = [n for n in big.interface.input_names if not n.startswith("vc_")]  # no current
     cols = [f"plant.{n}" if not n.endswith(("_des", "_des_dot", "_des_ddot")) else
             f"trajectory.{n}" for n in names]
-    inputs = np.column_stack([res[c] for c in cols])
+    inputs = np.column_stack([res[c] for c in cols] + [np.zeros(len(res.data))] * 3)
     for k in range(len(inputs)):
         for sup in (big, single):
             sup.set_inputs(slice(None), inputs[k])
@@ -182,10 +182,12 @@ def _write(tmp_path, bank):
     return path
 
 
-def test_costs_and_force_match_an_independent_implementation():
+@pytest.mark.parametrize("known_current", [False, True])
+def test_costs_and_force_match_an_independent_implementation(known_current):
     """Eq. 20 filtered per candidate and per DOF with scipy's expm, trapezoidal integrals of
     |e|^2 and |r|^2, the applied force held over each interval, eq. 31 and eq. 13: written out
-    here candidate by candidate, against the supervisor's vectorised, shared-channel form."""
+    here candidate by candidate, against the supervisor's vectorised, shared-channel form.
+    With a known current ``v_c`` the damping terms use ``eta_d - v_c`` (yaw has none)."""
     rng = np.random.default_rng(4)
     n, L1, L2, h, alpha, rho = 5, 25.0, 625.0, 0.004, 1e-6, 2.0
     sup = Supervisor({"n_candidates": n, "seed": 3, "alpha": alpha, "rho": rho,
@@ -197,13 +199,16 @@ def test_costs_and_force_match_an_independent_implementation():
     e2_prev = r2_prev = None
     for k in range(30):
         u = rng.normal(size=28) * np.repeat([1.0, 2.0, 5.0, 10.0, 3.0, 4.0, 300.0], 4)
+        c = rng.normal(size=3) if known_current else np.zeros(3)
+        u = np.concatenate([u, c])
         sup.set_inputs(slice(None), u)
         y = sup.outputs()
         eta, v, a, applied = u[0:4], u[4:8], u[8:12], u[24:28]
+        rel = v - np.append(c, 0.0)
         if k == 0:
             e2, r2 = np.zeros(n), np.full(n, eta @ eta)
         else:
-            w = (applied - Dh * np.abs(v) * v) / Mh - a  # eq. 20 minus eta's own dynamics
+            w = (applied - Dh * np.abs(rel) * rel) / Mh - a  # eq. 20 minus eta's own dynamics
             for i in range(n):
                 for d in range(4):
                     z[i, d] = (phi @ [z[i, d, 0], z[i, d, 1], w[i, d]])[:2]
@@ -216,9 +221,13 @@ def test_costs_and_force_match_an_independent_implementation():
         np.testing.assert_allclose(sup.pending.J, J, rtol=1e-9, atol=1e-300)
         sel = int(np.argmin(J)) if k else 0
         assert y[4] == sel
-        np.testing.assert_allclose(y[:4], computed_torque(Mh[sel], Dh[sel], L1, L2, eta, v,
-                                                          u[12:16], u[16:20], u[20:24]),
-                                   rtol=1e-13)
+        e_, e_d = u[12:16] - eta, u[16:20] - v
+        force = Mh[sel] * (u[20:24] + L1 * e_d + L2 * e_) + Dh[sel] * np.abs(rel) * rel
+        np.testing.assert_allclose(y[:4], force, rtol=1e-12)
+        if not known_current:
+            np.testing.assert_allclose(y[:4], computed_torque(Mh[sel], Dh[sel], L1, L2, eta, v,
+                                                              u[12:16], u[16:20], u[20:24]),
+                                       rtol=1e-13)
         e2_prev, r2_prev = e2, r2
         sup.do_step(k * h, h)
 

@@ -23,7 +23,8 @@ from .pythonfmu import build_fmu
 __all__ = ["MODELS", "DEFAULT_OUT", "DEFAULT_SOURCE_DIR", "build_fmus", "main"]
 
 #: The FMUs, by model name (= script stem in ``fmu_src/`` = class name = model identifier).
-MODELS: tuple[str, ...] = ("AuvPlant", "UnfalsifiedSupervisor", "ReferenceTrajectory")
+MODELS: tuple[str, ...] = ("AuvPlant", "UnfalsifiedSupervisor", "ReferenceTrajectory",
+                           "Environment", "Sensor", "AdaptiveController")
 
 DEFAULT_OUT = Path("build") / "fmus"
 #: ``fmu_src/`` of a source checkout (``build_fmus.py`` passes its own).
@@ -43,7 +44,7 @@ def main(argv: Sequence[str] | None = None, source_dir: Path = DEFAULT_SOURCE_DI
     """``build_fmus.py [--out DIR]``: 0 on success, 2 on a broken source (one-line message)."""
     parser = argparse.ArgumentParser(
         prog="build_fmus.py",
-        description="Build the AuvPlant, UnfalsifiedSupervisor and ReferenceTrajectory FMUs.")
+        description=f"Build the FMUs {', '.join(MODELS)}.")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
                         help=f"output folder (default {DEFAULT_OUT})")
     args = parser.parse_args(argv)

@@ -15,11 +15,10 @@ from __future__ import annotations
 import hashlib
 import uuid
 import xml.etree.ElementTree as ET
-from pathlib import Path
 
 from ..errors import BuildError
 from ..model import __version__
-from ..model.variables import DOF, SUPERVISOR, Interface
+from ..model.variables import Interface
 from ..model.variables import base_unit as variables_base_unit
 
 __all__ = ["output_dependencies", "base_unit", "content_guid", "complete"]
@@ -38,33 +37,17 @@ def content_guid(*parts: bytes) -> str:
 
 
 def output_dependencies(itf: Interface) -> dict[str, tuple[str, ...]]:
-    """For each output, the inputs it depends on at the same instant (direct feedthrough).
+    """For each output, the inputs it depends on at the same instant (direct feedthrough), as
+    declared in :mod:`auvcosim.model.variables` (:meth:`Interface.output_dependencies`).
 
     The plant's and the trajectory's outputs depend on no input (the plant's acceleration is that
-    of the end of the last step). The supervisor evaluates its pending update from the measured
-    ``eta, eta_d, eta_dd`` and the applied force ``T<dof>_applied``, which every output depends
-    on (through the costs and the switching);
-    its force ``T<dof>`` depends in addition on that DOF's reference ``<dof>_des``,
-    ``<dof>_des_dot``, ``<dof>_des_ddot`` (computed torque, eq. 13), and on no other reference.
+    of the end of the last step); the supervisor's on every measured input (its pending update:
+    costs, switching) and its force ``T<dof>`` in addition on that DOF's reference.
     """
-    if not itf.feedthrough:
-        return {name: () for name in itf.output_names}
-    if itf.model != SUPERVISOR.model:
-        raise BuildError(f"{itf.model}: declared with feedthrough but no dependency rule in "
-                         f"{Path(__file__).name}")
-    measured = tuple(f"{d}{s}" for s in ("", "_dot", "_ddot") for d in DOF)
-    measured += tuple(f"T{d}_applied" for d in DOF)  # the force paired with the measurement
-    deps: dict[str, tuple[str, ...]] = {}
-    for name in itf.output_names:
-        extra: tuple[str, ...] = ()
-        if name in {f"T{d}" for d in DOF}:
-            d = name[1:]
-            extra = (f"{d}_des", f"{d}_des_dot", f"{d}_des_ddot")
-        deps[name] = measured + extra
-    missing = {n for ds in deps.values() for n in ds} - set(itf.input_names)
-    if missing:
-        raise BuildError(f"{itf.model}: dependency rule names unknown inputs {sorted(missing)}")
-    return deps
+    try:
+        return itf.output_dependencies()
+    except ValueError as exc:
+        raise BuildError(str(exc)) from None
 
 
 def base_unit(unit: str) -> dict[str, int]:

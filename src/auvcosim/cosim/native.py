@@ -7,15 +7,19 @@ from collections.abc import Callable
 import numpy as np
 
 from ..errors import InputError
+from ..model.adaptive import AdaptiveController
 from ..model.core import Core
+from ..model.environment import Environment
 from ..model.plant import Plant
+from ..model.sensor import Sensor
 from ..model.supervisor import Supervisor
 from ..model.trajectory import Trajectory
 
 __all__ = ["CORES", "CoreUnit", "build_core"]
 
 #: FMU model name -> core class.
-CORES: dict[str, type[Core]] = {c.interface.model: c for c in (Plant, Supervisor, Trajectory)}
+CORES: dict[str, type[Core]] = {c.interface.model: c for c in (
+    Plant, Supervisor, Trajectory, Environment, Sensor, AdaptiveController)}
 
 
 class CoreUnit:

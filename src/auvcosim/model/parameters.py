@@ -36,6 +36,7 @@ __all__ = [
     "finite_float",
     "check_finite",
     "check_positive",
+    "check_non_negative",
     "check_bounds",
     "check_whole",
     "vector",
@@ -137,6 +138,14 @@ def check_positive(name: str, value: float) -> float:
     v = check_finite(name, value)
     if v <= 0.0:
         raise ParameterError(f"parameter {name} must be > 0, got {v}")
+    return v
+
+
+def check_non_negative(name: str, value: float) -> float:
+    """Return ``value`` as float if finite and >= 0, else raise :class:`ParameterError`."""
+    v = check_finite(name, value)
+    if v < 0.0:
+        raise ParameterError(f"parameter {name} must be >= 0, got {v}")
     return v
 
 

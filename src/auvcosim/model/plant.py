@@ -1,7 +1,21 @@
 """The 4-DOF AUV of the paper's eq. 4, 35 and 36, integrated with fixed-step RK4.
 
-``M eta_dd + D |eta_d| eta_d = T + T_E`` with diagonal ``M`` and ``D``: four decoupled
-second-order equations. The state is ``x = [eta, eta_d]`` (8,).
+``M eta_dd + D |eta_d - v_c| (eta_d - v_c) = sat(T) + T_E`` with diagonal ``M`` and ``D``: four
+decoupled second-order equations. The state is ``x = [eta, eta_d]`` (8,).
+
+Two additions to the paper's model, both inactive at their defaults (the paper's scenario is
+unchanged bit for bit):
+
+* **Water current** ``v_c = [vc_x, vc_y, vc_z, 0]`` (inputs, m/s, default 0; yaw has none): the
+  damping acts on the velocity relative to the water, ``eta_d - v_c`` (Fossen 2011, *Handbook
+  of Marine Craft Hydrodynamics and Motion Control*, section 10.3: an irrotational current
+  enters the hydrodynamic terms through the relative velocity). The added-mass force of a
+  current that changes in time is left out, as in the paper's model.
+* **Thruster limits** ``T_max_x .. T_max_psi`` (parameters, 0 = unlimited): the plant applies
+  ``sat(T)_i = min(max(T_i, -T_max_i), T_max_i)``, holds it over the step and reports it as
+  ``T*_applied``; paired with the acceleration at the step's end that is the measured
+  input/output pair of a saturated plant, so the supervisor's fictitious references stay
+  exact under saturation.
 """
 
 from __future__ import annotations
@@ -14,27 +28,47 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .core import Core, StepError, all_finite
-from .parameters import PARAMETER_ORDER, check_finite, check_positive, vector
+from .parameters import (
+    PARAMETER_ORDER,
+    check_finite,
+    check_non_negative,
+    check_positive,
+    vector,
+)
 from .variables import DOF, PLANT
 
-__all__ = ["acceleration", "dynamics", "rk4_advance", "Plant"]
+__all__ = ["acceleration", "saturate", "dynamics", "rk4_advance", "Plant"]
 
 
-def acceleration(eta_d: np.ndarray, force: np.ndarray, M: np.ndarray, D: np.ndarray) -> np.ndarray:
-    """``eta_dd = M^-1 (T + T_E - D |eta_d| eta_d)``; ``force`` is ``T + T_E``."""
-    a: np.ndarray = (force - D * np.abs(eta_d) * eta_d) / M
+def acceleration(eta_d: np.ndarray, force: np.ndarray, M: np.ndarray, D: np.ndarray,
+                 v_c: ArrayLike = 0.0) -> np.ndarray:
+    """``eta_dd = M^-1 (T + T_E - D |eta_d - v_c| (eta_d - v_c))``; ``force`` is ``T + T_E``
+    (``T`` saturated), ``v_c`` the current (4,) with 0 for yaw, or 0."""
+    rel = eta_d - np.asarray(v_c, dtype=float)
+    a: np.ndarray = (force - D * np.abs(rel) * rel) / M
     return a
+
+
+def saturate(T: ArrayLike, T_max: ArrayLike) -> np.ndarray:
+    """``min(max(T_i, -T_max_i), T_max_i)`` where ``T_max_i > 0``; ``T_i`` where it is 0."""
+    T, T_max = np.asarray(T, dtype=float), np.asarray(T_max, dtype=float)
+    return np.where(T_max > 0.0, np.clip(T, -T_max, T_max), T)
 
 
 def dynamics(t: float, x: np.ndarray, u: np.ndarray, params: Mapping[str, float]
              ) -> np.ndarray:
     """Right-hand side ``f(t, x, u, params)`` (python-control's ``nlsys`` convention).
 
-    ``x = [eta, eta_d]`` (8,), ``u = [T, T_E]`` (8,), ``params`` has M11..D44.
+    ``x = [eta, eta_d]`` (8,), ``u = [T, T_E]`` (8,) or ``[T, T_E, vc_x, vc_y, vc_z]`` (11,),
+    ``params`` has M11..D44 and optionally the thruster limits ``T_max_x .. T_max_psi``.
     """
     M, D = vector(params, "M"), vector(params, "D")
+    T_max = [float(params.get(f"T_max_{d}", 0.0)) for d in DOF]
     eta_d = np.asarray(x[4:], dtype=float)
-    return np.concatenate([eta_d, acceleration(eta_d, np.asarray(u[:4]) + u[4:], M, D)])
+    u = np.asarray(u, dtype=float)
+    v_c = np.append(u[8:11], 0.0) if len(u) > 8 else 0.0
+    force = saturate(u[:4], T_max) + u[4:8]
+    return np.concatenate([eta_d, acceleration(eta_d, force, M, D, v_c)])
 
 
 def rk4_advance(eta: ArrayLike, eta_d: ArrayLike, force: ArrayLike, M: ArrayLike, D: ArrayLike,
@@ -55,32 +89,39 @@ def rk4_advance(eta: ArrayLike, eta_d: ArrayLike, force: ArrayLike, M: ArrayLike
     return np.array(pos), np.array(vel)
 
 
-def _rk4_dof(p: float, v: float, fm: float, dm: float, h: float, n: int) -> tuple[float, float]:
-    """``n`` RK4 steps of one DOF, ``p_dot = v``, ``v_dot = a(v) = T/M - (D/M) |v| v``.
+def _rk4_dof(p: float, v: float, fm: float, dm: float, h: float, n: int, c: float = 0.0
+             ) -> tuple[float, float]:
+    """``n`` RK4 steps of one DOF, ``p_dot = v``, ``v_dot = a(v) = T/M - (D/M) |v - c| (v - c)``
+    with the current ``c`` (``v - 0.0`` is ``v`` exactly: no current, the paper's operations).
 
     The position derivative is the velocity, so each stage evaluates only the acceleration.
     """
     h2, h6 = 0.5 * h, h / 6.0
     for _ in range(n):
-        a1 = fm - dm * abs(v) * v
+        r1 = v - c
+        a1 = fm - dm * abs(r1) * r1
         v2 = v + h2 * a1
-        a2 = fm - dm * abs(v2) * v2
+        r2 = v2 - c
+        a2 = fm - dm * abs(r2) * r2
         v3 = v + h2 * a2
-        a3 = fm - dm * abs(v3) * v3
+        r3 = v3 - c
+        a3 = fm - dm * abs(r3) * r3
         v4 = v + h * a3
-        a4 = fm - dm * abs(v4) * v4
+        r4 = v4 - c
+        a4 = fm - dm * abs(r4) * r4
         p = p + h6 * (v + 2.0 * (v2 + v3) + v4)
         v = v + h6 * (a1 + 2.0 * (a2 + a3) + a4)
     return p, v
 
 
 class Plant(Core):
-    """The AUV plant core: inputs ``T, T_E``; outputs ``eta, eta_d, eta_dd, T_applied``.
+    """The AUV plant core: inputs ``T, T_E, v_c``; outputs ``eta, eta_d, eta_dd, T_applied``.
 
     ``eta_dd`` is the acceleration at the end of the last step, computed with the input held over
     that step (so there is no direct feedthrough); at the start it is the force-free value.
-    ``T_applied`` is the control force held over the last step (zero at the start): with
-    ``eta_dd`` it is the measured input/output pair ``{T, Upsilon}`` the supervisor needs.
+    ``T_applied`` is the control force held over the last step, saturated at the thruster
+    limits (zero at the start): with ``eta_dd`` it is the measured input/output pair
+    ``{T, Upsilon}`` the supervisor needs.
     """
 
     interface = PLANT
@@ -94,6 +135,8 @@ class Plant(Core):
         self.h_int = check_positive("h_int", p["h_int"])
         self.eta0 = np.array([check_finite(f"{d}0", p[f"{d}0"]) for d in DOF])
         self.eta_d0 = np.array([check_finite(f"{d}_dot0", p[f"{d}_dot0"]) for d in DOF])
+        self.T_max = [check_non_negative(f"T_max_{d}", p[f"T_max_{d}"]) for d in DOF]
+        self._saturates = any(self.T_max)
         self._MD = list(zip(self.M.tolist(), self.D.tolist(), strict=True))
         self._substeps: dict[float, int] = {}
 
@@ -117,20 +160,27 @@ class Plant(Core):
                 self._substeps.clear()
             n = self._substeps[h] = self.substeps(h)
         u = self.u.tolist()
+        T = u[:4]
+        if self._saturates:  # the thrusters' limits (0: unlimited)
+            T = [min(max(tau, -tm), tm) if tm > 0.0 else tau
+                 for tau, tm in zip(T, self.T_max, strict=True)]
+        current = u[8:11] + [0.0]  # yaw has no current
         pos, vel, acc = [], [], []
         # per DOF: RK4 with the force T + T_E held, then the acceleration at the end of the step
         # (acceleration() on floats: the same operations in the same order)
-        for p, v, tau, te, (m, d) in zip(self.eta.tolist(), self.eta_d.tolist(), u[:4], u[4:],
-                                         self._MD, strict=True):
+        for p, v, tau, te, c, (m, d) in zip(self.eta.tolist(), self.eta_d.tolist(), T,
+                                            u[4:8], current, self._MD, strict=True):
             f = tau + te
-            p, v = _rk4_dof(p, v, f / m, d / m, h / n, n)
+            p, v = _rk4_dof(p, v, f / m, d / m, h / n, n, c)
             pos.append(p)
             vel.append(v)
-            acc.append((f - d * abs(v) * v) / m)
+            r = v - c
+            acc.append((f - d * abs(r) * r) / m)
         # the outputs at t + h: eta, eta_d, eta_dd and the control force held over the step
-        y = np.array(pos + vel + acc + u[:4])
+        y = np.array(pos + vel + acc + T)
         if not all_finite(y):
             raise StepError(f"AuvPlant: state became non-finite in the step from t = {t}")
         y.flags.writeable = False  # the state is a view of it
         self.eta, self.eta_d, self.eta_dd, self.T_applied = y[0:4], y[4:8], y[8:12], y[12:16]
         return y
+

@@ -17,6 +17,13 @@ error is zero (to rounding) at any step size. The cost is the paper's eq. 31,
 (trapezoidal integrals; ``T`` is held over each interval), and the candidate in the loop changes
 to ``argmin J`` only when ``J_current > (1 + hysteresis) min J`` (Hespanha's hysteresis switching).
 
+A water current ``v_c`` known to the supervisor (inputs ``vc_x vc_y vc_z``, e.g. from an ADCP;
+0 by default, i.e. unknown) replaces ``eta_d`` by ``eta_d - v_c`` in the damping terms of ``w``
+and of the force, as in the plant. A current that the plant sees and the supervisor does not
+adds ``M^-1 D (|eta_d| eta_d - |eta_d - v_c| (eta_d - v_c))`` to the true candidate's ``w``, as
+any unknown disturbance ``T_E`` adds ``-M^-1 T_E``: then no candidate has a zero fictitious
+error and the premise holds only approximately.
+
 The bank is filtered as a whole: ``w_i = Mh_i^-1 T - (Mh_i^-1 Dh_i) |eta_d| eta_d - eta_dd`` is
 linear in the candidate's coefficients, and so (the filter being linear and shared) is ``e_i``:
 
@@ -297,8 +304,9 @@ class Supervisor(Core):
             Ad, Bd = self._filter(h)
             # the force applied over the interval: measured at the plant, or our own last output
             force = v[24:28] if self.measured_force else self.T_prev.tolist()
-            # the shared channels T (held over the interval), |eta_d| eta_d, eta_dd
-            channels = np.array(force + [abs(x) * x for x in v[4:8]] + v[8:12])
+            # the shared channels T (held over the interval), |eta_d| eta_d, eta_dd (eta_d
+            # relative to a known current: eta_d - v_c)
+            channels = np.array(force + [abs(r) * r for r in _relative(v)] + v[8:12])
             Zs = Ad.dot(self.Zs) + Bd * channels
             # [e_i; r_i = e_i + eta], (2, n, 4), with
             # e_i = Mh_i^-1 F[T] - (Dh_i / Mh_i) F[|eta_d| eta_d] - F[eta_dd]
@@ -323,12 +331,14 @@ class Supervisor(Core):
     def _force(self, selected: int, v: list[float]) -> list[float]:
         """:func:`~auvcosim.model.controller.computed_torque` (eq. 13) of one candidate on the
         inputs ``v`` as floats: ``Mh (eta_des_dd + L1 e_d + L2 e) + Dh |eta_d| eta_d``, the same
-        operations in the same order (a 4-vector is faster on floats than in numpy)."""
+        operations in the same order (a 4-vector is faster on floats than in numpy); the
+        damping term on the velocity relative to a known current."""
         l1, l2 = self.lambda1, self.lambda2
         Mh, Dh = self._gains[selected]
-        return [m * (a_des + l1 * (v_des - vel) + l2 * (p_des - pos)) + d * abs(vel) * vel
-                for m, d, pos, vel, p_des, v_des, a_des in zip(
-                    Mh, Dh, v[0:4], v[4:8], v[12:16], v[16:20], v[20:24], strict=True)]
+        return [m * (a_des + l1 * (v_des - vel) + l2 * (p_des - pos)) + d * abs(r) * r
+                for m, d, pos, vel, r, p_des, v_des, a_des in zip(
+                    Mh, Dh, v[0:4], v[4:8], _relative(v), v[12:16], v[16:20], v[20:24],
+                    strict=True)]
 
     def _evaluate(self) -> np.ndarray:
         p = self.pending = self._pending()
@@ -353,3 +363,9 @@ class Supervisor(Core):
         self.h_last = h
         self.started = True
         self.pending = None
+
+
+def _relative(v: list[float]) -> list[float]:
+    """``eta_d - v_c`` from the supervisor's inputs as floats (``v_c`` is 0 for yaw; with no
+    current ``x - 0.0`` is ``x`` exactly, the paper's operations)."""
+    return [v[4] - v[28], v[5] - v[29], v[6] - v[30], v[7]]

@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
 
 from .parameters import BOUNDS, NOMINAL, PARAMETER_ORDER, SUPERVISOR_DEFAULTS, UNITS, finite_float
 
@@ -19,6 +20,12 @@ __all__ = [
     "PLANT",
     "SUPERVISOR",
     "TRAJECTORY",
+    "ENVIRONMENT",
+    "SENSOR",
+    "ADAPTIVE_CONTROLLER",
+    "ADAPTIVE_DEFAULTS",
+    "SENSOR_GROUPS",
+    "CURRENT_DOF",
     "INTERFACES",
     "COMPONENT_MODELS",
     "coerce",
@@ -67,6 +74,22 @@ class Interface:
     variables: tuple[Variable, ...]
     #: True if some output depends directly on an input at the same instant.
     feedthrough: bool = False
+    #: For a feedthrough model: each output's inputs at the same instant (ModelStructure).
+    dependencies: Mapping[str, tuple[str, ...]] | None = None
+
+    def output_dependencies(self) -> dict[str, tuple[str, ...]]:
+        """Output name -> the inputs it depends on at the same instant (none without
+        feedthrough); ``ValueError`` if the declaration is incomplete or names a stranger."""
+        if not self.feedthrough:
+            return {name: () for name in self.output_names}
+        deps = dict(self.dependencies or {})
+        if set(deps) != set(self.output_names):
+            raise ValueError(f"{self.model}: feedthrough declared without the dependencies of "
+                             f"{sorted(set(self.output_names) - set(deps))}")
+        strangers = {n for ds in deps.values() for n in ds} - set(self.input_names)
+        if strangers:
+            raise ValueError(f"{self.model}: dependencies name unknown inputs {sorted(strangers)}")
+        return {name: deps[name] for name in self.output_names}
 
     def _of(self, causality: str) -> tuple[Variable, ...]:
         return tuple(v for v in self.variables if v.causality == causality)
@@ -183,6 +206,15 @@ def _forces(causality: str, prefix: str, what: str, suffix: str = "") -> list[Va
     ]
 
 
+#: The translational DOFs, which a water current acts on (yaw has none).
+CURRENT_DOF: tuple[str, ...] = ("x", "y", "z")
+
+
+def _current(causality: str, what: str) -> list[Variable]:
+    return [Variable(f"vc_{d}", causality, start=0.0, unit="m/s", description=f"{what} {d}")
+            for d in CURRENT_DOF]
+
+
 _ETA0 = {"x": 1.0, "y": 1.0, "z": 0.5, "psi": 0.1}
 
 PLANT = Interface(
@@ -191,6 +223,7 @@ PLANT = Interface(
     variables=tuple(
         _forces("input", "T", "control force/torque along")
         + _forces("input", "TE", "environmental disturbance along")
+        + _current("input", "water current (inertial frame; damping acts on eta_d - v_c) along")
         + _measured("output")
         + _forces("output", "T", "control force/torque held over the last step along",
                   suffix="_applied")
@@ -211,6 +244,12 @@ PLANT = Interface(
         + [Variable("h_int", "parameter", start=1e-3, unit="s",
                     description="internal RK4 step (each communication step is split into "
                                 "ceil(h/h_int) equal RK4 steps)")]
+        + [
+            Variable(f"T_max_{d}", "parameter", start=0.0, unit=_FORCE_UNIT[d],
+                     description=f"thruster limit along {d}: the plant applies T{d} clipped "
+                                 f"to [-T_max_{d}, T_max_{d}] (0: unlimited)")
+            for d in DOF
+        ]
     ),
     feedthrough=False,
 )
@@ -225,6 +264,8 @@ SUPERVISOR = Interface(
         + _forces("input", "T", "force/torque applied at the plant over the last interval "
                                 "(measured; paired with the acceleration at its end) along",
                   suffix="_applied")
+        + _current("input", "water current known to the supervisor (e.g. measured by an "
+                            "ADCP; 0: unknown), used in the damping term along")
         + _forces("output", "T", "commanded force/torque along")
         + [Variable("selected", "output", type="Integer", start=0,
                     description="0-based index (bank row) of the candidate in the loop")]
@@ -277,6 +318,25 @@ SUPERVISOR = Interface(
     feedthrough=True,
 )
 
+
+def _supervisor_dependencies(itf: Interface) -> dict[str, tuple[str, ...]]:
+    """Every output of the supervisor depends on the measured ``eta, eta_d, eta_dd``, the
+    applied force ``T<dof>_applied`` and the known current (through its pending update: costs,
+    switching); its force ``T<dof>`` in addition on that DOF's reference ``<dof>_des``,
+    ``<dof>_des_dot``, ``<dof>_des_ddot`` (computed torque, eq. 13), and on no other one."""
+    measured = tuple(n for n in itf.input_names if "_des" not in n)
+    deps = {}
+    for name in itf.output_names:
+        extra: tuple[str, ...] = ()
+        if name in {f"T{d}" for d in DOF}:
+            d = name[1:]
+            extra = (f"{d}_des", f"{d}_des_dot", f"{d}_des_ddot")
+        deps[name] = measured + extra
+    return deps
+
+
+SUPERVISOR = replace(SUPERVISOR, dependencies=_supervisor_dependencies(SUPERVISOR))
+
 TRAJECTORY = Interface(
     model="ReferenceTrajectory",
     description="Paper's eq. 37: x = xc + R sin(w t), y = yc + R cos(w t), z = depth, "
@@ -296,7 +356,197 @@ TRAJECTORY = Interface(
     feedthrough=False,
 )
 
-INTERFACES: dict[str, Interface] = {i.model: i for i in (PLANT, SUPERVISOR, TRAJECTORY)}
+
+# ------------------------------------------------------------------ scenario and baseline FMUs
+
+#: The channels a Sensor measures (the plant's eta, eta_d, eta_dd), by group.
+SENSOR_GROUPS: dict[str, tuple[str, ...]] = {
+    "position": tuple(DOF),
+    "velocity": tuple(f"{d}_dot" for d in DOF),
+    "acceleration": tuple(f"{d}_ddot" for d in DOF),
+}
+_CHANNEL_UNIT = {**_POS_UNIT, **{f"{d}_dot": _VEL_UNIT[d] for d in DOF},
+                 **{f"{d}_ddot": _ACC_UNIT[d] for d in DOF}}
+
+ENVIRONMENT = Interface(
+    model="Environment",
+    description="Sea state: a constant or first-order Gauss-Markov current, and first-order "
+                "wave forces of a small body (long-wave approximation) from a JONSWAP spectrum "
+                "sampled as a sum of sinusoids",
+    variables=tuple(
+        [Variable(d, "input", start=0.0, unit="m",
+                  description=f"vehicle position {d} (inertial, z down) where the wave "
+                              "kinematics are evaluated")
+         for d in CURRENT_DOF]
+        + _current("output", "water current (inertial frame) along")
+        + _forces("output", "TE", "first-order wave force/moment along")
+        + [Variable("zeta", "output", start=0.0, unit="m",
+                    description="wave elevation at the vehicle's horizontal position")]
+        + [
+            Variable(f"vc_{d}_mean", "parameter", start=0.0, unit="m/s",
+                     description=f"mean current along {d}")
+            for d in CURRENT_DOF
+        ]
+        + [
+            Variable("current_sigma", "parameter", start=0.0, unit="m/s",
+                     description="stationary standard deviation of each current component "
+                                 "(0: a constant current)"),
+            Variable("current_tau", "parameter", start=30.0, unit="s",
+                     description="correlation time of the Gauss-Markov current"),
+            Variable("Hs", "parameter", start=0.0, unit="m",
+                     description="significant wave height (0: no waves)"),
+            Variable("Tp", "parameter", start=8.0, unit="s", description="peak period"),
+            Variable("gamma", "parameter", start=3.3, description="JONSWAP peak enhancement"),
+            Variable("wave_direction", "parameter", start=0.0, unit="rad",
+                     description="direction the waves travel towards (0: along +x)"),
+            Variable("n_waves", "parameter", type="Integer", start=100,
+                     description="number of sinusoids"),
+            Variable("wave_band_min", "parameter", start=0.5,
+                     description="lowest frequency sampled, in units of the peak frequency"),
+            Variable("wave_band_max", "parameter", start=5.0,
+                     description="highest frequency sampled, in units of the peak frequency"),
+        ]
+        + [
+            Variable(f"Mw{i}{i}", "parameter", start=NOMINAL[f"M{i}{i}"], unit="kg",
+                     description=f"mass coefficient rho V + A{i}{i} of the wave force along "
+                                 f"{d} (neutral buoyancy: the plant's M{i}{i})")
+            for i, d in enumerate(CURRENT_DOF, start=1)
+        ]
+        + [Variable("seed", "parameter", type="Integer", start=1,
+                    description="random seed of the current and of the wave phases and "
+                                "frequencies")]
+    ),
+    feedthrough=True,
+)
+ENVIRONMENT = replace(ENVIRONMENT, dependencies={
+    n: tuple(CURRENT_DOF) if n in ("TEx", "TEy", "TEz") else ("x", "y") if n == "zeta" else ()
+    for n in ENVIRONMENT.output_names})
+
+SENSOR = Interface(
+    model="Sensor",
+    description="Measurement of eta, eta_d, eta_dd: Gaussian noise, quantisation, a delay in "
+                "samples and dropouts that hold the last value; T*_applied delayed with the "
+                "acceleration. Inputs <name>_true from the plant, outputs <name> as the plant's",
+    variables=tuple(
+        [replace(v, name=f"{v.name}_true") for v in
+         _measured("input", "true ")
+         + _forces("input", "T", "force applied at the plant over the last step along",
+                   suffix="_applied")]
+        + _measured("output", "measured ")
+        + _forces("output", "T", "force applied at the plant over the last step, delayed like "
+                                 "the acceleration, along", suffix="_applied")
+        + [
+            Variable(f"sigma_{c}", "parameter", start=0.0, unit=_CHANNEL_UNIT[c],
+                     description=f"standard deviation of the Gaussian noise on {c}")
+            for chans in SENSOR_GROUPS.values() for c in chans
+        ]
+        + [
+            Variable(f"quantum_{c}", "parameter", start=0.0, unit=_CHANNEL_UNIT[c],
+                     description=f"quantisation step of {c} (0: none)")
+            for chans in SENSOR_GROUPS.values() for c in chans
+        ]
+        + [
+            Variable(f"delay_{g}", "parameter", type="Integer", start=0,
+                     description=f"delay of the {g} channels, in samples")
+            for g in SENSOR_GROUPS
+        ]
+        + [
+            Variable(f"dropout_{g}", "parameter", start=0.0,
+                     description=f"probability that a {g} sample is lost (the last value is "
+                                 "held)")
+            for g in SENSOR_GROUPS
+        ]
+        + [Variable("seed", "parameter", type="Integer", start=1,
+                    description="random seed of the noise and the dropouts")]
+    ),
+    feedthrough=True,
+)
+SENSOR = replace(SENSOR, dependencies={n: (f"{n}_true",) for n in SENSOR.output_names})
+
+
+def _midpoint(name: str) -> float:
+    lo, hi = BOUNDS[name]
+    return 0.5 * (lo + hi)
+
+
+#: Defaults of the baseline's gains (see :mod:`auvcosim.model.adaptive` for their source).
+ADAPTIVE_DEFAULTS: dict[str, float] = {
+    "Lambda": 25.0,
+    **{f"Kd_{d}": 25.0 * _midpoint(f"M{i}{i}") for i, d in enumerate(DOF, start=1)},
+    **{f"Gamma_{p}": 100.0 for p in PARAMETER_ORDER},
+}
+
+ADAPTIVE_CONTROLLER = Interface(
+    model="AdaptiveController",
+    description="Classical adaptive computed torque (Slotine and Li 1987) per DOF: "
+                "s = e_d + Lambda e, T = Y theta_hat - Kd s, theta_hat_dot = -Gamma Y^T s "
+                "projected onto the bounds",
+    variables=tuple(
+        _signals("input", "", _POS_UNIT, "measured position")
+        + _signals("input", "_dot", _VEL_UNIT, "measured velocity")
+        + _reference("input")
+        + _current("input", "water current known to the controller (0: unknown) along")
+        + _forces("output", "T", "commanded force/torque along")
+        + [
+            Variable(f"{p}_hat", "output", start=_midpoint(p), unit=UNITS[p],
+                     description=f"estimate of {p}")
+            for p in PARAMETER_ORDER
+        ]
+        + [
+            Variable(f"s_{d}", "output", start=0.0, unit=_VEL_UNIT[d],
+                     description=f"sliding variable along {d}: e_d + Lambda e, e = eta - "
+                                 "eta_des")
+            for d in DOF
+        ]
+        + [
+            Variable("Lambda", "parameter", start=ADAPTIVE_DEFAULTS["Lambda"], unit="1/s",
+                     description="sliding-surface gain (pole of e on the surface s = 0)"),
+        ]
+        + [
+            Variable(f"Kd_{d}", "parameter", start=ADAPTIVE_DEFAULTS[f"Kd_{d}"],
+                     unit={"psi": "N.m.s"}.get(d, "N.s/m"),
+                     description=f"feedback gain on s_{d} (with the true M: s_dot = -Kd/M s)")
+            for d in DOF
+        ]
+        + [
+            Variable(f"Gamma_{p}", "parameter", start=ADAPTIVE_DEFAULTS[f"Gamma_{p}"],
+                     description=f"adaptation gain of {p}_hat")
+            for p in PARAMETER_ORDER
+        ]
+        + [
+            Variable(f"{p}_{end}", "parameter", start=BOUNDS[p][i], unit=UNITS[p],
+                     description=f"{end} bound of {p}_hat (projection)")
+            for p in PARAMETER_ORDER
+            for i, end in enumerate(("min", "max"))
+        ]
+        + [
+            Variable(f"{p}_hat0", "parameter", start=_midpoint(p), unit=UNITS[p],
+                     description=f"initial estimate of {p} (the middle of its bounds)")
+            for p in PARAMETER_ORDER
+        ]
+    ),
+    feedthrough=True,
+)
+
+
+def _adaptive_dependencies(itf: Interface) -> dict[str, tuple[str, ...]]:
+    """``T<dof>`` depends on that DOF's measurement, reference and current; ``s_<dof>`` on its
+    measurement and reference (no acceleration); the estimates are the committed state."""
+    deps: dict[str, tuple[str, ...]] = {}
+    for d in DOF:
+        sliding = (d, f"{d}_dot", f"{d}_des", f"{d}_des_dot")
+        current = (f"vc_{d}",) if d in CURRENT_DOF else ()
+        deps[f"T{d}"] = sliding + (f"{d}_des_ddot",) + current
+        deps[f"s_{d}"] = sliding
+    deps.update({f"{p}_hat": () for p in PARAMETER_ORDER})
+    return {n: deps[n] for n in itf.output_names}
+
+
+ADAPTIVE_CONTROLLER = replace(ADAPTIVE_CONTROLLER,
+                              dependencies=_adaptive_dependencies(ADAPTIVE_CONTROLLER))
+
+INTERFACES: dict[str, Interface] = {i.model: i for i in (
+    PLANT, SUPERVISOR, TRAJECTORY, ENVIRONMENT, SENSOR, ADAPTIVE_CONTROLLER)}
 
 #: Component name in the SSD -> FMU model name (the interface contract).
 COMPONENT_MODELS: dict[str, str] = {
