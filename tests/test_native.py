@@ -16,8 +16,12 @@ REPO = Path(__file__).resolve().parents[1]
 
 def test_committed_ssp_folder_is_what_the_generator_writes(tmp_path):
     write_system_folder(tmp_path)
-    for f in ["SystemStructure.ssd", *[f"resources/{p.name}" for p in
-                                      (tmp_path / "resources").glob("*.ssv")]]:
+
+    def files(root: Path) -> set[str]:
+        return {str(p.relative_to(root)) for p in root.rglob("*") if p.suffix in (".ssd", ".ssv")}
+
+    assert files(REPO / "ssp") == files(tmp_path)
+    for f in files(tmp_path):
         assert (REPO / "ssp" / f).read_bytes() == (tmp_path / f).read_bytes(), f
 
 

@@ -11,6 +11,7 @@ from lxml import etree
 from auvcosim.cli import main
 from auvcosim.ssp import load_system, write_system_folder
 from auvcosim.ssp.pack import pack
+from auvcosim.ssp.variants import PARAMETER_SETS, available
 
 REPO = Path(__file__).resolve().parents[1]
 SCHEMA_DIR = Path(next(iter(importlib.util.find_spec("fmpy").submodule_search_locations))) \
@@ -26,12 +27,20 @@ def _assert_valid(schema: etree.XMLSchema, doc) -> None:
 
 
 def test_written_files_are_valid_ssp_1_0(tmp_path):
-    """Checked with lxml directly against the normative schema (not through our loader)."""
+    """Checked with lxml directly against the normative schema (not through our loader): every
+    variant's SSD at the root and every parameter set."""
     write_system_folder(tmp_path)
-    _assert_valid(_schema("SystemStructureDescription.xsd"),
-                  etree.parse(str(tmp_path / "SystemStructure.ssd")))
+    ssds = sorted(tmp_path.glob("*.ssd"))
+    assert {p.name for p in ssds} == {v.file for v in available().values()}
+    assert "SystemStructure.ssd" in {p.name for p in ssds} and len(ssds) >= 10
+    names = set()
+    for ssd in ssds:
+        doc = etree.parse(str(ssd))
+        _assert_valid(_schema("SystemStructureDescription.xsd"), doc)
+        names.add(doc.getroot().get("name"))
+    assert len(names) == len(ssds)  # SSP: the root SSDs' names are unique
     ssvs = sorted((tmp_path / "resources").glob("*.ssv"))
-    assert len(ssvs) == 4
+    assert {p.name for p in ssvs} == {f for f, s in PARAMETER_SETS.items() if not s.missing}
     for ssv in ssvs:
         _assert_valid(_schema("SystemStructureParameterValues.xsd"), etree.parse(str(ssv)))
 
@@ -59,9 +68,15 @@ def test_pack_lays_out_the_archive_as_ssp_says(built_fmus, tmp_path):
             assert z.read(comp.source) == built_fmus[comp.model].read_bytes()
         for ssv in (REPO / "ssp" / "resources").glob("*.ssv"):
             assert z.read(f"resources/{ssv.name}") == ssv.read_bytes()
-        assert names == {"SystemStructure.ssd"} | {f"resources/{p.name}" for p in
-                                                   (REPO / "ssp" / "resources").glob("*.ssv")} \
-            | {c.source for c in spec.components.values()}
+        sources = set()
+        for ssd in (REPO / "ssp").glob("*.ssd"):  # every variant, at the root
+            assert z.read(ssd.name) == ssd.read_bytes()
+            variant = load_system(ssd)
+            sources |= {c.source for c in variant.components.values()}
+        assert sources == {f"resources/{m}.fmu" for m in built_fmus}
+        assert names == {p.name for p in (REPO / "ssp").glob("*.ssd")} \
+            | {f"resources/{p.name}" for p in (REPO / "ssp" / "resources").glob("*.ssv")} \
+            | sources
         _assert_valid(_schema("SystemStructureDescription.xsd"),
                       etree.fromstring(z.read("SystemStructure.ssd")))
     packed = load_system(out)

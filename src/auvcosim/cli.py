@@ -1,4 +1,4 @@
-"""Command line: ``auvcosim pack | simulate | verify | reproduce``.
+"""Command line: ``auvcosim pack | simulate | variants | verify | reproduce``.
 
 Exit codes: 0 ok, 1 the run failed (results so far are written and marked) or, for ``verify``,
 the verification failed (e.g. A_C not Hurwitz; the report is still written), 2 bad input.
@@ -106,7 +106,7 @@ def _progress_bar(enabled: bool) -> Callable[[int, int], None] | None:
 
 
 def cmd_simulate(args) -> int:
-    from .analysis.results import summary, write_results, write_summary
+    from .analysis.results import controller_component, summary, write_results, write_summary
     from .errors import RunFailure
     from .simulation import simulate
 
@@ -119,15 +119,17 @@ def cmd_simulate(args) -> int:
                   parameter_sets=_parameter_sets(args.parameter_set),
                   progress=_progress_bar(not args.quiet and sys.stderr.isatty()))
     try:
-        result = simulate(args.system, **kwargs)
+        result = simulate(args.system, variant=args.variant, **kwargs)
         failure = None
     except RunFailure as exc:
         result, failure = exc.result, str(exc)
     if args.output_file:
         write_results(result.data, Path(args.output_file), failure)
-    summ = summary(result.data, result.wall_time_s) if len(result.data) > 1 else {}
+    controller = controller_component(result.extra.get("models"))
+    summ = summary(result.data, result.wall_time_s, controller=controller) \
+        if len(result.data) > 1 else {}
     summ.update(engine=args.engine, algorithm=args.algorithm, steps=result.steps,
-                complete=failure is None, failure=failure)
+                variant=result.extra.get("variant"), complete=failure is None, failure=failure)
     if args.summary:
         write_summary(summ, Path(args.summary))
     if failure:
@@ -140,6 +142,19 @@ def cmd_simulate(args) -> int:
         print(f"{args.engine}/{args.algorithm}: {result.data['time'][-1]:g} s simulated in "
               f"{result.wall_time_s:.2f} s; selected {summ.get('selected')}, "
               f"{summ.get('n_switches')} switches, settle(0.1 m) {summ.get('settle_time_0_1m')} s")
+    return 0
+
+
+def cmd_variants(args) -> int:
+    from .ssp.read import load_system, variants
+
+    for name in variants(args.system):
+        spec = load_system(args.system, name)
+        try:
+            models = ", ".join(f"{n} ({c.model})" for n, c in spec.components.items())
+            print(f"{name}: {spec.description}; {models}")
+        finally:
+            spec.close()
     return 0
 
 
@@ -180,6 +195,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("simulate", help="co-simulate a system")
     p.add_argument("system", help=".ssp archive, .ssd file or the ssp/ folder")
+    p.add_argument("--variant", default=None, metavar="NAME",
+                   help="one of the system's variants, <NAME>.ssd beside SystemStructure.ssd "
+                        "(`auvcosim variants SYSTEM` lists them; default nominal)")
     p.add_argument("--engine", choices=("fmi", "native"), default="fmi")
     p.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default="gauss-seidel")
     p.add_argument("--stop-time", type=float, default=None)
@@ -192,6 +210,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--summary", help="summary .json")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("variants", help="list the variants of a system (its SSDs)")
+    p.add_argument("system", nargs="?", default=DEFAULT_SYSTEM)
+    p.set_defaults(func=cmd_variants)
 
     p = sub.add_parser("verify", help="stability verification report (python-control)")
     p.add_argument("system", nargs="?", default=DEFAULT_SYSTEM)

@@ -14,7 +14,7 @@ from types import SimpleNamespace
 
 from .cosim import algorithm as master
 from .cosim.algorithm import CosimResult, Unit
-from .errors import SettingError, SystemDescriptionError
+from .errors import RunFailure, SettingError, SystemDescriptionError
 from .model.variables import INTERFACES, coerce
 from .ssp.read import load_system, locate_fmu, read_ssv
 from .ssp.system import SystemSpec
@@ -200,16 +200,25 @@ def simulate(
     parameter_sets: Mapping[str, str | Path] | None = None,
     observer: Callable[[int, float, dict[str, Unit]], None] | None = None,
     progress: Callable[[int, int], None] | None = None,
+    variant: str | None = None,
 ) -> CosimResult:
     """Run the system and return its result (raises :class:`auvcosim.errors.RunFailure` with
     the partial result if a unit fails mid-run, :class:`auvcosim.errors.InputError` on bad
-    input)."""
+    input). ``variant`` picks one of the archive's or folder's SSDs
+    (:mod:`auvcosim.ssp.variants`; default ``SystemStructure.ssd``). ``result.extra`` holds
+    the ``engine``, the ``variant`` and the components' ``models``."""
     prepared = prepare(system, engine=engine, algorithm=algorithm, stop_time=stop_time,
                        base_step=base_step, steps=steps, settings=settings,
-                       parameter_sets=parameter_sets)
+                       parameter_sets=parameter_sets, variant=variant)
     units = make_units(prepared.spec, prepared.settings, engine)
-    result = _run(prepared, units, observer, progress)
-    result.extra["engine"] = engine
+    extra = dict(engine=engine, variant=prepared.spec.variant,
+                 models={n: c.model for n, c in prepared.spec.components.items()})
+    try:
+        result = _run(prepared, units, observer, progress)
+    except RunFailure as exc:
+        exc.result.extra.update(extra)
+        raise
+    result.extra.update(extra)
     return result
 
 
@@ -241,14 +250,21 @@ def prepare(system: str | Path | SystemSpec, *, engine: str = "fmi",
             algorithm: str = "gauss-seidel", stop_time: float | None = None,
             base_step: float | None = None, steps: Mapping[str, float] | None = None,
             settings: Iterable[str] | Mapping[str, Mapping[str, object]] = (),
-            parameter_sets: Mapping[str, str | Path] | None = None) -> Prepared:
+            parameter_sets: Mapping[str, str | Path] | None = None,
+            variant: str | None = None) -> Prepared:
     """Everything :func:`simulate` checks before a unit is made."""
     if engine not in ENGINES:
         raise SettingError(f"unknown engine {engine!r} (choose {', '.join(ENGINES)})")
     if algorithm not in master.ALGORITHMS:
         raise SettingError(f"unknown algorithm {algorithm!r} (choose "
                            f"{', '.join(master.ALGORITHMS)})")
-    spec = system if isinstance(system, SystemSpec) else load_system(system)
+    if isinstance(system, SystemSpec):
+        if variant not in (None, system.variant):
+            raise SettingError(f"--variant {variant}: the system given is already loaded as "
+                               f"variant {system.variant}")
+        spec = system
+    else:
+        spec = load_system(system, variant)
     spec = apply_parameter_sets(spec, parameter_sets)
     _check_feedthrough_loops(spec)
     overrides = settings if isinstance(settings, Mapping) else parse_assignments(settings)

@@ -23,6 +23,8 @@ __all__ = [
     "tracking_error",
     "settle_time",
     "summary",
+    "CONTROLLER_MODELS",
+    "controller_component",
     "write_summary",
     "jsonable",
     "write_json",
@@ -107,29 +109,47 @@ def settle_time(t: np.ndarray, err_norm: np.ndarray, threshold: float) -> float 
     return float(t[last + 1])
 
 
-def _switches(data: np.ndarray) -> tuple[list[float], np.ndarray]:
-    sel = data["supervisor.selected"]
+#: FMU models that play the controller's role in a closed loop.
+CONTROLLER_MODELS = ("UnfalsifiedSupervisor", "AdaptiveController")
+
+
+def controller_component(models: Mapping[str, str] | None) -> str:
+    """The component whose model is a controller (``supervisor`` if none is named)."""
+    for name, model in (models or {}).items():
+        if model in CONTROLLER_MODELS:
+            return name
+    return "supervisor"
+
+
+def _switches(data: np.ndarray, controller: str) -> tuple[list[float], np.ndarray | None]:
+    col = f"{controller}.selected"
+    if col not in _names(data):  # a controller without a bank (the adaptive baseline)
+        return [], None
+    sel = data[col]
     idx = np.nonzero(np.diff(sel) != 0)[0] + 1
     return [float(data["time"][i]) for i in idx], sel
 
 
-def summary(data: np.ndarray, wall_time_s: float | None = None, window: float = 5.0) -> dict:
-    """The contract's summary metrics of a closed-loop result."""
+def summary(data: np.ndarray, wall_time_s: float | None = None, window: float = 5.0,
+            controller: str = "supervisor") -> dict:
+    """The contract's summary metrics of a closed-loop result; ``controller`` is the
+    component that computes the force (for a controller without a bank, ``selected`` is
+    None and there are no switches)."""
     t = data["time"]
     err = tracking_error(data)
     norm = np.linalg.norm(err, axis=1)
-    switch_times, sel = _switches(data)
+    switch_times, sel = _switches(data, controller)
     last = t >= t[-1] - window
     out = {
-        "selected": int(sel[-1]),
-        "estimates": {p: float(data[f"supervisor.{p}_hat"][-1]) for p in PARAMETER_ORDER},
+        "selected": int(sel[-1]) if sel is not None else None,
+        "estimates": {p: float(data[f"{controller}.{p}_hat"][-1]) for p in PARAMETER_ORDER},
         "n_switches": len(switch_times),
         "switch_times": switch_times,
         "settle_time_0_1m": settle_time(t, norm, 0.1),
         "settle_time_1cm": settle_time(t, norm, 0.01),
         "steady_error_rms": {d: float(np.sqrt(np.mean(err[last, i] ** 2)))
                              for i, d in enumerate(DOF)},
-        "peak_force": {d: float(np.max(np.abs(data[f"supervisor.T{d}"]))) for d in DOF},
+        "peak_force": {d: float(np.max(np.abs(data[f"{controller}.T{d}"]))) for d in DOF},
         "final_time": float(t[-1]),
         "wall_time_s": wall_time_s,
     }

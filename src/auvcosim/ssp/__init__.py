@@ -2,14 +2,16 @@
 
 * :mod:`~auvcosim.ssp.system`: the loaded system's records (components, connections, experiment);
 * :mod:`~auvcosim.ssp.read`: load an ``.ssp``, ``.ssd`` or folder; the one FMU search order;
-* :mod:`~auvcosim.ssp.write`: generate the SSD and SSVs from the variable tables;
+* :mod:`~auvcosim.ssp.variants`: the closed loop's variants (scenarios x controllers);
+* :mod:`~auvcosim.ssp.write`: generate the SSDs and SSVs from the variable tables;
 * :mod:`~auvcosim.ssp.pack`: the ``.ssp`` archive (``auvcosim pack``).
 """
 
 from __future__ import annotations
 
-from .read import load_system, locate_fmu, read_ssv, validate_schema
+from .read import load_system, locate_fmu, read_ssv, validate_schema, variants
 from .system import ComponentSpec, Connection, SystemSpec
+from .variants import VARIANTS
 from .write import CONNECTIONS, write_ssd, write_ssv, write_system_folder
 
 __all__ = [
@@ -18,6 +20,8 @@ __all__ = [
     "SystemSpec",
     "CONNECTIONS",
     "load_system",
+    "variants",
+    "VARIANTS",
     "locate_fmu",
     "read_ssv",
     "validate_schema",

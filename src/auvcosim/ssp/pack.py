@@ -2,7 +2,8 @@
 
 Layout of the archive (SSP 1.0, section 2.1)::
 
-    SystemStructure.ssd          the system (root of the archive)
+    SystemStructure.ssd          the system (root of the archive), the default variant
+    <variant>.ssd                the other variants (SSP 1.0, section 3: more SSDs at the root)
     resources/AuvPlant.fmu       each component's FMU, at its ``source`` path in the SSD
     resources/*.ssv              the parameter sets (bound ones and alternatives)
 
@@ -19,7 +20,7 @@ from pathlib import Path, PurePosixPath
 from ..errors import PackError, SystemDescriptionError
 from ..files import write_zip
 from ..fmu import check_connectors, read_model_description
-from .read import load_system, locate_fmu, validate_schema
+from .read import list_variants, load_system, locate_fmu, validate_schema
 from .system import NS
 
 __all__ = ["pack", "SSD_NAME"]
@@ -53,7 +54,9 @@ def pack(out: Path, fmu_dir: Path, system: Path) -> Path:
         Where ``build_fmus.py`` put the FMUs; a component's FMU is found by
         :func:`auvcosim.ssp.read.locate_fmu` (``fmu_dir`` first).
     system
-        A folder holding ``SystemStructure.ssd`` (``ssp/``) or an ``.ssd`` file.
+        A folder holding ``SystemStructure.ssd`` (``ssp/``), whose every root-level ``.ssd``
+        (the variants, :mod:`auvcosim.ssp.variants`) goes into the archive; or one ``.ssd``
+        file, packed as the archive's ``SystemStructure.ssd``.
 
     Returns
     -------
@@ -66,26 +69,35 @@ def pack(out: Path, fmu_dir: Path, system: Path) -> Path:
     ssd = system / SSD_NAME if system.is_dir() else system
     if not ssd.is_file():
         raise SystemDescriptionError(f"{ssd}: file not found")
-    validate_schema(ssd, "ssd")
-    spec = load_system(ssd)  # reads and schema-checks the bound SSVs, checks the connections
     root = ssd.parent
-
-    members: dict[str, bytes | Path] = {SSD_NAME: ssd}
-    ssvs = [_relative_member(s, ssd, "parameter set") for s in _binding_sources(ssd)]
-    ssvs += [f"resources/{p.name}" for p in sorted((root / "resources").glob("*.ssv"))]
-    for member in ssvs:
-        path = root / member
-        validate_schema(path, "ssv")
+    ssds = {SSD_NAME: ssd}
+    if system.is_dir():
+        ssds |= {p.name: p for p in list_variants(system).values() if p.name != SSD_NAME}
+    members: dict[str, bytes | Path] = {}
+    for member, path in ssds.items():
         members[member] = path
-
-    for name, comp in spec.components.items():
-        member = _relative_member(comp.source, ssd, f"component {name}: source")
-        path = locate_fmu(spec, name, fmu_dir)
-        check_connectors(name, comp.connectors, read_model_description(path, name), path)
-        members[member] = path
-
+        _pack_ssd(path, root, fmu_dir, members)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         return write_zip(out, members)
     except OSError as exc:
         raise PackError(f"--out {out}: cannot write ({exc.strerror})") from None
+
+
+def _pack_ssd(ssd: Path, root: Path, fmu_dir: Path, members: dict[str, bytes | Path]) -> None:
+    """Check one SSD (schema, parameter sets, connections, each FMU against its connectors)
+    and add what it refers to, and every SSV of ``resources/``, to ``members``."""
+    validate_schema(ssd, "ssd")
+    spec = load_system(ssd)  # reads and schema-checks the bound SSVs, checks the connections
+    ssvs = [_relative_member(s, ssd, "parameter set") for s in _binding_sources(ssd)]
+    ssvs += [f"resources/{p.name}" for p in sorted((root / "resources").glob("*.ssv"))]
+    for member in ssvs:
+        if member not in members:
+            path = root / member
+            validate_schema(path, "ssv")
+            members[member] = path
+    for name, comp in spec.components.items():
+        member = _relative_member(comp.source, ssd, f"component {name}: source")
+        path = locate_fmu(spec, name, fmu_dir)
+        check_connectors(name, comp.connectors, read_model_description(path, name), path)
+        members[member] = path

@@ -30,12 +30,15 @@ from .system import (
     SystemSpec,
     tag,
 )
+from .variants import DEFAULT_FILE, NOMINAL_VARIANT
 
 __all__ = [
     "FMU_FALLBACK_DIR",
     "validate_schema",
     "read_ssv",
     "load_system",
+    "list_variants",
+    "variants",
     "fmu_candidates",
     "locate_fmu",
 ]
@@ -162,15 +165,49 @@ class _Extracted:
         self._finalizer()
 
 
-def _resolve(system: str | Path) -> tuple[Path, object]:
+def list_variants(folder: Path) -> dict[str, Path]:
+    """Variant name -> SSD of a system folder (or extracted archive): every ``.ssd`` at its
+    root, named by its file stem; ``SystemStructure.ssd``, the default, is ``nominal``."""
+    out = {}
+    for ssd in sorted(Path(folder).glob("*.ssd")):
+        name = NOMINAL_VARIANT if ssd.name == DEFAULT_FILE else ssd.stem
+        out[name] = ssd
+    return out
+
+
+def variants(system: str | Path) -> list[str]:
+    """The variant names of an ``.ssp`` archive, a folder or the folder of an ``.ssd``."""
+    p = Path(system)
+    if p.suffix == ".ssp" and p.is_file():
+        try:
+            with zipfile.ZipFile(p) as z:
+                names = [n for n in z.namelist() if "/" not in n and n.endswith(".ssd")]
+        except zipfile.BadZipFile:
+            raise SystemDescriptionError(f"{p}: not a valid .ssp (zip) archive") from None
+        return sorted(NOMINAL_VARIANT if n == DEFAULT_FILE else n[:-4] for n in names)
+    return sorted(list_variants(p if p.is_dir() else p.parent))
+
+
+def _pick(root: Path, variant: str | None, label: Path) -> Path:
+    """The SSD of ``variant`` in ``root`` (``SystemStructure.ssd`` for None or nominal)."""
+    found = list_variants(root)
+    key = NOMINAL_VARIANT if variant in (None, "SystemStructure") else variant
+    if key not in found:
+        if variant is None:
+            raise SystemDescriptionError(f"{label}: has no {DEFAULT_FILE}")
+        raise SystemDescriptionError(f"{label}: no variant {variant!r} (it has "
+                                     f"{', '.join(sorted(found)) or 'none'})")
+    return found[key]
+
+
+def _resolve(system: str | Path, variant: str | None = None) -> tuple[Path, object]:
     p = Path(system)
     if not p.exists():
         raise SystemDescriptionError(f"{p}: no such file or folder")
     if p.is_dir():
-        ssd = p / "SystemStructure.ssd"
-        if not ssd.exists():
-            raise SystemDescriptionError(f"{p}: folder has no SystemStructure.ssd")
-        return ssd, None
+        if variant is None and not (p / DEFAULT_FILE).exists():
+            raise SystemDescriptionError(f"{p}: folder has no {DEFAULT_FILE}")
+        return _pick(p, variant, p), None
     if p.suffix == ".ssp":
         tmp = _Extracted(prefix="auvcosim-ssp-")
         try:
@@ -179,20 +216,29 @@ def _resolve(system: str | Path) -> tuple[Path, object]:
         except zipfile.BadZipFile:
             tmp.cleanup()
             raise SystemDescriptionError(f"{p}: not a valid .ssp (zip) archive") from None
-        ssd = Path(tmp.name) / "SystemStructure.ssd"
-        if not ssd.exists():
+        if not (Path(tmp.name) / DEFAULT_FILE).exists():
             tmp.cleanup()
-            raise SystemDescriptionError(f"{p}: archive has no SystemStructure.ssd")
-        return ssd, tmp
+            raise SystemDescriptionError(f"{p}: archive has no {DEFAULT_FILE}")
+        try:
+            return _pick(Path(tmp.name), variant, p), tmp
+        except SystemDescriptionError:
+            tmp.cleanup()
+            raise
     if p.suffix == ".ssd":
-        return p, None
+        return (p if variant is None else _pick(p.parent, variant, p.parent)), None
     raise SystemDescriptionError(f"{p}: expected an .ssp archive, an .ssd file or a folder")
 
 
-def load_system(system: str | Path) -> SystemSpec:
-    """Read an ``.ssp`` archive, an ``.ssd`` file or a folder holding ``SystemStructure.ssd``."""
-    ssd, tmp = _resolve(system)
-    label = Path(system) if tmp is not None else ssd
+def load_system(system: str | Path, variant: str | None = None) -> SystemSpec:
+    """Read an ``.ssp`` archive, an ``.ssd`` file or a folder holding ``SystemStructure.ssd``.
+
+    ``variant`` picks another SSD at the root of the archive or folder (``<variant>.ssd``;
+    ``nominal`` is ``SystemStructure.ssd``, the default); see :mod:`auvcosim.ssp.variants`.
+    """
+    ssd, tmp = _resolve(system, variant)
+    label = ssd
+    if tmp is not None:  # SSP's reference to an archive's variant: archive.ssp#variant.ssd
+        label = Path(system) if ssd.name == DEFAULT_FILE else Path(f"{system}#{ssd.name}")
     root = _parse(ssd)
     if root.tag != tag("ssd", "SystemStructureDescription"):
         raise SystemDescriptionError(f"{label}: root element is not ssd:SystemStructureDescription")
@@ -210,7 +256,9 @@ def load_system(system: str | Path) -> SystemSpec:
         raise SystemDescriptionError(f"{label}: the system has no components")
     spec = SystemSpec(path=ssd, components=components,
                       connections=_connections(sys_el, components, label), _tmp=tmp,
-                      origin=Path(system))
+                      origin=Path(system),
+                      variant=NOMINAL_VARIANT if ssd.name == DEFAULT_FILE else ssd.stem,
+                      description=sys_el.get("description") or "")
     exp = root.find("ssd:DefaultExperiment", NS)
     if exp is not None:
         spec.start_time = _float_attr(exp, "startTime", label, 0.0)

@@ -88,6 +88,8 @@ class SystemSpec:
     base_step: float = DEFAULT_BASE_STEP
     _tmp: Any = None  # keeps an extracted .ssp alive
     origin: Path | None = None  # what the user named: the .ssp, .ssd or folder
+    variant: str = "nominal"  # the SSD's variant (file stem; nominal: SystemStructure.ssd)
+    description: str = ""  # the ssd:System element's description
 
     @property
     def root(self) -> Path:

@@ -1,7 +1,8 @@
 """Write the closed loop's SSD and SSV files (SSP 1.0).
 
-The SSD is generated from the variable tables (:mod:`auvcosim.model.variables`) so connectors,
-units and connections can never disagree with the FMUs. Step sizes are written in the Open
+The SSDs are generated from the variable tables (:mod:`auvcosim.model.variables`) and the
+variants (:mod:`auvcosim.ssp.variants`), so connectors, units and connections can never
+disagree with the FMUs. Step sizes are written in the Open
 Simulation Platform's annotations (``osp:FixedStepAlgorithm baseStepSize``,
 ``osp:StepSizeHint``), which libcosim reads; our master reads the same annotations.
 """
@@ -11,45 +12,22 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from ..model.parameters import PAPER_COST
-from ..model.variables import (
-    COMPONENT_MODELS,
-    DOF,
-    INTERFACES,
-    PLANT,
-    SUPERVISOR,
-    TRAJECTORY,
-    Interface,
-    base_unit,
-)
+from ..model.variables import INTERFACES, Interface, base_unit
 from .system import (
     DEFAULT_BASE_STEP,
     DEFAULT_STEPS,
     DEFAULT_STOP_TIME,
     OSP_ANNOTATION,
-    SYSTEM_NAME,
     Connection,
 )
 from .system import tag as _tag
+from .variants import NOMINAL_VARIANT, PARAMETER_SETS, VARIANTS, available
 
 __all__ = ["CONNECTIONS", "write_ssv", "write_ssd", "write_system_folder"]
 
 
-#: The closed loop: measured signals and the reference into the supervisor, forces back.
-def _closed_loop() -> list[Connection]:
-    conns = [Connection("plant", n, "supervisor", n) for n in PLANT.output_names]
-    conns += [Connection("trajectory", n, "supervisor", n) for n in TRAJECTORY.output_names]
-    conns += [Connection("supervisor", f"T{d}", "plant", f"T{d}") for d in DOF]
-    return conns
-
-
-CONNECTIONS: list[Connection] = _closed_loop()
-
-_PARAMETER_SETS = {
-    "plant": ("plant_nominal.ssv", "plant_nominal"),
-    "supervisor": ("supervisor_defaults.ssv", "supervisor_defaults"),
-    "trajectory": ("trajectory_circle.ssv", "trajectory_circle"),
-}
+#: The nominal closed loop: measured signals and the reference into the supervisor, forces back.
+CONNECTIONS: list[Connection] = list(VARIANTS[NOMINAL_VARIANT].connections)
 
 
 def _fmt(value) -> str:
@@ -77,38 +55,24 @@ def _write_xml(root: ET.Element, path: Path) -> None:
 
 
 def write_ssd(path: Path, steps: dict | None = None, base_step: float = DEFAULT_BASE_STEP,
-              stop_time: float = DEFAULT_STOP_TIME, fmu_dir: str = "resources") -> None:
-    """Write the closed loop's ``SystemStructure.ssd`` (SSP 1.0)."""
-    steps = {**DEFAULT_STEPS, **(steps or {})}
+              stop_time: float = DEFAULT_STOP_TIME, fmu_dir: str = "resources",
+              variant: str = NOMINAL_VARIANT) -> None:
+    """Write the SSD of a variant of the closed loop (SSP 1.0; default: the nominal
+    ``SystemStructure.ssd``). ``steps`` maps component names to communication steps."""
+    var = VARIANTS[variant]
+    steps = {**{c: DEFAULT_BASE_STEP for c, _, _ in var.components}, **DEFAULT_STEPS,
+             **(steps or {})}
     root = ET.Element(_tag("ssd", "SystemStructureDescription"),
-                      {"version": "1.0", "name": SYSTEM_NAME})
+                      {"version": "1.0", "name": var.ssd_name})
     system = ET.SubElement(root, _tag("ssd", "System"),
-                           {"name": "closed_loop",
-                            "description": "AUV plant, unfalsified supervisor, reference"})
+                           {"name": "closed_loop", "description": var.description})
     elements = ET.SubElement(system, _tag("ssd", "Elements"))
     used_units: set[str] = set()
-    for comp, model in COMPONENT_MODELS.items():
-        itf = INTERFACES[model]
-        el = ET.SubElement(elements, _tag("ssd", "Component"), {
-            "name": comp, "type": "application/x-fmu-sharedlibrary",
-            "source": f"{fmu_dir}/{model}.fmu"})
-        connectors = ET.SubElement(el, _tag("ssd", "Connectors"))
-        for v in itf.inputs + itf.outputs:
-            c = ET.SubElement(connectors, _tag("ssd", "Connector"),
-                              {"name": v.name, "kind": v.causality})
-            attrs = {}
-            if v.type == "Real" and v.unit:
-                attrs["unit"] = v.unit
-                used_units.add(v.unit)
-            ET.SubElement(c, _tag("ssc", v.type), attrs)
-        bindings = ET.SubElement(el, _tag("ssd", "ParameterBindings"))
-        ET.SubElement(bindings, _tag("ssd", "ParameterBinding"),
-                      {"source": f"resources/{_PARAMETER_SETS[comp][0]}"})
-        ann = ET.SubElement(ET.SubElement(el, _tag("ssd", "Annotations")),
-                            _tag("ssc", "Annotation"), {"type": OSP_ANNOTATION})
-        ET.SubElement(ann, _tag("osp", "StepSizeHint"), {"value": _fmt(float(steps[comp]))})
+    for comp, model, ssv in var.components:
+        _component(elements, comp, INTERFACES[model], ssv, float(steps[comp]), fmu_dir,
+                   used_units)
     conns = ET.SubElement(system, _tag("ssd", "Connections"))
-    for conn in CONNECTIONS:
+    for conn in var.connections:
         ET.SubElement(conns, _tag("ssd", "Connection"), {
             "startElement": conn.src, "startConnector": conn.src_var,
             "endElement": conn.dst, "endConnector": conn.dst_var})
@@ -126,20 +90,37 @@ def write_ssd(path: Path, steps: dict | None = None, base_step: float = DEFAULT_
     _write_xml(root, path)
 
 
+def _component(elements: ET.Element, comp: str, itf: Interface, ssv: str, step: float,
+               fmu_dir: str, used_units: set[str]) -> None:
+    """One ``ssd:Component``: connectors with units, its parameter set, its step hint."""
+    el = ET.SubElement(elements, _tag("ssd", "Component"), {
+        "name": comp, "type": "application/x-fmu-sharedlibrary",
+        "source": f"{fmu_dir}/{itf.model}.fmu"})
+    connectors = ET.SubElement(el, _tag("ssd", "Connectors"))
+    for v in itf.inputs + itf.outputs:
+        c = ET.SubElement(connectors, _tag("ssd", "Connector"),
+                          {"name": v.name, "kind": v.causality})
+        attrs = {}
+        if v.type == "Real" and v.unit:
+            attrs["unit"] = v.unit
+            used_units.add(v.unit)
+        ET.SubElement(c, _tag("ssc", v.type), attrs)
+    bindings = ET.SubElement(el, _tag("ssd", "ParameterBindings"))
+    ET.SubElement(bindings, _tag("ssd", "ParameterBinding"), {"source": f"resources/{ssv}"})
+    ann = ET.SubElement(ET.SubElement(el, _tag("ssd", "Annotations")),
+                        _tag("ssc", "Annotation"), {"type": OSP_ANNOTATION})
+    ET.SubElement(ann, _tag("osp", "StepSizeHint"), {"value": _fmt(step)})
+
+
 def write_system_folder(folder: Path) -> None:
-    """Write ``SystemStructure.ssd`` and the parameter sets into ``folder`` (e.g. ``ssp/``)."""
+    """Write every available variant's SSD (``SystemStructure.ssd`` and ``<variant>.ssd``) and
+    the parameter sets they bind (plus the alternative ``supervisor_paper_cost.ssv``) into
+    ``folder`` (e.g. ``ssp/``)."""
     folder = Path(folder)
-    (folder / "resources").mkdir(parents=True, exist_ok=True)
-    write_ssd(folder / "SystemStructure.ssd")
     res = folder / "resources"
-    write_ssv(res / "plant_nominal.ssv", "plant_nominal", PLANT.defaults(), PLANT)
-    sup = {k: v for k, v in SUPERVISOR.defaults().items() if k != "bank_file"}
-    write_ssv(res / "supervisor_defaults.ssv", "supervisor_defaults", sup, SUPERVISOR)
-    write_ssv(res / "supervisor_paper_cost.ssv", "supervisor_paper_cost",
-              {**sup, **PAPER_COST}, SUPERVISOR)
-    write_ssv(res / "trajectory_circle.ssv", "trajectory_circle", TRAJECTORY.defaults(), TRAJECTORY)
-
-
-# ---------------------------------------------------------------------------------- reading
-
-
+    res.mkdir(parents=True, exist_ok=True)
+    for name, var in available().items():
+        write_ssd(folder / var.file, variant=name)
+    for file, pset in PARAMETER_SETS.items():
+        if not pset.missing:
+            write_ssv(res / file, pset.name, pset.values, pset.interface)
