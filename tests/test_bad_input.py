@@ -31,6 +31,8 @@ BAD_SETTINGS = [
     (["--stop-time", "0"], "stop time"),
     (["--parameter-set", "plant"], "COMPONENT=FILE.ssv"),
     (["--parameter-set", "hull=x.ssv"], "hull"),
+    (["--variant", "squall"], "no variant 'squall'"),
+    (["--variant", "payload"], "change_time"),
 ]
 
 

@@ -28,7 +28,6 @@ from auvcosim.build import embed, main
 from auvcosim.build.model_description import base_unit
 from auvcosim.errors import BuildError
 from auvcosim.model.slave import state_from_bytes, state_to_bytes
-from auvcosim.model.supervisor import Supervisor
 from auvcosim.model.variables import (
     ADAPTIVE_CONTROLLER,
     DOF,

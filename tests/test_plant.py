@@ -97,3 +97,89 @@ def test_a_step_to_a_non_finite_acceleration_is_refused_and_keeps_the_state():
     with pytest.raises(StepError, match="non-finite"):
         plant.do_step(0.0, 1e-3)
     np.testing.assert_array_equal(plant.eta_d, before["eta_d"])
+
+
+# ------------------------------------------------------------------ current and thruster limits
+
+
+def _rhs(F, M, D, c):
+    """``M v_dot = F - D |v - c| (v - c)``, ``p_dot = v``, per DOF (written out here)."""
+    def f(t, x):
+        v = x[4:]
+        r = v - c
+        return np.concatenate([v, (F - D * np.abs(r) * r) / M])
+    return f
+
+
+def _relative_velocity(t, r0, T, m, d):
+    """Closed form of ``m r_dot = T - d |r| r`` from ``r0`` (no change of sign on the way):
+    ``T = 0``: ``r0 / (1 + d |r0| t / m)``; else ``r_inf tanh(|r_inf| d t / m + atanh(r0 /
+    r_inf))`` with the steady relative velocity ``r_inf = sign(T) sqrt(|T| / d)``."""
+    if T == 0.0:
+        return r0 / (1.0 + d * abs(r0) * t / m)
+    r_inf = np.sign(T) * np.sqrt(abs(T) / d)
+    return r_inf * np.tanh(abs(r_inf) * d * t / m + np.arctanh(r0 / r_inf))
+
+
+def test_under_a_current_the_relative_velocity_follows_the_closed_form_to_its_steady_value():
+    """With a constant current ``c`` and force ``T`` the damping acts on ``r = v - c``, which
+    tends to ``sign(T) sqrt(|T| / D)`` (tanh; without force it decays as ``1 / t``: the vehicle
+    drifts with the water); positions against solve_ivp."""
+    c = np.array([0.5, -0.3, 0.2, 0.0])
+    T = np.array([0.0, 400.18 * 4.0, -10.0 * 9.0, 1.8 * 0.25])
+    plant = Plant({"x_dot0": 0.0, "y_dot0": 0.0})
+    plant.set_inputs(slice(0, 4), T)
+    plant.set_inputs(slice(8, 11), c[:3])
+    x0 = np.concatenate([[1.0, 1.0, 0.5, 0.1], np.zeros(4)])
+    ref = solve_ivp(_rhs(T, M, D, c), (0, 2.0), x0, method="DOP853", rtol=1e-12, atol=1e-12)
+    h = 0.01
+    for k in range(3000):
+        plant.do_step(k * h, h)
+        t = (k + 1) * h
+        if k + 1 in (1, 50, 200, 3000):
+            r = [_relative_velocity(t, -c[i], T[i], M[i], D[i]) for i in range(4)]
+            np.testing.assert_allclose(plant.outputs()[4:8] - c, r, rtol=0, atol=1e-9)
+        if k + 1 == 200:
+            np.testing.assert_allclose(plant.outputs()[:8], ref.y[:, -1], atol=1e-8, rtol=0)
+    steady = c + np.sign(T) * np.sqrt(np.abs(T) / D)
+    assert plant.outputs()[5] == pytest.approx(steady[1], abs=1e-9)  # y: time constant 0.14 s
+    assert plant.outputs()[6] == pytest.approx(steady[2], abs=1e-5)  # z: 4 s
+    assert abs(plant.outputs()[4] - 0.5) < 0.25  # no force: towards the current's 0.5 m/s
+
+
+def test_thruster_limits_clip_the_applied_force_and_the_dynamics_follow_it():
+    """The plant applies ``min(max(T, -T_max), T_max)`` (0: no limit), reports it as
+    ``T*_applied``, and moves as solve_ivp with the clipped force."""
+    limits = {"T_max_x": 50.0, "T_max_y": 0.0, "T_max_z": 20.0, "T_max_psi": 1.0}
+    T = np.array([500.0, -800.0, -300.0, 0.5])
+    applied = np.array([50.0, -800.0, -20.0, 0.5])
+    plant = Plant(limits)
+    plant.set_inputs(slice(0, 4), T)
+    h = 0.01
+    for k in range(150):
+        plant.do_step(k * h, h)
+        np.testing.assert_array_equal(plant.outputs()[12:16], applied)
+    x0 = np.concatenate([[1.0, 1.0, 0.5, 0.1], np.zeros(4)])
+    ref = solve_ivp(_rhs(applied, M, D, np.zeros(4)), (0, 1.5), x0, method="DOP853",
+                    rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(plant.outputs()[:8], ref.y[:, -1], atol=1e-8, rtol=0)
+    free = Plant()  # the default: unlimited
+    free.set_inputs(slice(0, 4), T)
+    free.do_step(0.0, h)
+    np.testing.assert_array_equal(free.outputs()[12:16], T)
+
+
+def test_the_reference_rhs_takes_the_current_and_the_limits():
+    x = np.array([0.0, 0.0, 0.0, 0.0, 1.0, -2.0, 0.5, 0.3])
+    u = np.array([100.0, -5000.0, 10.0, 2.0, 1.0, 2.0, 3.0, 4.0, 0.4, 0.1, -0.2])
+    params = {**NOMINAL, "T_max_y": 1000.0}
+    force = np.array([101.0, -998.0, 13.0, 6.0])
+    rel = x[4:] - np.array([0.4, 0.1, -0.2, 0.0])
+    np.testing.assert_allclose(dynamics(0.0, x, u, params)[4:],
+                               (force - D * np.abs(rel) * rel) / M, rtol=1e-14)
+
+
+@pytest.mark.parametrize("name", ["T_max_x", "T_max_psi"])
+def test_a_negative_thruster_limit_is_refused(name):
+    with pytest.raises(ParameterError, match=name):
+        Plant({name: -1.0})

@@ -196,7 +196,7 @@ def test_costs_and_force_match_an_independent_implementation(known_current):
     phi = scipy.linalg.expm(np.array([[0, 1, 0], [-L2, -L1, 1], [0, 0, 0.0]]) * h)
     z = np.zeros((n, 4, 2))
     Ie, Ir, IT = np.zeros(n), np.zeros(n), 0.0
-    e2_prev = r2_prev = None
+    e2_prev = r2_prev = c_prev = None
     for k in range(30):
         u = rng.normal(size=28) * np.repeat([1.0, 2.0, 5.0, 10.0, 3.0, 4.0, 300.0], 4)
         c = rng.normal(size=3) if known_current else np.zeros(3)
@@ -204,11 +204,12 @@ def test_costs_and_force_match_an_independent_implementation(known_current):
         sup.set_inputs(slice(None), u)
         y = sup.outputs()
         eta, v, a, applied = u[0:4], u[4:8], u[8:12], u[24:28]
-        rel = v - np.append(c, 0.0)
+        rel = v - np.append(c, 0.0)  # in the force: the current now
         if k == 0:
             e2, r2 = np.zeros(n), np.full(n, eta @ eta)
         else:
-            w = (applied - Dh * np.abs(rel) * rel) / Mh - a  # eq. 20 minus eta's own dynamics
+            held = v - np.append(c_prev, 0.0)  # in w: the current held over the interval
+            w = (applied - Dh * np.abs(held) * held) / Mh - a  # eq. 20 minus eta's dynamics
             for i in range(n):
                 for d in range(4):
                     z[i, d] = (phi @ [z[i, d, 0], z[i, d, 1], w[i, d]])[:2]
@@ -228,7 +229,7 @@ def test_costs_and_force_match_an_independent_implementation(known_current):
             np.testing.assert_allclose(y[:4], computed_torque(Mh[sel], Dh[sel], L1, L2, eta, v,
                                                               u[12:16], u[16:20], u[20:24]),
                                        rtol=1e-13)
-        e2_prev, r2_prev = e2, r2
+        e2_prev, r2_prev, c_prev = e2, r2, c
         sup.do_step(k * h, h)
 
 

@@ -22,7 +22,7 @@ import numpy as np
 from .errors import ParameterError, StepError
 from .variables import Interface
 
-__all__ = ["Core", "StepError", "all_finite"]
+__all__ = ["Core", "Seeded", "StepError", "all_finite"]
 
 def all_finite(a: np.ndarray) -> bool:
     """True if every element of the 1-d float array ``a`` is finite.
@@ -129,3 +129,18 @@ class Core:
             v = state[f]
             setattr(self, f, v.copy() if isinstance(v, np.ndarray) else v)
         self._y = None
+
+
+class Seeded:
+    """A core's random stream (a numpy ``Generator``, ``self._rng``): list ``"rng_state"`` in
+    ``_state_fields`` and the stream's state goes with the FMU state (a JSON-able dict)."""
+
+    _rng: np.random.Generator
+
+    @property
+    def rng_state(self) -> dict[str, Any]:
+        return dict(self._rng.bit_generator.state)
+
+    @rng_state.setter
+    def rng_state(self, state: dict[str, Any]) -> None:
+        self._rng.bit_generator.state = state

@@ -68,12 +68,13 @@ out. The sums run over j in ascending order (for a C twin: the same terms, the s
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
 import numpy as np
 
-from .core import Core
+from .core import Core, Seeded
 from .parameters import (
     ParameterError,
     check_finite,
@@ -105,6 +106,7 @@ def jonswap_shape(omega: np.ndarray, Tp: float, gamma: float) -> np.ndarray:
     return out
 
 
+@functools.lru_cache(maxsize=64)
 def jonswap_normalisation(gamma: float, n: int = 200_000) -> float:
     """``A`` such that ``int_0^inf S dw = Hs^2 / 16``.
 
@@ -173,7 +175,7 @@ def ou_step(v: np.ndarray, mean: np.ndarray, sigma: float, tau: float, h: float,
     return out
 
 
-class Environment(Core):
+class Environment(Seeded, Core):
     """Environment core. Inputs: the vehicle's position ``x, y, z``; outputs: the current
     ``vc_x, vc_y, vc_z``, the wave forces ``TEx .. TEpsi`` and the elevation ``zeta`` at the
     vehicle. The forces depend directly on the position (direct feedthrough)."""
@@ -206,15 +208,6 @@ class Environment(Core):
         self._rng = np.random.default_rng([self.seed, 2])
         self.vc = self.vc_mean + self.sigma * self._rng.standard_normal(3)
 
-    @property
-    def rng_state(self) -> dict[str, Any]:
-        """The current's random stream (part of the FMU state)."""
-        state: dict[str, Any] = self._rng.bit_generator.state
-        return state
-
-    @rng_state.setter
-    def rng_state(self, state: dict[str, Any]) -> None:
-        self._rng.bit_generator.state = state
 
     def _evaluate(self) -> np.ndarray:
         x, y, z = self.u.tolist()

@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from .core import Core
+from .core import Core, Seeded
 from .parameters import ParameterError, check_finite, check_non_negative, check_whole
 from .variables import SENSOR, SENSOR_GROUPS
 
@@ -59,7 +59,7 @@ def quantise(v: float, q: float) -> float:
     return q * math.floor(v / q + 0.5)
 
 
-class Sensor(Core):
+class Sensor(Seeded, Core):
     """Sensor core: inputs and outputs are the plant's measured outputs (eta, eta_d, eta_dd
     and ``T*_applied``), in the plant's order."""
 
@@ -92,15 +92,6 @@ class Sensor(Core):
         self.k = 0
         self.draws = self._draw()
 
-    @property
-    def rng_state(self) -> dict[str, Any]:
-        """The noise and dropout stream (part of the FMU state)."""
-        state: dict[str, Any] = self._rng.bit_generator.state
-        return state
-
-    @rng_state.setter
-    def rng_state(self, state: dict[str, Any]) -> None:
-        self._rng.bit_generator.state = state
 
     def _draw(self) -> tuple[float, ...]:
         """The draws of the next sample: 12 normals, then 3 uniforms (module docstring)."""

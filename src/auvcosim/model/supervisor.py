@@ -17,12 +17,14 @@ error is zero (to rounding) at any step size. The cost is the paper's eq. 31,
 (trapezoidal integrals; ``T`` is held over each interval), and the candidate in the loop changes
 to ``argmin J`` only when ``J_current > (1 + hysteresis) min J`` (Hespanha's hysteresis switching).
 
-A water current ``v_c`` known to the supervisor (inputs ``vc_x vc_y vc_z``, e.g. from an ADCP;
-0 by default, i.e. unknown) replaces ``eta_d`` by ``eta_d - v_c`` in the damping terms of ``w``
-and of the force, as in the plant. A current that the plant sees and the supervisor does not
-adds ``M^-1 D (|eta_d| eta_d - |eta_d - v_c| (eta_d - v_c))`` to the true candidate's ``w``, as
-any unknown disturbance ``T_E`` adds ``-M^-1 T_E``: then no candidate has a zero fictitious
-error and the premise holds only approximately.
+A water current ``v_c`` known to the supervisor (inputs ``vc_x vc_y vc_z``, e.g. from an
+ADCP; 0 by default, i.e. unknown) replaces ``eta_d`` by ``eta_d - v_c`` in the damping terms of
+``w`` and of the force, as in the plant. In ``w`` it is the current read at the interval's start
+(the one the plant held over the interval, as it holds every input), in the force the current
+now. A current that the plant sees and the supervisor does not adds
+``M^-1 D (|eta_d - v_c| (eta_d - v_c) - |eta_d| eta_d)`` to the true candidate's ``w``, as any
+unknown disturbance ``T_E`` adds ``-M^-1 T_E``: then no candidate has a zero fictitious error
+and the premise holds only approximately.
 
 The bank is filtered as a whole: ``w_i = Mh_i^-1 T - (Mh_i^-1 Dh_i) |eta_d| eta_d - eta_dd`` is
 linear in the candidate's coefficients, and so (the filter being linear and shared) is ``e_i``:
@@ -37,6 +39,7 @@ from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -226,7 +229,7 @@ class Supervisor(Core):
     pending: PendingUpdate | None
     _state_fields = (
         "Zs", "_I", "IT", "_q", "T_prev", "selected", "n_switches",
-        "h_last", "started", "switch_times",
+        "h_last", "started", "switch_times", "vc_prev",
     )
 
     def _configure(self, p: dict[str, Any]) -> None:
@@ -273,6 +276,7 @@ class Supervisor(Core):
         self.IT = 0.0
         self._q = np.zeros((2, n))  # [|e_i|^2; |r_i|^2]
         self.T_prev = np.zeros(4)
+        self.vc_prev = (0.0, 0.0, 0.0)  # the known current read at the last point
         self.selected = 0
         self.n_switches = 0
         self.h_last = 0.0
@@ -305,8 +309,10 @@ class Supervisor(Core):
             # the force applied over the interval: measured at the plant, or our own last output
             force = v[24:28] if self.measured_force else self.T_prev.tolist()
             # the shared channels T (held over the interval), |eta_d| eta_d, eta_dd (eta_d
-            # relative to a known current: eta_d - v_c)
-            channels = np.array(force + [abs(r) * r for r in _relative(v)] + v[8:12])
+            # relative to the known current held over the interval, read at its start: the
+            # current the plant's acceleration was computed with)
+            channels = np.array(force + [abs(r) * r for r in _relative(v, self.vc_prev)]
+                                + v[8:12])
             Zs = Ad.dot(self.Zs) + Bd * channels
             # [e_i; r_i = e_i + eta], (2, n, 4), with
             # e_i = Mh_i^-1 F[T] - (Dh_i / Mh_i) F[|eta_d| eta_d] - F[eta_dd]
@@ -337,7 +343,7 @@ class Supervisor(Core):
         Mh, Dh = self._gains[selected]
         return [m * (a_des + l1 * (v_des - vel) + l2 * (p_des - pos)) + d * abs(r) * r
                 for m, d, pos, vel, r, p_des, v_des, a_des in zip(
-                    Mh, Dh, v[0:4], v[4:8], _relative(v), v[12:16], v[16:20], v[20:24],
+                    Mh, Dh, v[0:4], v[4:8], _relative(v, v[28:31]), v[12:16], v[16:20], v[20:24],
                     strict=True)]
 
     def _evaluate(self) -> np.ndarray:
@@ -360,12 +366,13 @@ class Supervisor(Core):
         self.Zs = p.Zs
         self._I, self.IT, self._q = p.I, p.IT, p.q
         self.T_prev = p.T
+        self.vc_prev = tuple(self.u[28:31].tolist())
         self.h_last = h
         self.started = True
         self.pending = None
 
 
-def _relative(v: list[float]) -> list[float]:
-    """``eta_d - v_c`` from the supervisor's inputs as floats (``v_c`` is 0 for yaw; with no
-    current ``x - 0.0`` is ``x`` exactly, the paper's operations)."""
-    return [v[4] - v[28], v[5] - v[29], v[6] - v[30], v[7]]
+def _relative(v: list[float], current: Sequence[float]) -> list[float]:
+    """``eta_d - v_c`` from the supervisor's inputs as floats and a current ``(x, y, z)`` (yaw
+    has none; with no current ``x - 0.0`` is ``x`` exactly, the paper's operations)."""
+    return [v[4] - current[0], v[5] - current[1], v[6] - current[2], v[7]]

@@ -215,6 +215,17 @@ def _current(causality: str, what: str) -> list[Variable]:
             for d in CURRENT_DOF]
 
 
+def _bounds(what: str) -> list[Variable]:
+    """``<p>_min <p>_max`` for every parameter ``p`` (Tables 1 and 2); ``what`` names the
+    bounded quantity, with ``{p}`` for the parameter."""
+    return [
+        Variable(f"{p}_{end}", "parameter", start=BOUNDS[p][i], unit=UNITS[p],
+                 description=f"{end} bound of {what.format(p=p)}")
+        for p in PARAMETER_ORDER
+        for i, end in enumerate(("min", "max"))
+    ]
+
+
 _ETA0 = {"x": 1.0, "y": 1.0, "z": 0.5, "psi": 0.1}
 
 PLANT = Interface(
@@ -296,12 +307,7 @@ SUPERVISOR = Interface(
                      description="CSV M11,D11,M22,D22,M33,D33,M44,D44 one candidate a row; "
                                  "overrides n_candidates/seed when set"),
         ]
-        + [
-            Variable(f"{p}_{end}", "parameter", start=BOUNDS[p][i], unit=UNITS[p],
-                     description=f"{end} bound of candidate {p}")
-            for p in PARAMETER_ORDER
-            for i, end in enumerate(("min", "max"))
-        ]
+        + _bounds("candidate {p}")
         + [
             Variable("Lambda1", "parameter", start=SUPERVISOR_DEFAULTS["Lambda1"], unit="1/s",
                      description="error-dynamics gain on e_d"),
@@ -513,12 +519,7 @@ ADAPTIVE_CONTROLLER = Interface(
                      description=f"adaptation gain of {p}_hat")
             for p in PARAMETER_ORDER
         ]
-        + [
-            Variable(f"{p}_{end}", "parameter", start=BOUNDS[p][i], unit=UNITS[p],
-                     description=f"{end} bound of {p}_hat (projection)")
-            for p in PARAMETER_ORDER
-            for i, end in enumerate(("min", "max"))
-        ]
+        + _bounds("{p}_hat (projection)")
         + [
             Variable(f"{p}_hat0", "parameter", start=_midpoint(p), unit=UNITS[p],
                      description=f"initial estimate of {p} (the middle of its bounds)")

@@ -30,7 +30,7 @@ from .system import (
     SystemSpec,
     tag,
 )
-from .variants import DEFAULT_FILE, NOMINAL_VARIANT
+from .variants import DEFAULT_FILE, NOMINAL_VARIANT, VARIANTS
 
 __all__ = [
     "FMU_FALLBACK_DIR",
@@ -195,8 +195,11 @@ def _pick(root: Path, variant: str | None, label: Path) -> Path:
     if key not in found:
         if variant is None:
             raise SystemDescriptionError(f"{label}: has no {DEFAULT_FILE}")
+        waiting = VARIANTS[key].missing if key in VARIANTS else {}
+        why = "".join(f"; {key} needs {', '.join(names)} in {ssv}, which the models do not "
+                      "have yet" for ssv, names in waiting.items())
         raise SystemDescriptionError(f"{label}: no variant {variant!r} (it has "
-                                     f"{', '.join(sorted(found)) or 'none'})")
+                                     f"{', '.join(sorted(found)) or 'none'}){why}")
     return found[key]
 
 

@@ -29,6 +29,7 @@ that the models do not have (the payload change needs issue 13's ``change_time``
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 from ..model.parameters import NOMINAL, PAPER_COST, PARAMETER_ORDER
@@ -102,7 +103,7 @@ PAYLOAD: dict[str, object] = {
 }
 
 
-def _with(itf: Interface, values: dict[str, object]) -> dict[str, object]:
+def _with(itf: Interface, values: Mapping[str, object]) -> dict[str, object]:
     """The model's defaults with ``values`` on top (a complete set: libcosim binds one)."""
     out = {k: v for k, v in itf.defaults().items() if k != "bank_file"}
     out.update(values)

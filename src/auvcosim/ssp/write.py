@@ -21,7 +21,7 @@ from .system import (
     Connection,
 )
 from .system import tag as _tag
-from .variants import NOMINAL_VARIANT, PARAMETER_SETS, VARIANTS, available
+from .variants import NOMINAL_VARIANT, PARAMETER_SETS, VARIANTS, Variant, available
 
 __all__ = ["CONNECTIONS", "write_ssv", "write_ssd", "write_system_folder"]
 
@@ -56,10 +56,11 @@ def _write_xml(root: ET.Element, path: Path) -> None:
 
 def write_ssd(path: Path, steps: dict | None = None, base_step: float = DEFAULT_BASE_STEP,
               stop_time: float = DEFAULT_STOP_TIME, fmu_dir: str = "resources",
-              variant: str = NOMINAL_VARIANT) -> None:
+              variant: str | Variant = NOMINAL_VARIANT) -> None:
     """Write the SSD of a variant of the closed loop (SSP 1.0; default: the nominal
-    ``SystemStructure.ssd``). ``steps`` maps component names to communication steps."""
-    var = VARIANTS[variant]
+    ``SystemStructure.ssd``), named or given as a :class:`~auvcosim.ssp.variants.Variant`.
+    ``steps`` maps component names to communication steps."""
+    var = VARIANTS[variant] if isinstance(variant, str) else variant
     steps = {**{c: DEFAULT_BASE_STEP for c, _, _ in var.components}, **DEFAULT_STEPS,
              **(steps or {})}
     root = ET.Element(_tag("ssd", "SystemStructureDescription"),

@@ -1,0 +1,164 @@
+"""The closed loop's variants (one archive, several SSDs at its root): every variant runs in our
+master on both engines and in libcosim, and they agree; the CLI and the Python API pick them."""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import assert_bad_input
+
+from auvcosim.cli import main
+from auvcosim.model.variables import INTERFACES, PLANT
+from auvcosim.simulation import simulate
+from auvcosim.ssp import load_system, variants
+from auvcosim.ssp.pack import pack
+from auvcosim.ssp.variants import VARIANTS, available
+
+REPO = Path(__file__).resolve().parents[1]
+AVAILABLE = sorted(available())
+STOP = 0.3
+
+
+@pytest.fixture(scope="module")
+def archive(built_fmus, tmp_path_factory) -> Path:
+    return pack(tmp_path_factory.mktemp("ssp") / "AUVUnfalsified.ssp",
+                fmu_dir=built_fmus["AuvPlant"].parent, system=REPO / "ssp")
+
+
+@pytest.fixture(scope="module")
+def unpacked(archive, tmp_path_factory) -> Path:
+    """The archive extracted: libcosim runs a variant as ``<folder>/<variant>.ssd``."""
+    folder = tmp_path_factory.mktemp("unpacked")
+    with zipfile.ZipFile(archive) as z:
+        z.extractall(folder)
+    return folder
+
+
+def test_the_archive_holds_every_variant_at_its_root(archive):
+    assert variants(archive) == AVAILABLE
+    assert "nominal" in AVAILABLE and "waves_baseline" in AVAILABLE and len(AVAILABLE) == 10
+    with zipfile.ZipFile(archive) as z:
+        roots = {n for n in z.namelist() if "/" not in n}
+    assert roots == {VARIANTS[v].file for v in AVAILABLE}
+
+
+def test_variants_compose_the_scenario_and_the_controller(archive):
+    for name in AVAILABLE:
+        spec = load_system(archive, name)
+        try:
+            models = {c.model for c in spec.components.values()}
+            assert spec.variant == name
+            assert ("AdaptiveController" in models) == name.endswith("_baseline")
+            assert ("UnfalsifiedSupervisor" in models) != name.endswith("_baseline")
+            assert ("Environment" in models) == name.startswith(("current", "waves"))
+            assert ("Sensor" in models) == name.startswith("noise")
+            plant = spec.components["plant"].parameters
+            assert (plant["T_max_y"] > 0) == name.startswith("saturation")
+        finally:
+            spec.close()
+    nominal = load_system(archive)
+    assert set(nominal.components) == {"plant", "supervisor", "trajectory"}  # the paper's loop
+    nominal.close()
+
+
+def _columns(spec) -> list[str]:
+    """Every Real output of every component."""
+    return [f"{n}.{v.name}" for n, c in spec.components.items()
+            for v in INTERFACES[c.model].outputs if v.type == "Real"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", AVAILABLE)
+def test_every_variant_agrees_in_our_master_on_both_engines_and_in_libcosim(
+        variant, archive, unpacked):
+    """Our Jacobi run of the archive's variant against libcosim running the unpacked
+    ``<variant>.ssd``: every output of every component to 1e-9 (forces: 1e-9 relative);
+    the FMI and native engines (Gauss-Seidel) to 1e-9 (the FMUs run the cores)."""
+    pytest.importorskip("libcosimpy")
+    from auvcosim.cosim.libcosim import run_columns
+
+    jacobi = simulate(archive, engine="fmi", algorithm="jacobi", stop_time=STOP, variant=variant)
+    spec = load_system(unpacked, variant)
+    columns = _columns(spec)
+    lc = run_columns(unpacked / VARIANTS[variant].file, STOP, columns)
+    for col in columns:
+        steps, _, values = lc[col]
+        np.testing.assert_array_equal(steps, np.arange(len(jacobi.data)))
+        scale = 1e-9 * max(1.0, float(np.max(np.abs(values))))
+        np.testing.assert_allclose(jacobi[col], values, rtol=0, atol=scale, err_msg=col)
+    native = simulate(archive, engine="native", stop_time=STOP, variant=variant)
+    fmi = simulate(archive, engine="fmi", stop_time=STOP, variant=variant)
+    assert native.names == fmi.names
+    for col in columns:
+        scale = 1e-9 * max(1.0, float(np.max(np.abs(native[col]))))
+        np.testing.assert_allclose(fmi[col], native[col], rtol=0, atol=scale, err_msg=col)
+    if not variant.startswith("nominal"):  # not the nominal loop under another name
+        base = simulate(archive, engine="native", stop_time=STOP,
+                        variant="nominal_baseline" if "baseline" in variant else "nominal")
+        assert any(np.max(np.abs(native[c] - base[c])) > 1e-9
+                   for c in [f"plant.{n}" for n in PLANT.output_names])
+
+
+@pytest.mark.slow
+def test_libcosim_runs_the_default_variant_of_a_multi_ssd_archive(archive):
+    """libcosim reads only SystemStructure.ssd from an .ssp (SSP 1.0: a tool without variants
+    ignores the other SSDs): the nominal loop."""
+    pytest.importorskip("libcosimpy")
+    from auvcosim.cosim.libcosim import run
+
+    result = run(archive, 0.01, None)
+    assert {c.split(".")[0] for c in result.columns} == {"plant", "supervisor", "trajectory"}
+
+
+def test_cli_simulate_picks_a_variant_and_the_summary_its_controller(archive, tmp_path, capsys):
+    out, summ = tmp_path / "r.csv", tmp_path / "s.json"
+    rc = main(["simulate", str(archive), "--variant", "waves_baseline", "--engine", "native",
+               "--stop-time", "0.2", "--output-file", str(out), "--summary", str(summ),
+               "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    header = out.read_text().splitlines()[0].split(",")
+    assert "environment.TEx" in header and "controller.Tx" in header
+    assert not any(h.startswith("supervisor.") for h in header)
+    s = json.loads(summ.read_text())
+    assert s["variant"] == "waves_baseline" and s["selected"] is None and s["n_switches"] == 0
+    assert s["peak_force"]["x"] > 0 and set(s["estimates"]) == {"M11", "D11", "M22", "D22",
+                                                               "M33", "D33", "M44", "D44"}
+
+
+def test_cli_variants_lists_them(archive, capsys):
+    assert main(["variants", str(archive)]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert [ln.split(":")[0] for ln in lines] == AVAILABLE
+    assert any("environment (Environment)" in ln for ln in lines)
+
+
+@pytest.mark.parametrize("system", ["archive", "folder", "ssd"])
+def test_a_variant_is_found_in_an_archive_a_folder_or_beside_an_ssd(system, archive):
+    target = {"archive": archive, "folder": REPO / "ssp",
+              "ssd": REPO / "ssp" / "SystemStructure.ssd"}[system]
+    spec = load_system(target, "noise")
+    try:
+        assert spec.variant == "noise" and "sensor" in spec.components
+    finally:
+        spec.close()
+
+
+def test_an_unknown_variant_is_bad_input_naming_what_there_is(archive, capsys):
+    rc = main(["simulate", str(archive), "--variant", "storm", "--quiet"])
+    err = assert_bad_input(rc, capsys, "no variant 'storm'")
+    assert "waves" in err and "nominal" in err
+
+
+def test_the_payload_variant_waits_for_the_plant_s_change_parameters(capsys):
+    """Prepared with the names of issue 13 (``change_time``, ``M11_after .. D44_after``): not
+    written until the plant has them, and asking for it says so."""
+    assert VARIANTS["payload"].missing == {"plant_payload.ssv": (
+        "change_time", "M11_after", "D11_after", "M22_after", "D22_after", "M33_after",
+        "D33_after", "M44_after", "D44_after")}
+    assert "payload" not in available() and not (REPO / "ssp" / "payload.ssd").exists()
+    rc = main(["simulate", str(REPO / "ssp"), "--variant", "payload", "--quiet"])
+    assert_bad_input(rc, capsys, "change_time")
