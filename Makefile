@@ -17,6 +17,9 @@ demo: $(STAMP)
 	$(PY) build_fmus.py --out build/fmus
 	$(VENV)/bin/auvcosim pack --out build/AUVUnfalsified.ssp
 	$(VENV)/bin/auvcosim simulate build/AUVUnfalsified.ssp --output-file build/results/paper.csv --summary build/results/summary.json
+	$(VENV)/bin/auvcosim variants build/AUVUnfalsified.ssp
+	$(VENV)/bin/auvcosim simulate build/AUVUnfalsified.ssp --variant waves --output-file build/results/waves.csv --summary build/results/waves_summary.json
+	$(VENV)/bin/auvcosim simulate build/AUVUnfalsified.ssp --variant waves_baseline --output-file build/results/waves_baseline.csv --summary build/results/waves_baseline_summary.json
 	$(VENV)/bin/auvcosim reproduce --output-dir build/reproduce --paper-cost
 	$(VENV)/bin/auvcosim verify build/AUVUnfalsified.ssp --output-dir build/verify
 	@echo "Reports: build/reproduce/index.html and build/verify/index.html"

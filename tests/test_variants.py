@@ -162,3 +162,20 @@ def test_the_payload_variant_waits_for_the_plant_s_change_parameters(capsys):
     assert "payload" not in available() and not (REPO / "ssp" / "payload.ssd").exists()
     rc = main(["simulate", str(REPO / "ssp"), "--variant", "payload", "--quiet"])
     assert_bad_input(rc, capsys, "change_time")
+
+
+def test_the_readme_names_every_variable_of_the_scenario_fmus():
+    """The README's tables of the new FMUs (and the plant's and supervisor's new variables)
+    list every variable by name (in code spans): the tables cannot silently fall behind."""
+    import re
+
+    text = re.sub(r"```.*?```", "", (REPO / "README.md").read_text(), flags=re.S)
+    tokens = {t for span in re.findall(r"`([^`]+)`", text) for t in re.split(r"[\s,:()=]+", span)}
+    names = {v.name for m in ("Environment", "Sensor", "AdaptiveController")
+             for v in INTERFACES[m].variables}
+    names |= {"vc_x", "vc_y", "vc_z", "T_max_x", "T_max_y", "T_max_z", "T_max_psi"}
+    names -= {"x_des_dot", "y_des_dot", "z_des_dot", "x_des_ddot", "y_des_ddot", "z_des_ddot",
+              "y_des", "z_des", "psi_des_dot", "M22_min", "M22_max", "M33_min", "M33_max",
+              "M44_min", "M44_max", "D11_min", "D11_max", "D22_min", "D22_max", "D33_min",
+              "D33_max", "D44_max", "M11_max", "D44_min"}  # written as ranges: x_des ... psi_des
+    assert names <= tokens, sorted(names - tokens)
