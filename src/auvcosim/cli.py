@@ -139,9 +139,11 @@ def cmd_simulate(args) -> int:
                   file=sys.stderr)
         return 1
     if not args.quiet:
+        bank = f"selected {summ.get('selected')}, {summ.get('n_switches')} switches" \
+            if summ.get("selected") is not None else f"{controller}: no bank"
         print(f"{args.engine}/{args.algorithm}: {result.data['time'][-1]:g} s simulated in "
-              f"{result.wall_time_s:.2f} s; selected {summ.get('selected')}, "
-              f"{summ.get('n_switches')} switches, settle(0.1 m) {summ.get('settle_time_0_1m')} s")
+              f"{result.wall_time_s:.2f} s; {bank}, settle(0.1 m) "
+              f"{summ.get('settle_time_0_1m')} s")
     return 0
 
 

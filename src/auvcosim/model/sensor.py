@@ -64,7 +64,7 @@ class Sensor(Seeded, Core):
     and ``T*_applied``), in the plant's order."""
 
     interface = SENSOR
-    _state_fields = ("history", "y_prev", "k", "draws", "rng_state")
+    _state_fields = ("ring", "y_prev", "k", "draws", "rng_state")
 
     def _configure(self, p: dict[str, Any]) -> None:
         channels = [c for chans in SENSOR_GROUPS.values() for c in chans]
@@ -81,17 +81,16 @@ class Sensor(Seeded, Core):
         self.seed = check_whole("seed", p["seed"], 0)
         # per output: its group (0..2); T*_applied goes with the acceleration (2)
         self._group = [i // 4 for i in range(_N)] + [2, 2, 2, 2]
-        self._depth = max(self.delay) + 1
+        self._depth = max(max(self.delay), 1)  # rows of the ring of past samples
 
     def _reset_state(self) -> None:
         self._rng = np.random.default_rng(self.seed)
-        #: committed samples ``[z(k-1), z(k-2), ...]`` (noisy, quantised; 16 channels), newest
-        #: first, at most ``max delay`` of them
-        self.history: tuple[tuple[float, ...], ...] = ()
-        self.y_prev: tuple[float, ...] = ()
+        #: the last ``max(delay)`` samples ``z`` (noisy, quantised; 16 channels) as a ring:
+        #: ``z(j)`` is row ``j % rows``
+        self.ring = np.zeros((self._depth, len(self.interface.outputs)))
+        self.y_prev = np.zeros(len(self.interface.outputs))
         self.k = 0
         self.draws = self._draw()
-
 
     def _draw(self) -> tuple[float, ...]:
         """The draws of the next sample: 12 normals, then 3 uniforms (module docstring)."""
@@ -108,18 +107,18 @@ class Sensor(Seeded, Core):
     def _measure(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """``(z(k), y(k))``: this sample and the outputs (delayed; held where dropped)."""
         z = self._sample()
-        k, hist, n = self.k, self.history, self.draws
+        k, ring, n, rows = self.k, self.ring, self.draws, self._depth
         delayed = []
         for d in self.delay:
             if d == 0:
                 delayed.append(z)
             elif k >= d:
-                delayed.append(hist[d - 1])
-            else:
-                delayed.append(hist[-1] if hist else z)  # z(0), the first sample
+                delayed.append(tuple(ring[(k - d) % rows].tolist()))
+            else:  # z(0), the first sample (k = 0: this one)
+                delayed.append(tuple(ring[0].tolist()) if k else z)
         lost = [k > 0 and n[_N + g] < prob for g, prob in enumerate(self.dropout)]
-        y = tuple(self.y_prev[i] if lost[g] else delayed[g][i]
-                  for i, g in enumerate(self._group))
+        y_prev = self.y_prev.tolist()
+        y = tuple(y_prev[i] if lost[g] else delayed[g][i] for i, g in enumerate(self._group))
         return z, y
 
     def _evaluate(self) -> np.ndarray:
@@ -127,8 +126,9 @@ class Sensor(Seeded, Core):
 
     def _step(self, t: float, h: float) -> None:
         z, y = self._measure()
-        self.history = ((z,) + self.history)[: self._depth - 1]
-        self.y_prev = y
+        if any(self.delay):
+            self.ring[self.k % self._depth] = z
+        self.y_prev = np.array(y)
         self.k += 1
         self.draws = self._draw()
 
