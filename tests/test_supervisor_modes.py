@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
+from auvcosim.analysis.beyond import supervisor_inputs
 from auvcosim.analysis.results import write_csv
 from auvcosim.model import boxmin
 from auvcosim.model.costs import candidate_forms, ratio_matrices
@@ -28,7 +29,7 @@ from auvcosim.model.parameters import (
 from auvcosim.model.refine import refine, reflect
 from auvcosim.model.slave import state_from_bytes, state_to_bytes
 from auvcosim.model.supervisor import Supervisor, draw_bank, write_bank
-from auvcosim.model.variables import DOF, SUPERVISOR
+from auvcosim.model.variables import DOF
 from auvcosim.simulation import simulate
 
 REPO = Path(__file__).resolve().parents[1]
@@ -79,8 +80,7 @@ def recorded():
     """(t, inputs) of the supervisor over 3 s of the paper's closed loop (the measured force
     included, so any supervisor driven by these inputs sees the same data)."""
     res = simulate(REPO / "ssp", engine="native", stop_time=3.0)
-    cols = [f"trajectory.{n}" if "_des" in n else f"plant.{n}" for n in SUPERVISOR.input_names]
-    return np.asarray(res["time"]), np.column_stack([res[c] for c in cols])
+    return np.asarray(res["time"]), supervisor_inputs(res.data)
 
 
 def _drive(sup: Supervisor, t: np.ndarray, u: np.ndarray, every=None, steps=None):
@@ -239,7 +239,8 @@ def test_per_dof_selection_is_joint_selection_on_each_dof_alone(recorded, cost_f
     params = {"n_candidates": 30, "seed": 2, "cost_form": cost_form, "hysteresis": 0.01}
     per_dof = Supervisor({**params, "selection": 1})
     alone = [Supervisor(params) for _ in DOF]
-    masks = [np.tile(np.arange(4) == d, 7) for d in range(4)]
+    # seven groups of four inputs by DOF, then the known current vc_x, vc_y, vc_z
+    masks = [np.concatenate([np.tile(np.arange(4) == d, 7), np.arange(3) == d]) for d in range(4)]
     rows = {"per_dof": [], "alone": []}
     n_switches = 0
     for k in range(len(t) - 1):

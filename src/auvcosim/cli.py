@@ -1,4 +1,4 @@
-"""Command line: ``auvcosim pack | simulate | verify | reproduce``.
+"""Command line: ``auvcosim pack | simulate | variants | verify | reproduce | campaign``.
 
 Exit codes: 0 ok, 1 the run failed (results so far are written and marked) or, for ``verify``,
 the verification failed (e.g. A_C not Hurwitz; the report is still written), 2 bad input.
@@ -18,6 +18,7 @@ from .errors import InputError as BadInput
 __all__ = ["main", "console_main", "BadInput"]
 
 DEFAULT_SYSTEM = "ssp"
+BANK_STUDY = "ssp/campaigns/bank_study.toml"
 
 
 def _steps(items: list[str]) -> dict[str, float]:
@@ -106,7 +107,7 @@ def _progress_bar(enabled: bool) -> Callable[[int, int], None] | None:
 
 
 def cmd_simulate(args) -> int:
-    from .analysis.results import summary, write_results, write_summary
+    from .analysis.results import controller_component, summary, write_results, write_summary
     from .errors import RunFailure
     from .simulation import simulate
 
@@ -119,15 +120,17 @@ def cmd_simulate(args) -> int:
                   parameter_sets=_parameter_sets(args.parameter_set),
                   progress=_progress_bar(not args.quiet and sys.stderr.isatty()))
     try:
-        result = simulate(args.system, **kwargs)
+        result = simulate(args.system, variant=args.variant, **kwargs)
         failure = None
     except RunFailure as exc:
         result, failure = exc.result, str(exc)
     if args.output_file:
         write_results(result.data, Path(args.output_file), failure)
-    summ = summary(result.data, result.wall_time_s) if len(result.data) > 1 else {}
+    controller = controller_component(result.extra.get("models"))
+    summ = summary(result.data, result.wall_time_s, controller=controller) \
+        if len(result.data) > 1 else {}
     summ.update(engine=args.engine, algorithm=args.algorithm, steps=result.steps,
-                complete=failure is None, failure=failure)
+                variant=result.extra.get("variant"), complete=failure is None, failure=failure)
     if args.summary:
         write_summary(summ, Path(args.summary))
     if failure:
@@ -137,9 +140,24 @@ def cmd_simulate(args) -> int:
                   file=sys.stderr)
         return 1
     if not args.quiet:
+        bank = f"selected {summ.get('selected')}, {summ.get('n_switches')} switches" \
+            if summ.get("selected") is not None else f"{controller}: no bank"
         print(f"{args.engine}/{args.algorithm}: {result.data['time'][-1]:g} s simulated in "
-              f"{result.wall_time_s:.2f} s; selected {summ.get('selected')}, "
-              f"{summ.get('n_switches')} switches, settle(0.1 m) {summ.get('settle_time_0_1m')} s")
+              f"{result.wall_time_s:.2f} s; {bank}, settle(0.1 m) "
+              f"{summ.get('settle_time_0_1m')} s")
+    return 0
+
+
+def cmd_variants(args) -> int:
+    from .ssp.read import load_system, variants
+
+    for name in variants(args.system):
+        spec = load_system(args.system, name)
+        try:
+            models = ", ".join(f"{n} ({c.model})" for n, c in spec.components.items())
+            print(f"{name}: {spec.description}; {models}")
+        finally:
+            spec.close()
     return 0
 
 
@@ -164,8 +182,56 @@ def cmd_verify(args) -> int:
 def cmd_reproduce(args) -> int:
     from .analysis.reproduce import reproduce
 
-    return reproduce(_output_dir(args.output_dir), system=args.system, paper_cost=args.paper_cost,
-                     study=not args.no_study, beyond=not args.no_beyond)
+    out = _output_dir(args.output_dir)
+    bank_dir, failed = None, 0
+    if args.bank_study:
+        from .campaign import run
+
+        bank_dir = out / "bank_study"
+        result = run(args.bank_study, output_dir=bank_dir, workers=args.workers,
+                     progress=sys.stderr.isatty())
+        failed = len(result.failed)
+        if failed:
+            print(f"auvcosim reproduce: {failed} bank-study runs failed (see "
+                  f"{bank_dir / 'runs.csv'})", file=sys.stderr)
+    code = reproduce(out, system=args.system, paper_cost=args.paper_cost,
+                     study=not args.no_study, beyond=not args.no_beyond,
+                     bank_study=bank_dir)
+    return code or (1 if failed else 0)
+
+
+def cmd_campaign(args) -> int:
+    from .campaign import run
+
+    result = run(args.spec, output_dir=args.output_dir and _output_dir(args.output_dir),
+                 workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                 keep_traces=args.keep_traces, progress=not args.quiet and sys.stderr.isatty())
+    failed = len(result.failed)
+    if not args.quiet:
+        print(f"campaign {result.spec.title}: {len(result.rows)} of {len(result.spec.runs)} runs "
+              f"({result.executed} run now, {result.skipped} already done), {failed} failed; "
+              f"wrote {result.output_dir / 'index.html'}")
+    if failed:
+        print(f"auvcosim campaign: {failed} runs failed; their messages are in "
+              f"{result.output_dir / 'runs.csv'}", file=sys.stderr)
+    return 1 if failed or not result.complete else 0
+
+
+def _add_campaign_parser(sub) -> None:
+    p = sub.add_parser("campaign", help="many runs of a TOML spec, on Dask")
+    p.add_argument("spec", help="campaign spec (.toml)")
+    p.add_argument("--output-dir", default=None,
+                   help="where the table, the runs and index.html go "
+                        "(default build/campaign/<spec name>)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="local worker processes (default: one per core; 1: in this process)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run on an existing Dask cluster, e.g. tcp://host:8786")
+    p.add_argument("--resume", action="store_true", help="run only what DIR is missing")
+    p.add_argument("--keep-traces", action="store_true",
+                   help="also write each run's result CSV to DIR/runs/<id>/results.csv")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_campaign)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -180,6 +246,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("simulate", help="co-simulate a system")
     p.add_argument("system", help=".ssp archive, .ssd file or the ssp/ folder")
+    p.add_argument("--variant", default=None, metavar="NAME",
+                   help="one of the system's variants, <NAME>.ssd beside SystemStructure.ssd "
+                        "(`auvcosim variants SYSTEM` lists them; default nominal)")
     p.add_argument("--engine", choices=("fmi", "native"), default="fmi")
     p.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default="gauss-seidel")
     p.add_argument("--stop-time", type=float, default=None)
@@ -192,6 +261,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--summary", help="summary .json")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("variants", help="list the variants of a system (its SSDs)")
+    p.add_argument("system", nargs="?", default=DEFAULT_SYSTEM)
+    p.set_defaults(func=cmd_variants)
 
     p = sub.add_parser("verify", help="stability verification report (python-control)")
     p.add_argument("system", nargs="?", default=DEFAULT_SYSTEM)
@@ -216,7 +289,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-beyond", action="store_true",
                    help="skip the section 'Beyond the paper' (the supervisor's modes and a "
                         "changing plant, about 30 runs)")
+    p.add_argument("--bank-study", nargs="?", const=BANK_STUDY, default=None, metavar="SPEC",
+                   help="also run the bank-size campaign (default spec "
+                        f"{BANK_STUDY}: 60 runs) and add its section")
+    p.add_argument("--workers", type=int, default=None,
+                   help="worker processes for --bank-study (default: one per core)")
     p.set_defaults(func=cmd_reproduce)
+    _add_campaign_parser(sub)
     return parser
 
 

@@ -14,7 +14,7 @@ from types import SimpleNamespace
 
 from .cosim import algorithm as master
 from .cosim.algorithm import CosimResult, Unit
-from .errors import SettingError, SystemDescriptionError
+from .errors import RunFailure, SettingError, SystemDescriptionError
 from .model.variables import INTERFACES, coerce
 from .ssp.read import load_system, locate_fmu, read_ssv
 from .ssp.system import SystemSpec
@@ -81,22 +81,24 @@ def _resolve_bank_file(spec: SystemSpec, value: str) -> str:
 
 
 def split_settings(spec: SystemSpec, overrides: Mapping[str, Mapping[str, object]],
-                   engine: str = "native") -> dict[str, dict[str, object]]:
+                   engine: str = "native", source: str = "--set"
+                   ) -> dict[str, dict[str, object]]:
     """Merge ParameterBindings and overrides into ``{component: {name: typed value}}``.
 
     For our models every name must be a parameter or an unconnected input (checked against the
     variable table). A model that is not ours can only run on the FMI engine, which checks its
-    settings against the FMU's model description; its values pass through untyped.
+    settings against the FMU's model description; its values pass through untyped. ``source``
+    names where the overrides came from in messages (``--set``, a campaign spec's table).
     """
     connected = {(c.dst, c.dst_var) for c in spec.connections}
     settings: dict[str, dict[str, object]] = {}
     for comp_name in overrides:
         if comp_name not in spec.components:
-            raise SettingError(f"--set {comp_name}.*: unknown component {comp_name!r} "
+            raise SettingError(f"{source} {comp_name}.*: unknown component {comp_name!r} "
                                f"(have {', '.join(spec.components)})")
     for name, comp in spec.components.items():
         itf = INTERFACES.get(comp.model)
-        sets = (("parameter set", comp.parameters), ("--set", overrides.get(name, {})))
+        sets = (("parameter set", comp.parameters), (source, overrides.get(name, {})))
         if itf is None:
             if engine != "fmi":
                 raise SystemDescriptionError(
@@ -200,16 +202,25 @@ def simulate(
     parameter_sets: Mapping[str, str | Path] | None = None,
     observer: Callable[[int, float, dict[str, Unit]], None] | None = None,
     progress: Callable[[int, int], None] | None = None,
+    variant: str | None = None,
 ) -> CosimResult:
     """Run the system and return its result (raises :class:`auvcosim.errors.RunFailure` with
     the partial result if a unit fails mid-run, :class:`auvcosim.errors.InputError` on bad
-    input)."""
+    input). ``variant`` picks one of the archive's or folder's SSDs
+    (:mod:`auvcosim.ssp.variants`; default ``SystemStructure.ssd``). ``result.extra`` holds
+    the ``engine``, the ``variant`` and the components' ``models``."""
     prepared = prepare(system, engine=engine, algorithm=algorithm, stop_time=stop_time,
                        base_step=base_step, steps=steps, settings=settings,
-                       parameter_sets=parameter_sets)
+                       parameter_sets=parameter_sets, variant=variant)
     units = make_units(prepared.spec, prepared.settings, engine)
-    result = _run(prepared, units, observer, progress)
-    result.extra["engine"] = engine
+    extra = dict(engine=engine, variant=prepared.spec.variant,
+                 models={n: c.model for n, c in prepared.spec.components.items()})
+    try:
+        result = _run(prepared, units, observer, progress)
+    except RunFailure as exc:
+        exc.result.extra.update(extra)
+        raise
+    result.extra.update(extra)
     return result
 
 
@@ -241,18 +252,27 @@ def prepare(system: str | Path | SystemSpec, *, engine: str = "fmi",
             algorithm: str = "gauss-seidel", stop_time: float | None = None,
             base_step: float | None = None, steps: Mapping[str, float] | None = None,
             settings: Iterable[str] | Mapping[str, Mapping[str, object]] = (),
-            parameter_sets: Mapping[str, str | Path] | None = None) -> Prepared:
-    """Everything :func:`simulate` checks before a unit is made."""
+            parameter_sets: Mapping[str, str | Path] | None = None,
+            variant: str | None = None, source: str = "--set") -> Prepared:
+    """Everything :func:`simulate` checks before a unit is made (``variant``: one of the
+    archive's SSDs; ``source`` names where the settings came from in messages, see
+    :func:`split_settings`)."""
     if engine not in ENGINES:
         raise SettingError(f"unknown engine {engine!r} (choose {', '.join(ENGINES)})")
     if algorithm not in master.ALGORITHMS:
         raise SettingError(f"unknown algorithm {algorithm!r} (choose "
                            f"{', '.join(master.ALGORITHMS)})")
-    spec = system if isinstance(system, SystemSpec) else load_system(system)
+    if isinstance(system, SystemSpec):
+        if variant not in (None, system.variant):
+            raise SettingError(f"--variant {variant}: the system given is already loaded as "
+                               f"variant {system.variant}")
+        spec = system
+    else:
+        spec = load_system(system, variant)
     spec = apply_parameter_sets(spec, parameter_sets)
     _check_feedthrough_loops(spec)
     overrides = settings if isinstance(settings, Mapping) else parse_assignments(settings)
-    typed = split_settings(spec, overrides, engine)
+    typed = split_settings(spec, overrides, engine, source)
     base = spec.base_step if base_step is None else float(base_step)
     all_steps = {n: (c.step if c.step is not None else base) for n, c in spec.components.items()}
     for comp, h in (steps or {}).items():

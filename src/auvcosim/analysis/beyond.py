@@ -45,7 +45,7 @@ from . import report
 from .results import summary, tracking_error, write_json
 
 __all__ = ["Mode", "MODES", "FORGETTING_RATES", "PlantChange", "MASS_CHANGE", "modes_study",
-           "change_study", "recovery_time", "beyond"]
+           "change_study", "recovery_time", "supervisor_inputs", "beyond"]
 
 
 @dataclass(frozen=True)
@@ -109,9 +109,15 @@ def _distance(estimates: dict[str, float], plant: dict[str, float]) -> float:
                              for p in PARAMETER_ORDER)))
 
 
-def _supervisor_inputs(data: np.ndarray) -> np.ndarray:
-    cols = [f"trajectory.{n}" if "_des" in n else f"plant.{n}" for n in SUPERVISOR.input_names]
-    return np.column_stack([np.asarray(data[c], dtype=float) for c in cols])
+def supervisor_inputs(data: np.ndarray) -> np.ndarray:
+    """The supervisor's inputs at each point of a run of the paper's loop (n, inputs), in the
+    interface's order: the measured channels from ``plant``, the reference from ``trajectory``
+    and the known current ``vc_*`` 0 (unconnected in that loop: unknown)."""
+    zero = np.zeros(len(data))
+    return np.column_stack([
+        zero if n.startswith("vc_") else np.asarray(
+            data[f"trajectory.{n}" if "_des" in n else f"plant.{n}"], dtype=float)
+        for n in SUPERVISOR.input_names])
 
 
 def _step_cost(data: np.ndarray, settings: Sequence[str], steps: int = 2000,
@@ -126,7 +132,7 @@ def _step_cost(data: np.ndarray, settings: Sequence[str], steps: int = 2000,
             v = SUPERVISOR[var]
             params[var] = value if v.type == "String" else (
                 int(float(value)) if v.type == "Integer" else float(value))
-    u = _supervisor_inputs(data)
+    u = supervisor_inputs(data)
     t = np.asarray(data["time"], dtype=float)
     n = min(steps, len(t) - 1)
     best = float("inf")

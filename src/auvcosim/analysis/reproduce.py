@@ -27,6 +27,7 @@ from ..model.parameters import (
 from ..model.variables import DOF
 from ..simulation import simulate
 from ..ssp.read import load_system
+from . import bank_study as bank_study_
 from . import claims as claims_
 from . import report
 from .bank import BankRecorder
@@ -261,9 +262,10 @@ def _write_rows(path: Path, rows: list[dict]) -> None:
 
 
 def reproduce(output_dir: Path, system="ssp", paper_cost: bool = False, study: bool = True,
-              beyond: bool = True) -> int:
+              beyond: bool = True, bank_study: Path | None = None) -> int:
     """Run everything and write the report; returns the exit code. ``beyond``: also the section
-    "Beyond the paper" (about 30 runs)."""
+    "Beyond the paper" (about 30 runs). ``bank_study`` is the folder of a finished bank-size
+    campaign (:mod:`auvcosim.analysis.bank_study`) whose section the report adds."""
     out = Path(output_dir)
     out.mkdir(parents=True, exist_ok=True)
     res, summ, t_J, bank = run_scenario(system, record_costs=True)
@@ -289,6 +291,8 @@ def reproduce(output_dir: Path, system="ssp", paper_cost: bool = False, study: b
     extra = [beyond_section(system, out)] if beyond else []
     write_json({"claims": claims, "nearness": near, "summary": summ,
                 "paper_cost_summary": paper, "step_study": study_rows}, out / "claims.json")
+    if bank_study is not None:
+        extra.append(bank_study_.section(bank_study, out))
     _write_html(out / "index.html", summ, table, claims, study_rows, paper, figures, extra)
     print(f"wrote {out / 'index.html'}")
     return 0
