@@ -34,6 +34,24 @@ def assert_bad_input(rc: int, capsys, match: str) -> str:
     return err
 
 
+def known_current_system(tmp_path: Path) -> Path:
+    """A copy of ``ssp/`` whose ``current`` variant also wires the environment's current to the
+    supervisor's ``vc_*`` inputs (a current known to it, e.g. from an ADCP)."""
+    import dataclasses
+
+    from auvcosim.ssp import write_ssd
+    from auvcosim.ssp.system import Connection
+    from auvcosim.ssp.variants import VARIANTS
+
+    folder = tmp_path / "system"
+    shutil.copytree(REPO / "ssp", folder)
+    var = VARIANTS["current"]
+    known = dataclasses.replace(var, connections=var.connections + tuple(
+        Connection("environment", f"vc_{d}", "supervisor", f"vc_{d}") for d in "xyz"))
+    write_ssd(folder / "current.ssd", variant=known)
+    return folder
+
+
 @pytest.fixture(autouse=True)
 def _isolated_cwd(tmp_path_factory, monkeypatch):
     """Each test starts in an empty folder of its own (relative paths resolve nowhere)."""

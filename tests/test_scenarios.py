@@ -12,20 +12,16 @@ current known to the plant only" cannot hold; this test measures what does).
 
 from __future__ import annotations
 
-import dataclasses
-import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
 import scipy.linalg
+from conftest import known_current_system
 
 from auvcosim.model.parameters import BOUNDS, NOMINAL, PARAMETER_ORDER, vector
 from auvcosim.model.supervisor import draw_bank, write_bank
 from auvcosim.simulation import simulate
-from auvcosim.ssp import write_ssd
-from auvcosim.ssp.system import Connection
-from auvcosim.ssp.variants import VARIANTS
 
 REPO = Path(__file__).resolve().parents[1]
 TRUE = np.array([NOMINAL[p] for p in PARAMETER_ORDER])
@@ -56,8 +52,9 @@ def _run(system, variant, tmp_path, stop=4.0, settings=()):
 
 def test_the_true_candidate_stays_unfalsified_under_saturation(tmp_path):
     res, E = _run(REPO / "ssp", "saturation", tmp_path)
-    applied, commanded = res["plant.Tx_applied"], res["supervisor.Tx"]
-    assert np.mean(np.abs(commanded) > np.abs(applied)) > 0.02  # the limits are hit
+    # the limits are hit: the force commanded at t_k-1 is clipped in the one applied up to t_k
+    applied, commanded = res["plant.Tx_applied"][1:], res["supervisor.Tx"][:-1]
+    assert np.mean(np.abs(commanded) > np.abs(applied) + 1e-9) > 0.2
     assert np.max(np.abs(E)) < 1e-6
     assert res["supervisor.selected"][-1] == ROW
 
@@ -70,19 +67,8 @@ def test_saturation_pairs_the_applied_force_not_the_commanded_one(tmp_path):
     assert np.max(np.abs(E)) > 1e-3
 
 
-def _known_current_system(tmp_path: Path) -> Path:
-    """The current variant with the environment's current also wired to the supervisor."""
-    folder = tmp_path / "system"
-    shutil.copytree(REPO / "ssp", folder)
-    var = VARIANTS["current"]
-    known = dataclasses.replace(var, connections=var.connections + tuple(
-        Connection("environment", f"vc_{d}", "supervisor", f"vc_{d}") for d in "xyz"))
-    write_ssd(folder / "current.ssd", variant=known)
-    return folder
-
-
 def test_a_current_known_to_the_supervisor_keeps_the_true_candidate_exact(tmp_path):
-    res, E = _run(_known_current_system(tmp_path), "current", tmp_path)
+    res, E = _run(known_current_system(tmp_path), "current", tmp_path)
     assert np.ptp(res["environment.vc_x"]) > 0.01  # the current varies
     assert np.max(np.abs(E)) < 1e-6
     assert res["supervisor.selected"][-1] == ROW
