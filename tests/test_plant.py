@@ -236,3 +236,32 @@ def test_a_negative_thruster_limit_is_refused(name):
     with pytest.raises(ParameterError, match=name):
         Plant({name: -1.0})
 
+
+def test_a_change_under_a_current_and_thruster_limits_matches_solve_ivp():
+    """The step that contains ``change_time`` (integrated in two pieces) applies the saturated
+    force and the relative velocity in both: against solve_ivp with the clipped force, the
+    current and the switched parameters, restarted at the change; ``T*_applied`` is the clipped
+    force throughout."""
+    change_time = 0.0537
+    c = np.array([0.4, -0.3, 0.2, 0.0])
+    limits = {"T_max_x": 50.0, "T_max_y": 0.0, "T_max_z": 20.0, "T_max_psi": 1.0}
+    T = np.array([500.0, -800.0, -300.0, 0.5])
+    applied = np.array([50.0, -800.0, -20.0, 0.5])
+    plant = Plant({**limits, "change_time": change_time,
+                   **{f"{p}_after": v for p, v in AFTER.items()}})
+    plant.set_inputs(slice(0, 4), T)
+    plant.set_inputs(slice(8, 11), c[:3])
+    h, n = 0.01, 20
+    for k in range(n):
+        plant.do_step(k * h, h)
+        np.testing.assert_array_equal(plant.outputs()[12:16], applied)
+    M_after, D_after = vector(AFTER, "M"), vector(AFTER, "D")
+    x0 = np.concatenate([[1.0, 1.0, 0.5, 0.1], np.zeros(4)])
+    mid = solve_ivp(_rhs(applied, M, D, c), (0, change_time), x0, method="DOP853",
+                    rtol=1e-12, atol=1e-12).y[:, -1]
+    ref = solve_ivp(_rhs(applied, M_after, D_after, c), (change_time, n * h), mid,
+                    method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
+    y = plant.outputs()
+    np.testing.assert_allclose(y[:8], ref, atol=1e-8, rtol=0)
+    np.testing.assert_allclose(y[8:12], _rhs(applied, M_after, D_after, c)(0.0, ref)[4:],
+                               atol=1e-8)
