@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import scipy.linalg
+from conftest import known_current_system
 
 from auvcosim.analysis.beyond import supervisor_inputs
 from auvcosim.analysis.results import write_csv
@@ -31,6 +32,7 @@ from auvcosim.model.slave import state_from_bytes, state_to_bytes
 from auvcosim.model.supervisor import Supervisor, draw_bank, write_bank
 from auvcosim.model.variables import DOF
 from auvcosim.simulation import simulate
+from auvcosim.ssp.variants import SATURATION
 
 REPO = Path(__file__).resolve().parents[1]
 TRUE = np.array([NOMINAL[p] for p in PARAMETER_ORDER])
@@ -225,6 +227,61 @@ def test_continuous_lands_on_a_true_bank_candidate(selection, tmp_path):
                              f"supervisor.selection={selection}", "supervisor.alpha=0"])
     est = np.array([res[f"supervisor.{p}_hat"][-1] for p in PARAMETER_ORDER])
     np.testing.assert_allclose(est, TRUE, rtol=1e-6)
+
+
+#: Every mode, the continuous ones included (the true candidate is in the box).
+ALL_MODES = {**MODES, "continuous": [GRAM, CONTINUOUS],
+             "per DOF, continuous": [PER_DOF, GRAM, CONTINUOUS]}
+
+
+@pytest.mark.parametrize("mode", list(ALL_MODES))
+def test_the_true_candidate_stays_exact_in_every_mode_under_a_known_current_and_limits(
+        mode, tmp_path):
+    """The premise in the scenarios, in every mode: a Gauss-Markov current that the
+    supervisor is told (``vc_*`` wired from the environment) and thruster limits that the
+    transient hits. The plant's pair ``{T*_applied, eta_dd}`` and the current held over the
+    interval make the true candidate's filtered equation error zero, so at every point its
+    fictitious error stays below 1e-6 m: the bank's own per-candidate errors where the mode
+    keeps them, the shared filter's ``e = F[T]/M - (D/M) F[|nu| nu] - F[eta_dd]`` (which
+    serves every mode) otherwise, and its integral ``int |e|^2`` as the mode computes it
+    (own integrals or Gram forms). The truth ends in the loop (a bank row, or the continuous
+    minimiser) with a fictitious error below 1e-6 m. The continuous candidate is the truth to
+    1e-4 here (nominal loop: 1e-6): the weakly excited dampings D11, D33, D44 are pinned only
+    to the Gram form's rounding floor, within which the hysteresis keeps the candidate."""
+    errors, integrals = [], []
+    m, d = TRUE[0::2], TRUE[1::2]
+
+    def observe(k, t, units):
+        p = units["supervisor"].core.pending
+        if p is None or not units["supervisor"].core.started:
+            return
+        F = p.Zs[0].reshape(3, 4)
+        errors.append(F[0] / m - (d / m) * F[1] - F[2])
+        if p.E is not None:
+            errors.append(p.E[7])
+        if p.modes is not None:
+            integrals.append(float(p.modes.Ie[:, 7].sum()))
+        elif p.I is not None:
+            integrals.append(float(p.I[0][7]))
+
+    limits = [f"plant.{k}={v}" for k, v in SATURATION.items()]
+    res = simulate(known_current_system(tmp_path), engine="native", variant="current",
+                   stop_time=3.0, observer=observe,
+                   settings=[f"supervisor.bank_file={_truth_bank(tmp_path)}", *ALL_MODES[mode],
+                             "supervisor.alpha=0", *limits])
+    assert np.ptp(res["environment.vc_x"]) > 0.01  # the current varies
+    # the limits are hit: the force commanded at t_k-1 is clipped in the one applied up to t_k
+    assert np.mean(np.abs(res["supervisor.Tx"][:-1]) > np.abs(res["plant.Tx_applied"][1:])
+                   + 1e-9) > 0.2
+    assert len(errors) > 2999 and np.max(np.abs(errors)) < 1e-6
+    assert len(integrals) > 2999 and max(integrals) < 3.0 * 1e-12  # int |e|^2 over 3 s
+    est = np.array([res[f"supervisor.{p}_hat"][-1] for p in PARAMETER_ORDER])
+    if "continuous" in mode:
+        np.testing.assert_allclose(est, TRUE, rtol=1e-4)
+    else:
+        np.testing.assert_array_equal(est, TRUE)
+        assert all(res[f"supervisor.selected_{q}"][-1] == 7 for q in DOF)
+    assert res["supervisor.e_fict_selected"][-1] < 1e-6
 
 
 # ------------------------------------------------------------------ per DOF = joint per DOF
