@@ -10,10 +10,13 @@ import numpy as np
 from ..model.variables import DOF
 from .results import settle_time
 
-__all__ = ["PAPER_CONVERGENCE_TIME", "verdict", "convergence", "switching"]
+__all__ = ["PAPER_CONVERGENCE_TIME", "CONVERGENCE_THRESHOLD", "verdict", "convergence",
+           "switching"]
 
 #: "absolute convergence is attained in 7 s" (the paper's section 5)
 PAPER_CONVERGENCE_TIME = 7.0
+#: The tracking error [m] below which (and staying there) convergence counts as absolute.
+CONVERGENCE_THRESHOLD = 1e-3
 
 
 def verdict(ok: bool | None) -> str:
@@ -24,9 +27,10 @@ def convergence(t: np.ndarray, e: np.ndarray, tail_mask: np.ndarray) -> dict:
     """Absolute convergence in 7 s: the tracking error ``e`` (n, 4) stays below 1 mm from some
     t <= 7 s on. Settle times to 0.1 m and 1 cm and the tail RMS are reported beside it."""
     e_norm = np.linalg.norm(e, axis=1)
-    st = {thr: settle_time(t, e_norm, thr) for thr in (0.1, 0.01, 0.001)}
+    st = {thr: settle_time(t, e_norm, thr) for thr in (0.1, 0.01, CONVERGENCE_THRESHOLD)}
     rms = np.sqrt(np.mean(e[tail_mask] ** 2, axis=0))
-    ok = st[0.001] is not None and st[0.001] <= PAPER_CONVERGENCE_TIME
+    one_mm = st[CONVERGENCE_THRESHOLD]
+    ok = one_mm is not None and one_mm <= PAPER_CONVERGENCE_TIME
 
     def s(v):
         return "never (within the run)" if v is None else f"{v:.3g} s"
@@ -36,10 +40,10 @@ def convergence(t: np.ndarray, e: np.ndarray, tail_mask: np.ndarray) -> dict:
         "claim": "absolute convergence of the tracking error in 7 s (section 5)",
         "paper": f"{PAPER_CONVERGENCE_TIME:g} s",
         "measured": (f"||eta_des - eta|| stays below 0.1 m from {s(st[0.1])}, below 1 cm from "
-                     f"{s(st[0.01])}, below 1 mm from {s(st[0.001])}; tail RMS per DOF "
+                     f"{s(st[0.01])}, below 1 mm from {s(one_mm)}; tail RMS per DOF "
                      + ", ".join(f"{d} {v:.3g}" for d, v in zip(DOF, rms, strict=True))),
         "criterion": "holds if the error stays below 1 mm from some t <= 7 s on",
-        "settle_time_0_1m": st[0.1], "settle_time_1cm": st[0.01], "settle_time_1mm": st[0.001],
+        "settle_time_0_1m": st[0.1], "settle_time_1cm": st[0.01], "settle_time_1mm": one_mm,
         "tail_rms": rms,
         "holds": bool(ok),
         "verdict": verdict(ok),
