@@ -27,6 +27,7 @@ from conftest import REPO, assert_bad_input
 from auvcosim.campaign import TIMING, load_spec, run
 from auvcosim.cli import main
 from auvcosim.model.parameters import BOUNDS, NOMINAL, PARAMETER_ORDER
+from auvcosim.simulation import simulate
 
 CLI = [sys.executable, "-c", "from auvcosim.cli import console_main; console_main()"]
 HEAD = f'system = "{REPO / "ssp"}"\nengine = "native"\n'
@@ -137,6 +138,8 @@ BAD_SPECS = [
     ('colour = "blue"\n', "unknown key 'colour'"),
     ('algorithm = "euler"\n', "algorithm"),
     ('[grid\n', "not valid TOML"),
+    ('analyses = ["nope"]\n', "unknown analysis 'nope'"),
+    ('analyses = "study"\n', "analyses must be a list"),
 ]
 
 
@@ -191,6 +194,36 @@ def test_rows_equal_simulate_and_a_failed_run_is_a_row(tmp_path, capsys):
     page = (out / "index.html").read_text()
     assert "Failed runs" in page and "non-finite" in page and "data:image/png;base64," in page
     assert "http://" not in page and "https://" not in page
+
+
+def test_a_baseline_variant_with_the_study_analysis(tmp_path):
+    """The controller is found by its model (the baseline's component is ``controller``), and
+    ``analyses = ["study"]`` adds the run metrics to each summary."""
+    path = tmp_path / "b.toml"
+    path.write_text(f'system = "{REPO / "ssp" / "nominal_baseline.ssd"}"\nengine = "native"\n'
+                    'stop_time = 0.5\nanalyses = ["study"]\n[grid]\n"controller.Lambda" = [20.0]\n')
+    result = run(path, workers=1, output_dir=tmp_path / "out")
+    (row,) = result.rows
+    assert row["status"] == "ok", row["message"]
+    res = simulate(REPO / "ssp", engine="native", variant="nominal_baseline", stop_time=0.5,
+                   settings=["controller.Lambda=20"])
+    hats = {p: float(res[f"controller.{p}_hat"][-1]) for p in PARAMETER_ORDER}
+    assert {p: row[f"est_{p}"] for p in PARAMETER_ORDER} == hats
+    dist = math.sqrt(sum(((hats[p] - NOMINAL[p]) / (BOUNDS[p][1] - BOUNDS[p][0])) ** 2
+                         for p in PARAMETER_ORDER))
+    assert row["estimate_distance"] == pytest.approx(dist, rel=1e-12)
+    assert row["selected"] is None and row["n_switches"] == 0
+    saved = json.loads((tmp_path / "out" / "runs" / row["run_id"] / "summary.json").read_text())
+    study = saved["summary"]["study"]
+    assert study["estimates"] == hats
+    assert study["estimate_distance"] == pytest.approx(dist, rel=1e-12)
+    applied = np.column_stack([res[f"plant.T{d}_applied"] for d in "xyz"])
+    assert sum(study["control_energy"][d] for d in "xyz") == pytest.approx(
+        float(np.sum(applied[1:] ** 2) * 1e-3), rel=1e-9)
+    # the analysis is part of what the run id hashes
+    plain = tmp_path / "p.toml"
+    plain.write_text(path.read_text().replace('analyses = ["study"]\n', ""))
+    assert load_spec(plain).runs[0].run_id != load_spec(path).runs[0].run_id
 
 
 def test_parquet_holds_the_csv_table_and_traces_are_kept(tmp_path):

@@ -23,7 +23,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from ..analysis.results import summary, write_results
+from ..analysis.results import CONTROLLER_MODELS, controller_component, summary, write_results
+from ..analysis.run_metrics import ANALYSES
 from ..errors import AuvcosimError, RunFailure
 from ..model.parameters import PARAMETER_ORDER
 from ..model.variables import INTERFACES
@@ -55,7 +56,7 @@ def _worker_name() -> str:
 
 
 def _roles(prepared: Any) -> tuple[dict[str, float] | None, dict[str, tuple[float, float]] | None]:
-    """The plant's parameters and the supervisor's bounds of a prepared run (found by FMU
+    """The plant's parameters and the controller's bounds of a prepared run (found by FMU
     model, not component name), or None where the system has no such component."""
     nominal = bounds = None
     for name, comp in prepared.spec.components.items():
@@ -65,7 +66,7 @@ def _roles(prepared: Any) -> tuple[dict[str, float] | None, dict[str, tuple[floa
         values = {**itf.defaults(), **prepared.settings.get(name, {})}
         if comp.model == "AuvPlant":
             nominal = {p: float(values[p]) for p in PARAMETER_ORDER}
-        elif comp.model == "UnfalsifiedSupervisor":
+        elif comp.model in CONTROLLER_MODELS:
             bounds = {p: (float(values[f"{p}_min"]), float(values[f"{p}_max"]))
                       for p in PARAMETER_ORDER}
     return nominal, bounds
@@ -101,8 +102,12 @@ def run_task(task: RunTask) -> Outcome:
             data = result.data
             row["final_time"] = float(data["time"][-1]) if len(data) else None
             if failure is None:
-                summ = summary(data, result.wall_time_s)
+                models = result.extra["models"]
+                summ = summary(data, result.wall_time_s,
+                               controller=controller_component(models))
                 row.update(metrics_of(summ, *_roles(prepared)))
+                for name in task.analyses:
+                    summ[name] = ANALYSES[name](data, models, prepared.settings)
             else:
                 row.update(status="failed", message=failure)
             if task.keep_traces:

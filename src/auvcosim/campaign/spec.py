@@ -20,6 +20,12 @@
     seed = 7
     "plant.TEx" = { uniform = [-50.0, 50.0] }
 
+``analyses = ["study"]`` (top level, optional) also computes, on the worker, each named
+analysis of :data:`auvcosim.analysis.run_metrics.ANALYSES` of every completed run into its
+summary (``runs/<id>/summary.json``, under the analysis's name; ``study``: settle time to 1 mm,
+control energy, applied peak force, estimate error against the plant at the end, an error
+envelope for figures).
+
 A key is a ``--set`` target exactly as on the command line (``component.name``), or
 ``steps.component`` (a communication step, as ``--step``), or ``parameter_set.component`` (an
 SSV file relative to the spec file, as ``--parameter-set``; ``""`` keeps the system's own
@@ -77,7 +83,7 @@ __all__ = ["CampaignSpec", "RunTask", "load_spec", "parse_spec", "DISTRIBUTIONS"
 
 #: Keys allowed at the top of a spec.
 TOP_KEYS = ("title", "system", "engine", "algorithm", "base_step", "stop_time", "steps", "set",
-            "grid", "random")
+            "grid", "random", "analyses")
 DISTRIBUTIONS = ("uniform", "loguniform", "normal", "integers", "choice")
 _SCALAR = (bool, int, float, str)
 
@@ -88,7 +94,8 @@ class RunTask:
 
     ``settings`` is ``{component: {name: value}}`` (fixed and factors merged),
     ``parameter_sets`` ``{component: payload file name}``, ``factors`` the values of the
-    campaign's factors for this run (key -> value, in spec order).
+    campaign's factors for this run (key -> value, in spec order), ``analyses`` the names of
+    the run analyses its summary gets (:data:`auvcosim.analysis.run_metrics.ANALYSES`).
     """
 
     run_id: str
@@ -103,6 +110,7 @@ class RunTask:
     parameter_sets: dict[str, str]
     factors: dict[str, Any]
     keep_traces: bool = False
+    analyses: tuple[str, ...] = ()
 
 
 @dataclass
@@ -196,6 +204,20 @@ def _top(raw: Mapping[str, Any], label: str) -> dict[str, Any]:
         "base_step": (None if "base_step" not in raw
                       else _number(f"{label}: base_step", raw["base_step"], positive=True)),
     }
+
+
+def _analyses(raw: Mapping[str, Any], label: str) -> tuple[str, ...]:
+    """The spec's ``analyses``: a list of names of :data:`ANALYSES` (default none)."""
+    from ..analysis.run_metrics import ANALYSES
+
+    names = raw.get("analyses", [])
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise SettingError(f"{label}: analyses must be a list of names ({', '.join(ANALYSES)})")
+    for name in names:
+        if name not in ANALYSES:
+            raise SettingError(f"{label}: analyses: unknown analysis {name!r} (have "
+                               f"{', '.join(ANALYSES)})")
+    return tuple(dict.fromkeys(names))
 
 
 def _is_distribution(value: Mapping[str, Any]) -> bool:
@@ -385,6 +407,7 @@ def parse_spec(raw: Mapping[str, Any], path: str | Path) -> CampaignSpec:
     path = Path(path)
     label = str(path)
     top = _top(raw, label)
+    analyses = _analyses(raw, label)
     system_path = Path(raw["system"])
     if not system_path.is_absolute():
         system_path = path.parent / system_path
@@ -413,7 +436,8 @@ def parse_spec(raw: Mapping[str, Any], path: str | Path) -> CampaignSpec:
             where = f"{label}: [grid] {key} = {value!r}"
             checker.check_run(where, checker.task_args(where, {**fixed, key: value}))
     payload = system_payload(system, system_path, top["engine"], checker.ssv_files)
-    base = {"system": payload.digest, **top, "title": None, "fixed": fixed}
+    base = {"system": payload.digest, **top, "title": None, "fixed": fixed,
+            **({"analyses": list(analyses)} if analyses else {})}
     fingerprint = _digest(base)
     runs = []
     for i, values in enumerate(expanded):
@@ -424,7 +448,7 @@ def parse_spec(raw: Mapping[str, Any], path: str | Path) -> CampaignSpec:
         runs.append(RunTask(run_id=run_id, index=i, digest=payload.digest,
                             engine=top["engine"], algorithm=top["algorithm"],
                             stop_time=top["stop_time"], base_step=top["base_step"], **args,
-                            factors=values))
+                            factors=values, analyses=analyses))
     system.close()
     if len({r.run_id for r in runs}) != len(runs):
         raise SettingError(f"{label}: two runs are the same (a factor repeats a value)")
