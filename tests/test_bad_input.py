@@ -86,3 +86,23 @@ def test_campaign_refuses_the_same_settings(args, match, tmp_path, capsys):
                     f'"{_FLAG_TO_KEY[args[0]].format(key)}" = [{_toml_value(value)}]\n')
     rc = main(["campaign", str(spec), "--workers", "1", "--output-dir", str(tmp_path / "o")])
     assert_bad_input(rc, capsys, match)
+
+
+#: ``auvcosim study <args>``: refused before any run.
+BAD_STUDY = [
+    (["--seeds", "0"], "--seeds 0"),
+    (["--stop-time", "-1"], "--stop-time"),
+    (["--stop-time", "nan"], "--stop-time"),
+    (["--stop-time", "0.0015"], "not a whole number"),
+    (["--workers", "0"], "--workers 0"),
+    (["--scheduler", "tcp://127.0.0.1:1", "--workers", "2"], "--scheduler"),
+]
+
+
+@pytest.mark.parametrize(("args", "match"), BAD_STUDY)
+def test_study_refuses_bad_options(args, match, tmp_path, capsys):
+    out = tmp_path / "study"
+    rc = main(["study", "--quick", "--output-dir", str(out), "--quiet", *args])
+    assert_bad_input(rc, capsys, match)
+    assert not list(out.glob("campaigns/*/runs.jsonl"))  # no campaign started
+    assert not (out / "study.json").exists()

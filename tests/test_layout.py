@@ -23,7 +23,8 @@ LAYERS = {
     "simulation": 3,
     "analysis": 4,
     "campaign": 5,
-    "cli": 6,
+    "study": 6,
+    "cli": 7,
 }
 MAX_LINES = 120
 

@@ -1,4 +1,4 @@
-"""Command line: ``auvcosim pack | simulate | variants | verify | reproduce | campaign``.
+"""Command line: ``auvcosim pack | simulate | variants | verify | reproduce | campaign | study``.
 
 Exit codes: 0 ok, 1 the run failed (results so far are written and marked) or, for ``verify``,
 the verification failed (e.g. A_C not Hurwitz; the report is still written), 2 bad input.
@@ -217,16 +217,50 @@ def cmd_campaign(args) -> int:
     return 1 if failed or not result.complete else 0
 
 
+def cmd_study(args) -> int:
+    from .study import run_study
+
+    result = run_study(_output_dir(args.output_dir), stop_time=args.stop_time, seeds=args.seeds,
+                       quick=args.quick, workers=args.workers, scheduler=args.scheduler,
+                       progress=not args.quiet)
+    failed = len(result.failed)
+    if not args.quiet:
+        print(f"study: {len(result.study['runs'])} runs, {failed} failed; wrote "
+              f"{result.output_dir / 'index.html'} and {result.output_dir / 'study.json'}")
+    if failed:
+        print(f"auvcosim study: {failed} runs failed; their messages are in "
+              f"{result.output_dir / 'study.json'}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def _add_cluster_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--workers", type=int, default=None,
+                   help="local worker processes (default: one per core; 1: in this process)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run on an existing Dask cluster, e.g. tcp://host:8786")
+
+
+def _add_study_parser(sub) -> None:
+    p = sub.add_parser("study", help="controllers x scenarios: index.html and study.json")
+    p.add_argument("--output-dir", default="build/study")
+    p.add_argument("--stop-time", type=float, default=None,
+                   help="simulated time of every run (default 20 s; --quick: 2 s)")
+    p.add_argument("--seeds", type=int, default=None,
+                   help="seeds per seeded scenario: current, waves, noise (default 10; "
+                        "--quick: 2)")
+    _add_cluster_options(p)
+    p.add_argument("--quick", action="store_true", help="a smoke-size study (2 s, 2 seeds)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_study)
+
+
 def _add_campaign_parser(sub) -> None:
     p = sub.add_parser("campaign", help="many runs of a TOML spec, on Dask")
     p.add_argument("spec", help="campaign spec (.toml)")
     p.add_argument("--output-dir", default=None,
                    help="where the table, the runs and index.html go "
                         "(default build/campaign/<spec name>)")
-    p.add_argument("--workers", type=int, default=None,
-                   help="local worker processes (default: one per core; 1: in this process)")
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="run on an existing Dask cluster, e.g. tcp://host:8786")
+    _add_cluster_options(p)
     p.add_argument("--resume", action="store_true", help="run only what DIR is missing")
     p.add_argument("--keep-traces", action="store_true",
                    help="also write each run's result CSV to DIR/runs/<id>/results.csv")
@@ -296,6 +330,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="worker processes for --bank-study (default: one per core)")
     p.set_defaults(func=cmd_reproduce)
     _add_campaign_parser(sub)
+    _add_study_parser(sub)
     return parser
 
 
