@@ -22,7 +22,8 @@ demo: $(STAMP)
 	$(VENV)/bin/auvcosim simulate build/AUVUnfalsified.ssp --variant waves_baseline --output-file build/results/waves_baseline.csv --summary build/results/waves_baseline_summary.json
 	$(VENV)/bin/auvcosim reproduce --output-dir build/reproduce --paper-cost --bank-study
 	$(VENV)/bin/auvcosim verify build/AUVUnfalsified.ssp --output-dir build/verify
-	@echo "Reports: build/reproduce/index.html (bank study: build/reproduce/bank_study/index.html) and build/verify/index.html"
+	$(VENV)/bin/auvcosim study --seeds 5 --output-dir build/study
+	@echo "Reports: build/reproduce/index.html (bank study: build/reproduce/bank_study/index.html), build/verify/index.html and build/study/index.html"
 
 test: $(STAMP)
 	$(VENV)/bin/ruff check .

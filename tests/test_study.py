@@ -156,6 +156,24 @@ def test_cell_metrics_equal_a_direct_simulation(quick_study, controller, scenari
     assert m["n_switches"] == changes
 
 
+def _second_order(t: np.ndarray, e0: np.ndarray, ed0: np.ndarray, l1: float, l2: float
+                  ) -> np.ndarray:
+    """``e(t)`` of ``e_dd + l1 e_d + l2 e = 0`` (underdamped: ``l1^2 < 4 l2``), columns per
+    DOF: ``exp(-s t) (e0 cos(w t) + (ed0 + s e0) / w sin(w t))``, ``s = l1/2``,
+    ``w = sqrt(l2 - s^2)``."""
+    s, w = l1 / 2, math.sqrt(l2 - (l1 / 2) ** 2)
+    tt = t[:, None]
+    return np.exp(-s * tt) * (e0 * np.cos(w * tt) + (ed0 + s * e0) / w * np.sin(w * tt))
+
+
+def test_second_order_closed_form_against_expm():
+    a = np.array([[0.0, 1.0], [-625.0, -25.0]])
+    t = np.linspace(0.0, 1.0, 7)
+    ref = np.array([(expm(a * tk) @ [-1.0, 10.0])[0] for tk in t])
+    assert _second_order(t, np.array([-1.0]), np.array([10.0]), 25.0, 625.0)[:, 0] == \
+        pytest.approx(ref, abs=1e-12)
+
+
 def _closed_form_residual(bank: Path, h: float, stop: float = 1.0) -> np.ndarray:
     """Per DOF, the largest gap between the Richardson extrapolation ``2 e_{h/2} - e_h`` of the
     sampled loop's tracking error and the closed form of ``e_dd + L1 e_d + L2 e = 0``, divided
@@ -170,8 +188,7 @@ def _closed_form_residual(bank: Path, h: float, stop: float = 1.0) -> np.ndarray
             [d[f"trajectory.{q}_des"] - d[f"plant.{q}"] for q in DOF]), np.column_stack(
             [d[f"trajectory.{q}_des_dot"] - d[f"plant.{q}_dot"] for q in DOF])))
     (t, e1, ed1), (_, e2, _) = errors
-    a = np.array([[0.0, 1.0], [-625.0, -25.0]])  # L1 = 25, L2 = 625
-    cf = np.array([[(expm(a * tk) @ [e1[0, i], ed1[0, i]])[0] for i in range(4)] for tk in t])
+    cf = _second_order(t, e1[0], ed1[0], 25.0, 625.0)
     rich = 2 * e2[::2] - e1
     return np.max(np.abs(rich - cf), axis=0) / np.max(np.abs(cf), axis=0)
 
@@ -230,3 +247,46 @@ def test_run_metrics_against_independent_sums():
     assert true_parameters(plant, 0.3) == {p: PAYLOAD[f"{p}_after"] for p in PARAMETER_ORDER}
     assert true_parameters(plant, 0.15) == NOMINAL
     assert true_parameters({}, 100.0) == NOMINAL
+
+
+@pytest.mark.slow
+def test_two_local_workers_give_the_in_process_study(tmp_path):
+    """All campaigns at once on one 2-worker LocalCluster (a thread each) give the runs of
+    the in-process study, number for number."""
+    from auvcosim.study import run_study
+
+    def runs(folder: Path, workers: int) -> list[dict]:
+        study = run_study(folder, stop_time=0.1, seeds=2, workers=workers).study
+        return sorted(({k: r[k] for k in ("controller", "scenario", "seed", "run_id",
+                                          "status", "metrics", "estimates")}
+                       for r in study["runs"]), key=lambda r: r["run_id"])
+
+    assert runs(tmp_path / "two", 2) == runs(tmp_path / "one", 1)
+
+
+def _cell(one_mm: float | None) -> dict:
+    never = one_mm is None
+    stat = {"median": math.inf if never else one_mm, "min": None, "max": None,
+            "never": int(never)}
+    return {"ok": 1, "settle_time_0_1m": {**stat, "median": 0.3},
+            "settle_time_1cm": {**stat, "median": 0.5}, "settle_time_1mm": stat}
+
+
+@pytest.mark.parametrize(("paper", "baseline", "stop", "within", "first", "holds"), [
+    (5.0, 8.0, 20.0, True, True, True),     # the paper's claim, as stated
+    (0.8, 0.4, 20.0, True, False, False),   # converges by 7 s, but after the baseline
+    (8.0, 9.0, 20.0, False, True, False),   # first, but later than 7 s
+    (None, 0.4, 20.0, False, False, False),  # never within 20 s
+    (None, 0.4, 5.0, None, False, None),    # the runs end before 7 s
+    (None, None, 20.0, False, None, None),  # neither converges: no order
+])
+def test_verdict_follows_its_criterion(paper, baseline, stop, within, first, holds):
+    from auvcosim.study.aggregate import verdict
+
+    cells = {(c, s): _cell(t) for c, t in (("paper", paper), ("baseline", baseline),
+                                           ("best", None)) for s in SCENARIOS}
+    v = verdict(cells, stop)
+    assert (v["supervisor_within_7s"], v["supervisor_first"], v["holds"]) == (within, first,
+                                                                              holds)
+    failed = {**cells, ("paper", "nominal"): {**_cell(paper), "ok": 0}}
+    assert verdict(failed, stop)["holds"] is None

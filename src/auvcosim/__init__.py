@@ -11,7 +11,9 @@ checks the import graph):
   co-simulation algorithm and its units, the FMU builds;
 * :mod:`auvcosim.simulation`: load a system, apply settings, pick an engine, run;
 * :mod:`auvcosim.analysis`: results, stability, claims, the verification and reproduction
-  reports;
+  reports, run metrics;
+* :mod:`auvcosim.campaign`: many runs on Dask (TOML specs, journal, table, report);
+* :mod:`auvcosim.study`: controllers x scenarios on campaigns (``auvcosim study``);
 * :mod:`auvcosim.cli`: the command line.
 """
 

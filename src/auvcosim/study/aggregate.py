@@ -16,7 +16,9 @@ a classical adaptive controller" (Sahu and Subudhi 2014). One criterion for both
 the one :func:`auvcosim.analysis.claims.convergence` applies: the tracking error stays below
 1 mm from some t on, to the end of the run. On the paper's scenario (``nominal``), the claim
 holds if the paper's supervisor converges by 7 s *and* before the classical adaptive
-controller (the Slotine-Li baseline). The 1 cm and 0.1 m times are reported beside it.
+controller (the Slotine-Li baseline). The 1 cm and 0.1 m times are reported beside it. A part
+is not evaluated (None) when the runs end before its time without converging, or when a run
+it needs failed.
 
 **Comparison** (:func:`comparison`). Per scenario, each supervisor against the baseline, seed
 by seed (the same seed drives the same disturbance in both): on how many seeds its metric is
@@ -51,7 +53,7 @@ METRICS: dict[str, tuple[str, str, float]] = {
     "steady_rms_y": ("steady rms y", "mm", 1e3),
     "estimate_distance": ("estimate error", "", 1.0),
     "estimate_distance_xy": ("estimate error x, y", "", 1.0),
-    "peak_force": ("peak force", "kN", 1e-3),
+    "peak_force": ("peak force", "MN", 1e-6),
     "control_energy": ("control energy", "MN^2 s", 1e-12),
     "n_switches": ("switches", "", 1.0),
 }
@@ -116,9 +118,10 @@ def verdict(cells: Mapping[tuple[str, str], Mapping[str, Any]], stop: float) -> 
 
     t = {c: times(c) for c in ("paper", "best", "baseline")}
     sup, base = t["paper"]["1mm"], t["baseline"]["1mm"]
-    first = None if sup is None and base is None else (
+    ran = all(cells.get((c, "nominal"), {}).get("ok") for c in ("paper", "baseline"))
+    first = None if not ran or (sup is None and base is None) else (
         (sup if sup is not None else math.inf) < (base if base is not None else math.inf))
-    within = _within(sup, PAPER_CONVERGENCE_TIME, stop)
+    within = _within(sup, PAPER_CONVERGENCE_TIME, stop) if ran else None
     holds = None if within is None or first is None else bool(within and first)
     per_scenario = {s: {c: {k: _finite(cells[(c, s)][f"settle_time_{k}"]["median"])
                             for k in SETTLE_THRESHOLDS}
@@ -133,7 +136,7 @@ def verdict(cells: Mapping[tuple[str, str], Mapping[str, Any]], stop: float) -> 
         "paper_times": {"supervisor": PAPER_CONVERGENCE_TIME, "classical": PAPER_BASELINE_TIME},
         "measured": t, "stop_time": stop,
         "supervisor_within_7s": within,
-        "baseline_within_10s": _within(base, PAPER_BASELINE_TIME, stop),
+        "baseline_within_10s": _within(base, PAPER_BASELINE_TIME, stop) if ran else None,
         "supervisor_first": first, "holds": holds, "per_scenario": per_scenario,
     }
 

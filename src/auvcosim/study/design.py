@@ -112,7 +112,8 @@ def _rows(a: np.ndarray) -> tuple[tuple[float, ...], ...]:
 _BANK = paper_bank()
 CONTROLLERS: tuple[Controller, ...] = (
     Controller("paper", "the paper's supervisor"),
-    Controller("best", "continuous + per-DOF supervisor", settings=BEST_MODE),
+    Controller("best", "continuous + per-DOF supervisor, alpha 0, forgetting 3/s",
+               settings=BEST_MODE),
     Controller("baseline", "Slotine-Li adaptive baseline", baseline=True),
     Controller("ideal", "computed torque, true parameters",
                bank=_rows(np.array([NOMINAL[p] for p in PARAMETER_ORDER]))),
