@@ -81,6 +81,11 @@ def test_study_writes_a_complete_report(quick_study):
         assert base64.b64encode(data).decode() in page
     for name in [*keys, *SCENARIOS, "7 s against 10 s"]:
         assert name in page
+    # the report reads study.json alone (never-reached settle times are null there)
+    from auvcosim.study.report import write_report
+
+    again = write_report(study, quick_study / "again").read_text()
+    assert again.count('src="data:image/png;base64,') == 3 and ">never<" in again
 
 
 def _direct(controller: str, scenario: str, seed: int | None, tmp_path: Path):
@@ -252,16 +257,24 @@ def test_run_metrics_against_independent_sums():
 @pytest.mark.slow
 def test_two_local_workers_give_the_in_process_study(tmp_path):
     """All campaigns at once on one 2-worker LocalCluster (a thread each) give the runs of
-    the in-process study, number for number."""
-    from auvcosim.study import run_study
+    the in-process study, number for number (in subprocesses, as users run it: a cluster's
+    start-up warnings, such as a dashboard port in use, are not errors there)."""
+    import subprocess
+    import sys
 
-    def runs(folder: Path, workers: int) -> list[dict]:
-        study = run_study(folder, stop_time=0.1, seeds=2, workers=workers).study
+    def runs(name: str, workers: str) -> list[dict]:
+        proc = subprocess.run(
+            [sys.executable, "-c", "from auvcosim.cli import console_main; console_main()",
+             "study", "--stop-time", "0.1", "--seeds", "2", "--workers", workers,
+             "--output-dir", str(tmp_path / name), "--quiet"],
+            cwd=tmp_path, capture_output=True, text=True, timeout=600, check=False)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        study = _study(tmp_path / name)
         return sorted(({k: r[k] for k in ("controller", "scenario", "seed", "run_id",
                                           "status", "metrics", "estimates")}
                        for r in study["runs"]), key=lambda r: r["run_id"])
 
-    assert runs(tmp_path / "two", 2) == runs(tmp_path / "one", 1)
+    assert runs("two", "2") == runs("one", "1")
 
 
 def _cell(one_mm: float | None) -> dict:

@@ -48,11 +48,11 @@ from ..analysis.run_metrics import estimate_distance
 from ..model.parameters import NOMINAL, PARAMETER_ORDER, finite_float
 from ..model.supervisor import draw_bank, write_bank
 from ..model.variables import INTERFACES, SUPERVISOR
-from ..ssp.variants import SCENARIOS, VARIANTS
+from ..ssp.variants import PARAMETER_SETS, SCENARIOS, VARIANTS
 from ..ssp.write import write_ssv, write_system_folder
 
 __all__ = ["Controller", "CONTROLLERS", "BEST_MODE", "paper_bank", "paper_bounds",
-           "worst_candidate", "seed_key", "variant_of", "controller_of", "Run",
+           "worst_candidate", "PLANT_TRUTH", "seed_key", "variant_of", "controller_of", "Run",
            "stage", "write_specs", "SYSTEM_DIR", "SPEC_DIR"]
 
 #: The best supervisor mode: continuous per-DOF minimisation, no control-energy weight, a
@@ -109,6 +109,9 @@ def _rows(a: np.ndarray) -> tuple[tuple[float, ...], ...]:
     return tuple(tuple(float(v) for v in r) for r in np.atleast_2d(a))
 
 
+#: The plant of the scenarios (before the payload's change): the nominal parameter set's.
+PLANT_TRUTH: dict[str, float] = {p: finite_float(PARAMETER_SETS["plant_nominal.ssv"].values[p])
+                                 for p in PARAMETER_ORDER}
 _BANK = paper_bank()
 CONTROLLERS: tuple[Controller, ...] = (
     Controller("paper", "the paper's supervisor"),
@@ -116,12 +119,12 @@ CONTROLLERS: tuple[Controller, ...] = (
                settings=BEST_MODE),
     Controller("baseline", "Slotine-Li adaptive baseline", baseline=True),
     Controller("ideal", "computed torque, true parameters",
-               bank=_rows(np.array([NOMINAL[p] for p in PARAMETER_ORDER]))),
+               bank=_rows(np.array([PLANT_TRUTH[p] for p in PARAMETER_ORDER]))),
     Controller("worst", "computed torque, worst bank candidate",
-               bank=_rows(_BANK[worst_candidate(_BANK)])),
+               bank=_rows(_BANK[worst_candidate(_BANK, PLANT_TRUTH)])),
     Controller("baseline_true", "Slotine-Li law, true parameters, no adaptation", baseline=True,
                settings={**{f"Gamma_{p}": 0.0 for p in PARAMETER_ORDER},
-                         **{f"{p}_hat0": NOMINAL[p] for p in PARAMETER_ORDER}}),
+                         **{f"{p}_hat0": PLANT_TRUTH[p] for p in PARAMETER_ORDER}}),
 )
 
 

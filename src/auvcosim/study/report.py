@@ -94,7 +94,8 @@ def _error_figure(study: Mapping[str, Any], out: Path) -> str:
         ax.set_xlabel("t [s]")
     axes[0].set_ylabel("||eta_des - eta|| [m]")
     axes[3].set_ylabel("||eta_des - eta|| [m]")
-    axes[0].legend(fontsize=8)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=len(handles), fontsize=8)
     fig.suptitle("Tracking error per controller and scenario (largest over each 10 ms; "
                  "first seed; dashed: 1 cm and 1 mm)")
     return html.figure(fig, "Tracking error of each controller in each scenario", dpi=100,
@@ -113,7 +114,7 @@ def _bar_values(stats: Sequence[Mapping[str, Any]], scale: float, cap: float
     lo = np.array([val(st["min"]) for st in stats])
     hi = np.array([val(st["max"]) for st in stats])
     err = np.nan_to_num(np.clip(np.array([y - lo, hi - y]), 0.0, None))
-    return np.nan_to_num(y), err, [st["median"] is None for st in stats]
+    return np.nan_to_num(y), err, [_scaled(st["median"], 1.0) is None for st in stats]
 
 
 def _bars_figure(study: Mapping[str, Any], out: Path) -> str:
@@ -141,7 +142,8 @@ def _bars_figure(study: Mapping[str, Any], out: Path) -> str:
         ax.set_ylabel(metrics[m]["label"] + (f" [{unit}]" if unit else ""))
         if m in _LOG:
             ax.set_yscale("log")
-    axes[0].legend(fontsize=7)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=len(ctrls), fontsize=8)
     fig.suptitle("Metrics per scenario and controller: median over the seeds, bars from the "
                  "smallest to the largest; hatched: never settled (drawn at the stop time)")
     return html.figure(fig, "Metrics per scenario and controller", dpi=100,
@@ -165,10 +167,12 @@ def _seeds_figure(study: Mapping[str, Any], out: Path) -> str:
                      and r["status"] == "ok" and r["metrics"][m] is not None]
                 ax.plot(np.full(len(v), float(i)), v, "o", ms=4, alpha=0.7,
                         color=_colour(c["key"], i))
-            ax.set_xticks(range(len(ctrls)), [c["key"] for c in ctrls], fontsize=8)
+            ax.set_xticks(range(len(ctrls)), [c["key"] for c in ctrls], fontsize=8,
+                          rotation=30)
             ax.set_yscale("log")
             ax.set_title(f"{s}: {study['metrics'][m]['label']}", fontsize=9)
-    fig.suptitle("Variation with the noise seed: one dot per seed")
+    fig.suptitle("Variation with the noise seed: one dot per seed (an estimate error of 0, "
+                 "the fixed controllers' own parameters, is off the log scale)")
     return html.figure(fig, "Step-to-step variation with the noise seed", dpi=100,
                        save_to=out / "seeds.png")
 
