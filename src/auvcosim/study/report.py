@@ -77,6 +77,13 @@ def _table(study: Mapping[str, Any]) -> str:
     return html.table(rows, header=header)
 
 
+def _legend_below(fig: Any, ax: Any) -> None:
+    """One legend of ``ax``'s lines for the whole figure, in a row below the axes."""
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=max(len(handles), 1),
+               fontsize=8)
+
+
 def _error_figure(study: Mapping[str, Any], out: Path) -> str:
     scen = list(_seeded(study))
     fig = html.new_figure(12, 6.5)
@@ -94,8 +101,7 @@ def _error_figure(study: Mapping[str, Any], out: Path) -> str:
         ax.set_xlabel("t [s]")
     axes[0].set_ylabel("||eta_des - eta|| [m]")
     axes[3].set_ylabel("||eta_des - eta|| [m]")
-    handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncol=len(handles), fontsize=8)
+    _legend_below(fig, axes[0])
     fig.suptitle("Tracking error per controller and scenario (largest over each 10 ms; "
                  "first seed; dashed: 1 cm and 1 mm)")
     return html.figure(fig, "Tracking error of each controller in each scenario", dpi=100,
@@ -142,8 +148,7 @@ def _bars_figure(study: Mapping[str, Any], out: Path) -> str:
         ax.set_ylabel(metrics[m]["label"] + (f" [{unit}]" if unit else ""))
         if m in _LOG:
             ax.set_yscale("log")
-    handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncol=len(ctrls), fontsize=8)
+    _legend_below(fig, axes[0])
     fig.suptitle("Metrics per scenario and controller: median over the seeds, bars from the "
                  "smallest to the largest; hatched: never settled (drawn at the stop time)")
     return html.figure(fig, "Metrics per scenario and controller", dpi=100,
