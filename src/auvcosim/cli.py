@@ -8,7 +8,10 @@ Each command imports what it needs only when it runs.
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import sys
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -18,6 +21,8 @@ from .errors import InputError as BadInput
 __all__ = ["main", "console_main", "BadInput"]
 
 DEFAULT_SYSTEM = "ssp"
+#: Seconds one FMI call may take before ``simulate`` stops the run (``--step-timeout``).
+DEFAULT_STEP_TIMEOUT = 60.0
 
 
 def _steps(items: list[str]) -> dict[str, float]:
@@ -34,41 +39,73 @@ def _steps(items: list[str]) -> dict[str, float]:
     return steps
 
 
-def _writable(path: str | None, flag: str) -> Path | None:
-    """Check before a run that ``path`` can be written (its folder is created)."""
+def _nearest_folder(p: Path) -> Path:
+    """The nearest existing ancestor of ``p`` (where its missing folders would be made)."""
+    for parent in p.absolute().parents:
+        if parent.exists():
+            return parent
+    return Path(p.absolute().anchor)
+
+
+def _probe(folder: Path) -> str | None:
+    """Why files cannot be written in ``folder`` (None if they can): a real probe file, so it
+    also holds for root and read-only file systems."""
+    if not folder.is_dir():
+        return f"{folder} is not a folder"
+    try:
+        fd, name = tempfile.mkstemp(prefix=".auvcosim-write-check.", dir=folder)
+    except OSError as exc:
+        return exc.strerror or str(exc)
+    os.close(fd)
+    os.unlink(name)
+    return None
+
+
+def _writable(path: str | None, flag: str, suffixes: tuple[str, ...] = ()) -> Path | None:
+    """Check before a run that ``path`` can be written, without creating anything (its
+    folders are made when the file is)."""
     if not path:
         return None
     p = Path(path)
-    try:
-        p.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise BadInput(f"{flag} {path}: cannot create its folder ({exc.strerror})") from None
+    if suffixes and p.suffix not in suffixes:
+        raise BadInput(f"{flag} {path}: extension must be {' or '.join(suffixes)}")
     if p.is_dir():
         raise BadInput(f"{flag} {path}: is a folder")
-    existed = p.exists()
-    try:
-        with p.open("a"):
-            pass
-    except OSError as exc:
-        raise BadInput(f"{flag} {path}: cannot write ({exc.strerror})") from None
-    if not existed:
-        p.unlink()
+    folder = p.parent if p.parent.exists() else _nearest_folder(p)
+    why = _probe(folder)
+    if why is not None:
+        raise BadInput(f"{flag} {path}: cannot write ({why})")
     return p
 
 
 def _output_dir(path: str, flag: str = "--output-dir") -> Path:
+    """Check that the report folder can be made and written, without making it (the report
+    makes it once its input has been checked)."""
     p = Path(path)
-    try:
-        p.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise BadInput(f"{flag} {path}: cannot create it ({exc.strerror})") from None
-    probe = p / ".auvcosim-write-check"
-    try:
-        probe.touch()
-        probe.unlink()
-    except OSError as exc:
-        raise BadInput(f"{flag} {path}: not writable ({exc.strerror})") from None
+    if p.exists() and not p.is_dir():
+        raise BadInput(f"{flag} {path}: is not a folder")
+    why = _probe(p if p.is_dir() else _nearest_folder(p))
+    if why is not None:
+        raise BadInput(f"{flag} {path}: cannot write ({why})")
     return p
+
+
+def _not_inputs(outputs: dict[str, Path | None], inputs: list[Path]) -> None:
+    """Refuse an output that is a file the run reads, or another output."""
+    seen: dict[Path, str] = {}
+    for flag, out in outputs.items():
+        if out is None:
+            continue
+        key = out.resolve()
+        if key in seen:
+            raise BadInput(f"{flag} {out}: is also given as {seen[key]}")
+        seen[key] = flag
+        if not out.exists():
+            continue
+        for p in inputs:
+            if os.path.samefile(out, p):
+                raise BadInput(f"{flag} {out}: is an input of this run ({p}); it would be "
+                               "overwritten")
 
 
 def _parameter_sets(items: list[str]) -> dict[str, str]:
@@ -85,7 +122,9 @@ def _add_system_options(p: argparse.ArgumentParser) -> None:
                    help="apply an SSV parameter set on top of the SSD's bindings")
 
 
-def _progress_bar(enabled: bool) -> Callable[[int, int], None] | None:
+def _progress_bar(enabled: bool, desc: str = "simulating and writing",
+                  unit: str = "row") -> Callable[[int, int], None] | None:
+    """``update(k, n)``: k of n done (rows simulated and written); ``update(-1, -1)`` closes."""
     if not enabled:
         return None
     from tqdm import tqdm
@@ -93,11 +132,15 @@ def _progress_bar(enabled: bool) -> Callable[[int, int], None] | None:
     bars: list[Any] = []
 
     def update(k: int, n: int) -> None:
+        if k < 0:
+            if bars:
+                bars[0].close()
+            return
         if not bars:
-            bars.append(tqdm(total=n, unit="step", mininterval=0.5, leave=False,
+            bars.append(tqdm(total=n, unit=unit, desc=desc, mininterval=0.5, leave=False,
                              file=sys.stderr))
         bar = bars[0]
-        if k % 500 == 0 or k == n:
+        if k - bar.n >= 500 or k == n:
             bar.update(k - bar.n)
         if k == n:
             bar.close()
@@ -105,42 +148,95 @@ def _progress_bar(enabled: bool) -> Callable[[int, int], None] | None:
     return update
 
 
-def cmd_simulate(args) -> int:
-    from .analysis.results import summary, write_results, write_summary
-    from .errors import RunFailure
-    from .simulation import simulate
+def _seconds(value: float | None, flag: str) -> float | None:
+    if value is None or value == 0:
+        return None
+    if not (math.isfinite(value) and value > 0):
+        raise BadInput(f"{flag} {value}: must be a number of seconds > 0 (0: no limit)")
+    return value
 
-    if args.output_file and Path(args.output_file).suffix not in (".csv", ".mat"):
-        raise BadInput(f"--output-file {args.output_file}: extension must be .csv or .mat")
-    _writable(args.output_file, "--output-file")
-    _writable(args.summary, "--summary")
-    kwargs = dict(engine=args.engine, algorithm=args.algorithm, stop_time=args.stop_time,
-                  base_step=args.base_step, steps=_steps(args.step), settings=args.settings,
-                  parameter_sets=_parameter_sets(args.parameter_set),
-                  progress=_progress_bar(not args.quiet and sys.stderr.isatty()))
+
+def cmd_simulate(args) -> int:
+    from .cosim.contained import scratch
+    from .simulation import input_files, prepare
+
+    out = _writable(args.output_file, "--output-file", (".csv", ".mat"))
+    summary_path = _writable(args.summary, "--summary", (".json",))
+    timeouts = (_seconds(args.timeout, "--timeout"), _seconds(args.step_timeout,
+                                                              "--step-timeout"))
+    with scratch():
+        prepared = prepare(args.system, engine=args.engine, algorithm=args.algorithm,
+                           stop_time=args.stop_time, base_step=args.base_step,
+                           steps=_steps(args.step), settings=args.settings,
+                           parameter_sets=_parameter_sets(args.parameter_set))
+        _not_inputs({"--output-file": out, "--summary": summary_path}, input_files(prepared))
+        return _run_and_write(args, prepared, out, summary_path, timeouts)
+
+
+def _run_and_write(args, prepared, out: Path | None, summary_path: Path | None,
+                   timeouts: tuple[float | None, float | None]) -> int:
+    """The contained run, its rows streamed to ``out`` and the summary; the exit code."""
+    from .analysis.output import partial_pattern, writer_for
+    from .analysis.results import Summary, write_summary
+    from .cosim.sink import Tee
+    from .errors import OutputWriteError, RunFailure, RunInterrupted
+    from .simulation import run_prepared
+
+    acc = Summary(prepared.spec.roles())
+    writer = writer_for(out) if out else None
+    bar = _progress_bar(not args.quiet and sys.stderr.isatty())
+    failure, code, result = None, 0, None
     try:
-        result = simulate(args.system, **kwargs)
-        failure = None
+        result = run_prepared(prepared, args.engine, consumer=Tee(acc, writer) if writer else acc,
+                              contained=True, timeout=timeouts[0], step_timeout=timeouts[1],
+                              progress=bar, cleanup=[partial_pattern(out)] if out else [])
+    except RunInterrupted as exc:
+        result, failure, code = exc.result, str(exc), 128 + exc.signal
     except RunFailure as exc:
-        result, failure = exc.result, str(exc)
-    if args.output_file:
-        write_results(result.data, Path(args.output_file), failure)
-    summ = summary(result.data, result.wall_time_s) if len(result.data) > 1 else {}
-    summ.update(engine=args.engine, algorithm=args.algorithm, steps=result.steps,
-                complete=failure is None, failure=failure)
-    if args.summary:
-        write_summary(summ, Path(args.summary))
+        result, failure, code = exc.result, str(exc), 1
+    except OutputWriteError as exc:  # writing the results failed (a full disk)
+        failure, code = str(exc), 1
+    except BaseException:
+        if writer is not None:
+            writer.discard()
+        raise
+    finally:
+        if bar is not None:
+            bar(-1, -1)
+    written = _finish_output(writer, failure, code, bar is not None)
+    summ = acc.result(result.wall_time_s if result is not None else None)
+    summ.update(engine=args.engine, algorithm=args.algorithm, steps=prepared.steps,
+                roles=prepared.spec.roles(), complete=failure is None, failure=failure)
+    if summary_path is not None:
+        write_summary(summ, summary_path)
     if failure:
-        print(f"auvcosim simulate: {failure}", file=sys.stderr)
-        if args.output_file:
-            print(f"auvcosim simulate: results up to the failure written to {args.output_file}",
-                  file=sys.stderr)
-        return 1
+        print(f"auvcosim simulate: {_one_line(failure)}", file=sys.stderr)
+        if written:
+            print(f"auvcosim simulate: results up to there written to {out}", file=sys.stderr)
+        return code
     if not args.quiet:
-        print(f"{args.engine}/{args.algorithm}: {result.data['time'][-1]:g} s simulated in "
-              f"{result.wall_time_s:.2f} s; selected {summ.get('selected')}, "
+        wall = result.wall_time_s if result is not None else 0.0
+        print(f"{args.engine}/{args.algorithm}: {summ.get('final_time', 0):g} s simulated in "
+              f"{wall:.2f} s; selected {summ.get('selected')}, "
               f"{summ.get('n_switches')} switches, settle(0.1 m) {summ.get('settle_time_0_1m')} s")
     return 0
+
+
+def _finish_output(writer, failure: str | None, code: int, show: bool) -> bool:
+    """Rename the written file into place (marked if the run failed); after a write error,
+    keep what fits. True if the target now holds this run's rows."""
+    if writer is None or not writer.started:
+        return False
+    marker = failure if failure else None
+    try:
+        if show and marker is None and hasattr(writer, "blocks"):
+            bar = _progress_bar(True, "writing .mat", "column")
+            writer.finish(None, progress=bar)
+        else:
+            writer.finish(marker)
+        return True
+    except OSError as exc:
+        return writer.salvage(f"{failure or 'cannot write'}; then {exc.strerror or exc}")
 
 
 def cmd_pack(args) -> int:
@@ -190,6 +286,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_system_options(p)
     p.add_argument("--output-file", help="results .csv or .mat")
     p.add_argument("--summary", help="summary .json")
+    p.add_argument("--timeout", type=float, default=None, metavar="SECONDS",
+                   help="wall-clock limit of the whole run (default: none)")
+    p.add_argument("--step-timeout", type=float, default=DEFAULT_STEP_TIMEOUT,
+                   metavar="SECONDS",
+                   help="wall-clock limit of one FMI call (or one point of a native run); "
+                        f"0: none (default {DEFAULT_STEP_TIMEOUT:g})")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_simulate)
 
@@ -226,15 +328,20 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except BadInput as exc:
-        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        msg = _one_line(str(exc)) if str(exc) else type(exc).__name__
         print(f"auvcosim {args.command}: error: {msg}", file=sys.stderr)
         return 2
     except OSError as exc:  # a file that could not be written or read after the checks
-        print(f"auvcosim {args.command}: error: {exc}", file=sys.stderr)
+        print(f"auvcosim {args.command}: error: {_one_line(str(exc))}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        print(f"auvcosim {args.command}: interrupted", file=sys.stderr)
-        return 1
+        print(f"auvcosim {args.command}: interrupted by SIGINT", file=sys.stderr)
+        return 130
+
+
+def _one_line(text: str) -> str:
+    """``text`` on one line: line breaks and other control characters escaped."""
+    return "".join(c if c.isprintable() or c == " " else repr(c)[1:-1] for c in text)
 
 
 def console_main() -> None:

@@ -15,7 +15,9 @@
     +-- StepError (RuntimeError)        a core refuses a communication step
     +-- FmuCallError (RuntimeError)     an FMI call failed while running
     +-- RunFailure (RuntimeError)       a run failed midway; ``.result`` keeps what it computed
+    |   +-- RunInterrupted              ... stopped by SIGINT or SIGTERM (``.signal``)
     +-- LibcosimError (RuntimeError)    libcosim could not load or run an archive
+    +-- OutputWriteError (OSError)      a result file could not be written (a full disk)
 
 The model's own errors are defined in :mod:`auvcosim.model.errors` (that package is copied into
 every FMU and imports nothing from outside it) and re-exported here.
@@ -23,6 +25,7 @@ every FMU and imports nothing from outside it) and re-exported here.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from .model.errors import AuvcosimError, InputError, ParameterError, StepError
@@ -41,7 +44,9 @@ __all__ = [
     "WeightError",
     "FmuCallError",
     "RunFailure",
+    "RunInterrupted",
     "LibcosimError",
+    "OutputWriteError",
 ]
 
 
@@ -89,5 +94,24 @@ class RunFailure(AuvcosimError, RuntimeError):
         self.result = result
 
 
+class RunInterrupted(RunFailure):
+    """A run stopped by SIGINT or SIGTERM (``signal``); ``result`` holds what it computed. Not a
+    failure of any unit."""
+
+    def __init__(self, message: str, signal: int, result: Any):
+        super().__init__(message, "interrupted", math.nan, result)
+        self.signal = signal
+
+
 class LibcosimError(AuvcosimError, RuntimeError):
     """libcosim could not load or run an archive."""
+
+
+class OutputWriteError(AuvcosimError, OSError):
+    """A result file that could not be written while the run went on (a full disk, a file size
+    limit); ``path`` is the target."""
+
+    def __init__(self, path: Any, strerror: str):
+        super().__init__(f"cannot write {path}: {strerror}")
+        self.path = path
+        self.reason = strerror

@@ -15,12 +15,23 @@ import zipfile
 from collections.abc import Mapping
 from pathlib import Path
 
-__all__ = ["EPOCH", "write_atomic", "write_zip"]
+__all__ = ["EPOCH", "write_atomic", "write_zip", "process_alive"]
 
 #: The timestamp of every entry (the earliest a zip can hold).
 EPOCH = (1980, 1, 1, 0, 0, 0)
 _FILE_MODE = 0o644 << 16
 _DIR_MODE = (0o40755 << 16) | 0x10
+
+
+def process_alive(pid: int) -> bool:
+    """True if a process ``pid`` exists (whose temporary files must then be left alone)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def _mode_0644(path: str) -> None:

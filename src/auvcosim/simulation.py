@@ -8,19 +8,26 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
 
 from .cosim import algorithm as master
 from .cosim.algorithm import CosimResult, Unit
-from .errors import SettingError, SystemDescriptionError
+from .cosim.sink import Beacon, BufferedSink, Recorder, RowConsumer
+from .errors import RunFailure, RunInterrupted, SettingError, SystemDescriptionError
 from .model.variables import INTERFACES, coerce
-from .ssp.read import load_system, locate_fmu, read_ssv
+from .ssp.read import fmu_candidates, load_system, locate_fmu, read_ssv
 from .ssp.system import SystemSpec
 
 __all__ = ["SettingError", "parse_pairs", "parse_assignments", "apply_parameter_sets",
-           "split_settings", "make_units", "prepare", "simulate", "ENGINES"]
+           "split_settings", "make_units", "prepare", "run_prepared", "simulate", "ENGINES",
+           "input_files",
+           "Prepared"]
 
 ENGINES = ("fmi", "native")
 
@@ -143,14 +150,16 @@ def _check_feedthrough_loops(spec: SystemSpec) -> None:
             raise SystemDescriptionError(f"{spec.origin}: {exc}") from None
 
 
-def _native_units(spec: SystemSpec, settings: dict[str, dict[str, object]]) -> dict[str, Unit]:
+def _native_units(spec: SystemSpec, settings: dict[str, dict[str, object]],
+                  beacon: Beacon | None = None) -> dict[str, Unit]:
     from .cosim.native import CoreUnit, build_core
 
     return {name: CoreUnit(name, build_core(comp.model, name, settings[name]))
             for name, comp in spec.components.items()}
 
 
-def _fmi_units(spec: SystemSpec, settings: dict[str, dict[str, object]]) -> dict[str, Unit]:
+def _fmi_units(spec: SystemSpec, settings: dict[str, dict[str, object]],
+               beacon: Beacon | None = None) -> dict[str, Unit]:
     """Every FMU located, read and checked (and our models' parameters checked by building
     their cores: the native engine's one-line messages), before any is loaded."""
     from .cosim.fmi import FmuUnit
@@ -167,9 +176,9 @@ def _fmi_units(spec: SystemSpec, settings: dict[str, dict[str, object]]) -> dict
             build_core(comp.model, name, settings.get(name, {}))
     units: dict[str, Unit] = {}
     try:
-        for name, comp in spec.components.items():
+        for uid, (name, comp) in enumerate(spec.components.items()):
             units[name] = FmuUnit(name, paths[name], descriptions[name], settings.get(name, {}),
-                                  interface=INTERFACES.get(comp.model))
+                                  interface=INTERFACES.get(comp.model), beacon=beacon, uid=uid)
     except BaseException:
         for unit in units.values():
             unit.terminate()
@@ -178,14 +187,30 @@ def _fmi_units(spec: SystemSpec, settings: dict[str, dict[str, object]]) -> dict
 
 
 def make_units(spec: SystemSpec, settings: dict[str, dict[str, object]],
-               engine: str) -> dict[str, Unit]:
+               engine: str, beacon: Beacon | None = None) -> dict[str, Unit]:
     """One unit per component of ``spec``: a core in process (``native``) or an FMU
-    (``fmi``); ``settings`` are typed by :func:`split_settings`."""
+    (``fmi``, announcing its calls on ``beacon``); ``settings`` are typed by
+    :func:`split_settings`."""
     if engine == "native":
-        return _native_units(spec, settings)
+        return _native_units(spec, settings, beacon)
     if engine == "fmi":
-        return _fmi_units(spec, settings)
+        return _fmi_units(spec, settings, beacon)
     raise SettingError(f"unknown engine {engine!r} (choose {', '.join(ENGINES)})")
+
+
+def input_files(prepared: Prepared) -> list[Path]:
+    """Every file a prepared run reads: the system (``.ssp``, ``.ssd``), its parameter sets,
+    bank files and FMUs (outside an archive). Outputs must be none of them."""
+    spec = prepared.spec
+    found: list[Path] = [p for p in (spec.origin, spec.path) if p is not None]
+    for name, comp in spec.components.items():
+        found += [Path(o) for o in comp.parameter_origin.values()]
+        bank = prepared.settings.get(name, {}).get("bank_file")
+        if bank:
+            found.append(Path(str(bank)))
+        if not spec.is_archive:
+            found += [p for p in fmu_candidates(spec, name) if p.is_file()][:1]
+    return [p for p in dict.fromkeys(found) if p.exists()]
 
 
 def simulate(
@@ -200,26 +225,110 @@ def simulate(
     parameter_sets: Mapping[str, str | Path] | None = None,
     observer: Callable[[int, float, dict[str, Unit]], None] | None = None,
     progress: Callable[[int, int], None] | None = None,
+    consumer: RowConsumer | None = None,
+    contained: bool = False,
+    timeout: float | None = None,
+    step_timeout: float | None = None,
 ) -> CosimResult:
     """Run the system and return its result (raises :class:`auvcosim.errors.RunFailure` with
     the partial result if a unit fails mid-run, :class:`auvcosim.errors.InputError` on bad
-    input)."""
-    prepared = prepare(system, engine=engine, algorithm=algorithm, stop_time=stop_time,
-                       base_step=base_step, steps=steps, settings=settings,
-                       parameter_sets=parameter_sets)
-    units = make_units(prepared.spec, prepared.settings, engine)
-    result = _run(prepared, units, observer, progress)
-    result.extra["engine"] = engine
+    input).
+
+    ``consumer`` (a :class:`~auvcosim.cosim.sink.RowConsumer`, e.g. a file writer of
+    :mod:`auvcosim.analysis.output`) gets the rows in bounded chunks as the run goes, and the
+    result's ``data`` is then empty; by default every row is kept in memory and returned.
+    ``contained=True`` runs the units in a supervised child process
+    (:mod:`auvcosim.cosim.contained`): an FMU that crashes or hangs (``timeout`` for the run,
+    ``step_timeout`` for one FMI call, in seconds) ends the run with a ``RunFailure`` that
+    names the component, the time and the signal, with the rows up to the last complete point;
+    SIGINT and SIGTERM raise :class:`~auvcosim.errors.RunInterrupted`. ``observer`` needs the
+    units in this process (``contained=False``).
+    """
+    kwargs: dict[str, Any] = dict(engine=engine, algorithm=algorithm, stop_time=stop_time,
+                                  base_step=base_step, steps=steps, settings=settings,
+                                  parameter_sets=parameter_sets)
+    if not contained:
+        if timeout is not None or step_timeout is not None:
+            raise SettingError("timeout and step_timeout need contained=True")
+        return run_prepared(prepare(system, **kwargs), engine, observer=observer,
+                            progress=progress, consumer=consumer)
+    if observer is not None:
+        raise SettingError("an observer needs the units in this process: contained=False")
+    from .cosim.contained import scratch
+
+    with scratch():
+        return run_prepared(prepare(system, **kwargs), engine, progress=progress,
+                            consumer=consumer, contained=True, timeout=timeout,
+                            step_timeout=step_timeout)
+
+
+def run_prepared(prepared: Prepared, engine: str, *,
+                 observer: Callable[[int, float, dict[str, Unit]], None] | None = None,
+                 progress: Callable[[int, int], None] | None = None,
+                 consumer: RowConsumer | None = None, contained: bool = False,
+                 timeout: float | None = None, step_timeout: float | None = None,
+                 cleanup: Iterable[Path] = ()) -> CosimResult:
+    """Make the units of a :func:`prepare`-d run and run them (see :func:`simulate`; a
+    contained run belongs inside :func:`auvcosim.cosim.contained.scratch`, which holds what
+    it extracts). ``cleanup`` lists files the child removes if this process dies first.
+    """
+    recorder = Recorder() if consumer is None else None
+    rows: RowConsumer = recorder if recorder is not None else consumer  # type: ignore[assignment]
+
+    def job(sink: Any, beacon: Beacon | None) -> CosimResult:
+        units = make_units(prepared.spec, prepared.settings, engine, beacon)
+        return master.run(units, prepared.spec.connections, algorithm=prepared.algorithm,
+                          observer=observer, progress=progress, start=prepared.start,
+                          stop=prepared.stop, base_step=prepared.base_step,
+                          steps=prepared.steps, sink=sink, beacon=beacon)
+
+    def with_data(result: CosimResult) -> CosimResult:
+        result.data = recorder.data() if recorder is not None else np.zeros(0, [("time", float)])
+        result.extra["engine"] = engine
+        result.extra["components"] = {n: c.model for n, c in prepared.spec.components.items()}
+        return result
+
+    if not contained:
+        try:
+            return with_data(job(BufferedSink(rows), None))
+        except RunFailure as exc:
+            with_data(exc.result)
+            raise
+    return with_data(_contained(prepared, job, rows, with_data, progress, timeout,
+                                step_timeout, cleanup))
+
+
+def _contained(prepared: Prepared, job: Callable[..., CosimResult], rows: RowConsumer,
+               with_data: Callable[[CosimResult], CosimResult],
+               progress: Callable[[int, int], None] | None, timeout: float | None,
+               step_timeout: float | None, cleanup: Iterable[Path]) -> CosimResult:
+    """:func:`run_prepared` in a supervised child; the outcome as a result or an error."""
+    from .cosim.contained import run_contained
+
+    for name, value in (("timeout", timeout), ("step_timeout", step_timeout)):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise SettingError(f"{name} {value}: must be a finite number of seconds > 0")
+    out = run_contained(job, rows, names=list(prepared.spec.components),
+                        clock=(prepared.start, prepared.base_step), timeout=timeout,
+                        step_timeout=step_timeout, cleanup=list(cleanup), progress=progress)
+    if out.input_error is not None:
+        raise out.input_error
+    result = out.result or CosimResult(
+        data=np.zeros(0), algorithm=prepared.algorithm, steps=prepared.steps,
+        base_step=prepared.base_step, complete=False)
+    result.extra["rows"] = out.rows
+    if out.signal is not None:
+        import signal as _signal
+
+        t = prepared.start + max(out.rows - 1, 0) * prepared.base_step
+        msg = f"interrupted by {_signal.Signals(out.signal).name} at t = {t:g} s"
+        result.complete, result.failure = False, msg
+        raise RunInterrupted(msg, out.signal, with_data(result))
+    if out.failure is not None:
+        result.complete, result.failure = False, out.failure
+        raise RunFailure(out.failure, out.unit or "system",
+                         out.time if out.time is not None else math.nan, with_data(result))
     return result
-
-
-def _run(prepared: Prepared, units: dict[str, Unit],
-         observer: Callable[[int, float, dict[str, Unit]], None] | None,
-         progress: Callable[[int, int], None] | None) -> CosimResult:
-    return master.run(units, prepared.spec.connections, algorithm=prepared.algorithm,
-                         observer=observer, progress=progress, start=prepared.start,
-                         stop=prepared.stop, base_step=prepared.base_step,
-                         steps=prepared.steps)
 
 
 @dataclasses.dataclass

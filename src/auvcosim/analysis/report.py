@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..files import write_atomic
+
 __all__ = [
     "new_figure",
     "figure_to_data_uri",
@@ -63,7 +65,7 @@ def figure_to_data_uri(fig, dpi: int = 100, save_to=None) -> str:
     """``data:image/png;base64,...`` of a matplotlib figure (also written to ``save_to``)."""
     png = _png(fig, dpi)
     if save_to is not None:
-        Path(save_to).write_bytes(png)
+        write_atomic(Path(save_to), png)
     return "data:image/png;base64," + base64.b64encode(png).decode("ascii")
 
 

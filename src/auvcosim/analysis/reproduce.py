@@ -9,10 +9,13 @@ writes ``index.html`` with everything, the figures as PNG, and the numbers as JS
 from __future__ import annotations
 
 import csv
+import io
 from pathlib import Path
 
 import numpy as np
 
+from ..errors import SystemDescriptionError
+from ..files import write_atomic
 from ..model.parameters import (
     BOUNDS,
     NOMINAL,
@@ -22,14 +25,21 @@ from ..model.parameters import (
     SUPERVISOR_DEFAULTS,
     UNITS,
 )
-from ..model.variables import DOF
+from ..model.variables import COMPONENT_MODELS, DOF
 from ..simulation import simulate
 from ..ssp.read import load_system
 from . import claims as claims_
 from . import report
 from .bank import BankRecorder
 from .claims import PAPER_CONVERGENCE_TIME, verdict
-from .results import summary, tracking_error, write_csv, write_json, write_summary
+from .results import (
+    summary,
+    tracking_error,
+    with_role_names,
+    write_csv,
+    write_json,
+    write_summary,
+)
 
 __all__ = ["run_scenario", "step_study", "reproduce"]
 
@@ -37,21 +47,43 @@ STUDY_STEPS = (1e-3, 2e-3, 5e-3, 1e-2)
 STUDY_SEEDS = (1, 2, 3, 4)
 
 
+def _roles(system) -> dict[str, str]:
+    """Role -> component of ``system``; the scenario needs all three."""
+    spec = load_system(system)
+    roles = spec.roles()
+    missing = [r for r in COMPONENT_MODELS if r not in roles]
+    if missing:
+        raise SystemDescriptionError(f"{spec.origin or spec.path}: reproduce needs a "
+                                     f"{', '.join(missing)} (models "
+                                     f"{', '.join(COMPONENT_MODELS[r] for r in missing)})")
+    return roles
+
+
 def run_scenario(system, settings=(), steps=None, record_costs=False):
     """One run on the native engine (it agrees with the FMUs to 1e-9, see tests/test_master.py
-    and it exposes every candidate's cost); returns (result, summary, (t, J) or None, bank)."""
-    rec = BankRecorder("supervisor") if record_costs else None
+    and it exposes every candidate's cost); returns (result, summary, (t, J) or None, bank).
+
+    ``settings`` and ``steps`` name the components by role (``supervisor.seed=2``); the
+    result's columns are named by role too, whatever the system calls its components."""
+    roles = _roles(system)
+    sup = roles["supervisor"]
+    rec = BankRecorder(sup) if record_costs else None
     banks = {}
 
     def observer(k, t, units):
         if k == 0:
-            banks["bank"] = units["supervisor"].core.bank.copy()
+            banks["bank"] = units[sup].core.bank.copy()
         if rec is not None:
             rec(k, t, units)
 
-    res = simulate(system, engine="native", settings=list(settings), steps=steps,
-                   observer=observer)
-    summ = summary(res.data, res.wall_time_s)
+    def by_name(key: str) -> str:
+        role, dot, rest = key.partition(".")
+        return f"{roles.get(role, role)}{dot}{rest}"
+
+    res = simulate(system, engine="native", settings=[by_name(s) for s in settings],
+                   steps={by_name(k): v for k, v in (steps or {}).items()}, observer=observer)
+    res.data = with_role_names(res.data, roles)
+    summ = summary(res.data, res.wall_time_s, roles={r: r for r in roles})
     return res, summ, ((res["time"], rec.arrays()["J"]) if rec else None), banks.get("bank")
 
 
@@ -251,18 +283,20 @@ def _table(rows: list[dict]) -> str:
 
 
 def _write_rows(path: Path, rows: list[dict]) -> None:
-    with path.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    w.writeheader()
+    w.writerows(rows)
+    write_atomic(path, buf.getvalue())
 
 
 def reproduce(output_dir: Path, system="ssp", paper_cost: bool = False, study: bool = True) -> int:
     """Run everything and write the report; returns the exit code."""
     out = Path(output_dir)
-    out.mkdir(parents=True, exist_ok=True)
     res, summ, t_J, bank = run_scenario(system, record_costs=True)
-    hysteresis = float(load_system(system).components["supervisor"].parameters.get(
+    out.mkdir(parents=True, exist_ok=True)  # after the first run has checked the input
+    spec = load_system(system)
+    hysteresis = float(spec.components[spec.roles()["supervisor"]].parameters.get(
         "hysteresis", SUPERVISOR_DEFAULTS["hysteresis"]))
     write_csv(res.data, out / "paper_scenario.csv")
     write_summary(summ, out / "summary.json")
@@ -308,5 +342,5 @@ def _write_html(path, summ, table, claims, study_rows, paper, figures) -> None:
             "step (plant 1 ms). matches_1ms: same candidate, settle time within 20 ms, steady "
             "error within 25 %.") + _table(study_rows)))
     sections.append(("Figures", "".join(figures)))
-    path.write_text(report.html_page("auvcosim: the paper's experiment reproduced", sections,
-                                     intro=intro))
+    write_atomic(path, report.html_page("auvcosim: the paper's experiment reproduced",
+                                        sections, intro=intro))

@@ -1,11 +1,17 @@
-"""Result arrays: CSV/MAT files and the summary metrics of the interface contract."""
+"""Result arrays: CSV/MAT files and the summary metrics of the interface contract.
+
+The summary finds the plant, the supervisor and the trajectory by their FMU model (their
+*role*), whatever the components are called, and computes the keys whose roles the system has
+(:data:`SUMMARY_ROLES`). :class:`Summary` accumulates them block by block as a run streams its
+rows; :func:`summary` does it for a result in memory.
+"""
 
 from __future__ import annotations
 
 import csv
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -13,7 +19,9 @@ import numpy as np
 
 from ..files import write_atomic
 from ..model.parameters import PARAMETER_ORDER
-from ..model.variables import DOF
+from ..model.variables import COMPONENT_MODELS, DOF, INTERFACES
+from ..ssp.system import find_roles
+from .output import CsvWriter, MatWriter
 
 __all__ = [
     "write_csv",
@@ -22,6 +30,11 @@ __all__ = [
     "write_results",
     "tracking_error",
     "settle_time",
+    "result_roles",
+    "with_role_names",
+    "roles_from_columns",
+    "SUMMARY_ROLES",
+    "Summary",
     "summary",
     "write_summary",
     "jsonable",
@@ -36,19 +49,24 @@ def _names(data: np.ndarray) -> tuple[str, ...]:
     return names
 
 
-def write_csv(data: np.ndarray, path: Path, comment: str | None = None) -> None:
-    """``time`` first, then ``component.variable``; a failed run adds a ``# comment`` line last."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+def _block(data: np.ndarray) -> np.ndarray:
     names = _names(data)
-    with path.open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(names)
-        arr = np.column_stack([data[n] for n in names]) if len(data) else np.zeros((0, 0))
-        for row in arr:
-            w.writerow([repr(float(v)) for v in row])
+    return np.column_stack([data[n] for n in names]) if len(data) else np.zeros((0, len(names)))
+
+
+def write_csv(data: np.ndarray, path: Path, comment: str | None = None) -> None:
+    """``time`` first, then ``component.variable``; a failed run adds a ``# comment`` line last.
+    Written atomically (:class:`~auvcosim.analysis.output.CsvWriter`, folders created)."""
+    writer = CsvWriter(Path(path))
+    writer.begin(_names(data), len(data))
+    try:
+        writer.rows(_block(data))
         if comment:
-            f.write(f"# {comment}\n")
+            writer._file.write(f"# {comment}\n".encode())  # type: ignore[union-attr]
+        writer.finish()
+    except BaseException:
+        writer.discard()
+        raise
 
 
 def read_csv(path: Path) -> np.ndarray:
@@ -65,17 +83,17 @@ def read_csv(path: Path) -> np.ndarray:
 
 
 def write_mat(data: np.ndarray, path: Path, failure: str | None = None) -> None:
-    """MATLAB file: one variable per column (dots become underscores) plus ``names``."""
-    from scipy.io import savemat
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    names = _names(data)
-    out: dict[str, object] = {n.replace(".", "_"): np.asarray(data[n]) for n in names}
-    out["names"] = np.array(names, dtype=object)
-    if failure:
-        out["failure"] = failure
-    savemat(path, out)
+    """MATLAB file: one variable per column (dots become underscores) plus ``names`` (and
+    ``failure``), as scipy's ``savemat`` writes them; atomically, through
+    :class:`~auvcosim.analysis.output.MatWriter`."""
+    writer = MatWriter(Path(path))
+    writer.begin(_names(data), len(data))
+    try:
+        writer.rows(_block(data))
+        writer.finish(failure)
+    except BaseException:
+        writer.discard()
+        raise
 
 
 def write_results(data: np.ndarray, path: Path, failure: str | None = None) -> None:
@@ -89,10 +107,48 @@ def write_results(data: np.ndarray, path: Path, failure: str | None = None) -> N
         raise ValueError(f"output file {path}: extension must be .csv or .mat")
 
 
-def tracking_error(data: np.ndarray) -> np.ndarray:
+def result_roles(data: np.ndarray, components: Mapping[str, str] | None = None
+                 ) -> dict[str, str]:
+    """Role (``plant``, ``supervisor``, ``trajectory``) -> component name in a result: from
+    ``components`` (component -> FMU model, a result's ``extra["components"]``), else from
+    the columns (the first component that has every output of the role's model)."""
+    if components:
+        return find_roles(components)
+    return roles_from_columns(_names(data))
+
+
+def roles_from_columns(columns: Sequence[str]) -> dict[str, str]:
+    """Roles found by their outputs: ``c`` plays ``plant`` if every ``c.<AuvPlant output>``
+    is a column."""
+    have = set(columns)
+    prefixes = list(dict.fromkeys(c.rpartition(".")[0] for c in columns if "." in c))
+    out = {}
+    for role, model in COMPONENT_MODELS.items():
+        outputs = INTERFACES[model].output_names
+        for p in prefixes:
+            if all(f"{p}.{o}" in have for o in outputs):
+                out[role] = p
+                break
+    return out
+
+
+def with_role_names(data: np.ndarray, roles: Mapping[str, str]) -> np.ndarray:
+    """A copy of ``data`` whose columns are named by role (``plant.x`` for ``my-plant.x``)."""
+    rename = {name: role for role, name in roles.items()}
+    names = []
+    for col in _names(data):
+        comp, dot, var = col.rpartition(".")
+        names.append(f"{rename[comp]}.{var}" if dot and comp in rename else col)
+    out = np.array(data, copy=True)
+    out.dtype.names = tuple(names)
+    return out
+
+
+def tracking_error(data: np.ndarray, roles: Mapping[str, str] | None = None) -> np.ndarray:
     """``eta_des - eta`` per DOF, shape (len(data), 4)."""
+    r = dict(roles) if roles is not None else result_roles(data)
     return np.column_stack(
-        [data[f"trajectory.{d}_des"] - data[f"plant.{d}"] for d in DOF]
+        [data[f"{r['trajectory']}.{d}_des"] - data[f"{r['plant']}.{d}"] for d in DOF]
     )
 
 
@@ -107,33 +163,145 @@ def settle_time(t: np.ndarray, err_norm: np.ndarray, threshold: float) -> float 
     return float(t[last + 1])
 
 
-def _switches(data: np.ndarray) -> tuple[list[float], np.ndarray]:
-    sel = data["supervisor.selected"]
-    idx = np.nonzero(np.diff(sel) != 0)[0] + 1
-    return [float(data["time"][i]) for i in idx], sel
+#: The roles each summary key needs; a key whose roles the system lacks is left out.
+SUMMARY_ROLES: dict[str, tuple[str, ...]] = {
+    "selected": ("supervisor",),
+    "estimates": ("supervisor",),
+    "n_switches": ("supervisor",),
+    "switch_times": ("supervisor",),
+    "settle_time_0_1m": ("plant", "trajectory"),
+    "settle_time_1cm": ("plant", "trajectory"),
+    "steady_error_rms": ("plant", "trajectory"),
+    "peak_force": ("supervisor",),
+    "final_time": (),
+    "wall_time_s": (),
+}
+_THRESHOLDS = {"settle_time_0_1m": 0.1, "settle_time_1cm": 0.01}
 
 
-def summary(data: np.ndarray, wall_time_s: float | None = None, window: float = 5.0) -> dict:
-    """The contract's summary metrics of a closed-loop result."""
-    t = data["time"]
-    err = tracking_error(data)
-    norm = np.linalg.norm(err, axis=1)
-    switch_times, sel = _switches(data)
-    last = t >= t[-1] - window
-    out = {
-        "selected": int(sel[-1]),
-        "estimates": {p: float(data[f"supervisor.{p}_hat"][-1]) for p in PARAMETER_ORDER},
-        "n_switches": len(switch_times),
-        "switch_times": switch_times,
-        "settle_time_0_1m": settle_time(t, norm, 0.1),
-        "settle_time_1cm": settle_time(t, norm, 0.01),
-        "steady_error_rms": {d: float(np.sqrt(np.mean(err[last, i] ** 2)))
-                             for i, d in enumerate(DOF)},
-        "peak_force": {d: float(np.max(np.abs(data[f"supervisor.T{d}"]))) for d in DOF},
-        "final_time": float(t[-1]),
-        "wall_time_s": wall_time_s,
-    }
-    return out
+class _Settle:
+    """:func:`settle_time` over blocks: the time of the row after the last one above."""
+
+    def __init__(self, threshold: float):
+        self.threshold = threshold
+        self.first: float | None = None
+        self.ever_above = False
+        self.after: float | None = None
+        self.pending = False  # the last row seen was above: the next row's time is the answer
+
+    def rows(self, t: np.ndarray, norm: np.ndarray) -> None:
+        if self.first is None:
+            self.first = float(t[0])
+        above = np.nonzero(norm >= self.threshold)[0]
+        if len(above):
+            j = int(above[-1])
+            self.ever_above = True
+            self.pending = j == len(t) - 1
+            self.after = None if self.pending else float(t[j + 1])
+        elif self.pending:
+            self.after, self.pending = float(t[0]), False
+
+    def value(self) -> float | None:
+        return self.after if self.ever_above else self.first
+
+
+class Summary:
+    """The contract's summary metrics, accumulated block by block (a
+    :class:`~auvcosim.cosim.sink.RowConsumer`): memory bounded by the ``window`` of the
+    steady error, whatever the length of the run.
+
+    ``roles`` maps a role to its component (:func:`auvcosim.ssp.system.find_roles`); without
+    it the roles are found from the columns. Keys whose roles are missing are left out
+    (:data:`SUMMARY_ROLES`).
+    """
+
+    def __init__(self, roles: Mapping[str, str] | None = None, window: float = 5.0):
+        self.roles = dict(roles) if roles is not None else None
+        self.window = window
+        self.n = 0
+
+    def begin(self, columns: Sequence[str], n_rows: int) -> None:
+        roles = self.roles if self.roles is not None else roles_from_columns(columns)
+        index = {c: i for i, c in enumerate(columns)}
+        self.columns = list(columns)
+        self.have = {r: n for r, n in roles.items()
+                     if all(f"{n}.{o}" in index for o in INTERFACES[COMPONENT_MODELS[r]]
+                            .output_names)}
+        sup, pl, tr = (self.have.get(r) for r in ("supervisor", "plant", "trajectory"))
+        self.sel_col = index[f"{sup}.selected"] if sup else None
+        self.hat_cols = [index[f"{sup}.{p}_hat"] for p in PARAMETER_ORDER] if sup else []
+        self.force_cols = [index[f"{sup}.T{d}"] for d in DOF] if sup else []
+        self.err_cols = ([(index[f"{tr}.{d}_des"], index[f"{pl}.{d}"]) for d in DOF]
+                         if pl and tr else [])
+        self.settle = {k: _Settle(v) for k, v in _THRESHOLDS.items()}
+        self.tail_t: list[np.ndarray] = []
+        self.tail_err: list[np.ndarray] = []
+        self.switch_times: list[float] = []
+        self.prev_sel: float | None = None
+        self.peak = np.zeros(len(self.force_cols))
+        self.last = np.zeros(len(columns))
+        self.n = 0
+
+    def rows(self, block: np.ndarray) -> None:
+        if not len(block):
+            return
+        t = block[:, 0]
+        self.n += len(block)
+        self.last = block[-1].copy()
+        if self.sel_col is not None:
+            sel = block[:, self.sel_col]
+            before = np.concatenate([[sel[0] if self.prev_sel is None else self.prev_sel],
+                                     sel[:-1]])
+            self.switch_times += [float(x) for x in t[sel != before]]
+            self.prev_sel = float(sel[-1])
+            self.peak = np.maximum(self.peak, np.max(np.abs(block[:, self.force_cols]), axis=0))
+        if self.err_cols:
+            err = np.column_stack([block[:, a] - block[:, b] for a, b in self.err_cols])
+            norm = np.linalg.norm(err, axis=1)
+            for s in self.settle.values():
+                s.rows(t, norm)
+            self.tail_t.append(t.copy())
+            self.tail_err.append(err)
+            self._trim(float(t[-1]))
+
+    def _trim(self, latest: float) -> None:
+        """Drop the blocks that end before ``latest - window`` (never in the last window)."""
+        while len(self.tail_t) > 1 and self.tail_t[0][-1] < latest - self.window:
+            self.tail_t.pop(0)
+            self.tail_err.pop(0)
+
+    def result(self, wall_time_s: float | None = None) -> dict[str, Any]:
+        """The summary so far (keys in :data:`SUMMARY_ROLES` order)."""
+        out: dict[str, Any] = {}
+        if not self.n:
+            return {"wall_time_s": wall_time_s}
+        if self.sel_col is not None:
+            out["selected"] = int(self.last[self.sel_col])
+            out["estimates"] = {p: float(self.last[c])
+                                for p, c in zip(PARAMETER_ORDER, self.hat_cols, strict=True)}
+            out["n_switches"] = len(self.switch_times)
+            out["switch_times"] = list(self.switch_times)
+        if self.err_cols:
+            for key, s in self.settle.items():
+                out[key] = s.value()
+            t, err = np.concatenate(self.tail_t), np.concatenate(self.tail_err)
+            last = t >= t[-1] - self.window
+            out["steady_error_rms"] = {d: float(np.sqrt(np.mean(err[last, i] ** 2)))
+                                       for i, d in enumerate(DOF)}
+        if self.sel_col is not None:
+            out["peak_force"] = {d: float(v) for d, v in zip(DOF, self.peak, strict=True)}
+        out["final_time"] = float(self.last[0])
+        out["wall_time_s"] = wall_time_s
+        return out
+
+
+def summary(data: np.ndarray, wall_time_s: float | None = None, window: float = 5.0,
+            roles: Mapping[str, str] | None = None) -> dict:
+    """The contract's summary metrics of a result (see :class:`Summary`)."""
+    acc = Summary(roles if roles is not None else result_roles(data), window)
+    acc.begin(_names(data), len(data))
+    acc.rows(_block(data))
+    return acc.result(wall_time_s)
 
 
 def jsonable(obj: Any) -> Any:

@@ -47,6 +47,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import RunFailure, SettingError, SystemDescriptionError
+from ..files import write_atomic
 from ..model.parameters import PARAMETER_ORDER, check_finite
 from ..model.variables import DOF, PLANT, SUPERVISOR, TRAJECTORY
 from ..simulation import apply_parameter_sets, parse_assignments, simulate, split_settings
@@ -340,7 +341,7 @@ def write_report(v: Verification, output_dir: Path) -> tuple[Path, Path]:
     j = out / "verification.json"
     write_json(v.report, j, indent=1)
     h = out / "index.html"
-    h.write_text(page(v.report, v.failures, figures(v.report, v.arrays)))
+    write_atomic(h, page(v.report, v.failures, figures(v.report, v.arrays)))
     return j, h
 
 

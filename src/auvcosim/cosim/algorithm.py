@@ -38,9 +38,10 @@ from typing import Any, NamedTuple, Protocol
 import numpy as np
 
 from ..errors import RunFailure
+from .sink import Beacon, BufferedSink, Recorder, Sink
 
 __all__ = ["Unit", "RunFailure", "CosimResult", "check_steps", "dependency_order", "run",
-           "ALGORITHMS", "Read", "Set", "Hold", "ExchangePlanner"]
+           "ALGORITHMS", "Read", "Set", "Hold", "ExchangePlanner", "Sink", "Beacon"]
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 
@@ -322,47 +323,93 @@ def run(
     algorithm: str = "gauss-seidel",
     observer: Callable[[int, float, dict[str, Unit]], None] | None = None,
     progress: Callable[[int, int], None] | None = None,
+    sink: Sink | None = None,
+    beacon: Beacon | None = None,
 ) -> CosimResult:
     """Co-simulate ``units`` from ``start`` to ``stop``; see the module docstring.
 
-    The result rows are the buffer the units' outputs are written into: at each point every
-    unit at a communication point writes its outputs into its columns of the row, the others'
-    are copied from the previous row, and inputs are set from the row. A unit that fails raises
-    :class:`~auvcosim.errors.RunFailure` with the rows computed so far.
+    The rows are written into buffers that ``sink`` lends (:mod:`auvcosim.cosim.sink`): at each
+    point every unit at a communication point writes its outputs into its columns of the row,
+    the others' are copied from the previous row, and inputs are set from the row. A full
+    buffer is handed back and the run goes on in the next one, so memory is bounded whatever
+    the stop time. Without a ``sink`` every row is kept in memory (:class:`Recorder`) and
+    returned in ``data``; with one, ``data`` is empty and the rows are the sink's. ``beacon``
+    gets the last committed point after each one. A unit that fails raises
+    :class:`~auvcosim.errors.RunFailure` with the rows computed so far (handed to the sink).
     """
     if algorithm not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {algorithm!r} (choose {', '.join(ALGORITHMS)})")
     steps = {name: steps.get(name, base_step) for name in units}
     multiples, n_points = check_steps(steps, base_step, start, stop)
     planner = ExchangePlanner(units, connections, algorithm, multiples, base_step)
-    rows = np.full((n_points + 1, len(planner.columns)), np.nan)
-    rows[:, 0] = start + np.arange(n_points + 1) * base_step  # t_k = t0 + k h, as in the loop
+    recorder = None
+    if sink is None:
+        recorder = Recorder()
+        sink = BufferedSink(recorder)
     dtype = np.dtype([(name, float) for name in planner.columns])
+    try:
+        chunk = _Chunk(sink, sink.open(planner.columns, n_points + 1), start, base_step)
+    except BaseException:
+        _terminate(units)
+        raise
 
     def result(complete: bool, failure: str | None, wall: float) -> CosimResult:
-        data = np.asarray(rows[: max(cursor.k + 1, 0)].view(dtype).reshape(-1))
+        chunk.close(cursor.k)
+        data = recorder.data() if recorder is not None else np.zeros(0, dtype)
         return CosimResult(data=data, algorithm=algorithm, steps=steps, base_step=base_step,
-                           wall_time_s=wall, complete=complete, failure=failure)
+                           wall_time_s=wall, complete=complete, failure=failure,
+                           extra={"rows": cursor.k + 1})
 
     t_wall = _time.perf_counter()
     cursor = _Cursor(start)
+    slots = (beacon or Beacon()).slots
     try:
-        _initialize(planner, rows[0], start, stop, cursor)
+        _initialize(planner, chunk.buffer[0], start, stop, cursor)
+        slots[Beacon.POINT] = 0
         if observer is not None:
             observer(0, start, units)
-        _step_points(planner, rows, start, n_points, cursor, observer, progress)
+        _step_points(planner, chunk, start, n_points, cursor, observer, progress, slots)
     except Exception as exc:
         wall = _time.perf_counter() - t_wall
         where = cursor.unit if cursor.unit in units else "system"
         msg = f"{where} failed at t = {cursor.time:g} s: {exc}"
         raise RunFailure(msg, where, cursor.time, result(False, msg, wall)) from exc
     finally:
-        for n in units:
-            try:
-                units[n].terminate()
-            except Exception:  # noqa: BLE001 - terminate must not hide the real error
-                pass
+        _terminate(units)
     return result(True, None, _time.perf_counter() - t_wall)
+
+
+def _terminate(units: dict[str, Unit]) -> None:
+    for n in units:
+        try:
+            units[n].terminate()
+        except Exception:  # noqa: BLE001 - terminate must not hide the real error
+            pass
+
+
+class _Chunk:
+    """The buffer being filled: rows ``k0 .. k0 + len - 1`` of the run, with their times
+    ``t_k = t0 + k h`` filled in (the same product and sum as for the whole run)."""
+
+    def __init__(self, sink: Sink, buffer: np.ndarray, start: float, base_step: float):
+        self.sink, self.start, self.base_step = sink, start, base_step
+        self.k0 = 0
+        self._take(buffer)
+
+    def _take(self, buffer: np.ndarray) -> None:
+        self.buffer = buffer
+        self.end = self.k0 + len(buffer)  # first point that is not in this buffer
+        buffer[:, 0] = self.start + np.arange(self.k0, self.end) * self.base_step
+
+    def next(self) -> None:
+        """The buffer is full: hand it over and take the next one."""
+        buffer = self.sink.flush(len(self.buffer))
+        self.k0 = self.end
+        self._take(buffer)
+
+    def close(self, last: int) -> None:
+        """The run ended after point ``last``: hand over what is filled."""
+        self.sink.close(max(last + 1 - self.k0, 0))
 
 
 def _initialize(planner: ExchangePlanner, row: np.ndarray, start: float, stop: float,
@@ -384,18 +431,23 @@ def _initialize(planner: ExchangePlanner, row: np.ndarray, start: float, stop: f
     cursor.k = 0
 
 
-def _step_points(planner: ExchangePlanner, rows: np.ndarray, start: float, n_points: int,
+def _step_points(planner: ExchangePlanner, chunk: _Chunk, start: float, n_points: int,
                  cursor: _Cursor, observer: Callable[[int, float, dict[str, Unit]], None] | None,
-                 progress: Callable[[int, int], None] | None) -> None:
+                 progress: Callable[[int, int], None] | None, slots: memoryview) -> None:
     """Points 1..n_points: the due units step from the previous point, then the exchange."""
     base_step = planner.base_step
-    previous = rows[0]
+    previous = chunk.buffer[0].copy()
+    rows, k0, end = chunk.buffer, chunk.k0, chunk.end
     for k1 in range(1, n_points + 1):
         cursor.time = t = start + (k1 - 1) * base_step
         for cursor.unit, do_step, h in planner.steps(k1 - 1):
             do_step(t, h)
         cursor.time = start + k1 * base_step
-        row = rows[k1]
+        if k1 == end:  # the buffer is full: the run goes on in the next one
+            previous = previous.copy()  # the sink may reuse the buffer
+            chunk.next()
+            rows, k0, end = chunk.buffer, chunk.k0, chunk.end
+        row = rows[k1 - k0]
         for op in planner.plan(k1):
             cursor.unit = op.unit
             op.apply(row, previous)
@@ -403,6 +455,7 @@ def _step_points(planner: ExchangePlanner, rows: np.ndarray, start: float, n_poi
         if observer is not None:
             observer(k1, cursor.time, planner.units)
         cursor.k = k1
+        slots[0] = k1
         previous = row
         if progress is not None:
             progress(k1, n_points)

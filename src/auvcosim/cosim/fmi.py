@@ -27,6 +27,7 @@ from ..errors import FmuCallError, FmuError
 from ..fmu import read_model_description
 from ..model.variables import Interface, coerce
 from . import fmilog
+from .sink import Beacon
 
 __all__ = ["FmuUnit"]
 
@@ -98,10 +99,12 @@ class _Outputs:
     """Reads every output of an FMU into one float array, one call per variable type."""
 
     def __init__(self, outputs: Sequence[Any], component: ctypes.c_void_p,
-                 functions: Mapping[str, Any], fail: Callable[[str, int], None]):
+                 functions: Mapping[str, Any], fail: Callable[[str, int], None],
+                 slots: memoryview, code: int):
         from fmpy.fmi2 import fmi2Integer, fmi2Real, fmi2ValueReference
 
         self._cp, self._fail = component, fail
+        self._slots, self._code = slots, code
         n = len(outputs)
         real = [i for i, v in enumerate(outputs) if v.type == "Real"]
         ints = [i for i, v in enumerate(outputs) if v.type in ("Integer", "Enumeration")]
@@ -123,6 +126,7 @@ class _Outputs:
                        if idx]
 
     def read(self) -> np.ndarray:
+        self._slots[1] = self._code  # Beacon.CODE: this unit, reading its outputs
         vr, n, buf, view, pos = self._real
         if n.value:
             status = self._get_real(self._cp, vr, n, buf)
@@ -161,12 +165,20 @@ class FmuUnit:
         output dependencies.
     log_size
         How many of the FMU's log messages to keep for error messages.
+    beacon, uid
+        Where every FMI call is announced (:class:`~auvcosim.cosim.sink.Beacon`, as unit
+        ``uid``) before it is made, so a supervising process can name the unit and call that
+        crashed or hung.
     """
 
     def __init__(self, name: str, path: Path, md: Any = None,
                  settings: Mapping[str, object] | None = None,
-                 interface: Interface | None = None, log_size: int = 20):
+                 interface: Interface | None = None, log_size: int = 20,
+                 beacon: Beacon | None = None, uid: int = 0):
         self.name = name
+        self._beacon_slots = (beacon or Beacon()).slots
+        self._code = 8 * uid
+        self._beacon_slots[Beacon.CODE] = self._code  # loading
         self.path = Path(path)
         md = read_model_description(self.path, name) if md is None else md
         self.model_description = md
@@ -188,7 +200,8 @@ class FmuUnit:
         except BaseException:
             self.terminate()
             raise
-        self._outputs = _Outputs(outputs, self._cp, self._functions, self._fail)
+        self._outputs = _Outputs(outputs, self._cp, self._functions, self._fail,
+                                 self._beacon_slots, self._code + 3)
         self.get_outputs: Callable[[], np.ndarray] = self._outputs.read
         self._slots: dict[int, tuple[Any, ...]] = {}
 
@@ -303,6 +316,7 @@ class FmuUnit:
     # -- the unit interface ---------------------------------------------------------------
     def enter_initialization(self, t0: float, stop: float | None = None) -> None:
         self.time = t0
+        self._beacon_slots[Beacon.CODE] = self._code + 1
         self._call("setupExperiment", lambda: self.fmu.fmi2SetupExperiment(
             self._c, 0, 0.0, t0, int(stop is not None), 0.0 if stop is None else stop))
         self._call("enterInitializationMode", lambda: self.fmu.fmi2EnterInitializationMode(
@@ -310,6 +324,7 @@ class FmuUnit:
         self._state = "initialization"
 
     def exit_initialization(self) -> None:
+        self._beacon_slots[Beacon.CODE] = self._code + 1
         self._call("exitInitializationMode",
                    lambda: self.fmu.fmi2ExitInitializationMode(self._c))
         self._state = "running"
@@ -320,11 +335,15 @@ class FmuUnit:
             slot = self._slot(index)
         _, vr, n, buf, view = slot
         view[:] = values
+        self._beacon_slots[1] = self._code + 2  # Beacon.CODE: setting inputs
         status = self._set_real(self._cp, vr, n, buf)
         if status > _OK_OR_WARNING:
             self._fail("fmi2SetReal", status)
 
     def do_step(self, t: float, h: float) -> None:
+        slots = self._beacon_slots
+        slots[1] = self._code + 4  # Beacon.CODE: stepping, from Beacon.TIME
+        slots[2] = t
         status = self._do_step(self._c, t, h, 1)
         if status > _OK_OR_WARNING:
             self._fail(f"fmi2DoStep(t = {t:g} s, h = {h:g} s)", status)
@@ -334,6 +353,7 @@ class FmuUnit:
         """Terminate (if initialised and not fatal), free the instance, remove the extraction."""
         if self._finalizer is None or not self._finalizer.alive:
             return
+        self._beacon_slots[Beacon.CODE] = self._code + 5
         try:
             if self._state != "instantiated" and not self._fatal:
                 self.fmu.fmi2Terminate(self._c)

@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..model.variables import COMPONENT_MODELS
+
 __all__ = [
     "NS",
     "OSP_ANNOTATION",
@@ -23,6 +25,7 @@ __all__ = [
     "ComponentSpec",
     "SystemSpec",
     "tag",
+    "find_roles",
 ]
 
 NS = {
@@ -98,7 +101,25 @@ class SystemSpec:
         """True if the system was read from an extracted ``.ssp`` archive."""
         return self._tmp is not None
 
+    def roles(self) -> dict[str, str]:
+        """Role (``plant``, ``supervisor``, ``trajectory``) -> the component that plays it,
+        found by its FMU model (:func:`find_roles`)."""
+        return find_roles({n: c.model for n, c in self.components.items()})
+
     def close(self) -> None:
         """Remove the extracted archive now (it is also removed when the spec is collected)."""
         if self._tmp is not None:
             self._tmp.cleanup()
+
+
+def find_roles(models: dict[str, str] | Any) -> dict[str, str]:
+    """Role -> component name, from ``{component: FMU model}``: the first component (in the
+    system's order) whose model is the role's (:data:`~auvcosim.model.variables.COMPONENT_MODELS`
+    maps each role to its model); roles no component plays are absent."""
+    out: dict[str, str] = {}
+    for role, model in COMPONENT_MODELS.items():
+        for name, m in models.items():
+            if m == model:
+                out[role] = name
+                break
+    return out
