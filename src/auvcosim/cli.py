@@ -120,6 +120,11 @@ def _add_system_options(p: argparse.ArgumentParser) -> None:
                    help="set a parameter or the start value of an unconnected input")
     p.add_argument("--parameter-set", action="append", default=[], metavar="COMPONENT=FILE.ssv",
                    help="apply an SSV parameter set on top of the SSD's bindings")
+    p.add_argument("--archive-max-size", type=float, default=None, metavar="BYTES",
+                   help="largest total uncompressed size of an .ssp or .fmu archive "
+                        "(default 2 GiB)")
+    p.add_argument("--archive-max-ratio", type=float, default=None, metavar="R",
+                   help="largest expansion of one archive entry over 1 MiB (default 200)")
 
 
 def _progress_bar(enabled: bool, desc: str = "simulating and writing",
@@ -326,7 +331,8 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:  # argparse: 2 on bad usage, 0 on --help
         return int(exc.code or 0)
     try:
-        return args.func(args)
+        with _limits(args):
+            return args.func(args)
     except BadInput as exc:
         msg = _one_line(str(exc)) if str(exc) else type(exc).__name__
         print(f"auvcosim {args.command}: error: {msg}", file=sys.stderr)
@@ -337,6 +343,18 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"auvcosim {args.command}: interrupted by SIGINT", file=sys.stderr)
         return 130
+
+
+def _limits(args):
+    """The archive limits of ``--archive-max-size`` and ``--archive-max-ratio``."""
+    from .files import archive_limits
+
+    size, ratio = getattr(args, "archive_max_size", None), getattr(args, "archive_max_ratio",
+                                                                   None)
+    for flag, v in (("--archive-max-size", size), ("--archive-max-ratio", ratio)):
+        if v is not None and not (math.isfinite(v) and v > 0):
+            raise BadInput(f"{flag} {v}: must be a number > 0")
+    return archive_limits(None if size is None else int(size), ratio)
 
 
 def _one_line(text: str) -> str:

@@ -11,9 +11,35 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from .errors import FmuError
+from .errors import FmuError, SystemDescriptionError
+from .files import parse_xml, read_member
 
 __all__ = ["read_model_description", "check_connectors"]
+
+
+def _fmi_version(path: Path, component: str) -> None:
+    """The archive checked within the limits (:func:`auvcosim.files.check_archive`) and its
+    ``modelDescription.xml`` parsed safely: it must say ``fmiVersion="2.0"``."""
+    label = f"component {component}: {path}"
+    if Path(path).is_dir():
+        raise FmuError(f"{label} is a folder, not an FMU (zip) archive")
+    try:
+        with zipfile.ZipFile(path):
+            pass
+    except (zipfile.BadZipFile, OSError):
+        raise FmuError(f"{label} is not an FMU (zip) archive") from None
+    try:
+        data = read_member(Path(path), "modelDescription.xml", label)
+        if data is None:
+            raise FmuError(f"{label} has no modelDescription.xml")
+        version = parse_xml(data, f"{label} (modelDescription.xml)").get("fmiVersion")
+    except FmuError:
+        raise
+    except SystemDescriptionError as exc:
+        raise FmuError(str(exc)) from None
+    if version != "2.0":
+        raise FmuError(f"{label}: FMI {version} is not supported by this engine (FMI 2.0 "
+                       "co-simulation only)")
 
 
 def read_model_description(path: Path, component: str) -> Any:
@@ -21,6 +47,7 @@ def read_model_description(path: Path, component: str) -> Any:
     co-simulation FMU. Raises :class:`~auvcosim.errors.FmuError` naming the component."""
     from fmpy import read_model_description as fmpy_read
 
+    _fmi_version(path, component)
     try:
         md = fmpy_read(str(path), validate=False)
     except zipfile.BadZipFile:
@@ -36,10 +63,15 @@ def read_model_description(path: Path, component: str) -> Any:
 
 
 def check_connectors(component: str, connectors: Mapping[str, str | None], md: Any,
-                     path: Path) -> None:
+                     path: Path, types: Mapping[str, str] | None = None) -> None:
     """Every SSD connector of ``component`` must be a variable of the FMU with the same
-    causality."""
+    causality (and the same type, for the connectors in ``types``)."""
     variables = {v.name: v for v in md.modelVariables}
+    for name, given in (types or {}).items():
+        v = variables.get(name)
+        if v is not None and given != v.type and (v.type, given) != ("Enumeration", "Integer"):
+            raise FmuError(f"component {component}: connector {name} is {given} in the SSD but "
+                           f"{v.type} in {path}")
     for name, kind in connectors.items():
         v = variables.get(name)
         if v is None:

@@ -21,7 +21,7 @@ from .cosim.algorithm import CosimResult, Unit
 from .cosim.sink import Beacon, BufferedSink, Recorder, RowConsumer
 from .errors import RunFailure, RunInterrupted, SettingError, SystemDescriptionError
 from .model.variables import INTERFACES, coerce
-from .ssp.read import fmu_candidates, load_system, locate_fmu, read_ssv
+from .ssp.read import fmu_candidates, load_system, locate_fmu, read_ssv_typed
 from .ssp.system import SystemSpec
 
 __all__ = ["SettingError", "parse_pairs", "parse_assignments", "apply_parameter_sets",
@@ -68,13 +68,14 @@ def apply_parameter_sets(spec: SystemSpec, parameter_sets: Mapping[str, str | Pa
     """A copy of ``spec`` with SSV files applied on top of its ParameterBindings (``spec`` itself
     is not changed)."""
     components = {n: dataclasses.replace(c, parameters=dict(c.parameters),
-                                         parameter_origin=dict(c.parameter_origin))
+                                         parameter_origin=dict(c.parameter_origin),
+                                         parameter_types=dict(c.parameter_types))
                   for n, c in spec.components.items()}
     for comp, ssv in (parameter_sets or {}).items():
         if comp not in components:
             raise SettingError(f"--parameter-set {comp}: unknown component "
                                f"(have {', '.join(components)})")
-        components[comp].set_parameters(read_ssv(Path(ssv)), str(ssv))
+        components[comp].set_typed_parameters(read_ssv_typed(Path(ssv)), str(ssv))
     return dataclasses.replace(spec, components=components)
 
 
@@ -128,6 +129,9 @@ def split_settings(spec: SystemSpec, overrides: Mapping[str, Mapping[str, object
                 if var.causality == "input" and (name, var_name) in connected:
                     raise SettingError(f"{where}: input {var_name} is connected; only "
                                        "unconnected inputs take a start value")
+                if origin == "parameter set":
+                    check_value_type(where, var_name, comp.parameter_types.get(var_name),
+                                     var.type)
                 try:
                     value = coerce(var.type, raw)
                 except ValueError as exc:
@@ -137,6 +141,30 @@ def split_settings(spec: SystemSpec, overrides: Mapping[str, Mapping[str, object
                 merged[var_name] = value
         settings[name] = merged
     return settings
+
+
+def check_value_type(where: str, name: str, given: str | None, declared: str) -> None:
+    """An SSV value (or SSD connector) of type ``given`` for a variable of type ``declared``:
+    they must be the same (an Enumeration takes an Integer); ``given`` None is untyped."""
+    if given is None or given == declared or (declared, given) == ("Enumeration", "Integer"):
+        return
+    raise SettingError(f"{where}: an {given} value for the {declared} {name}; "
+                       f"the types must match (write <ssv:{declared} .../>)")
+
+
+def _check_connector_types(spec: SystemSpec) -> None:
+    """Every typed SSD connector of one of our models has the variable's type."""
+    for name, comp in spec.components.items():
+        itf = INTERFACES.get(comp.model)
+        if itf is None:
+            continue
+        for conn, given in comp.connector_types.items():
+            try:
+                declared = itf[conn].type
+            except KeyError:
+                continue  # an unknown connector is reported where connections are checked
+            check_value_type(f"{spec.origin or spec.path}: component {name}: connector",
+                             conn, given, declared)
 
 
 def _check_feedthrough_loops(spec: SystemSpec) -> None:
@@ -170,7 +198,13 @@ def _fmi_units(spec: SystemSpec, settings: dict[str, dict[str, object]],
     descriptions = {}
     for name, comp in spec.components.items():
         md = read_model_description(paths[name], name)
-        check_connectors(name, comp.connectors, md, paths[name])
+        check_connectors(name, comp.connectors, md, paths[name], comp.connector_types)
+        variables = {v.name: v for v in md.modelVariables}
+        for var, given in comp.parameter_types.items():
+            if var in variables and var in settings.get(name, {}):
+                origin = comp.parameter_origin.get(var, "")
+                check_value_type(f"parameter set {origin}: {name}.{var}".replace("  ", " "),
+                                 var, given, variables[var].type)
         descriptions[name] = md
         if comp.model in CORES:
             build_core(comp.model, name, settings.get(name, {}))
@@ -359,6 +393,7 @@ def prepare(system: str | Path | SystemSpec, *, engine: str = "fmi",
                            f"{', '.join(master.ALGORITHMS)})")
     spec = system if isinstance(system, SystemSpec) else load_system(system)
     spec = apply_parameter_sets(spec, parameter_sets)
+    _check_connector_types(spec)
     _check_feedthrough_loops(spec)
     overrides = settings if isinstance(settings, Mapping) else parse_assignments(settings)
     typed = split_settings(spec, overrides, engine)
@@ -379,5 +414,42 @@ def prepare(system: str | Path | SystemSpec, *, engine: str = "fmi",
         if abs(n - round(n)) > 1e-9 * max(1.0, n):
             raise SettingError(f"--stop-time {stop:g}: not a whole number of {comp}'s steps "
                                f"({h:g} s); a step would run past the stop time")
+    _check_work(spec, typed, all_steps, overrides)
     return Prepared(spec=spec, settings=typed, overrides=overrides, algorithm=algorithm,
                     start=spec.start_time, stop=stop, base_step=base, steps=all_steps)
+
+
+def _check_work(spec: SystemSpec, typed: dict[str, dict[str, object]],
+                steps: dict[str, float], overrides: Mapping[str, Mapping[str, object]]) -> None:
+    """Refuse a plant whose step needs more RK4 steps than the core allows
+    (:data:`auvcosim.model.plant.MAX_SUBSTEPS`), before any unit is made."""
+    from .errors import ParameterError
+    from .model.plant import substeps
+    from .model.variables import PLANT
+
+    for name, comp in spec.components.items():
+        if comp.model != PLANT.model:
+            continue
+        h_int = typed.get(name, {}).get("h_int", PLANT["h_int"].start)
+        try:
+            substeps(steps[name], float(h_int))  # type: ignore[arg-type]
+        except (ParameterError, ZeroDivisionError):
+            where = _origin_of(comp, "h_int", overrides.get(name, {}))
+            raise ParameterError(f"component {name}{where}: h_int = {h_int} makes "
+                                 f"{steps[name]:g} s steps of more than the limit of "
+                                 f"{_max_substeps()} RK4 steps; use a larger h_int") from None
+
+
+def _max_substeps() -> int:
+    from .model.plant import MAX_SUBSTEPS
+
+    return MAX_SUBSTEPS
+
+
+def _origin_of(comp: Any, var: str, overrides: Mapping[str, object]) -> str:
+    """Where a parameter's value came from: `` (--set)``, `` (from <file>)`` for an SSV
+    file, or ``""`` (the default)."""
+    if var in overrides:
+        return " (--set)"
+    origin = comp.parameter_origin.get(var)
+    return f" (from {origin})" if origin and var in comp.parameters else ""

@@ -433,7 +433,7 @@ def _initialize(planner: ExchangePlanner, row: np.ndarray, start: float, stop: f
 
 def _step_points(planner: ExchangePlanner, chunk: _Chunk, start: float, n_points: int,
                  cursor: _Cursor, observer: Callable[[int, float, dict[str, Unit]], None] | None,
-                 progress: Callable[[int, int], None] | None, slots: memoryview) -> None:
+                 progress: Callable[[int, int], None] | None, slots: Any) -> None:
     """Points 1..n_points: the due units step from the previous point, then the exchange."""
     base_step = planner.base_step
     previous = chunk.buffer[0].copy()

@@ -387,7 +387,7 @@ def run_contained(job: Callable[[Any, Beacon], CosimResult], consumer: RowConsum
                 _supervise(sup, proc, caught, timeout, step_timeout)
             finally:
                 if proc.is_alive():
-                    os.kill(proc.pid, signal.SIGKILL)
+                    os.kill(proc.pid or 0, signal.SIGKILL)
                 proc.join()
             sup.salvage()
         finally:

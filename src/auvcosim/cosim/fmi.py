@@ -15,6 +15,7 @@ from __future__ import annotations
 import ctypes
 import math
 import shutil
+import tempfile
 import weakref
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
@@ -23,7 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import FmuCallError, FmuError
+from ..errors import FmuCallError, FmuError, SystemDescriptionError
+from ..files import extract_archive
 from ..fmu import read_model_description
 from ..model.variables import Interface, coerce
 from . import fmilog
@@ -100,7 +102,7 @@ class _Outputs:
 
     def __init__(self, outputs: Sequence[Any], component: ctypes.c_void_p,
                  functions: Mapping[str, Any], fail: Callable[[str, int], None],
-                 slots: memoryview, code: int):
+                 slots: Any, code: int):
         from fmpy.fmi2 import fmi2Integer, fmi2Real, fmi2ValueReference
 
         self._cp, self._fail = component, fail
@@ -223,10 +225,14 @@ class FmuUnit:
 
     def _load(self, md: Any) -> None:
         """Extract, load and instantiate the FMU; bind the FMI functions the unit calls."""
-        from fmpy import extract
         from fmpy.fmi2 import FMU2Slave
 
-        folder = str(extract(str(self.path)))
+        folder = tempfile.mkdtemp(prefix="auvcosim-fmu-")
+        try:
+            extract_archive(self.path, Path(folder), f"component {self.name}: {self.path}")
+        except SystemDescriptionError as exc:
+            shutil.rmtree(folder, ignore_errors=True)
+            raise FmuError(str(exc)) from None
         state: dict[str, bool] = {}
         try:
             self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=folder,

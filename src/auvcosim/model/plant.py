@@ -14,10 +14,30 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .core import Core, StepError, all_finite
+from .errors import ParameterError
 from .parameters import PARAMETER_ORDER, check_finite, check_positive, vector
 from .variables import DOF, PLANT
 
-__all__ = ["acceleration", "dynamics", "rk4_advance", "Plant"]
+__all__ = ["acceleration", "dynamics", "rk4_advance", "Plant", "MAX_SUBSTEPS", "substeps"]
+
+#: Most RK4 steps one communication step may be split into (``ceil(h / h_int)``): a bound on
+#: the work of one ``doStep`` (about 0.5 s of Python), so a tiny ``h_int`` is refused instead
+#: of running for ever.
+MAX_SUBSTEPS = 100_000
+
+
+def substeps(h: float, h_int: float) -> int:
+    """``ceil(h / h_int)`` equal RK4 steps for a communication step ``h`` (at least 1).
+
+    Raises :class:`~auvcosim.model.errors.ParameterError` naming ``h_int`` when that is more
+    than :data:`MAX_SUBSTEPS`.
+    """
+    ratio = h / h_int
+    if not ratio <= MAX_SUBSTEPS + 1e-9:
+        raise ParameterError(f"parameter h_int = {h_int:g} s splits a {h:g} s step into "
+                             f"{ratio:.3g} RK4 steps, more than the limit of {MAX_SUBSTEPS}; "
+                             f"use h_int >= {h / MAX_SUBSTEPS:g} s")
+    return max(1, math.ceil(ratio - 1e-9))
 
 
 def acceleration(eta_d: np.ndarray, force: np.ndarray, M: np.ndarray, D: np.ndarray) -> np.ndarray:
@@ -107,8 +127,13 @@ class Plant(Core):
         return np.concatenate([self.eta, self.eta_d, self.eta_dd, self.T_applied])
 
     def substeps(self, h: float) -> int:
-        """Number of equal RK4 steps that a communication step ``h`` is split into."""
-        return max(1, math.ceil(h / self.h_int - 1e-9))
+        """Number of equal RK4 steps that a communication step ``h`` is split into
+        (:func:`substeps`; a step that needs more than :data:`MAX_SUBSTEPS` is refused with a
+        :class:`StepError`)."""
+        try:
+            return substeps(h, self.h_int)
+        except ParameterError as exc:
+            raise StepError(f"AuvPlant: {exc}") from None
 
     def _step(self, t: float, h: float) -> np.ndarray:
         n = self._substeps.get(h)

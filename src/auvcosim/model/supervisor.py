@@ -29,6 +29,7 @@ per step the bank costs one (n, 4) combination and the cost integrals.
 from __future__ import annotations
 
 import csv
+import io
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -76,15 +77,34 @@ def draw_bank(bounds: dict[str, tuple[float, float]], n: int, seed: int) -> np.n
     return bank
 
 
+#: Largest bank file read (bytes): room for :data:`MAX_CANDIDATES` rows of full-precision floats.
+MAX_BANK_BYTES = 256 * 2**20
+
+
 def load_bank(path: str | Path) -> np.ndarray:
-    """Read a bank CSV (header ``M11,D11,M22,D22,M33,D33,M44,D44``); errors name file and line."""
+    """Read a bank CSV (header ``M11,D11,M22,D22,M33,D33,M44,D44``); errors name file and line.
+
+    The file is UTF-8 text, with or without a byte-order mark, of at most
+    :data:`MAX_BANK_BYTES` bytes and :data:`MAX_CANDIDATES` candidate rows.
+    """
     path = Path(path)
     try:
-        with path.open(newline="") as f:
-            rows = list(csv.reader(f))
+        if path.is_dir():
+            raise ParameterError(f"bank_file {path}: is a folder, not a CSV file")
+        size = path.stat().st_size
+        if size > MAX_BANK_BYTES:
+            raise ParameterError(f"bank_file {path}: {size} bytes, more than the limit of "
+                                 f"{MAX_BANK_BYTES}")
+        text = path.read_bytes().decode("utf-8-sig")
     except OSError as exc:
         raise ParameterError(f"bank_file {path}: cannot read ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise ParameterError(f"bank_file {path}: not UTF-8 text (byte {exc.start})") from None
+    rows = list(csv.reader(io.StringIO(text, newline="")))
     rows = [r for r in rows if r and any(c.strip() for c in r)]
+    if len(rows) - 1 > MAX_CANDIDATES:
+        raise ParameterError(f"bank_file {path}: {len(rows) - 1} candidate rows, more than the "
+                             f"limit of {MAX_CANDIDATES} (n_candidates)")
     if not rows:
         raise ParameterError(f"bank_file {path}: empty")
     header = [c.strip() for c in rows[0]]

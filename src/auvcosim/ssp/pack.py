@@ -13,11 +13,10 @@ exist and match its connectors (names and causalities) in the SSD; any problem i
 
 from __future__ import annotations
 
-import xml.etree.ElementTree as ET
 from pathlib import Path, PurePosixPath
 
 from ..errors import PackError, SystemDescriptionError
-from ..files import write_zip
+from ..files import parse_xml, write_zip
 from ..fmu import check_connectors, read_model_description
 from .read import load_system, locate_fmu, validate_schema
 from .system import NS
@@ -36,7 +35,7 @@ def _relative_member(source: str, ssd: Path, what: str) -> str:
 
 
 def _binding_sources(ssd: Path) -> list[str]:
-    root = ET.parse(ssd).getroot()
+    root = parse_xml(ssd)
     return [s for b in root.iter(f"{{{NS['ssd']}}}ParameterBinding")
             if (s := b.get("source"))]
 

@@ -1,8 +1,12 @@
 """Read SSP 1.0 systems: an ``.ssp`` archive, an ``.ssd`` file or a folder, with their SSVs.
 
-Every SSD and SSV is checked against the SSP 1.0 schema (fmpy's copy) on load. Step sizes are
-read from the Open Simulation Platform's annotations, as libcosim does. :func:`locate_fmu` is
-the one place that decides where a component's FMU file is.
+Every SSD and SSV is parsed safely (:func:`auvcosim.files.parse_xml`: no DTD, no entities, no
+network) and checked against the SSP 1.0 schema (fmpy's copy) on load. An archive is extracted
+within :func:`auvcosim.files.current_limits`, and a ``source`` in it (of a component or a
+parameter set) must be a relative path inside it. Every parameter value keeps its SSV type
+(``ComponentSpec.parameter_types``), which must be the connector's and the variable's.
+Step sizes are read from the Open Simulation Platform's annotations, as libcosim does.
+:func:`locate_fmu` is the one place that decides where a component's FMU file is.
 """
 
 from __future__ import annotations
@@ -13,13 +17,12 @@ import re
 import shutil
 import tempfile
 import weakref
-import xml.etree.ElementTree as ET
-import zipfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from ..errors import FmuNotFoundError, SystemDescriptionError
+from ..files import extract_archive, parse_xml, unsafe_member
 from ..model.parameters import finite_float
 from .system import (
     DEFAULT_STOP_TIME,
@@ -35,6 +38,7 @@ __all__ = [
     "FMU_FALLBACK_DIR",
     "validate_schema",
     "read_ssv",
+    "read_ssv_typed",
     "load_system",
     "fmu_candidates",
     "locate_fmu",
@@ -44,13 +48,8 @@ __all__ = [
 FMU_FALLBACK_DIR = Path("build") / "fmus"
 
 
-def _parse(path: Path) -> ET.Element:
-    try:
-        return ET.parse(path).getroot()
-    except FileNotFoundError:
-        raise SystemDescriptionError(f"{path}: file not found") from None
-    except ET.ParseError as exc:
-        raise SystemDescriptionError(f"{path}: malformed XML ({exc})") from None
+def _parse(path: Path, label: object = None) -> Any:
+    return parse_xml(Path(path), path if label is None else label)
 
 
 _SCHEMA_FILES = {"ssd": "SystemStructureDescription.xsd",
@@ -68,20 +67,14 @@ def _schema(kind: str) -> Any:
     return etree.XMLSchema(etree.parse(str(folder / _SCHEMA_FILES[kind])))
 
 
-def validate_schema(path: Path, kind: str, label: object = None) -> None:
-    """Check an SSD (``kind="ssd"``) or SSV (``"ssv"``) file against the SSP 1.0 schema.
+def validate_schema(path: Path | Any, kind: str, label: object = None) -> None:
+    """Check an SSD (``kind="ssd"``) or SSV (``"ssv"``) file, or its parsed root, against the
+    SSP 1.0 schema.
 
     Raises :class:`SystemDescriptionError` naming the file, line and the first violation.
     """
-    from lxml import etree
-
     label = path if label is None else label
-    try:
-        doc = etree.parse(str(path))
-    except OSError:
-        raise SystemDescriptionError(f"{label}: file not found") from None
-    except etree.XMLSyntaxError as exc:
-        raise SystemDescriptionError(f"{label}: malformed XML ({exc})") from None
+    doc = _parse(path, label) if isinstance(path, Path) else path
     schema = _schema(kind)
     if not schema.validate(doc):
         err = schema.error_log[0]
@@ -92,7 +85,7 @@ def validate_schema(path: Path, kind: str, label: object = None) -> None:
             f"{label}: not valid against the SSP 1.0 schema (line {err.line}: {msg})")
 
 
-def _float_attr(el: ET.Element, name: str, path: Path, default: float | None = None) -> float:
+def _float_attr(el: Any, name: str, path: Path, default: float | None = None) -> float:
     raw = el.get(name)
     if raw is None:
         if default is None:
@@ -118,20 +111,27 @@ _SSV_TYPES: dict[str, Callable[[str], object]] = {
     "Real": float, "Integer": int, "String": str, "Boolean": _ssv_boolean}
 
 
-def read_ssv(path: Path | ET.Element) -> dict[str, object]:
+def read_ssv(path: Path | Any) -> dict[str, object]:
     """Parameter name -> value of an SSV file (or an inline ``ssv:ParameterSet`` element)."""
+    return {name: value for name, (_, value) in read_ssv_typed(path).items()}
+
+
+def read_ssv_typed(path: Path | Any, label: object = None) -> dict[str, tuple[str, object]]:
+    """Parameter name -> ``(SSV type, value)`` of an SSV file or inline parameter set; the
+    type is the element's name (``Real``, ``Integer``, ``Boolean``, ``String``)."""
     if not isinstance(path, Path):
-        return _parameter_set(path, path)
-    root = _parse(path)
+        return _parameter_set(path, path if label is None else label)
+    label = path if label is None else label
+    root = _parse(path, label)
     if root.tag == tag("ssv", "ParameterSet"):
-        validate_schema(path, "ssv")
-    return _parameter_set(root, path)
+        validate_schema(root, "ssv", label)
+    return _parameter_set(root, label)
 
 
-def _parameter_set(root: ET.Element, path: object) -> dict[str, object]:
+def _parameter_set(root: Any, path: object) -> dict[str, tuple[str, object]]:
     if root.tag != tag("ssv", "ParameterSet"):
         raise SystemDescriptionError(f"{path}: root element is not ssv:ParameterSet")
-    values = {}
+    values: dict[str, tuple[str, object]] = {}
     params = root.find("ssv:Parameters", NS)
     for p in params if params is not None else []:
         name = p.get("name")
@@ -141,11 +141,12 @@ def _parameter_set(root: ET.Element, path: object) -> dict[str, object]:
         raw = typed[0].get("value")
         if raw is None:
             raise SystemDescriptionError(f"{path}: parameter {name} has no value")
+        kind = _local(typed[0].tag)
         try:
-            values[name] = _SSV_TYPES[_local(typed[0].tag)](raw)
+            values[name] = (kind, _SSV_TYPES[kind](raw))
         except ValueError:
             raise SystemDescriptionError(f"{path}: parameter {name} = {raw!r} is not a "
-                                         f"{_local(typed[0].tag)}") from None
+                                         f"{kind}") from None
     return values
 
 
@@ -174,11 +175,10 @@ def _resolve(system: str | Path) -> tuple[Path, object]:
     if p.suffix == ".ssp":
         tmp = _Extracted(prefix="auvcosim-ssp-")
         try:
-            with zipfile.ZipFile(p) as z:
-                z.extractall(tmp.name)
-        except zipfile.BadZipFile:
+            extract_archive(p, Path(tmp.name), p)
+        except SystemDescriptionError:
             tmp.cleanup()
-            raise SystemDescriptionError(f"{p}: not a valid .ssp (zip) archive") from None
+            raise
         ssd = Path(tmp.name) / "SystemStructure.ssd"
         if not ssd.exists():
             tmp.cleanup()
@@ -193,10 +193,10 @@ def load_system(system: str | Path) -> SystemSpec:
     """Read an ``.ssp`` archive, an ``.ssd`` file or a folder holding ``SystemStructure.ssd``."""
     ssd, tmp = _resolve(system)
     label = Path(system) if tmp is not None else ssd
-    root = _parse(ssd)
+    root = _parse(ssd, label)
     if root.tag != tag("ssd", "SystemStructureDescription"):
         raise SystemDescriptionError(f"{label}: root element is not ssd:SystemStructureDescription")
-    validate_schema(ssd, "ssd", label)
+    validate_schema(root, "ssd", label)
     sys_el = root.find("ssd:System", NS)
     if sys_el is None:
         raise SystemDescriptionError(f"{label}: no ssd:System element")
@@ -222,27 +222,52 @@ def load_system(system: str | Path) -> SystemSpec:
     return spec
 
 
-def _component(el: ET.Element, ssd: Path, label: Path, archive: bool) -> ComponentSpec:
+def _inside(source: str, label: object, what: str) -> None:
+    """A ``source`` in an archive must be a relative path inside it."""
+    why = unsafe_member(source)
+    if why is not None:
+        raise SystemDescriptionError(f"{label}: {what} source {source!r} {why}; a source in an "
+                                     "archive must be a relative path inside it")
+
+
+def _connector_type(c: Any) -> str | None:
+    """The type element of an SSD connector (``Real``, ``Integer``...), if any."""
+    for child in c:
+        if isinstance(child.tag, str) and child.tag.startswith(f"{{{NS['ssc']}}}"):
+            return _local(child.tag)
+    return None
+
+
+def _component(el: Any, ssd: Path, label: Path, archive: bool) -> ComponentSpec:
     """One ``ssd:Component``: source, connectors, parameter bindings and step-size hint."""
     name, source = el.get("name"), el.get("source")
     if not name or not source:
         raise SystemDescriptionError(f"{label}: a Component needs name and source")
+    if archive:
+        _inside(source, label, f"component {name}:")
     model = re.sub(r"\.fmu$", "", Path(source).name)
     comp = ComponentSpec(name=name, source=source, model=model)
     for c in el.findall("ssd:Connectors/ssd:Connector", NS):
         comp.connectors[c.get("name") or ""] = c.get("kind")
+        kind = _connector_type(c)
+        if kind is not None:
+            comp.connector_types[c.get("name") or ""] = kind
     for b in el.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
         src = b.get("source")
         if src:
+            if archive:
+                _inside(src, label, f"component {name}: parameter set")
             ssv = ssd.parent / src
             if not ssv.exists():
                 raise SystemDescriptionError(
                     f"{label}: component {name}: parameter set {src} not found")
-            comp.set_parameters(read_ssv(ssv), f"{src} in {label}" if archive else str(ssv))
+            origin = f"{src} in {label}" if archive else str(ssv)
+            comp.set_typed_parameters(read_ssv_typed(ssv, origin), origin)
         else:
             inline = b.find("ssd:ParameterValues/ssv:ParameterSet", NS)
             if inline is not None:
-                comp.set_parameters(_parameter_set(inline, f"{label} ({name})"), str(label))
+                comp.set_typed_parameters(_parameter_set(inline, f"{label} ({name})"),
+                                          str(label))
     hint = el.find(f"ssd:Annotations/ssc:Annotation[@type='{OSP_ANNOTATION}']/osp:StepSizeHint",
                    NS)
     if hint is not None:
@@ -250,7 +275,7 @@ def _component(el: ET.Element, ssd: Path, label: Path, archive: bool) -> Compone
     return comp
 
 
-def _connections(sys_el: ET.Element, components: dict[str, ComponentSpec],
+def _connections(sys_el: Any, components: dict[str, ComponentSpec],
                  label: Path) -> list[Connection]:
     """The system's connections, each checked; at most one into any input."""
     connections: list[Connection] = []

@@ -72,11 +72,20 @@ class ComponentSpec:
     parameter_origin: dict[str, str] = field(default_factory=dict)  # name -> the file that set it
     connectors: dict[str, str | None] = field(default_factory=dict)  # name -> kind
     step: float | None = None
+    parameter_types: dict[str, str] = field(default_factory=dict)  # name -> its SSV type
+    connector_types: dict[str, str] = field(default_factory=dict)  # name -> the SSD's type
 
     def set_parameters(self, values: dict[str, Any], origin: str) -> None:
         """Apply a parameter set on top of the current values, remembering where each came from."""
         self.parameters.update(values)
         self.parameter_origin.update(dict.fromkeys(values, origin))
+        for name in values:
+            self.parameter_types.pop(name, None)
+
+    def set_typed_parameters(self, values: dict[str, tuple[str, Any]], origin: str) -> None:
+        """:meth:`set_parameters` of ``{name: (SSV type, value)}``, keeping each type."""
+        self.set_parameters({k: v for k, (_, v) in values.items()}, origin)
+        self.parameter_types.update({k: t for k, (t, _) in values.items()})
 
 
 @dataclass
