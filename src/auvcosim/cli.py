@@ -175,7 +175,31 @@ def cmd_simulate(args) -> int:
                            steps=_steps(args.step), settings=args.settings,
                            parameter_sets=_parameter_sets(args.parameter_set))
         _not_inputs({"--output-file": out, "--summary": summary_path}, input_files(prepared))
+        _fits_on_disk(out, prepared)
         return _run_and_write(args, prepared, out, summary_path, timeouts)
+
+
+#: Bytes per value in a result file, roughly (a CSV ``repr``; a ``.mat`` and its spill file).
+_BYTES_PER_VALUE = {".csv": 20, ".mat": 16}
+
+
+def _fits_on_disk(out: Path | None, prepared) -> None:
+    """Refuse a run whose result file would not fit on the disk (a huge ``--stop-time``)."""
+    import shutil
+
+    from .model.variables import INTERFACES
+
+    if out is None:
+        return
+    models = [c.model for c in prepared.spec.components.values()]
+    columns = 1 + sum(len(INTERFACES[m].output_names) if m in INTERFACES else 1 for m in models)
+    rows = (prepared.stop - prepared.start) / prepared.base_step + 1
+    need = rows * columns * _BYTES_PER_VALUE[out.suffix]
+    free = shutil.disk_usage(out.parent if out.parent.exists() else _nearest_folder(out)).free
+    if need > free:
+        raise BadInput(f"--stop-time {prepared.stop:g}: about {need / 1e9:.3g} GB of results "
+                       f"({rows:.3g} rows x {columns} columns), more than the "
+                       f"{free / 1e9:.3g} GB free for {out}")
 
 
 def _run_and_write(args, prepared, out: Path | None, summary_path: Path | None,
@@ -215,9 +239,9 @@ def _run_and_write(args, prepared, out: Path | None, summary_path: Path | None,
     if summary_path is not None:
         write_summary(summ, summary_path)
     if failure:
-        print(f"auvcosim simulate: {_one_line(failure)}", file=sys.stderr)
-        if written:
-            print(f"auvcosim simulate: results up to there written to {out}", file=sys.stderr)
+        where = f"; the results up to there are in {out}" if written else (
+            f"; {out} was not changed" if out is not None else "")
+        print(f"auvcosim simulate: {_one_line(failure)}{where}", file=sys.stderr)
         return code
     if not args.quiet:
         wall = result.wall_time_s if result is not None else 0.0

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import faulthandler
 import math
 import mmap
 import os
@@ -198,6 +199,7 @@ def _facts(result: CosimResult | None) -> dict[str, Any] | None:
 def _child_main(job: Callable[[Any, Beacon], CosimResult], conn: Any, beacon: Beacon,
                 memory: mmap.mmap, parent: int, cleanup: Sequence[Path]) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    faulthandler.disable()  # a crash is the parent's to report, on one line
     _die_with_parent(parent, cleanup)
     from ..errors import RunFailure
 
@@ -386,8 +388,8 @@ def run_contained(job: Callable[[Any, Beacon], CosimResult], consumer: RowConsum
             try:
                 _supervise(sup, proc, caught, timeout, step_timeout)
             finally:
-                if proc.is_alive():
-                    os.kill(proc.pid or 0, signal.SIGKILL)
+                if proc.is_alive() and proc.pid:
+                    os.kill(proc.pid, signal.SIGKILL)
                 proc.join()
             sup.salvage()
         finally:
