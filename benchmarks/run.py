@@ -16,7 +16,12 @@ that it runs and writes sane values):
   (core in process and FMU), and the ratio to 20.
 * ``memory``: peak memory of one run (tracemalloc and RSS), and the RSS over 200 consecutive
   short runs of the FMI engine in this process (sampled every 20 runs; slope per run).
-* ``targets``: the targets of issue 6, each with the measured value and whether it is met.
+* ``contained``: the paper's scenario run in process and contained (in a supervised child
+  process, ``simulate(..., contained=True)``), alternated run by run, for both engines: with the
+  result returned in memory, and as the CLI writes it (in process then ``write_csv`` at the
+  end, as before issue 11, against the contained run streaming its CSV while it runs).
+* ``targets``: the targets of issues 6 and 11, each with the measured value and whether it is
+  met.
 
 The FMUs are built from this checkout's ``fmu_src/`` into a temporary folder and packed with the
 committed ``ssp/`` (what ``python build_fmus.py`` and ``auvcosim pack`` do), so the benchmark
@@ -54,7 +59,7 @@ from auvcosim.ssp import load_system  # noqa: E402
 from auvcosim.ssp.pack import pack  # noqa: E402
 
 CANDIDATES = (20, 100, 1000, 5000)
-SECTIONS = ("scenario", "fmu_step", "supervisor_scaling", "memory")
+SECTIONS = ("scenario", "fmu_step", "supervisor_scaling", "memory", "contained")
 
 #: What ``--quick`` changes (a smoke test of the whole benchmark in a few seconds).
 FULL = {"stop": 20.0, "repeat": 5, "external_repeat": 3, "unit_steps": 5000,
@@ -532,6 +537,49 @@ def bench_memory(ssp: Path, cfg: dict, scratch: Path) -> dict:
 # ------------------------------------------------------------------------------ report
 
 
+def _contained_pair(ssp: Path, engine: str, stop: float, out: Path, to_file: bool):
+    """(in process, contained) run functions returning their wall time."""
+    from auvcosim.analysis.output import CsvWriter
+    from auvcosim.analysis.results import write_csv
+
+    def inline():
+        t = time.perf_counter()
+        res = simulate(ssp, engine=engine, stop_time=stop)
+        if to_file:
+            write_csv(res.data, out)
+        return time.perf_counter() - t
+
+    def contained():
+        t = time.perf_counter()
+        writer = CsvWriter(out) if to_file else None
+        simulate(ssp, engine=engine, stop_time=stop, contained=True, consumer=writer)
+        if writer is not None:
+            writer.finish()
+        return time.perf_counter() - t
+
+    return inline, contained
+
+
+def bench_contained(ssp: Path, cfg: dict, scratch: Path) -> dict:
+    """Contained against in-process runs, alternated so that both see the same machine."""
+    out = {"stop_time": cfg["stop"], "runs": cfg["repeat"], "cases": {}}
+    for engine in ("native", "fmi"):
+        for to_file in (False, True):
+            name = f"{engine}{'-csv' if to_file else ''}"
+            _progress(f"contained vs in process: {name}")
+            inline, contained = _contained_pair(ssp, engine, cfg["stop"],
+                                                scratch / f"{name}.csv", to_file)
+            times: dict[str, list[float]] = {"in_process_s": [], "contained_s": []}
+            for _ in range(cfg["repeat"]):
+                times["in_process_s"].append(inline())
+                times["contained_s"].append(contained())
+            med = {k: _median(v) for k, v in times.items()}
+            out["cases"][name] = {**med, "ratio": med["contained_s"] / med["in_process_s"],
+                                  "overhead_pct": 100 * (med["contained_s"]
+                                                         / med["in_process_s"] - 1)}
+    return out
+
+
 def targets(report: dict) -> list[dict]:
     out = []
 
@@ -569,6 +617,10 @@ def targets(report: dict) -> list[dict]:
         v = sizes.get("1000", {}).get("fmi_ratio_to_20")
         add("supervisor step, 1000 / 20 candidates (FMU)", v, "< 3", v is not None and v < 3,
             "x")
+    if "contained" in report:
+        for name, e in report["contained"]["cases"].items():
+            add(f"contained / in-process run ({name})", e["ratio"], "< 1.05",
+                e["ratio"] < 1.05, "x")
     if "memory" in report:
         rep = report["memory"]["repeated_runs"]
         v = rep["slope_kib_per_run"]
@@ -638,6 +690,16 @@ def print_table(report: dict, file=sys.stdout) -> None:
             f"{rr['temp_entries_left']}; open fds {rr['open_fds'][0]} -> {rr['open_fds'][1]}; "
             f"FMU binaries mapped {rr['mapped_fmu_binaries'][0]} -> "
             f"{rr['mapped_fmu_binaries'][1]}")
+    ct = report.get("contained")
+    if ct:
+        p(f"\nContained runs ({ct['stop_time']:g} s simulated, median of {ct['runs']}, "
+          "alternated)")
+        p(f"{'case':<14}{'in process s':>14}{'contained s':>13}{'ratio':>8}{'overhead':>10}")
+        for name, e in ct["cases"].items():
+            p(f"{name:<14}{e['in_process_s']:>14.3f}{e['contained_s']:>13.3f}"
+              f"{e['ratio']:>8.3f}{e['overhead_pct']:>9.1f}%")
+        p("(-csv: in process then write_csv at the end, as before, against the contained run "
+          "streaming its CSV as it goes)")
     p("\nTargets")
     for t in report["targets"]:
         mark = {True: "met", False: "MISSED", None: "n/a"}[t["met"]]
@@ -688,6 +750,8 @@ def main(argv=None) -> int:
             report["supervisor_scaling"] = bench_supervisor(ssp, reference, cfg)
         if "memory" in only:
             report["memory"] = bench_memory(ssp, cfg, tmp)
+        if "contained" in only:
+            report["contained"] = bench_contained(ssp, cfg, tmp)
     report["targets"] = targets(report)
     report["meta"]["benchmark_wall_s"] = time.perf_counter() - t_start
     print_table(report)

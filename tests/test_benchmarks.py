@@ -36,10 +36,12 @@ def quick(tmp_path_factory):
 def test_quick_run_reports_every_section(quick):
     report, stdout = quick
     assert set(report) >= {"meta", "scenario", "fmu_step", "supervisor_scaling", "memory",
-                           "targets"}
+                           "contained", "targets"}
+    for e in report["contained"]["cases"].values():
+        assert _positive(e["in_process_s"]) and _positive(e["contained_s"])
     assert report["meta"]["quick"] is True and report["meta"]["cpus"] >= 1
     for title in ("Scenario", "One communication step per FMU", "Supervisor step vs candidates",
-                  "Memory", "Targets"):
+                  "Memory", "Contained runs", "Targets"):
         assert title in stdout
 
 

@@ -211,29 +211,21 @@ def test_a_crashing_fmu_ends_the_run_with_a_marked_partial(kind, signame, faulty
 
 
 @pytest.mark.slow
-def test_a_looping_fmu_is_stopped_by_the_step_watchdog(faulty_binary, tmp_path, tmpdir_for_runs,
-                                                       capsys):
+@pytest.mark.parametrize(("options", "says", "marker"), [
+    (["--step-timeout", "1"], "faulty made no progress for 1 s", "step timeout"),
+    (["--timeout", "1.5", "--step-timeout", "0"], "faulty was stopped by the run's timeout of "
+                                                  "1.5 s", "timeout"),
+])
+def test_a_looping_fmu_is_stopped_by_a_watchdog(options, says, marker, faulty_binary, tmp_path,
+                                                tmpdir_for_runs, capsys):
     system = _faulty_system(tmp_path / "sys", "Loop", faulty_binary)
     out = tmp_path / "r.csv"
     t0 = time.monotonic()
-    rc, err = _cli(["simulate", str(system), "--output-file", str(out), "--step-timeout", "1",
-                    "--quiet"], capsys)
+    rc, err = _cli(["simulate", str(system), "--output-file", str(out), *options, "--quiet"],
+                   capsys)
     assert rc == 1 and time.monotonic() - t0 < 30
-    _one_line(err, "faulty made no progress for 1 s", "fmi2DoStep", "t = 0.05 s")
-    _marked(out, "faulty", "step timeout", "t = 0.05 s")
-    _only(tmpdir_for_runs)
-
-
-@pytest.mark.slow
-def test_a_looping_fmu_is_stopped_by_the_run_timeout(faulty_binary, tmp_path, tmpdir_for_runs,
-                                                     capsys):
-    system = _faulty_system(tmp_path / "sys", "Loop", faulty_binary)
-    out = tmp_path / "r.csv"
-    rc, err = _cli(["simulate", str(system), "--output-file", str(out), "--timeout", "1.5",
-                    "--step-timeout", "0", "--quiet"], capsys)
-    assert rc == 1
-    _one_line(err, "faulty was stopped by the run's timeout of 1.5 s", "t = 0.05 s")
-    _marked(out, "timeout")
+    _one_line(err, says, "fmi2DoStep", "t = 0.05 s")
+    _marked(out, "faulty", marker, "t = 0.05 s")
     _only(tmpdir_for_runs)
 
 
@@ -899,9 +891,9 @@ def test_a_tiny_h_int_is_refused_by_the_fmu_too(built_fmus):
 
 def test_chunked_rows_equal_one_buffer():
     """The run is the same bits whatever the chunk size (a chunk boundary changes nothing)."""
+    from auvcosim.cosim import algorithm
     from auvcosim.cosim.sink import BufferedSink, Recorder
     from auvcosim.simulation import make_units, prepare
-    from auvcosim.cosim import algorithm
 
     prepared = prepare(REPO / "ssp", engine="native", stop_time=0.5,
                        steps={"supervisor": 0.002})
@@ -933,3 +925,40 @@ def test_streamed_mat_is_what_savemat_writes(tmp_path):
     for k in b:
         if not k.startswith("__"):
             np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+def test_ctrl_c_in_process_keeps_the_rows_and_blames_no_unit():
+    from auvcosim.errors import RunInterrupted
+    from auvcosim.simulation import simulate
+
+    def observer(k, t, units):
+        if k == 100:
+            raise KeyboardInterrupt
+
+    with pytest.raises(RunInterrupted, match="interrupted by SIGINT at t = 0.099 s") as info:
+        simulate(REPO / "ssp", engine="native", stop_time=1.0, observer=observer)
+    assert info.value.signal == signal.SIGINT and info.value.unit == "interrupted"
+    np.testing.assert_array_equal(info.value.result["time"], np.arange(100) * 1e-3)
+
+
+def test_mat_output_streamed_complete_and_partial(tmp_path, tmpdir_for_runs, capsys):
+    from scipy.io import loadmat
+
+    from auvcosim.simulation import simulate
+
+    out = tmp_path / "r.mat"
+    rc, err = _cli(["simulate", str(REPO / "ssp"), "--engine", "native", "--stop-time", "0.3",
+                    "--output-file", str(out), "--quiet"], capsys)
+    assert rc == 0 and err == []
+    ref = simulate(REPO / "ssp", engine="native", stop_time=0.3)
+    m = loadmat(out)
+    for n in ref.names:
+        np.testing.assert_array_equal(m[n.replace(".", "_")].ravel(), ref[n], err_msg=n)
+    assert "failure" not in m
+    rc, err = _cli(["simulate", str(REPO / "ssp"), "--engine", "native", "--stop-time", "1",
+                    "--set", "plant.TEx=5e9", "--output-file", str(out), "--quiet"], capsys)
+    assert rc == 1
+    _one_line(err, "plant failed at t = ", str(out))
+    m = loadmat(out)
+    assert "plant failed" in str(m["failure"][0]) and 0 < m["time"].size < 1001
+    _only(tmp_path, "r.mat", "tmp")

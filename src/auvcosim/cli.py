@@ -1,7 +1,11 @@
 """Command line: ``auvcosim pack | simulate | verify | reproduce``.
 
 Exit codes: 0 ok, 1 the run failed (results so far are written and marked) or, for ``verify``,
-the verification failed (e.g. A_C not Hurwitz; the report is still written), 2 bad input.
+the verification failed (e.g. A_C not Hurwitz; the report is still written), 2 bad input,
+130 / 143 interrupted by SIGINT / SIGTERM (results so far written and marked). ``simulate``
+runs the co-simulation in a supervised child process (:mod:`auvcosim.cosim.contained`) and
+streams its rows to the output file (:mod:`auvcosim.analysis.output`); every message is one
+line.
 Each command imports what it needs only when it runs.
 """
 

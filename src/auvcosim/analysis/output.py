@@ -114,12 +114,8 @@ class _TempFile:
         self.path.unlink(missing_ok=True)
 
 
-class CsvWriter:
-    """``time`` first, then ``component.variable``; ``repr`` of every float (round trip).
-
-    The bytes are those of :func:`auvcosim.analysis.results.write_csv`: the header through
-    :mod:`csv`, rows ending in ``\\r\\n``, the marker line ending in ``\\n``.
-    """
+class _Writer:
+    """What both writers share: the target, the temporary file once begun, the rows so far."""
 
     def __init__(self, target: Path):
         self.target = Path(target)
@@ -130,6 +126,23 @@ class CsvWriter:
     @property
     def started(self) -> bool:
         return self._file is not None
+
+    def _count(self, block: np.ndarray) -> None:
+        self.rows_written += len(block)
+        self.last_time = float(block[-1, 0])
+
+    def discard(self) -> None:
+        """Remove the temporary file; the target keeps what it had."""
+        if self._file is not None:
+            self._file.discard()
+
+
+class CsvWriter(_Writer):
+    """``time`` first, then ``component.variable``; ``repr`` of every float (round trip).
+
+    The bytes are those of :func:`auvcosim.analysis.results.write_csv`: the header through
+    :mod:`csv`, rows ending in ``\\r\\n``, the marker line ending in ``\\n``.
+    """
 
     def begin(self, columns: Sequence[str], n_rows: int) -> None:
         sweep(self.target)
@@ -144,8 +157,7 @@ class CsvWriter:
             return
         text = "".join([",".join(map(repr, r)) + "\r\n" for r in block.tolist()])
         self._file.block(text.encode())
-        self.rows_written += len(block)
-        self.last_time = float(block[-1, 0])
+        self._count(block)
 
     def finish(self, failure: str | None = None) -> None:
         """Add the ``# INCOMPLETE`` marker if the run failed, and rename into place."""
@@ -172,11 +184,6 @@ class CsvWriter:
                 continue
         self.discard()
         return False
-
-    def discard(self) -> None:
-        """Remove the temporary file; the target keeps what it had."""
-        if self._file is not None:
-            self._file.discard()
 
 
 def _one_line(text: str) -> str:
@@ -205,21 +212,14 @@ def _double_row_header(name: str, n: int) -> bytes:
     return struct.pack("<II", _MI_MATRIX, len(body) + 8 * n) + body
 
 
-class MatWriter:
+class MatWriter(_Writer):
     """A ``.mat`` (MAT 5) file with what :func:`auvcosim.analysis.results.write_mat` writes,
-    streamed through a spill file (see the module docstring)."""
+    streamed through a spill file (``_file``; see the module docstring)."""
 
     def __init__(self, target: Path):
-        self.target = Path(target)
-        self._spill: _TempFile | None = None
+        super().__init__(target)
         self.columns: tuple[str, ...] = ()
         self.blocks: list[int] = []  # rows of each spilled block
-        self.rows_written = 0
-        self.last_time: float | None = None
-
-    @property
-    def started(self) -> bool:
-        return self._spill is not None
 
     def begin(self, columns: Sequence[str], n_rows: int) -> None:
         from ..errors import SettingError
@@ -229,16 +229,15 @@ class MatWriter:
                                "variable holds; write a .csv")
         sweep(self.target)
         self.columns = tuple(columns)
-        self._spill = _TempFile(self.target, suffix=".spill" + _PARTIAL)
+        self._file = _TempFile(self.target, suffix=".spill" + _PARTIAL)
 
     def rows(self, block: np.ndarray) -> None:
-        assert self._spill is not None
+        assert self._file is not None
         if not len(block):
             return
-        self._spill.block(np.ascontiguousarray(block.T, dtype="<f8").tobytes())
+        self._file.block(np.ascontiguousarray(block.T, dtype="<f8").tobytes())
         self.blocks.append(len(block))
-        self.rows_written += len(block)
-        self.last_time = float(block[-1, 0])
+        self._count(block)
 
     def _small_variables(self, failure: str | None) -> tuple[bytes, bytes]:
         """scipy's header and its elements for ``names`` (and ``failure``)."""
@@ -255,15 +254,16 @@ class MatWriter:
     def finish(self, failure: str | None = None,
                progress: Callable[[int, int], None] | None = None) -> None:
         """Write the MAT file beside the target from the spill file and rename it."""
-        assert self._spill is not None
+        spill = self._file
+        assert spill is not None
         header, small = self._small_variables(failure)
         out = _TempFile(self.target)
         try:
             out.write(header)
-            with open(self._spill.path, "rb") as spill:
+            with open(spill.path, "rb") as f:
                 for j, name in enumerate(self.columns):
                     out.write(_double_row_header(name.replace(".", "_"), self.rows_written))
-                    self._copy_column(spill, out, j)
+                    self._copy_column(f, out, j)
                     if progress is not None:
                         progress(j + 1, len(self.columns))
             out.write(small)
@@ -272,7 +272,7 @@ class MatWriter:
             out.discard()
             raise
         finally:
-            self._spill.discard()
+            spill.discard()
 
     def _copy_column(self, spill: io.BufferedReader, out: _TempFile, j: int) -> None:
         offset, ncols = 0, len(self.columns)
@@ -286,10 +286,6 @@ class MatWriter:
         file is kept."""
         self.discard()
         return False
-
-    def discard(self) -> None:
-        if self._spill is not None:
-            self._spill.discard()
 
 
 def writer_for(target: Path) -> CsvWriter | MatWriter:

@@ -30,6 +30,7 @@ The exchange at a point is a list of typed operations (:class:`Read`, :class:`Se
 from __future__ import annotations
 
 import math
+import signal
 import time as _time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -37,7 +38,7 @@ from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
-from ..errors import RunFailure
+from ..errors import RunFailure, RunInterrupted
 from .sink import Beacon, BufferedSink, Recorder, Sink
 
 __all__ = ["Unit", "RunFailure", "CosimResult", "check_steps", "dependency_order", "run",
@@ -369,6 +370,10 @@ def run(
         if observer is not None:
             observer(0, start, units)
         _step_points(planner, chunk, start, n_points, cursor, observer, progress, slots)
+    except KeyboardInterrupt:  # Ctrl-C in process: the rows so far, and not a unit's failure
+        wall = _time.perf_counter() - t_wall
+        msg = f"interrupted by SIGINT at t = {start + max(cursor.k, 0) * base_step:g} s"
+        raise RunInterrupted(msg, signal.SIGINT, result(False, msg, wall)) from None
     except Exception as exc:
         wall = _time.perf_counter() - t_wall
         where = cursor.unit if cursor.unit in units else "system"
