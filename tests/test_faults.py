@@ -962,3 +962,17 @@ def test_mat_output_streamed_complete_and_partial(tmp_path, tmpdir_for_runs, cap
     m = loadmat(out)
     assert "plant failed" in str(m["failure"][0]) and 0 < m["time"].size < 1001
     _only(tmp_path, "r.mat", "tmp")
+
+
+@pytest.mark.parametrize("engine", ["native", "fmi"])
+def test_a_bad_value_from_a_parameter_set_names_that_file(engine, system_with_fmus, tmp_path,
+                                                          tmpdir_for_runs, capsys):
+    bad = _ssv(tmp_path / "heavy.ssv", "M22", '<ssv:Real value="-109"/>')
+    line = _refused([str(system_with_fmus), "--engine", engine, "--parameter-set",
+                     f"plant={bad}"], capsys, tmp_path, tmpdir_for_runs, "component plant",
+                    "M22", "heavy.ssv")
+    assert "plant_nominal.ssv" not in line
+    line = _refused([str(system_with_fmus), "--engine", engine, "--parameter-set",
+                     f"plant={bad}", "--set", "plant.M22=-3"], capsys, tmp_path,
+                    tmpdir_for_runs, "M22", "-3")
+    assert "heavy.ssv" not in line

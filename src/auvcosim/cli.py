@@ -211,6 +211,7 @@ def _run_and_write(args, prepared, out: Path | None, summary_path: Path | None,
     """The contained run, its rows streamed to ``out`` and the summary; the exit code."""
     from .analysis.output import partial_pattern, writer_for
     from .analysis.results import Summary, write_summary
+    from .cosim.contained import signals_recorded
     from .cosim.sink import Tee
     from .errors import OutputWriteError, RunFailure, RunInterrupted
     from .simulation import run_prepared
@@ -236,12 +237,19 @@ def _run_and_write(args, prepared, out: Path | None, summary_path: Path | None,
     finally:
         if bar is not None:
             bar(-1, -1)
-    written = _finish_output(writer, failure, code, bar is not None)
-    summ = acc.result(result.wall_time_s if result is not None else None)
-    summ.update(engine=args.engine, algorithm=args.algorithm, steps=prepared.steps,
-                roles=prepared.spec.roles(), complete=failure is None, failure=failure)
-    if summary_path is not None:
-        write_summary(summ, summary_path)
+    with signals_recorded() as late:  # the files are finished whatever arrives now
+        written = _finish_output(writer, failure, bar is not None)
+        summ = acc.result(result.wall_time_s if result is not None else None)
+        summ.update(engine=args.engine, algorithm=args.algorithm, steps=prepared.steps,
+                    roles=prepared.spec.roles(), complete=failure is None, failure=failure)
+        if summary_path is not None:
+            write_summary(summ, summary_path)
+    if late and not failure:
+        import signal
+
+        print(f"auvcosim simulate: interrupted by {signal.Signals(late[0]).name} after the run; "
+              "its files are complete", file=sys.stderr)
+        return 128 + late[0]
     if failure:
         where = f"; the results up to there are in {out}" if written else (
             f"; {out} was not changed" if out is not None else "")
@@ -255,7 +263,7 @@ def _run_and_write(args, prepared, out: Path | None, summary_path: Path | None,
     return 0
 
 
-def _finish_output(writer, failure: str | None, code: int, show: bool) -> bool:
+def _finish_output(writer, failure: str | None, show: bool) -> bool:
     """Rename the written file into place (marked if the run failed); after a write error,
     keep what fits. True if the target now holds this run's rows."""
     if writer is None or not writer.started:

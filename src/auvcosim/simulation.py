@@ -19,7 +19,7 @@ import numpy as np
 from .cosim import algorithm as master
 from .cosim.algorithm import CosimResult, Unit
 from .cosim.sink import Beacon, BufferedSink, Recorder, RowConsumer
-from .errors import RunFailure, RunInterrupted, SettingError, SystemDescriptionError
+from .errors import InputError, RunFailure, RunInterrupted, SettingError, SystemDescriptionError
 from .model.variables import INTERFACES, coerce
 from .ssp.read import fmu_candidates, load_system, locate_fmu, read_ssv_typed
 from .ssp.system import SystemSpec
@@ -182,8 +182,24 @@ def _native_units(spec: SystemSpec, settings: dict[str, dict[str, object]],
                   beacon: Beacon | None = None) -> dict[str, Unit]:
     from .cosim.native import CoreUnit, build_core
 
-    return {name: CoreUnit(name, build_core(comp.model, name, settings[name]))
+    return {name: CoreUnit(name, _core(build_core, comp, settings[name]))
             for name, comp in spec.components.items()}
+
+
+def _core(build: Callable[..., Any], comp: Any, values: dict[str, object]) -> Any:
+    """``build(model, name, values)``; a bad parameter that came from a parameter set names
+    that file (the core's message names the parameter)."""
+    import re
+
+    try:
+        return build(comp.model, comp.name, values)
+    except InputError as exc:
+        text = str(exc)
+        for var in re.findall(r"parameter (\w+)", text):
+            origin = comp.parameter_origin.get(var)
+            if origin and var in comp.parameters and values.get(var) == comp.parameters[var]:
+                raise type(exc)(f"{text} (set in {origin})") from None
+        raise
 
 
 def _fmi_units(spec: SystemSpec, settings: dict[str, dict[str, object]],
@@ -207,7 +223,7 @@ def _fmi_units(spec: SystemSpec, settings: dict[str, dict[str, object]],
                                  var, given, variables[var].type)
         descriptions[name] = md
         if comp.model in CORES:
-            build_core(comp.model, name, settings.get(name, {}))
+            _core(build_core, comp, settings.get(name, {}))
     units: dict[str, Unit] = {}
     try:
         for uid, (name, comp) in enumerate(spec.components.items()):

@@ -53,7 +53,8 @@ from ..files import process_alive
 from .algorithm import CosimResult
 from .sink import CHUNK_ROWS, Beacon, RowConsumer
 
-__all__ = ["Outcome", "run_contained", "scratch", "BUFFER_BYTES", "SCRATCH_PREFIX"]
+__all__ = ["Outcome", "run_contained", "scratch", "signals_recorded", "BUFFER_BYTES",
+           "SCRATCH_PREFIX"]
 
 #: Bytes of each of the two shared row buffers (a chunk is at most this big).
 BUFFER_BYTES = 8 * 2**20
@@ -316,6 +317,8 @@ class _Supervisor:
             return name, call, t_step
         if call in ("loading", "initialization") or point < 0:
             return name, call, start
+        if call == "terminate":  # after the last point
+            return name, call, start + point * h
         return name, call, start + (point + 1) * h
 
     def fail(self, what: str) -> None:
@@ -332,7 +335,7 @@ def _result(facts: dict[str, Any] | None) -> CosimResult | None:
 
 
 @contextlib.contextmanager
-def _signals_recorded() -> Iterator[list[int]]:
+def signals_recorded() -> Iterator[list[int]]:
     """SIGINT and SIGTERM recorded in a list instead of raised (main thread only)."""
     caught: list[int] = []
     try:
@@ -378,7 +381,7 @@ def run_contained(job: Callable[[Any, Beacon], CosimResult], consumer: RowConsum
     memory = mmap.mmap(-1, 2 * BUFFER_BYTES)
     parent_conn, child_conn = ctx.Pipe()
     sup = _Supervisor(consumer, names, clock, beacon, memory, parent_conn, progress)
-    with _signals_recorded() as caught:
+    with signals_recorded() as caught:
         proc = ctx.Process(target=_child_main, daemon=True,
                            args=(job, child_conn, beacon, memory, os.getpid(),
                                  [*cleanup, *_scratch_folder()]))
