@@ -976,3 +976,20 @@ def test_a_bad_value_from_a_parameter_set_names_that_file(engine, system_with_fm
                      f"plant={bad}", "--set", "plant.M22=-3"], capsys, tmp_path,
                     tmpdir_for_runs, "M22", "-3")
     assert "heavy.ssv" not in line
+
+
+@pytest.mark.parametrize("block", [1, 7, 1000])
+def test_the_summary_streamed_in_blocks_equals_the_summary_of_the_whole(block):
+    """Settle times, switches and the 5 s window across block boundaries (6 s run)."""
+    from auvcosim.analysis.results import Summary, summary
+    from auvcosim.simulation import simulate
+
+    res = simulate(REPO / "ssp", engine="native", stop_time=6.0, settings=["supervisor.seed=4"])
+    whole = summary(res.data)
+    assert whole["n_switches"] >= 1 and whole["settle_time_0_1m"] is not None
+    rows = np.column_stack([res[n] for n in res.names])
+    acc = Summary()
+    acc.begin(res.names, len(rows))
+    for i in range(0, len(rows), block):
+        acc.rows(rows[i:i + block])
+    assert acc.result() == whole

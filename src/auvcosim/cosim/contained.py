@@ -33,6 +33,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import faulthandler
+import gc
 import math
 import mmap
 import os
@@ -385,7 +386,11 @@ def run_contained(job: Callable[[Any, Beacon], CosimResult], consumer: RowConsum
         proc = ctx.Process(target=_child_main, daemon=True,
                            args=(job, child_conn, beacon, memory, os.getpid(),
                                  [*cleanup, *_scratch_folder()]))
-        proc.start()
+        gc.freeze()  # the child's collector then leaves the inherited objects (and pages) alone
+        try:
+            proc.start()
+        finally:
+            gc.unfreeze()
         child_conn.close()
         try:
             try:
