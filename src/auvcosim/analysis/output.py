@@ -39,6 +39,8 @@ from ..files import process_alive
 __all__ = ["CsvWriter", "MatWriter", "writer_for", "sweep", "partial_pattern", "OUTPUT_SUFFIXES"]
 
 OUTPUT_SUFFIXES = (".csv", ".mat")
+#: Rows formatted as text at once (the writer's memory is this many rows of text).
+_TEXT_ROWS = 256
 _PARTIAL = ".partial"
 
 
@@ -155,8 +157,10 @@ class CsvWriter(_Writer):
         assert self._file is not None
         if not len(block):
             return
-        text = "".join([",".join(map(repr, r)) + "\r\n" for r in block.tolist()])
-        self._file.block(text.encode())
+        for i in range(0, len(block), _TEXT_ROWS):  # the text of a few rows at a time
+            part = block[i:i + _TEXT_ROWS]
+            text = "".join([",".join(map(repr, r)) + "\r\n" for r in part.tolist()])
+            self._file.block(text.encode())
         self._count(block)
 
     def finish(self, failure: str | None = None) -> None:
