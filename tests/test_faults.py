@@ -285,13 +285,13 @@ def test_kill_9_during_the_write_keeps_the_previous_file(tmp_path):
     proc = _long_run(out, tmp)
     _wait_for(lambda: _started_writing(out.parent), what="the write to start")
     os.kill(proc.pid, signal.SIGKILL)
-    _, err = proc.communicate()
-    assert proc.returncode == -signal.SIGKILL
-    assert err.strip() == ""  # a killed process says nothing
+    assert proc.wait() == -signal.SIGKILL
     assert out.read_text() == "previous\n"
     # the child, told of its parent's death, removes the temporary file and folder
     _wait_for(lambda: not _partials(out.parent) and not list(tmp.iterdir()), 20,
               "the child to clean up")
+    _, err = proc.communicate(timeout=20)  # the child has closed the pipes too
+    assert err.strip() == ""  # a killed process says nothing
     _only(out.parent, "r.csv")
 
 
@@ -993,3 +993,45 @@ def test_the_summary_streamed_in_blocks_equals_the_summary_of_the_whole(block):
     for i in range(0, len(rows), block):
         acc.rows(rows[i:i + block])
     assert acc.result() == whole
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        return [int(x) for x in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        return []
+
+
+def _gone(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] in ("Z", "X")
+    except OSError:
+        return True
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="reads /proc")
+def test_kill_9_of_the_parent_while_an_fmu_loops_leaves_no_orphan(faulty_binary, tmp_path):
+    """The child is stuck in the FMU's native loop when its parent is killed: its watch thread
+    still removes the temporary file and folder and ends it."""
+    tmp, out = tmp_path / "tmp", tmp_path / "out" / "r.csv"
+    tmp.mkdir()
+    out.parent.mkdir()
+    out.write_text("previous\n")
+    system = _faulty_system(tmp_path / "sys", "Loop", faulty_binary)
+    proc = _cli_process(["simulate", str(system), "--output-file", str(out), "--step-timeout",
+                         "0", "--quiet"], tmp, start_new_session=True)
+    _wait_for(lambda: _partials(out.parent) and _children(proc.pid), what="the run to start")
+    child = _children(proc.pid)[0]
+    time.sleep(1.0)  # the child is now in the FMU's endless loop
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()  # not communicate(): a surviving child would hold the pipes open
+    try:
+        _wait_for(lambda: _gone(child), 20, "the orphaned child to end")
+    finally:
+        if not _gone(child):  # do not leave it spinning
+            os.kill(child, signal.SIGKILL)
+    _wait_for(lambda: not _partials(out.parent) and not list(tmp.iterdir()), 20,
+              "the temporary files to go")
+    assert out.read_text() == "previous\n"
+    proc.communicate(timeout=20)

@@ -18,8 +18,9 @@ runs the algorithm, and the parent only supervises and consumes the rows:
   child with SIGKILL and the run as a failure.
 * **Signals:** while supervising, SIGINT and SIGTERM are recorded, not raised; the parent then
   stops the child itself and reports an interruption (never an FMU failure). The child ignores
-  SIGINT (a Ctrl-C reaches the whole process group) and, on Linux, gets SIGTERM when the
-  parent dies (``PR_SET_PDEATHSIG``): it then removes the run's temporary files and exits.
+  SIGINT (a Ctrl-C reaches the whole process group) and, when the parent dies (SIGTERM by
+  ``PR_SET_PDEATHSIG`` on Linux, and a thread that watches its parent, which also runs while
+  an FMU's native code loops), removes the run's temporary files and exits.
 * **Temporary files** of a run (extracted archives and FMUs) live in one folder,
   :func:`scratch`, which the parent removes whatever happened; folders left by a process that
   was killed with SIGKILL are removed by the next run.
@@ -41,6 +42,7 @@ import shutil
 import signal
 import sys
 import tempfile
+import threading
 import time as _time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -170,18 +172,29 @@ class _SharedSink:
 def _die_with_parent(parent: int, cleanup: Sequence[Path]) -> None:
     """On Linux, SIGTERM when the parent dies; then remove ``cleanup`` and exit."""
 
-    def on_term(signum: int, frame: Any) -> None:
-        if os.getppid() == parent:  # the parent lives and stops us itself when it decides
-            return
+    def clean_and_exit(code: int) -> None:
         for path in cleanup:
             for p in path.parent.glob(path.name) if "*" in path.name else [path]:
                 if p.is_dir():
                     shutil.rmtree(p, ignore_errors=True)
                 else:
                     p.unlink(missing_ok=True)
-        os._exit(128 + signum)
+        os._exit(code)
+
+    def on_term(signum: int, frame: Any) -> None:
+        if os.getppid() == parent:  # the parent lives and stops us itself when it decides
+            return
+        clean_and_exit(128 + signum)
+
+    def orphan_watch() -> None:
+        """The same from a thread, for a child stuck in an FMU's native code (ctypes releases
+        the GIL during the call, so this thread runs while the main one is stuck)."""
+        while os.getppid() == parent:
+            _time.sleep(0.2)
+        clean_and_exit(128 + signal.SIGTERM)
 
     signal.signal(signal.SIGTERM, on_term)
+    threading.Thread(target=orphan_watch, name="auvcosim-orphan-watch", daemon=True).start()
     if sys.platform.startswith("linux"):
         with contextlib.suppress(Exception):
             libc = ctypes.CDLL(None, use_errno=True)
