@@ -20,6 +20,12 @@ BAD_SETTINGS = [
     (["--set", "rudder.x=3"], "rudder"),
     (["--set", "supervisor.n_candidates=2.5"], "n_candidates"),
     (["--set", "supervisor.bank_file=/nonexistent/bank.csv"], "bank.csv"),
+    (["--set", "supervisor.selection=2"], "selection"),
+    (["--set", "supervisor.forgetting=-1"], "forgetting"),
+    (["--set", "supervisor.continuous=1"], "needs cost_form = 1"),
+    (["--set", "supervisor.refine_fraction=1.5"], "refine_fraction"),
+    (["--set", "plant.M22_after=0"], "M22_after"),
+    (["--set", "plant.change_time=inf"], "change_time"),
     (["--set", "plant.M11=100", "--set", "plant.M11=101"], "given twice"),
     (["--step", "plant=0.0015"], "multiple"),
     (["--step", "plant=0"], "> 0"),
@@ -31,6 +37,9 @@ BAD_SETTINGS = [
     (["--stop-time", "0"], "stop time"),
     (["--parameter-set", "plant"], "COMPONENT=FILE.ssv"),
     (["--parameter-set", "hull=x.ssv"], "hull"),
+    (["--variant", "squall"], "no variant 'squall'"),
+    (["--variant", "payload", "--set", "plant.M33_after=-135"], "M33_after"),
+    (["--variant", "payload_baseline", "--set", "plant.change_time=nan"], "change_time"),
 ]
 
 
@@ -45,4 +54,35 @@ def test_simulate_refuses_bad_settings(engine, args, match, system_with_fmus, ca
     (a, m) for a, m in BAD_SETTINGS if a[0] in ("--set", "--parameter-set")])
 def test_verify_refuses_the_same_settings(args, match, system_with_fmus, tmp_path, capsys):
     rc = main(["verify", str(system_with_fmus), "--output-dir", str(tmp_path / "v"), *args])
+    assert_bad_input(rc, capsys, match)
+
+
+def _toml_value(text: str) -> str:
+    """A ``--set``/``--step`` value as the TOML a campaign spec would hold (a number if it
+    reads as one, else a string)."""
+    for kind in (int, float):
+        try:
+            kind(text)
+        except ValueError:
+            continue
+        return text
+    return f'"{text}"'
+
+
+_FLAG_TO_KEY = {"--set": "{}", "--step": "steps.{}", "--parameter-set": "parameter_set.{}"}
+
+
+@pytest.mark.parametrize(("args", "match"), [
+    (a, m) for a, m in BAD_SETTINGS
+    if len(a) == 2 and "=" in a[1] and not m.startswith(("COMPONENT", "given"))])
+def test_campaign_refuses_the_same_settings(args, match, tmp_path, capsys):
+    """A campaign's keys are the ``--set`` / ``--step`` / ``--parameter-set`` targets: the same
+    bad values get the same exit 2 naming them, before any run."""
+    from conftest import REPO
+
+    key, _, value = args[1].partition("=")
+    spec = tmp_path / "c.toml"
+    spec.write_text(f'system = "{REPO / "ssp"}"\nengine = "native"\nstop_time = 1.0\n[grid]\n'
+                    f'"{_FLAG_TO_KEY[args[0]].format(key)}" = [{_toml_value(value)}]\n')
+    rc = main(["campaign", str(spec), "--workers", "1", "--output-dir", str(tmp_path / "o")])
     assert_bad_input(rc, capsys, match)

@@ -41,7 +41,7 @@ def test_quick_run_reports_every_section(quick):
         assert _positive(e["in_process_s"]) and _positive(e["contained_s"])
     assert report["meta"]["quick"] is True and report["meta"]["cpus"] >= 1
     for title in ("Scenario", "One communication step per FMU", "Supervisor step vs candidates",
-                  "Memory", "Contained runs", "Targets"):
+                  "Supervisor step per mode", "Memory", "Contained runs", "Targets"):
         assert title in stdout
 
 
@@ -86,6 +86,13 @@ def test_fmu_step_and_supervisor_scaling_figures(quick):
         assert _positive(e["native_us"]) and _positive(e["fmi_us"])
         assert _positive(e["native_ratio_to_20"]) and _positive(e["fmi_ratio_to_20"])
     assert sizes["20"]["native_ratio_to_20"] == 1.0
+    modes = report["supervisor_scaling"]["modes"]
+    assert {"paper", "per DOF", "Gram, per DOF", "refinement, per DOF",
+            "continuous, per DOF"} <= set(modes)
+    for e in modes.values():
+        assert list(e) == ["20", "1000", "5000"]
+        assert all(_positive(v["us"]) and _positive(v["ratio_to_paper"]) for v in e.values())
+    assert all(v["ratio_to_paper"] == 1.0 for v in modes["paper"].values())
 
 
 @pytest.mark.slow
@@ -105,3 +112,21 @@ def test_memory_and_targets(quick):
     for t in targets:
         assert set(t) >= {"target", "value", "goal", "met"}
         assert t["met"] in (True, False, None)
+
+
+@pytest.mark.slow
+def test_campaign_benchmark_quick_run(tmp_path):
+    """``benchmarks/campaign.py --quick``: runs to the end and reports sane figures (no timing
+    asserted), and the 1- and 2-worker tables are equal."""
+    out = tmp_path / "campaign.json"
+    proc = subprocess.run(
+        [sys.executable, str(REPO / "benchmarks" / "campaign.py"), "--quick", "--json", str(out)],
+        cwd=tmp_path, capture_output=True, text=True, timeout=600, check=False)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    report = json.loads(out.read_text())
+    for key in ("loop_s", "campaign_1_s", "campaign_2_s", "campaign_2_with_startup_s",
+                "mean_run_s", "speedup_2"):
+        assert _positive(report[key]), key
+    assert math.isfinite(report["overhead_1_pct"]) and math.isfinite(report["overhead_2_pct"])
+    assert report["tables_equal"] is True
+    assert "Campaign benchmark" in proc.stdout and "targets" in proc.stdout

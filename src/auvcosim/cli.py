@@ -1,4 +1,4 @@
-"""Command line: ``auvcosim pack | simulate | verify | reproduce``.
+"""Command line: ``auvcosim pack | simulate | variants | verify | reproduce | campaign``.
 
 Exit codes: 0 ok, 1 the run failed (results so far are written and marked) or, for ``verify``,
 the verification failed (e.g. A_C not Hurwitz; the report is still written), 2 bad input,
@@ -25,6 +25,7 @@ from .errors import InputError as BadInput
 __all__ = ["main", "console_main", "BadInput"]
 
 DEFAULT_SYSTEM = "ssp"
+BANK_STUDY = "ssp/campaigns/bank_study.toml"
 #: Seconds one FMI call may take before ``simulate`` stops the run (``--step-timeout``).
 DEFAULT_STEP_TIMEOUT = 60.0
 
@@ -124,6 +125,10 @@ def _add_system_options(p: argparse.ArgumentParser) -> None:
                    help="set a parameter or the start value of an unconnected input")
     p.add_argument("--parameter-set", action="append", default=[], metavar="COMPONENT=FILE.ssv",
                    help="apply an SSV parameter set on top of the SSD's bindings")
+    _add_archive_options(p)
+
+
+def _add_archive_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--archive-max-size", type=float, default=None, metavar="BYTES",
                    help="largest total uncompressed size of an .ssp or .fmu archive "
                         "(default 2 GiB)")
@@ -177,7 +182,8 @@ def cmd_simulate(args) -> int:
         prepared = prepare(args.system, engine=args.engine, algorithm=args.algorithm,
                            stop_time=args.stop_time, base_step=args.base_step,
                            steps=_steps(args.step), settings=args.settings,
-                           parameter_sets=_parameter_sets(args.parameter_set))
+                           parameter_sets=_parameter_sets(args.parameter_set),
+                           variant=args.variant)
         _not_inputs({"--output-file": out, "--summary": summary_path}, input_files(prepared))
         _fits_on_disk(out, prepared)
         return _run_and_write(args, prepared, out, summary_path, timeouts)
@@ -241,7 +247,8 @@ def _run_and_write(args, prepared, out: Path | None, summary_path: Path | None,
         written = _finish_output(writer, failure, bar is not None)
         summ = acc.result(result.wall_time_s if result is not None else None)
         summ.update(engine=args.engine, algorithm=args.algorithm, steps=prepared.steps,
-                    roles=prepared.spec.roles(), complete=failure is None, failure=failure)
+                    variant=prepared.spec.variant, roles=prepared.spec.roles(),
+                    complete=failure is None, failure=failure)
         if summary_path is not None:
             write_summary(summ, summary_path)
     if late and not failure:
@@ -257,9 +264,24 @@ def _run_and_write(args, prepared, out: Path | None, summary_path: Path | None,
         return code
     if not args.quiet:
         wall = result.wall_time_s if result is not None else 0.0
+        controller = prepared.spec.roles().get("controller")
+        bank = f"selected {summ.get('selected')}, {summ.get('n_switches')} switches" \
+            if summ.get("selected") is not None else f"{controller or 'no controller'}: no bank"
         print(f"{args.engine}/{args.algorithm}: {summ.get('final_time', 0):g} s simulated in "
-              f"{wall:.2f} s; selected {summ.get('selected')}, "
-              f"{summ.get('n_switches')} switches, settle(0.1 m) {summ.get('settle_time_0_1m')} s")
+              f"{wall:.2f} s; {bank}, settle(0.1 m) {summ.get('settle_time_0_1m')} s")
+    return 0
+
+
+def cmd_variants(args) -> int:
+    from .ssp.read import load_system, variants
+
+    for name in variants(args.system):
+        spec = load_system(args.system, name)
+        try:
+            models = ", ".join(f"{n} ({c.model})" for n, c in spec.components.items())
+            print(_one_line(f"{name}: {spec.description}; {models}"))
+        finally:
+            spec.close()
     return 0
 
 
@@ -301,8 +323,56 @@ def cmd_verify(args) -> int:
 def cmd_reproduce(args) -> int:
     from .analysis.reproduce import reproduce
 
-    return reproduce(_output_dir(args.output_dir), system=args.system, paper_cost=args.paper_cost,
-                     study=not args.no_study)
+    out = _output_dir(args.output_dir)
+    bank_dir, failed = None, 0
+    if args.bank_study:
+        from .campaign import run
+
+        bank_dir = out / "bank_study"
+        result = run(args.bank_study, output_dir=bank_dir, workers=args.workers,
+                     progress=sys.stderr.isatty())
+        failed = len(result.failed)
+        if failed:
+            print(f"auvcosim reproduce: {failed} bank-study runs failed (see "
+                  f"{bank_dir / 'runs.csv'})", file=sys.stderr)
+    code = reproduce(out, system=args.system, paper_cost=args.paper_cost,
+                     study=not args.no_study, beyond=not args.no_beyond,
+                     bank_study=bank_dir)
+    return code or (1 if failed else 0)
+
+
+def cmd_campaign(args) -> int:
+    from .campaign import run
+
+    result = run(args.spec, output_dir=args.output_dir and _output_dir(args.output_dir),
+                 workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                 keep_traces=args.keep_traces, progress=not args.quiet and sys.stderr.isatty())
+    failed = len(result.failed)
+    if not args.quiet:
+        print(f"campaign {result.spec.title}: {len(result.rows)} of {len(result.spec.runs)} runs "
+              f"({result.executed} run now, {result.skipped} already done), {failed} failed; "
+              f"wrote {result.output_dir / 'index.html'}")
+    if failed:
+        print(f"auvcosim campaign: {failed} runs failed; their messages are in "
+              f"{result.output_dir / 'runs.csv'}", file=sys.stderr)
+    return 1 if failed or not result.complete else 0
+
+
+def _add_campaign_parser(sub) -> None:
+    p = sub.add_parser("campaign", help="many runs of a TOML spec, on Dask")
+    p.add_argument("spec", help="campaign spec (.toml)")
+    p.add_argument("--output-dir", default=None,
+                   help="where the table, the runs and index.html go "
+                        "(default build/campaign/<spec name>)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="local worker processes (default: one per core; 1: in this process)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run on an existing Dask cluster, e.g. tcp://host:8786")
+    p.add_argument("--resume", action="store_true", help="run only what DIR is missing")
+    p.add_argument("--keep-traces", action="store_true",
+                   help="also write each run's result CSV to DIR/runs/<id>/results.csv")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_campaign)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -317,6 +387,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("simulate", help="co-simulate a system")
     p.add_argument("system", help=".ssp archive, .ssd file or the ssp/ folder")
+    p.add_argument("--variant", default=None, metavar="NAME",
+                   help="one of the system's variants, <NAME>.ssd beside SystemStructure.ssd "
+                        "(`auvcosim variants SYSTEM` lists them; default nominal)")
     p.add_argument("--engine", choices=("fmi", "native"), default="fmi")
     p.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default="gauss-seidel")
     p.add_argument("--stop-time", type=float, default=None)
@@ -335,6 +408,11 @@ def build_parser() -> argparse.ArgumentParser:
                         f"0: none (default {DEFAULT_STEP_TIMEOUT:g})")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("variants", help="list the variants of a system (its SSDs)")
+    p.add_argument("system", nargs="?", default=DEFAULT_SYSTEM)
+    _add_archive_options(p)
+    p.set_defaults(func=cmd_variants)
 
     p = sub.add_parser("verify", help="stability verification report (python-control)")
     p.add_argument("system", nargs="?", default=DEFAULT_SYSTEM)
@@ -356,7 +434,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also run with the paper's cost weighting alpha = 1e-8")
     p.add_argument("--no-study", action="store_true",
                    help="skip the study of the supervisor's step (16 runs)")
+    p.add_argument("--no-beyond", action="store_true",
+                   help="skip the section 'Beyond the paper' (the supervisor's modes and a "
+                        "changing plant, about 30 runs)")
+    p.add_argument("--bank-study", nargs="?", const=BANK_STUDY, default=None, metavar="SPEC",
+                   help="also run the bank-size campaign (default spec "
+                        f"{BANK_STUDY}: 60 runs) and add its section")
+    p.add_argument("--workers", type=int, default=None,
+                   help="worker processes for --bank-study (default: one per core)")
     p.set_defaults(func=cmd_reproduce)
+    _add_campaign_parser(sub)
     return parser
 
 

@@ -38,7 +38,7 @@ from .errors import SystemDescriptionError
 
 __all__ = ["EPOCH", "write_atomic", "write_zip", "process_alive", "ArchiveLimits",
            "archive_limits", "current_limits", "check_archive", "extract_archive",
-           "unsafe_member", "parse_xml", "read_member"]
+           "unsafe_member", "parse_xml", "read_member", "archive_names"]
 
 #: The timestamp of every entry (the earliest a zip can hold).
 EPOCH = (1980, 1, 1, 0, 0, 0)
@@ -229,6 +229,14 @@ def extract_archive(path: Path, dest: Path, label: object = None) -> Path:
                 raise SystemDescriptionError(f"{label}: entry {info.filename!r} cannot be "
                                              f"extracted ({exc})") from None
     return dest
+
+
+def archive_names(path: Path, label: object = None) -> list[str]:
+    """The entry names of an archive, every entry checked (:func:`check_archive`) as if it
+    were to be extracted: a hostile archive is refused before anything is listed."""
+    label = path if label is None else label
+    with _open_zip(Path(path), label) as z:
+        return [i.filename for i in check_archive(z, label)]
 
 
 def read_member(path: Path, member: str, label: object = None) -> bytes | None:

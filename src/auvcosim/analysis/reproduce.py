@@ -3,18 +3,17 @@
 Runs the paper's scenario (20 candidates drawn uniformly in the bounds of Tables 1 and 2, 20 s,
 L1 = 25, L2 = 625, eta(0) = [1, 1, 0.5, 0.1]) with the working defaults, the paper's own cost
 weighting (alpha = 1e-8) beside it, and a study of the supervisor's communication step, and
-writes ``index.html`` with everything, the figures as PNG, and the numbers as JSON/CSV.
+writes ``index.html`` with everything, the figures as PNG, and the numbers as JSON/CSV. The
+section "Beyond the paper" (the supervisor's modes, a changing plant) is
+:mod:`auvcosim.analysis.beyond`.
 """
 
 from __future__ import annotations
 
-import csv
-import io
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import SystemDescriptionError
 from ..files import write_atomic
 from ..model.parameters import (
     BOUNDS,
@@ -25,21 +24,16 @@ from ..model.parameters import (
     SUPERVISOR_DEFAULTS,
     UNITS,
 )
-from ..model.variables import COMPONENT_MODELS, DOF
-from ..simulation import simulate
+from ..model.variables import DOF
 from ..ssp.read import load_system
+from . import bank_study as bank_study_
 from . import claims as claims_
 from . import report
 from .bank import BankRecorder
+from .beyond import beyond as beyond_section
 from .claims import PAPER_CONVERGENCE_TIME, verdict
-from .results import (
-    summary,
-    tracking_error,
-    with_role_names,
-    write_csv,
-    write_json,
-    write_summary,
-)
+from .results import summary, tracking_error, write_csv, write_json, write_rows, write_summary
+from .roles import SHIPPED_NAMES, loop_names, simulate_by_role
 
 __all__ = ["run_scenario", "step_study", "reproduce"]
 
@@ -47,26 +41,15 @@ STUDY_STEPS = (1e-3, 2e-3, 5e-3, 1e-2)
 STUDY_SEEDS = (1, 2, 3, 4)
 
 
-def _roles(system) -> dict[str, str]:
-    """Role -> component of ``system``; the scenario needs all three."""
-    spec = load_system(system)
-    roles = spec.roles()
-    missing = [r for r in COMPONENT_MODELS if r not in roles]
-    if missing:
-        raise SystemDescriptionError(f"{spec.origin or spec.path}: reproduce needs a "
-                                     f"{', '.join(missing)} (models "
-                                     f"{', '.join(COMPONENT_MODELS[r] for r in missing)})")
-    return roles
-
-
 def run_scenario(system, settings=(), steps=None, record_costs=False):
     """One run on the native engine (it agrees with the FMUs to 1e-9, see tests/test_master.py
     and it exposes every candidate's cost); returns (result, summary, (t, J) or None, bank).
 
-    ``settings`` and ``steps`` name the components by role (``supervisor.seed=2``); the
-    result's columns are named by role too, whatever the system calls its components."""
-    roles = _roles(system)
-    sup = roles["supervisor"]
+    ``settings`` and ``steps`` name the components as the shipped loop does
+    (``supervisor.seed=2``); the result's columns are named so too, whatever the system calls
+    its components (:mod:`auvcosim.analysis.roles`)."""
+    names = loop_names(system)
+    sup = names["supervisor"]
     rec = BankRecorder(sup) if record_costs else None
     banks = {}
 
@@ -76,14 +59,8 @@ def run_scenario(system, settings=(), steps=None, record_costs=False):
         if rec is not None:
             rec(k, t, units)
 
-    def by_name(key: str) -> str:
-        role, dot, rest = key.partition(".")
-        return f"{roles.get(role, role)}{dot}{rest}"
-
-    res = simulate(system, engine="native", settings=[by_name(s) for s in settings],
-                   steps={by_name(k): v for k, v in (steps or {}).items()}, observer=observer)
-    res.data = with_role_names(res.data, roles)
-    summ = summary(res.data, res.wall_time_s, roles={r: r for r in roles})
+    res = simulate_by_role(system, settings, steps, names, observer=observer)
+    summ = summary(res.data, res.wall_time_s, roles=SHIPPED_NAMES)
     return res, summ, ((res["time"], rec.arrays()["J"]) if rec else None), banks.get("bank")
 
 
@@ -282,22 +259,18 @@ def _table(rows: list[dict]) -> str:
     return report.table([list(r.values()) for r in rows], header=list(rows[0]), digits=6)
 
 
-def _write_rows(path: Path, rows: list[dict]) -> None:
-    buf = io.StringIO(newline="")
-    w = csv.DictWriter(buf, fieldnames=list(rows[0]))
-    w.writeheader()
-    w.writerows(rows)
-    write_atomic(path, buf.getvalue())
-
-
-def reproduce(output_dir: Path, system="ssp", paper_cost: bool = False, study: bool = True) -> int:
-    """Run everything and write the report; returns the exit code."""
+def reproduce(output_dir: Path, system="ssp", paper_cost: bool = False, study: bool = True,
+              beyond: bool = True, bank_study: Path | None = None) -> int:
+    """Run everything and write the report; returns the exit code. ``beyond``: also the section
+    "Beyond the paper" (about 30 runs). ``bank_study`` is the folder of a finished bank-size
+    campaign (:mod:`auvcosim.analysis.bank_study`) whose section the report adds."""
     out = Path(output_dir)
     res, summ, t_J, bank = run_scenario(system, record_costs=True)
     out.mkdir(parents=True, exist_ok=True)  # after the first run has checked the input
     spec = load_system(system)
-    hysteresis = float(spec.components[spec.roles()["supervisor"]].parameters.get(
+    hysteresis = float(spec.components[spec.roles()["controller"]].parameters.get(
         "hysteresis", SUPERVISOR_DEFAULTS["hysteresis"]))
+    spec.close()
     write_csv(res.data, out / "paper_scenario.csv")
     write_summary(summ, out / "summary.json")
     paper, spreads = None, {"working": cost_spread(t_J)}
@@ -308,21 +281,24 @@ def reproduce(output_dir: Path, system="ssp", paper_cost: bool = False, study: b
         spreads["paper"] = cost_spread(paper_J)
         write_summary(paper, out / "summary_paper_cost.json")
     table = _parameter_table(summ)
-    _write_rows(out / "tables_1_2.csv", table)
+    write_rows(out / "tables_1_2.csv", table)
     near = _nearness(bank, summ["selected"])
     claims = _claims(res.data, summ, paper, near, len(bank), spreads, hysteresis)
     study_rows = step_study(system) if study else []
     if study_rows:
-        _write_rows(out / "step_study.csv", study_rows)
+        write_rows(out / "step_study.csv", study_rows)
     figures = _figures(res, t_J, out)
+    extra = [beyond_section(system, out)] if beyond else []
     write_json({"claims": claims, "nearness": near, "summary": summ,
                 "paper_cost_summary": paper, "step_study": study_rows}, out / "claims.json")
-    _write_html(out / "index.html", summ, table, claims, study_rows, paper, figures)
+    if bank_study is not None:
+        extra.append(bank_study_.section(bank_study, out))
+    _write_html(out / "index.html", summ, table, claims, study_rows, paper, figures, extra)
     print(f"wrote {out / 'index.html'}")
     return 0
 
 
-def _write_html(path, summ, table, claims, study_rows, paper, figures) -> None:
+def _write_html(path, summ, table, claims, study_rows, paper, figures, extra=()) -> None:
     intro = report.paragraph(
         "Scenario: 20 candidates uniform in the bounds of Tables 1 and 2 (seed 1), 20 s, "
         "L1 = 25, L2 = 625, eta(0) = [1, 1, 0.5, 0.1], psi_des = pi/3 (garbled in the paper's "
@@ -342,5 +318,6 @@ def _write_html(path, summ, table, claims, study_rows, paper, figures) -> None:
             "step (plant 1 ms). matches_1ms: same candidate, settle time within 20 ms, steady "
             "error within 25 %.") + _table(study_rows)))
     sections.append(("Figures", "".join(figures)))
+    sections.extend(extra)
     write_atomic(path, report.html_page("auvcosim: the paper's experiment reproduced",
                                         sections, intro=intro))

@@ -1,6 +1,6 @@
 """Result arrays: CSV/MAT files and the summary metrics of the interface contract.
 
-The summary finds the plant, the supervisor and the trajectory by their FMU model (their
+The summary finds the plant, the controller and the trajectory by their FMU model (their
 *role*), whatever the components are called, and computes the keys whose roles the system has
 (:data:`SUMMARY_ROLES`). :class:`Summary` accumulates them block by block as a run streams its
 rows; :func:`summary` does it for a result in memory.
@@ -9,6 +9,7 @@ rows; :func:`summary` does it for a result in memory.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 from collections.abc import Mapping, Sequence
@@ -19,7 +20,7 @@ import numpy as np
 
 from ..files import write_atomic
 from ..model.parameters import PARAMETER_ORDER
-from ..model.variables import COMPONENT_MODELS, DOF, INTERFACES
+from ..model.variables import DOF, INTERFACES, ROLE_MODELS
 from ..ssp.system import find_roles
 from .output import CsvWriter, MatWriter
 
@@ -36,9 +37,12 @@ __all__ = [
     "SUMMARY_ROLES",
     "Summary",
     "summary",
+    "CONTROLLER_MODELS",
+    "controller_component",
     "write_summary",
     "jsonable",
     "write_json",
+    "write_rows",
 ]
 
 
@@ -109,9 +113,9 @@ def write_results(data: np.ndarray, path: Path, failure: str | None = None) -> N
 
 def result_roles(data: np.ndarray, components: Mapping[str, str] | None = None
                  ) -> dict[str, str]:
-    """Role (``plant``, ``supervisor``, ``trajectory``) -> component name in a result: from
-    ``components`` (component -> FMU model, a result's ``extra["components"]``), else from
-    the columns (the first component that has every output of the role's model)."""
+    """Role (``plant``, ``controller``, ``trajectory``) -> component name in a result: from
+    ``components`` (component -> FMU model, a result's ``extra["models"]``), else from
+    the columns (the first component that has every output of one of the role's models)."""
     if components:
         return find_roles(components)
     return roles_from_columns(_names(data))
@@ -119,15 +123,18 @@ def result_roles(data: np.ndarray, components: Mapping[str, str] | None = None
 
 def roles_from_columns(columns: Sequence[str]) -> dict[str, str]:
     """Roles found by their outputs: ``c`` plays ``plant`` if every ``c.<AuvPlant output>``
-    is a column."""
+    is a column (for a role of several models, :data:`~auvcosim.model.variables.ROLE_MODELS`,
+    the first model that some component matches)."""
     have = set(columns)
     prefixes = list(dict.fromkeys(c.rpartition(".")[0] for c in columns if "." in c))
     out = {}
-    for role, model in COMPONENT_MODELS.items():
-        outputs = INTERFACES[model].output_names
-        for p in prefixes:
-            if all(f"{p}.{o}" in have for o in outputs):
-                out[role] = p
+    for role, models in ROLE_MODELS.items():
+        for model in models:
+            outputs = INTERFACES[model].output_names
+            match = next((p for p in prefixes if all(f"{p}.{o}" in have for o in outputs)),
+                         None)
+            if match is not None:
+                out[role] = match
                 break
     return out
 
@@ -165,18 +172,25 @@ def settle_time(t: np.ndarray, err_norm: np.ndarray, threshold: float) -> float 
 
 #: The roles each summary key needs; a key whose roles the system lacks is left out.
 SUMMARY_ROLES: dict[str, tuple[str, ...]] = {
-    "selected": ("supervisor",),
-    "estimates": ("supervisor",),
-    "n_switches": ("supervisor",),
-    "switch_times": ("supervisor",),
+    "selected": ("controller",),
+    "selected_per_dof": ("controller",),
+    "estimates": ("controller",),
+    "n_switches": ("controller",),
+    "switch_times": ("controller",),
     "settle_time_0_1m": ("plant", "trajectory"),
     "settle_time_1cm": ("plant", "trajectory"),
     "steady_error_rms": ("plant", "trajectory"),
-    "peak_force": ("supervisor",),
+    "peak_force": ("controller",),
     "final_time": (),
     "wall_time_s": (),
 }
 _THRESHOLDS = {"settle_time_0_1m": 0.1, "settle_time_1cm": 0.01}
+#: The columns (``<component>.<name>``) a component needs to play its role in the summary.
+_ROLE_COLUMNS: dict[str, tuple[str, ...]] = {
+    "plant": DOF,
+    "controller": tuple(f"T{d}" for d in DOF),
+    "trajectory": tuple(f"{d}_des" for d in DOF),
+}
 
 
 class _Settle:
@@ -213,6 +227,11 @@ class Summary:
     ``roles`` maps a role to its component (:func:`auvcosim.ssp.system.find_roles`); without
     it the roles are found from the columns. Keys whose roles are missing are left out
     (:data:`SUMMARY_ROLES`).
+
+    A *switch* is any change of the candidate in the loop from one row to the next: its bank
+    row (``selected``, and ``selected_x .. selected_psi`` per DOF) or its parameters
+    (``M11_hat .. D44_hat``: a continuous candidate has no row). A controller without a bank
+    (the adaptive baseline: no ``selected``) has ``selected`` None and no switches.
     """
 
     def __init__(self, roles: Mapping[str, str] | None = None, window: float = 5.0):
@@ -225,19 +244,24 @@ class Summary:
         index = {c: i for i, c in enumerate(columns)}
         self.columns = list(columns)
         self.have = {r: n for r, n in roles.items()
-                     if all(f"{n}.{o}" in index for o in INTERFACES[COMPONENT_MODELS[r]]
-                            .output_names)}
-        sup, pl, tr = (self.have.get(r) for r in ("supervisor", "plant", "trajectory"))
-        self.sel_col = index[f"{sup}.selected"] if sup else None
-        self.hat_cols = [index[f"{sup}.{p}_hat"] for p in PARAMETER_ORDER] if sup else []
-        self.force_cols = [index[f"{sup}.T{d}"] for d in DOF] if sup else []
+                     if r in _ROLE_COLUMNS and all(f"{n}.{c}" in index for c in _ROLE_COLUMNS[r])}
+        ctrl, pl, tr = (self.have.get(r) for r in ("controller", "plant", "trajectory"))
+        col = {} if ctrl is None else {c[len(ctrl) + 1:]: i for c, i in index.items()
+                                       if c.startswith(f"{ctrl}.")}
+        self.sel_col = col.get("selected")
+        self.dof_cols = {d: col[f"selected_{d}"] for d in DOF if f"selected_{d}" in col}
+        hats = [col.get(f"{p}_hat") for p in PARAMETER_ORDER]
+        self.hat_cols = [int(c) for c in hats if c is not None] if None not in hats else []
+        self.loop_cols = ([self.sel_col, *self.dof_cols.values(), *self.hat_cols]
+                          if self.sel_col is not None else [])
+        self.force_cols = [col[f"T{d}"] for d in DOF] if ctrl else []
         self.err_cols = ([(index[f"{tr}.{d}_des"], index[f"{pl}.{d}"]) for d in DOF]
                          if pl and tr else [])
         self.settle = {k: _Settle(v) for k, v in _THRESHOLDS.items()}
         self.tail_t: list[np.ndarray] = []
         self.tail_err: list[np.ndarray] = []
         self.switch_times: list[float] = []
-        self.prev_sel: float | None = None
+        self.prev_loop: np.ndarray | None = None
         self.peak = np.zeros(len(self.force_cols))
         self.last = np.zeros(len(columns))
         self.n = 0
@@ -248,12 +272,17 @@ class Summary:
         t = block[:, 0]
         self.n += len(block)
         self.last = block[-1].copy()
-        if self.sel_col is not None:
-            sel = block[:, self.sel_col]
-            before = np.concatenate([[sel[0] if self.prev_sel is None else self.prev_sel],
-                                     sel[:-1]])
-            self.switch_times += [float(x) for x in t[sel != before]]
-            self.prev_sel = float(sel[-1])
+        if self.loop_cols:
+            loop = block[:, self.loop_cols]
+            if self.prev_loop is None:  # the first row has no predecessor
+                changed = np.any(loop[1:] != loop[:-1], axis=1)
+                times = t[1:][changed]
+            else:
+                before = np.concatenate([self.prev_loop[None, :], loop[:-1]])
+                times = t[np.any(loop != before, axis=1)]
+            self.switch_times += [float(x) for x in times]
+            self.prev_loop = loop[-1].copy()
+        if self.force_cols:
             self.peak = np.maximum(self.peak, np.max(np.abs(block[:, self.force_cols]), axis=0))
         if self.err_cols:
             err = np.column_stack([block[:, a] - block[:, b] for a, b in self.err_cols])
@@ -275,10 +304,12 @@ class Summary:
         out: dict[str, Any] = {}
         if not self.n:
             return {"wall_time_s": wall_time_s}
-        if self.sel_col is not None:
-            out["selected"] = int(self.last[self.sel_col])
-            out["estimates"] = {p: float(self.last[c])
-                                for p, c in zip(PARAMETER_ORDER, self.hat_cols, strict=True)}
+        if self.force_cols:
+            out["selected"] = int(self.last[self.sel_col]) if self.sel_col is not None else None
+            out["selected_per_dof"] = {d: int(self.last[c]) for d, c in self.dof_cols.items()}
+            if self.hat_cols:
+                out["estimates"] = {p: float(self.last[c])
+                                    for p, c in zip(PARAMETER_ORDER, self.hat_cols, strict=True)}
             out["n_switches"] = len(self.switch_times)
             out["switch_times"] = list(self.switch_times)
         if self.err_cols:
@@ -288,7 +319,7 @@ class Summary:
             last = t >= t[-1] - self.window
             out["steady_error_rms"] = {d: float(np.sqrt(np.mean(err[last, i] ** 2)))
                                        for i, d in enumerate(DOF)}
-        if self.sel_col is not None:
+        if self.force_cols:
             out["peak_force"] = {d: float(v) for d, v in zip(DOF, self.peak, strict=True)}
         out["final_time"] = float(self.last[0])
         out["wall_time_s"] = wall_time_s
@@ -296,12 +327,26 @@ class Summary:
 
 
 def summary(data: np.ndarray, wall_time_s: float | None = None, window: float = 5.0,
-            roles: Mapping[str, str] | None = None) -> dict:
-    """The contract's summary metrics of a result (see :class:`Summary`)."""
-    acc = Summary(roles if roles is not None else result_roles(data), window)
+            roles: Mapping[str, str] | None = None, controller: str | None = None) -> dict:
+    """The contract's summary metrics of a result (see :class:`Summary`): ``roles`` (role ->
+    component) default to those of the columns (:func:`roles_from_columns`); ``controller``
+    names the component that computes the force, if the columns would not tell."""
+    found = dict(roles) if roles is not None else result_roles(data)
+    if controller is not None:
+        found["controller"] = controller
+    acc = Summary(found, window)
     acc.begin(_names(data), len(data))
     acc.rows(_block(data))
     return acc.result(wall_time_s)
+
+
+#: FMU models that play the controller's role in a closed loop.
+CONTROLLER_MODELS = ROLE_MODELS["controller"]
+
+
+def controller_component(models: Mapping[str, str] | None) -> str:
+    """The component whose model is a controller (``supervisor`` if none is named)."""
+    return find_roles(models or {}).get("controller", "supervisor")
 
 
 def jsonable(obj: Any) -> Any:
@@ -332,6 +377,15 @@ def write_json(obj: Any, path: Path, indent: int = 2) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     return write_atomic(path, json.dumps(jsonable(obj), indent=indent) + "\n")
+
+
+def write_rows(path: Path, rows: Sequence[Mapping[str, Any]]) -> Path:
+    """A table (one dict a row, the first row's keys the header) as CSV, atomically."""
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    w.writeheader()
+    w.writerows(rows)
+    return write_atomic(Path(path), buf.getvalue())
 
 
 def write_summary(summary_: dict[str, Any], path: Path) -> None:

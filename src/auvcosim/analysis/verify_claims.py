@@ -5,7 +5,8 @@ frozen record with ``to_json()``, none changes its inputs):
 
 * :func:`linearization_section`: the plant and every candidate's closed loop (computed torque
   with ``(Mh_i, Dh_i)``) linearized at frozen times of the simulated trajectory, with the worst
-  case over the candidate box (Lemma 2, feasibility);
+  case over the candidate box (Lemma 2, feasibility), and the loop with the candidate actually
+  in it at each point (per DOF, or a continuous candidate: not necessarily a bank row);
 * :func:`costs_section`: every candidate's cost ``J_i(t)`` of eq. 31, its monotonicity
   (Lemma 4, cost detectability) and the sign of ``dJ_i/dt``;
 * :func:`claims_section`: the paper's claims, each with a measured value, one criterion and a
@@ -56,6 +57,9 @@ class Linearization:
     selected_at_points: list[int]
     box_worst_max_real_part: list[float]
     true_parameters_jacobian_vs_A_C_max_abs_diff: float
+    #: the candidate actually in the loop at each point (:func:`stability.in_loop_checks`), its
+    #: bank row per DOF (-1: continuous) and its parameters
+    in_loop: dict[str, Any]
 
     def to_json(self) -> dict[str, Any]:
         lin = self.checks
@@ -77,6 +81,7 @@ class Linearization:
             "box_worst_max_real_part": self.box_worst_max_real_part,
             "true_parameters_jacobian_vs_A_C_max_abs_diff":
                 self.true_parameters_jacobian_vs_A_C_max_abs_diff,
+            "in_loop": self.in_loop,
         }
 
 
@@ -106,10 +111,17 @@ def linearization_section(run: RunColumns, setup: Setup, error_dynamics: ErrorDy
         for p in points)
     box_worst = [stab.box_worst_real_part(setup.plant, chi.box_lo, chi.box_hi, l1, l2,
                                           p["x"][4:]) for p in points]
+    idx = [p["index"] for p in points]
+    in_loop = {"method": "the same frozen-time linearization with the parameters in the loop at "
+                         "each point (per DOF they may come from different bank rows, or from "
+                         "no row: continuous minimisation)",
+               **stab.in_loop_checks(setup.plant, run.phi_hat[idx], l1, l2, points),
+               "rows_per_dof": run.selected_dof[idx], "parameters": run.phi_hat[idx]}
     return Linearization(checks=lin,
                          selected_at_points=[int(run.selected[p["index"]]) for p in points],
                          box_worst_max_real_part=box_worst,
-                         true_parameters_jacobian_vs_A_C_max_abs_diff=true_diff)
+                         true_parameters_jacobian_vs_A_C_max_abs_diff=true_diff,
+                         in_loop=in_loop)
 
 
 # -------------------------------------------------------------------------------- costs
@@ -129,20 +141,32 @@ class Costs:
     J_max: np.ndarray
     derivative_negative_fraction_median: float
     r_err: np.ndarray
+    #: the bank was refined during the run: a row's history holds several candidates
+    refined: bool = False
 
     def to_json(self) -> dict[str, Any]:
-        return {
+        out = {
             "n_candidates": self.n_candidates, "alpha": self.alpha, "rho": self.rho,
             "monotonicity": self.monotonicity,
             "J_final": self.J_final,
             "J_max": self.J_max,
             "derivative_negative_fraction_median": self.derivative_negative_fraction_median,
         }
+        if self.refined:
+            out["note"] = REFINED_NOTE
+        return out
 
 
-def costs_section(run: RunColumns, signals: Signals) -> Costs:
+#: What the cost histories mean when the bank was refined during the run.
+REFINED_NOTE = ("the bank was refined during the run (refine_period > 0): the history of a bank "
+                "row holds the costs of the candidates that held that row in turn (each drawn "
+                "with its whole-history cost), and the bank shown is the final one")
+
+
+def costs_section(run: RunColumns, signals: Signals, refined: bool = False) -> Costs:
     """Eq. 31 is a ratio, ``dJ/dt = (|e|^2 + alpha |T|^2 - J |r|^2) / (int |r|^2 + rho)``:
-    count where its numerator is negative, beside the monotonicity of the recorded ``J_i``."""
+    count where its numerator is negative, beside the monotonicity of the recorded ``J_i``.
+    ``refined``: the bank changed during the run (said in the section and the claim)."""
     c = run.costs
     mono = stab.cost_monotonicity(run.t, c.J)
     jdot_num = c.e2 + run.alpha * np.sum(run.T * run.T, axis=1)[:, None] - c.J * c.r2
@@ -150,7 +174,7 @@ def costs_section(run: RunColumns, signals: Signals) -> Costs:
     return Costs(n_candidates=run.n_candidates, alpha=run.alpha, rho=run.rho,
                  monotonicity=mono, J_final=c.J[-1], J_max=c.J.max(axis=0),
                  derivative_negative_fraction_median=jdot_frac,
-                 r_err=np.linalg.norm(c.E_sel - signals.e, axis=1))
+                 r_err=np.linalg.norm(c.E_sel - signals.e, axis=1), refined=refined)
 
 
 # ------------------------------------------------------------------------------- claims
@@ -189,7 +213,8 @@ def _claim_monotone(costs: Costs) -> dict[str, Any]:
         "holds": bool(viol == 0), "verdict": verdict(viol == 0),
         "note": "eq. 31 is a ratio: dJ/dt = (|e|^2 + alpha |T|^2 - J |r|^2) / (int |r|^2 + "
                 "rho), negative whenever J |r|^2 > |e|^2 + alpha |T|^2; eq. 33 is only an "
-                "upper bound on dJ/dt and does not show monotonicity",
+                "upper bound on dJ/dt and does not show monotonicity"
+                + (f"; {REFINED_NOTE}" if costs.refined else ""),
     }
 
 

@@ -1,7 +1,29 @@
 """The 4-DOF AUV of the paper's eq. 4, 35 and 36, integrated with fixed-step RK4.
 
-``M eta_dd + D |eta_d| eta_d = T + T_E`` with diagonal ``M`` and ``D``: four decoupled
-second-order equations. The state is ``x = [eta, eta_d]`` (8,).
+``M eta_dd + D |eta_d - v_c| (eta_d - v_c) = sat(T) + T_E`` with diagonal ``M`` and ``D``: four
+decoupled second-order equations. The state is ``x = [eta, eta_d]`` (8,).
+
+Three additions to the paper's model, all inactive at their defaults (the paper's scenario is
+unchanged bit for bit):
+
+* **Water current** ``v_c = [vc_x, vc_y, vc_z, 0]`` (inputs, m/s, default 0; yaw has none): the
+  damping acts on the velocity relative to the water, ``eta_d - v_c`` (Fossen 2011, *Handbook
+  of Marine Craft Hydrodynamics and Motion Control*, section 10.3: an irrotational current
+  enters the hydrodynamic terms through the relative velocity). The added-mass force of a
+  current that changes in time is left out, as in the paper's model.
+* **Thruster limits** ``T_max_x .. T_max_psi`` (parameters, 0 = unlimited): the plant applies
+  ``sat(T)_i = min(max(T_i, -T_max_i), T_max_i)``, holds it over the step and reports it as
+  ``T*_applied``; paired with the acceleration at the step's end that is the measured
+  input/output pair of a saturated plant, so the supervisor's fictitious references stay
+  exact under saturation.
+* **A changing plant** (a payload dropped or taken on): with ``change_time = t_c >= 0`` the
+  parameters are ``M11..D44`` before ``t_c`` and ``M11_after..D44_after`` from ``t_c`` on. A
+  communication step that contains ``t_c`` is integrated in two pieces, ``[t, t_c]`` with the
+  old and ``[t_c, t + h]`` with the new parameters (each split into ``ceil(length / h_int)``
+  equal RK4 steps, the saturated force and the current held), so the change is exact in time;
+  a ``t_c`` within ``1e-9 h`` of a communication point counts as that point. The acceleration
+  output is the new plant's from ``t_c`` on. A negative ``change_time`` (the default,
+  ``variables.NEVER``) means never.
 """
 
 from __future__ import annotations
@@ -15,10 +37,17 @@ from numpy.typing import ArrayLike
 
 from .core import Core, StepError, all_finite
 from .errors import ParameterError
-from .parameters import PARAMETER_ORDER, check_finite, check_positive, vector
+from .parameters import (
+    PARAMETER_ORDER,
+    check_finite,
+    check_non_negative,
+    check_positive,
+    vector,
+)
 from .variables import DOF, PLANT
 
-__all__ = ["acceleration", "dynamics", "rk4_advance", "Plant", "MAX_SUBSTEPS", "substeps"]
+__all__ = ["acceleration", "saturate", "dynamics", "rk4_advance", "Plant", "MAX_SUBSTEPS",
+           "substeps"]
 
 #: Most RK4 steps one communication step may be split into (``ceil(h / h_int)``): a bound on
 #: the work of one ``doStep`` (about 0.5 s of Python), so a tiny ``h_int`` is refused instead
@@ -40,21 +69,35 @@ def substeps(h: float, h_int: float) -> int:
     return max(1, math.ceil(ratio - 1e-9))
 
 
-def acceleration(eta_d: np.ndarray, force: np.ndarray, M: np.ndarray, D: np.ndarray) -> np.ndarray:
-    """``eta_dd = M^-1 (T + T_E - D |eta_d| eta_d)``; ``force`` is ``T + T_E``."""
-    a: np.ndarray = (force - D * np.abs(eta_d) * eta_d) / M
+def acceleration(eta_d: np.ndarray, force: np.ndarray, M: np.ndarray, D: np.ndarray,
+                 v_c: ArrayLike = 0.0) -> np.ndarray:
+    """``eta_dd = M^-1 (T + T_E - D |eta_d - v_c| (eta_d - v_c))``; ``force`` is ``T + T_E``
+    (``T`` saturated), ``v_c`` the current (4,) with 0 for yaw, or 0."""
+    rel = eta_d - np.asarray(v_c, dtype=float)
+    a: np.ndarray = (force - D * np.abs(rel) * rel) / M
     return a
+
+
+def saturate(T: ArrayLike, T_max: ArrayLike) -> np.ndarray:
+    """``min(max(T_i, -T_max_i), T_max_i)`` where ``T_max_i > 0``; ``T_i`` where it is 0."""
+    T, T_max = np.asarray(T, dtype=float), np.asarray(T_max, dtype=float)
+    return np.where(T_max > 0.0, np.clip(T, -T_max, T_max), T)
 
 
 def dynamics(t: float, x: np.ndarray, u: np.ndarray, params: Mapping[str, float]
              ) -> np.ndarray:
     """Right-hand side ``f(t, x, u, params)`` (python-control's ``nlsys`` convention).
 
-    ``x = [eta, eta_d]`` (8,), ``u = [T, T_E]`` (8,), ``params`` has M11..D44.
+    ``x = [eta, eta_d]`` (8,), ``u = [T, T_E]`` (8,) or ``[T, T_E, vc_x, vc_y, vc_z]`` (11,),
+    ``params`` has M11..D44 and optionally the thruster limits ``T_max_x .. T_max_psi``.
     """
     M, D = vector(params, "M"), vector(params, "D")
+    T_max = [float(params.get(f"T_max_{d}", 0.0)) for d in DOF]
     eta_d = np.asarray(x[4:], dtype=float)
-    return np.concatenate([eta_d, acceleration(eta_d, np.asarray(u[:4]) + u[4:], M, D)])
+    u = np.asarray(u, dtype=float)
+    v_c = np.append(u[8:11], 0.0) if len(u) > 8 else 0.0
+    force = saturate(u[:4], T_max) + u[4:8]
+    return np.concatenate([eta_d, acceleration(eta_d, force, M, D, v_c)])
 
 
 def rk4_advance(eta: ArrayLike, eta_d: ArrayLike, force: ArrayLike, M: ArrayLike, D: ArrayLike,
@@ -75,32 +118,39 @@ def rk4_advance(eta: ArrayLike, eta_d: ArrayLike, force: ArrayLike, M: ArrayLike
     return np.array(pos), np.array(vel)
 
 
-def _rk4_dof(p: float, v: float, fm: float, dm: float, h: float, n: int) -> tuple[float, float]:
-    """``n`` RK4 steps of one DOF, ``p_dot = v``, ``v_dot = a(v) = T/M - (D/M) |v| v``.
+def _rk4_dof(p: float, v: float, fm: float, dm: float, h: float, n: int, c: float = 0.0
+             ) -> tuple[float, float]:
+    """``n`` RK4 steps of one DOF, ``p_dot = v``, ``v_dot = a(v) = T/M - (D/M) |v - c| (v - c)``
+    with the current ``c`` (``v - 0.0`` is ``v`` exactly: no current, the paper's operations).
 
     The position derivative is the velocity, so each stage evaluates only the acceleration.
     """
     h2, h6 = 0.5 * h, h / 6.0
     for _ in range(n):
-        a1 = fm - dm * abs(v) * v
+        r1 = v - c
+        a1 = fm - dm * abs(r1) * r1
         v2 = v + h2 * a1
-        a2 = fm - dm * abs(v2) * v2
+        r2 = v2 - c
+        a2 = fm - dm * abs(r2) * r2
         v3 = v + h2 * a2
-        a3 = fm - dm * abs(v3) * v3
+        r3 = v3 - c
+        a3 = fm - dm * abs(r3) * r3
         v4 = v + h * a3
-        a4 = fm - dm * abs(v4) * v4
+        r4 = v4 - c
+        a4 = fm - dm * abs(r4) * r4
         p = p + h6 * (v + 2.0 * (v2 + v3) + v4)
         v = v + h6 * (a1 + 2.0 * (a2 + a3) + a4)
     return p, v
 
 
 class Plant(Core):
-    """The AUV plant core: inputs ``T, T_E``; outputs ``eta, eta_d, eta_dd, T_applied``.
+    """The AUV plant core: inputs ``T, T_E, v_c``; outputs ``eta, eta_d, eta_dd, T_applied``.
 
     ``eta_dd`` is the acceleration at the end of the last step, computed with the input held over
     that step (so there is no direct feedthrough); at the start it is the force-free value.
-    ``T_applied`` is the control force held over the last step (zero at the start): with
-    ``eta_dd`` it is the measured input/output pair ``{T, Upsilon}`` the supervisor needs.
+    ``T_applied`` is the control force held over the last step, saturated at the thruster
+    limits (zero at the start): with ``eta_dd`` it is the measured input/output pair
+    ``{T, Upsilon}`` the supervisor needs.
     """
 
     interface = PLANT
@@ -114,8 +164,14 @@ class Plant(Core):
         self.h_int = check_positive("h_int", p["h_int"])
         self.eta0 = np.array([check_finite(f"{d}0", p[f"{d}0"]) for d in DOF])
         self.eta_d0 = np.array([check_finite(f"{d}_dot0", p[f"{d}_dot0"]) for d in DOF])
+        self.T_max = [check_non_negative(f"T_max_{d}", p[f"T_max_{d}"]) for d in DOF]
+        self._saturates = any(self.T_max)
         self._MD = list(zip(self.M.tolist(), self.D.tolist(), strict=True))
         self._substeps: dict[float, int] = {}
+        self.change_time = check_finite("change_time", p["change_time"])
+        after = {q: check_positive(f"{q}_after", p[f"{q}_after"]) for q in PARAMETER_ORDER}
+        self._MD_after = list(zip(vector(after, "M").tolist(), vector(after, "D").tolist(),
+                                  strict=True))
 
     def _reset_state(self) -> None:
         self.eta = self.eta0.copy()
@@ -136,26 +192,63 @@ class Plant(Core):
             raise StepError(f"AuvPlant: {exc}") from None
 
     def _step(self, t: float, h: float) -> np.ndarray:
+        if self.change_time >= 0.0 and t + h > self.change_time + 1e-9 * h:
+            return self._step_changing(t, h)
         n = self._substeps.get(h)
         if n is None:
             if len(self._substeps) >= 16:  # a variable-step master: keep the cache bounded
                 self._substeps.clear()
             n = self._substeps[h] = self.substeps(h)
         u = self.u.tolist()
+        T, current = self._held_inputs(u)
         pos, vel, acc = [], [], []
         # per DOF: RK4 with the force T + T_E held, then the acceleration at the end of the step
         # (acceleration() on floats: the same operations in the same order)
-        for p, v, tau, te, (m, d) in zip(self.eta.tolist(), self.eta_d.tolist(), u[:4], u[4:],
-                                         self._MD, strict=True):
+        for p, v, tau, te, c, (m, d) in zip(self.eta.tolist(), self.eta_d.tolist(), T,
+                                            u[4:8], current, self._MD, strict=True):
             f = tau + te
-            p, v = _rk4_dof(p, v, f / m, d / m, h / n, n)
+            p, v = _rk4_dof(p, v, f / m, d / m, h / n, n, c)
             pos.append(p)
             vel.append(v)
-            acc.append((f - d * abs(v) * v) / m)
+            r = v - c
+            acc.append((f - d * abs(r) * r) / m)
         # the outputs at t + h: eta, eta_d, eta_dd and the control force held over the step
-        y = np.array(pos + vel + acc + u[:4])
+        return self._commit(np.array(pos + vel + acc + T), t)
+
+    def _held_inputs(self, u: list[float]) -> tuple[list[float], list[float]]:
+        """From the inputs ``u``: the force the plant applies over the step (``T`` saturated at
+        the thrusters' limits, 0: unlimited) and the current ``[vc_x, vc_y, vc_z, 0]`` (yaw has
+        none), both held."""
+        T = u[:4]
+        if self._saturates:
+            T = [min(max(tau, -tm), tm) if tm > 0.0 else tau
+                 for tau, tm in zip(T, self.T_max, strict=True)]
+        return T, u[8:11] + [0.0]
+
+    def _commit(self, y: np.ndarray, t: float) -> np.ndarray:
+        """Take the outputs ``y`` at ``t + h`` as the state (refused if not finite)."""
         if not all_finite(y):
             raise StepError(f"AuvPlant: state became non-finite in the step from t = {t}")
         y.flags.writeable = False  # the state is a view of it
         self.eta, self.eta_d, self.eta_dd, self.T_applied = y[0:4], y[4:8], y[8:12], y[12:16]
         return y
+
+    def _step_changing(self, t: float, h: float) -> np.ndarray:
+        """A step that ends after ``change_time``: the part before it with ``M, D``, the part
+        from it with the parameters after (see the module docstring); the same saturated force
+        and current over both pieces, so the step's ``T_applied`` is one value."""
+        tc = self.change_time
+        pieces = [(h, self._MD_after)] if t >= tc - 1e-9 * h else \
+            [(tc - t, self._MD), (t + h - tc, self._MD_after)]
+        u = self.u.tolist()
+        T, current = self._held_inputs(u)
+        f = [tau + te for tau, te in zip(T, u[4:8], strict=True)]
+        pos, vel = self.eta.tolist(), self.eta_d.tolist()
+        for length, md in pieces:
+            n = self.substeps(length)
+            for i, (m, d) in enumerate(md):
+                pos[i], vel[i] = _rk4_dof(pos[i], vel[i], f[i] / m, d / m, length / n, n,
+                                          current[i])
+        rel = [v - c for v, c in zip(vel, current, strict=True)]
+        acc = [(f[i] - d * abs(rel[i]) * rel[i]) / m for i, (m, d) in enumerate(self._MD_after)]
+        return self._commit(np.array(pos + vel + acc + T), t)

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..model.variables import COMPONENT_MODELS
+from ..model.variables import ROLE_MODELS
 
 __all__ = [
     "NS",
@@ -100,6 +100,8 @@ class SystemSpec:
     base_step: float = DEFAULT_BASE_STEP
     _tmp: Any = None  # keeps an extracted .ssp alive
     origin: Path | None = None  # what the user named: the .ssp, .ssd or folder
+    variant: str = "nominal"  # the SSD's variant (file stem; nominal: SystemStructure.ssd)
+    description: str = ""  # the ssd:System element's description
 
     @property
     def root(self) -> Path:
@@ -111,7 +113,7 @@ class SystemSpec:
         return self._tmp is not None
 
     def roles(self) -> dict[str, str]:
-        """Role (``plant``, ``supervisor``, ``trajectory``) -> the component that plays it,
+        """Role (``plant``, ``controller``, ``trajectory``) -> the component that plays it,
         found by its FMU model (:func:`find_roles`)."""
         return find_roles({n: c.model for n, c in self.components.items()})
 
@@ -122,13 +124,15 @@ class SystemSpec:
 
 
 def find_roles(models: dict[str, str] | Any) -> dict[str, str]:
-    """Role -> component name, from ``{component: FMU model}``: the first component (in the
-    system's order) whose model is the role's (:data:`~auvcosim.model.variables.COMPONENT_MODELS`
-    maps each role to its model); roles no component plays are absent."""
+    """Role -> component name, from ``{component: FMU model}``: for each role of
+    :data:`~auvcosim.model.variables.ROLE_MODELS`, the first component (in the system's order)
+    whose model is the role's first model that the system has; roles no component plays are
+    absent."""
     out: dict[str, str] = {}
-    for role, model in COMPONENT_MODELS.items():
-        for name, m in models.items():
-            if m == model:
+    for role, role_models in ROLE_MODELS.items():
+        for model in role_models:
+            name = next((n for n, m in models.items() if m == model), None)
+            if name is not None:
                 out[role] = name
                 break
     return out
