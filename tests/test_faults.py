@@ -639,8 +639,9 @@ def test_renamed_components_run_and_summarise_by_role(engine, system_with_fmus, 
         assert rc == 0 and err == []
         summaries[label] = json.loads(summ.read_text())
     assert read_csv(tmp_path / "renamed.csv").dtype.names[1].startswith("my-plant.")
-    assert summaries["renamed"]["roles"] == names
-    for key in ("selected", "estimates", "n_switches", "switch_times", "settle_time_0_1m",
+    assert summaries["renamed"]["roles"] == {"plant": "my-plant", "controller": "ctrl",
+                                             "trajectory": "ref"}
+    for key in ("selected", "selected_per_dof", "estimates", "n_switches", "switch_times", "settle_time_0_1m",
                 "settle_time_1cm", "steady_error_rms", "peak_force", "final_time"):
         assert summaries["renamed"][key] == summaries["shipped"][key], key
     _only(tmpdir_for_runs)
@@ -978,14 +979,49 @@ def test_a_bad_value_from_a_parameter_set_names_that_file(engine, system_with_fm
     assert "heavy.ssv" not in line
 
 
+def _whole_array_summary(data: np.ndarray, window: float = 5.0) -> dict:
+    """A second implementation of the summary, on the whole arrays at once: settle times by
+    :func:`settle_time`, a switch wherever ``np.diff`` of the loop's rows (joint and per DOF)
+    or parameters is non-zero, the steady rms over the last ``window``, the peak by ``max``."""
+    from auvcosim.analysis.results import settle_time
+    from auvcosim.model.parameters import PARAMETER_ORDER
+
+    dof = ("x", "y", "z", "psi")
+    t = data["time"]
+    err = np.column_stack([data[f"trajectory.{d}_des"] - data[f"plant.{d}"] for d in dof])
+    norm = np.linalg.norm(err, axis=1)
+    loop = np.column_stack([data["supervisor.selected"]]
+                           + [data[f"supervisor.selected_{d}"] for d in dof]
+                           + [data[f"supervisor.{p}_hat"] for p in PARAMETER_ORDER])
+    switches = t[1:][np.any(np.diff(loop, axis=0) != 0, axis=1)]
+    tail = t >= t[-1] - window
+    return {
+        "selected": int(data["supervisor.selected"][-1]),
+        "selected_per_dof": {d: int(data[f"supervisor.selected_{d}"][-1]) for d in dof},
+        "estimates": {p: float(data[f"supervisor.{p}_hat"][-1]) for p in PARAMETER_ORDER},
+        "n_switches": len(switches), "switch_times": [float(x) for x in switches],
+        "settle_time_0_1m": settle_time(t, norm, 0.1),
+        "settle_time_1cm": settle_time(t, norm, 0.01),
+        "steady_error_rms": {d: float(np.sqrt(np.mean(err[tail, i] ** 2)))
+                             for i, d in enumerate(dof)},
+        "peak_force": {d: float(np.max(np.abs(data[f"supervisor.T{d}"]))) for d in dof},
+        "final_time": float(t[-1]), "wall_time_s": None,
+    }
+
+
 @pytest.mark.parametrize("block", [1, 7, 1000])
-def test_the_summary_streamed_in_blocks_equals_the_summary_of_the_whole(block):
-    """Settle times, switches and the 5 s window across block boundaries (6 s run)."""
+@pytest.mark.parametrize("mode", [(), ("supervisor.selection=1",),
+                                  ("supervisor.cost_form=1", "supervisor.continuous=1",
+                                   "supervisor.selection=1")])
+def test_the_summary_streamed_in_blocks_equals_a_whole_array_summary(block, mode):
+    """Settle times, switches (of the joint row, the per-DOF rows and, continuous, the
+    parameters) and the 5 s window across block boundaries (6 s run)."""
     from auvcosim.analysis.results import Summary, summary
     from auvcosim.simulation import simulate
 
-    res = simulate(REPO / "ssp", engine="native", stop_time=6.0, settings=["supervisor.seed=4"])
-    whole = summary(res.data)
+    res = simulate(REPO / "ssp", engine="native", stop_time=6.0,
+                   settings=["supervisor.seed=4", *mode])
+    whole = _whole_array_summary(res.data)
     assert whole["n_switches"] >= 1 and whole["settle_time_0_1m"] is not None
     rows = np.column_stack([res[n] for n in res.names])
     acc = Summary()
@@ -993,6 +1029,7 @@ def test_the_summary_streamed_in_blocks_equals_the_summary_of_the_whole(block):
     for i in range(0, len(rows), block):
         acc.rows(rows[i:i + block])
     assert acc.result() == whole
+    assert summary(res.data) == whole
 
 
 def _children(pid: int) -> list[int]:
