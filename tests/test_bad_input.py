@@ -40,6 +40,9 @@ BAD_SETTINGS = [
     (["--variant", "squall"], "no variant 'squall'"),
     (["--variant", "payload", "--set", "plant.M33_after=-135"], "M33_after"),
     (["--variant", "payload_baseline", "--set", "plant.change_time=nan"], "change_time"),
+    (["--set", "plant.h_int=1e-300"], "h_int"),
+    (["--variant", "payload", "--set", "plant.h_int=1e-9"], "h_int"),
+    (["--variant", "waves_baseline", "--set", "plant.h_int=1e-300"], "h_int"),
 ]
 
 

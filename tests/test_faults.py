@@ -241,6 +241,66 @@ def test_the_api_contains_a_crash_too(faulty_binary, tmp_path, tmpdir_for_runs):
     _only(tmpdir_for_runs)
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("workers", ["1", "2"])
+def test_a_crashing_or_hanging_fmu_fails_its_campaign_run_not_the_campaign(
+        workers, faulty_binary, tmp_path):
+    """One campaign, four runs of the faulty FMU: 0 runs through, 1 segfaults, 2 aborts, 3
+    loops. Each fault is a failed row naming the component, the signal (or the step timeout)
+    and the time; the good run is a row with its final time; neither the worker (2: Dask
+    workers, which would otherwise die and have their task retried until the campaign loses
+    it) nor the in-process campaign (1) goes down, and no run folder is left behind."""
+    import csv
+
+    _faulty_system(tmp_path / "sys", "Segfault", faulty_binary)
+    spec = tmp_path / "faults.toml"
+    spec.write_text('system = "sys"\nstop_time = 0.2\n[grid]\n"faulty.fault" = [0, 1, 2, 3]\n')
+    out, tmp = tmp_path / "campaign", tmp_path / "tmp"
+    tmp.mkdir()
+    proc = _cli_process(["campaign", str(spec), "--output-dir", str(out), "--workers", workers,
+                         "--step-timeout", "1", "--quiet"], tmp)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 1, err
+    _one_line(err.strip().splitlines(), "3 runs failed", "runs.csv")
+    with (out / "runs.csv").open() as f:
+        rows = {int(r["faulty.fault"]): r for r in csv.DictReader(f)}
+    assert rows[0]["status"] == "ok" and float(rows[0]["final_time"]) == pytest.approx(0.2)
+    for fault, says in ((1, "SIGSEGV"), (2, "SIGABRT"), (3, "made no progress for 1 s")):
+        assert rows[fault]["status"] == "failed", rows[fault]
+        for fragment in ("faulty", says, "fmi2DoStep", "t = 0.05 s"):
+            assert fragment in rows[fault]["message"], (fragment, rows[fault]["message"])
+    assert not [p for p in tmp.rglob("auvcosim-*") if p.is_dir()]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_an_interrupted_in_process_campaign_keeps_its_table(sig, code, tmp_path):
+    """SIGINT or SIGTERM during a run of ``--workers 1``: exit 130 / 143 and one line; the
+    table holds the runs done, not the interrupted one (``--resume`` runs it), and no run
+    folder is left."""
+    import csv
+
+    spec = tmp_path / "c.toml"
+    spec.write_text(f'system = "{REPO / "ssp"}"\nengine = "native"\nstop_time = 20.0\n'
+                    '[grid]\n"supervisor.seed" = [1, 2]\n')
+    out, tmp = tmp_path / "campaign", tmp_path / "tmp"
+    tmp.mkdir()
+    proc = _cli_process(["campaign", str(spec), "--output-dir", str(out), "--workers", "1",
+                         "--quiet"], tmp)
+    journal = out / "runs.jsonl"
+    _wait_for(lambda: journal.exists() and journal.read_text().count("\n") == 1, 120,
+              "the first run")
+    time.sleep(0.5)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == code, err
+    _one_line(err.strip().splitlines(), "interrupted by", signal.Signals(sig).name, "--resume")
+    with (out / "runs.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert [(r["supervisor.seed"], r["status"]) for r in rows] == [("1", "ok")]
+    assert not [p for p in tmp.rglob("auvcosim-*") if p.is_dir()]
+
+
 def test_pythonfmu_fmu_without_its_resources_is_contained(built_fmus, tmp_path,
                                                           tmpdir_for_runs, capsys):
     """The reported exit 139/134 of a pythonfmu FMU whose resources/ are gone."""
@@ -581,17 +641,23 @@ def _ssv(path: Path, name: str, element: str) -> Path:
 
 
 @pytest.mark.parametrize("engine", ["native", "fmi"])
-@pytest.mark.parametrize(("comp", "name", "element"), [
-    ("plant", "M11", '<ssv:Boolean value="true"/>'),
-    ("plant", "M11", '<ssv:Integer value="100"/>'),
-    ("supervisor", "seed", '<ssv:Real value="2.0"/>'),
-    ("supervisor", "bank_file", '<ssv:Real value="1"/>'),
-    ("trajectory", "radius", '<ssv:String value="10"/>'),
+@pytest.mark.parametrize(("variant", "comp", "name", "element"), [
+    ("nominal", "plant", "M11", '<ssv:Boolean value="true"/>'),
+    ("nominal", "plant", "M11", '<ssv:Integer value="100"/>'),
+    ("nominal", "supervisor", "seed", '<ssv:Real value="2.0"/>'),
+    ("nominal", "supervisor", "bank_file", '<ssv:Real value="1"/>'),
+    ("nominal", "trajectory", "radius", '<ssv:String value="10"/>'),
+    ("waves", "environment", "n_waves", '<ssv:Real value="100"/>'),
+    ("noise", "sensor", "sigma_x", '<ssv:Boolean value="true"/>'),
+    ("noise", "sensor", "delay_position", '<ssv:Real value="2"/>'),
+    ("nominal_baseline", "controller", "Lambda", '<ssv:Integer value="25"/>'),
 ])
 def test_a_wrong_typed_ssv_value_is_refused_naming_file_component_and_parameter(
-        engine, comp, name, element, system_with_fmus, tmp_path, tmpdir_for_runs, capsys):
+        engine, variant, comp, name, element, system_with_fmus, tmp_path, tmpdir_for_runs,
+        capsys):
     ssv = _ssv(tmp_path / "wrong_type.ssv", name, element)
-    _refused([str(system_with_fmus), "--engine", engine, "--parameter-set", f"{comp}={ssv}"],
+    _refused([str(system_with_fmus), "--variant", variant, "--engine", engine,
+              "--parameter-set", f"{comp}={ssv}"],
              capsys, tmp_path, tmpdir_for_runs, "wrong_type.ssv", f"{comp}.{name}", "types")
 
 
@@ -641,8 +707,9 @@ def test_renamed_components_run_and_summarise_by_role(engine, system_with_fmus, 
     assert read_csv(tmp_path / "renamed.csv").dtype.names[1].startswith("my-plant.")
     assert summaries["renamed"]["roles"] == {"plant": "my-plant", "controller": "ctrl",
                                              "trajectory": "ref"}
-    for key in ("selected", "selected_per_dof", "estimates", "n_switches", "switch_times", "settle_time_0_1m",
-                "settle_time_1cm", "steady_error_rms", "peak_force", "final_time"):
+    for key in ("selected", "selected_per_dof", "estimates", "n_switches", "switch_times",
+                "settle_time_0_1m", "settle_time_1cm", "steady_error_rms", "peak_force",
+                "final_time"):
         assert summaries["renamed"][key] == summaries["shipped"][key], key
     _only(tmpdir_for_runs)
 
@@ -888,6 +955,26 @@ def test_a_tiny_h_int_is_refused_by_the_fmu_too(built_fmus):
             unit.do_step(0.0, 1e-3)
     finally:
         unit.terminate()
+
+
+@pytest.mark.parametrize("change_time", [-1.0, 0.4, 0.0, 2.0])
+def test_the_plant_core_bounds_both_of_its_step_paths(change_time):
+    """``ceil(h / h_int) > MAX_SUBSTEPS`` is refused in a plain step and in the two-piece step
+    of a changing plant (inside the step at 0.4, from the start at 0, after it at 2), whatever
+    its pieces (a foreign master may call doStep with any h); just under the limit it runs."""
+    from auvcosim.errors import StepError
+    from auvcosim.model.plant import MAX_SUBSTEPS, Plant
+
+    h = 1.0
+    for factor, refused in ((1.01, True), (0.99, False)):
+        plant = Plant({"h_int": h / (MAX_SUBSTEPS * factor), "change_time": change_time})
+        plant.reset()
+        if refused:
+            with pytest.raises(StepError, match="h_int"):
+                plant.do_step(0.0, h)
+        else:
+            plant.do_step(0.0, h)
+            assert np.all(np.isfinite(plant.outputs()))
 
 
 def test_chunked_rows_equal_one_buffer():

@@ -343,10 +343,19 @@ def cmd_reproduce(args) -> int:
 
 def cmd_campaign(args) -> int:
     from .campaign import run
+    from .errors import RunInterrupted
 
-    result = run(args.spec, output_dir=args.output_dir and _output_dir(args.output_dir),
-                 workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                 keep_traces=args.keep_traces, progress=not args.quiet and sys.stderr.isatty())
+    try:
+        result = run(args.spec, output_dir=args.output_dir and _output_dir(args.output_dir),
+                     workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                     keep_traces=args.keep_traces,
+                     progress=not args.quiet and sys.stderr.isatty(),
+                     timeout=_seconds(args.timeout, "--timeout"),
+                     step_timeout=_seconds(args.step_timeout, "--step-timeout"))
+    except RunInterrupted as exc:
+        print(f"auvcosim campaign: {_one_line(str(exc))}; the runs done so far are in the table "
+              "(--resume runs the rest)", file=sys.stderr)
+        return 128 + exc.signal
     failed = len(result.failed)
     if not args.quiet:
         print(f"campaign {result.spec.title}: {len(result.rows)} of {len(result.spec.runs)} runs "
@@ -371,8 +380,20 @@ def _add_campaign_parser(sub) -> None:
     p.add_argument("--resume", action="store_true", help="run only what DIR is missing")
     p.add_argument("--keep-traces", action="store_true",
                    help="also write each run's result CSV to DIR/runs/<id>/results.csv")
+    _add_watchdog_options(p, "of each run")
+    _add_archive_options(p)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_campaign)
+
+
+def _add_watchdog_options(p: argparse.ArgumentParser, what: str = "") -> None:
+    p.add_argument("--timeout", type=float, default=None, metavar="SECONDS",
+                   help=f"wall-clock limit of the whole run{' ' + what if what else ''} "
+                        "(default: none)")
+    p.add_argument("--step-timeout", type=float, default=DEFAULT_STEP_TIMEOUT,
+                   metavar="SECONDS",
+                   help="wall-clock limit of one FMI call (or one point of a native run); "
+                        f"0: none (default {DEFAULT_STEP_TIMEOUT:g})")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -400,12 +421,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_system_options(p)
     p.add_argument("--output-file", help="results .csv or .mat")
     p.add_argument("--summary", help="summary .json")
-    p.add_argument("--timeout", type=float, default=None, metavar="SECONDS",
-                   help="wall-clock limit of the whole run (default: none)")
-    p.add_argument("--step-timeout", type=float, default=DEFAULT_STEP_TIMEOUT,
-                   metavar="SECONDS",
-                   help="wall-clock limit of one FMI call (or one point of a native run); "
-                        f"0: none (default {DEFAULT_STEP_TIMEOUT:g})")
+    _add_watchdog_options(p)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_simulate)
 

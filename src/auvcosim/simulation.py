@@ -322,10 +322,11 @@ def run_prepared(prepared: Prepared, engine: str, *,
                  progress: Callable[[int, int], None] | None = None,
                  consumer: RowConsumer | None = None, contained: bool = False,
                  timeout: float | None = None, step_timeout: float | None = None,
-                 cleanup: Iterable[Path] = ()) -> CosimResult:
+                 cleanup: Iterable[Path] = (), tmp_dir: Path | None = None) -> CosimResult:
     """Make the units of a :func:`prepare`-d run and run them (see :func:`simulate`; a
     contained run belongs inside :func:`auvcosim.cosim.contained.scratch`, which holds what
-    it extracts). ``cleanup`` lists files the child removes if this process dies first.
+    it extracts, or gets such a folder as ``tmp_dir``, for the child alone). ``cleanup``
+    lists files the child removes if this process dies first.
     """
     recorder = Recorder() if consumer is None else None
     rows: RowConsumer = recorder if recorder is not None else consumer  # type: ignore[assignment]
@@ -350,13 +351,14 @@ def run_prepared(prepared: Prepared, engine: str, *,
             with_data(exc.result)
             raise
     return with_data(_contained(prepared, job, rows, with_data, progress, timeout,
-                                step_timeout, cleanup))
+                                step_timeout, cleanup, tmp_dir))
 
 
 def _contained(prepared: Prepared, job: Callable[..., CosimResult], rows: RowConsumer,
                with_data: Callable[[CosimResult], CosimResult],
                progress: Callable[[int, int], None] | None, timeout: float | None,
-               step_timeout: float | None, cleanup: Iterable[Path]) -> CosimResult:
+               step_timeout: float | None, cleanup: Iterable[Path],
+               tmp_dir: Path | None = None) -> CosimResult:
     """:func:`run_prepared` in a supervised child; the outcome as a result or an error."""
     from .cosim.contained import run_contained
 
@@ -365,7 +367,8 @@ def _contained(prepared: Prepared, job: Callable[..., CosimResult], rows: RowCon
             raise SettingError(f"{name} {value}: must be a finite number of seconds > 0")
     out = run_contained(job, rows, names=list(prepared.spec.components),
                         clock=(prepared.start, prepared.base_step), timeout=timeout,
-                        step_timeout=step_timeout, cleanup=list(cleanup), progress=progress)
+                        step_timeout=step_timeout, cleanup=list(cleanup), progress=progress,
+                        tmp_dir=tmp_dir)
     if out.input_error is not None:
         raise out.input_error
     result = out.result or CosimResult(

@@ -1,11 +1,19 @@
 """Running the tasks: one run per task, what a worker executes, and the in-process executor.
 
 :func:`run_task` is what a worker executes: it takes the system from the payload already on the
-worker (:mod:`auvcosim.campaign.payload`), runs it with :func:`auvcosim.simulation.simulate`
-and returns the run's row (and its summary, and its result CSV with ``keep_traces``). A run
-that fails (:class:`~auvcosim.errors.AuvcosimError`: a unit failed mid-run, a bad value) is a
-row with status ``failed`` and its message, not an exception: it is deterministic, and
-retrying it would fail again. Any other exception leaves the task, so Dask retries it.
+worker (:mod:`auvcosim.campaign.payload`), runs it contained
+(:func:`auvcosim.simulation.run_prepared` with ``contained=True``: the units in a forked child
+that the worker supervises, the summary streamed from its rows) and returns the run's row (and
+its summary, and its result CSV with ``keep_traces``). A run that fails
+(:class:`~auvcosim.errors.AuvcosimError`: a unit failed mid-run, a bad value) is a row with
+status ``failed`` and its message, not an exception: it is deterministic, and retrying it would
+fail again. That includes an FMU that crashes (a segfault kills the child, not the worker, whose
+row then names the component, the time and the signal) or hangs (the task's ``step_timeout``
+and ``timeout``): uncontained, a crash would kill the worker, Dask would retry the task on
+another worker, it would crash that one too, and the campaign would lose its workers one by one.
+Any other exception leaves the task, so Dask retries it. A SIGINT or SIGTERM of an in-process
+campaign (``--workers 1``) during a run raises :class:`~auvcosim.errors.RunInterrupted`, which
+stops the campaign.
 
 Two executors share that function and differ only in where it runs: :func:`run_in_process`
 (one run after the other, no cluster: ``--workers 1``) and
@@ -23,11 +31,14 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from ..analysis.results import summary, write_results
-from ..errors import AuvcosimError, RunFailure
+from ..analysis.results import Summary, write_results
+from ..cosim.contained import scratch
+from ..cosim.sink import Recorder, Tee
+from ..errors import AuvcosimError, RunFailure, RunInterrupted
+from ..files import archive_limits
 from ..model.parameters import PARAMETER_ORDER
 from ..model.variables import INTERFACES
-from ..simulation import prepare, simulate
+from ..simulation import prepare, run_prepared
 from . import payload as payload_
 from .payload import Payload
 from .spec import RunTask
@@ -38,6 +49,9 @@ __all__ = ["Outcome", "run_task", "run_in_process", "error_outcome"]
 #: One run at a time per process, whatever the worker's thread count (the FMI engine loads
 #: pythonfmu FMUs into this process; a run gains nothing from a second thread under the GIL).
 _RUN_LOCK = threading.Lock()
+
+#: Runs are contained (:mod:`auvcosim.cosim.contained`) where the system can fork.
+CONTAINED = hasattr(os, "fork")
 
 #: What a task returns: ``{"row": ..., "summary": ..., "trace": bytes | None}``.
 Outcome = dict[str, Any]
@@ -71,11 +85,29 @@ def _roles(prepared: Any) -> tuple[dict[str, float] | None, dict[str, tuple[floa
     return nominal, bounds
 
 
-def _trace(result: Any, failure: str | None) -> bytes:
+def _trace(data: Any, failure: str | None) -> bytes:
     with tempfile.TemporaryDirectory(prefix="auvcosim-trace-") as tmp:
         path = Path(tmp) / "results.csv"
-        write_results(result.data, path, failure)
+        write_results(data, path, failure)
         return path.read_bytes()
+
+
+def _run(task: RunTask, prepared: Any) -> tuple[dict[str, Any], Any, str | None]:
+    """The contained run of ``task``: its summary (so far, if it failed), its rows (with
+    ``keep_traces``, else None) and its failure message (None if it completed)."""
+    acc = Summary(prepared.spec.roles())
+    recorder = Recorder() if task.keep_traces else None
+    failure = None
+    with scratch(redirect=False) as folder:  # what the child extracts; gone with it
+        try:
+            run_prepared(prepared, task.engine, consumer=Tee(acc, recorder) if recorder else acc,
+                         contained=CONTAINED, timeout=task.timeout,
+                         step_timeout=task.step_timeout, tmp_dir=folder)
+        except RunInterrupted:
+            raise  # SIGINT/SIGTERM of an in-process campaign: not this run's failure
+        except RunFailure as exc:
+            failure = str(exc)
+    return acc.result(), recorder.data() if recorder is not None else None, failure
 
 
 def run_task(task: RunTask) -> Outcome:
@@ -87,32 +119,37 @@ def run_task(task: RunTask) -> Outcome:
         summ: dict[str, Any] = {}
         trace = None
         try:
-            system = payload_.local_system(task.digest)
+            with archive_limits(*task.archive_limits):
+                system = payload_.local_system(task.digest)
             psets = {c: payload_.local_file(task.digest, n)
                      for c, n in task.parameter_sets.items()}
-            kwargs: dict[str, Any] = dict(engine=task.engine, algorithm=task.algorithm,
-                                          stop_time=task.stop_time, base_step=task.base_step,
-                                          steps=task.steps, settings=task.settings)
-            prepared = prepare(system, parameter_sets=psets, **kwargs)
-            try:
-                result, failure = simulate(prepared.spec, **kwargs), None
-            except RunFailure as exc:
-                result, failure = exc.result, str(exc)
-            data = result.data
-            row["final_time"] = float(data["time"][-1]) if len(data) else None
+            prepared = prepare(system, parameter_sets=psets, engine=task.engine,
+                               algorithm=task.algorithm, stop_time=task.stop_time,
+                               base_step=task.base_step, steps=task.steps,
+                               settings=task.settings)
+            partial, data, failure = _run(task, prepared)
+            row["final_time"] = partial.get("final_time")
             if failure is None:
-                summ = summary(data, result.wall_time_s)
+                summ = partial
                 row.update(metrics_of(summ, *_roles(prepared)))
             else:
-                row.update(status="failed", message=failure)
-            if task.keep_traces:
-                trace = _trace(result, failure)
+                row.update(status="failed", message=_one_line(failure))
+            if data is not None:
+                trace = _trace(data, failure)
+        except RunInterrupted:
+            raise
         except AuvcosimError as exc:
-            row.update(status="failed", message=str(exc).splitlines()[0] if str(exc) else
+            row.update(status="failed", message=_one_line(str(exc)) if str(exc) else
                        type(exc).__name__)
         row["wall_time_s"] = time.perf_counter() - t0
         row["worker"] = _worker_name()
         return {"row": row, "summary": summ, "trace": trace}
+
+
+def _one_line(text: str) -> str:
+    """The first line of a message, control characters escaped (one row, one line)."""
+    first = text.splitlines()[0] if text else ""
+    return "".join(c if c.isprintable() or c == " " else repr(c)[1:-1] for c in first)
 
 
 def error_outcome(task: RunTask, message: str) -> Outcome:

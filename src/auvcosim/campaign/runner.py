@@ -17,6 +17,7 @@ runs. Without ``resume`` the previous campaign in ``output_dir`` is replaced.
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import sys
 from collections.abc import Callable
@@ -26,13 +27,17 @@ from typing import Any
 
 from ..analysis.results import write_json
 from ..errors import SettingError
+from ..files import current_limits
 from .execute import Outcome, run_in_process
 from .spec import CampaignSpec, load_spec
 from .table import Journal, columns, write_tables
 
-__all__ = ["CampaignResult", "run", "DEFAULT_OUTPUT"]
+__all__ = ["CampaignResult", "run", "DEFAULT_OUTPUT", "DEFAULT_STEP_TIMEOUT", "OUTPUT_FILES",
+           "check_outputs"]
 
 DEFAULT_OUTPUT = Path("build/campaign")
+#: Seconds one FMI call of a run may take before the run is stopped (as ``simulate``'s).
+DEFAULT_STEP_TIMEOUT = 60.0
 
 
 @dataclass
@@ -123,7 +128,8 @@ def run(spec: str | Path | CampaignSpec, client: Any = None, *,
         output_dir: str | Path | None = None, workers: int | None = None,
         scheduler: str | None = None, resume: bool = False, keep_traces: bool = False,
         progress: bool = False, retries: int = 2,
-        report: Callable[..., Any] | None = None) -> CampaignResult:
+        report: Callable[..., Any] | None = None, timeout: float | None = None,
+        step_timeout: float | None = DEFAULT_STEP_TIMEOUT) -> CampaignResult:
     """Run a campaign (a TOML spec file, or a :class:`CampaignSpec`).
 
     Parameters
@@ -140,12 +146,18 @@ def run(spec: str | Path | CampaignSpec, client: Any = None, *,
         Also write each run's result CSV to ``runs/<id>/results.csv``.
     progress : bool
         A progress bar on stderr: finished runs, failures, time left.
+    timeout, step_timeout : float, optional
+        Watchdogs of each run, in seconds (None: none): the whole run, and one FMI call. Every
+        run is contained (:mod:`auvcosim.campaign.execute`): an FMU that crashes or hangs
+        fails its run (a row with the message), not the worker or the campaign.
 
     Returns
     -------
     CampaignResult
-        Also when interrupted (``KeyboardInterrupt`` propagates after the table and report
-        of the runs done so far are written).
+        Also when interrupted (``KeyboardInterrupt``, or
+        :class:`~auvcosim.errors.RunInterrupted` from a SIGINT or SIGTERM during an
+        in-process run, propagates after the table and report of the runs done so far are
+        written).
     """
     if not isinstance(spec, CampaignSpec):
         spec = load_spec(spec)
@@ -153,10 +165,18 @@ def run(spec: str | Path | CampaignSpec, client: Any = None, *,
         raise SettingError(f"--workers {workers}: expected at least 1")
     if scheduler and (client is not None or workers is not None):
         raise SettingError("--scheduler: give either a scheduler or a number of workers")
+    for flag, value in (("timeout", timeout), ("step_timeout", step_timeout)):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise SettingError(f"--{flag.replace('_', '-')} {value}: must be a number of "
+                               "seconds > 0")
     out = Path(output_dir) if output_dir is not None else DEFAULT_OUTPUT / spec.path.stem
+    check_outputs(spec, out)
     out.mkdir(parents=True, exist_ok=True)
     done = _start(spec, out, resume)
-    pending = [replace(t, keep_traces=keep_traces) for t in spec.runs
+    limits = current_limits()
+    pending = [replace(t, keep_traces=keep_traces, timeout=timeout, step_timeout=step_timeout,
+                       archive_limits=(limits.max_total, limits.max_ratio))
+               for t in spec.runs
                if t.run_id not in done or done[t.run_id].get("status") == "error"]
     journal = Journal(out / "runs.jsonl")
     bar = _bar(progress, len(spec.runs), len(spec.runs) - len(pending))
@@ -184,6 +204,25 @@ def run(spec: str | Path | CampaignSpec, client: Any = None, *,
                                 executed=record.count, skipped=len(spec.runs) - len(pending))
         (report or _report)(result)
     return result
+
+
+#: The files a campaign writes in its output folder (and ``runs/``, which it replaces).
+OUTPUT_FILES = ("campaign.json", "runs.jsonl", "runs.csv", "runs.parquet", "index.html")
+
+
+def check_outputs(spec: CampaignSpec, out: Path) -> None:
+    """Refuse an output folder whose files, or whose ``runs/`` (removed unless resuming), would
+    be one of the campaign's inputs (:attr:`CampaignSpec.inputs`), or hold one."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise SettingError(f"--output-dir {out}: is not a folder")
+    base = out.resolve()
+    targets = [base / n for n in OUTPUT_FILES]
+    for p in spec.inputs:
+        q = Path(p).resolve()
+        if q in targets or q == base / "runs" or base / "runs" in q.parents:
+            raise SettingError(f"--output-dir {out}: the campaign would overwrite or remove "
+                               f"its input {p}; choose another folder")
 
 
 def _cores() -> int:

@@ -88,7 +88,10 @@ class RunTask:
 
     ``settings`` is ``{component: {name: value}}`` (fixed and factors merged),
     ``parameter_sets`` ``{component: payload file name}``, ``factors`` the values of the
-    campaign's factors for this run (key -> value, in spec order).
+    campaign's factors for this run (key -> value, in spec order). ``timeout`` and
+    ``step_timeout`` are the watchdogs of the contained run (seconds, None: none) and
+    ``archive_limits`` the ``(max_total, max_ratio)`` to load the payload's archive within
+    (None: the default); how a run is guarded, not what it computes, so not in its id.
     """
 
     run_id: str
@@ -103,6 +106,9 @@ class RunTask:
     parameter_sets: dict[str, str]
     factors: dict[str, Any]
     keep_traces: bool = False
+    timeout: float | None = None
+    step_timeout: float | None = None
+    archive_limits: tuple[int | None, float | None] = (None, None)
 
 
 @dataclass
@@ -120,6 +126,9 @@ class CampaignSpec:
     payload: Payload
     fingerprint: str
     raw: dict[str, Any] = field(default_factory=dict)
+    #: Every file the campaign reads (the spec, the system, the parameter sets): what its
+    #: output folder must not overwrite or delete.
+    inputs: list[Path] = field(default_factory=list)
 
 
 def load_spec(path: str | Path) -> CampaignSpec:
@@ -431,4 +440,5 @@ def parse_spec(raw: Mapping[str, Any], path: str | Path) -> CampaignSpec:
     return CampaignSpec(path=path, title=top["title"] or path.stem, engine=top["engine"],
                         algorithm=top["algorithm"], stop_time=top["stop_time"],
                         base_step=top["base_step"], factors=factors, runs=runs,
-                        payload=payload, fingerprint=fingerprint, raw=dict(raw))
+                        payload=payload, fingerprint=fingerprint, raw=dict(raw),
+                        inputs=[path, system_path, *checker.ssv_files.values()])

@@ -60,19 +60,26 @@ def columns(factors: Sequence[str]) -> list[str]:
 
 def metrics_of(summ: Mapping[str, Any], nominal: Mapping[str, float] | None,
                bounds: Mapping[str, tuple[float, float]] | None) -> dict[str, Any]:
-    """The metric columns of one completed run from its summary; ``nominal`` (the plant's own
-    parameters) and ``bounds`` (the supervisor's) give ``estimate_distance``."""
+    """The metric columns of one completed run from its summary (empty where the system lacks
+    the role a metric needs, :data:`auvcosim.analysis.results.SUMMARY_ROLES`); ``nominal``
+    (the plant's own parameters) and ``bounds`` (the supervisor's) give
+    ``estimate_distance``."""
+    def per_dof(key: str) -> dict[str, Any]:
+        return summ.get(key) or {}
+
+    estimates = summ.get("estimates") or {}
     out: dict[str, Any] = {
-        "selected": summ["selected"], "n_switches": summ["n_switches"],
-        "settle_time_0_1m": summ["settle_time_0_1m"], "settle_time_1cm": summ["settle_time_1cm"],
-        **{f"steady_rms_{d}": summ["steady_error_rms"][d] for d in DOF},
-        **{f"peak_force_{d}": summ["peak_force"][d] for d in DOF},
+        "selected": summ.get("selected"), "n_switches": summ.get("n_switches"),
+        "settle_time_0_1m": summ.get("settle_time_0_1m"),
+        "settle_time_1cm": summ.get("settle_time_1cm"),
+        **{f"steady_rms_{d}": per_dof("steady_error_rms").get(d) for d in DOF},
+        **{f"peak_force_{d}": per_dof("peak_force").get(d) for d in DOF},
         "estimate_distance": None,
-        **{f"est_{p}": summ["estimates"][p] for p in PARAMETER_ORDER},
+        **{f"est_{p}": estimates.get(p) for p in PARAMETER_ORDER},
     }
-    if nominal is not None and bounds is not None:
+    if nominal is not None and bounds is not None and estimates:
         out["estimate_distance"] = sum(
-            ((summ["estimates"][p] - nominal[p]) / (bounds[p][1] - bounds[p][0])) ** 2
+            ((estimates[p] - nominal[p]) / (bounds[p][1] - bounds[p][0])) ** 2
             for p in PARAMETER_ORDER) ** 0.5
     return out
 

@@ -25,8 +25,9 @@ runs the algorithm, and the parent only supervises and consumes the rows:
   :func:`scratch`, which the parent removes whatever happened; folders left by a process that
   was killed with SIGKILL are removed by the next run.
 
-The child is forked (the ``fork`` start method), so the job, the units' settings and the
-consumer are not pickled; this needs a POSIX system.
+The child is forked (``os.fork``; not :mod:`multiprocessing`'s ``Process``, which a daemonic
+process such as a Dask worker may not start), so the job, the units' settings and the consumer
+are not pickled; this needs a POSIX system.
 """
 
 from __future__ import annotations
@@ -105,22 +106,26 @@ def _sweep(folder: str) -> None:
 
 
 @contextlib.contextmanager
-def scratch() -> Iterator[Path]:
+def scratch(redirect: bool = True) -> Iterator[Path]:
     """A temporary folder for everything a run extracts, removed at the end.
 
-    While it is open, :data:`tempfile.tempdir` points at it, so archives and FMUs extracted by
-    this process and by a forked child land inside it. Stale folders of dead processes are
-    removed first.
+    While it is open, :data:`tempfile.tempdir` points at it (``redirect``), so archives and
+    FMUs extracted by this process and by a forked child land inside it; with
+    ``redirect=False`` this process's temporary files stay where they were and only a child
+    given the folder (:func:`run_contained`'s ``tmp_dir``) uses it. Stale folders of dead
+    processes are removed first.
     """
     base = tempfile.gettempdir()
     _sweep(base)
     folder = tempfile.mkdtemp(prefix=f"{SCRATCH_PREFIX}{os.getpid()}-", dir=base)
     previous = tempfile.tempdir
-    tempfile.tempdir = folder
+    if redirect:
+        tempfile.tempdir = folder
     try:
         yield Path(folder)
     finally:
-        tempfile.tempdir = previous
+        if redirect:
+            tempfile.tempdir = previous
         shutil.rmtree(folder, ignore_errors=True)
 
 
@@ -212,7 +217,10 @@ def _facts(result: CosimResult | None) -> dict[str, Any] | None:
 
 
 def _child_main(job: Callable[[Any, Beacon], CosimResult], conn: Any, beacon: Beacon,
-                memory: mmap.mmap, parent: int, cleanup: Sequence[Path]) -> None:
+                memory: mmap.mmap, parent: int, cleanup: Sequence[Path],
+                tmp_dir: Path | None = None) -> None:
+    if tmp_dir is not None:
+        tempfile.tempdir = str(tmp_dir)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     faulthandler.disable()  # a crash is the parent's to report, on one line
     _die_with_parent(parent, cleanup)
@@ -304,6 +312,15 @@ class _Supervisor:
     def salvage(self) -> None:
         """After the child died: the buffers it handed over that are still in the pipe,
         then the rows it committed since."""
+        self.drain()
+        if self.finished:
+            return
+        committed = int(self.beacon.slots[Beacon.POINT]) + 1
+        if self.views is not None and committed > self.received:
+            self._consume(self.views[self.filling][:committed - self.received])
+
+    def drain(self) -> None:
+        """Handle what is still in the pipe (until the child's last word, if it said it)."""
         while not self.finished:
             try:
                 if not self.conn.poll(0):
@@ -312,11 +329,6 @@ class _Supervisor:
             except (EOFError, OSError):
                 break
             self.handle(msg, ack=False)
-        if self.finished:
-            return
-        committed = int(self.beacon.slots[Beacon.POINT]) + 1
-        if self.views is not None and committed > self.received:
-            self._consume(self.views[self.filling][:committed - self.received])
 
     def where(self) -> tuple[str, str, float]:
         """``(component, call, time)`` the beacon shows."""
@@ -364,11 +376,54 @@ def signals_recorded() -> Iterator[list[int]]:
             signal.signal(s, handler)
 
 
+class _Child:
+    """A child forked to run ``target(*args)``, which ends it with ``os._exit``.
+
+    Not :class:`multiprocessing.Process`: that refuses to start from a daemonic process, and a
+    Dask worker is one (``distributed.worker.daemon``), yet a campaign's runs must be
+    contained there too. ``exitcode`` is as ``multiprocessing`` gives it: the exit status, or
+    minus the signal that ended the child.
+    """
+
+    def __init__(self, target: Callable[..., None], args: tuple[Any, ...]):
+        self.target, self.args = target, args
+        self.pid: int | None = None
+        self.exitcode: int | None = None
+
+    def start(self) -> None:
+        pid = os.fork()
+        if pid == 0:  # the child: never returns into the caller's code
+            try:
+                self.target(*self.args)
+            finally:
+                os._exit(70)  # only if the target raised before its own os._exit
+        self.pid = pid
+
+    def _reap(self, flags: int) -> None:
+        if self.exitcode is not None or self.pid is None:
+            return
+        try:
+            pid, status = os.waitpid(self.pid, flags)
+        except ChildProcessError:  # reaped elsewhere (a SIGCHLD handler): status unknown
+            self.exitcode = 255
+            return
+        if pid:
+            self.exitcode = os.waitstatus_to_exitcode(status)
+
+    def is_alive(self) -> bool:
+        self._reap(os.WNOHANG)
+        return self.pid is not None and self.exitcode is None
+
+    def join(self) -> None:
+        self._reap(0)
+
+
 def run_contained(job: Callable[[Any, Beacon], CosimResult], consumer: RowConsumer, *,
                   names: Sequence[str], clock: tuple[float, float],
                   timeout: float | None = None, step_timeout: float | None = None,
                   cleanup: Sequence[Path] = (),
-                  progress: Callable[[int, int], None] | None = None) -> Outcome:
+                  progress: Callable[[int, int], None] | None = None,
+                  tmp_dir: Path | None = None) -> Outcome:
     """Run ``job(sink, beacon)`` in a forked child; its rows go to ``consumer`` here.
 
     Parameters
@@ -387,18 +442,21 @@ def run_contained(job: Callable[[Any, Beacon], CosimResult], consumer: RowConsum
         first; the scratch folder (:data:`tempfile.tempdir` inside :func:`scratch`) is one.
     progress
         ``progress(rows consumed, rows in the run)`` after each block.
+    tmp_dir
+        A folder (from ``scratch(redirect=False)``) that the child, and only the child, takes
+        as its :data:`tempfile.tempdir`, so what it extracts is removed with that folder while
+        this process's own temporary files stay where they are (a Dask worker's threads).
     """
     import multiprocessing
 
-    ctx = multiprocessing.get_context("fork")
     beacon = Beacon(shared=True)
     memory = mmap.mmap(-1, 2 * BUFFER_BYTES)
-    parent_conn, child_conn = ctx.Pipe()
+    parent_conn, child_conn = multiprocessing.Pipe()
     sup = _Supervisor(consumer, names, clock, beacon, memory, parent_conn, progress)
+    folders = [Path(tmp_dir)] if tmp_dir is not None else _scratch_folder()
     with signals_recorded() as caught:
-        proc = ctx.Process(target=_child_main, daemon=True,
-                           args=(job, child_conn, beacon, memory, os.getpid(),
-                                 [*cleanup, *_scratch_folder()]))
+        proc = _Child(_child_main, (job, child_conn, beacon, memory, os.getpid(),
+                                    [*cleanup, *folders], tmp_dir))
         gc.freeze()  # the child's collector then leaves the inherited objects (and pages) alone
         try:
             proc.start()
@@ -459,6 +517,9 @@ def _supervise(sup: _Supervisor, proc: Any, caught: list[int], timeout: float | 
 
 
 def _died(sup: _Supervisor, exitcode: int | None) -> None:
+    """The child has ended: a failure unless its last message (``done``, ``failed``...),
+    sent just before it exited, is still in the pipe."""
+    sup.drain()
     if sup.finished:
         return
     if exitcode is not None and exitcode < 0:

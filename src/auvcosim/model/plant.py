@@ -237,6 +237,7 @@ class Plant(Core):
         """A step that ends after ``change_time``: the part before it with ``M, D``, the part
         from it with the parameters after (see the module docstring); the same saturated force
         and current over both pieces, so the step's ``T_applied`` is one value."""
+        self.substeps(h)  # the whole step is bounded as a plain one (MAX_SUBSTEPS)
         tc = self.change_time
         pieces = [(h, self._MD_after)] if t >= tc - 1e-9 * h else \
             [(tc - t, self._MD), (t + h - tc, self._MD_after)]
