@@ -540,6 +540,76 @@ def test_a_source_outside_the_archive_is_refused(source, built_fmus, tmp_path, t
              repr(source), "inside")
 
 
+def _variant_ssd(source: str = "resources/AuvPlant.fmu", doctype: str = "",
+                 use: str = "") -> bytes:
+    """The payload variant's SSD with the plant's ``source`` replaced and a DOCTYPE added."""
+    text = _hostile_ssd(doctype, use) if doctype else (REPO / "ssp" / "SystemStructure.ssd") \
+        .read_text()
+    return text.replace('source="resources/AuvPlant.fmu"', f'source="{source}"').encode()
+
+
+def _hostile_variant(case: str, tmp_path: Path, built_fmus) -> tuple[Path, tuple[str, ...]]:
+    """An archive with the shipped members plus one hostile part; what a refusal names."""
+    members = _real_ssp_members(built_fmus)
+    secret = tmp_path / "secret.dtd"
+    secret.write_text('<!ENTITY xxe "secret">')
+    if case == "zip bomb":
+        members["resources/bomb.bin"] = bytes(64 * 2**20)
+        says: tuple[str, ...] = ("bomb.bin", "expands")
+    elif case == "zip slip":
+        members["../evil.ssd"] = b"pwned"
+        says = ("'../evil.ssd'", "'..'")
+    elif case == "control character":
+        members["evil\x1b[2J.ssd"] = b"pwned"
+        says = ("control character",)
+    elif case == "XXE in a variant":
+        doctype, use = _xml_cases(secret, "http://127.0.0.1:9")["file entity"]
+        members["zz_evil.ssd"] = _variant_ssd(doctype=doctype, use=use)
+        says = ("hostile.ssp#zz_evil.ssd", "DOCTYPE")
+    else:  # a variant whose plant FMU is outside the archive
+        members["zz_evil.ssd"] = _variant_ssd(source="../AuvPlant.fmu")
+        says = ("hostile.ssp#zz_evil.ssd", "'../AuvPlant.fmu'", "inside")
+    (tmp_path / "inner").mkdir()
+    return _ssp(tmp_path / "inner" / "hostile.ssp", members), ("hostile.ssp", *says)
+
+
+_HOSTILE = ["zip bomb", "zip slip", "control character", "XXE in a variant",
+            "source outside"]
+
+
+@pytest.mark.parametrize("case", _HOSTILE)
+def test_variants_of_a_hostile_archive_are_refused_whole(case, built_fmus, tmp_path,
+                                                         tmpdir_for_runs, capsys):
+    """``auvcosim variants``: exit 2, one line naming the archive (and the variant or entry),
+    no partial listing (the hostile variant sorts after the nominal one), nothing extracted
+    left, nothing written outside."""
+    ssp, says = _hostile_variant(case, tmp_path, built_fmus)
+    rc = main(["variants", str(ssp)])
+    captured = capsys.readouterr()
+    assert rc == 2 and captured.out == ""
+    _one_line(captured.err.strip().splitlines(), *says)
+    _only(tmpdir_for_runs)
+    assert not (tmp_path / "evil.ssd").exists()
+
+
+@pytest.mark.parametrize("case", _HOSTILE)
+def test_a_hostile_variant_is_refused_by_simulate(case, built_fmus, tmp_path, tmpdir_for_runs,
+                                                  capsys):
+    """``simulate --variant``: the archive is checked whole whichever variant is asked for
+    (the nominal one too), the hostile variant's SSD as any SSD."""
+    ssp, says = _hostile_variant(case, tmp_path, built_fmus)
+    variant = "zz_evil" if case in ("XXE in a variant", "source outside") else "nominal"
+    _refused([str(ssp), "--variant", variant], capsys, tmp_path, tmpdir_for_runs, *says)
+
+
+def test_a_variant_name_is_looked_up_not_used_as_a_path(built_fmus, tmp_path, tmpdir_for_runs,
+                                                        capsys):
+    ssp = _ssp(tmp_path / "ok.ssp", _real_ssp_members(built_fmus))
+    for name in ("../SystemStructure", "/etc/passwd", "resources/plant_nominal"):
+        _refused([str(ssp), "--variant", name], capsys, tmp_path, tmpdir_for_runs,
+                 f"no variant {name!r}", "nominal")
+
+
 class _Recorder(http.server.BaseHTTPRequestHandler):
     requests: list[str] = []
 

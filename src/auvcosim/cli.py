@@ -275,13 +275,15 @@ def _run_and_write(args, prepared, out: Path | None, summary_path: Path | None,
 def cmd_variants(args) -> int:
     from .ssp.read import load_system, variants
 
+    lines = []  # every variant read (safely, within the limits) before any line is printed
     for name in variants(args.system):
         spec = load_system(args.system, name)
         try:
             models = ", ".join(f"{n} ({c.model})" for n, c in spec.components.items())
-            print(_one_line(f"{name}: {spec.description}; {models}"))
+            lines.append(_one_line(f"{name}: {spec.description}; {models}"))
         finally:
             spec.close()
+    print("\n".join(lines))
     return 0
 
 
