@@ -8,14 +8,19 @@ Side by side in one process and one invocation (the machine's load affects all a
 * ``loop``: ``simulate`` + ``summary`` for each seed, one after the other, in this process (what
   a user would write by hand);
 * ``campaign_1``: ``auvcosim.campaign.run(spec, workers=1)``: the same runs in this process,
-  through the campaign (spec checks, payload, journal, tables, report included);
+  through the campaign (spec checks, payload, journal, tables, report included), each run
+  contained (a forked child, as every campaign run is);
+* ``campaign_1_uncontained``: the same with the runs in this process itself
+  (``auvcosim.campaign.execute.CONTAINED = False``), to measure what containment costs;
 * ``campaign_2``: on a ``LocalCluster`` of 2 single-threaded worker processes, timed once with
   the cluster already up (``client=``) and once including its start-up (``workers=2``).
 
 Figures: each wall time, the speed-up over the loop, and the per-task overhead, that is the
 extra time per run over the loop's mean run: ``(T_1 - T_loop) / N`` for one worker and
 ``(2 T_2 - T_loop) / N`` for two (the share of a worker's time that is not the run), as a
-percentage of the mean run. Targets: 2 workers at least 1.8x the loop; overhead below 5 %.
+percentage of the mean run; and the cost of containment per run,
+``(T_1 - T_1,uncontained) / N`` as a percentage of the mean run. Targets: 2 workers at least
+1.8x the loop; overhead below 5 %; containment below 5 %.
 The spec is one factor, ``supervisor.seed`` = 1..N, so every run is different.
 """
 
@@ -35,7 +40,7 @@ if str(REPO / "src") not in sys.path:  # run from a checkout without installing
 
 from auvcosim.analysis.results import summary  # noqa: E402
 from auvcosim.build import build_fmus  # noqa: E402
-from auvcosim.campaign import load_spec, run  # noqa: E402
+from auvcosim.campaign import execute, load_spec, run  # noqa: E402
 from auvcosim.campaign.report import write_report  # noqa: E402
 from auvcosim.simulation import simulate  # noqa: E402
 from auvcosim.ssp.pack import pack  # noqa: E402
@@ -69,6 +74,13 @@ def _campaign(spec: Path, out: Path, **kwargs) -> tuple[float, list, object]:
     return wall, result.rows, result
 
 
+def _same(a: list, b: list) -> bool:
+    """Two tables equal but for their timing columns."""
+    def strip(rows: list) -> list:
+        return [{k: v for k, v in r.items() if k not in ("wall_time_s", "worker")} for r in rows]
+    return strip(a) == strip(b)
+
+
 def measure(n: int, stop: float, engine: str, scratch: Path) -> dict:
     from distributed import Client, LocalCluster
 
@@ -84,13 +96,19 @@ def measure(n: int, stop: float, engine: str, scratch: Path) -> dict:
     loop = _loop(ssp, n, stop, engine)
     print("campaign on 1 worker (in process) ...", file=sys.stderr, flush=True)
     one, rows1, result1 = _campaign(spec, scratch / "c1", workers=1)
+    print("campaign on 1 worker, runs not contained ...", file=sys.stderr, flush=True)
+    execute.CONTAINED = False
+    try:
+        one_unc, rows1u, _ = _campaign(spec, scratch / "c1u", workers=1)
+    finally:
+        execute.CONTAINED = True
     t0 = time.perf_counter()
     write_report(result1)
     report_s = time.perf_counter() - t0
     print("campaign on 2 workers ...", file=sys.stderr, flush=True)
     t0 = time.perf_counter()
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                      dashboard_address=None) as cluster, Client(cluster) as client:
+                      dashboard_address=":0") as cluster, Client(cluster) as client:
         client.wait_for_workers(2)
         startup = time.perf_counter() - t0
         two, rows2, _ = _campaign(spec, scratch / "c2", client=client)
@@ -102,7 +120,8 @@ def measure(n: int, stop: float, engine: str, scratch: Path) -> dict:
         "meta": {"runs": n, "stop_time": stop, "engine": engine, "cpus": os.cpu_count(),
                  "spec_check_s": spec_s, "report_s": report_s,
                  "loadavg_1min_start": load0, "loadavg_1min_end": os.getloadavg()[0]},
-        "loop_s": loop, "campaign_1_s": one, "campaign_2_s": two,
+        "loop_s": loop, "campaign_1_s": one, "campaign_1_uncontained_s": one_unc,
+        "campaign_2_s": two,
         "campaign_2_with_startup_s": two_cold, "cluster_startup_s": startup,
         "mean_run_s": run_mean, "mean_task_on_2_workers_s": in_task,
         "mean_task_on_1_worker_s": in_task_1,
@@ -114,6 +133,8 @@ def measure(n: int, stop: float, engine: str, scratch: Path) -> dict:
         "speedup_1": loop / one,
         "overhead_1_pct": 100 * (one - loop) / n / run_mean,
         "overhead_2_pct": 100 * (2 * two - loop) / n / run_mean,
+        "containment_pct": 100 * (one - one_unc) / n / run_mean,
+        "tables_equal_contained_or_not": _same(rows1, rows1u),
         "tables_equal": [{k: v for k, v in r.items() if k not in ("wall_time_s", "worker")}
                          for r in rows1] == [{k: v for k, v in r.items()
                                               if k not in ("wall_time_s", "worker")}
@@ -127,6 +148,8 @@ def print_report(r: dict) -> None:
           f"{m['cpus']} cpus")
     rows = [("plain loop (simulate + summary)", r["loop_s"], 1.0),
             ("campaign, 1 worker (in process)", r["campaign_1_s"], r["speedup_1"]),
+            ("campaign, 1 worker, runs not contained", r["campaign_1_uncontained_s"],
+             r["loop_s"] / r["campaign_1_uncontained_s"]),
             ("campaign, 2 workers (cluster up)", r["campaign_2_s"], r["speedup_2"]),
             ("campaign, 2 workers (with start-up)", r["campaign_2_with_startup_s"],
              r["speedup_2_with_startup"])]
@@ -138,7 +161,8 @@ def print_report(r: dict) -> None:
           f" spec check {r['meta']['spec_check_s']:.3f} s; report (once per campaign, not in the"
           f" walls above) {r['meta']['report_s']:.2f} s")
     print(f"  per-task overhead against the loop's run: 1 worker {r['overhead_1_pct']:.1f} %, "
-          f"2 workers {r['overhead_2_pct']:.1f} %")
+          f"2 workers {r['overhead_2_pct']:.1f} %; of it, containment (contained - not, per "
+          f"run) {r['containment_pct']:.1f} %")
     print(f"  campaign time around the runs (wall x workers - time in the runs), per run: "
           f"1 worker {r['dispatch_1_pct']:.1f} %, 2 workers {r['dispatch_2_pct']:.1f} % of a run")
     print(f"  load average (1 min) {m['loadavg_1min_start']:.2f} at start, "
@@ -146,7 +170,8 @@ def print_report(r: dict) -> None:
     print(f"  targets: 2 workers >= 1.8x the loop: {'met' if r['speedup_2'] >= 1.8 else 'missed'}"
           f" ({r['speedup_2']:.2f}x); overhead < 5 %: "
           f"{'met' if max(r['overhead_1_pct'], r['overhead_2_pct']) < 5 else 'missed'}")
-    print(f"  tables of 1 and 2 workers equal (timing aside): {r['tables_equal']}")
+    print(f"  tables of 1 and 2 workers equal (timing aside): {r['tables_equal']}; contained "
+          f"and not: {r['tables_equal_contained_or_not']}")
 
 
 def main(argv=None) -> int:

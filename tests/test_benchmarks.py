@@ -124,9 +124,10 @@ def test_campaign_benchmark_quick_run(tmp_path):
         cwd=tmp_path, capture_output=True, text=True, timeout=600, check=False)
     assert proc.returncode == 0, proc.stderr[-3000:]
     report = json.loads(out.read_text())
-    for key in ("loop_s", "campaign_1_s", "campaign_2_s", "campaign_2_with_startup_s",
-                "mean_run_s", "speedup_2"):
+    for key in ("loop_s", "campaign_1_s", "campaign_1_uncontained_s", "campaign_2_s",
+                "campaign_2_with_startup_s", "mean_run_s", "speedup_2"):
         assert _positive(report[key]), key
-    assert math.isfinite(report["overhead_1_pct"]) and math.isfinite(report["overhead_2_pct"])
-    assert report["tables_equal"] is True
+    for key in ("overhead_1_pct", "overhead_2_pct", "containment_pct"):
+        assert math.isfinite(report[key]), key
+    assert report["tables_equal"] is True and report["tables_equal_contained_or_not"] is True
     assert "Campaign benchmark" in proc.stdout and "targets" in proc.stdout

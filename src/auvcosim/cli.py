@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import InputError as BadInput
+from .errors import one_line as _one_line
 
 __all__ = ["main", "console_main", "BadInput"]
 
@@ -496,11 +497,6 @@ def _limits(args):
         if v is not None and not (math.isfinite(v) and v > 0):
             raise BadInput(f"{flag} {v}: must be a number > 0")
     return archive_limits(None if size is None else int(size), ratio)
-
-
-def _one_line(text: str) -> str:
-    """``text`` on one line: line breaks and other control characters escaped."""
-    return "".join(c if c.isprintable() or c == " " else repr(c)[1:-1] for c in text)
 
 
 def console_main() -> None:

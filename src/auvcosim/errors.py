@@ -47,6 +47,7 @@ __all__ = [
     "RunInterrupted",
     "LibcosimError",
     "OutputWriteError",
+    "one_line",
 ]
 
 
@@ -115,3 +116,9 @@ class OutputWriteError(AuvcosimError, OSError):
         super().__init__(f"cannot write {path}: {strerror}")
         self.path = path
         self.reason = strerror
+
+
+def one_line(text: str) -> str:
+    """``text`` on one line: line breaks and other control characters escaped (every message
+    auvcosim prints is one line, whatever a file or component name holds)."""
+    return "".join(c if c.isprintable() or c == " " else repr(c)[1:-1] for c in text)

@@ -34,7 +34,7 @@ from typing import Any
 from ..analysis.results import Summary, write_results
 from ..cosim.contained import scratch
 from ..cosim.sink import Recorder, Tee
-from ..errors import AuvcosimError, RunFailure, RunInterrupted
+from ..errors import AuvcosimError, RunFailure, RunInterrupted, one_line
 from ..files import archive_limits
 from ..model.parameters import PARAMETER_ORDER
 from ..model.variables import INTERFACES
@@ -148,8 +148,7 @@ def run_task(task: RunTask) -> Outcome:
 
 def _one_line(text: str) -> str:
     """The first line of a message, control characters escaped (one row, one line)."""
-    first = text.splitlines()[0] if text else ""
-    return "".join(c if c.isprintable() or c == " " else repr(c)[1:-1] for c in first)
+    return one_line(text.splitlines()[0] if text else "")
 
 
 def error_outcome(task: RunTask, message: str) -> Outcome:
