@@ -193,6 +193,55 @@ def test_rows_equal_simulate_and_a_failed_run_is_a_row(tmp_path, capsys):
     assert "http://" not in page and "https://" not in page
 
 
+@pytest.mark.slow
+def test_fmi_runs_contained_with_the_preloaded_model_equal_simulate(system_with_fmus,
+                                                                    tmp_path):
+    """A campaign on the FMI engine, in its own process (``--workers 1``): its runs are
+    contained and their children use the model package the worker preloaded
+    (:func:`auvcosim.build.embed.preload`); each run's trace equals, bit for bit, the same run
+    of ``simulate`` in this process through the FMUs' own copy. No folder is left behind."""
+    from auvcosim.analysis.results import read_csv
+    from auvcosim.simulation import simulate
+
+    spec = tmp_path / "fmi.toml"
+    spec.write_text(f'system = "{system_with_fmus}"\nstop_time = 0.5\n'
+                    '[grid]\n"supervisor.seed" = [1, 2]\n')
+    out, tmp = tmp_path / "out", tmp_path / "tmp"
+    tmp.mkdir()
+    proc = subprocess.run([sys.executable, "-c", "import sys; from auvcosim.cli import main; "
+                           "sys.exit(main(sys.argv[1:]))", "campaign", str(spec),
+                           "--workers", "1", "--keep-traces", "--output-dir", str(out),
+                           "--quiet"], env={**os.environ, "TMPDIR": str(tmp)},
+                          capture_output=True, text=True, timeout=300, check=False)
+    assert proc.returncode == 0, proc.stderr
+    for row in table(out):
+        trace = read_csv(out / "runs" / row["run_id"] / "results.csv")
+        ref = simulate(system_with_fmus, engine="fmi", stop_time=0.5,
+                       settings=[f"supervisor.seed={row['supervisor.seed']}"])
+        assert trace.dtype.names == ref.data.dtype.names
+        for name in ref.names:
+            np.testing.assert_array_equal(trace[name], ref[name], err_msg=name)
+    assert not [p for p in tmp.rglob("auvcosim-*")]
+
+
+def test_the_preloaded_model_package_is_the_one_the_fmus_carry(built_fmus, tmp_path):
+    """What a worker preloads is, file for file, what every pythonfmu FMU carries under that
+    name."""
+    import zipfile
+
+    from auvcosim.build import embed
+
+    name, staged = embed.stage(tmp_path)
+    ours = {p.name: p.read_bytes() for p in staged.iterdir()}
+    for fmu in built_fmus.values():
+        assert embed.carries(fmu, name)
+        with zipfile.ZipFile(fmu) as z:
+            carried = {n.rsplit("/", 1)[1]: z.read(n) for n in z.namelist()
+                       if n.startswith(f"resources/{name}/") and not n.endswith("/")}
+        assert carried == ours, fmu.name
+    assert not embed.carries(tmp_path / "missing.fmu", name)
+
+
 def test_parquet_holds_the_csv_table_and_traces_are_kept(tmp_path):
     import pyarrow.parquet as pq
 

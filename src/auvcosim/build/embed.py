@@ -13,14 +13,16 @@ from __future__ import annotations
 
 import ast
 import hashlib
+import importlib
 import sys
+import tempfile
 from pathlib import Path
 
 from ..errors import BuildError
 from ..model import __version__
 
 __all__ = ["MODEL_DIR", "ALLOWED_IMPORTS", "model_files", "private_name", "stage",
-           "rewrite_script", "foreign_imports"]
+           "rewrite_script", "foreign_imports", "preload", "carries"]
 
 #: The package that goes into every pythonfmu FMU.
 MODEL_DIR = Path(__file__).resolve().parents[1] / "model"
@@ -117,3 +119,45 @@ def rewrite_script(source: str, name: str) -> str:
                 raise BuildError(f"import of {module}: an FMU script may import only "
                                  f"{PUBLIC_NAME} (what the FMU carries)")
     return "".join(lines)
+
+
+def carries(fmu: Path, name: str) -> bool:
+    """True if the FMU archive holds the private model package ``name`` (every entry checked,
+    :func:`auvcosim.files.archive_names`; False for an archive that cannot be read)."""
+    from ..errors import InputError
+    from ..files import archive_names
+
+    try:
+        return f"resources/{name}/__init__.py" in archive_names(Path(fmu))
+    except InputError:
+        return False
+
+
+def preload() -> str:
+    """Import this installation's model package under its private name, staged as the build
+    stages it into every FMU (:func:`stage`), and the installed pythonfmu, into this process;
+    returns the name.
+
+    For a process that forks a child per contained run (a campaign's worker,
+    :mod:`auvcosim.campaign.execute`): each child then finds both in ``sys.modules`` instead of
+    compiling the package again from its freshly extracted FMU (0.1 to 0.3 s a run, measured
+    on the shared machine). The name is a hash of these very sources, so an FMU that carries it
+    carries this code (the same bytes; the FMUs' ``resources/pythonfmu`` is the installed
+    pythonfmu, byte for byte); an FMU built from other sources has another name and still runs
+    its own copy. The staging folder is removed once the package is imported (every module is
+    imported with the package, see ``_INIT_TAIL``).
+    """
+    name = private_name()
+    if name in sys.modules:
+        return name
+    import pythonfmu  # noqa: F401 - the copy the FMUs carry (pythonfmu's builder embeds itself)
+
+    with tempfile.TemporaryDirectory(prefix="auvcosim-preload-") as tmp:
+        stage(Path(tmp))
+        sys.path.insert(0, tmp)
+        try:
+            importlib.import_module(name)
+        finally:
+            sys.path.remove(tmp)
+            sys.path_importer_cache.pop(tmp, None)
+    return name

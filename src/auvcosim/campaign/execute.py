@@ -22,6 +22,7 @@ Two executors share that function and differ only in where it runs: :func:`run_i
 
 from __future__ import annotations
 
+import functools
 import os
 import sys
 import tempfile
@@ -32,13 +33,15 @@ from pathlib import Path
 from typing import Any
 
 from ..analysis.results import Summary, write_results
+from ..build import embed
 from ..cosim.contained import scratch
 from ..cosim.sink import Recorder, Tee
-from ..errors import AuvcosimError, RunFailure, RunInterrupted, one_line
+from ..errors import AuvcosimError, InputError, RunFailure, RunInterrupted, one_line
 from ..files import archive_limits
 from ..model.parameters import PARAMETER_ORDER
 from ..model.variables import INTERFACES
 from ..simulation import prepare, run_prepared
+from ..ssp.read import locate_fmu
 from . import payload as payload_
 from .payload import Payload
 from .spec import RunTask
@@ -92,9 +95,33 @@ def _trace(data: Any, failure: str | None) -> bytes:
         return path.read_bytes()
 
 
+@functools.cache
+def _model_package() -> str:
+    return embed.private_name()
+
+
+def _preload(prepared: Any) -> None:
+    """Before the first contained FMI run in this process: if one of its FMUs carries this
+    installation's model package, import that here once (:func:`auvcosim.build.embed.preload`)
+    so the forked children need not compile it every run."""
+    name = _model_package()
+    if name in sys.modules:
+        return
+    for comp in prepared.spec.components:
+        try:
+            path = locate_fmu(prepared.spec, comp)
+        except InputError:
+            continue  # the run reports it
+        if embed.carries(path, name):
+            embed.preload()
+            return
+
+
 def _run(task: RunTask, prepared: Any) -> tuple[dict[str, Any], Any, str | None]:
     """The contained run of ``task``: its summary (so far, if it failed), its rows (with
     ``keep_traces``, else None) and its failure message (None if it completed)."""
+    if CONTAINED and task.engine == "fmi":
+        _preload(prepared)
     acc = Summary(prepared.spec.roles())
     recorder = Recorder() if task.keep_traces else None
     failure = None
