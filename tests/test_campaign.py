@@ -193,6 +193,32 @@ def test_rows_equal_simulate_and_a_failed_run_is_a_row(tmp_path, capsys):
     assert "http://" not in page and "https://" not in page
 
 
+@pytest.mark.parametrize("where", ["system in runs/", "spec is runs.csv", "ssv in runs/"])
+def test_an_output_folder_that_would_overwrite_an_input_is_refused(where, tmp_path, capsys):
+    """The campaign writes its tables into DIR and replaces DIR/runs/: a spec, system or
+    parameter set there is refused (exit 2, one line naming it) and left as it was."""
+    import shutil
+
+    out = tmp_path / "out"
+    (out / "runs").mkdir(parents=True)
+    system, ssv, spec = REPO / "ssp", None, tmp_path / "c.toml"
+    if where == "system in runs/":
+        system = out / "runs" / "sys"
+        shutil.copytree(REPO / "ssp", system)
+    elif where == "spec is runs.csv":
+        spec = out / "runs.csv"
+    else:
+        ssv = out / "runs" / "paper.ssv"
+        shutil.copy(REPO / "ssp" / "resources" / "supervisor_paper_cost.ssv", ssv)
+    body = f'system = "{system}"\nengine = "native"\nstop_time = 0.1\n'
+    body += f'[set]\n"parameter_set.supervisor" = "{ssv}"\n' if ssv else ""
+    spec.write_text(body)
+    before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+    rc = main(["campaign", str(spec), "--workers", "1", "--output-dir", str(out)])
+    assert_bad_input(rc, capsys, "would overwrite or remove its input")
+    assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
+
+
 @pytest.mark.slow
 def test_fmi_runs_contained_with_the_preloaded_model_equal_simulate(system_with_fmus,
                                                                     tmp_path):
