@@ -36,10 +36,12 @@ def quick(tmp_path_factory):
 def test_quick_run_reports_every_section(quick):
     report, stdout = quick
     assert set(report) >= {"meta", "scenario", "fmu_step", "supervisor_scaling", "memory",
-                           "targets"}
+                           "contained", "targets"}
+    for e in report["contained"]["cases"].values():
+        assert _positive(e["in_process_s"]) and _positive(e["contained_s"])
     assert report["meta"]["quick"] is True and report["meta"]["cpus"] >= 1
     for title in ("Scenario", "One communication step per FMU", "Supervisor step vs candidates",
-                  "Supervisor step per mode", "Memory", "Targets"):
+                  "Supervisor step per mode", "Memory", "Contained runs", "Targets"):
         assert title in stdout
 
 
@@ -122,9 +124,10 @@ def test_campaign_benchmark_quick_run(tmp_path):
         cwd=tmp_path, capture_output=True, text=True, timeout=600, check=False)
     assert proc.returncode == 0, proc.stderr[-3000:]
     report = json.loads(out.read_text())
-    for key in ("loop_s", "campaign_1_s", "campaign_2_s", "campaign_2_with_startup_s",
-                "mean_run_s", "speedup_2"):
+    for key in ("loop_s", "campaign_1_s", "campaign_1_uncontained_s", "campaign_2_s",
+                "campaign_2_with_startup_s", "mean_run_s", "speedup_2"):
         assert _positive(report[key]), key
-    assert math.isfinite(report["overhead_1_pct"]) and math.isfinite(report["overhead_2_pct"])
-    assert report["tables_equal"] is True
+    for key in ("overhead_1_pct", "overhead_2_pct", "containment_pct"):
+        assert math.isfinite(report[key]), key
+    assert report["tables_equal"] is True and report["tables_equal_contained_or_not"] is True
     assert "Campaign benchmark" in proc.stdout and "targets" in proc.stdout

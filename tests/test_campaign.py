@@ -226,6 +226,81 @@ def test_a_baseline_variant_with_the_study_analysis(tmp_path):
     assert load_spec(plain).runs[0].run_id != load_spec(path).runs[0].run_id
 
 
+@pytest.mark.parametrize("where", ["system in runs/", "spec is runs.csv", "ssv in runs/"])
+def test_an_output_folder_that_would_overwrite_an_input_is_refused(where, tmp_path, capsys):
+    """The campaign writes its tables into DIR and replaces DIR/runs/: a spec, system or
+    parameter set there is refused (exit 2, one line naming it) and left as it was."""
+    import shutil
+
+    out = tmp_path / "out"
+    (out / "runs").mkdir(parents=True)
+    system, ssv, spec = REPO / "ssp", None, tmp_path / "c.toml"
+    if where == "system in runs/":
+        system = out / "runs" / "sys"
+        shutil.copytree(REPO / "ssp", system)
+    elif where == "spec is runs.csv":
+        spec = out / "runs.csv"
+    else:
+        ssv = out / "runs" / "paper.ssv"
+        shutil.copy(REPO / "ssp" / "resources" / "supervisor_paper_cost.ssv", ssv)
+    body = f'system = "{system}"\nengine = "native"\nstop_time = 0.1\n'
+    body += f'[set]\n"parameter_set.supervisor" = "{ssv}"\n' if ssv else ""
+    spec.write_text(body)
+    before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+    rc = main(["campaign", str(spec), "--workers", "1", "--output-dir", str(out)])
+    assert_bad_input(rc, capsys, "would overwrite or remove its input")
+    assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
+
+
+@pytest.mark.slow
+def test_fmi_runs_contained_with_the_preloaded_model_equal_simulate(system_with_fmus,
+                                                                    tmp_path):
+    """A campaign on the FMI engine, in its own process (``--workers 1``): its runs are
+    contained and their children use the model package the worker preloaded
+    (:func:`auvcosim.build.embed.preload`); each run's trace equals, bit for bit, the same run
+    of ``simulate`` in this process through the FMUs' own copy. No folder is left behind."""
+    from auvcosim.analysis.results import read_csv
+    from auvcosim.simulation import simulate
+
+    spec = tmp_path / "fmi.toml"
+    spec.write_text(f'system = "{system_with_fmus}"\nstop_time = 0.5\n'
+                    '[grid]\n"supervisor.seed" = [1, 2]\n')
+    out, tmp = tmp_path / "out", tmp_path / "tmp"
+    tmp.mkdir()
+    proc = subprocess.run([sys.executable, "-c", "import sys; from auvcosim.cli import main; "
+                           "sys.exit(main(sys.argv[1:]))", "campaign", str(spec),
+                           "--workers", "1", "--keep-traces", "--output-dir", str(out),
+                           "--quiet"], env={**os.environ, "TMPDIR": str(tmp)},
+                          capture_output=True, text=True, timeout=300, check=False)
+    assert proc.returncode == 0, proc.stderr
+    for row in table(out):
+        trace = read_csv(out / "runs" / row["run_id"] / "results.csv")
+        ref = simulate(system_with_fmus, engine="fmi", stop_time=0.5,
+                       settings=[f"supervisor.seed={row['supervisor.seed']}"])
+        assert trace.dtype.names == ref.data.dtype.names
+        for name in ref.names:
+            np.testing.assert_array_equal(trace[name], ref[name], err_msg=name)
+    assert not [p for p in tmp.rglob("auvcosim-*")]
+
+
+def test_the_preloaded_model_package_is_the_one_the_fmus_carry(built_fmus, tmp_path):
+    """What a worker preloads is, file for file, what every pythonfmu FMU carries under that
+    name."""
+    import zipfile
+
+    from auvcosim.build import embed
+
+    name, staged = embed.stage(tmp_path)
+    ours = {p.name: p.read_bytes() for p in staged.iterdir()}
+    for fmu in built_fmus.values():
+        assert embed.carries(fmu, name)
+        with zipfile.ZipFile(fmu) as z:
+            carried = {n.rsplit("/", 1)[1]: z.read(n) for n in z.namelist()
+                       if n.startswith(f"resources/{name}/") and not n.endswith("/")}
+        assert carried == ours, fmu.name
+    assert not embed.carries(tmp_path / "missing.fmu", name)
+
+
 def test_parquet_holds_the_csv_table_and_traces_are_kept(tmp_path):
     import pyarrow.parquet as pq
 

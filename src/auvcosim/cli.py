@@ -1,24 +1,34 @@
 """Command line: ``auvcosim pack | simulate | variants | verify | reproduce | campaign | study``.
 
 Exit codes: 0 ok, 1 the run failed (results so far are written and marked) or, for ``verify``,
-the verification failed (e.g. A_C not Hurwitz; the report is still written), 2 bad input.
+the verification failed (e.g. A_C not Hurwitz; the report is still written), 2 bad input,
+130 / 143 interrupted by SIGINT / SIGTERM (results so far written and marked). ``simulate``
+runs the co-simulation in a supervised child process (:mod:`auvcosim.cosim.contained`) and
+streams its rows to the output file (:mod:`auvcosim.analysis.output`); every message is one
+line.
 Each command imports what it needs only when it runs.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import sys
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from .errors import InputError as BadInput
+from .errors import one_line as _one_line
 
 __all__ = ["main", "console_main", "BadInput"]
 
 DEFAULT_SYSTEM = "ssp"
 BANK_STUDY = "ssp/campaigns/bank_study.toml"
+#: Seconds one FMI call may take before ``simulate`` stops the run (``--step-timeout``).
+DEFAULT_STEP_TIMEOUT = 60.0
 
 
 def _steps(items: list[str]) -> dict[str, float]:
@@ -35,41 +45,73 @@ def _steps(items: list[str]) -> dict[str, float]:
     return steps
 
 
-def _writable(path: str | None, flag: str) -> Path | None:
-    """Check before a run that ``path`` can be written (its folder is created)."""
+def _nearest_folder(p: Path) -> Path:
+    """The nearest existing ancestor of ``p`` (where its missing folders would be made)."""
+    for parent in p.absolute().parents:
+        if parent.exists():
+            return parent
+    return Path(p.absolute().anchor)
+
+
+def _probe(folder: Path) -> str | None:
+    """Why files cannot be written in ``folder`` (None if they can): a real probe file, so it
+    also holds for root and read-only file systems."""
+    if not folder.is_dir():
+        return f"{folder} is not a folder"
+    try:
+        fd, name = tempfile.mkstemp(prefix=".auvcosim-write-check.", dir=folder)
+    except OSError as exc:
+        return exc.strerror or str(exc)
+    os.close(fd)
+    os.unlink(name)
+    return None
+
+
+def _writable(path: str | None, flag: str, suffixes: tuple[str, ...] = ()) -> Path | None:
+    """Check before a run that ``path`` can be written, without creating anything (its
+    folders are made when the file is)."""
     if not path:
         return None
     p = Path(path)
-    try:
-        p.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise BadInput(f"{flag} {path}: cannot create its folder ({exc.strerror})") from None
+    if suffixes and p.suffix not in suffixes:
+        raise BadInput(f"{flag} {path}: extension must be {' or '.join(suffixes)}")
     if p.is_dir():
         raise BadInput(f"{flag} {path}: is a folder")
-    existed = p.exists()
-    try:
-        with p.open("a"):
-            pass
-    except OSError as exc:
-        raise BadInput(f"{flag} {path}: cannot write ({exc.strerror})") from None
-    if not existed:
-        p.unlink()
+    folder = p.parent if p.parent.exists() else _nearest_folder(p)
+    why = _probe(folder)
+    if why is not None:
+        raise BadInput(f"{flag} {path}: cannot write ({why})")
     return p
 
 
 def _output_dir(path: str, flag: str = "--output-dir") -> Path:
+    """Check that the report folder can be made and written, without making it (the report
+    makes it once its input has been checked)."""
     p = Path(path)
-    try:
-        p.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise BadInput(f"{flag} {path}: cannot create it ({exc.strerror})") from None
-    probe = p / ".auvcosim-write-check"
-    try:
-        probe.touch()
-        probe.unlink()
-    except OSError as exc:
-        raise BadInput(f"{flag} {path}: not writable ({exc.strerror})") from None
+    if p.exists() and not p.is_dir():
+        raise BadInput(f"{flag} {path}: is not a folder")
+    why = _probe(p if p.is_dir() else _nearest_folder(p))
+    if why is not None:
+        raise BadInput(f"{flag} {path}: cannot write ({why})")
     return p
+
+
+def _not_inputs(outputs: dict[str, Path | None], inputs: list[Path]) -> None:
+    """Refuse an output that is a file the run reads, or another output."""
+    seen: dict[Path, str] = {}
+    for flag, out in outputs.items():
+        if out is None:
+            continue
+        key = out.resolve()
+        if key in seen:
+            raise BadInput(f"{flag} {out}: is also given as {seen[key]}")
+        seen[key] = flag
+        if not out.exists():
+            continue
+        for p in inputs:
+            if os.path.samefile(out, p):
+                raise BadInput(f"{flag} {out}: is an input of this run ({p}); it would be "
+                               "overwritten")
 
 
 def _parameter_sets(items: list[str]) -> dict[str, str]:
@@ -84,9 +126,20 @@ def _add_system_options(p: argparse.ArgumentParser) -> None:
                    help="set a parameter or the start value of an unconnected input")
     p.add_argument("--parameter-set", action="append", default=[], metavar="COMPONENT=FILE.ssv",
                    help="apply an SSV parameter set on top of the SSD's bindings")
+    _add_archive_options(p)
 
 
-def _progress_bar(enabled: bool) -> Callable[[int, int], None] | None:
+def _add_archive_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--archive-max-size", type=float, default=None, metavar="BYTES",
+                   help="largest total uncompressed size of an .ssp or .fmu archive "
+                        "(default 2 GiB)")
+    p.add_argument("--archive-max-ratio", type=float, default=None, metavar="R",
+                   help="largest expansion of one archive entry over 1 MiB (default 200)")
+
+
+def _progress_bar(enabled: bool, desc: str = "simulating and writing",
+                  unit: str = "row") -> Callable[[int, int], None] | None:
+    """``update(k, n)``: k of n done (rows simulated and written); ``update(-1, -1)`` closes."""
     if not enabled:
         return None
     from tqdm import tqdm
@@ -94,11 +147,15 @@ def _progress_bar(enabled: bool) -> Callable[[int, int], None] | None:
     bars: list[Any] = []
 
     def update(k: int, n: int) -> None:
+        if k < 0:
+            if bars:
+                bars[0].close()
+            return
         if not bars:
-            bars.append(tqdm(total=n, unit="step", mininterval=0.5, leave=False,
+            bars.append(tqdm(total=n, unit=unit, desc=desc, mininterval=0.5, leave=False,
                              file=sys.stderr))
         bar = bars[0]
-        if k % 500 == 0 or k == n:
+        if k - bar.n >= 500 or k == n:
             bar.update(k - bar.n)
         if k == n:
             bar.close()
@@ -106,59 +163,146 @@ def _progress_bar(enabled: bool) -> Callable[[int, int], None] | None:
     return update
 
 
-def cmd_simulate(args) -> int:
-    from .analysis.results import controller_component, summary, write_results, write_summary
-    from .errors import RunFailure
-    from .simulation import simulate
+def _seconds(value: float | None, flag: str) -> float | None:
+    if value is None or value == 0:
+        return None
+    if not (math.isfinite(value) and value > 0):
+        raise BadInput(f"{flag} {value}: must be a number of seconds > 0 (0: no limit)")
+    return value
 
-    if args.output_file and Path(args.output_file).suffix not in (".csv", ".mat"):
-        raise BadInput(f"--output-file {args.output_file}: extension must be .csv or .mat")
-    _writable(args.output_file, "--output-file")
-    _writable(args.summary, "--summary")
-    kwargs = dict(engine=args.engine, algorithm=args.algorithm, stop_time=args.stop_time,
-                  base_step=args.base_step, steps=_steps(args.step), settings=args.settings,
-                  parameter_sets=_parameter_sets(args.parameter_set),
-                  progress=_progress_bar(not args.quiet and sys.stderr.isatty()))
+
+def cmd_simulate(args) -> int:
+    from .cosim.contained import scratch
+    from .simulation import input_files, prepare
+
+    out = _writable(args.output_file, "--output-file", (".csv", ".mat"))
+    summary_path = _writable(args.summary, "--summary", (".json",))
+    timeouts = (_seconds(args.timeout, "--timeout"), _seconds(args.step_timeout,
+                                                              "--step-timeout"))
+    with scratch():
+        prepared = prepare(args.system, engine=args.engine, algorithm=args.algorithm,
+                           stop_time=args.stop_time, base_step=args.base_step,
+                           steps=_steps(args.step), settings=args.settings,
+                           parameter_sets=_parameter_sets(args.parameter_set),
+                           variant=args.variant)
+        _not_inputs({"--output-file": out, "--summary": summary_path}, input_files(prepared))
+        _fits_on_disk(out, prepared)
+        return _run_and_write(args, prepared, out, summary_path, timeouts)
+
+
+#: Bytes per value in a result file, roughly (a CSV ``repr``; a ``.mat`` and its spill file).
+_BYTES_PER_VALUE = {".csv": 20, ".mat": 16}
+
+
+def _fits_on_disk(out: Path | None, prepared) -> None:
+    """Refuse a run whose result file would not fit on the disk (a huge ``--stop-time``)."""
+    import shutil
+
+    from .model.variables import INTERFACES
+
+    if out is None:
+        return
+    models = [c.model for c in prepared.spec.components.values()]
+    columns = 1 + sum(len(INTERFACES[m].output_names) if m in INTERFACES else 1 for m in models)
+    rows = (prepared.stop - prepared.start) / prepared.base_step + 1
+    need = rows * columns * _BYTES_PER_VALUE[out.suffix]
+    free = shutil.disk_usage(out.parent if out.parent.exists() else _nearest_folder(out)).free
+    if need > free:
+        raise BadInput(f"--stop-time {prepared.stop:g}: about {need / 1e9:.3g} GB of results "
+                       f"({rows:.3g} rows x {columns} columns), more than the "
+                       f"{free / 1e9:.3g} GB free for {out}")
+
+
+def _run_and_write(args, prepared, out: Path | None, summary_path: Path | None,
+                   timeouts: tuple[float | None, float | None]) -> int:
+    """The contained run, its rows streamed to ``out`` and the summary; the exit code."""
+    from .analysis.output import partial_pattern, writer_for
+    from .analysis.results import Summary, write_summary
+    from .cosim.contained import signals_recorded
+    from .cosim.sink import Tee
+    from .errors import OutputWriteError, RunFailure, RunInterrupted
+    from .simulation import run_prepared
+
+    acc = Summary(prepared.spec.roles())
+    writer = writer_for(out) if out else None
+    bar = _progress_bar(not args.quiet and sys.stderr.isatty())
+    failure, code, result = None, 0, None
     try:
-        result = simulate(args.system, variant=args.variant, **kwargs)
-        failure = None
+        result = run_prepared(prepared, args.engine, consumer=Tee(acc, writer) if writer else acc,
+                              contained=True, timeout=timeouts[0], step_timeout=timeouts[1],
+                              progress=bar, cleanup=[partial_pattern(out)] if out else [])
+    except RunInterrupted as exc:
+        result, failure, code = exc.result, str(exc), 128 + exc.signal
     except RunFailure as exc:
-        result, failure = exc.result, str(exc)
-    if args.output_file:
-        write_results(result.data, Path(args.output_file), failure)
-    controller = controller_component(result.extra.get("models"))
-    summ = summary(result.data, result.wall_time_s, controller=controller) \
-        if len(result.data) > 1 else {}
-    summ.update(engine=args.engine, algorithm=args.algorithm, steps=result.steps,
-                variant=result.extra.get("variant"), complete=failure is None, failure=failure)
-    if args.summary:
-        write_summary(summ, Path(args.summary))
+        result, failure, code = exc.result, str(exc), 1
+    except OutputWriteError as exc:  # writing the results failed (a full disk)
+        failure, code = str(exc), 1
+    except BaseException:
+        if writer is not None:
+            writer.discard()
+        raise
+    finally:
+        if bar is not None:
+            bar(-1, -1)
+    with signals_recorded() as late:  # the files are finished whatever arrives now
+        written = _finish_output(writer, failure, bar is not None)
+        summ = acc.result(result.wall_time_s if result is not None else None)
+        summ.update(engine=args.engine, algorithm=args.algorithm, steps=prepared.steps,
+                    variant=prepared.spec.variant, roles=prepared.spec.roles(),
+                    complete=failure is None, failure=failure)
+        if summary_path is not None:
+            write_summary(summ, summary_path)
+    if late and not failure:
+        import signal
+
+        print(f"auvcosim simulate: interrupted by {signal.Signals(late[0]).name} after the run; "
+              "its files are complete", file=sys.stderr)
+        return 128 + late[0]
     if failure:
-        print(f"auvcosim simulate: {failure}", file=sys.stderr)
-        if args.output_file:
-            print(f"auvcosim simulate: results up to the failure written to {args.output_file}",
-                  file=sys.stderr)
-        return 1
+        where = f"; the results up to there are in {out}" if written else (
+            f"; {out} was not changed" if out is not None else "")
+        print(f"auvcosim simulate: {_one_line(failure)}{where}", file=sys.stderr)
+        return code
     if not args.quiet:
+        wall = result.wall_time_s if result is not None else 0.0
+        controller = prepared.spec.roles().get("controller")
         bank = f"selected {summ.get('selected')}, {summ.get('n_switches')} switches" \
-            if summ.get("selected") is not None else f"{controller}: no bank"
-        print(f"{args.engine}/{args.algorithm}: {result.data['time'][-1]:g} s simulated in "
-              f"{result.wall_time_s:.2f} s; {bank}, settle(0.1 m) "
-              f"{summ.get('settle_time_0_1m')} s")
+            if summ.get("selected") is not None else f"{controller or 'no controller'}: no bank"
+        print(f"{args.engine}/{args.algorithm}: {summ.get('final_time', 0):g} s simulated in "
+              f"{wall:.2f} s; {bank}, settle(0.1 m) {summ.get('settle_time_0_1m')} s")
     return 0
 
 
 def cmd_variants(args) -> int:
     from .ssp.read import load_system, variants
 
+    lines = []  # every variant read (safely, within the limits) before any line is printed
     for name in variants(args.system):
         spec = load_system(args.system, name)
         try:
             models = ", ".join(f"{n} ({c.model})" for n, c in spec.components.items())
-            print(f"{name}: {spec.description}; {models}")
+            lines.append(_one_line(f"{name}: {spec.description}; {models}"))
         finally:
             spec.close()
+    print("\n".join(lines))
     return 0
+
+
+def _finish_output(writer, failure: str | None, show: bool) -> bool:
+    """Rename the written file into place (marked if the run failed); after a write error,
+    keep what fits. True if the target now holds this run's rows."""
+    if writer is None or not writer.started:
+        return False
+    marker = failure if failure else None
+    try:
+        if show and marker is None and hasattr(writer, "blocks"):
+            bar = _progress_bar(True, "writing .mat", "column")
+            writer.finish(None, progress=bar)
+        else:
+            writer.finish(marker)
+        return True
+    except OSError as exc:
+        return writer.salvage(f"{failure or 'cannot write'}; then {exc.strerror or exc}")
 
 
 def cmd_pack(args) -> int:
@@ -202,10 +346,19 @@ def cmd_reproduce(args) -> int:
 
 def cmd_campaign(args) -> int:
     from .campaign import run
+    from .errors import RunInterrupted
 
-    result = run(args.spec, output_dir=args.output_dir and _output_dir(args.output_dir),
-                 workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                 keep_traces=args.keep_traces, progress=not args.quiet and sys.stderr.isatty())
+    try:
+        result = run(args.spec, output_dir=args.output_dir and _output_dir(args.output_dir),
+                     workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                     keep_traces=args.keep_traces,
+                     progress=not args.quiet and sys.stderr.isatty(),
+                     timeout=_seconds(args.timeout, "--timeout"),
+                     step_timeout=_seconds(args.step_timeout, "--step-timeout"))
+    except RunInterrupted as exc:
+        print(f"auvcosim campaign: {_one_line(str(exc))}; the runs done so far are in the table "
+              "(--resume runs the rest)", file=sys.stderr)
+        return 128 + exc.signal
     failed = len(result.failed)
     if not args.quiet:
         print(f"campaign {result.spec.title}: {len(result.rows)} of {len(result.spec.runs)} runs "
@@ -264,8 +417,20 @@ def _add_campaign_parser(sub) -> None:
     p.add_argument("--resume", action="store_true", help="run only what DIR is missing")
     p.add_argument("--keep-traces", action="store_true",
                    help="also write each run's result CSV to DIR/runs/<id>/results.csv")
+    _add_watchdog_options(p, "of each run")
+    _add_archive_options(p)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_campaign)
+
+
+def _add_watchdog_options(p: argparse.ArgumentParser, what: str = "") -> None:
+    p.add_argument("--timeout", type=float, default=None, metavar="SECONDS",
+                   help=f"wall-clock limit of the whole run{' ' + what if what else ''} "
+                        "(default: none)")
+    p.add_argument("--step-timeout", type=float, default=DEFAULT_STEP_TIMEOUT,
+                   metavar="SECONDS",
+                   help="wall-clock limit of one FMI call (or one point of a native run); "
+                        f"0: none (default {DEFAULT_STEP_TIMEOUT:g})")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -293,11 +458,13 @@ def build_parser() -> argparse.ArgumentParser:
     _add_system_options(p)
     p.add_argument("--output-file", help="results .csv or .mat")
     p.add_argument("--summary", help="summary .json")
+    _add_watchdog_options(p)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("variants", help="list the variants of a system (its SSDs)")
     p.add_argument("system", nargs="?", default=DEFAULT_SYSTEM)
+    _add_archive_options(p)
     p.set_defaults(func=cmd_variants)
 
     p = sub.add_parser("verify", help="stability verification report (python-control)")
@@ -341,17 +508,30 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:  # argparse: 2 on bad usage, 0 on --help
         return int(exc.code or 0)
     try:
-        return args.func(args)
+        with _limits(args):
+            return args.func(args)
     except BadInput as exc:
-        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        msg = _one_line(str(exc)) if str(exc) else type(exc).__name__
         print(f"auvcosim {args.command}: error: {msg}", file=sys.stderr)
         return 2
     except OSError as exc:  # a file that could not be written or read after the checks
-        print(f"auvcosim {args.command}: error: {exc}", file=sys.stderr)
+        print(f"auvcosim {args.command}: error: {_one_line(str(exc))}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        print(f"auvcosim {args.command}: interrupted", file=sys.stderr)
-        return 1
+        print(f"auvcosim {args.command}: interrupted by SIGINT", file=sys.stderr)
+        return 130
+
+
+def _limits(args):
+    """The archive limits of ``--archive-max-size`` and ``--archive-max-ratio``."""
+    from .files import archive_limits
+
+    size, ratio = getattr(args, "archive_max_size", None), getattr(args, "archive_max_ratio",
+                                                                   None)
+    for flag, v in (("--archive-max-size", size), ("--archive-max-ratio", ratio)):
+        if v is not None and not (math.isfinite(v) and v > 0):
+            raise BadInput(f"{flag} {v}: must be a number > 0")
+    return archive_limits(None if size is None else int(size), ratio)
 
 
 def console_main() -> None:

@@ -15,7 +15,9 @@
     +-- StepError (RuntimeError)        a core refuses a communication step
     +-- FmuCallError (RuntimeError)     an FMI call failed while running
     +-- RunFailure (RuntimeError)       a run failed midway; ``.result`` keeps what it computed
+    |   +-- RunInterrupted              ... stopped by SIGINT or SIGTERM (``.signal``)
     +-- LibcosimError (RuntimeError)    libcosim could not load or run an archive
+    +-- OutputWriteError (OSError)      a result file could not be written (a full disk)
 
 The model's own errors are defined in :mod:`auvcosim.model.errors` (that package is copied into
 every FMU and imports nothing from outside it) and re-exported here.
@@ -23,6 +25,7 @@ every FMU and imports nothing from outside it) and re-exported here.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from .model.errors import AuvcosimError, InputError, ParameterError, StepError
@@ -41,7 +44,10 @@ __all__ = [
     "WeightError",
     "FmuCallError",
     "RunFailure",
+    "RunInterrupted",
     "LibcosimError",
+    "OutputWriteError",
+    "one_line",
 ]
 
 
@@ -89,5 +95,30 @@ class RunFailure(AuvcosimError, RuntimeError):
         self.result = result
 
 
+class RunInterrupted(RunFailure):
+    """A run stopped by SIGINT or SIGTERM (``signal``); ``result`` holds what it computed. Not a
+    failure of any unit."""
+
+    def __init__(self, message: str, signal: int, result: Any):
+        super().__init__(message, "interrupted", math.nan, result)
+        self.signal = signal
+
+
 class LibcosimError(AuvcosimError, RuntimeError):
     """libcosim could not load or run an archive."""
+
+
+class OutputWriteError(AuvcosimError, OSError):
+    """A result file that could not be written while the run went on (a full disk, a file size
+    limit); ``path`` is the target."""
+
+    def __init__(self, path: Any, strerror: str):
+        super().__init__(f"cannot write {path}: {strerror}")
+        self.path = path
+        self.reason = strerror
+
+
+def one_line(text: str) -> str:
+    """``text`` on one line: line breaks and other control characters escaped (every message
+    auvcosim prints is one line, whatever a file or component name holds)."""
+    return "".join(c if c.isprintable() or c == " " else repr(c)[1:-1] for c in text)

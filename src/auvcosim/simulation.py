@@ -8,19 +8,26 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
 
 from .cosim import algorithm as master
 from .cosim.algorithm import CosimResult, Unit
-from .errors import RunFailure, SettingError, SystemDescriptionError
+from .cosim.sink import Beacon, BufferedSink, Recorder, RowConsumer
+from .errors import InputError, RunFailure, RunInterrupted, SettingError, SystemDescriptionError
 from .model.variables import INTERFACES, coerce
-from .ssp.read import load_system, locate_fmu, read_ssv
+from .ssp.read import fmu_candidates, load_system, locate_fmu, read_ssv_typed
 from .ssp.system import SystemSpec
 
 __all__ = ["SettingError", "parse_pairs", "parse_assignments", "apply_parameter_sets",
-           "split_settings", "make_units", "prepare", "simulate", "ENGINES"]
+           "split_settings", "make_units", "prepare", "run_prepared", "simulate", "ENGINES",
+           "input_files",
+           "Prepared"]
 
 ENGINES = ("fmi", "native")
 
@@ -61,13 +68,14 @@ def apply_parameter_sets(spec: SystemSpec, parameter_sets: Mapping[str, str | Pa
     """A copy of ``spec`` with SSV files applied on top of its ParameterBindings (``spec`` itself
     is not changed)."""
     components = {n: dataclasses.replace(c, parameters=dict(c.parameters),
-                                         parameter_origin=dict(c.parameter_origin))
+                                         parameter_origin=dict(c.parameter_origin),
+                                         parameter_types=dict(c.parameter_types))
                   for n, c in spec.components.items()}
     for comp, ssv in (parameter_sets or {}).items():
         if comp not in components:
             raise SettingError(f"--parameter-set {comp}: unknown component "
                                f"(have {', '.join(components)})")
-        components[comp].set_parameters(read_ssv(Path(ssv)), str(ssv))
+        components[comp].set_typed_parameters(read_ssv_typed(Path(ssv)), str(ssv))
     return dataclasses.replace(spec, components=components)
 
 
@@ -123,6 +131,9 @@ def split_settings(spec: SystemSpec, overrides: Mapping[str, Mapping[str, object
                 if var.causality == "input" and (name, var_name) in connected:
                     raise SettingError(f"{where}: input {var_name} is connected; only "
                                        "unconnected inputs take a start value")
+                if origin == "parameter set":
+                    check_value_type(where, var_name, comp.parameter_types.get(var_name),
+                                     var.type)
                 try:
                     value = coerce(var.type, raw)
                 except ValueError as exc:
@@ -132,6 +143,30 @@ def split_settings(spec: SystemSpec, overrides: Mapping[str, Mapping[str, object
                 merged[var_name] = value
         settings[name] = merged
     return settings
+
+
+def check_value_type(where: str, name: str, given: str | None, declared: str) -> None:
+    """An SSV value (or SSD connector) of type ``given`` for a variable of type ``declared``:
+    they must be the same (an Enumeration takes an Integer); ``given`` None is untyped."""
+    if given is None or given == declared or (declared, given) == ("Enumeration", "Integer"):
+        return
+    raise SettingError(f"{where}: an {given} value for the {declared} {name}; "
+                       f"the types must match (write <ssv:{declared} .../>)")
+
+
+def _check_connector_types(spec: SystemSpec) -> None:
+    """Every typed SSD connector of one of our models has the variable's type."""
+    for name, comp in spec.components.items():
+        itf = INTERFACES.get(comp.model)
+        if itf is None:
+            continue
+        for conn, given in comp.connector_types.items():
+            try:
+                declared = itf[conn].type
+            except KeyError:
+                continue  # an unknown connector is reported where connections are checked
+            check_value_type(f"{spec.origin or spec.path}: component {name}: connector",
+                             conn, given, declared)
 
 
 def _check_feedthrough_loops(spec: SystemSpec) -> None:
@@ -145,14 +180,32 @@ def _check_feedthrough_loops(spec: SystemSpec) -> None:
             raise SystemDescriptionError(f"{spec.origin}: {exc}") from None
 
 
-def _native_units(spec: SystemSpec, settings: dict[str, dict[str, object]]) -> dict[str, Unit]:
+def _native_units(spec: SystemSpec, settings: dict[str, dict[str, object]],
+                  beacon: Beacon | None = None) -> dict[str, Unit]:
     from .cosim.native import CoreUnit, build_core
 
-    return {name: CoreUnit(name, build_core(comp.model, name, settings[name]))
+    return {name: CoreUnit(name, _core(build_core, comp, settings[name]))
             for name, comp in spec.components.items()}
 
 
-def _fmi_units(spec: SystemSpec, settings: dict[str, dict[str, object]]) -> dict[str, Unit]:
+def _core(build: Callable[..., Any], comp: Any, values: dict[str, object]) -> Any:
+    """``build(model, name, values)``; a bad parameter that came from a parameter set names
+    that file (the core's message names the parameter)."""
+    import re
+
+    try:
+        return build(comp.model, comp.name, values)
+    except InputError as exc:
+        text = str(exc)
+        for var in re.findall(r"parameter (\w+)", text):
+            origin = comp.parameter_origin.get(var)
+            if origin and var in comp.parameters and values.get(var) == comp.parameters[var]:
+                raise type(exc)(f"{text} (set in {origin})") from None
+        raise
+
+
+def _fmi_units(spec: SystemSpec, settings: dict[str, dict[str, object]],
+               beacon: Beacon | None = None) -> dict[str, Unit]:
     """Every FMU located, read and checked (and our models' parameters checked by building
     their cores: the native engine's one-line messages), before any is loaded."""
     from .cosim.fmi import FmuUnit
@@ -163,15 +216,21 @@ def _fmi_units(spec: SystemSpec, settings: dict[str, dict[str, object]]) -> dict
     descriptions = {}
     for name, comp in spec.components.items():
         md = read_model_description(paths[name], name)
-        check_connectors(name, comp.connectors, md, paths[name])
+        check_connectors(name, comp.connectors, md, paths[name], comp.connector_types)
+        variables = {v.name: v for v in md.modelVariables}
+        for var, given in comp.parameter_types.items():
+            if var in variables and var in settings.get(name, {}):
+                origin = comp.parameter_origin.get(var, "")
+                check_value_type(f"parameter set {origin}: {name}.{var}".replace("  ", " "),
+                                 var, given, variables[var].type)
         descriptions[name] = md
         if comp.model in CORES:
-            build_core(comp.model, name, settings.get(name, {}))
+            _core(build_core, comp, settings.get(name, {}))
     units: dict[str, Unit] = {}
     try:
-        for name, comp in spec.components.items():
+        for uid, (name, comp) in enumerate(spec.components.items()):
             units[name] = FmuUnit(name, paths[name], descriptions[name], settings.get(name, {}),
-                                  interface=INTERFACES.get(comp.model))
+                                  interface=INTERFACES.get(comp.model), beacon=beacon, uid=uid)
     except BaseException:
         for unit in units.values():
             unit.terminate()
@@ -180,14 +239,30 @@ def _fmi_units(spec: SystemSpec, settings: dict[str, dict[str, object]]) -> dict
 
 
 def make_units(spec: SystemSpec, settings: dict[str, dict[str, object]],
-               engine: str) -> dict[str, Unit]:
+               engine: str, beacon: Beacon | None = None) -> dict[str, Unit]:
     """One unit per component of ``spec``: a core in process (``native``) or an FMU
-    (``fmi``); ``settings`` are typed by :func:`split_settings`."""
+    (``fmi``, announcing its calls on ``beacon``); ``settings`` are typed by
+    :func:`split_settings`."""
     if engine == "native":
-        return _native_units(spec, settings)
+        return _native_units(spec, settings, beacon)
     if engine == "fmi":
-        return _fmi_units(spec, settings)
+        return _fmi_units(spec, settings, beacon)
     raise SettingError(f"unknown engine {engine!r} (choose {', '.join(ENGINES)})")
+
+
+def input_files(prepared: Prepared) -> list[Path]:
+    """Every file a prepared run reads: the system (``.ssp``, ``.ssd``), its parameter sets,
+    bank files and FMUs (outside an archive). Outputs must be none of them."""
+    spec = prepared.spec
+    found: list[Path] = [p for p in (spec.origin, spec.path) if p is not None]
+    for name, comp in spec.components.items():
+        found += [Path(o) for o in comp.parameter_origin.values()]
+        bank = prepared.settings.get(name, {}).get("bank_file")
+        if bank:
+            found.append(Path(str(bank)))
+        if not spec.is_archive:
+            found += [p for p in fmu_candidates(spec, name) if p.is_file()][:1]
+    return [p for p in dict.fromkeys(found) if p.exists()]
 
 
 def simulate(
@@ -202,35 +277,116 @@ def simulate(
     parameter_sets: Mapping[str, str | Path] | None = None,
     observer: Callable[[int, float, dict[str, Unit]], None] | None = None,
     progress: Callable[[int, int], None] | None = None,
+    consumer: RowConsumer | None = None,
+    contained: bool = False,
+    timeout: float | None = None,
+    step_timeout: float | None = None,
     variant: str | None = None,
 ) -> CosimResult:
     """Run the system and return its result (raises :class:`auvcosim.errors.RunFailure` with
     the partial result if a unit fails mid-run, :class:`auvcosim.errors.InputError` on bad
     input). ``variant`` picks one of the archive's or folder's SSDs
     (:mod:`auvcosim.ssp.variants`; default ``SystemStructure.ssd``). ``result.extra`` holds
-    the ``engine``, the ``variant`` and the components' ``models``."""
-    prepared = prepare(system, engine=engine, algorithm=algorithm, stop_time=stop_time,
-                       base_step=base_step, steps=steps, settings=settings,
-                       parameter_sets=parameter_sets, variant=variant)
-    units = make_units(prepared.spec, prepared.settings, engine)
-    extra = dict(engine=engine, variant=prepared.spec.variant,
-                 models={n: c.model for n, c in prepared.spec.components.items()})
-    try:
-        result = _run(prepared, units, observer, progress)
-    except RunFailure as exc:
-        exc.result.extra.update(extra)
-        raise
-    result.extra.update(extra)
+    the ``engine``, the ``variant`` and the components' ``models``.
+
+    ``consumer`` (a :class:`~auvcosim.cosim.sink.RowConsumer`, e.g. a file writer of
+    :mod:`auvcosim.analysis.output`) gets the rows in bounded chunks as the run goes, and the
+    result's ``data`` is then empty; by default every row is kept in memory and returned.
+    ``contained=True`` runs the units in a supervised child process
+    (:mod:`auvcosim.cosim.contained`): an FMU that crashes or hangs (``timeout`` for the run,
+    ``step_timeout`` for one FMI call, in seconds) ends the run with a ``RunFailure`` that
+    names the component, the time and the signal, with the rows up to the last complete point;
+    SIGINT and SIGTERM raise :class:`~auvcosim.errors.RunInterrupted`. ``observer`` needs the
+    units in this process (``contained=False``).
+    """
+    kwargs: dict[str, Any] = dict(engine=engine, algorithm=algorithm, stop_time=stop_time,
+                                  base_step=base_step, steps=steps, settings=settings,
+                                  parameter_sets=parameter_sets, variant=variant)
+    if not contained:
+        if timeout is not None or step_timeout is not None:
+            raise SettingError("timeout and step_timeout need contained=True")
+        return run_prepared(prepare(system, **kwargs), engine, observer=observer,
+                            progress=progress, consumer=consumer)
+    if observer is not None:
+        raise SettingError("an observer needs the units in this process: contained=False")
+    from .cosim.contained import scratch
+
+    with scratch():
+        return run_prepared(prepare(system, **kwargs), engine, progress=progress,
+                            consumer=consumer, contained=True, timeout=timeout,
+                            step_timeout=step_timeout)
+
+
+def run_prepared(prepared: Prepared, engine: str, *,
+                 observer: Callable[[int, float, dict[str, Unit]], None] | None = None,
+                 progress: Callable[[int, int], None] | None = None,
+                 consumer: RowConsumer | None = None, contained: bool = False,
+                 timeout: float | None = None, step_timeout: float | None = None,
+                 cleanup: Iterable[Path] = (), tmp_dir: Path | None = None) -> CosimResult:
+    """Make the units of a :func:`prepare`-d run and run them (see :func:`simulate`; a
+    contained run belongs inside :func:`auvcosim.cosim.contained.scratch`, which holds what
+    it extracts, or gets such a folder as ``tmp_dir``, for the child alone). ``cleanup``
+    lists files the child removes if this process dies first.
+    """
+    recorder = Recorder() if consumer is None else None
+    rows: RowConsumer = recorder if recorder is not None else consumer  # type: ignore[assignment]
+
+    def job(sink: Any, beacon: Beacon | None) -> CosimResult:
+        units = make_units(prepared.spec, prepared.settings, engine, beacon)
+        return master.run(units, prepared.spec.connections, algorithm=prepared.algorithm,
+                          observer=observer, progress=progress, start=prepared.start,
+                          stop=prepared.stop, base_step=prepared.base_step,
+                          steps=prepared.steps, sink=sink, beacon=beacon)
+
+    def with_data(result: CosimResult) -> CosimResult:
+        result.data = recorder.data() if recorder is not None else np.zeros(0, [("time", float)])
+        result.extra.update(engine=engine, variant=prepared.spec.variant,
+                            models={n: c.model for n, c in prepared.spec.components.items()})
+        return result
+
+    if not contained:
+        try:
+            return with_data(job(BufferedSink(rows), None))
+        except RunFailure as exc:
+            with_data(exc.result)
+            raise
+    return with_data(_contained(prepared, job, rows, with_data, progress, timeout,
+                                step_timeout, cleanup, tmp_dir))
+
+
+def _contained(prepared: Prepared, job: Callable[..., CosimResult], rows: RowConsumer,
+               with_data: Callable[[CosimResult], CosimResult],
+               progress: Callable[[int, int], None] | None, timeout: float | None,
+               step_timeout: float | None, cleanup: Iterable[Path],
+               tmp_dir: Path | None = None) -> CosimResult:
+    """:func:`run_prepared` in a supervised child; the outcome as a result or an error."""
+    from .cosim.contained import run_contained
+
+    for name, value in (("timeout", timeout), ("step_timeout", step_timeout)):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise SettingError(f"{name} {value}: must be a finite number of seconds > 0")
+    out = run_contained(job, rows, names=list(prepared.spec.components),
+                        clock=(prepared.start, prepared.base_step), timeout=timeout,
+                        step_timeout=step_timeout, cleanup=list(cleanup), progress=progress,
+                        tmp_dir=tmp_dir)
+    if out.input_error is not None:
+        raise out.input_error
+    result = out.result or CosimResult(
+        data=np.zeros(0), algorithm=prepared.algorithm, steps=prepared.steps,
+        base_step=prepared.base_step, complete=False)
+    result.extra["rows"] = out.rows
+    if out.signal is not None:
+        import signal as _signal
+
+        t = prepared.start + max(out.rows - 1, 0) * prepared.base_step
+        msg = f"interrupted by {_signal.Signals(out.signal).name} at t = {t:g} s"
+        result.complete, result.failure = False, msg
+        raise RunInterrupted(msg, out.signal, with_data(result))
+    if out.failure is not None:
+        result.complete, result.failure = False, out.failure
+        raise RunFailure(out.failure, out.unit or "system",
+                         out.time if out.time is not None else math.nan, with_data(result))
     return result
-
-
-def _run(prepared: Prepared, units: dict[str, Unit],
-         observer: Callable[[int, float, dict[str, Unit]], None] | None,
-         progress: Callable[[int, int], None] | None) -> CosimResult:
-    return master.run(units, prepared.spec.connections, algorithm=prepared.algorithm,
-                         observer=observer, progress=progress, start=prepared.start,
-                         stop=prepared.stop, base_step=prepared.base_step,
-                         steps=prepared.steps)
 
 
 @dataclasses.dataclass
@@ -270,6 +426,7 @@ def prepare(system: str | Path | SystemSpec, *, engine: str = "fmi",
     else:
         spec = load_system(system, variant)
     spec = apply_parameter_sets(spec, parameter_sets)
+    _check_connector_types(spec)
     _check_feedthrough_loops(spec)
     overrides = settings if isinstance(settings, Mapping) else parse_assignments(settings)
     typed = split_settings(spec, overrides, engine, source)
@@ -290,5 +447,42 @@ def prepare(system: str | Path | SystemSpec, *, engine: str = "fmi",
         if abs(n - round(n)) > 1e-9 * max(1.0, n):
             raise SettingError(f"--stop-time {stop:g}: not a whole number of {comp}'s steps "
                                f"({h:g} s); a step would run past the stop time")
+    _check_work(spec, typed, all_steps, overrides)
     return Prepared(spec=spec, settings=typed, overrides=overrides, algorithm=algorithm,
                     start=spec.start_time, stop=stop, base_step=base, steps=all_steps)
+
+
+def _check_work(spec: SystemSpec, typed: dict[str, dict[str, object]],
+                steps: dict[str, float], overrides: Mapping[str, Mapping[str, object]]) -> None:
+    """Refuse a plant whose step needs more RK4 steps than the core allows
+    (:data:`auvcosim.model.plant.MAX_SUBSTEPS`), before any unit is made."""
+    from .errors import ParameterError
+    from .model.plant import substeps
+    from .model.variables import PLANT
+
+    for name, comp in spec.components.items():
+        if comp.model != PLANT.model:
+            continue
+        h_int = typed.get(name, {}).get("h_int", PLANT["h_int"].start)
+        try:
+            substeps(steps[name], float(h_int))  # type: ignore[arg-type]
+        except (ParameterError, ZeroDivisionError):
+            where = _origin_of(comp, "h_int", overrides.get(name, {}))
+            raise ParameterError(f"component {name}{where}: h_int = {h_int} makes "
+                                 f"{steps[name]:g} s steps of more than the limit of "
+                                 f"{_max_substeps()} RK4 steps; use a larger h_int") from None
+
+
+def _max_substeps() -> int:
+    from .model.plant import MAX_SUBSTEPS
+
+    return MAX_SUBSTEPS
+
+
+def _origin_of(comp: Any, var: str, overrides: Mapping[str, object]) -> str:
+    """Where a parameter's value came from: `` (--set)``, `` (from <file>)`` for an SSV
+    file, or ``""`` (the default)."""
+    if var in overrides:
+        return " (--set)"
+    origin = comp.parameter_origin.get(var)
+    return f" (from {origin})" if origin and var in comp.parameters else ""

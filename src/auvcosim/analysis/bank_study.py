@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from . import report
+from .results import write_rows
 
 __all__ = ["FACTOR", "read_runs", "aggregate", "section"]
 
@@ -142,10 +143,7 @@ def section(folder: Path, out: Path) -> tuple[str, str]:
     rows = read_runs(folder)
     agg = aggregate(rows)
     if agg:
-        with (Path(out) / "bank_study.csv").open("w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(agg[0]))
-            w.writeheader()
-            w.writerows(agg)
+        write_rows(Path(out) / "bank_study.csv", agg)
     sizes = [e["n_candidates"] for e in agg]
     body = report.paragraph(
         f"The paper's scenario (20 s) with banks of {', '.join(map(str, sizes))} candidates "

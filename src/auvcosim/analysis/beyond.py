@@ -27,7 +27,6 @@ and the figures (PNG), and returns the HTML section for the report.
 
 from __future__ import annotations
 
-import csv
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -39,10 +38,10 @@ import numpy as np
 from ..model.parameters import BOUNDS, PARAMETER_ORDER, SUPERVISOR_DEFAULTS
 from ..model.supervisor import Supervisor, write_bank
 from ..model.variables import DOF, PLANT, SUPERVISOR
-from ..simulation import simulate
 from ..ssp.read import load_system
 from . import report
-from .results import summary, tracking_error, write_json
+from .results import summary, tracking_error, write_json, write_rows
+from .roles import simulate_by_role
 
 __all__ = ["Mode", "MODES", "FORGETTING_RATES", "PlantChange", "MASS_CHANGE", "modes_study",
            "change_study", "recovery_time", "supervisor_inputs", "beyond"]
@@ -98,8 +97,8 @@ RECOVERY_THRESHOLD = 1e-3
 def _plant(system: Any) -> dict[str, float]:
     """The true plant ``M11..D44`` of the system (its parameters over the defaults)."""
     spec = load_system(system)
-    name = next(n for n, c in spec.components.items() if c.model == PLANT.model)
-    values = {**PLANT.defaults(), **spec.components[name].parameters}
+    values = {**PLANT.defaults(), **spec.components[spec.roles()["plant"]].parameters}
+    spec.close()
     return {p: float(values[p]) for p in PARAMETER_ORDER}
 
 
@@ -181,7 +180,7 @@ def modes_study(system: Any, out: Path, stop_time: float | None = None
     rows: list[dict[str, Any]] = []
     curves: dict[str, np.ndarray] = {}
     for key, label, alpha, settings in runs:
-        res = simulate(system, engine="native", settings=list(settings), stop_time=stop_time)
+        res = simulate_by_role(system, settings, stop_time=stop_time)
         rows.append(_row(key, label, alpha, res, plant, settings))
         curves.setdefault("time", np.asarray(res["time"]))
         curves[f"{key} alpha={alpha:g}"] = np.linalg.norm(tracking_error(res.data), axis=1)
@@ -228,7 +227,7 @@ def change_study(system: Any, forgetting_rates: Sequence[float] = FORGETTING_RAT
     curves: dict[str, np.ndarray] = {}
     for key, label, alpha, lam, mode in runs:
         settings = [*base, *mode, f"supervisor.alpha={alpha!r}", f"supervisor.forgetting={lam!r}"]
-        res = simulate(system, engine="native", settings=settings, stop_time=stop_time)
+        res = simulate_by_role(system, settings, stop_time=stop_time)
         t = np.asarray(res["time"])
         err = np.linalg.norm(tracking_error(res.data), axis=1)
         est = {p: float(res[f"supervisor.{p}_hat"][-1]) for p in PARAMETER_ORDER}
@@ -292,13 +291,6 @@ def _recovery_figure(rows: Sequence[dict[str, Any]], stop: float):
     return fig
 
 
-def _write_rows(path: Path, rows: Sequence[dict[str, Any]]) -> None:
-    with path.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-
-
 def _table(rows: Sequence[dict[str, Any]], columns: Sequence[str]) -> str:
     return report.table([[r[c] for c in columns] for r in rows], header=list(columns), digits=4)
 
@@ -311,8 +303,8 @@ def beyond(system: Any, out: Path, stop_time: float | None = None,
     modes, mode_curves = modes_study(system, out, stop_time)
     change, change_curves = change_study(system, forgetting_rates, t_change, stop_time)
     tc = MASS_CHANGE.time if t_change is None else t_change
-    _write_rows(out / "beyond_modes.csv", modes)
-    _write_rows(out / "beyond_change.csv", change)
+    write_rows(out / "beyond_modes.csv", modes)
+    write_rows(out / "beyond_change.csv", change)
     write_json({"modes": modes, "change": change, "mass_change": vars(MASS_CHANGE),
                 "recovery_threshold_m": RECOVERY_THRESHOLD}, out / "beyond.json")
     figs = []

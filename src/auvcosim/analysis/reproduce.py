@@ -10,11 +10,11 @@ section "Beyond the paper" (the supervisor's modes, a changing plant) is
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 
 import numpy as np
 
+from ..files import write_atomic
 from ..model.parameters import (
     BOUNDS,
     NOMINAL,
@@ -25,7 +25,6 @@ from ..model.parameters import (
     UNITS,
 )
 from ..model.variables import DOF
-from ..simulation import simulate
 from ..ssp.read import load_system
 from . import bank_study as bank_study_
 from . import claims as claims_
@@ -33,7 +32,8 @@ from . import report
 from .bank import BankRecorder
 from .beyond import beyond as beyond_section
 from .claims import PAPER_CONVERGENCE_TIME, verdict
-from .results import summary, tracking_error, write_csv, write_json, write_summary
+from .results import summary, tracking_error, write_csv, write_json, write_rows, write_summary
+from .roles import SHIPPED_NAMES, loop_names, simulate_by_role
 
 __all__ = ["run_scenario", "step_study", "reproduce"]
 
@@ -43,19 +43,24 @@ STUDY_SEEDS = (1, 2, 3, 4)
 
 def run_scenario(system, settings=(), steps=None, record_costs=False):
     """One run on the native engine (it agrees with the FMUs to 1e-9, see tests/test_master.py
-    and it exposes every candidate's cost); returns (result, summary, (t, J) or None, bank)."""
-    rec = BankRecorder("supervisor") if record_costs else None
+    and it exposes every candidate's cost); returns (result, summary, (t, J) or None, bank).
+
+    ``settings`` and ``steps`` name the components as the shipped loop does
+    (``supervisor.seed=2``); the result's columns are named so too, whatever the system calls
+    its components (:mod:`auvcosim.analysis.roles`)."""
+    names = loop_names(system)
+    sup = names["supervisor"]
+    rec = BankRecorder(sup) if record_costs else None
     banks = {}
 
     def observer(k, t, units):
         if k == 0:
-            banks["bank"] = units["supervisor"].core.bank.copy()
+            banks["bank"] = units[sup].core.bank.copy()
         if rec is not None:
             rec(k, t, units)
 
-    res = simulate(system, engine="native", settings=list(settings), steps=steps,
-                   observer=observer)
-    summ = summary(res.data, res.wall_time_s)
+    res = simulate_by_role(system, settings, steps, names, observer=observer)
+    summ = summary(res.data, res.wall_time_s, roles=SHIPPED_NAMES)
     return res, summ, ((res["time"], rec.arrays()["J"]) if rec else None), banks.get("bank")
 
 
@@ -254,23 +259,18 @@ def _table(rows: list[dict]) -> str:
     return report.table([list(r.values()) for r in rows], header=list(rows[0]), digits=6)
 
 
-def _write_rows(path: Path, rows: list[dict]) -> None:
-    with path.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-
-
 def reproduce(output_dir: Path, system="ssp", paper_cost: bool = False, study: bool = True,
               beyond: bool = True, bank_study: Path | None = None) -> int:
     """Run everything and write the report; returns the exit code. ``beyond``: also the section
     "Beyond the paper" (about 30 runs). ``bank_study`` is the folder of a finished bank-size
     campaign (:mod:`auvcosim.analysis.bank_study`) whose section the report adds."""
     out = Path(output_dir)
-    out.mkdir(parents=True, exist_ok=True)
     res, summ, t_J, bank = run_scenario(system, record_costs=True)
-    hysteresis = float(load_system(system).components["supervisor"].parameters.get(
+    out.mkdir(parents=True, exist_ok=True)  # after the first run has checked the input
+    spec = load_system(system)
+    hysteresis = float(spec.components[spec.roles()["controller"]].parameters.get(
         "hysteresis", SUPERVISOR_DEFAULTS["hysteresis"]))
+    spec.close()
     write_csv(res.data, out / "paper_scenario.csv")
     write_summary(summ, out / "summary.json")
     paper, spreads = None, {"working": cost_spread(t_J)}
@@ -281,12 +281,12 @@ def reproduce(output_dir: Path, system="ssp", paper_cost: bool = False, study: b
         spreads["paper"] = cost_spread(paper_J)
         write_summary(paper, out / "summary_paper_cost.json")
     table = _parameter_table(summ)
-    _write_rows(out / "tables_1_2.csv", table)
+    write_rows(out / "tables_1_2.csv", table)
     near = _nearness(bank, summ["selected"])
     claims = _claims(res.data, summ, paper, near, len(bank), spreads, hysteresis)
     study_rows = step_study(system) if study else []
     if study_rows:
-        _write_rows(out / "step_study.csv", study_rows)
+        write_rows(out / "step_study.csv", study_rows)
     figures = _figures(res, t_J, out)
     extra = [beyond_section(system, out)] if beyond else []
     write_json({"claims": claims, "nearness": near, "summary": summ,
@@ -319,5 +319,5 @@ def _write_html(path, summ, table, claims, study_rows, paper, figures, extra=())
             "error within 25 %.") + _table(study_rows)))
     sections.append(("Figures", "".join(figures)))
     sections.extend(extra)
-    path.write_text(report.html_page("auvcosim: the paper's experiment reproduced", sections,
-                                     intro=intro))
+    write_atomic(path, report.html_page("auvcosim: the paper's experiment reproduced",
+                                        sections, intro=intro))

@@ -96,6 +96,9 @@ class RunTask:
     ``parameter_sets`` ``{component: payload file name}``, ``factors`` the values of the
     campaign's factors for this run (key -> value, in spec order), ``analyses`` the names of
     the run analyses its summary gets (:data:`auvcosim.analysis.run_metrics.ANALYSES`).
+    ``timeout`` and ``step_timeout`` are the watchdogs of the contained run (seconds, None:
+    none) and ``archive_limits`` the ``(max_total, max_ratio)`` to load the payload's archive
+    within (None: the default); how a run is guarded, not what it computes, so not in its id.
     """
 
     run_id: str
@@ -111,6 +114,9 @@ class RunTask:
     factors: dict[str, Any]
     keep_traces: bool = False
     analyses: tuple[str, ...] = ()
+    timeout: float | None = None
+    step_timeout: float | None = None
+    archive_limits: tuple[int | None, float | None] = (None, None)
 
 
 @dataclass
@@ -128,6 +134,9 @@ class CampaignSpec:
     payload: Payload
     fingerprint: str
     raw: dict[str, Any] = field(default_factory=dict)
+    #: Every file the campaign reads (the spec, the system, the parameter sets): what its
+    #: output folder must not overwrite or delete.
+    inputs: list[Path] = field(default_factory=list)
 
 
 def load_spec(path: str | Path) -> CampaignSpec:
@@ -455,4 +464,5 @@ def parse_spec(raw: Mapping[str, Any], path: str | Path) -> CampaignSpec:
     return CampaignSpec(path=path, title=top["title"] or path.stem, engine=top["engine"],
                         algorithm=top["algorithm"], stop_time=top["stop_time"],
                         base_step=top["base_step"], factors=factors, runs=runs,
-                        payload=payload, fingerprint=fingerprint, raw=dict(raw))
+                        payload=payload, fingerprint=fingerprint, raw=dict(raw),
+                        inputs=[path, system_path, *checker.ssv_files.values()])

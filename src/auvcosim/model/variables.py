@@ -29,6 +29,7 @@ __all__ = [
     "CURRENT_DOF",
     "INTERFACES",
     "COMPONENT_MODELS",
+    "ROLE_MODELS",
     "coerce",
     "base_unit",
 ]
@@ -591,4 +592,13 @@ COMPONENT_MODELS: dict[str, str] = {
     "plant": PLANT.model,
     "supervisor": SUPERVISOR.model,
     "trajectory": TRAJECTORY.model,
+}
+
+#: Role -> the FMU models that can play it, in order of preference. Tools find the plant, the
+#: controller and the trajectory of a closed loop by model, never by the component's name
+#: (the controller is the unfalsified supervisor or the adaptive baseline).
+ROLE_MODELS: dict[str, tuple[str, ...]] = {
+    "plant": (PLANT.model,),
+    "controller": (SUPERVISOR.model, ADAPTIVE_CONTROLLER.model),
+    "trajectory": (TRAJECTORY.model,),
 }

@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..model.variables import ROLE_MODELS
+
 __all__ = [
     "NS",
     "OSP_ANNOTATION",
@@ -23,6 +25,7 @@ __all__ = [
     "ComponentSpec",
     "SystemSpec",
     "tag",
+    "find_roles",
 ]
 
 NS = {
@@ -69,11 +72,20 @@ class ComponentSpec:
     parameter_origin: dict[str, str] = field(default_factory=dict)  # name -> the file that set it
     connectors: dict[str, str | None] = field(default_factory=dict)  # name -> kind
     step: float | None = None
+    parameter_types: dict[str, str] = field(default_factory=dict)  # name -> its SSV type
+    connector_types: dict[str, str] = field(default_factory=dict)  # name -> the SSD's type
 
     def set_parameters(self, values: dict[str, Any], origin: str) -> None:
         """Apply a parameter set on top of the current values, remembering where each came from."""
         self.parameters.update(values)
         self.parameter_origin.update(dict.fromkeys(values, origin))
+        for name in values:
+            self.parameter_types.pop(name, None)
+
+    def set_typed_parameters(self, values: dict[str, tuple[str, Any]], origin: str) -> None:
+        """:meth:`set_parameters` of ``{name: (SSV type, value)}``, keeping each type."""
+        self.set_parameters({k: v for k, (_, v) in values.items()}, origin)
+        self.parameter_types.update({k: t for k, (t, _) in values.items()})
 
 
 @dataclass
@@ -100,7 +112,27 @@ class SystemSpec:
         """True if the system was read from an extracted ``.ssp`` archive."""
         return self._tmp is not None
 
+    def roles(self) -> dict[str, str]:
+        """Role (``plant``, ``controller``, ``trajectory``) -> the component that plays it,
+        found by its FMU model (:func:`find_roles`)."""
+        return find_roles({n: c.model for n, c in self.components.items()})
+
     def close(self) -> None:
         """Remove the extracted archive now (it is also removed when the spec is collected)."""
         if self._tmp is not None:
             self._tmp.cleanup()
+
+
+def find_roles(models: dict[str, str] | Any) -> dict[str, str]:
+    """Role -> component name, from ``{component: FMU model}``: for each role of
+    :data:`~auvcosim.model.variables.ROLE_MODELS`, the first component (in the system's order)
+    whose model is the role's first model that the system has; roles no component plays are
+    absent."""
+    out: dict[str, str] = {}
+    for role, role_models in ROLE_MODELS.items():
+        for model in role_models:
+            name = next((n for n, m in models.items() if m == model), None)
+            if name is not None:
+                out[role] = name
+                break
+    return out
