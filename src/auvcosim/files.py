@@ -65,18 +65,25 @@ def _mode_0644(path: str) -> None:
 
 def write_atomic(target: Path, data: bytes | str) -> Path:
     """Write ``data`` (text is UTF-8) to ``target`` through a temporary file beside it."""
-    target = Path(target)
     content = data.encode("utf-8") if isinstance(data, str) else data
+    with _replacing(Path(target)) as tmp:
+        tmp.write_bytes(content)
+    return Path(target)
+
+
+@contextlib.contextmanager
+def _replacing(target: Path) -> Iterator[Path]:
+    """A temporary file beside ``target`` to write; renamed onto ``target`` (mode 0644 less
+    the umask) when the block ends, removed if it raises, so ``target`` is never torn."""
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".partial", dir=target.parent)
+    os.close(fd)
     try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(content)
+        yield Path(tmp)
         _mode_0644(tmp)
         os.replace(tmp, target)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-    return target
 
 
 def write_zip(target: Path, members: Mapping[str, bytes | Path],
@@ -89,28 +96,20 @@ def write_zip(target: Path, members: Mapping[str, bytes | Path],
     leaves a torn file under its name. The file gets mode 0644 (less the umask).
     """
     target = Path(target)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".partial", dir=target.parent)
-    os.close(fd)
-    try:
-        with zipfile.ZipFile(tmp, "w") as z:
-            for name in sorted(members):
-                data = members[name]
-                content = Path(data).read_bytes() if isinstance(data, Path) else data
-                info = zipfile.ZipInfo(name, date_time=EPOCH)
-                info.create_system = 3  # unix, so the modes below are read
-                if name.endswith("/"):
-                    info.external_attr = _DIR_MODE
-                    z.writestr(info, b"")
-                    continue
-                info.external_attr = _FILE_MODE
-                info.compress_type = (zipfile.ZIP_STORED if name.endswith(stored)
-                                      else zipfile.ZIP_DEFLATED)
-                z.writestr(info, content)
-        _mode_0644(tmp)
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with _replacing(target) as tmp, zipfile.ZipFile(tmp, "w") as z:
+        for name in sorted(members):
+            data = members[name]
+            content = Path(data).read_bytes() if isinstance(data, Path) else data
+            info = zipfile.ZipInfo(name, date_time=EPOCH)
+            info.create_system = 3  # unix, so the modes below are read
+            if name.endswith("/"):
+                info.external_attr = _DIR_MODE
+                z.writestr(info, b"")
+                continue
+            info.external_attr = _FILE_MODE
+            info.compress_type = (zipfile.ZIP_STORED if name.endswith(stored)
+                                  else zipfile.ZIP_DEFLATED)
+            z.writestr(info, content)
     return target
 
 
