@@ -1,0 +1,472 @@
+/* Environment: the sea state, a Gauss-Markov water current and first-order wave forces of a
+ * small body from a JONSWAP spectrum, at the vehicle's position (direct feedthrough).
+ *
+ * The C twin of auvcosim/model/environment.py (read its docstring for the model): the same
+ * draws, the same checks, the same outputs, and every expression in the numpy core's order.
+ *
+ * Current (per axis, h the communication step, xi standard normal, x y z order):
+ *     v_c(t0) = m + sigma xi_0,
+ *     v_c(t_{k+1}) = m + phi (v_c(t_k) - m) + sigma sqrt(1 - phi^2) xi_k,  phi = exp(-h / tau),
+ * the draws from default_rng([seed, 2]).
+ * Waves: N sinusoids zeta = sum_j a_j cos(theta_j), theta_j = w_j t - k_j (x cos b + y sin b)
+ * + p_j, k_j = w_j^2 / g, w_j uniform in the j-th of N equal bins of [w_lo, w_hi], p_j uniform
+ * in [0, 2 pi) (default_rng([seed, 1]): N uniforms for w, then N for p), a_j = sqrt(2 S(w_j) dw)
+ * with the JONSWAP spectrum S normalised so that m0 = Hs^2 / 16.
+ * Forces: TEx = Mw11 cos(b) a_h, TEy = Mw22 sin(b) a_h, TEz = Mw33 a_v, TEpsi = 0 with
+ *     a_h = -sum_j w_j^2 a_j e^{-k_j z} sin(theta_j),  a_v = sum_j w_j^2 a_j e^{-k_j z} cos(theta_j)
+ * (z clipped at 0).  The sums run over j in ascending order.
+ *
+ * numpy computes the sums of the core with BLAS dot products and its own SIMD exp/sin/cos/pow,
+ * so the waves agree with the core to rounding (not bit for bit); the current, drawn and
+ * updated with the same operations, agrees bit for bit.
+ */
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "variables.h"
+#include "fmu.h"
+#include "random.h"
+
+#define G 9.81                  /* gravity of the dispersion relation [m/s^2] */
+#define MAX_WAVES 100000        /* largest number of sinusoids */
+#define NORM_POINTS 200000      /* midpoint rule of the JONSWAP normalisation */
+#define PI 3.141592653589793
+
+/* Value references, looked up by name in the generated MODEL_VARS. */
+typedef struct {
+    int pos[3], vc[3], TE[4], zeta;
+    int vc_mean[3], current_sigma, current_tau, Hs, Tp, gamma, wave_direction, n_waves,
+        wave_band_min, wave_band_max, Mw[3], seed;
+} Refs;
+
+/* What a configuration was made from (to rebuild the waves only when they change). */
+typedef struct {
+    double Hs, Tp, gamma, lo, hi, beta;
+    int n, seed;
+} WaveKey;
+
+/* The state an FMU state saves (flat). */
+typedef struct {
+    int configured;
+    double vc[3];               /* the current v_c(t_k) */
+    Rng rng;                    /* default_rng([seed, 2]) */
+} EnvState;
+
+typedef struct {
+    Refs vr;
+    EnvState s;
+    /* parameters */
+    double vc_mean[3], sigma, tau, Mw[3];
+    /* the sinusoids (n of each; n = 0 without waves) */
+    int n, n_alloc;
+    double *omega, *k, *a, *phase, *w2a, *theta;
+    double cos_b, sin_b;
+    WaveKey key;
+    int have_key;
+} Env;
+
+/* ---------------------------------------------------------------------------------------- */
+
+static int find_vr(Instance *c, const char *name)
+{
+    for (int i = 0; i < N_VARS; i++)
+        if (strcmp(MODEL_VARS[i].name, name) == 0)
+            return i;
+    fmu_log(c, fmi2Fatal, "Environment: variable %s missing from variables.h", name);
+    return -1;
+}
+
+/* v as the shortest decimal that reads back as v (like Python's repr). */
+static const char *num(char *buf, double v)
+{
+    for (int p = 15; p <= 17; p++) {
+        snprintf(buf, 32, "%.*g", p, v);
+        if (strtod(buf, NULL) == v || v != v)
+            break;
+    }
+    return buf;
+}
+
+static int check_finite(Instance *c, const char *name, double v)
+{
+    if (!isfinite(v)) {
+        char b[32];
+        fmu_log(c, fmi2Error, "parameter %s: %s is not finite", name, num(b, v));
+        return 0;
+    }
+    return 1;
+}
+
+static int check_positive(Instance *c, const char *name, double v)
+{
+    char b[32];
+    if (!check_finite(c, name, v))
+        return 0;
+    if (v <= 0.0) {
+        fmu_log(c, fmi2Error, "parameter %s must be > 0, got %s", name, num(b, v));
+        return 0;
+    }
+    return 1;
+}
+
+static int check_non_negative(Instance *c, const char *name, double v)
+{
+    char b[32];
+    if (!check_finite(c, name, v))
+        return 0;
+    if (v < 0.0) {
+        fmu_log(c, fmi2Error, "parameter %s must be >= 0, got %s", name, num(b, v));
+        return 0;
+    }
+    return 1;
+}
+
+static int check_whole(Instance *c, const char *name, int v, int lo, int hi, int has_hi)
+{
+    if (v < lo || (has_hi && v > hi)) {
+        if (has_hi)
+            fmu_log(c, fmi2Error, "parameter %s must be an integer in %d..%d, got %d",
+                    name, lo, hi, v);
+        else
+            fmu_log(c, fmi2Error, "parameter %s must be an integer >= %d, got %d", name, lo, v);
+        return 0;
+    }
+    return 1;
+}
+
+/* ------------------------------------------------------------------------------ spectrum */
+
+/* numpy's pairwise summation (np.add.reduce of a contiguous float64 array, started at 0). */
+static double pairwise_sum(const double *a, size_t n)
+{
+    if (n < 8) {
+        double res = 0.0;
+        for (size_t i = 0; i < n; i++)
+            res += a[i];
+        return res;
+    }
+    if (n <= 128) {
+        double r[8];
+        size_t i;
+        for (int j = 0; j < 8; j++)
+            r[j] = a[j];
+        for (i = 8; i < n - (n % 8); i += 8)
+            for (int j = 0; j < 8; j++)
+                r[j] += a[i + j];
+        double res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
+        for (; i < n; i++)
+            res += a[i];
+        return res;
+    }
+    size_t n2 = n / 2;
+    n2 -= n2 % 8;
+    return pairwise_sum(a, n2) + pairwise_sum(a + n2, n - n2);
+}
+
+/* A such that int_0^inf S dw = Hs^2 / 16: with x = w / w_p and u = exp(-5/4 x^-4) the
+ * unnormalised m0 is Hs^2 / 16 * int_0^1 gamma^r(x(u)) du, by the midpoint rule on
+ * NORM_POINTS points (the core's jonswap_normalisation).  buf: NORM_POINTS doubles. */
+static double jonswap_normalisation(double gamma, double *buf)
+{
+    const size_t n = NORM_POINTS;
+    for (size_t i = 0; i < n; i++) {
+        double u = ((double)i + 0.5) / (double)n;
+        double x = pow(-1.25 / log(u), 0.25);
+        double s = x <= 1.0 ? 0.07 : 0.09;
+        double d = x - 1.0;
+        double r = exp(-(d * d) / (2.0 * (s * s)));
+        buf[i] = pow(gamma, r);
+    }
+    double mean = (0.0 + pairwise_sum(buf, n)) / (double)n;
+    return 1.0 / mean;
+}
+
+/* JONSWAP for Hs = 1 without A:
+ * 5/16 w_p^4 w^-5 exp(-5/4 (w_p / w)^4) gamma^r, r = exp(-(w - w_p)^2 / (2 s^2 w_p^2)). */
+static double jonswap_shape(double w, double Tp, double gamma)
+{
+    double wp = 2.0 * PI / Tp;
+    if (!(w > 0.0))
+        return 0.0;
+    double s = w <= wp ? 0.07 : 0.09;
+    double d = w - wp;
+    double r = exp(-(d * d) / ((2.0 * (s * s)) * pow(wp, 2.0)));
+    return 5.0 / 16.0 * pow(wp, 4.0) * pow(w, -5.0) * exp(-1.25 * pow(wp / w, 4.0))
+           * pow(gamma, r);
+}
+
+/* ---------------------------------------------------------------------------------------- */
+
+void *model_new(Instance *c)
+{
+    static const char *const dof[3] = {"x", "y", "z"};
+    static const char *const te[4] = {"TEx", "TEy", "TEz", "TEpsi"};
+    char name[64];
+    Env *m = fmu_calloc(c, 1, sizeof(Env));
+    if (m == NULL)
+        return NULL;
+    Refs *r = &m->vr;
+    int ok = 1;
+    for (int i = 0; i < 3; i++) {
+        ok &= (r->pos[i] = find_vr(c, dof[i])) >= 0;
+        snprintf(name, sizeof name, "vc_%s", dof[i]);
+        ok &= (r->vc[i] = find_vr(c, name)) >= 0;
+        snprintf(name, sizeof name, "vc_%s_mean", dof[i]);
+        ok &= (r->vc_mean[i] = find_vr(c, name)) >= 0;
+        snprintf(name, sizeof name, "Mw%d%d", i + 1, i + 1);
+        ok &= (r->Mw[i] = find_vr(c, name)) >= 0;
+    }
+    for (int i = 0; i < 4; i++)
+        ok &= (r->TE[i] = find_vr(c, te[i])) >= 0;
+    ok &= (r->zeta = find_vr(c, "zeta")) >= 0;
+    ok &= (r->current_sigma = find_vr(c, "current_sigma")) >= 0;
+    ok &= (r->current_tau = find_vr(c, "current_tau")) >= 0;
+    ok &= (r->Hs = find_vr(c, "Hs")) >= 0;
+    ok &= (r->Tp = find_vr(c, "Tp")) >= 0;
+    ok &= (r->gamma = find_vr(c, "gamma")) >= 0;
+    ok &= (r->wave_direction = find_vr(c, "wave_direction")) >= 0;
+    ok &= (r->n_waves = find_vr(c, "n_waves")) >= 0;
+    ok &= (r->wave_band_min = find_vr(c, "wave_band_min")) >= 0;
+    ok &= (r->wave_band_max = find_vr(c, "wave_band_max")) >= 0;
+    ok &= (r->seed = find_vr(c, "seed")) >= 0;
+    if (!ok) {
+        fmu_free(c, m);
+        return NULL;
+    }
+    return m;
+}
+
+static void free_waves(Instance *c, Env *m)
+{
+    fmu_free(c, m->omega);
+    m->omega = m->k = m->a = m->phase = m->w2a = m->theta = NULL;
+    m->n = m->n_alloc = 0;
+    m->have_key = 0;
+}
+
+void model_free(Instance *c)
+{
+    Env *m = c->model;
+    if (m == NULL)
+        return;
+    free_waves(c, m);
+    fmu_free(c, m);
+    c->model = NULL;
+}
+
+/* Check the parameters and set up everything they determine (not the random state): the
+ * core's _configure.  0 on a bad parameter (logged). */
+static int configure(Instance *c, Env *m)
+{
+    static const char *const mean_names[3] = {"vc_x_mean", "vc_y_mean", "vc_z_mean"};
+    static const char *const mw_names[3] = {"Mw11", "Mw22", "Mw33"};
+    const Refs *r = &m->vr;
+    const double *p = c->real;
+    char b1[32], b2[32];
+    for (int i = 0; i < 3; i++) {
+        if (!check_finite(c, mean_names[i], p[r->vc_mean[i]]))
+            return 0;
+        m->vc_mean[i] = p[r->vc_mean[i]];
+    }
+    if (!check_non_negative(c, "current_sigma", p[r->current_sigma])
+        || !check_positive(c, "current_tau", p[r->current_tau]))
+        return 0;
+    m->sigma = p[r->current_sigma];
+    m->tau = p[r->current_tau];
+    int seed = c->integer[r->seed];
+    if (!check_whole(c, "seed", seed, 0, 0, 0))
+        return 0;
+    double Hs = p[r->Hs], Tp = p[r->Tp], gamma = p[r->gamma];
+    if (!check_non_negative(c, "Hs", Hs) || !check_positive(c, "Tp", Tp)
+        || !check_finite(c, "gamma", gamma))
+        return 0;
+    if (gamma < 1.0) {
+        fmu_log(c, fmi2Error, "parameter gamma must be >= 1, got %s", num(b1, gamma));
+        return 0;
+    }
+    int n = c->integer[r->n_waves];
+    if (!check_whole(c, "n_waves", n, 1, MAX_WAVES, 1))
+        return 0;
+    double lo = p[r->wave_band_min], hi = p[r->wave_band_max];
+    if (!check_positive(c, "wave_band_min", lo) || !check_positive(c, "wave_band_max", hi))
+        return 0;
+    if (lo >= hi) {
+        fmu_log(c, fmi2Error, "parameters wave_band_min = %s and wave_band_max = %s: the band "
+                "must have min < max", num(b1, lo), num(b2, hi));
+        return 0;
+    }
+    double beta = p[r->wave_direction];
+    if (!check_finite(c, "wave_direction", beta))
+        return 0;
+    for (int i = 0; i < 3; i++) {
+        if (!check_positive(c, mw_names[i], p[r->Mw[i]]))
+            return 0;
+        m->Mw[i] = p[r->Mw[i]];
+    }
+
+    /* the sinusoids (draw_waves); kept if drawn from the same values already */
+    WaveKey key = {Hs, Tp, gamma, lo, hi, beta, n, seed};
+    if (m->have_key && memcmp(&key, &m->key, sizeof key) == 0)
+        return 1;
+    free_waves(c, m);
+    m->cos_b = cos(beta);
+    m->sin_b = sin(beta);
+    if (Hs != 0.0) {
+        size_t nn = (size_t)n;
+        size_t cells = 6 * nn > NORM_POINTS ? 6 * nn : NORM_POINTS;
+        double *buf = fmu_calloc(c, cells, sizeof(double));
+        if (buf == NULL) {
+            fmu_log(c, fmi2Error, "Environment: out of memory for n_waves = %d", n);
+            return 0;
+        }
+        double A = jonswap_normalisation(gamma, buf);
+        m->omega = buf;
+        m->k = buf + nn;
+        m->a = buf + 2 * nn;
+        m->phase = buf + 3 * nn;
+        m->w2a = buf + 4 * nn;
+        m->theta = buf + 5 * nn;
+        m->n = m->n_alloc = n;
+        double wp = 2.0 * PI / Tp;
+        double w_lo = lo * wp, w_hi = hi * wp;
+        double dw = (w_hi - w_lo) / n;
+        Rng rng;
+        const uint32_t words[2] = {(uint32_t)seed, 1u};
+        rng_seed_words(&rng, words, 2);
+        for (int j = 0; j < n; j++)
+            m->omega[j] = w_lo + ((double)j + rng_random(&rng)) * dw;
+        for (int j = 0; j < n; j++)
+            m->phase[j] = 2.0 * PI * rng_random(&rng);
+        double scale = pow(Hs, 2.0) * A;   /* Hs^2 A */
+        for (int j = 0; j < n; j++) {
+            double w = m->omega[j];
+            double S = scale * jonswap_shape(w, Tp, gamma);
+            m->a[j] = sqrt(2.0 * S * dw);
+            m->k[j] = (w * w) / G;
+            m->w2a[j] = (w * w) * m->a[j];
+        }
+    }
+    m->key = key;
+    m->have_key = 1;
+    return 1;
+}
+
+/* The core's _reset_state: v_c(t0) = m + sigma xi_0 from default_rng([seed, 2]). */
+static void reset_state(Instance *c, Env *m)
+{
+    const uint32_t words[2] = {(uint32_t)c->integer[m->vr.seed], 2u};
+    rng_seed_words(&m->s.rng, words, 2);
+    for (int i = 0; i < 3; i++)
+        m->s.vc[i] = m->vc_mean[i] + m->sigma * rng_standard_normal(&m->s.rng);
+    m->s.configured = 1;
+}
+
+/* Outputs at time t from the state and the inputs x, y, z. */
+static void outputs_at(Instance *c, const Env *m, double t)
+{
+    const Refs *r = &m->vr;
+    double *v = c->real;
+    double x = v[r->pos[0]], y = v[r->pos[1]], z = v[r->pos[2]];
+    double a_h = 0.0, a_v = 0.0, zeta = 0.0;
+    if (m->n > 0) {
+        double X = x * m->cos_b + y * m->sin_b;
+        double zc = 0.0 > z ? 0.0 : z;   /* Python's max(z, 0.0) */
+        double sh = 0.0, sv = 0.0, se = 0.0;
+        for (int j = 0; j < m->n; j++) {
+            double th = m->omega[j] * t - m->k[j] * X + m->phase[j];
+            double amp = m->w2a[j] * exp(-m->k[j] * zc);
+            double cj = cos(th);
+            sh += amp * sin(th);
+            sv += amp * cj;
+            se += m->a[j] * cj;
+        }
+        a_h = -sh;
+        a_v = sv;
+        zeta = se;
+    }
+    for (int i = 0; i < 3; i++)
+        v[r->vc[i]] = m->s.vc[i];
+    v[r->TE[0]] = m->Mw[0] * m->cos_b * a_h;
+    v[r->TE[1]] = m->Mw[1] * m->sin_b * a_h;
+    v[r->TE[2]] = m->Mw[2] * a_v;
+    v[r->TE[3]] = 0.0;
+    v[r->zeta] = zeta;
+}
+
+fmi2Status model_exit_initialization(Instance *c)
+{
+    Env *m = c->model;
+    if (!configure(c, m))
+        return fmi2Error;
+    reset_state(c, m);
+    outputs_at(c, m, c->time);
+    return fmi2OK;
+}
+
+void model_outputs(Instance *c)
+{
+    Env *m = c->model;
+    if (m != NULL && m->s.configured)
+        outputs_at(c, m, c->time);
+}
+
+fmi2Status model_do_step(Instance *c, double h)
+{
+    Env *m = c->model;
+    const Refs *r = &m->vr;
+    /* what the step commits: the outputs at t must be finite (as the pythonfmu FMU) */
+    outputs_at(c, m, c->time);
+    static const char *const out_names[8] = {"vc_x", "vc_y", "vc_z", "TEx", "TEy", "TEz",
+                                             "TEpsi", "zeta"};
+    const int out_vr[8] = {r->vc[0], r->vc[1], r->vc[2], r->TE[0], r->TE[1], r->TE[2],
+                           r->TE[3], r->zeta};
+    for (int i = 0; i < 8; i++)
+        if (!isfinite(c->real[out_vr[i]])) {
+            char b[32];
+            fmu_log(c, fmi2Discard, "Environment: non-finite %s at t = %s; the step would "
+                    "commit a non-finite state (step rejected)", out_names[i], num(b, c->time));
+            return fmi2Discard;
+        }
+    /* v_c(t + h) = m + phi (v_c - m) + sigma sqrt(1 - phi^2) xi */
+    double phi = exp(-h / m->tau);
+    double g = m->sigma * sqrt(1.0 - phi * phi);
+    for (int i = 0; i < 3; i++) {
+        double xi = rng_standard_normal(&m->s.rng);
+        m->s.vc[i] = m->vc_mean[i] + phi * (m->s.vc[i] - m->vc_mean[i]) + g * xi;
+    }
+    outputs_at(c, m, c->time + h);
+    return fmi2OK;
+}
+
+size_t model_state_size(const Instance *c)
+{
+    (void)c;
+    return sizeof(EnvState);
+}
+
+void model_state_save(const Instance *c, unsigned char *buf)
+{
+    const Env *m = c->model;
+    memcpy(buf, &m->s, sizeof(EnvState));
+}
+
+fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
+{
+    Env *m = c->model;
+    EnvState s;
+    if (size != sizeof(EnvState)) {
+        fmu_log(c, fmi2Error, "Environment: FMU state of %zu bytes rejected (expected %zu)",
+                size, sizeof(EnvState));
+        return fmi2Error;
+    }
+    memcpy(&s, buf, sizeof s);
+    /* the waves follow from the parameters the layer restored */
+    if (s.configured && !configure(c, m))
+        return fmi2Error;
+    m->s = s;
+    model_outputs(c);
+    return fmi2OK;
+}

@@ -1,0 +1,372 @@
+/* Sensor: the vehicle's measurements between the plant and the controller, with noise,
+ * quantisation, a delay in samples and dropouts (direct feedthrough).
+ *
+ * The C twin of auvcosim/model/sensor.py (read its docstring for the model): the same draws,
+ * the same checks, the same outputs, bit for bit.  At each sample k, for each group g
+ * (position, velocity, acceleration) and channel c of the group, with true input u_c(k):
+ *   1. noise and quantisation: z_c(k) = Q_c(u_c(k) + sigma_c n_c(k)),
+ *      Q_c(v) = q_c floor(v / q_c + 1/2) (q_c = 0: none);
+ *   2. delay: m_c(k) = z_c(k - d_g), z_c(0) before d_g samples exist;
+ *   3. dropout: with probability p_g the group's sample is lost and its outputs hold,
+ *      y_c(k) = y_c(k - 1); else y_c(k) = m_c(k).  Sample 0 is never lost.
+ * T*_applied: no noise, no quantisation, no dropout; delayed with the acceleration.
+ * Draws per sample from default_rng(seed): 12 standard normals (output order), then 3 uniforms
+ * (position, velocity, acceleration; lost when u < p_g), made when the previous sample is
+ * committed.
+ */
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "variables.h"
+#include "fmu.h"
+#include "random.h"
+
+#define MAX_DELAY 100000        /* longest delay [samples] */
+#define N_MEAS 12               /* measured channels */
+#define N_OUT 16                /* outputs: the 12 channels and T*_applied */
+#define N_GROUPS 3
+
+static const char *const GROUPS[N_GROUPS] = {"position", "velocity", "acceleration"};
+static const char *const CHANNELS[N_MEAS] = {
+    "x", "y", "z", "psi", "x_dot", "y_dot", "z_dot", "psi_dot",
+    "x_ddot", "y_ddot", "z_ddot", "psi_ddot"};
+static const char *const OUTPUTS[N_OUT] = {
+    "x", "y", "z", "psi", "x_dot", "y_dot", "z_dot", "psi_dot",
+    "x_ddot", "y_ddot", "z_ddot", "psi_ddot",
+    "Tx_applied", "Ty_applied", "Tz_applied", "Tpsi_applied"};
+
+typedef struct {
+    int in[N_OUT], out[N_OUT];
+    int sigma[N_MEAS], quantum[N_MEAS], delay[N_GROUPS], dropout[N_GROUPS], seed;
+} Refs;
+
+/* The fixed-size part of the state (the ring of past samples follows it in an FMU state). */
+typedef struct {
+    int configured;
+    int depth;                  /* rows of the ring: max(max(delay), 1) */
+    int64_t k;                  /* the sample at the current time */
+    double y_prev[N_OUT];       /* y(k - 1) */
+    double draws[N_MEAS + N_GROUPS];   /* the draws of sample k */
+    Rng rng;                    /* default_rng(seed) */
+} SensorState;
+
+typedef struct {
+    Refs vr;
+    SensorState s;
+    double *ring;               /* z(j) is row j % depth (N_OUT values a row) */
+    double sigma[N_MEAS], quantum[N_MEAS], dropout[N_GROUPS];
+    int delay[N_GROUPS], any_delay;
+    int group[N_OUT];           /* the group of each output; T*_applied: acceleration */
+} SensorModel;
+
+/* ---------------------------------------------------------------------------------------- */
+
+static int find_vr(Instance *c, const char *name)
+{
+    for (int i = 0; i < N_VARS; i++)
+        if (strcmp(MODEL_VARS[i].name, name) == 0)
+            return i;
+    fmu_log(c, fmi2Fatal, "Sensor: variable %s missing from variables.h", name);
+    return -1;
+}
+
+/* v as the shortest decimal that reads back as v (like Python's repr). */
+static const char *num(char *buf, double v)
+{
+    for (int p = 15; p <= 17; p++) {
+        snprintf(buf, 32, "%.*g", p, v);
+        if (strtod(buf, NULL) == v || v != v)
+            break;
+    }
+    return buf;
+}
+
+static int check_finite(Instance *c, const char *name, double v)
+{
+    if (!isfinite(v)) {
+        char b[32];
+        fmu_log(c, fmi2Error, "parameter %s: %s is not finite", name, num(b, v));
+        return 0;
+    }
+    return 1;
+}
+
+static int check_non_negative(Instance *c, const char *name, double v)
+{
+    char b[32];
+    if (!check_finite(c, name, v))
+        return 0;
+    if (v < 0.0) {
+        fmu_log(c, fmi2Error, "parameter %s must be >= 0, got %s", name, num(b, v));
+        return 0;
+    }
+    return 1;
+}
+
+/* Q(v) = q floor(v / q + 1/2): v rounded half up to a multiple of q (q = 0: v). */
+static double quantise(double v, double q)
+{
+    if (q == 0.0)
+        return v;
+    return q * floor(v / q + 0.5);
+}
+
+/* ---------------------------------------------------------------------------------------- */
+
+void *model_new(Instance *c)
+{
+    char name[64];
+    SensorModel *m = fmu_calloc(c, 1, sizeof(SensorModel));
+    if (m == NULL)
+        return NULL;
+    Refs *r = &m->vr;
+    int ok = 1;
+    for (int i = 0; i < N_OUT; i++) {
+        snprintf(name, sizeof name, "%s_true", OUTPUTS[i]);
+        ok &= (r->in[i] = find_vr(c, name)) >= 0;
+        ok &= (r->out[i] = find_vr(c, OUTPUTS[i])) >= 0;
+    }
+    for (int i = 0; i < N_MEAS; i++) {
+        snprintf(name, sizeof name, "sigma_%s", CHANNELS[i]);
+        ok &= (r->sigma[i] = find_vr(c, name)) >= 0;
+        snprintf(name, sizeof name, "quantum_%s", CHANNELS[i]);
+        ok &= (r->quantum[i] = find_vr(c, name)) >= 0;
+    }
+    for (int g = 0; g < N_GROUPS; g++) {
+        snprintf(name, sizeof name, "delay_%s", GROUPS[g]);
+        ok &= (r->delay[g] = find_vr(c, name)) >= 0;
+        snprintf(name, sizeof name, "dropout_%s", GROUPS[g]);
+        ok &= (r->dropout[g] = find_vr(c, name)) >= 0;
+    }
+    ok &= (r->seed = find_vr(c, "seed")) >= 0;
+    if (!ok) {
+        fmu_free(c, m);
+        return NULL;
+    }
+    for (int i = 0; i < N_OUT; i++)
+        m->group[i] = i < N_MEAS ? i / 4 : 2;
+    return m;
+}
+
+void model_free(Instance *c)
+{
+    SensorModel *m = c->model;
+    if (m == NULL)
+        return;
+    fmu_free(c, m->ring);
+    fmu_free(c, m);
+    c->model = NULL;
+}
+
+/* Check the parameters (the core's _configure) and allocate the ring; 0 on a bad one. */
+static int configure(Instance *c, SensorModel *m)
+{
+    const Refs *r = &m->vr;
+    char name[64], b[32];
+    for (int i = 0; i < N_MEAS; i++) {
+        snprintf(name, sizeof name, "sigma_%s", CHANNELS[i]);
+        if (!check_non_negative(c, name, c->real[r->sigma[i]]))
+            return 0;
+        m->sigma[i] = c->real[r->sigma[i]];
+    }
+    for (int i = 0; i < N_MEAS; i++) {
+        snprintf(name, sizeof name, "quantum_%s", CHANNELS[i]);
+        if (!check_non_negative(c, name, c->real[r->quantum[i]]))
+            return 0;
+        m->quantum[i] = c->real[r->quantum[i]];
+    }
+    int depth = 1;
+    m->any_delay = 0;
+    for (int g = 0; g < N_GROUPS; g++) {
+        int d = c->integer[r->delay[g]];
+        if (d < 0 || d > MAX_DELAY) {
+            fmu_log(c, fmi2Error, "parameter delay_%s must be an integer in 0..%d, got %d",
+                    GROUPS[g], MAX_DELAY, d);
+            return 0;
+        }
+        m->delay[g] = d;
+        m->any_delay |= d != 0;
+        if (d > depth)
+            depth = d;
+    }
+    for (int g = 0; g < N_GROUPS; g++) {
+        double p = c->real[r->dropout[g]];
+        snprintf(name, sizeof name, "dropout_%s", GROUPS[g]);
+        if (!check_finite(c, name, p))
+            return 0;
+        if (!(0.0 <= p && p < 1.0)) {
+            fmu_log(c, fmi2Error, "parameter %s must be in [0, 1), got %s", name, num(b, p));
+            return 0;
+        }
+        m->dropout[g] = p;
+    }
+    int seed = c->integer[r->seed];
+    if (seed < 0) {
+        fmu_log(c, fmi2Error, "parameter seed must be an integer >= 0, got %d", seed);
+        return 0;
+    }
+    if (m->ring == NULL || m->s.depth != depth) {
+        fmu_free(c, m->ring);
+        m->ring = fmu_calloc(c, (size_t)depth * N_OUT, sizeof(double));
+        if (m->ring == NULL) {
+            fmu_log(c, fmi2Error, "Sensor: out of memory for a delay of %d samples", depth);
+            return 0;
+        }
+    }
+    m->s.depth = depth;
+    return 1;
+}
+
+/* The draws of the next sample: 12 normals, then 3 uniforms. */
+static void draw(SensorModel *m)
+{
+    for (int i = 0; i < N_MEAS; i++)
+        m->s.draws[i] = rng_standard_normal(&m->s.rng);
+    for (int g = 0; g < N_GROUPS; g++)
+        m->s.draws[N_MEAS + g] = rng_random(&m->s.rng);
+}
+
+/* The core's _reset_state. */
+static void reset_state(Instance *c, SensorModel *m)
+{
+    const uint32_t word = (uint32_t)c->integer[m->vr.seed];
+    rng_seed_words(&m->s.rng, &word, 1);
+    memset(m->ring, 0, (size_t)m->s.depth * N_OUT * sizeof(double));
+    memset(m->s.y_prev, 0, sizeof m->s.y_prev);
+    m->s.k = 0;
+    draw(m);
+    m->s.configured = 1;
+}
+
+/* z(k) (this sample's inputs with noise and quantisation) and y(k) (delayed, held where
+ * dropped), the core's _measure. */
+static void measure(const Instance *c, const SensorModel *m, double *z, double *y)
+{
+    const double *u = c->real;
+    const double *n = m->s.draws;
+    const int64_t k = m->s.k;
+    const int64_t rows = m->s.depth;
+    for (int i = 0; i < N_OUT; i++) {
+        double v = u[m->vr.in[i]];
+        if (i < N_MEAS && (m->sigma[i] != 0.0 || m->quantum[i] != 0.0))
+            v = quantise(v + m->sigma[i] * n[i], m->quantum[i]);
+        z[i] = v;
+    }
+    const double *delayed[N_GROUPS];
+    int lost[N_GROUPS];
+    for (int g = 0; g < N_GROUPS; g++) {
+        int64_t d = m->delay[g];
+        if (d == 0)
+            delayed[g] = z;
+        else if (k >= d)
+            delayed[g] = m->ring + ((k - d) % rows) * N_OUT;
+        else  /* z(0), the first sample (k = 0: this one) */
+            delayed[g] = k ? m->ring : z;
+        lost[g] = k > 0 && n[N_MEAS + g] < m->dropout[g];
+    }
+    for (int i = 0; i < N_OUT; i++) {
+        int g = m->group[i];
+        y[i] = lost[g] ? m->s.y_prev[i] : delayed[g][i];
+    }
+}
+
+static void put_outputs(Instance *c, const SensorModel *m, const double *y)
+{
+    for (int i = 0; i < N_OUT; i++)
+        c->real[m->vr.out[i]] = y[i];
+}
+
+fmi2Status model_exit_initialization(Instance *c)
+{
+    SensorModel *m = c->model;
+    if (!configure(c, m))
+        return fmi2Error;
+    reset_state(c, m);
+    model_outputs(c);
+    return fmi2OK;
+}
+
+void model_outputs(Instance *c)
+{
+    SensorModel *m = c->model;
+    double z[N_OUT], y[N_OUT];
+    if (m == NULL || !m->s.configured)
+        return;
+    measure(c, m, z, y);
+    put_outputs(c, m, y);
+}
+
+fmi2Status model_do_step(Instance *c, double h)
+{
+    SensorModel *m = c->model;
+    double z[N_OUT], y[N_OUT];
+    char b[32];
+    (void)h;
+    measure(c, m, z, y);
+    put_outputs(c, m, y);
+    for (int i = 0; i < N_OUT; i++)
+        if (!isfinite(y[i])) {
+            fmu_log(c, fmi2Discard, "Sensor: non-finite %s at t = %s; the step would commit a "
+                    "non-finite state (step rejected)", OUTPUTS[i], num(b, c->time));
+            return fmi2Discard;
+        }
+    if (m->any_delay)
+        memcpy(m->ring + (m->s.k % m->s.depth) * N_OUT, z, sizeof z);
+    memcpy(m->s.y_prev, y, sizeof y);
+    m->s.k += 1;
+    draw(m);
+    model_outputs(c);
+    return fmi2OK;
+}
+
+size_t model_state_size(const Instance *c)
+{
+    const SensorModel *m = c->model;
+    size_t rows = m->s.configured ? (size_t)m->s.depth : 0;
+    return sizeof(SensorState) + rows * N_OUT * sizeof(double);
+}
+
+void model_state_save(const Instance *c, unsigned char *buf)
+{
+    const SensorModel *m = c->model;
+    memcpy(buf, &m->s, sizeof(SensorState));
+    if (m->s.configured)
+        memcpy(buf + sizeof(SensorState), m->ring,
+               (size_t)m->s.depth * N_OUT * sizeof(double));
+}
+
+fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
+{
+    SensorModel *m = c->model;
+    SensorState s;
+    if (size < sizeof(SensorState)) {
+        fmu_log(c, fmi2Error, "Sensor: FMU state of %zu bytes rejected (too short)", size);
+        return fmi2Error;
+    }
+    memcpy(&s, buf, sizeof s);
+    size_t rows = s.configured ? (size_t)s.depth : 0;
+    if (size != sizeof(SensorState) + rows * N_OUT * sizeof(double)) {
+        fmu_log(c, fmi2Error, "Sensor: FMU state of %zu bytes rejected (expected %zu)", size,
+                sizeof(SensorState) + rows * N_OUT * sizeof(double));
+        return fmi2Error;
+    }
+    if (!s.configured) {
+        m->s.configured = 0;
+        return fmi2OK;
+    }
+    /* the parameters are the ones the layer restored; the ring follows from them */
+    if (!configure(c, m))
+        return fmi2Error;
+    if (m->s.depth != s.depth) {
+        fmu_log(c, fmi2Error, "Sensor: FMU state with a ring of %d rows rejected (the delays "
+                "give %d)", s.depth, m->s.depth);
+        return fmi2Error;
+    }
+    m->s = s;
+    memcpy(m->ring, buf + sizeof(SensorState), rows * N_OUT * sizeof(double));
+    model_outputs(c);
+    return fmi2OK;
+}
