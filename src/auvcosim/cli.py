@@ -184,7 +184,9 @@ def cmd_simulate(args) -> int:
                            stop_time=args.stop_time, base_step=args.base_step,
                            steps=_steps(args.step), settings=args.settings,
                            parameter_sets=_parameter_sets(args.parameter_set),
-                           variant=args.variant)
+                           variant=args.variant, interfaces=args.interface,
+                           me_solver=args.me_solver, me_rtol=args.me_rtol,
+                           me_h_int=args.me_h_int)
         _not_inputs({"--output-file": out, "--summary": summary_path}, input_files(prepared))
         _fits_on_disk(out, prepared)
         return _run_and_write(args, prepared, out, summary_path, timeouts)
@@ -248,6 +250,7 @@ def _run_and_write(args, prepared, out: Path | None, summary_path: Path | None,
         written = _finish_output(writer, failure, bar is not None)
         summ = acc.result(result.wall_time_s if result is not None else None)
         summ.update(engine=args.engine, algorithm=args.algorithm, steps=prepared.steps,
+                    interfaces=dict(prepared.interfaces),
                     variant=prepared.spec.variant, roles=prepared.spec.roles(),
                     complete=failure is None, failure=failure)
         if summary_path is not None:
@@ -433,6 +436,21 @@ def _add_watchdog_options(p: argparse.ArgumentParser, what: str = "") -> None:
                         f"0: none (default {DEFAULT_STEP_TIMEOUT:g})")
 
 
+def _add_interface_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--interface", action="append", default=[], metavar="COMPONENT=cs|me",
+                   help="run a component's FMU as Co-Simulation (cs, the default when it "
+                        "offers both) or Model Exchange (me: integrated by our master inside "
+                        "each step)")
+    p.add_argument("--me-solver", choices=("rk4", "cvode"), default="rk4",
+                   help="integrator of the Model Exchange components: fixed-step RK4 or "
+                        "fmpy's CVode (default rk4)")
+    p.add_argument("--me-rtol", type=float, default=None, metavar="RTOL",
+                   help="CVode's relative tolerance (default 1e-6)")
+    p.add_argument("--me-h-int", type=float, default=None, metavar="SECONDS",
+                   help="RK4 step of the Model Exchange components (default: the FMU's own "
+                        "h_int parameter if it has one, else the communication step)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="auvcosim", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -455,6 +473,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="base step of the master (default: the SSD's baseStepSize)")
     p.add_argument("--step", action="append", default=[], metavar="COMPONENT=H",
                    help="communication step of one component, a multiple of the base step")
+    _add_interface_options(p)
     _add_system_options(p)
     p.add_argument("--output-file", help="results .csv or .mat")
     p.add_argument("--summary", help="summary .json")

@@ -14,7 +14,8 @@ from typing import Any
 from .errors import FmuError, SystemDescriptionError
 from .files import parse_xml, read_member
 
-__all__ = ["read_model_description", "check_connectors"]
+__all__ = ["read_model_description", "check_connectors", "INTERFACE_KINDS", "offered_interfaces",
+           "pick_interface"]
 
 
 def _fmi_version(path: Path, component: str) -> None:
@@ -39,12 +40,40 @@ def _fmi_version(path: Path, component: str) -> None:
         raise FmuError(str(exc)) from None
     if version != "2.0":
         raise FmuError(f"{label}: FMI {version} is not supported by this engine (FMI 2.0 "
-                       "co-simulation only)")
+                       "co-simulation and model exchange only)")
 
 
-def read_model_description(path: Path, component: str) -> Any:
+#: The FMI 2.0 interfaces a component can run as: ``cs`` (Co-Simulation) or ``me`` (Model
+#: Exchange, integrated by our master: :mod:`auvcosim.cosim.me`).
+INTERFACE_KINDS = {"cs": "Co-Simulation", "me": "Model Exchange"}
+
+
+def offered_interfaces(md: Any) -> tuple[str, ...]:
+    """The interfaces the model description offers, of ``cs`` and ``me``."""
+    return tuple(k for k, present in (("cs", md.coSimulation is not None),
+                                      ("me", md.modelExchange is not None)) if present)
+
+
+def pick_interface(md: Any, component: str, path: Path, asked: str | None = None) -> str:
+    """``asked`` (``cs`` or ``me``) if the FMU offers it, else :class:`FmuError` naming the
+    component; with nothing asked, Co-Simulation if offered, else Model Exchange."""
+    offered = offered_interfaces(md)
+    if asked is None:
+        return offered[0]
+    if asked not in INTERFACE_KINDS:
+        raise FmuError(f"--interface {component}={asked}: choose cs or me")
+    if asked not in offered:
+        have = " and ".join(INTERFACE_KINDS[k] for k in offered)
+        raise FmuError(f"--interface {component}={asked}: component {component}: {path} has "
+                       f"no {INTERFACE_KINDS[asked]} interface (it offers {have} only)")
+    return asked
+
+
+def read_model_description(path: Path, component: str, interface: str | None = None) -> Any:
     """The FMU's model description (fmpy's ``ModelDescription``); it must be an FMI 2.0
-    co-simulation FMU. Raises :class:`~auvcosim.errors.FmuError` naming the component."""
+    FMU with a co-simulation or model exchange interface (``interface`` ``cs`` or ``me``:
+    that one, see :func:`pick_interface`). Raises :class:`~auvcosim.errors.FmuError` naming
+    the component."""
     from fmpy import read_model_description as fmpy_read
 
     _fmi_version(path, component)
@@ -56,9 +85,11 @@ def read_model_description(path: Path, component: str) -> Any:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise FmuError(f"component {component}: {path}: unreadable model description ({msg})") \
             from None
-    if md.fmiVersion != "2.0" or md.coSimulation is None:
-        raise FmuError(f"component {component}: {path} is not an FMI 2.0 co-simulation FMU "
-                       f"(fmiVersion {md.fmiVersion})")
+    if md.fmiVersion != "2.0" or (md.coSimulation is None and md.modelExchange is None):
+        raise FmuError(f"component {component}: {path} is not an FMI 2.0 co-simulation or "
+                       f"model exchange FMU (fmiVersion {md.fmiVersion})")
+    if interface is not None:
+        pick_interface(md, component, path, interface)
     return md
 
 

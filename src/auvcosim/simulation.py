@@ -26,8 +26,7 @@ from .ssp.system import SystemSpec
 
 __all__ = ["SettingError", "parse_pairs", "parse_assignments", "apply_parameter_sets",
            "split_settings", "make_units", "prepare", "run_prepared", "simulate", "ENGINES",
-           "input_files",
-           "Prepared"]
+           "input_files", "Prepared", "MeOptions", "parse_interfaces", "me_options"]
 
 ENGINES = ("fmi", "native")
 
@@ -204,18 +203,34 @@ def _core(build: Callable[..., Any], comp: Any, values: dict[str, object]) -> An
         raise
 
 
+@dataclasses.dataclass(frozen=True)
+class MeOptions:
+    """How Model Exchange units are integrated (:class:`auvcosim.cosim.me.MeUnit`):
+    ``solver`` ``rk4`` or ``cvode``, CVode's relative tolerance ``rtol`` (None: the default),
+    the RK4 step ``h_int`` (None: the FMU's own ``h_int`` parameter, else the step)."""
+
+    solver: str = "rk4"
+    rtol: float | None = None
+    h_int: float | None = None
+
+
 def _fmi_units(spec: SystemSpec, settings: dict[str, dict[str, object]],
-               beacon: Beacon | None = None) -> dict[str, Unit]:
+               beacon: Beacon | None = None, interfaces: Mapping[str, str] | None = None,
+               me: MeOptions | None = None) -> dict[str, Unit]:
     """Every FMU located, read and checked (and our models' parameters checked by building
-    their cores: the native engine's one-line messages), before any is loaded."""
+    their cores: the native engine's one-line messages), before any is loaded. A component
+    runs as Co-Simulation unless ``interfaces`` asks for ``me`` or its FMU offers only Model
+    Exchange (:func:`auvcosim.fmu.pick_interface`)."""
     from .cosim.fmi import FmuUnit
+    from .cosim.me import MeUnit
     from .cosim.native import CORES, build_core
-    from .fmu import check_connectors, read_model_description
+    from .fmu import check_connectors, pick_interface, read_model_description
 
     paths = {name: locate_fmu(spec, name) for name in spec.components}
-    descriptions = {}
+    descriptions, kinds = {}, {}
     for name, comp in spec.components.items():
         md = read_model_description(paths[name], name)
+        kinds[name] = pick_interface(md, name, paths[name], (interfaces or {}).get(name))
         check_connectors(name, comp.connectors, md, paths[name], comp.connector_types)
         variables = {v.name: v for v in md.modelVariables}
         for var, given in comp.parameter_types.items():
@@ -226,11 +241,14 @@ def _fmi_units(spec: SystemSpec, settings: dict[str, dict[str, object]],
         descriptions[name] = md
         if comp.model in CORES:
             _core(build_core, comp, settings.get(name, {}))
+    me = me or MeOptions()
     units: dict[str, Unit] = {}
     try:
         for uid, (name, comp) in enumerate(spec.components.items()):
-            units[name] = FmuUnit(name, paths[name], descriptions[name], settings.get(name, {}),
-                                  interface=INTERFACES.get(comp.model), beacon=beacon, uid=uid)
+            args = (name, paths[name], descriptions[name], settings.get(name, {}),
+                    INTERFACES.get(comp.model), 20, beacon, uid)
+            units[name] = FmuUnit(*args) if kinds[name] == "cs" else MeUnit(
+                *args, solver=me.solver, rtol=me.rtol, h_int=me.h_int)
     except BaseException:
         for unit in units.values():
             unit.terminate()
@@ -239,14 +257,16 @@ def _fmi_units(spec: SystemSpec, settings: dict[str, dict[str, object]],
 
 
 def make_units(spec: SystemSpec, settings: dict[str, dict[str, object]],
-               engine: str, beacon: Beacon | None = None) -> dict[str, Unit]:
+               engine: str, beacon: Beacon | None = None,
+               interfaces: Mapping[str, str] | None = None,
+               me: MeOptions | None = None) -> dict[str, Unit]:
     """One unit per component of ``spec``: a core in process (``native``) or an FMU
-    (``fmi``, announcing its calls on ``beacon``); ``settings`` are typed by
-    :func:`split_settings`."""
+    (``fmi``, announcing its calls on ``beacon``; as Model Exchange where ``interfaces`` says
+    ``me``, integrated as ``me`` says); ``settings`` are typed by :func:`split_settings`."""
     if engine == "native":
         return _native_units(spec, settings, beacon)
     if engine == "fmi":
-        return _fmi_units(spec, settings, beacon)
+        return _fmi_units(spec, settings, beacon, interfaces, me)
     raise SettingError(f"unknown engine {engine!r} (choose {', '.join(ENGINES)})")
 
 
@@ -282,6 +302,10 @@ def simulate(
     timeout: float | None = None,
     step_timeout: float | None = None,
     variant: str | None = None,
+    interfaces: Iterable[str] | Mapping[str, str] | None = None,
+    me_solver: str = "rk4",
+    me_rtol: float | None = None,
+    me_h_int: float | None = None,
 ) -> CosimResult:
     """Run the system and return its result (raises :class:`auvcosim.errors.RunFailure` with
     the partial result if a unit fails mid-run, :class:`auvcosim.errors.InputError` on bad
@@ -298,10 +322,18 @@ def simulate(
     names the component, the time and the signal, with the rows up to the last complete point;
     SIGINT and SIGTERM raise :class:`~auvcosim.errors.RunInterrupted`. ``observer`` needs the
     units in this process (``contained=False``).
+
+    ``interfaces`` (``{"plant": "me"}`` or ``["plant=me"]``) picks the FMI interface of
+    components whose FMU offers both (default Co-Simulation; an FMU with Model Exchange only
+    runs as such); Model Exchange units are integrated by our master inside each step
+    (:mod:`auvcosim.cosim.me`) with ``me_solver`` ``rk4`` (step ``me_h_int``, default the
+    FMU's ``h_int`` parameter, else the communication step) or ``cvode`` (``me_rtol``).
     """
     kwargs: dict[str, Any] = dict(engine=engine, algorithm=algorithm, stop_time=stop_time,
                                   base_step=base_step, steps=steps, settings=settings,
-                                  parameter_sets=parameter_sets, variant=variant)
+                                  parameter_sets=parameter_sets, variant=variant,
+                                  interfaces=interfaces, me_solver=me_solver, me_rtol=me_rtol,
+                                  me_h_int=me_h_int)
     if not contained:
         if timeout is not None or step_timeout is not None:
             raise SettingError("timeout and step_timeout need contained=True")
@@ -332,7 +364,8 @@ def run_prepared(prepared: Prepared, engine: str, *,
     rows: RowConsumer = recorder if recorder is not None else consumer  # type: ignore[assignment]
 
     def job(sink: Any, beacon: Beacon | None) -> CosimResult:
-        units = make_units(prepared.spec, prepared.settings, engine, beacon)
+        units = make_units(prepared.spec, prepared.settings, engine, beacon,
+                           prepared.interfaces, prepared.me)
         return master.run(units, prepared.spec.connections, algorithm=prepared.algorithm,
                           observer=observer, progress=progress, start=prepared.start,
                           stop=prepared.stop, base_step=prepared.base_step,
@@ -402,6 +435,48 @@ class Prepared:
     stop: float
     base_step: float
     steps: dict[str, float]
+    #: Component -> ``cs`` or ``me`` as asked (the others: Co-Simulation if offered).
+    interfaces: dict[str, str] = dataclasses.field(default_factory=dict)
+    me: MeOptions = dataclasses.field(default_factory=MeOptions)
+
+
+def parse_interfaces(spec: SystemSpec, interfaces: Iterable[str] | Mapping[str, str] | None,
+                     engine: str, flag: str = "--interface") -> dict[str, str]:
+    """``["plant=me"]`` or ``{"plant": "me"}`` checked against the system: known components,
+    ``cs`` or ``me``, and Model Exchange only on the FMI engine."""
+    if interfaces is None:
+        return {}
+    pairs = dict(interfaces) if isinstance(interfaces, Mapping) else parse_pairs(
+        interfaces, flag, "COMPONENT=cs|me")
+    out: dict[str, str] = {}
+    for comp, kind in pairs.items():
+        kind = str(kind).strip().lower()
+        if comp not in spec.components:
+            raise SettingError(f"{flag} {comp}={kind}: unknown component (have "
+                               f"{', '.join(spec.components)})")
+        if kind not in ("cs", "me"):
+            raise SettingError(f"{flag} {comp}={kind}: expected cs (Co-Simulation) or me "
+                               "(Model Exchange)")
+        if kind == "me" and engine != "fmi":
+            raise SettingError(f"{flag} {comp}=me: Model Exchange runs FMUs, the {engine} "
+                               "engine runs the cores; use --engine fmi")
+        out[comp] = kind
+    return out
+
+
+def me_options(solver: str = "rk4", rtol: float | None = None,
+               h_int: float | None = None) -> MeOptions:
+    """:class:`MeOptions` checked (one-line :class:`SettingError` naming the option)."""
+    from .cosim.me import ME_SOLVERS
+
+    if solver not in ME_SOLVERS:
+        raise SettingError(f"--me-solver {solver}: choose {', '.join(ME_SOLVERS)}")
+    for flag, value in (("--me-rtol", rtol), ("--me-h-int", h_int)):
+        if value is not None and not (isinstance(value, (int, float))
+                                      and math.isfinite(value) and value > 0):
+            raise SettingError(f"{flag} {value}: must be a finite number > 0")
+    return MeOptions(solver, None if rtol is None else float(rtol),
+                     None if h_int is None else float(h_int))
 
 
 def prepare(system: str | Path | SystemSpec, *, engine: str = "fmi",
@@ -409,10 +484,14 @@ def prepare(system: str | Path | SystemSpec, *, engine: str = "fmi",
             base_step: float | None = None, steps: Mapping[str, float] | None = None,
             settings: Iterable[str] | Mapping[str, Mapping[str, object]] = (),
             parameter_sets: Mapping[str, str | Path] | None = None,
-            variant: str | None = None, source: str = "--set") -> Prepared:
+            variant: str | None = None, source: str = "--set",
+            interfaces: Iterable[str] | Mapping[str, str] | None = None,
+            me_solver: str = "rk4", me_rtol: float | None = None,
+            me_h_int: float | None = None) -> Prepared:
     """Everything :func:`simulate` checks before a unit is made (``variant``: one of the
     archive's SSDs; ``source`` names where the settings came from in messages, see
-    :func:`split_settings`)."""
+    :func:`split_settings`; ``interfaces`` and the Model Exchange options: see
+    :func:`simulate`)."""
     if engine not in ENGINES:
         raise SettingError(f"unknown engine {engine!r} (choose {', '.join(ENGINES)})")
     if algorithm not in master.ALGORITHMS:
@@ -430,6 +509,8 @@ def prepare(system: str | Path | SystemSpec, *, engine: str = "fmi",
     _check_feedthrough_loops(spec)
     overrides = settings if isinstance(settings, Mapping) else parse_assignments(settings)
     typed = split_settings(spec, overrides, engine, source)
+    kinds = parse_interfaces(spec, interfaces, engine)
+    me = me_options(me_solver, me_rtol, me_h_int)
     base = spec.base_step if base_step is None else float(base_step)
     all_steps = {n: (c.step if c.step is not None else base) for n, c in spec.components.items()}
     for comp, h in (steps or {}).items():
@@ -449,7 +530,8 @@ def prepare(system: str | Path | SystemSpec, *, engine: str = "fmi",
                                f"({h:g} s); a step would run past the stop time")
     _check_work(spec, typed, all_steps, overrides)
     return Prepared(spec=spec, settings=typed, overrides=overrides, algorithm=algorithm,
-                    start=spec.start_time, stop=stop, base_step=base, steps=all_steps)
+                    start=spec.start_time, stop=stop, base_step=base, steps=all_steps,
+                    interfaces=kinds, me=me)
 
 
 def _check_work(spec: SystemSpec, typed: dict[str, dict[str, object]],

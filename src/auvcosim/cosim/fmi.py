@@ -88,12 +88,12 @@ def feedthrough(md: Any, inputs: Sequence[Any], interface: Interface | None) -> 
     """True if some output depends directly on an input (FMI ModelStructure)."""
     if not inputs:
         return False
+    if interface is not None:  # ours: the table says what a communication point sees (an ME
+        return interface.feedthrough  # ModelStructure also lists continuous-time dependencies)
     unknowns = md.outputs
     if unknowns and all(u.dependencies is not None for u in unknowns):
         input_ids = {id(v) for v in inputs}
         return any(id(d) in input_ids for u in unknowns for d in u.dependencies)
-    if interface is not None:
-        return interface.feedthrough
     return True  # FMI 2.0: no dependencies declared means "depends on everything"
 
 
@@ -225,8 +225,6 @@ class FmuUnit:
 
     def _load(self, md: Any) -> None:
         """Extract, load and instantiate the FMU; bind the FMI functions the unit calls."""
-        from fmpy.fmi2 import FMU2Slave
-
         folder = tempfile.mkdtemp(prefix="auvcosim-fmu-")
         try:
             extract_archive(self.path, Path(folder), f"component {self.name}: {self.path}")
@@ -235,9 +233,7 @@ class FmuUnit:
             raise FmuError(str(exc)) from None
         state: dict[str, bool] = {}
         try:
-            self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=folder,
-                                 modelIdentifier=md.coSimulation.modelIdentifier,
-                                 instanceName=self.name)
+            self.fmu = self._open(md, folder)
         except Exception as exc:  # noqa: BLE001 - fmpy raises bare Exception
             shutil.rmtree(folder, ignore_errors=True)
             raise FmuError(f"component {self.name}: cannot load {self.path}: {exc}") from None
@@ -257,6 +253,17 @@ class FmuUnit:
             "fmi2SetReal", "fmi2GetReal", "fmi2GetInteger", "fmi2GetBoolean", "fmi2SetInteger",
             "fmi2SetBoolean", "fmi2SetString")}
         self._set_real = self._functions["fmi2SetReal"]
+        self._bind_calls(dll)
+
+    def _open(self, md: Any, folder: str) -> Any:
+        """The fmpy object of the extracted FMU (a co-simulation slave)."""
+        from fmpy.fmi2 import FMU2Slave
+
+        return FMU2Slave(guid=md.guid, unzipDirectory=folder,
+                         modelIdentifier=md.coSimulation.modelIdentifier, instanceName=self.name)
+
+    def _bind_calls(self, dll: Any) -> None:
+        """The calls of the interface's own step (here ``fmi2DoStep``)."""
         self._do_step = dll.fmi2DoStep  # fmpy gave it its argtypes
         self._do_step.restype = ctypes.c_int
 

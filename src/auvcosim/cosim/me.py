@@ -1,0 +1,388 @@
+"""The FMI engine's unit for FMI 2.0 **Model Exchange** FMUs: integrated inside each
+co-simulation step by our master.
+
+:class:`MeUnit` has :class:`~auvcosim.cosim.fmi.FmuUnit`'s interface, so the one algorithm of
+:mod:`auvcosim.cosim.algorithm` steps it like a co-simulation FMU. A step from ``t`` to
+``t + h``:
+
+* **inputs held**: the inputs set at ``t`` stay over the whole step;
+* **integration** of the continuous states, with
+
+  - ``rk4``: classical fixed-step RK4; each stretch between events is split into
+    ``ceil(length / h_int)`` equal steps (the plant's own scheme, so an ME plant with the
+    same ``h_int`` gives the co-simulation plant's numbers). ``h_int`` defaults to the FMU's
+    own ``h_int`` parameter if it has one, else the communication step;
+  - ``cvode``: fmpy's CVode (BDF, relative tolerance ``rtol``, absolute ``rtol`` times each
+    state's nominal), restarted whenever the inputs changed or an event happened;
+
+* **time events** (``nextEventTimeDefined``): the integration stops at the event time, the
+  event is handled and the integration goes on; an event within ``1e-9 h`` of the step's end
+  is handled at the start of the next step, so the outputs at a communication point are the
+  left limits (as our co-simulation plant reports a parameter change at a point);
+* **state events** (event indicators, for third parties' FMUs): RK4 finds a sign change after
+  each step and locates it by bisection on the step (one RK4 step from the step's start to
+  the trial time, to ``1e-13`` of the time), CVode by its root finding; the event is handled
+  at the first time found after the crossing;
+* the **event iteration**: ``fmi2EnterEventMode``, ``fmi2NewDiscreteStates`` until no new
+  discrete states are needed, ``fmi2EnterContinuousTimeMode``, and the states read again;
+  also after initialization;
+* ``fmi2CompletedIntegratorStep`` after every integrator step (an event if the FMU asks);
+  ``terminateSimulation`` from the FMU ends the run as a failure that names the component;
+* **outputs** after the step are at the new time and the new states with the inputs held
+  (the master reads a unit without direct feedthrough before it sets its new inputs).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import FmuCallError, FmuError
+from ..model.variables import Interface
+from .fmi import FmuUnit, _log_tail
+from .sink import Beacon
+
+__all__ = ["MeUnit", "ME_SOLVERS", "DEFAULT_RTOL", "MAX_SUBSTEPS", "EVENT_ITERATIONS"]
+
+ME_SOLVERS = ("rk4", "cvode")
+#: CVode's relative tolerance unless one is given.
+DEFAULT_RTOL = 1e-6
+#: Most RK4 steps one stretch of a communication step may be split into.
+MAX_SUBSTEPS = 100_000
+#: Most fmi2NewDiscreteStates calls of one event iteration (a model that never settles).
+EVENT_ITERATIONS = 1000
+_BISECTIONS = 200
+_OK_OR_WARNING = 1
+
+
+class _HeldInputs:
+    """fmpy's CVode applies inputs at every root-function call: ours are held (set by the
+    master at the communication points)."""
+
+    def apply(self, t: float) -> None:
+        pass
+
+
+def _positive(value: object, what: str) -> float:
+    try:
+        x = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise FmuError(f"{what} = {value!r} must be a number > 0") from None
+    if not (math.isfinite(x) and x > 0):
+        raise FmuError(f"{what} = {value!r} must be a finite number > 0")
+    return x
+
+
+class MeUnit(FmuUnit):
+    """An FMI 2.0 Model Exchange FMU as a unit of :mod:`auvcosim.cosim.algorithm`.
+
+    Parameters are those of :class:`~auvcosim.cosim.fmi.FmuUnit`, and
+
+    solver
+        ``"rk4"`` (fixed step ``h_int``) or ``"cvode"`` (fmpy's CVode, ``rtol``).
+    h_int
+        The RK4 step; None: the FMU's ``h_int`` parameter (as set, else its start value) if
+        it has one, else the communication step.
+    rtol
+        CVode's relative tolerance (default :data:`DEFAULT_RTOL`).
+    """
+
+    def __init__(self, name: str, path: Path, md: Any = None,
+                 settings: Mapping[str, object] | None = None,
+                 interface: Interface | None = None, log_size: int = 20,
+                 beacon: Beacon | None = None, uid: int = 0, *, solver: str = "rk4",
+                 h_int: float | None = None, rtol: float | None = None):
+        if solver not in ME_SOLVERS:
+            raise FmuError(f"component {name}: unknown Model Exchange solver {solver!r} "
+                           f"(choose {', '.join(ME_SOLVERS)})")
+        self.solver = solver
+        self.rtol = DEFAULT_RTOL if rtol is None else _positive(rtol, f"component {name}: rtol")
+        if md is None:
+            from ..fmu import read_model_description
+
+            md = read_model_description(Path(path), name, "me")
+        if md.modelExchange is None:
+            raise FmuError(f"component {name}: {path} has no Model Exchange interface")
+        self.h_int = self._default_h_int(name, md, settings or {}, h_int)
+        self.nx = len(md.derivatives)
+        self.nz = int(md.numberOfEventIndicators or 0)
+        self.events = 0  # event iterations after initialization (time, state, step events)
+        self._cvode: Any = None
+        self._next_event: float | None = None
+        super().__init__(name, path, md, settings, interface, log_size, beacon, uid)
+
+    @staticmethod
+    def _default_h_int(name: str, md: Any, settings: Mapping[str, object],
+                       h_int: float | None) -> float | None:
+        if h_int is not None:
+            return _positive(h_int, f"component {name}: h_int of the Model Exchange solver")
+        own = next((v for v in md.modelVariables if v.name == "h_int" and v.type == "Real"
+                    and v.causality == "parameter"), None)
+        if own is None:
+            return None
+        value = settings.get("h_int", own.start)
+        return _positive(value, f"component {name}.h_int")
+
+    # -- construction ---------------------------------------------------------------------
+    def _open(self, md: Any, folder: str) -> Any:
+        from fmpy.fmi2 import FMU2Model
+
+        return FMU2Model(guid=md.guid, unzipDirectory=folder,
+                         modelIdentifier=md.modelExchange.modelIdentifier,
+                         instanceName=self.name)
+
+    def _bind_calls(self, dll: Any) -> None:
+        c_int, c_void_p, c_double, c_size_t = (ctypes.c_int, ctypes.c_void_p, ctypes.c_double,
+                                               ctypes.c_size_t)
+        vec = ctypes.POINTER(c_double)
+
+        def bind(fn: str, *argtypes: Any) -> Any:
+            return ctypes.CFUNCTYPE(c_int, c_void_p, *argtypes)((fn, dll))
+
+        self._set_time = bind("fmi2SetTime", c_double)
+        self._set_x = bind("fmi2SetContinuousStates", vec, c_size_t)
+        self._get_x = bind("fmi2GetContinuousStates", vec, c_size_t)
+        self._get_dx = bind("fmi2GetDerivatives", vec, c_size_t)
+        self._get_z = bind("fmi2GetEventIndicators", vec, c_size_t)
+        self._completed = bind("fmi2CompletedIntegratorStep", c_int,
+                               ctypes.POINTER(c_int), ctypes.POINTER(c_int))
+        n = max(self.nx, 1)
+        self._xbuf = (c_double * n)()
+        self._dxbuf = (c_double * n)()
+        self._zbuf = (c_double * max(self.nz, 1))()
+        self._x = np.ctypeslib.as_array(self._xbuf)[:self.nx]
+        self._dx = np.ctypeslib.as_array(self._dxbuf)[:self.nx]
+        self._z = np.ctypeslib.as_array(self._zbuf)[:self.nz]
+        self._enter = c_int()
+        self._terminate = c_int()
+
+    # -- calls ----------------------------------------------------------------------------
+    def _check(self, call: str, status: int, t: float) -> None:
+        if status > _OK_OR_WARNING:
+            self._fail(f"{call}(t = {t:g} s)", status)
+
+    def _put(self, t: float, x: np.ndarray) -> None:
+        """Time and states into the FMU."""
+        self._check("fmi2SetTime", self._set_time(self._cp, t), t)
+        if self.nx:
+            self._x[:] = x
+            self._check("fmi2SetContinuousStates",
+                        self._set_x(self._cp, self._xbuf, self.nx), t)
+
+    def _derivatives(self, t: float, x: np.ndarray) -> np.ndarray:
+        self._put(t, x)
+        self._check("fmi2GetDerivatives", self._get_dx(self._cp, self._dxbuf, self.nx), t)
+        return self._dx.copy()
+
+    def _states(self, t: float) -> np.ndarray:
+        if not self.nx:
+            return np.zeros(0)
+        self._check("fmi2GetContinuousStates", self._get_x(self._cp, self._xbuf, self.nx), t)
+        return self._x.copy()
+
+    def _indicators(self, t: float) -> np.ndarray:
+        self._check("fmi2GetEventIndicators", self._get_z(self._cp, self._zbuf, self.nz), t)
+        return self._z.copy()
+
+    def _completed_step(self, t: float) -> bool:
+        """fmi2CompletedIntegratorStep: True if the FMU asks for an event now."""
+        self._check("fmi2CompletedIntegratorStep",
+                    self._completed(self._cp, 1, ctypes.byref(self._enter),
+                                    ctypes.byref(self._terminate)), t)
+        if self._terminate.value:
+            self._terminated(t)
+        return bool(self._enter.value)
+
+    def _terminated(self, t: float) -> None:
+        raise FmuCallError(f"{self.path.name}: the FMU asked to terminate the simulation at "
+                           f"t = {t:g} s{_log_tail(self.log)}")
+
+    def _event_iteration(self, t: float, enter: bool = True) -> None:
+        """Event mode at ``t``: new discrete states until none are needed, then back to
+        continuous time; the next time event noted."""
+        from fmpy.fmi1 import FMICallException
+
+        fmu = self.fmu
+        try:
+            if enter:
+                fmu.enterEventMode()
+            for _ in range(EVENT_ITERATIONS):
+                needed, terminate, _, _, defined, next_time = fmu.newDiscreteStates()
+                if terminate:
+                    self._terminated(t)
+                if not needed:
+                    break
+            else:
+                raise FmuCallError(f"{self.path.name}: the event iteration at t = {t:g} s did "
+                                   f"not settle in {EVENT_ITERATIONS} fmi2NewDiscreteStates "
+                                   "calls")
+            fmu.enterContinuousTimeMode()
+        except FMICallException as exc:
+            self._fail(f"event iteration (t = {t:g} s)", exc.status)
+        self._next_event = float(next_time) if defined else None
+
+    # -- the unit interface ---------------------------------------------------------------
+    def exit_initialization(self) -> None:
+        super().exit_initialization()  # now in event mode (FMI 2.0 section 3.2.2)
+        t = self.time
+        self._beacon_slots[Beacon.CODE] = self._code + 1
+        self._event_iteration(t, enter=False)
+        self._xs = self._states(t)
+        if self.solver == "cvode":
+            self._start_cvode(t)
+        self._inputs_changed = False
+
+    def set_inputs(self, index: np.ndarray, values: np.ndarray) -> None:
+        super().set_inputs(index, values)
+        self._inputs_changed = True
+
+    def _start_cvode(self, t: float) -> None:
+        from fmpy.sundials import CVodeSolver
+
+        fmu = self.fmu
+        self._cvode = CVodeSolver(
+            nx=self.nx, nz=self.nz, get_x=fmu.getContinuousStates,
+            set_x=fmu.setContinuousStates, get_dx=fmu.getDerivatives,
+            get_z=fmu.getEventIndicators, get_nominals=fmu.getNominalsOfContinuousStates,
+            set_time=fmu.setTime, input=_HeldInputs(), startTime=t,
+            relativeTolerance=self.rtol, maxNumSteps=100_000)
+
+    def do_step(self, t: float, h: float) -> None:
+        slots = self._beacon_slots
+        slots[1] = self._code + 4  # Beacon.CODE: stepping, from Beacon.TIME
+        slots[2] = t
+        if not (math.isfinite(h) and h > 0):
+            raise FmuCallError(f"{self.path.name}: step h = {h} must be > 0")
+        if abs(t - self.time) > 1e-9 * max(h, abs(t)):
+            raise FmuCallError(f"{self.path.name}: step from t = {t:g} s, but the unit is at "
+                               f"t = {self.time:g} s")
+        end = t + h
+        if self.solver == "rk4":
+            self._integrate_rk4(t, end, 1e-9 * h)
+        else:
+            self._integrate_cvode(t, end, 1e-9 * h)
+        self._put(end, self._xs)  # the outputs at the new time and states, inputs held
+        self.time = end
+        self._inputs_changed = False
+
+    # -- RK4 ------------------------------------------------------------------------------
+    def _substeps(self, length: float) -> int:
+        if self.h_int is None:
+            return 1
+        ratio = length / self.h_int
+        if not ratio <= MAX_SUBSTEPS + 1e-9:
+            raise FmuCallError(f"{self.path.name}: h_int = {self.h_int:g} s splits a "
+                               f"{length:g} s stretch into {ratio:.3g} RK4 steps, more than "
+                               f"the limit of {MAX_SUBSTEPS}")
+        return max(1, math.ceil(ratio - 1e-9))
+
+    def _rk4(self, t: float, x: np.ndarray, dt: float) -> np.ndarray:
+        """One classical RK4 step (the plant's operations, in its order)."""
+        if not self.nx:
+            return x
+        h2, h6 = 0.5 * dt, dt / 6.0
+        k1 = self._derivatives(t, x)
+        k2 = self._derivatives(t + h2, x + h2 * k1)
+        k3 = self._derivatives(t + h2, x + h2 * k2)
+        k4 = self._derivatives(t + dt, x + dt * k3)
+        return x + h6 * (k1 + 2.0 * (k2 + k3) + k4)
+
+    def _crossed(self, z0: np.ndarray, z1: np.ndarray) -> bool:
+        return bool(np.any((z0 > 0.0) != (z1 > 0.0)))
+
+    def _locate(self, t: float, x: np.ndarray, dt: float, z0: np.ndarray) -> float:
+        """The first time in ``(t, t + dt]`` (to 1e-13 of the time) after which an
+        indicator has changed sign, with one RK4 step from ``t``; the state is left there."""
+        lo, hi = 0.0, dt
+        tol = 1e-13 * max(1.0, abs(t))
+        for _ in range(_BISECTIONS):
+            if hi - lo <= tol:
+                break
+            mid = 0.5 * (lo + hi)
+            self._put(t + mid, self._rk4(t, x, mid))
+            if self._crossed(z0, self._indicators(t + mid)):
+                hi = mid
+            else:
+                lo = mid
+        self._xs = self._rk4(t, x, hi)
+        self._put(t + hi, self._xs)
+        return t + hi
+
+    def _integrate_rk4(self, t: float, end: float, eps: float) -> None:
+        tc = t
+        while True:
+            if self._next_event is not None and self._next_event <= tc + eps:
+                self._event(tc)
+            stop = end
+            if self._next_event is not None and self._next_event < end - eps:
+                stop = self._next_event
+            n = self._substeps(stop - tc)
+            dt = (stop - tc) / n
+            z0 = self._indicators(tc) if self.nz else None
+            located = None
+            for i in range(n):
+                t_i = tc + i * dt
+                t_next = stop if i == n - 1 else tc + (i + 1) * dt
+                x0 = self._xs
+                self._xs = self._rk4(t_i, x0, t_next - t_i)
+                self._put(t_next, self._xs)
+                if z0 is not None:
+                    z1 = self._indicators(t_next)
+                    if self._crossed(z0, z1):
+                        located = self._locate(t_i, x0, t_next - t_i, z0)
+                        self._completed_step(located)
+                        self._event(located)
+                        break
+                    z0 = z1
+                if self._completed_step(t_next):
+                    self._event(t_next)
+                    if z0 is not None:
+                        z0 = self._indicators(t_next)
+            if located is not None:
+                tc = located
+                if end - tc > eps:
+                    continue
+                return
+            tc = stop
+            if stop == end:
+                return
+
+    def _event(self, t: float) -> None:
+        """The event iteration at ``t`` (the FMU holds time ``t`` and the states)."""
+        self._put(t, self._xs)
+        self._event_iteration(t)
+        self.events += 1
+        self._xs = self._states(t)
+        if self._cvode is not None:
+            self._cvode.reset(t)
+
+    # -- CVode ----------------------------------------------------------------------------
+    def _integrate_cvode(self, t: float, end: float, eps: float) -> None:
+        solver = self._cvode
+        self._put(t, self._xs)
+        if self._inputs_changed:
+            solver.reset(t)  # the right-hand side jumped with the inputs
+        tc = t
+        while end - tc > eps:
+            if self._next_event is not None and self._next_event <= tc + eps:
+                self._event(tc)
+            stop = end
+            if self._next_event is not None and self._next_event < end - eps:
+                stop = self._next_event
+            try:
+                root, _, t_ret = solver.step(tc, stop)
+            except Exception as exc:  # noqa: BLE001 - fmpy raises RuntimeError/Exception
+                raise FmuCallError(f"{self.path.name}: CVode failed between t = {tc:g} s and "
+                                   f"{stop:g} s ({str(exc).splitlines()[0]})"
+                                   f"{_log_tail(self.log)}") from None
+            self._xs = self._states(t_ret) if self.nx else self._xs
+            self._put(t_ret, self._xs)
+            enter = self._completed_step(t_ret)
+            if root or enter:
+                self._event(t_ret)
+            tc = t_ret if root else stop
