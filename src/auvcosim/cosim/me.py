@@ -29,7 +29,12 @@ co-simulation step by our master.
 * ``fmi2CompletedIntegratorStep`` after every integrator step (an event if the FMU asks);
   ``terminateSimulation`` from the FMU ends the run as a failure that names the component;
 * **outputs** after the step are at the new time and the new states with the inputs held
-  (the master reads a unit without direct feedthrough before it sets its new inputs).
+  (the master reads a unit without direct feedthrough before it sets its new inputs). At
+  the start, such a unit's outputs are those under its inputs' start values: the inputs the
+  master passes on in initialization mode reach the FMU right after it (the master sets them
+  again then, before the first step), so an ME plant reports at ``t0`` what the
+  co-simulation plant does (the force-free acceleration, no force applied yet), although
+  in continuous time its acceleration depends on the force directly.
 """
 
 from __future__ import annotations
@@ -238,6 +243,8 @@ class MeUnit(FmuUnit):
         self._inputs_changed = False
 
     def set_inputs(self, index: np.ndarray, values: np.ndarray) -> None:
+        if self._state == "initialization" and not self.feedthrough:
+            return  # the inputs held over the interval before t0 are the start values
         super().set_inputs(index, values)
         self._inputs_changed = True
 
