@@ -35,6 +35,9 @@ typedef struct {
 typedef struct {
     int configured;
     double theta[N_PAR];        /* the committed estimates */
+    /* the parameter values the instance was configured from (a state loaded into another
+     * instance takes its gains from them: the layer restores the variables after the model) */
+    double par_real[N_VARS];
 } AdaptiveState;
 
 typedef struct {
@@ -160,10 +163,9 @@ void model_free(Instance *c)
 
 /* Check the parameters (the core's _configure, in its order); 0 on a bad one.  theta0: the
  * initial estimates. */
-static int configure(Instance *c, Adaptive *m, double *theta0)
+static int configure(Instance *c, Adaptive *m, const double *p, double *theta0)
 {
     const Refs *r = &m->vr;
-    const double *p = c->real;
     char name[64], b1[32], b2[32], b3[32];
     if (!check_positive(c, "Lambda", p[r->Lambda]))
         return 0;
@@ -249,8 +251,9 @@ fmi2Status model_exit_initialization(Instance *c)
 {
     Adaptive *m = c->model;
     double theta0[N_PAR];
-    if (!configure(c, m, theta0))
+    if (!configure(c, m, c->real, theta0))
         return fmi2Error;
+    memcpy(m->s.par_real, c->real, sizeof m->s.par_real);
     memcpy(m->s.theta, theta0, sizeof theta0);
     m->s.configured = 1;
     model_outputs(c);
@@ -320,10 +323,10 @@ fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
         return fmi2Error;
     }
     memcpy(&s, buf, sizeof s);
-    /* the gains and bounds are the parameters the layer restored */
-    if (s.configured && !configure(c, m, theta0))
+    /* the gains and bounds from the parameters of the state (the layer restores the variable
+     * values, outputs included, after this call) */
+    if (s.configured && !configure(c, m, s.par_real, theta0))
         return fmi2Error;
     m->s = s;
-    model_outputs(c);
     return fmi2OK;
 }

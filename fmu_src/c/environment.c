@@ -53,6 +53,11 @@ typedef struct {
     int configured;
     double vc[3];               /* the current v_c(t_k) */
     Rng rng;                    /* default_rng([seed, 2]) */
+    /* the parameter values the instance was configured from (a state loaded into another
+     * instance rebuilds its waves from them: the layer restores the variables after the
+     * model) */
+    double par_real[N_VARS];
+    int par_int[N_VARS];
 } EnvState;
 
 typedef struct {
@@ -259,12 +264,11 @@ void model_free(Instance *c)
 
 /* Check the parameters and set up everything they determine (not the random state): the
  * core's _configure.  0 on a bad parameter (logged). */
-static int configure(Instance *c, Env *m)
+static int configure(Instance *c, Env *m, const double *p, const int *pint)
 {
     static const char *const mean_names[3] = {"vc_x_mean", "vc_y_mean", "vc_z_mean"};
     static const char *const mw_names[3] = {"Mw11", "Mw22", "Mw33"};
     const Refs *r = &m->vr;
-    const double *p = c->real;
     char b1[32], b2[32];
     for (int i = 0; i < 3; i++) {
         if (!check_finite(c, mean_names[i], p[r->vc_mean[i]]))
@@ -276,7 +280,7 @@ static int configure(Instance *c, Env *m)
         return 0;
     m->sigma = p[r->current_sigma];
     m->tau = p[r->current_tau];
-    int seed = c->integer[r->seed];
+    int seed = pint[r->seed];
     if (!check_whole(c, "seed", seed, 0, 0, 0))
         return 0;
     double Hs = p[r->Hs], Tp = p[r->Tp], gamma = p[r->gamma];
@@ -287,7 +291,7 @@ static int configure(Instance *c, Env *m)
         fmu_log(c, fmi2Error, "parameter gamma must be >= 1, got %s", num(b1, gamma));
         return 0;
     }
-    int n = c->integer[r->n_waves];
+    int n = pint[r->n_waves];
     if (!check_whole(c, "n_waves", n, 1, MAX_WAVES, 1))
         return 0;
     double lo = p[r->wave_band_min], hi = p[r->wave_band_max];
@@ -399,8 +403,10 @@ static void outputs_at(Instance *c, const Env *m, double t)
 fmi2Status model_exit_initialization(Instance *c)
 {
     Env *m = c->model;
-    if (!configure(c, m))
+    if (!configure(c, m, c->real, c->integer))
         return fmi2Error;
+    memcpy(m->s.par_real, c->real, sizeof m->s.par_real);
+    memcpy(m->s.par_int, c->integer, sizeof m->s.par_int);
     reset_state(c, m);
     outputs_at(c, m, c->time);
     return fmi2OK;
@@ -463,10 +469,10 @@ fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
         return fmi2Error;
     }
     memcpy(&s, buf, sizeof s);
-    /* the waves follow from the parameters the layer restored */
-    if (s.configured && !configure(c, m))
+    /* the waves follow from the parameters of the state (the layer restores the variable
+     * values, outputs included, after this call) */
+    if (s.configured && !configure(c, m, s.par_real, s.par_int))
         return fmi2Error;
     m->s = s;
-    model_outputs(c);
     return fmi2OK;
 }

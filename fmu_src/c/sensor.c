@@ -51,6 +51,10 @@ typedef struct {
     double y_prev[N_OUT];       /* y(k - 1) */
     double draws[N_MEAS + N_GROUPS];   /* the draws of sample k */
     Rng rng;                    /* default_rng(seed) */
+    /* the parameter values the instance was configured from (a state loaded into another
+     * instance rebuilds from them: the layer restores the variables after the model) */
+    double par_real[N_VARS];
+    int par_int[N_VARS];
 } SensorState;
 
 typedef struct {
@@ -162,26 +166,26 @@ void model_free(Instance *c)
 }
 
 /* Check the parameters (the core's _configure) and allocate the ring; 0 on a bad one. */
-static int configure(Instance *c, SensorModel *m)
+static int configure(Instance *c, SensorModel *m, const double *p, const int *pint)
 {
     const Refs *r = &m->vr;
     char name[64], b[32];
     for (int i = 0; i < N_MEAS; i++) {
         snprintf(name, sizeof name, "sigma_%s", CHANNELS[i]);
-        if (!check_non_negative(c, name, c->real[r->sigma[i]]))
+        if (!check_non_negative(c, name, p[r->sigma[i]]))
             return 0;
-        m->sigma[i] = c->real[r->sigma[i]];
+        m->sigma[i] = p[r->sigma[i]];
     }
     for (int i = 0; i < N_MEAS; i++) {
         snprintf(name, sizeof name, "quantum_%s", CHANNELS[i]);
-        if (!check_non_negative(c, name, c->real[r->quantum[i]]))
+        if (!check_non_negative(c, name, p[r->quantum[i]]))
             return 0;
-        m->quantum[i] = c->real[r->quantum[i]];
+        m->quantum[i] = p[r->quantum[i]];
     }
     int depth = 1;
     m->any_delay = 0;
     for (int g = 0; g < N_GROUPS; g++) {
-        int d = c->integer[r->delay[g]];
+        int d = pint[r->delay[g]];
         if (d < 0 || d > MAX_DELAY) {
             fmu_log(c, fmi2Error, "parameter delay_%s must be an integer in 0..%d, got %d",
                     GROUPS[g], MAX_DELAY, d);
@@ -193,17 +197,18 @@ static int configure(Instance *c, SensorModel *m)
             depth = d;
     }
     for (int g = 0; g < N_GROUPS; g++) {
-        double p = c->real[r->dropout[g]];
+        double prob = p[r->dropout[g]];
         snprintf(name, sizeof name, "dropout_%s", GROUPS[g]);
-        if (!check_finite(c, name, p))
+        if (!check_finite(c, name, prob))
             return 0;
-        if (!(0.0 <= p && p < 1.0)) {
-            fmu_log(c, fmi2Error, "parameter %s must be in [0, 1), got %s", name, num(b, p));
+        if (!(0.0 <= prob && prob < 1.0)) {
+            fmu_log(c, fmi2Error, "parameter %s must be in [0, 1), got %s", name,
+                    num(b, prob));
             return 0;
         }
-        m->dropout[g] = p;
+        m->dropout[g] = prob;
     }
-    int seed = c->integer[r->seed];
+    int seed = pint[r->seed];
     if (seed < 0) {
         fmu_log(c, fmi2Error, "parameter seed must be an integer >= 0, got %d", seed);
         return 0;
@@ -282,8 +287,10 @@ static void put_outputs(Instance *c, const SensorModel *m, const double *y)
 fmi2Status model_exit_initialization(Instance *c)
 {
     SensorModel *m = c->model;
-    if (!configure(c, m))
+    if (!configure(c, m, c->real, c->integer))
         return fmi2Error;
+    memcpy(m->s.par_real, c->real, sizeof m->s.par_real);
+    memcpy(m->s.par_int, c->integer, sizeof m->s.par_int);
     reset_state(c, m);
     model_outputs(c);
     return fmi2OK;
@@ -357,8 +364,9 @@ fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
         m->s.configured = 0;
         return fmi2OK;
     }
-    /* the parameters are the ones the layer restored; the ring follows from them */
-    if (!configure(c, m))
+    /* the ring follows from the parameters of the state (the layer restores the variable
+     * values, outputs included, after this call) */
+    if (!configure(c, m, s.par_real, s.par_int))
         return fmi2Error;
     if (m->s.depth != s.depth) {
         fmu_log(c, fmi2Error, "Sensor: FMU state with a ring of %d rows rejected (the delays "
@@ -367,6 +375,5 @@ fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
     }
     m->s = s;
     memcpy(m->ring, buf + sizeof(SensorState), rows * N_OUT * sizeof(double));
-    model_outputs(c);
     return fmi2OK;
 }

@@ -1,0 +1,331 @@
+"""The scenario and baseline FMUs in C (``fmu_src/c/environment.c``, ``sensor.c``,
+``adaptive.c``) against their pythonfmu FMUs, the second implementation: the same input signals
+under fmpy give the same outputs (bit for bit where the arithmetic is the numpy core's
+throughout, else within 1e-12), bad parameters give fmi2Error naming the variable, the FMU state
+round trips, and closed loops of all-C FMUs equal the all-pythonfmu loops on the waves and
+sensor-noise variants."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from fmpy import read_model_description, simulate_fmu
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+
+from auvcosim.build import build_fmus
+from auvcosim.build.c import build_c_fmus
+from auvcosim.model.adaptive import AdaptiveController
+from auvcosim.model.environment import Environment
+from auvcosim.model.errors import ParameterError
+from auvcosim.model.sensor import Sensor
+from auvcosim.model.variables import INTERFACES, PLANT
+from auvcosim.ssp.variants import CURRENT, NOISE, WAVES
+
+MODELS = ("Environment", "Sensor", "AdaptiveController")
+CORES = {"Environment": Environment, "Sensor": Sensor, "AdaptiveController": AdaptiveController}
+H = 0.01     # communication step of the single-FMU runs [s]
+STOP = 2.0   # their stop time [s]
+
+
+@pytest.fixture(scope="module")
+def c_fmus(tmp_path_factory):
+    return build_c_fmus(tmp_path_factory.mktemp("fmus_c"), models=MODELS,
+                        platforms=("linux64",))
+
+
+@pytest.fixture(scope="module")
+def py_fmus(tmp_path_factory):
+    return build_fmus(tmp_path_factory.mktemp("fmus_py"), models=MODELS)
+
+
+# ---------------------------------------------------------------------------- input signals
+
+
+def _signals(model: str) -> np.ndarray:
+    """Smooth, distinct signals on every input at the communication points (a structured array
+    for fmpy's ``input``): the Environment's vehicle crosses the surface (z < 0 clips), the
+    Sensor's channels span several quanta per step, the controller sees a moving error."""
+    t = np.arange(round(STOP / H) + 1) * H
+    names = INTERFACES[model].input_names
+    cols = {}
+    for i, name in enumerate(names):
+        if model == "Environment":
+            cols[name] = {"x": 10.0 * t, "y": 3.0 * np.sin(t), "z": 0.5 - np.cos(2.0 * t)}[name]
+        else:
+            cols[name] = (1.0 + 0.3 * i) * np.sin((0.7 + 0.11 * i) * t + 0.4 * i)
+    rows = np.zeros(len(t), dtype=[("time", float)] + [(n, float) for n in names])
+    rows["time"] = t
+    for n in names:
+        rows[n] = cols[n]
+    return rows
+
+
+def _run(fmu, model: str, params: dict, **kw):
+    return simulate_fmu(str(fmu), start_time=0.0, stop_time=STOP, step_size=H,
+                        output_interval=H, start_values=params, input=_signals(model),
+                        output=list(INTERFACES[model].output_names), **kw)
+
+
+#: (model, parameters, bit for bit?) — the waves' sums are numpy BLAS dot products of its own
+#: SIMD sin/cos/exp/pow values, which C's sequential sums of libm values match to rounding only.
+CASES = [
+    ("Environment", {**CURRENT, "seed": 7}, True),
+    ("Environment", {**WAVES, "seed": 3}, False),
+    ("Environment", {**CURRENT, **WAVES, "n_waves": 1000, "gamma": 1.0,
+                     "wave_direction": 2.5, "wave_band_min": 0.3, "Mw22": 50.0}, False),
+    ("Sensor", dict(NOISE), True),
+    ("Sensor", {**NOISE, "seed": 4, "delay_velocity": 3, "delay_acceleration": 5,
+                "dropout_position": 0.3, "dropout_acceleration": 0.5}, True),
+    ("Sensor", {"quantum_x": 0.25, "quantum_psi_ddot": 0.1, "delay_position": 250}, True),
+    ("AdaptiveController", {}, True),
+    ("AdaptiveController", {"Gamma_M11": 1e5, "Gamma_D22": 1e4, "Gamma_M44": 1e3,
+                            "Lambda": 5.0, "Kd_z": 100.0}, True),
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model,params,exact", CASES,
+                         ids=[f"{m}-{i}" for i, (m, _, _) in enumerate(CASES)])
+def test_c_fmu_equals_the_pythonfmu_fmu(c_fmus, py_fmus, model, params, exact):
+    c = _run(c_fmus[model], model, params)
+    py = _run(py_fmus[model], model, params)
+    assert len(c) == len(py) == round(STOP / H) + 1
+    np.testing.assert_array_equal(c["time"], py["time"])
+    moving = 0
+    for name in INTERFACES[model].output_names:
+        if exact:
+            np.testing.assert_array_equal(c[name], py[name], err_msg=name)
+        else:
+            scale = np.maximum(1.0, np.abs(py[name]))
+            assert np.max(np.abs(c[name] - py[name]) / scale) <= 1e-12, name
+        moving += np.ptp(py[name]) > 0
+    assert moving >= 3  # the comparison is not of constants
+
+
+def test_the_projection_and_the_dropouts_are_exercised(c_fmus):
+    """The CASES above are not vacuous: a large Gamma drives estimates onto their bounds (and
+    holds them there), and dropped samples hold the previous output."""
+    from auvcosim.model.parameters import BOUNDS
+
+    r = _run(c_fmus["AdaptiveController"], "AdaptiveController", CASES[7][1])
+    lo, hi = BOUNDS["M11"]
+    assert np.any(r["M11_hat"] == lo) or np.any(r["M11_hat"] == hi)
+    assert np.all((r["M11_hat"] >= lo) & (r["M11_hat"] <= hi))
+    s = _run(c_fmus["Sensor"], "Sensor", CASES[4][1])
+    held = np.diff(s["x"]) == 0
+    assert 0.1 < held.mean() < 0.6  # dropout_position = 0.3, plus quantisation ties
+
+
+def test_environment_forces_follow_the_wave_equations(c_fmus):
+    """The C Environment against the closed form of one sinusoid (n_waves = 1, vehicle held at
+    depth z): zeta = a cos th, TEx = -Mw11 cos(b) g a sin th, TEy = -Mw22 sin(b) g a sin th,
+    TEz = Mw33 g a cos th with g = w^2 e^{-w^2 z / 9.81}; so TEz / (Mw33 zeta) is the constant
+    g, which fixes w (inside the band), and a = sqrt(2 S(w) dw) with the JONSWAP S."""
+    from auvcosim.model.environment import jonswap
+
+    beta, z, Tp, Hs = 0.3, 3.0, 6.0, 1.5
+    params = {"Hs": Hs, "Tp": Tp, "n_waves": 1, "wave_direction": beta, "Mw11": 80.0,
+              "Mw22": 90.0, "Mw33": 120.0, "wave_band_min": 0.9, "wave_band_max": 1.1}
+    n = 2001
+    rows = np.zeros(n, dtype=[("time", float), ("x", float), ("y", float), ("z", float)])
+    rows["time"] = np.arange(n) * 0.01
+    rows["z"] = z
+    r = simulate_fmu(str(c_fmus["Environment"]), stop_time=20.0, step_size=0.01,
+                     output_interval=0.01, start_values=params, input=rows,
+                     output=["TEx", "TEy", "TEz", "TEpsi", "zeta"])
+    big = np.abs(r["zeta"]) > 0.5 * np.max(np.abs(r["zeta"]))
+    g = r["TEz"][big] / (120.0 * r["zeta"][big])
+    np.testing.assert_allclose(g, g[0], rtol=1e-12)
+    g = float(g[0])
+    # w from g = w^2 e^{-w^2 z / 9.81} (increasing in w for w^2 < 9.81 / z): bisection
+    lo, hi = 0.9 * 2 * math.pi / Tp, 1.1 * 2 * math.pi / Tp
+    assert lo**2 * math.exp(-lo**2 * z / 9.81) < g < hi**2 * math.exp(-hi**2 * z / 9.81)
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if mid**2 * math.exp(-mid**2 * z / 9.81) < g else (lo, mid)
+    w = 0.5 * (lo + hi)
+    a2 = r["zeta"] ** 2 + (r["TEx"] / (80.0 * math.cos(beta) * g)) ** 2
+    np.testing.assert_allclose(a2, a2[0], rtol=1e-9)
+    dw = 0.2 * 2 * math.pi / Tp
+    np.testing.assert_allclose(math.sqrt(a2[0]), math.sqrt(2 * jonswap(np.array([w]), Hs, Tp,
+                                                                       3.3)[0] * dw), rtol=1e-9)
+    np.testing.assert_allclose(r["TEy"] * 80.0 * math.cos(beta),
+                               r["TEx"] * 90.0 * math.sin(beta), rtol=1e-12, atol=1e-12)
+    assert np.all(r["TEpsi"] == 0.0)
+
+
+# ---------------------------------------------------------------------------- bad parameters
+
+BAD = [
+    ("Environment", {"current_tau": 0.0}, "current_tau"),
+    ("Environment", {"current_sigma": -0.1}, "current_sigma"),
+    ("Environment", {"Hs": float("nan")}, "Hs"),
+    ("Environment", {"Tp": -8.0}, "Tp"),
+    ("Environment", {"gamma": 0.5}, "gamma"),
+    ("Environment", {"n_waves": 0}, "n_waves"),
+    ("Environment", {"n_waves": 100_001}, "n_waves"),
+    ("Environment", {"wave_band_min": 5.0, "wave_band_max": 5.0}, "wave_band_min"),
+    ("Environment", {"wave_direction": float("inf")}, "wave_direction"),
+    ("Environment", {"Mw22": 0.0}, "Mw22"),
+    ("Environment", {"vc_y_mean": float("-inf")}, "vc_y_mean"),
+    ("Environment", {"seed": -1}, "seed"),
+    ("Sensor", {"sigma_z_dot": -0.1}, "sigma_z_dot"),
+    ("Sensor", {"sigma_x": float("inf")}, "sigma_x"),
+    ("Sensor", {"quantum_psi": -1.0}, "quantum_psi"),
+    ("Sensor", {"delay_velocity": -1}, "delay_velocity"),
+    ("Sensor", {"delay_acceleration": 100_001}, "delay_acceleration"),
+    ("Sensor", {"dropout_position": 1.0}, "dropout_position"),
+    ("Sensor", {"dropout_acceleration": -0.01}, "dropout_acceleration"),
+    ("Sensor", {"seed": -2}, "seed"),
+    ("AdaptiveController", {"Lambda": 0.0}, "Lambda"),
+    ("AdaptiveController", {"Kd_psi": -1.0}, "Kd_psi"),
+    ("AdaptiveController", {"Gamma_D22": -1.0}, "Gamma_D22"),
+    ("AdaptiveController", {"M33_min": 0.0}, "M33_min"),
+    ("AdaptiveController", {"D11_min": 30.0}, "D11_min"),
+    ("AdaptiveController", {"M44_hat0": 50.0}, "M44_hat0"),
+    ("AdaptiveController", {"D44_hat0": float("nan")}, "D44_hat0"),
+]
+
+
+@pytest.mark.parametrize("model,params,name", BAD,
+                         ids=[f"{m}-{n}-{i}" for i, (m, _, n) in enumerate(BAD)])
+def test_a_bad_parameter_is_fmi2Error_naming_it(c_fmus, model, params, name):
+    # the numpy core refuses it too, naming the same variable (the two implementations agree)
+    with pytest.raises(ParameterError, match=name):
+        CORES[model](params)
+    messages = []
+
+    def logger(env, instance, status, category, message):
+        messages.append((status, message.decode()))
+
+    with pytest.raises(FMICallException, match="fmi2ExitInitializationMode") as exc:
+        simulate_fmu(str(c_fmus[model]), stop_time=0.1, step_size=0.01, start_values=params,
+                     logger=logger)
+    assert exc.value.status == 3  # fmi2Error, not fmi2Fatal
+    errors = [m for s, m in messages if s == 3]
+    assert any(name in m for m in errors), messages
+    assert all(len(m.splitlines()) == 1 for m in errors)
+
+
+def test_a_step_that_would_commit_non_finite_outputs_is_discarded(c_fmus, py_fmus):
+    """A finite but huge velocity makes |nu| nu overflow: both kinds refuse the step
+    (fmi2Discard) and keep their state."""
+    for fmus in (c_fmus, py_fmus):
+        md = read_model_description(str(fmus["AdaptiveController"]))
+        vr = {v.name: v.valueReference for v in md.modelVariables}
+        from fmpy import extract
+
+        fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmus["AdaptiveController"])),
+                        modelIdentifier=md.coSimulation.modelIdentifier,
+                        instanceName="huge")
+        fmu.instantiate()
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        fmu.setReal([vr["x_dot"]], [1e200])
+        with pytest.raises(FMICallException) as exc:
+            fmu.doStep(0.0, 0.01)
+        assert exc.value.status == 2  # fmi2Discard
+        assert fmu.getReal([vr["M11_hat"]]) == [100.0]
+        fmu.setReal([vr["x_dot"]], [1.0])
+        fmu.doStep(0.0, 0.01)  # the state was kept at t = 0
+        fmu.terminate()
+        fmu.freeInstance()
+
+
+# ---------------------------------------------------------------------------- FMU state
+
+
+@pytest.mark.parametrize("model,params", [
+    ("Environment", {**CURRENT, **WAVES}),
+    ("Sensor", {**NOISE, "delay_acceleration": 7, "dropout_velocity": 0.2}),
+    ("AdaptiveController", {"Gamma_M11": 1e4}),
+])
+def test_the_fmu_state_round_trips_also_into_a_fresh_instance(c_fmus, model, params, tmp_path):
+    """Serialize after 30 steps, run 30 more, restore (in the same instance and in a new one
+    that was never initialised with these parameters): the 30 steps repeat bit for bit."""
+    from fmpy import extract
+
+    path = str(c_fmus[model])
+    md = read_model_description(path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    unzipped = extract(path, unzipdir=str(tmp_path / "x"))
+    itf = INTERFACES[model]
+    outs = [vr[n] for n in itf.output_names]
+    ins = [vr[n] for n in itf.input_names]
+    signals = _signals(model)
+
+    def make(with_params: bool) -> FMU2Slave:
+        fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped,
+                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName=model)
+        fmu.instantiate()
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        if with_params:
+            for k, v in params.items():
+                if itf[k].type == "Integer":
+                    fmu.setInteger([vr[k]], [int(v)])
+                else:
+                    fmu.setReal([vr[k]], [float(v)])
+        fmu.exitInitializationMode()
+        return fmu
+
+    def steps(fmu, k0: int, n: int) -> list[list[float]]:
+        out = []
+        for k in range(k0, k0 + n):
+            fmu.setReal(ins, [float(signals[name][k]) for name in itf.input_names])
+            fmu.doStep(k * H, H)
+            out.append(fmu.getReal(outs))
+        return out
+
+    a = make(True)
+    steps(a, 0, 30)
+    blob = a.serializeFMUstate(a.getFMUstate())
+    first = steps(a, 30, 30)
+    a.setFMUstate(a.deSerializeFMUstate(blob))
+    assert steps(a, 30, 30) == first
+    b = make(False)
+    b.setFMUstate(b.deSerializeFMUstate(blob))
+    assert steps(b, 30, 30) == first
+    for fmu in (a, b):
+        fmu.terminate()
+        fmu.freeInstance()
+
+
+# ---------------------------------------------------------------------------- closed loops
+
+
+@pytest.fixture(scope="module")
+def archives(tmp_path_factory):
+    """The archive packed once from all-C FMUs and once from all-pythonfmu FMUs."""
+    from auvcosim.build import MODELS as ALL
+    from auvcosim.ssp.pack import pack
+
+    repo = __import__("pathlib").Path(__file__).resolve().parents[1]
+    c_dir, py_dir = tmp_path_factory.mktemp("all_c"), tmp_path_factory.mktemp("all_py")
+    build_c_fmus(c_dir, models=ALL, platforms=("linux64",))
+    build_fmus(py_dir, models=ALL)
+    out = tmp_path_factory.mktemp("ssp")
+    return {"c": pack(out / "c.ssp", fmu_dir=c_dir, system=repo / "ssp"),
+            "py": pack(out / "py.ssp", fmu_dir=py_dir, system=repo / "ssp")}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", ["waves", "noise"])
+def test_all_c_loop_equals_the_pythonfmu_loop(archives, variant):
+    """2 s of the closed loop at 1 ms: every plant output of the all-C loop within 1e-9 of the
+    all-pythonfmu loop (relative to the signal's size), and the scenario FMU really acts."""
+    from auvcosim.simulation import simulate
+
+    c = simulate(archives["c"], engine="fmi", stop_time=2.0, variant=variant)
+    py = simulate(archives["py"], engine="fmi", stop_time=2.0, variant=variant)
+    assert c.names == py.names and len(c.data) == len(py.data) == 2001
+    for name in PLANT.output_names:
+        col = f"plant.{name}"
+        scale = 1e-9 * max(1.0, float(np.max(np.abs(py[col]))))
+        np.testing.assert_allclose(c[col], py[col], rtol=0, atol=scale, err_msg=col)
+    scenario = "environment.TEx" if variant == "waves" else "sensor.x_ddot"
+    assert np.ptp(c[scenario]) > 0 and scenario in c.names
