@@ -300,32 +300,65 @@ def test_the_fmu_state_round_trips_also_into_a_fresh_instance(c_fmus, model, par
 
 @pytest.fixture(scope="module")
 def archives(tmp_path_factory):
-    """The archive packed once from all-C FMUs and once from all-pythonfmu FMUs."""
+    """The archive packed once from C FMUs and once from pythonfmu FMUs. The loops compared
+    are the Slotine-Li baseline variants: plant, controller, trajectory and the scenario FMU
+    are all C there (the supervisor, which these variants do not run, is packed as whichever
+    kind exists, since every variant of the archive is checked against its FMUs)."""
+    import shutil
+    from pathlib import Path
+
     from auvcosim.build import MODELS as ALL
+    from auvcosim.build.c import C_SOURCES, DEFAULT_C_SOURCE_DIR
     from auvcosim.ssp.pack import pack
 
-    repo = __import__("pathlib").Path(__file__).resolve().parents[1]
+    repo = Path(__file__).resolve().parents[1]
     c_dir, py_dir = tmp_path_factory.mktemp("all_c"), tmp_path_factory.mktemp("all_py")
-    build_c_fmus(c_dir, models=ALL, platforms=("linux64",))
-    build_fmus(py_dir, models=ALL)
+    py = build_fmus(py_dir, models=ALL)
+    have_c = [m for m in ALL if all((DEFAULT_C_SOURCE_DIR / f).is_file() for f in C_SOURCES[m])]
+    assert set(have_c) >= set(LOOP_MODELS)
+    build_c_fmus(c_dir, models=have_c, platforms=("linux64",))
+    for m in set(ALL) - set(have_c):
+        shutil.copy(py[m], c_dir)
     out = tmp_path_factory.mktemp("ssp")
     return {"c": pack(out / "c.ssp", fmu_dir=c_dir, system=repo / "ssp"),
             "py": pack(out / "py.ssp", fmu_dir=py_dir, system=repo / "ssp")}
 
 
+#: The models of the baseline loops compared below (all C in the C archive).
+LOOP_MODELS = ("AuvPlant", "ReferenceTrajectory", "AdaptiveController", "Environment", "Sensor")
+
+
+def _is_c_fmu(archive, model: str) -> bool:
+    import io
+    import zipfile
+
+    with zipfile.ZipFile(archive) as z:
+        inner = zipfile.ZipFile(io.BytesIO(z.read(f"resources/{model}.fmu")))
+        return any(n.startswith("sources/") and n.endswith(".c") for n in inner.namelist())
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("variant", ["waves", "noise"])
-def test_all_c_loop_equals_the_pythonfmu_loop(archives, variant):
+@pytest.mark.parametrize("variant,scenario,exact", [
+    ("waves_baseline", "environment.TEx", False),
+    ("noise_baseline", "sensor.x_ddot", True),
+    ("current_baseline", "environment.vc_x", True),
+])
+def test_all_c_loop_equals_the_pythonfmu_loop(archives, variant, scenario, exact):
     """2 s of the closed loop at 1 ms: every plant output of the all-C loop within 1e-9 of the
-    all-pythonfmu loop (relative to the signal's size), and the scenario FMU really acts."""
+    all-pythonfmu loop (relative to the signal's size; bit for bit where no wave sum is in the
+    loop), and the scenario FMU really acts."""
     from auvcosim.simulation import simulate
 
     c = simulate(archives["c"], engine="fmi", stop_time=2.0, variant=variant)
     py = simulate(archives["py"], engine="fmi", stop_time=2.0, variant=variant)
+    models = set(c.extra["models"].values())
+    assert models <= set(LOOP_MODELS)
+    assert all(_is_c_fmu(archives["c"], m) and not _is_c_fmu(archives["py"], m) for m in models)
     assert c.names == py.names and len(c.data) == len(py.data) == 2001
     for name in PLANT.output_names:
         col = f"plant.{name}"
+        if exact:
+            np.testing.assert_array_equal(c[col], py[col], err_msg=col)
         scale = 1e-9 * max(1.0, float(np.max(np.abs(py[col]))))
         np.testing.assert_allclose(c[col], py[col], rtol=0, atol=scale, err_msg=col)
-    scenario = "environment.TEx" if variant == "waves" else "sensor.x_ddot"
-    assert np.ptp(c[scenario]) > 0 and scenario in c.names
+    assert scenario in c.names and np.ptp(c[scenario]) > 0
