@@ -325,3 +325,137 @@ def test_interface_cs_is_the_default(system_with_fmus):
     a = simulate(system_with_fmus, stop_time=0.05, interfaces=["plant=cs"])
     b = simulate(system_with_fmus, stop_time=0.05)
     np.testing.assert_array_equal(a.data, b.data)
+
+
+# ------------------------------------------------------------------------ the C plant as ME
+
+
+def _c_plant_available() -> bool:
+    try:
+        import auvcosim.build.c  # noqa: F401
+    except ImportError:
+        return False
+    return (REPO / "fmu_src" / "c" / "plant.c").is_file()
+
+
+needs_c_plant = pytest.mark.skipif(not _c_plant_available(),
+                                   reason="the C plant (fmu_src/c/plant.c, auvcosim.build.c)")
+
+
+@pytest.fixture(scope="session")
+def c_plant(tmp_path_factory) -> Path:
+    from auvcosim.build.c import build_c_fmus
+
+    return build_c_fmus(tmp_path_factory.mktemp("fmus_c"), models=("AuvPlant",),
+                        platforms=("linux64",))["AuvPlant"]
+
+
+@pytest.fixture(scope="session")
+def mixed_system(c_plant, system_with_fmus, tmp_path_factory) -> Path:
+    """ssp/ with the C plant (CS and ME in one FMU) and the pythonfmu supervisor and
+    trajectory: a mixed loop in one process."""
+    folder = tmp_path_factory.mktemp("mixed")
+    shutil.copytree(system_with_fmus, folder, dirs_exist_ok=True)
+    shutil.copy(c_plant, folder / "resources" / "AuvPlant.fmu")
+    return folder
+
+
+def _plant_columns(res) -> list[str]:
+    return [n for n in res.names if n.startswith("plant.")]
+
+
+def _relative_difference(a, b, columns) -> float:
+    return max(float(np.max(np.abs(a[c] - b[c]) / np.maximum(1.0, np.abs(b[c]))))
+               for c in columns)
+
+
+@needs_c_plant
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_c_plant_as_me_with_rk4_equals_the_cs_loop(mixed_system, algorithm):
+    """The same RK4 at the same h_int (the plant's own parameter, the default): the ME loop
+    is the CS loop to rounding (the plant's derivative is written once for ME and once inside
+    its CS step, so not bit for bit); the supervisor selects the same candidates at the same
+    times. A plant change inside a step and at a point (its time event) included."""
+    from auvcosim.simulation import simulate
+
+    for change in ("-1", "0.3005", "0.3"):
+        kw = dict(stop_time=0.6, algorithm=algorithm, settings=[f"plant.change_time={change}",
+                                                                "plant.M22_after=400"])
+        cs = simulate(mixed_system, **kw)
+        me = simulate(mixed_system, interfaces={"plant": "me"}, **kw)
+        assert _relative_difference(me, cs, _plant_columns(cs)) < 1e-11, change
+        np.testing.assert_array_equal(me["supervisor.selected"], cs["supervisor.selected"])
+    unchanged = simulate(mixed_system, stop_time=0.6, algorithm=algorithm)
+    assert _relative_difference(unchanged, cs, ["plant.y_ddot"]) > 1e-3  # the change counts
+
+
+@needs_c_plant
+def test_c_plant_as_me_with_cvode_matches_the_converged_cs_loop(mixed_system):
+    """CVode at rtol 1e-10 against the CS loop with h_int = 1e-5 (RK4's own error then
+    ~1e-12): positions to 1e-6 m, velocities to 1e-5 (measured 1.5e-7 and 3e-6 over 2 s).
+    At the default h_int = 1 ms the CS loop itself is 4.5e-3 m off in y (the transient's
+    large forces), which is why the reference is the converged loop."""
+    from auvcosim.simulation import simulate
+
+    ref = simulate(mixed_system, stop_time=0.5, settings=["plant.h_int=1e-5"])
+    coarse = simulate(mixed_system, stop_time=0.5)
+    cv = simulate(mixed_system, stop_time=0.5, interfaces={"plant": "me"}, me_solver="cvode",
+                  me_rtol=1e-10)
+    eta = [f"plant.{d}" for d in ("x", "y", "z", "psi")]
+    eta_d = [f"plant.{d}_dot" for d in ("x", "y", "z", "psi")]
+    assert max(np.max(np.abs(cv[c] - ref[c])) for c in eta) < 1e-6
+    assert max(np.max(np.abs(cv[c] - ref[c])) for c in eta_d) < 1e-5
+    assert max(np.max(np.abs(coarse[c] - ref[c])) for c in eta) > 1e-4  # teeth
+    np.testing.assert_array_equal(cv["supervisor.selected"], ref["supervisor.selected"])
+
+
+@needs_c_plant
+def test_contained_me_run_from_the_cli_and_the_api(mixed_system, tmp_path, capsys):
+    """`simulate --interface plant=me` (a contained run) writes what the in-process run
+    computes, bit for bit; its summary names the interface."""
+    import json
+
+    from auvcosim.analysis.results import read_csv
+    from auvcosim.simulation import simulate
+
+    out, summary = tmp_path / "me.csv", tmp_path / "me.json"
+    rc = main(["simulate", str(mixed_system), "--interface", "plant=me", "--stop-time", "0.2",
+               "--output-file", str(out), "--summary", str(summary), "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    assert json.loads(summary.read_text())["interfaces"] == {"plant": "me"}
+    rows = read_csv(out)
+    res = simulate(mixed_system, stop_time=0.2, interfaces=["plant=me"])
+    for name in res.names:
+        np.testing.assert_array_equal(rows[name], res[name])
+    contained = simulate(mixed_system, stop_time=0.2, interfaces=["plant=me"], contained=True)
+    np.testing.assert_array_equal(contained.data, res.data)
+
+
+@needs_c_plant
+def test_pack_a_mixed_loop_and_run_it_as_me(c_plant, built_fmus, tmp_path):
+    """`pack --fmu plant=<C plant>` puts the C plant beside the pythonfmu FMUs of --fmu-dir;
+    the archive runs with the plant as ME and equals the folder's run."""
+    from auvcosim.simulation import simulate
+
+    fmu_dir = next(iter(built_fmus.values())).parent
+    out = tmp_path / "mixed.ssp"
+    assert main(["pack", "--out", str(out), "--fmu-dir", str(fmu_dir), "--system",
+                 str(REPO / "ssp"), "--fmu", f"plant={c_plant}"]) == 0
+    with zipfile.ZipFile(out) as z:
+        assert z.read("resources/AuvPlant.fmu") == c_plant.read_bytes()
+        assert z.read("resources/UnfalsifiedSupervisor.fmu") == \
+            built_fmus["UnfalsifiedSupervisor"].read_bytes()
+    res = simulate(out, stop_time=0.1, interfaces={"plant": "me"})
+    assert res.complete and np.all(np.isfinite(res["plant.x"]))
+
+
+def test_pack_fmu_option_errors(built_fmus, tmp_path, capsys):
+    fmu_dir = str(next(iter(built_fmus.values())).parent)
+    base = ["pack", "--out", str(tmp_path / "a.ssp"), "--fmu-dir", fmu_dir, "--system",
+            str(REPO / "ssp")]
+    assert_bad_input(main([*base, "--fmu", "nobody=" + str(built_fmus["AuvPlant"])]), capsys,
+                     "--fmu nobody=")
+    assert_bad_input(main([*base, "--fmu", f"plant={tmp_path / 'none.fmu'}"]), capsys,
+                     "file not found")
+    assert_bad_input(main([*base, "--fmu", "plant"]), capsys, "expected COMPONENT=FILE.fmu")
+    assert not (tmp_path / "a.ssp").exists()

@@ -309,10 +309,12 @@ def _finish_output(writer, failure: str | None, show: bool) -> bool:
 
 
 def cmd_pack(args) -> int:
+    from .simulation import parse_pairs
     from .ssp.pack import pack
 
     _writable(args.out, "--out")
-    out = pack(Path(args.out), fmu_dir=Path(args.fmu_dir), system=Path(args.system))
+    fmus = parse_pairs(args.fmu, "--fmu", "COMPONENT=FILE.fmu")
+    out = pack(Path(args.out), fmu_dir=Path(args.fmu_dir), system=Path(args.system), fmus=fmus)
     print(f"wrote {out}")
     return 0
 
@@ -457,7 +459,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("pack", help="pack the SSP archive with the built FMUs")
     p.add_argument("--out", default="build/AUVUnfalsified.ssp")
-    p.add_argument("--fmu-dir", default="build/fmus", help="where build_fmus.py put the FMUs")
+    p.add_argument("--fmu-dir", default="build/fmus",
+                   help="where build_fmus.py put the FMUs (build/fmus-c: the C FMUs)")
+    p.add_argument("--fmu", action="append", default=[], metavar="COMPONENT=FILE.fmu",
+                   help="this FMU for a component instead of --fmu-dir's, e.g. "
+                        "plant=build/fmus-c/AuvPlant.fmu (a mixed loop)")
     p.add_argument("--system", default=DEFAULT_SYSTEM, help="folder with SystemStructure.ssd")
     p.set_defaults(func=cmd_pack)
 

@@ -14,6 +14,7 @@ exist and match its connectors (names and causalities) in the SSD; any problem i
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path, PurePosixPath
 
 from ..errors import PackError, SystemDescriptionError
@@ -41,7 +42,8 @@ def _binding_sources(ssd: Path) -> list[str]:
             if (s := b.get("source"))]
 
 
-def pack(out: Path, fmu_dir: Path, system: Path) -> Path:
+def pack(out: Path, fmu_dir: Path, system: Path,
+         fmus: Mapping[str, str | Path] | None = None) -> Path:
     """Write ``out`` (an ``.ssp`` zip) from the system folder (or ``.ssd``) and built FMUs.
 
     Parameters
@@ -56,6 +58,10 @@ def pack(out: Path, fmu_dir: Path, system: Path) -> Path:
         A folder holding ``SystemStructure.ssd`` (``ssp/``), whose every root-level ``.ssd``
         (the variants, :mod:`auvcosim.ssp.variants`) goes into the archive; or one ``.ssd``
         file, packed as the archive's ``SystemStructure.ssd``.
+    fmus
+        ``{component: FMU file}`` taken instead of ``fmu_dir``'s for that component in every
+        SSD (``auvcosim pack --fmu plant=build/fmus-c/AuvPlant.fmu``: the C plant with the
+        pythonfmu supervisor, a mixed loop); every name must be a component of some SSD.
 
     Returns
     -------
@@ -73,9 +79,18 @@ def pack(out: Path, fmu_dir: Path, system: Path) -> Path:
     if system.is_dir():
         ssds |= {p.name: p for p in list_variants(system).values() if p.name != SSD_NAME}
     members: dict[str, bytes | Path] = {}
+    chosen = {name: Path(f) for name, f in (fmus or {}).items()}
+    for name, f in chosen.items():
+        if not f.is_file():
+            raise PackError(f"--fmu {name}={f}: file not found")
+    used: set[str] = set()
     for member, path in ssds.items():
         members[member] = path
-        _pack_ssd(path, root, fmu_dir, members)
+        used |= _pack_ssd(path, root, fmu_dir, members, chosen)
+    unknown = sorted(set(chosen) - used)
+    if unknown:
+        raise PackError(f"--fmu {unknown[0]}={chosen[unknown[0]]}: no component "
+                        f"{unknown[0]!r} in {ssd} or its variants")
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         return write_zip(out, members)
@@ -83,9 +98,11 @@ def pack(out: Path, fmu_dir: Path, system: Path) -> Path:
         raise PackError(f"--out {out}: cannot write ({exc.strerror})") from None
 
 
-def _pack_ssd(ssd: Path, root: Path, fmu_dir: Path, members: dict[str, bytes | Path]) -> None:
+def _pack_ssd(ssd: Path, root: Path, fmu_dir: Path, members: dict[str, bytes | Path],
+              chosen: Mapping[str, Path]) -> set[str]:
     """Check one SSD (schema, parameter sets, connections, each FMU against its connectors)
-    and add what it refers to, and every SSV of ``resources/``, to ``members``."""
+    and add what it refers to, and every SSV of ``resources/``, to ``members``; returns the
+    components of ``chosen`` it has."""
     validate_schema(ssd, "ssd")
     spec = load_system(ssd)  # reads and schema-checks the bound SSVs, checks the connections
     ssvs = [_relative_member(s, ssd, "parameter set") for s in _binding_sources(ssd)]
@@ -97,6 +114,11 @@ def _pack_ssd(ssd: Path, root: Path, fmu_dir: Path, members: dict[str, bytes | P
             members[member] = path
     for name, comp in spec.components.items():
         member = _relative_member(comp.source, ssd, f"component {name}: source")
-        path = locate_fmu(spec, name, fmu_dir)
+        path = chosen[name] if name in chosen else locate_fmu(spec, name, fmu_dir)
         check_connectors(name, comp.connectors, read_model_description(path, name), path)
+        previous = members.get(member)
+        if isinstance(previous, Path) and previous.resolve() != path.resolve():
+            raise PackError(f"{ssd}: component {name}: {member} would be both {previous} and "
+                            f"{path}; give --fmu for every component with that source")
         members[member] = path
+    return set(chosen) & set(spec.components)
