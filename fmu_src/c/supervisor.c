@@ -1,0 +1,1072 @@
+/* UnfalsifiedSupervisor: candidate bank, fictitious references (eq. 20), cost (eq. 31),
+ * hysteresis switching and the selected candidate's computed-torque force (eq. 13).
+ *
+ * The C twin of auvcosim/model/supervisor.py (its docstring states the model): the same bank
+ * for the same (n_candidates, seed) (lo + (hi - lo) * default_rng(seed).random((n, 8)), row
+ * major), bank_file read as load_bank reads it, the same filter, fictitious reference, cost,
+ * hysteresis, measured_force semantics and outputs, every expression in the numpy core's order.
+ *
+ * For candidate i with a_i = 1/Mh_i, b_i = -Dh_i/Mh_i (per DOF) the fictitious error is
+ *     e_i = a_i F[T] + b_i F[|v|v] - F[eta_dd],   r_i = e_i + eta,
+ * with F the error filter e_dd + L1 e_d + L2 e = w, discretised exactly under a zero-order
+ * hold over the communication step (phi = expm([[0, 1, 0], [-L2, -L1, 1], [0, 0, 0]] h)), fed
+ * with the force applied over the last interval (T*_applied, or our own last output when
+ * measured_force = 0), |eta_d - v_c| (eta_d - v_c) with the known current of the interval's
+ * start, and eta_dd.  The cost is
+ *     J_i = (int |e_i|^2 + alpha int |T|^2) / (int |r_i|^2 + rho)
+ * (trapezoidal integrals, T held; with forgetting = lambda > 0 every integral fades by
+ * delta = exp(-lambda h) a step: I_k = delta I_{k-1} + (h/2)(delta q_{k-1} + q_k),
+ * IT_k = delta IT_{k-1} + (1 - delta)/lambda |T_{k-1}|^2), and the candidate in the loop
+ * changes to argmin J (lowest index on ties) only when J_current > (1 + hysteresis) min J.
+ *
+ * The state is committed at each fmi2DoStep with the inputs of its start; the outputs are the
+ * update pending from the committed state to the current inputs (direct feedthrough).
+ *
+ * Implemented: the paper's supervisor (selection = 0, cost_form = 0) with or without
+ * forgetting.  selection = 1, cost_form = 1, refine_period > 0 and continuous = 1 are refused
+ * at fmi2ExitInitializationMode (fmi2Error naming the parameter): use the pythonfmu FMU.
+ *
+ * numpy evaluates the 2x2 filter product and the matrix exponential with BLAS, which may fuse
+ * a multiply and an add (FMA) where this file, compiled with -ffp-contract=off, rounds twice:
+ * the filter states then differ from the core's in the last bits, and so the costs (to about
+ * 1e-15 relative); selections agree unless two costs tie to that accuracy.
+ */
+#include <errno.h>
+#include <locale.h>
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+
+#include "variables.h"
+#include "fmu.h"
+#include "random.h"
+
+#define MAX_CANDIDATES 1000000
+#define MAX_BANK_BYTES (256L * 1024L * 1024L)
+#define N_PAR 8
+
+/* PARAMETER_ORDER, and the columns of M and D per DOF */
+static const char *const PARAMETER_ORDER[N_PAR] = {"M11", "D11", "M22", "D22",
+                                                   "M33", "D33", "M44", "D44"};
+static const int M_COL[4] = {0, 2, 4, 6};
+static const int D_COL[4] = {1, 3, 5, 7};
+/* value references of the bounds, PARAMETER_ORDER: (min, max) */
+static const int BOUND_VR[N_PAR][2] = {
+    {VR_M11_min, VR_M11_max}, {VR_D11_min, VR_D11_max}, {VR_M22_min, VR_M22_max},
+    {VR_D22_min, VR_D22_max}, {VR_M33_min, VR_M33_max}, {VR_D33_min, VR_D33_max},
+    {VR_M44_min, VR_M44_max}, {VR_D44_min, VR_D44_max}};
+
+/* The state an FMU state saves, besides the arrays (flat). */
+typedef struct {
+    int configured;
+    int n;                      /* bank size */
+    /* configuration (a state loaded into another instance carries its own) */
+    double lambda1, lambda2, alpha, rho, hysteresis, forgetting;
+    int measured_force;
+    /* committed state */
+    double Zs[2][12];           /* [F; F_dot] of the channels T, |v| v, eta_dd (4 each) */
+    double IT;                  /* int |T|^2 */
+    double T_prev[4];
+    double vc_prev[3];          /* the known current read at the last point */
+    int selected, n_switches, started;
+    double h_last, t_start;
+} Fixed;
+
+typedef struct {
+    Fixed f;
+    /* arrays of n (bank: n x 8; Mh, Dh, a, b: n x 4; I, q: 2 x n, row 0 |e|^2, row 1 |r|^2) */
+    double *bank, *Mh, *Dh, *a, *b, *I, *q;
+    /* the pending update's arrays */
+    double *I_new, *q_new, *J;
+    /* caches of the step's filter and fading (pure functions of h) */
+    int have_filter;
+    double filter_h, Ad[2][2], Bd[2];
+} Sup;
+
+/* What the next step commits (the arrays are Sup's I_new, q_new, J). */
+typedef struct {
+    double Zs[2][12];
+    double IT;
+    int best, selected;
+    double T[4];
+} Pending;
+
+/* ---------------------------------------------------------------------------- messages */
+
+/* v as the shortest decimal that reads back as v, like Python's repr (1.0, not 1). */
+static const char *num(char *buf, double v)
+{
+    if (v != v) {
+        strcpy(buf, "nan");
+        return buf;
+    }
+    if (isinf(v)) {
+        strcpy(buf, v > 0 ? "inf" : "-inf");
+        return buf;
+    }
+    for (int p = 1; p <= 17; p++) {
+        snprintf(buf, 40, "%.*g", p, v);
+        if (strtod(buf, NULL) == v)
+            break;
+    }
+    if (strpbrk(buf, ".e") == NULL)
+        strcat(buf, ".0");
+    return buf;
+}
+
+static int check_finite(Instance *c, const char *name, double v)
+{
+    char b[40];
+    if (!isfinite(v)) {
+        fmu_log(c, fmi2Error, "parameter %s: %s is not finite", name, num(b, v));
+        return 0;
+    }
+    return 1;
+}
+
+static int check_positive(Instance *c, const char *name, double v)
+{
+    char b[40];
+    if (!check_finite(c, name, v))
+        return 0;
+    if (v <= 0.0) {
+        fmu_log(c, fmi2Error, "parameter %s must be > 0, got %s", name, num(b, v));
+        return 0;
+    }
+    return 1;
+}
+
+static int check_non_negative(Instance *c, const char *name, double v)
+{
+    char b[40];
+    if (!check_finite(c, name, v))
+        return 0;
+    if (v < 0.0) {
+        fmu_log(c, fmi2Error, "parameter %s must be >= 0, got %s", name, num(b, v));
+        return 0;
+    }
+    return 1;
+}
+
+/* an Integer parameter in lo..hi (hi < lo: no upper bound) */
+static int check_whole(Instance *c, const char *name, int v, int lo, int hi)
+{
+    if (v < lo || (hi >= lo && v > hi)) {
+        if (hi >= lo)
+            fmu_log(c, fmi2Error, "parameter %s must be an integer in %d..%d, got %d", name, lo,
+                    hi, v);
+        else
+            fmu_log(c, fmi2Error, "parameter %s must be an integer >= %d, got %d", name, lo, v);
+        return 0;
+    }
+    return 1;
+}
+
+/* ------------------------------------------------------------------------------ arrays */
+
+static void free_arrays(Instance *c, Sup *m)
+{
+    double **arrays[] = {&m->bank, &m->Mh, &m->Dh, &m->a, &m->b, &m->I, &m->q, &m->I_new,
+                         &m->q_new, &m->J};
+    for (size_t k = 0; k < sizeof arrays / sizeof arrays[0]; k++) {
+        fmu_free(c, *arrays[k]);
+        *arrays[k] = NULL;
+    }
+}
+
+/* Allocate the arrays of a bank of n (the bank itself included). 0: out of memory (logged). */
+static int alloc_arrays(Instance *c, Sup *m, size_t n)
+{
+    free_arrays(c, m);
+    m->bank = fmu_calloc(c, n * N_PAR, sizeof(double));
+    m->Mh = fmu_calloc(c, n * 4, sizeof(double));
+    m->Dh = fmu_calloc(c, n * 4, sizeof(double));
+    m->a = fmu_calloc(c, n * 4, sizeof(double));
+    m->b = fmu_calloc(c, n * 4, sizeof(double));
+    m->I = fmu_calloc(c, 2 * n, sizeof(double));
+    m->q = fmu_calloc(c, 2 * n, sizeof(double));
+    m->I_new = fmu_calloc(c, 2 * n, sizeof(double));
+    m->q_new = fmu_calloc(c, 2 * n, sizeof(double));
+    m->J = fmu_calloc(c, n, sizeof(double));
+    if (!m->bank || !m->Mh || !m->Dh || !m->a || !m->b || !m->I || !m->q || !m->I_new
+        || !m->q_new || !m->J) {
+        free_arrays(c, m);
+        fmu_log(c, fmi2Error, "UnfalsifiedSupervisor: out of memory for a bank of %zu "
+                "candidates", n);
+        return 0;
+    }
+    return 1;
+}
+
+/* Mh, Dh and the channel coefficients a = 1/Mh, b = -Dh/Mh from the bank (BankArrays.of). */
+static void bank_arrays(Sup *m)
+{
+    size_t n = (size_t)m->f.n;
+    for (size_t i = 0; i < n; i++)
+        for (int d = 0; d < 4; d++) {
+            double M = m->bank[i * N_PAR + M_COL[d]], D = m->bank[i * N_PAR + D_COL[d]];
+            m->Mh[i * 4 + d] = M;
+            m->Dh[i * 4 + d] = D;
+            m->a[i * 4 + d] = 1.0 / M;
+            m->b[i * 4 + d] = -D / M;
+        }
+}
+
+/* ------------------------------------------------------------------------- bank_file */
+
+/* The number of bytes of a valid UTF-8 sequence at s (at most len), or 0 if invalid. */
+static size_t utf8_seq(const unsigned char *s, size_t len)
+{
+    unsigned char b = s[0];
+    size_t k;
+    uint32_t cp;
+    if (b < 0x80)
+        return 1;
+    if (b >= 0xc2 && b <= 0xdf)
+        k = 2, cp = b & 0x1f;
+    else if (b >= 0xe0 && b <= 0xef)
+        k = 3, cp = b & 0x0f;
+    else if (b >= 0xf0 && b <= 0xf4)
+        k = 4, cp = b & 0x07;
+    else
+        return 0;
+    if (len < k)
+        return 0;
+    for (size_t i = 1; i < k; i++) {
+        if ((s[i] & 0xc0) != 0x80)
+            return 0;
+        cp = (cp << 6) | (s[i] & 0x3f);
+    }
+    if ((k == 3 && (cp < 0x800 || (cp >= 0xd800 && cp <= 0xdfff))) || (k == 4 && (cp < 0x10000
+                                                                                  || cp > 0x10ffff)))
+        return 0;
+    return k;
+}
+
+/* Python's float() of one CSV field: surrounding whitespace allowed, underscores only between
+ * digits, no hexadecimal; the decimal point read whatever the C locale. 0 if not a number. */
+static int parse_float(const char *field, double *out)
+{
+    char buf[512];
+    size_t n = 0;
+    const char *s = field, *e;
+    char point = '.';
+    const struct lconv *lc = localeconv();
+    if (lc && lc->decimal_point && lc->decimal_point[0])
+        point = lc->decimal_point[0];
+    while (*s == ' ' || *s == '\t' || *s == '\n' || *s == '\r' || *s == '\f' || *s == '\v')
+        s++;
+    e = s + strlen(s);
+    while (e > s && (e[-1] == ' ' || e[-1] == '\t' || e[-1] == '\n' || e[-1] == '\r'
+                     || e[-1] == '\f' || e[-1] == '\v'))
+        e--;
+    if (e == s || (size_t)(e - s) >= sizeof buf)
+        return 0;
+    for (const char *p = s; p < e; p++) {
+        char ch = *p;
+        if (ch == 'x' || ch == 'X' || ch == '(' || ch == ',')
+            return 0;
+        if (ch == '_') {
+            int digit_before = p > s && p[-1] >= '0' && p[-1] <= '9';
+            int digit_after = p + 1 < e && p[1] >= '0' && p[1] <= '9';
+            if (!digit_before || !digit_after)
+                return 0;
+            continue;
+        }
+        if (ch == '.')
+            ch = point;
+        else if (ch == point)
+            return 0;           /* a locale's own point is not Python's */
+        buf[n++] = ch;
+    }
+    buf[n] = '\0';
+    {
+        char *end;
+        errno = 0;
+        double v = strtod(buf, &end);
+        if (end != buf + n)
+            return 0;
+        *out = v;               /* overflow gives +-inf, as Python's float() does */
+    }
+    return 1;
+}
+
+typedef struct {
+    char **fields;
+    size_t n;
+} Row;
+
+static void free_rows(Instance *c, Row *rows, size_t nrows)
+{
+    if (rows == NULL)
+        return;
+    for (size_t i = 0; i < nrows; i++)
+        fmu_free(c, rows[i].fields);
+    fmu_free(c, rows);
+}
+
+/* Split text (NUL-terminated, modified in place) into rows of fields as Python's csv.reader
+ * does with the default dialect (',' delimiter, '"' quotes, "" an escaped quote, \r, \n or
+ * \r\n ending a record outside quotes).  Rows that are empty or only whitespace are dropped,
+ * as load_bank drops them.  NULL (with *nrows = 0) if out of memory. */
+static Row *split_csv(Instance *c, char *text, size_t len, size_t *nrows, int *oom)
+{
+    size_t cap_rows = 64, n_rows = 0;
+    Row *rows = fmu_calloc(c, cap_rows, sizeof(Row));
+    size_t i = 0;
+    *oom = 0;
+    *nrows = 0;
+    if (rows == NULL) {
+        *oom = 1;
+        return NULL;
+    }
+    while (i < len) {
+        size_t cap_f = 8, nf = 0;
+        char **fields = fmu_calloc(c, cap_f, sizeof(char *));
+        int end_of_record = 0;
+        if (fields == NULL)
+            goto out_of_memory;
+        while (!end_of_record) {
+            /* one field, written compactly at its own start */
+            char *start = text + i, *w = start;
+            if (i < len && text[i] == '"') {
+                i++;
+                for (;;) {
+                    if (i >= len)
+                        break;
+                    if (text[i] == '"') {
+                        if (i + 1 < len && text[i + 1] == '"') {
+                            *w++ = '"';
+                            i += 2;
+                            continue;
+                        }
+                        i++;
+                        break;
+                    }
+                    *w++ = text[i++];
+                }
+            }
+            /* unquoted part (or what follows a closing quote) */
+            while (i < len && text[i] != ',' && text[i] != '\n' && text[i] != '\r')
+                *w++ = text[i++];
+            if (i >= len) {
+                end_of_record = 1;
+            } else if (text[i] == ',') {
+                i++;
+            } else {
+                if (text[i] == '\r' && i + 1 < len && text[i + 1] == '\n')
+                    i++;
+                i++;
+                end_of_record = 1;
+            }
+            *w = '\0';          /* w never passes the delimiter it replaced */
+            if (nf == cap_f) {
+                char **more = fmu_calloc(c, 2 * cap_f, sizeof(char *));
+                if (more == NULL) {
+                    fmu_free(c, fields);
+                    goto out_of_memory;
+                }
+                memcpy(more, fields, nf * sizeof(char *));
+                fmu_free(c, fields);
+                fields = more;
+                cap_f *= 2;
+            }
+            fields[nf++] = start;
+        }
+        {
+            /* a record with one empty field is an empty line; keep rows with a non-blank cell */
+            int blank = 1;
+            for (size_t k = 0; k < nf && blank; k++)
+                for (const char *p = fields[k]; *p; p++)
+                    if (!(*p == ' ' || *p == '\t' || *p == '\f' || *p == '\v' || *p == '\n'
+                          || *p == '\r')) {
+                        blank = 0;
+                        break;
+                    }
+            if (blank) {
+                fmu_free(c, fields);
+                continue;
+            }
+        }
+        if (n_rows == cap_rows) {
+            Row *more = fmu_calloc(c, 2 * cap_rows, sizeof(Row));
+            if (more == NULL) {
+                fmu_free(c, fields);
+                goto out_of_memory;
+            }
+            memcpy(more, rows, n_rows * sizeof(Row));
+            fmu_free(c, rows);
+            rows = more;
+            cap_rows *= 2;
+        }
+        rows[n_rows].fields = fields;
+        rows[n_rows].n = nf;
+        n_rows++;
+    }
+    *nrows = n_rows;
+    return rows;
+out_of_memory:
+    free_rows(c, rows, n_rows);
+    *oom = 1;
+    return NULL;
+}
+
+static int is_folder(const char *path)
+{
+#ifdef _WIN32
+    struct _stat64 st;
+    return _stat64(path, &st) == 0 && (st.st_mode & _S_IFMT) == _S_IFDIR;
+#else
+    struct stat st;
+    return stat(path, &st) == 0 && S_ISDIR(st.st_mode);
+#endif
+}
+
+/* load_bank(path): the bank into m (m->f.n and the arrays).  0 on error (logged, naming
+ * bank_file and, for a bad row, its line among the non-blank rows, as load_bank counts). */
+static int load_bank(Instance *c, Sup *m, const char *path)
+{
+    FILE *fp;
+    long size;
+    unsigned char *data = NULL;
+    size_t len, off = 0, nrows = 0;
+    Row *rows = NULL;
+    int oom, ok = 0, cols[N_PAR];
+    if (is_folder(path)) {
+        fmu_log(c, fmi2Error, "bank_file %s: is a folder, not a CSV file", path);
+        return 0;
+    }
+    fp = fopen(path, "rb");
+    if (fp == NULL) {
+        fmu_log(c, fmi2Error, "bank_file %s: cannot read (%s)", path, strerror(errno));
+        return 0;
+    }
+    if (fseek(fp, 0, SEEK_END) != 0 || (size = ftell(fp)) < 0 || fseek(fp, 0, SEEK_SET) != 0) {
+        fmu_log(c, fmi2Error, "bank_file %s: cannot read (%s)", path, strerror(errno));
+        fclose(fp);
+        return 0;
+    }
+    if (size > MAX_BANK_BYTES) {
+        fmu_log(c, fmi2Error, "bank_file %s: %ld bytes, more than the limit of %ld", path, size,
+                MAX_BANK_BYTES);
+        fclose(fp);
+        return 0;
+    }
+    data = fmu_calloc(c, (size_t)size + 1, 1);
+    if (data == NULL) {
+        fmu_log(c, fmi2Error, "bank_file %s: out of memory for %ld bytes", path, size);
+        fclose(fp);
+        return 0;
+    }
+    len = fread(data, 1, (size_t)size, fp);
+    if (ferror(fp)) {
+        fmu_log(c, fmi2Error, "bank_file %s: cannot read (%s)", path, strerror(errno));
+        fclose(fp);
+        goto done;
+    }
+    fclose(fp);
+    data[len] = '\0';
+    /* UTF-8, an optional byte-order mark */
+    if (len >= 3 && data[0] == 0xef && data[1] == 0xbb && data[2] == 0xbf)
+        off = 3;
+    for (size_t i = off; i < len;) {
+        size_t k = utf8_seq(data + i, len - i);
+        if (k == 0) {
+            fmu_log(c, fmi2Error, "bank_file %s: not UTF-8 text (byte %zu)", path, i - off);
+            goto done;
+        }
+        i += k;
+    }
+    for (size_t i = off; i < len; i++)
+        if (data[i] == '\0') {
+            fmu_log(c, fmi2Error, "bank_file %s: not a CSV file (a NUL byte at %zu)", path,
+                    i - off);
+            goto done;
+        }
+    rows = split_csv(c, (char *)data + off, len - off, &nrows, &oom);
+    if (oom) {
+        fmu_log(c, fmi2Error, "bank_file %s: out of memory", path);
+        goto done;
+    }
+    if (nrows > 0 && nrows - 1 > MAX_CANDIDATES) {
+        fmu_log(c, fmi2Error, "bank_file %s: %zu candidate rows, more than the limit of %d "
+                "(n_candidates)", path, nrows - 1, MAX_CANDIDATES);
+        goto done;
+    }
+    if (nrows == 0) {
+        fmu_log(c, fmi2Error, "bank_file %s: empty", path);
+        goto done;
+    }
+    {
+        /* the header: the eight names in any order, each once */
+        int good = rows[0].n == N_PAR;
+        for (int p = 0; p < N_PAR; p++)
+            cols[p] = -1;
+        for (size_t k = 0; good && k < rows[0].n; k++) {
+            /* strip the cell */
+            char *s = rows[0].fields[k], *e;
+            while (*s == ' ' || *s == '\t' || *s == '\r' || *s == '\n' || *s == '\f' || *s == '\v')
+                s++;
+            e = s + strlen(s);
+            while (e > s && (e[-1] == ' ' || e[-1] == '\t' || e[-1] == '\r' || e[-1] == '\n'
+                             || e[-1] == '\f' || e[-1] == '\v'))
+                e--;
+            *e = '\0';
+            rows[0].fields[k] = s;
+            int found = 0;
+            for (int p = 0; p < N_PAR; p++)
+                if (strcmp(s, PARAMETER_ORDER[p]) == 0 && cols[p] < 0) {
+                    cols[p] = (int)k;
+                    found = 1;
+                    break;
+                }
+            good = found;
+        }
+        if (!good) {
+            char got[512] = "";
+            size_t used = 0;
+            for (size_t k = 0; k < rows[0].n && used + 2 < sizeof got; k++) {
+                int w = snprintf(got + used, sizeof got - used, "%s%s", k ? "," : "",
+                                 rows[0].fields[k]);
+                if (w < 0)
+                    break;
+                used += (size_t)w;
+            }
+            fmu_log(c, fmi2Error, "bank_file %s: header must be "
+                    "M11,D11,M22,D22,M33,D33,M44,D44, got %s", path, got);
+            goto done;
+        }
+    }
+    if (nrows == 1) {
+        fmu_log(c, fmi2Error, "bank_file %s: no candidate rows", path);
+        goto done;
+    }
+    /* check every row before allocating the bank */
+    for (size_t r = 1; r < nrows; r++) {
+        double v;
+        if (rows[r].n != N_PAR) {
+            fmu_log(c, fmi2Error, "bank_file %s, line %zu: expected %d values", path, r + 1,
+                    N_PAR);
+            goto done;
+        }
+        for (int p = 0; p < N_PAR; p++)
+            if (!parse_float(rows[r].fields[cols[p]], &v)) {
+                fmu_log(c, fmi2Error, "bank_file %s, line %zu: not a number", path, r + 1);
+                goto done;
+            }
+        for (int p = 0; p < N_PAR; p++) {
+            char b[40];
+            parse_float(rows[r].fields[cols[p]], &v);
+            if (!(isfinite(v) && v > 0)) {
+                fmu_log(c, fmi2Error, "bank_file %s, line %zu: %s = %s must be > 0", path,
+                        r + 1, PARAMETER_ORDER[p], num(b, v));
+                goto done;
+            }
+        }
+    }
+    if (!alloc_arrays(c, m, nrows - 1))
+        goto done;
+    m->f.n = (int)(nrows - 1);
+    for (size_t r = 1; r < nrows; r++)
+        for (int p = 0; p < N_PAR; p++)
+            parse_float(rows[r].fields[cols[p]], &m->bank[(r - 1) * N_PAR + p]);
+    ok = 1;
+done:
+    free_rows(c, rows, nrows);
+    fmu_free(c, data);
+    return ok;
+}
+
+/* ------------------------------------------------------------------------ the numerics */
+
+/* expm by scaling and squaring of a Taylor series (supervisor.expm), 3 x 3. */
+static void expm3(const double a[3][3], double out[3][3])
+{
+    double norm = 0.0, x[3][3], result[3][3], term[3][3], tmp[3][3];
+    int s = 0;
+    for (int i = 0; i < 3; i++) {
+        double row = fabs(a[i][0]) + fabs(a[i][1]) + fabs(a[i][2]);
+        if (row > norm || i == 0)
+            norm = row;
+    }
+    if (norm > 0.25) {
+        double l = ceil(log2(norm / 0.25));
+        s = l > 0 ? (int)l : 0;
+    }
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++) {
+            x[i][j] = a[i][j] / ldexp(1.0, s);
+            result[i][j] = term[i][j] = i == j ? 1.0 : 0.0;
+        }
+    for (int k = 1; k < 20; k++) {
+        for (int i = 0; i < 3; i++)
+            for (int j = 0; j < 3; j++)
+                tmp[i][j] = (term[i][0] * x[0][j] + term[i][1] * x[1][j] + term[i][2] * x[2][j])
+                            / k;
+        for (int i = 0; i < 3; i++)
+            for (int j = 0; j < 3; j++) {
+                term[i][j] = tmp[i][j];
+                result[i][j] = result[i][j] + term[i][j];
+            }
+    }
+    for (int r = 0; r < s; r++) {
+        for (int i = 0; i < 3; i++)
+            for (int j = 0; j < 3; j++)
+                tmp[i][j] = result[i][0] * result[0][j] + result[i][1] * result[1][j]
+                            + result[i][2] * result[2][j];
+        memcpy(result, tmp, sizeof tmp);
+    }
+    memcpy(out, result, sizeof result);
+}
+
+/* (Ad, Bd) of the filter over a step h (filter_matrices), cached for the last h. */
+static void filter(Sup *m, double h)
+{
+    double aug[3][3] = {{0.0, 1.0, 0.0}, {0.0, 0.0, 1.0}, {0.0, 0.0, 0.0}}, a[3][3], phi[3][3];
+    if (m->have_filter && m->filter_h == h)
+        return;
+    aug[1][0] = -m->f.lambda2;
+    aug[1][1] = -m->f.lambda1;
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++)
+            a[i][j] = aug[i][j] * h;
+    expm3((const double (*)[3])a, phi);
+    m->Ad[0][0] = phi[0][0];
+    m->Ad[0][1] = phi[0][1];
+    m->Ad[1][0] = phi[1][0];
+    m->Ad[1][1] = phi[1][1];
+    m->Bd[0] = phi[0][2];
+    m->Bd[1] = phi[1][2];
+    m->filter_h = h;
+    m->have_filter = 1;
+}
+
+/* computed torque (eq. 13) of candidate row i on the inputs, the damping on eta_d minus the
+ * known current now (Supervisor._force) */
+static void force_of(const Instance *c, const Sup *m, const double *Mh, const double *Dh,
+                     double T[4])
+{
+    const double *v = c->real;
+    double l1 = m->f.lambda1, l2 = m->f.lambda2;
+    double rel[4];
+    rel[0] = v[VR_x_dot] - v[VR_vc_x];
+    rel[1] = v[VR_y_dot] - v[VR_vc_y];
+    rel[2] = v[VR_z_dot] - v[VR_vc_z];
+    rel[3] = v[VR_psi_dot];
+    for (int d = 0; d < 4; d++) {
+        double pos = v[VR_x + d], vel = v[VR_x_dot + d];
+        double p_des = v[VR_x_des + d], v_des = v[VR_x_des_dot + d], a_des = v[VR_x_des_ddot + d];
+        T[d] = Mh[d] * (a_des + l1 * (v_des - vel) + l2 * (p_des - pos))
+               + Dh[d] * fabs(rel[d]) * rel[d];
+    }
+}
+
+/* The update from the committed state to the current inputs (Supervisor._pending and
+ * _pending_paper); the state is not changed. */
+static void pending(const Instance *c, Sup *m, Pending *p)
+{
+    const Fixed *f = &m->f;
+    const double *u = c->real;
+    const double *eta = u + VR_x;
+    size_t n = (size_t)f->n;
+    double force[4] = {0.0, 0.0, 0.0, 0.0};
+    double h = 0.0, delta = 1.0, w_T = 0.0;
+    if (f->started) {
+        double ch[12], rel[4], ff;
+        h = f->h_last;
+        filter(m, h);
+        for (int d = 0; d < 4; d++)
+            force[d] = f->measured_force ? u[VR_Tx_applied + d] : f->T_prev[d];
+        rel[0] = u[VR_x_dot] - f->vc_prev[0];
+        rel[1] = u[VR_y_dot] - f->vc_prev[1];
+        rel[2] = u[VR_z_dot] - f->vc_prev[2];
+        rel[3] = u[VR_psi_dot];
+        for (int d = 0; d < 4; d++) {
+            ch[d] = force[d];
+            ch[4 + d] = fabs(rel[d]) * rel[d];
+            ch[8 + d] = u[VR_x_ddot + d];
+        }
+        for (int j = 0; j < 12; j++) {
+            p->Zs[0][j] = (m->Ad[0][0] * f->Zs[0][j] + m->Ad[0][1] * f->Zs[1][j])
+                          + m->Bd[0] * ch[j];
+            p->Zs[1][j] = (m->Ad[1][0] * f->Zs[0][j] + m->Ad[1][1] * f->Zs[1][j])
+                          + m->Bd[1] * ch[j];
+        }
+        if (f->forgetting == 0.0) {
+            delta = 1.0;
+            w_T = h;
+        } else {
+            delta = exp(-f->forgetting * h);
+            w_T = -expm1(-f->forgetting * h) / f->forgetting;
+        }
+        ff = force[0] * force[0];
+        ff = ff + force[1] * force[1];
+        ff = ff + force[2] * force[2];
+        ff = ff + force[3] * force[3];
+        if (delta == 1.0)
+            p->IT = f->IT + h * ff;
+        else
+            p->IT = delta * f->IT + w_T * ff;
+    } else {  /* t0: r(0) = eta(0), r_d(0) = eta_d(0), all integrals zero */
+        memcpy(p->Zs, f->Zs, sizeof p->Zs);
+        p->IT = f->IT;
+    }
+    {
+        const double *F0 = p->Zs[0], *F1 = p->Zs[0] + 4, *F2 = p->Zs[0] + 8;
+        double *Ie = m->I_new, *Ir = m->I_new + n, *qe = m->q_new, *qr = m->q_new + n;
+        const double *Ie0 = m->I, *Ir0 = m->I + n, *qe0 = m->q, *qr0 = m->q + n;
+        double half_h = 0.5 * h, aIT = f->alpha * p->IT;
+        double eta2 = eta[0] * eta[0];
+        eta2 = eta2 + eta[1] * eta[1];
+        eta2 = eta2 + eta[2] * eta[2];
+        eta2 = eta2 + eta[3] * eta[3];
+        for (size_t i = 0; i < n; i++) {
+            if (f->started) {
+                const double *a = m->a + 4 * i, *b = m->b + 4 * i;
+                double se = 0.0, sr = 0.0;
+                for (int d = 0; d < 4; d++) {
+                    double e = a[d] * F0[d] + b[d] * F1[d] + -1.0 * F2[d];
+                    double r = e + eta[d];
+                    se = d ? se + e * e : e * e;
+                    sr = d ? sr + r * r : r * r;
+                }
+                qe[i] = se;
+                qr[i] = sr;
+                if (delta == 1.0) {
+                    Ie[i] = Ie0[i] + half_h * (qe0[i] + se);
+                    Ir[i] = Ir0[i] + half_h * (qr0[i] + sr);
+                } else {
+                    Ie[i] = delta * Ie0[i] + half_h * (delta * qe0[i] + se);
+                    Ir[i] = delta * Ir0[i] + half_h * (delta * qr0[i] + sr);
+                }
+            } else {
+                qe[i] = qe0[i];
+                qr[i] = eta2;
+                Ie[i] = Ie0[i];
+                Ir[i] = Ir0[i];
+            }
+            m->J[i] = (Ie[i] + aIT) / (Ir[i] + f->rho);
+        }
+    }
+    {
+        /* argmin (lowest index on ties; numpy's argmin stops at the first nan) */
+        size_t best = 0;
+        for (size_t i = 0; i < n; i++) {
+            double Ji = m->J[i];
+            if (Ji != Ji) {
+                best = i;
+                break;
+            }
+            if (Ji < m->J[best])
+                best = i;
+        }
+        p->best = (int)best;
+        p->selected = m->J[f->selected] > (1.0 + f->hysteresis) * m->J[best] ? (int)best
+                                                                             : f->selected;
+    }
+    force_of(c, m, m->Mh + 4 * (size_t)p->selected, m->Dh + 4 * (size_t)p->selected, p->T);
+}
+
+/* Write the outputs of a pending update (Supervisor._evaluate). */
+static void write_outputs(Instance *c, Sup *m, const Pending *p)
+{
+    size_t n = (size_t)m->f.n;
+    int sel = p->selected;
+    for (int d = 0; d < 4; d++)
+        c->real[VR_Tx + d] = p->T[d];
+    c->integer[VR_selected] = sel;
+    for (int k = 0; k < N_PAR; k++)
+        c->real[VR_M11_hat + k] = m->bank[(size_t)sel * N_PAR + k];
+    c->real[VR_J_selected] = m->J[sel];
+    c->real[VR_J_min] = m->J[p->best];
+    c->integer[VR_n_switches] = m->f.n_switches + (sel != m->f.selected);
+    c->real[VR_e_fict_selected] = sqrt(m->q_new[sel]);
+    (void)n;
+    for (int d = 0; d < 4; d++)
+        c->integer[VR_selected_x + d] = sel;
+}
+
+/* ------------------------------------------------------------------------ the contract */
+
+void *model_new(Instance *c)
+{
+    return fmu_calloc(c, 1, sizeof(Sup));
+}
+
+void model_free(Instance *c)
+{
+    Sup *m = c->model;
+    if (m == NULL)
+        return;
+    free_arrays(c, m);
+    fmu_free(c, m);
+    c->model = NULL;
+}
+
+/* Supervisor._configure and _configure_modes: every check in the core's order. */
+static int configure(Instance *c, Sup *m)
+{
+    const double *r = c->real;
+    const int *in = c->integer;
+    Fixed *f = &m->f;
+    const char *bank_file = c->string[VR_bank_file] ? c->string[VR_bank_file] : "";
+    char b[40];
+    double lo[N_PAR], hi[N_PAR];
+    int need_bounds;
+    if (!check_positive(c, "Lambda1", r[VR_Lambda1]) || !check_positive(c, "Lambda2",
+                                                                         r[VR_Lambda2]))
+        return 0;
+    if (!check_finite(c, "alpha", r[VR_alpha]))
+        return 0;
+    if (r[VR_alpha] < 0) {
+        fmu_log(c, fmi2Error, "parameter alpha must be >= 0, got %s", num(b, r[VR_alpha]));
+        return 0;
+    }
+    if (!check_positive(c, "rho", r[VR_rho]) || !check_finite(c, "hysteresis", r[VR_hysteresis]))
+        return 0;
+    if (r[VR_hysteresis] < 0) {
+        fmu_log(c, fmi2Error, "parameter hysteresis must be >= 0, got %s",
+                num(b, r[VR_hysteresis]));
+        return 0;
+    }
+    if (in[VR_measured_force] != 0 && in[VR_measured_force] != 1) {
+        fmu_log(c, fmi2Error, "parameter measured_force must be 0 or 1, got %d",
+                in[VR_measured_force]);
+        return 0;
+    }
+    /* the modes beyond the paper */
+    if (!check_whole(c, "selection", in[VR_selection], 0, 1)
+        || !check_whole(c, "cost_form", in[VR_cost_form], 0, 1)
+        || !check_whole(c, "continuous", in[VR_continuous], 0, 1)
+        || !check_finite(c, "forgetting", r[VR_forgetting])
+        || !check_finite(c, "refine_period", r[VR_refine_period])
+        || !check_finite(c, "refine_fraction", r[VR_refine_fraction])
+        || !check_non_negative(c, "forgetting", r[VR_forgetting])
+        || !check_non_negative(c, "refine_period", r[VR_refine_period]))
+        return 0;
+    if (!(r[VR_refine_fraction] >= 0.0 && r[VR_refine_fraction] < 1.0)) {
+        fmu_log(c, fmi2Error, "parameter refine_fraction must be in [0, 1), got %s",
+                num(b, r[VR_refine_fraction]));
+        return 0;
+    }
+    if (r[VR_refine_period] > 0 && !in[VR_cost_form]) {
+        fmu_log(c, fmi2Error, "parameter refine_period: needs cost_form = 1 (the costs of "
+                "candidates without a history come from the Gram matrices)");
+        return 0;
+    }
+    if (in[VR_continuous] && !in[VR_cost_form]) {
+        fmu_log(c, fmi2Error, "parameter continuous: needs cost_form = 1 (the costs of "
+                "candidates without a history come from the Gram matrices)");
+        return 0;
+    }
+    need_bounds = r[VR_refine_period] > 0 || in[VR_continuous] || bank_file[0] == '\0';
+    if (bank_file[0] == '\0' && !check_whole(c, "n_candidates", in[VR_n_candidates], 1,
+                                             MAX_CANDIDATES))
+        return 0;
+    if (need_bounds) {
+        if (!check_whole(c, "seed", in[VR_seed], 0, -1))
+            return 0;
+        for (int p = 0; p < N_PAR; p++) {
+            char name[16];
+            snprintf(name, sizeof name, "%s_min", PARAMETER_ORDER[p]);
+            if (!check_positive(c, name, r[BOUND_VR[p][0]]))
+                return 0;
+            snprintf(name, sizeof name, "%s_max", PARAMETER_ORDER[p]);
+            if (!check_positive(c, name, r[BOUND_VR[p][1]]))
+                return 0;
+            lo[p] = r[BOUND_VR[p][0]];
+            hi[p] = r[BOUND_VR[p][1]];
+            if (lo[p] > hi[p]) {
+                char b2[40];
+                fmu_log(c, fmi2Error, "bounds of %s: %s_min = %s > %s_max = %s",
+                        PARAMETER_ORDER[p], PARAMETER_ORDER[p], num(b, lo[p]), PARAMETER_ORDER[p],
+                        num(b2, hi[p]));
+                return 0;
+            }
+        }
+    }
+    /* what this file does not implement (after the checks: a bad value is named as such) */
+    {
+        static const struct { int vr; const char *what; } modes[] = {
+            {VR_continuous, "continuous = 1"}, {VR_refine_period, "refine_period > 0"},
+            {VR_cost_form, "cost_form = 1"}, {VR_selection, "selection = 1"}};
+        for (size_t k = 0; k < sizeof modes / sizeof modes[0]; k++) {
+            int on = modes[k].vr == VR_refine_period ? r[VR_refine_period] > 0
+                                                     : in[modes[k].vr] != 0;
+            if (on) {
+                fmu_log(c, fmi2Error, "%s is not implemented in the C supervisor; use the "
+                        "pythonfmu FMU", modes[k].what);
+                return 0;
+            }
+        }
+    }
+    f->lambda1 = r[VR_Lambda1];
+    f->lambda2 = r[VR_Lambda2];
+    f->alpha = r[VR_alpha];
+    f->rho = r[VR_rho];
+    f->hysteresis = r[VR_hysteresis];
+    f->forgetting = r[VR_forgetting];
+    f->measured_force = in[VR_measured_force];
+    m->have_filter = 0;
+    if (bank_file[0] != '\0') {
+        if (!load_bank(c, m, bank_file))
+            return 0;
+    } else {
+        /* draw_bank: lo + (hi - lo) * default_rng(seed).random((n, 8)), row major */
+        Rng rng;
+        size_t n = (size_t)in[VR_n_candidates];
+        if (!alloc_arrays(c, m, n))
+            return 0;
+        f->n = (int)n;
+        rng_seed_u64(&rng, (uint64_t)in[VR_seed]);
+        for (size_t i = 0; i < n; i++)
+            for (int p = 0; p < N_PAR; p++)
+                m->bank[i * N_PAR + p] = lo[p] + (hi[p] - lo[p]) * rng_random(&rng);
+    }
+    bank_arrays(m);
+    return 1;
+}
+
+/* Supervisor._reset_state */
+static void reset_state(Sup *m)
+{
+    Fixed *f = &m->f;
+    size_t n = (size_t)f->n;
+    memset(f->Zs, 0, sizeof f->Zs);
+    memset(m->I, 0, 2 * n * sizeof(double));
+    memset(m->q, 0, 2 * n * sizeof(double));
+    f->IT = 0.0;
+    memset(f->T_prev, 0, sizeof f->T_prev);
+    memset(f->vc_prev, 0, sizeof f->vc_prev);
+    f->selected = 0;
+    f->n_switches = 0;
+    f->h_last = 0.0;
+    f->started = 0;
+    f->t_start = 0.0;
+}
+
+void model_outputs(Instance *c)
+{
+    Sup *m = c->model;
+    Pending p;
+    if (m == NULL || !m->f.configured)
+        return;
+    pending(c, m, &p);
+    write_outputs(c, m, &p);
+}
+
+fmi2Status model_exit_initialization(Instance *c)
+{
+    Sup *m = c->model;
+    m->f.configured = 0;
+    if (!configure(c, m))
+        return fmi2Error;
+    reset_state(m);
+    m->f.configured = 1;
+    model_outputs(c);
+    return fmi2OK;
+}
+
+fmi2Status model_do_step(Instance *c, double h)
+{
+    Sup *m = c->model;
+    Fixed *f = &m->f;
+    Pending p;
+    double *swap;
+    pending(c, m, &p);
+    write_outputs(c, m, &p);
+    /* the step would commit a non-finite state: refuse it (the core's check of its outputs) */
+    for (int vr = VR_Tx; vr <= VR_e_fict_selected; vr++)
+        if (MODEL_VARS[vr].type == VAR_REAL && !isfinite(c->real[vr])) {
+            fmu_log(c, fmi2Discard, "UnfalsifiedSupervisor: non-finite %s at t = %.17g; the step "
+                    "would commit a non-finite state (step rejected, state kept at t = %.17g)",
+                    MODEL_VARS[vr].name, c->time, c->time);
+            return fmi2Discard;
+        }
+    if (p.selected != f->selected) {
+        f->n_switches++;
+        f->selected = p.selected;
+    }
+    swap = m->I, m->I = m->I_new, m->I_new = swap;
+    swap = m->q, m->q = m->q_new, m->q_new = swap;
+    memcpy(f->Zs, p.Zs, sizeof f->Zs);
+    f->IT = p.IT;
+    memcpy(f->T_prev, p.T, sizeof f->T_prev);
+    f->vc_prev[0] = c->real[VR_vc_x];
+    f->vc_prev[1] = c->real[VR_vc_y];
+    f->vc_prev[2] = c->real[VR_vc_z];
+    f->h_last = h;
+    if (!f->started)
+        f->t_start = c->time;
+    f->started = 1;
+    model_outputs(c);           /* at t + h, for the inputs still set */
+    return fmi2OK;
+}
+
+/* ------------------------------------------------------------------------- FMU state */
+
+/* Fixed, then the bank (n x 8) and the committed integrals I, q (2 x n each). */
+size_t model_state_size(const Instance *c)
+{
+    const Sup *m = c->model;
+    size_t n = m->f.configured ? (size_t)m->f.n : 0;
+    return sizeof(Fixed) + (n * N_PAR + 4 * n) * sizeof(double);
+}
+
+void model_state_save(const Instance *c, unsigned char *buf)
+{
+    const Sup *m = c->model;
+    size_t n = m->f.configured ? (size_t)m->f.n : 0;
+    memcpy(buf, &m->f, sizeof(Fixed));
+    buf += sizeof(Fixed);
+    if (n == 0)
+        return;
+    memcpy(buf, m->bank, n * N_PAR * sizeof(double));
+    buf += n * N_PAR * sizeof(double);
+    memcpy(buf, m->I, 2 * n * sizeof(double));
+    buf += 2 * n * sizeof(double);
+    memcpy(buf, m->q, 2 * n * sizeof(double));
+}
+
+fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
+{
+    Sup *m = c->model;
+    Fixed f;
+    size_t n;
+    if (size < sizeof(Fixed)) {
+        fmu_log(c, fmi2Error, "UnfalsifiedSupervisor: FMU state of %zu bytes rejected (too "
+                "short)", size);
+        return fmi2Error;
+    }
+    memcpy(&f, buf, sizeof f);
+    n = f.configured ? (size_t)f.n : 0;
+    if (f.configured && (f.n < 1 || f.n > MAX_CANDIDATES)) {
+        fmu_log(c, fmi2Error, "UnfalsifiedSupervisor: FMU state rejected (bank of %d)", f.n);
+        return fmi2Error;
+    }
+    if (size != sizeof(Fixed) + (n * N_PAR + 4 * n) * sizeof(double)) {
+        fmu_log(c, fmi2Error, "UnfalsifiedSupervisor: FMU state of %zu bytes rejected (expected "
+                "%zu)", size, sizeof(Fixed) + (n * N_PAR + 4 * n) * sizeof(double));
+        return fmi2Error;
+    }
+    buf += sizeof(Fixed);
+    if (n > 0) {
+        if ((size_t)m->f.n != n || m->bank == NULL) {
+            if (!alloc_arrays(c, m, n))
+                return fmi2Error;
+        }
+        memcpy(m->bank, buf, n * N_PAR * sizeof(double));
+        buf += n * N_PAR * sizeof(double);
+        memcpy(m->I, buf, 2 * n * sizeof(double));
+        buf += 2 * n * sizeof(double);
+        memcpy(m->q, buf, 2 * n * sizeof(double));
+    }
+    m->f = f;
+    m->have_filter = 0;
+    if (n > 0)
+        bank_arrays(m);
+    return fmi2OK;
+}
