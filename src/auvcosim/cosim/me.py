@@ -26,7 +26,8 @@ co-simulation step by our master.
 * the **event iteration**: ``fmi2EnterEventMode``, ``fmi2NewDiscreteStates`` until no new
   discrete states are needed, ``fmi2EnterContinuousTimeMode``, and the states read again;
   also after initialization;
-* ``fmi2CompletedIntegratorStep`` after every integrator step (an event if the FMU asks);
+* ``fmi2CompletedIntegratorStep`` after every integrator step (an event if the FMU asks),
+  unless the FMU says ``completedIntegratorStepNotNeeded``;
   ``terminateSimulation`` from the FMU ends the run as a failure that names the component;
 * **outputs** after the step are at the new time and the new states with the inputs held
   (the master reads a unit without direct feedthrough before it sets its new inputs). At
@@ -116,6 +117,8 @@ class MeUnit(FmuUnit):
         self.h_int = self._default_h_int(name, md, settings or {}, h_int)
         self.nx = len(md.derivatives)
         self.nz = int(md.numberOfEventIndicators or 0)
+        #: fmi2CompletedIntegratorStep is called unless completedIntegratorStepNotNeeded
+        self.needs_completed_step = bool(md.modelExchange.needsCompletedIntegratorStep)
         self.events = 0  # event iterations after initialization (time, state, step events)
         self._cvode: Any = None
         self._next_event: float | None = None
@@ -196,6 +199,8 @@ class MeUnit(FmuUnit):
 
     def _completed_step(self, t: float) -> bool:
         """fmi2CompletedIntegratorStep: True if the FMU asks for an event now."""
+        if not self.needs_completed_step:
+            return False
         self._check("fmi2CompletedIntegratorStep",
                     self._completed(self._cp, 1, ctypes.byref(self._enter),
                                     ctypes.byref(self._terminate)), t)
