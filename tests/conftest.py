@@ -12,6 +12,11 @@
     The files are shared by every test of the session: read them, copy them, extract them,
     but do not modify or delete them. Building takes well under a second.
 
+``c_fmus``
+    The C FMUs (:func:`auvcosim.build.c.build_c_fmus`) of every model whose C files exist in
+    ``fmu_src/c/``, with a ``linux64`` binary, built once per session: a dict model name ->
+    ``Path``, to be treated like ``built_fmus``.
+
 Every test runs in a fresh, empty working directory (``_isolated_cwd``), so no test depends on
 where pytest was started: name files through ``REPO`` (the checkout) or ``tmp_path``.
 """
@@ -64,6 +69,19 @@ def built_fmus(tmp_path_factory) -> dict[str, Path]:
     from auvcosim.build import build_fmus
 
     return build_fmus(tmp_path_factory.mktemp("fmus"), REPO / "fmu_src")
+
+
+@pytest.fixture(scope="session")
+def c_fmus(tmp_path_factory) -> dict[str, Path]:
+    """Model name -> path of the freshly built C FMU, for the models whose C files exist (see
+    the module docstring)."""
+    from auvcosim.build.c import C_SOURCES, COMMON_SOURCES, build_c_fmus
+
+    source = REPO / "fmu_src" / "c"
+    models = [m for m, files in C_SOURCES.items()
+              if all((source / f).is_file() for f in COMMON_SOURCES + files)]
+    return build_c_fmus(tmp_path_factory.mktemp("fmus-c"), models, platforms=("linux64",),
+                        source_dir=source)
 
 
 @pytest.fixture(scope="session")
