@@ -14,8 +14,9 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(PY) build_fmus.py --out build/fmus
+	$(PY) build_fmus.py --kind all --out build/fmus
 	$(VENV)/bin/auvcosim pack --out build/AUVUnfalsified.ssp
+	$(VENV)/bin/auvcosim pack --fmu-dir build/fmus-c --out build/AUVUnfalsified-c.ssp
 	$(VENV)/bin/auvcosim simulate build/AUVUnfalsified.ssp --output-file build/results/paper.csv --summary build/results/summary.json
 	$(VENV)/bin/auvcosim variants build/AUVUnfalsified.ssp
 	$(VENV)/bin/auvcosim simulate build/AUVUnfalsified.ssp --variant waves --output-file build/results/waves.csv --summary build/results/waves_summary.json

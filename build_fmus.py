@@ -1,4 +1,8 @@
-"""Build the FMUs: ``python build_fmus.py [--out build/fmus]``.
+"""Build the FMUs: ``python build_fmus.py [--kind python|c|all] [--out build/fmus]``.
+
+``--kind all`` (the default) puts the pythonfmu FMUs into ``--out`` (``build/fmus``) and the C
+FMUs into the sibling ``<out>-c`` (``build/fmus-c``); ``--kind c`` puts the C FMUs into
+``--out`` itself (default ``build/fmus-c``).
 
 Thin on purpose: the build lives in :mod:`auvcosim.build`; this script only points it at the
 ``fmu_src/`` folder next to it. Exit code 0 on success, 2 on a broken source.
