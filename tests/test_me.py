@@ -459,3 +459,33 @@ def test_pack_fmu_option_errors(built_fmus, tmp_path, capsys):
                      "file not found")
     assert_bad_input(main([*base, "--fmu", "plant"]), capsys, "expected COMPONENT=FILE.fmu")
     assert not (tmp_path / "a.ssp").exists()
+
+
+@needs_c_plant
+def test_a_campaign_runs_the_plant_as_me(mixed_system, tmp_path):
+    """`interfaces = { plant = "me" }` in a campaign spec: each run's trace is the API's ME
+    run, and the runs' ids differ from the same spec without it; a bad value names the key."""
+    from auvcosim.analysis.results import read_csv
+    from auvcosim.campaign import run
+    from auvcosim.campaign.spec import load_spec
+    from auvcosim.simulation import simulate
+
+    body = f'system = "{mixed_system}"\nstop_time = 0.1\n[grid]\n"supervisor.seed" = [1, 2]\n'
+    spec = tmp_path / "me.toml"
+    spec.write_text('interfaces = { plant = "me" }\n' + body)
+    plain = tmp_path / "cs.toml"
+    plain.write_text(body)
+    result = run(spec, workers=1, output_dir=tmp_path / "out", keep_traces=True)
+    assert not result.failed and len(result.rows) == 2
+    for row in result.rows:
+        trace = read_csv(tmp_path / "out" / "runs" / row["run_id"] / "results.csv")
+        ref = simulate(mixed_system, stop_time=0.1, interfaces={"plant": "me"},
+                       settings=[f"supervisor.seed={row['supervisor.seed']}"])
+        for name in ref.names:
+            np.testing.assert_array_equal(trace[name], ref[name], err_msg=name)
+    assert {r.run_id for r in load_spec(spec).runs}.isdisjoint(
+        r.run_id for r in load_spec(plain).runs)
+    spec.write_text('interfaces = { plant = "ode" }\n' + body)
+    with pytest.raises(SettingError,
+                       match=r"me\.toml: \[set\]: interfaces: plant=ode: expected cs"):
+        load_spec(spec)

@@ -509,7 +509,8 @@ def prepare(system: str | Path | SystemSpec, *, engine: str = "fmi",
     _check_feedthrough_loops(spec)
     overrides = settings if isinstance(settings, Mapping) else parse_assignments(settings)
     typed = split_settings(spec, overrides, engine, source)
-    kinds = parse_interfaces(spec, interfaces, engine)
+    kinds = parse_interfaces(spec, interfaces, engine,
+                             "--interface" if source == "--set" else "interfaces:")
     me = me_options(me_solver, me_rtol, me_h_int)
     base = spec.base_step if base_step is None else float(base_step)
     all_steps = {n: (c.step if c.step is not None else base) for n, c in spec.components.items()}

@@ -155,7 +155,7 @@ def run_task(task: RunTask) -> Outcome:
             prepared = prepare(system, parameter_sets=psets, engine=task.engine,
                                algorithm=task.algorithm, stop_time=task.stop_time,
                                base_step=task.base_step, steps=task.steps,
-                               settings=task.settings)
+                               settings=task.settings, **task.model_exchange)
             partial, data, failure = _run(task, prepared)
             row["final_time"] = partial.get("final_time")
             if failure is None:

@@ -9,6 +9,9 @@
     base_step = 0.001                      # optional, default the SSD's
     stop_time = 10.0                       # optional, default the SSD's
     steps = { supervisor = 0.002 }         # optional, fixed communication steps
+    interfaces = { plant = "me" }          # optional, "cs" or "me" per component (FMI engine)
+    me_solver = "rk4"                      # optional, "rk4" (default) or "cvode"
+    me_rtol = 1e-8                         # optional, CVode's relative tolerance
     [set]                                  # fixed for every run
     "supervisor.alpha" = 1e-14
     [grid]                                 # every combination (first key varies slowest)
@@ -83,7 +86,7 @@ __all__ = ["CampaignSpec", "RunTask", "load_spec", "parse_spec", "DISTRIBUTIONS"
 
 #: Keys allowed at the top of a spec.
 TOP_KEYS = ("title", "system", "engine", "algorithm", "base_step", "stop_time", "steps", "set",
-            "grid", "random", "analyses")
+            "grid", "random", "analyses", "interfaces", "me_solver", "me_rtol")
 DISTRIBUTIONS = ("uniform", "loguniform", "normal", "integers", "choice")
 _SCALAR = (bool, int, float, str)
 
@@ -117,6 +120,8 @@ class RunTask:
     timeout: float | None = None
     step_timeout: float | None = None
     archive_limits: tuple[int | None, float | None] = (None, None)
+    #: ``interfaces``, ``me_solver`` and ``me_rtol`` of the spec (Model Exchange components).
+    model_exchange: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
@@ -205,6 +210,7 @@ def _top(raw: Mapping[str, Any], label: str) -> dict[str, Any]:
         raise SettingError(f"{label}: title must be a string")
     return {
         "title": title,
+        **_model_exchange(raw, label),
         "engine": _choice(f"{label}: engine", raw.get("engine", "fmi"), ENGINES),
         "algorithm": _choice(f"{label}: algorithm", raw.get("algorithm", "gauss-seidel"),
                              ("gauss-seidel", "jacobi")),
@@ -213,6 +219,27 @@ def _top(raw: Mapping[str, Any], label: str) -> dict[str, Any]:
         "base_step": (None if "base_step" not in raw
                       else _number(f"{label}: base_step", raw["base_step"], positive=True)),
     }
+
+
+#: The top-level keys of Model Exchange (only those given enter the runs' ids).
+ME_KEYS = ("interfaces", "me_solver", "me_rtol")
+
+
+def _model_exchange(raw: Mapping[str, Any], label: str) -> dict[str, Any]:
+    """``interfaces`` (a table component -> "cs" | "me"), ``me_solver``, ``me_rtol``: those
+    given (checked against the system by ``prepare``)."""
+    out: dict[str, Any] = {}
+    if "interfaces" in raw:
+        table = raw["interfaces"]
+        if not isinstance(table, Mapping) or not all(isinstance(v, str) for v in table.values()):
+            raise SettingError(f'{label}: interfaces must be a table of "cs" or "me" '
+                               '(interfaces = { plant = "me" })')
+        out["interfaces"] = dict(table)
+    if "me_solver" in raw:
+        out["me_solver"] = _choice(f"{label}: me_solver", raw["me_solver"], ("rk4", "cvode"))
+    if "me_rtol" in raw:
+        out["me_rtol"] = _number(f"{label}: me_rtol", raw["me_rtol"], positive=True)
+    return out
 
 
 def _analyses(raw: Mapping[str, Any], label: str) -> tuple[str, ...]:
@@ -329,7 +356,7 @@ class _Checker:
                                steps=args["steps"], settings=args["settings"],
                                parameter_sets={c: self.ssv_files[n] for c, n in
                                                args["parameter_sets"].items()},
-                               source=where)
+                               source=where, **{k: top[k] for k in ME_KEYS if k in top})
             for name, comp in prepared.spec.components.items():
                 if comp.model in CORES:
                     build_core(comp.model, name, prepared.settings.get(name, {}))
@@ -457,7 +484,8 @@ def parse_spec(raw: Mapping[str, Any], path: str | Path) -> CampaignSpec:
         runs.append(RunTask(run_id=run_id, index=i, digest=payload.digest,
                             engine=top["engine"], algorithm=top["algorithm"],
                             stop_time=top["stop_time"], base_step=top["base_step"], **args,
-                            factors=values, analyses=analyses))
+                            factors=values, analyses=analyses,
+                            model_exchange={k: top[k] for k in ME_KEYS if k in top}))
     system.close()
     if len({r.run_id for r in runs}) != len(runs):
         raise SettingError(f"{label}: two runs are the same (a factor repeats a value)")
