@@ -86,7 +86,6 @@ CASES = [
 ]
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("model,params,exact", CASES,
                          ids=[f"{m}-{i}" for i, (m, _, _) in enumerate(CASES)])
 def test_c_fmu_equals_the_pythonfmu_fmu(c_fmus, py_fmus, model, params, exact):
@@ -300,32 +299,19 @@ def test_the_fmu_state_round_trips_also_into_a_fresh_instance(c_fmus, model, par
 
 @pytest.fixture(scope="module")
 def archives(tmp_path_factory):
-    """The archive packed once from C FMUs and once from pythonfmu FMUs. The loops compared
-    are the Slotine-Li baseline variants: plant, controller, trajectory and the scenario FMU
-    are all C there (the supervisor, which these variants do not run, is packed as whichever
-    kind exists, since every variant of the archive is checked against its FMUs)."""
-    import shutil
+    """The archive packed once from all-C FMUs and once from all-pythonfmu FMUs."""
     from pathlib import Path
 
     from auvcosim.build import MODELS as ALL
-    from auvcosim.build.c import C_SOURCES, DEFAULT_C_SOURCE_DIR
     from auvcosim.ssp.pack import pack
 
     repo = Path(__file__).resolve().parents[1]
     c_dir, py_dir = tmp_path_factory.mktemp("all_c"), tmp_path_factory.mktemp("all_py")
-    py = build_fmus(py_dir, models=ALL)
-    have_c = [m for m in ALL if all((DEFAULT_C_SOURCE_DIR / f).is_file() for f in C_SOURCES[m])]
-    assert set(have_c) >= set(LOOP_MODELS)
-    build_c_fmus(c_dir, models=have_c, platforms=("linux64",))
-    for m in set(ALL) - set(have_c):
-        shutil.copy(py[m], c_dir)
+    build_c_fmus(c_dir, models=ALL, platforms=("linux64",))
+    build_fmus(py_dir, models=ALL)
     out = tmp_path_factory.mktemp("ssp")
     return {"c": pack(out / "c.ssp", fmu_dir=c_dir, system=repo / "ssp"),
             "py": pack(out / "py.ssp", fmu_dir=py_dir, system=repo / "ssp")}
-
-
-#: The models of the baseline loops compared below (all C in the C archive).
-LOOP_MODELS = ("AuvPlant", "ReferenceTrajectory", "AdaptiveController", "Environment", "Sensor")
 
 
 def _is_c_fmu(archive, model: str) -> bool:
@@ -339,6 +325,8 @@ def _is_c_fmu(archive, model: str) -> bool:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("variant,scenario,exact", [
+    ("waves", "environment.TEx", False),
+    ("noise", "sensor.x_ddot", True),
     ("waves_baseline", "environment.TEx", False),
     ("noise_baseline", "sensor.x_ddot", True),
     ("current_baseline", "environment.vc_x", True),
@@ -352,7 +340,6 @@ def test_all_c_loop_equals_the_pythonfmu_loop(archives, variant, scenario, exact
     c = simulate(archives["c"], engine="fmi", stop_time=2.0, variant=variant)
     py = simulate(archives["py"], engine="fmi", stop_time=2.0, variant=variant)
     models = set(c.extra["models"].values())
-    assert models <= set(LOOP_MODELS)
     assert all(_is_c_fmu(archives["c"], m) and not _is_c_fmu(archives["py"], m) for m in models)
     assert c.names == py.names and len(c.data) == len(py.data) == 2001
     for name in PLANT.output_names:
@@ -361,4 +348,125 @@ def test_all_c_loop_equals_the_pythonfmu_loop(archives, variant, scenario, exact
             np.testing.assert_array_equal(c[col], py[col], err_msg=col)
         scale = 1e-9 * max(1.0, float(np.max(np.abs(py[col]))))
         np.testing.assert_allclose(c[col], py[col], rtol=0, atol=scale, err_msg=col)
+    for col in ("supervisor.selected", "supervisor.n_switches"):  # the same selection
+        if col in c.names:
+            np.testing.assert_array_equal(c[col], py[col], err_msg=col)
     assert scenario in c.names and np.ptp(c[scenario]) > 0
+
+
+# ---------------------------------------------------------------------------- memory safety
+
+_SANITIZER_REPORT = ("ERROR: AddressSanitizer", "ERROR: LeakSanitizer", "runtime error:")
+_SANITIZER_ENV = ["ASAN_OPTIONS=detect_leaks=1:halt_on_error=1:abort_on_error=0",
+                  "UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1"]
+
+
+@pytest.fixture(scope="module")
+def sanitized(tmp_path_factory):
+    """tests/c_host/host.c (a C host with no Python, plan format in its header) and every C FMU,
+    compiled with -fsanitize=address,undefined."""
+    import shutil
+    import subprocess
+    from pathlib import Path
+
+    import fmpy
+
+    from auvcosim.build import MODELS as ALL
+
+    if shutil.which("gcc") is None:
+        pytest.skip("needs gcc")
+    repo = Path(__file__).resolve().parents[1]
+    where = tmp_path_factory.mktemp("asan")
+    exe = where / "host"
+    subprocess.run(["gcc", "-O1", "-g", "-fno-omit-frame-pointer",
+                    "-fsanitize=address,undefined", f"-I{Path(fmpy.__file__).parent / 'c-code'}",
+                    "-o", str(exe), str(repo / "tests" / "c_host" / "host.c")], check=True)
+    return exe, build_c_fmus(where / "fmus", models=ALL, platforms=("linux64",), sanitize=True)
+
+
+def _host_plan(variant: str, fmus, where, stop: float, replay: int | None = None,
+               overrides: dict | None = None):
+    """The host's plan for ``variant`` of the committed ``ssp/`` (units in dependency order,
+    the SSD's parameters then ``overrides``, its connections, every plant output recorded)."""
+    import zipfile
+    from pathlib import Path
+
+    from auvcosim.cosim.algorithm import dependency_order
+    from auvcosim.ssp.read import load_system
+
+    repo = Path(__file__).resolve().parents[1]
+    spec = load_system(repo / "ssp", variant)
+    mds = {n: read_model_description(str(fmus[c.model])) for n, c in spec.components.items()}
+
+    class _Unit:  # co-simulation feedthrough as declared (the plant's is Model Exchange's only)
+        def __init__(self, model):
+            self.feedthrough = INTERFACES[model].feedthrough
+
+    order = dependency_order({n: _Unit(c.model) for n, c in spec.components.items()},
+                             spec.connections)
+    index = {n: i for i, n in enumerate(order)}
+    vrs = {n: {v.name: v for v in md.modelVariables} for n, md in mds.items()}
+    lines = [f"step {1e-3!r}", f"stop {stop!r}"] + ([f"replay {replay}"] if replay else [])
+    for n in order:
+        folder = where / n
+        with zipfile.ZipFile(fmus[spec.components[n].model]) as z:
+            z.extractall(folder)
+        md = mds[n]
+        library = folder / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
+        lines.append(f"fmu {n} {library} {md.guid} {(folder / 'resources').as_uri()}")
+    for n in order:
+        values = {**spec.components[n].parameters, **(overrides or {}).get(n, {})}
+        for name, value in values.items():
+            v = vrs[n][name]
+            kind = {"Real": "real", "Integer": "integer", "String": "string"}[v.type]
+            text = repr(float(value)) if kind == "real" else str(int(value)) \
+                if kind == "integer" else str(value)
+            lines.append(f"{kind} {index[n]} {v.valueReference} {text}")
+    for c in spec.connections:
+        lines.append(f"connect {index[c.src]} {vrs[c.src][c.src_var].valueReference} "
+                     f"{index[c.dst]} {vrs[c.dst][c.dst_var].valueReference}")
+    for name in PLANT.output_names:
+        lines.append(f"record {index['plant']} {vrs['plant'][name].valueReference} {name}")
+    plan = where / "plan.txt"
+    plan.write_text("\n".join(lines) + "\n")
+    return plan
+
+
+def _run_sanitized(exe, plan, out):
+    import subprocess
+
+    proc = subprocess.run(["env", "-i", *_SANITIZER_ENV, str(exe), str(plan), str(out)],
+                          capture_output=True, text=True, timeout=300)
+    for report in _SANITIZER_REPORT:
+        assert report not in proc.stderr, proc.stderr[-3000:]
+    return proc
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", ["waves_baseline", "noise"])
+def test_sanitized_scenario_loops_and_state_replay_report_nothing(sanitized, variant, tmp_path):
+    """The closed loop with the Environment or the Sensor (and the baseline controller) for
+    0.5 s in the C host, every FMU state serialized at 0.25 s and the second half replayed
+    bit for bit (the host checks it), with no sanitizer report and no leak."""
+    exe, fmus = sanitized
+    plan = _host_plan(variant, fmus, tmp_path, stop=0.5, replay=250)
+    proc = _run_sanitized(exe, plan, tmp_path / "out.csv")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert len((tmp_path / "out.csv").read_text().splitlines()) == 502
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("variant", "component", "name", "value"), [
+    ("waves", "environment", "n_waves", 0),
+    ("waves", "environment", "gamma", float("nan")),
+    ("noise", "sensor", "delay_position", -3),
+    ("noise", "sensor", "dropout_velocity", 1.5),
+    ("nominal_baseline", "controller", "M22_hat0", 1e3),
+])
+def test_sanitized_bad_parameters_are_refused_cleanly(sanitized, tmp_path, variant, component,
+                                                      name, value):
+    exe, fmus = sanitized
+    plan = _host_plan(variant, fmus, tmp_path, stop=0.01, overrides={component: {name: value}})
+    proc = _run_sanitized(exe, plan, tmp_path / "out.csv")
+    assert proc.returncode == 1, proc.stderr[-3000:]
+    assert name in proc.stderr, proc.stderr[-3000:]
