@@ -423,8 +423,8 @@ fmi2Status model_do_step(Instance *c, double h)
 {
     Env *m = c->model;
     const Refs *r = &m->vr;
-    /* what the step commits: the outputs at t must be finite (as the pythonfmu FMU) */
-    outputs_at(c, m, c->time);
+    /* what the step commits: the outputs at t (the layer has brought them up to date with
+     * the inputs before this call) must be finite, as in the pythonfmu FMU */
     static const char *const out_names[8] = {"vc_x", "vc_y", "vc_z", "TEx", "TEy", "TEz",
                                              "TEpsi", "zeta"};
     const int out_vr[8] = {r->vc[0], r->vc[1], r->vc[2], r->TE[0], r->TE[1], r->TE[2],
