@@ -96,9 +96,12 @@ typedef struct {
 
 /* ---------------------------------------------------------------------------- messages */
 
-/* v as the shortest decimal that reads back as v, like Python's repr (1.0, not 1). */
+/* v as Python's repr writes it: the shortest decimal that reads back as v, fixed notation
+ * for decimal exponents -4..15 (with ".0" for a whole number), else d.ddde+XX. */
 static const char *num(char *buf, double v)
 {
+    char e[40];
+    int p, x;
     if (v != v) {
         strcpy(buf, "nan");
         return buf;
@@ -107,13 +110,20 @@ static const char *num(char *buf, double v)
         strcpy(buf, v > 0 ? "inf" : "-inf");
         return buf;
     }
-    for (int p = 1; p <= 17; p++) {
-        snprintf(buf, 40, "%.*g", p, v);
-        if (strtod(buf, NULL) == v)
+    for (p = 1; p < 17; p++) {
+        snprintf(e, sizeof e, "%.*e", p - 1, v);
+        if (strtod(e, NULL) == v)
             break;
     }
-    if (strpbrk(buf, ".e") == NULL)
-        strcat(buf, ".0");
+    snprintf(e, sizeof e, "%.*e", p - 1, v);
+    x = atoi(strchr(e, 'e') + 1);
+    if (x >= -4 && x < 16) {
+        snprintf(buf, 40, "%.*f", p - 1 - x > 0 ? p - 1 - x : 0, v);
+        if (strchr(buf, '.') == NULL)
+            strcat(buf, ".0");
+    } else {
+        strcpy(buf, e);
+    }
     return buf;
 }
 
