@@ -294,6 +294,54 @@ def test_the_fmu_state_round_trips_also_into_a_fresh_instance(c_fmus, model, par
         fmu.freeInstance()
 
 
+@pytest.mark.parametrize("model,params", [
+    ("Environment", {**CURRENT, **WAVES}),
+    ("Sensor", {**NOISE, "delay_position": 4}),
+])
+def test_instances_in_one_process_keep_their_own_state(c_fmus, model, params, tmp_path):
+    """Two instances (seeds 1 and 2) stepped in turn in one process give what each gives
+    alone (no global state: the random streams and the rings are per instance)."""
+    from fmpy import extract
+
+    path = str(c_fmus[model])
+    md = read_model_description(path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    itf = INTERFACES[model]
+    unzipped = extract(path, unzipdir=str(tmp_path / "x"))
+    signals = _signals(model)
+    fmus = []
+    for seed in (1, 2):
+        fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped,
+                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName=f"s{seed}")
+        fmu.instantiate()
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        for k, v in {**params, "seed": seed}.items():
+            if itf[k].type == "Integer":
+                fmu.setInteger([vr[k]], [int(v)])
+            else:
+                fmu.setReal([vr[k]], [float(v)])
+        fmu.exitInitializationMode()
+        fmus.append(fmu)
+    ins, outs = [vr[n] for n in itf.input_names], [vr[n] for n in itf.output_names]
+    together: list[list[list[float]]] = [[], []]
+    for k in range(50):
+        for i, fmu in enumerate(fmus):
+            fmu.setReal(ins, [float(signals[n][k]) for n in itf.input_names])
+            fmu.doStep(k * H, (k + 1) * H - k * H)  # fmpy's communication points
+            together[i].append(fmu.getReal(outs))
+    for i, fmu in enumerate(fmus):
+        fmu.terminate()
+        fmu.freeInstance()
+        alone = simulate_fmu(path, stop_time=50 * H, step_size=H, output_interval=H,
+                             start_values={**params, "seed": i + 1}, input=signals,
+                             output=list(itf.output_names))
+        got = np.array(together[i])
+        for j, name in enumerate(itf.output_names):
+            np.testing.assert_array_equal(got[:, j], alone[name][1:], err_msg=name)
+    assert np.any(np.array(together[0]) != np.array(together[1]))
+
+
 # ---------------------------------------------------------------------------- closed loops
 
 
