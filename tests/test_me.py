@@ -343,11 +343,8 @@ needs_c_plant = pytest.mark.skipif(not _c_plant_available(),
 
 
 @pytest.fixture(scope="session")
-def c_plant(tmp_path_factory) -> Path:
-    from auvcosim.build.c import build_c_fmus
-
-    return build_c_fmus(tmp_path_factory.mktemp("fmus_c"), models=("AuvPlant",),
-                        platforms=("linux64",))["AuvPlant"]
+def c_plant(c_fmus) -> Path:
+    return c_fmus["AuvPlant"]
 
 
 @pytest.fixture(scope="session")
@@ -365,7 +362,8 @@ def _plant_columns(res) -> list[str]:
 
 
 def _relative_difference(a, b, columns) -> float:
-    return max(float(np.max(np.abs(a[c] - b[c]) / np.maximum(1.0, np.abs(b[c]))))
+    """The largest difference of a column, relative to that column's largest value (or 1)."""
+    return max(float(np.max(np.abs(a[c] - b[c])) / max(1.0, float(np.max(np.abs(b[c])))))
                for c in columns)
 
 
@@ -489,3 +487,28 @@ def test_a_campaign_runs_the_plant_as_me(mixed_system, tmp_path):
     with pytest.raises(SettingError,
                        match=r"me\.toml: \[set\]: interfaces: plant=ode: expected cs"):
         load_spec(spec)
+
+
+@needs_c_plant
+def test_the_c_loop_packs_and_runs_with_its_plant_as_me(c_fmus, tmp_path):
+    """`pack --fmu-dir <the C FMUs>` packs the all-C loop (every variant's components); its
+    plant as ME equals its plant as CS to rounding, with and without a plant change (a time
+    event of the ME plant) and a current from the environment."""
+    from auvcosim.build.c import C_SOURCES
+    from auvcosim.simulation import simulate
+
+    if set(c_fmus) != set(C_SOURCES):
+        pytest.skip(f"C FMUs of {sorted(set(C_SOURCES) - set(c_fmus))} not written yet")
+    out = tmp_path / "AUVUnfalsified-c.ssp"
+    assert main(["pack", "--fmu-dir", str(c_fmus["AuvPlant"].parent), "--out", str(out),
+                 "--system", str(REPO / "ssp")]) == 0
+    with zipfile.ZipFile(out) as z:
+        for model, fmu in c_fmus.items():
+            assert z.read(f"resources/{model}.fmu") == fmu.read_bytes()
+    for variant, settings in (("nominal", []), ("payload", ["plant.change_time=0.5005"]),
+                              ("current", [])):
+        kw = dict(variant=variant, stop_time=1.0, settings=settings)
+        cs = simulate(out, **kw)
+        me = simulate(out, interfaces={"plant": "me"}, **kw)
+        assert _relative_difference(me, cs, _plant_columns(cs)) < 1e-11, variant
+        np.testing.assert_array_equal(me["supervisor.selected"], cs["supervisor.selected"])

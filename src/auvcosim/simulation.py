@@ -230,7 +230,8 @@ def _fmi_units(spec: SystemSpec, settings: dict[str, dict[str, object]],
     descriptions, kinds = {}, {}
     for name, comp in spec.components.items():
         md = read_model_description(paths[name], name)
-        kinds[name] = pick_interface(md, name, paths[name], (interfaces or {}).get(name))
+        label = Path(f"{spec.origin}!/{comp.source}") if spec.is_archive else paths[name]
+        kinds[name] = pick_interface(md, name, label, (interfaces or {}).get(name))
         check_connectors(name, comp.connectors, md, paths[name], comp.connector_types)
         variables = {v.name: v for v in md.modelVariables}
         for var, given in comp.parameter_types.items():
