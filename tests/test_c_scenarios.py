@@ -1,9 +1,19 @@
 """The scenario and baseline FMUs in C (``fmu_src/c/environment.c``, ``sensor.c``,
-``adaptive.c``) against their pythonfmu FMUs, the second implementation: the same input signals
-under fmpy give the same outputs (bit for bit where the arithmetic is the numpy core's
-throughout, else within 1e-12), bad parameters give fmi2Error naming the variable, the FMU state
-round trips, and closed loops of all-C FMUs equal the all-pythonfmu loops on the waves and
-sensor-noise variants."""
+``adaptive.c``) against their pythonfmu FMUs, the second implementation.
+
+* The same input signals under fmpy give the same outputs: bit for bit for the Sensor, the
+  AdaptiveController and the Environment's current; within 1e-12 for the waves (numpy sums them
+  with BLAS dot products of its own SIMD sin/cos/exp/pow, C sequentially with libm).
+* The Environment against the closed form of one sinusoid.
+* Bad parameters give fmi2Error naming the variable (and the numpy core refuses them too); a
+  step that would commit a non-finite output is discarded by both kinds.
+* The FMU state round trips, also into a fresh instance; two instances in one process keep
+  their own state; the source FMU compiles with fmpy's CMake project.
+* Closed loops of all-C FMUs equal the all-pythonfmu loops (2 s at 1 ms) on the waves and
+  sensor-noise variants, with the supervisor and with the baseline; under ASan/UBSan in the C
+  host of ``tests/c_host`` the scenario loops (with an FMU-state replay) and bad parameters
+  give no sanitizer report.
+"""
 
 from __future__ import annotations
 
@@ -154,6 +164,32 @@ def test_environment_forces_follow_the_wave_equations(c_fmus):
     np.testing.assert_allclose(r["TEy"] * 80.0 * math.cos(beta),
                                r["TEx"] * 90.0 * math.sin(beta), rtol=1e-12, atol=1e-12)
     assert np.all(r["TEpsi"] == 0.0)
+
+
+@pytest.mark.slow
+def test_the_source_fmu_compiles_with_fmpy_and_runs(c_fmus, tmp_path):
+    """With its binaries removed, the Environment's sources/ (the model, random.c, the layer)
+    build with fmpy's own CMake project (its compiler and flags) into an FMU that gives the
+    same outputs on the waves and the current (same operations: 1e-12). The three models'
+    sources/ are made the same way; this one uses the most of them."""
+    import shutil
+    from pathlib import Path
+
+    from fmpy import extract
+    from fmpy.build import build_platform_binary
+
+    if shutil.which("cmake") is None:
+        pytest.skip("fmpy compile needs cmake")
+    model, params, _ = CASES[2]
+    folder = Path(extract(str(c_fmus[model]), str(tmp_path / model)))
+    shutil.rmtree(folder / "binaries")
+    (tmp_path / "build").mkdir()
+    build_platform_binary(folder, build_dir=tmp_path / "build")
+    assert (folder / "binaries" / "linux64" / f"{model}.so").is_file()
+    compiled, ours = _run(folder, model, params), _run(c_fmus[model], model, params)
+    for name in INTERFACES[model].output_names:
+        np.testing.assert_allclose(compiled[name], ours[name], rtol=1e-12, atol=1e-12,
+                                   err_msg=name)
 
 
 # ---------------------------------------------------------------------------- bad parameters
