@@ -66,8 +66,8 @@ typedef struct {
     /* parameters */
     double vc_mean[3], sigma, tau, Mw[3];
     /* the sinusoids (n of each; n = 0 without waves) */
-    int n, n_alloc;
-    double *omega, *k, *a, *phase, *w2a, *theta;
+    int n;
+    double *omega, *k, *a, *phase, *w2a;   /* one allocation (omega) */
     double cos_b, sin_b;
     WaveKey key;
     int have_key;
@@ -247,8 +247,8 @@ void *model_new(Instance *c)
 static void free_waves(Instance *c, Env *m)
 {
     fmu_free(c, m->omega);
-    m->omega = m->k = m->a = m->phase = m->w2a = m->theta = NULL;
-    m->n = m->n_alloc = 0;
+    m->omega = m->k = m->a = m->phase = m->w2a = NULL;
+    m->n = 0;
     m->have_key = 0;
 }
 
@@ -320,7 +320,8 @@ static int configure(Instance *c, Env *m, const double *p, const int *pint)
     m->sin_b = sin(beta);
     if (Hs != 0.0) {
         size_t nn = (size_t)n;
-        size_t cells = 6 * nn > NORM_POINTS ? 6 * nn : NORM_POINTS;
+        /* first the normalisation's integrand, then the five arrays of the sinusoids */
+        size_t cells = 5 * nn > NORM_POINTS ? 5 * nn : NORM_POINTS;
         double *buf = fmu_calloc(c, cells, sizeof(double));
         if (buf == NULL) {
             fmu_log(c, fmi2Error, "Environment: out of memory for n_waves = %d", n);
@@ -332,8 +333,7 @@ static int configure(Instance *c, Env *m, const double *p, const int *pint)
         m->a = buf + 2 * nn;
         m->phase = buf + 3 * nn;
         m->w2a = buf + 4 * nn;
-        m->theta = buf + 5 * nn;
-        m->n = m->n_alloc = n;
+        m->n = n;
         double wp = 2.0 * PI / Tp;
         double w_lo = lo * wp, w_hi = hi * wp;
         double dw = (w_hi - w_lo) / n;
