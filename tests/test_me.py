@@ -512,3 +512,27 @@ def test_the_c_loop_packs_and_runs_with_its_plant_as_me(c_fmus, tmp_path):
         me = simulate(out, interfaces={"plant": "me"}, **kw)
         assert _relative_difference(me, cs, _plant_columns(cs)) < 1e-11, variant
         np.testing.assert_array_equal(me["supervisor.selected"], cs["supervisor.selected"])
+
+
+def test_an_fmu_that_refuses_its_parameters_is_bad_input(me_fmus, tmp_path, capsys):
+    """fmi2Error from fmi2ExitInitializationMode (the FMU checks its parameters there): exit 2
+    with one line naming the component and the FMU's own message, in process and contained."""
+    from auvcosim.simulation import simulate
+
+    system = _me_system(tmp_path / "sys", me_fmus["Ball"])
+    for contained in (False, True):
+        with pytest.raises(FmuError, match="component ball: Ball.fmu refused its parameters "
+                                           r"\(fmi2ExitInitializationMode returned error\); "
+                                           "log: .*g must be > 0"):
+            simulate(system, stop_time=0.1, settings=["ball.g=-1"], contained=contained)
+    rc = main(["simulate", str(system), "--set", "ball.g=-1", "--output-file",
+               str(tmp_path / "r.csv"), "--quiet"])
+    assert_bad_input(rc, capsys, "g must be > 0")
+    assert not (tmp_path / "r.csv").exists()
+
+
+@needs_c_plant
+def test_a_bad_parameter_of_the_me_plant_exits_2_naming_it(mixed_system, capsys):
+    rc = main(["simulate", str(mixed_system), "--interface", "plant=me", "--set",
+               "plant.M11=-1", "--quiet"])
+    assert_bad_input(rc, capsys, "M11")

@@ -38,7 +38,7 @@ from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
-from ..errors import RunFailure, RunInterrupted
+from ..errors import InputError, RunFailure, RunInterrupted
 from .sink import Beacon, BufferedSink, Recorder, Sink
 
 __all__ = ["Unit", "RunFailure", "CosimResult", "check_steps", "dependency_order", "run",
@@ -336,7 +336,9 @@ def run(
     the stop time. Without a ``sink`` every row is kept in memory (:class:`Recorder`) and
     returned in ``data``; with one, ``data`` is empty and the rows are the sink's. ``beacon``
     gets the last committed point after each one. A unit that fails raises
-    :class:`~auvcosim.errors.RunFailure` with the rows computed so far (handed to the sink).
+    :class:`~auvcosim.errors.RunFailure` with the rows computed so far (handed to the sink);
+    an :class:`~auvcosim.errors.InputError` in initialization (an FMU that refuses its
+    parameters) is raised as it is: bad input, not a failed run.
     """
     if algorithm not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {algorithm!r} (choose {', '.join(ALGORITHMS)})")
@@ -375,6 +377,8 @@ def run(
         msg = f"interrupted by SIGINT at t = {start + max(cursor.k, 0) * base_step:g} s"
         raise RunInterrupted(msg, signal.SIGINT, result(False, msg, wall)) from None
     except Exception as exc:
+        if isinstance(exc, InputError) and cursor.k < 0:
+            raise  # refused in initialization (an FMU's parameters): bad input, no run
         wall = _time.perf_counter() - t_wall
         where = cursor.unit if cursor.unit in units else "system"
         msg = f"{where} failed at t = {cursor.time:g} s: {exc}"

@@ -34,6 +34,7 @@ from .sink import Beacon
 __all__ = ["FmuUnit"]
 
 _OK_OR_WARNING = 1
+_ERROR = 3
 _FATAL = 4
 
 
@@ -337,9 +338,20 @@ class FmuUnit:
         self._state = "initialization"
 
     def exit_initialization(self) -> None:
+        """fmi2ExitInitializationMode; an FMU that answers fmi2Error (not Fatal) refuses its
+        parameters (FMI 2.0 section 4.2.4: they are checked there): that is bad input, an
+        :class:`~auvcosim.errors.FmuError` naming the component, with the FMU's messages."""
+        from fmpy.fmi1 import FMICallException
+
         self._beacon_slots[Beacon.CODE] = self._code + 1
-        self._call("exitInitializationMode",
-                   lambda: self.fmu.fmi2ExitInitializationMode(self._c))
+        try:
+            self.fmu.fmi2ExitInitializationMode(self._c)
+        except FMICallException as exc:
+            if exc.status != _ERROR:
+                self._fail("fmi2ExitInitializationMode", exc.status)
+            raise FmuError(f"component {self.name}: {self.path.name} refused its parameters "
+                           "(fmi2ExitInitializationMode returned error)"
+                           f"{_log_tail(self.log)}") from None
         self._state = "running"
 
     def set_inputs(self, index: np.ndarray, values: np.ndarray) -> None:
