@@ -544,3 +544,25 @@ def test_me_non_finite_input_is_discarded_naming_it(c_fmus, unzipped):
         u.set("TEz", math.nan)
     assert exc.value.status == 2 and "non-finite input TEz" in u.log.records[-1][1]
     u.free()
+
+
+def test_me_trajectory_is_the_circle_at_the_solver_times(c_fmus):
+    res = fmpy.simulate_fmu(str(c_fmus["ReferenceTrajectory"]), fmi_type="ModelExchange",
+                            stop_time=4.0, output_interval=0.1, start_values={"omega": 0.5})
+    t = res["time"]
+    np.testing.assert_allclose(res["x_des"], 10.0 * np.sin(0.5 * t), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(res["y_des_dot"], -10.0 * 0.5 * np.sin(0.5 * t), rtol=0,
+                               atol=1e-12)
+    np.testing.assert_array_equal(res["psi_des"], math.pi / 3)
+
+
+def test_a_sanitize_build_is_linux64_only_and_links_the_sanitizers(tmp_path):
+    if shutil.which("gcc") is None:
+        pytest.skip("sanitize builds need gcc")
+    fmu = build_c_fmus(tmp_path, ("ReferenceTrajectory",), sanitize=True)["ReferenceTrajectory"]
+    z = zipfile.ZipFile(fmu)
+    binaries = [n for n in z.namelist() if n.startswith("binaries/")]
+    assert binaries == ["binaries/linux64/ReferenceTrajectory.so"]
+    needed = binfmt.elf_needed(z.read(binaries[0]))
+    assert any(n.startswith("libasan") for n in needed)
+    assert any(n.startswith("libubsan") for n in needed)

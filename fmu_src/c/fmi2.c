@@ -580,7 +580,7 @@ static fmi2Status load_state(Instance *c, const unsigned char *data, size_t size
     char magic[8], guid[128];
     uint64_t total = 0, n64 = 0;
     uint32_t nvars = 0, glen = 0;
-    int32_t i32, defined = 0, phase = 0, dirty = 0;
+    int32_t i32 = 0, defined = 0, phase = 0, dirty = 0;
     double time = 0, start = 0, stop = 0, next_event = -1;
     get(&r, magic, 8);
     get(&r, &total, sizeof total);
