@@ -140,10 +140,16 @@ ALONE = [
     {"n_candidates": 200, "seed": 3, "hysteresis": 0.0},   # every better candidate is taken
     {"measured_force": 0, "seed": 4},                      # the force is our own last output
     {"forgetting": 2.0, "alpha": 1e-10, "seed": 2},        # fading memory
+    {"selection": 1, "n_candidates": 100, "seed": 3},      # per DOF (issue 13)
+    {"selection": 1, "forgetting": 1.0, "seed": 4},        # per DOF, fading memory
+    {"cost_form": 1, "n_candidates": 100, "seed": 2},      # Gram matrices, joint
+    {"cost_form": 1, "selection": 1, "forgetting": 0.5, "alpha": 0.0, "hysteresis": 0.0},
 ]
 
 
-@pytest.mark.parametrize("params", ALONE, ids=["paper", "n200", "own-force", "forgetting"])
+@pytest.mark.parametrize("params", ALONE, ids=["paper", "n200", "own-force", "forgetting",
+                                               "per-dof", "per-dof-forgetting", "gram",
+                                               "gram-per-dof-forgetting"])
 def test_alone_on_recorded_inputs_equals_the_pythonfmu_supervisor(c_fmus, built_fmus, recorded,
                                                                    params, tmp_path):
     py = Slave(built_fmus[MODEL], str(tmp_path / "py"), params)
@@ -211,8 +217,6 @@ def test_a_bad_parameter_is_fmi2Error_with_the_cores_message(c_fmus, params, tmp
 
 
 @pytest.mark.parametrize("params,name", [
-    ({"selection": 1}, "selection = 1"),
-    ({"cost_form": 1}, "cost_form = 1"),
     ({"cost_form": 1, "refine_period": 0.5}, "refine_period > 0"),
     ({"cost_form": 1, "continuous": 1}, "continuous = 1"),
 ])

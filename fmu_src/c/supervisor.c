@@ -65,7 +65,7 @@ typedef struct {
     int n;                      /* bank size */
     /* configuration (a state loaded into another instance carries its own) */
     double lambda1, lambda2, alpha, rho, hysteresis, forgetting;
-    int measured_force;
+    int measured_force, selection, cost_form;
     /* committed state */
     double Zs[2][12];           /* [F; F_dot] of the channels T, |v| v, eta_dd (4 each) */
     double IT;                  /* int |T|^2 */
@@ -73,26 +73,48 @@ typedef struct {
     double vc_prev[3];          /* the known current read at the last point */
     int selected, n_switches, started;
     double h_last, t_start;
+    /* beyond the paper: the candidate in the loop per DOF (bank row, Mh, Dh), int T_d^2,
+     * the Gram matrices G_d and g_d g_d^T (row major 4 x 4 per DOF), the points so far */
+    int loop_rows[4];
+    double loop_M[4], loop_D[4];
+    double IT_dof[4];
+    double G[4][16], gg[4][16];
+    int n_points;
 } Fixed;
 
 typedef struct {
     Fixed f;
-    /* arrays of n (bank: n x 8; Mh, Dh, a, b: n x 4; I, q: 2 x n, row 0 |e|^2, row 1 |r|^2) */
+    /* arrays of n: bank n x 8; Mh, Dh, a, b n x 4 (candidate major); the integrals I and the
+     * integrands q ([|e|^2; |r|^2]: 2 x n joint, 2 x 4 x n per DOF, none with cost_form 1) */
     double *bank, *Mh, *Dh, *a, *b, *I, *q;
-    /* the pending update's arrays */
-    double *I_new, *q_new, *J;
-    /* caches of the step's filter and fading (pure functions of h) */
+    /* the pending update's arrays: I_new, q_new (as I, q; with cost_form 1 I_new holds the
+     * forms' Ie, Ir per DOF, 2 x 4 x n), J (n), J_dof (4 x n, selection 1) */
+    double *I_new, *q_new, *J, *J_dof;
+    /* caches of the step's filter (a pure function of h) */
     int have_filter;
     double filter_h, Ad[2][2], Bd[2];
 } Sup;
 
-/* What the next step commits (the arrays are Sup's I_new, q_new, J). */
+/* What the next step commits (the arrays are Sup's I_new, q_new, J, J_dof). */
 typedef struct {
     double Zs[2][12];
     double IT;
     int best, selected;
     double T[4];
+    /* beyond the paper */
+    double IT_dof[4];
+    double G[4][16], gg[4][16];
+    int rows[4];
+    double M[4], D[4];
+    double J_loop, e_loop;
+    int changed;
 } Pending;
+
+/* the size of I and q (doubles) */
+static size_t integral_size(const Fixed *f)
+{
+    return f->cost_form ? 0 : (f->selection ? 8 : 2) * (size_t)f->n;
+}
 
 /* ---------------------------------------------------------------------------- messages */
 
@@ -180,29 +202,33 @@ static int check_whole(Instance *c, const char *name, int v, int lo, int hi)
 static void free_arrays(Instance *c, Sup *m)
 {
     double **arrays[] = {&m->bank, &m->Mh, &m->Dh, &m->a, &m->b, &m->I, &m->q, &m->I_new,
-                         &m->q_new, &m->J};
+                         &m->q_new, &m->J, &m->J_dof};
     for (size_t k = 0; k < sizeof arrays / sizeof arrays[0]; k++) {
         fmu_free(c, *arrays[k]);
         *arrays[k] = NULL;
     }
 }
 
-/* Allocate the arrays of a bank of n (the bank itself included). 0: out of memory (logged). */
+/* Allocate the arrays of a bank of n (the bank itself included) for the modes of m->f.
+ * 0: out of memory (logged). */
 static int alloc_arrays(Instance *c, Sup *m, size_t n)
 {
+    size_t ni = m->f.cost_form ? 0 : (m->f.selection ? 8 : 2) * n;
+    size_t nw = m->f.cost_form ? 8 * n : ni;
     free_arrays(c, m);
     m->bank = fmu_calloc(c, n * N_PAR, sizeof(double));
     m->Mh = fmu_calloc(c, n * 4, sizeof(double));
     m->Dh = fmu_calloc(c, n * 4, sizeof(double));
     m->a = fmu_calloc(c, n * 4, sizeof(double));
     m->b = fmu_calloc(c, n * 4, sizeof(double));
-    m->I = fmu_calloc(c, 2 * n, sizeof(double));
-    m->q = fmu_calloc(c, 2 * n, sizeof(double));
-    m->I_new = fmu_calloc(c, 2 * n, sizeof(double));
-    m->q_new = fmu_calloc(c, 2 * n, sizeof(double));
+    m->I = fmu_calloc(c, ni ? ni : 1, sizeof(double));
+    m->q = fmu_calloc(c, ni ? ni : 1, sizeof(double));
+    m->I_new = fmu_calloc(c, nw, sizeof(double));
+    m->q_new = fmu_calloc(c, ni ? ni : 1, sizeof(double));
     m->J = fmu_calloc(c, n, sizeof(double));
+    m->J_dof = fmu_calloc(c, m->f.selection ? 4 * n : 1, sizeof(double));
     if (!m->bank || !m->Mh || !m->Dh || !m->a || !m->b || !m->I || !m->q || !m->I_new
-        || !m->q_new || !m->J) {
+        || !m->q_new || !m->J || !m->J_dof) {
         free_arrays(c, m);
         fmu_log(c, fmi2Error, "UnfalsifiedSupervisor: out of memory for a bank of %zu "
                 "candidates", n);
@@ -674,6 +700,220 @@ static void force_of(const Instance *c, const Sup *m, const double *Mh, const do
     }
 }
 
+/* argmin of x[0..n) (lowest index on ties; numpy's argmin stops at the first nan) */
+static size_t argmin(const double *x, size_t n)
+{
+    size_t best = 0;
+    for (size_t i = 0; i < n; i++) {
+        if (x[i] != x[i])
+            return i;
+        if (x[i] < x[best])
+            best = i;
+    }
+    return best;
+}
+
+/* hysteresis_switch: to best only if J[current] > (1 + hysteresis) J[best] */
+static int hysteresis_switch(int current, const double *J, double hysteresis, int best)
+{
+    return J[current] > (1.0 + hysteresis) * J[best] ? best : current;
+}
+
+/* costs.candidate_forms: (int e^2 clipped at 0, int r^2, sum |terms of int e^2|) of (a, b) on
+ * one DOF's Gram matrix G (4 x 4 row major) */
+static void candidate_forms(const double *G, double a, double b, double out[3])
+{
+    double t[6], Ie, S;
+    t[0] = a * a * G[0];
+    t[1] = 2.0 * a * b * G[1];
+    t[2] = b * b * G[5];
+    t[3] = 2.0 * a * G[2];
+    t[4] = 2.0 * b * G[6];
+    t[5] = G[10];
+    Ie = t[0];
+    S = fabs(t[0]);
+    for (int k = 1; k < 6; k++) {
+        Ie = Ie + t[k];
+        S = S + fabs(t[k]);
+    }
+    out[1] = Ie + 2.0 * (a * G[3] + b * G[7] + G[11]) + G[15];
+    out[0] = 0.0 > Ie ? 0.0 : Ie;
+    out[2] = S;
+}
+
+#define ROUNDING 8.0
+#define EPS 2.220446049250313e-16
+
+/* Supervisor._floor: the rounding floor of J_cur > (1 + h) J_new with the Gram form */
+static double rounding_floor(const Fixed *f, double s_cur, double ir_cur, double s_new,
+                             double ir_new)
+{
+    double scale = ROUNDING * EPS * sqrt((double)(f->n_points + 1));
+    return scale * (s_cur / (ir_cur + f->rho) + (1.0 + f->hysteresis) * s_new / (ir_new + f->rho));
+}
+
+/* Supervisor._switch_row: hysteresis switching among bank rows on the costs J (n) of the
+ * DOFs d0..d1-1; with Gram matrices (G) a switch must also beat the rounding floor. */
+static int switch_row(const Sup *m, const double G[4][16], int current, const double *J,
+                      int d0, int d1, int best)
+{
+    const Fixed *f = &m->f;
+    int new = hysteresis_switch(current, J, f->hysteresis, best);
+    double sum[2][2] = {{0.0, 0.0}, {0.0, 0.0}};  /* per (cur, new): (S, Ir) */
+    if (new == current || G == NULL)
+        return new;
+    for (int k = 0; k < 2; k++) {
+        size_t i = (size_t)(k ? new : current);
+        for (int d = d0; d < d1; d++) {
+            double fo[3];
+            candidate_forms(G[d], m->a[i * 4 + d], m->b[i * 4 + d], fo);
+            sum[k][0] = sum[k][0] + fo[2];
+            sum[k][1] = sum[k][1] + fo[1];
+        }
+    }
+    return J[current] > (1.0 + f->hysteresis) * J[new]
+                        + rounding_floor(f, sum[0][0], sum[0][1], sum[1][0], sum[1][1])
+               ? new : current;
+}
+
+/* Supervisor._pending_modes (without refinement and continuous candidates): per-DOF
+ * selection and/or the Gram matrices.  F: the filtered channels (3 x 4). */
+static void pending_modes(const Instance *c, Sup *m, Pending *p, const double *force,
+                          double h, double delta, double w_T)
+{
+    const Fixed *f = &m->f;
+    const double *eta = c->real + VR_x;
+    const double *F0 = p->Zs[0], *F1 = p->Zs[0] + 4, *F2 = p->Zs[0] + 8;
+    size_t n = (size_t)f->n;
+    double *Ie = m->I_new, *Ir = m->I_new + 4 * n;      /* (4, n) each */
+    const double half_h = 0.5 * h;
+    for (int d = 0; d < 4; d++)
+        p->IT_dof[d] = delta * f->IT_dof[d] + w_T * (force[d] * force[d]);
+    if (f->cost_form) {
+        /* the Gram matrices, and any candidate's integrals from them */
+        for (int d = 0; d < 4; d++) {
+            double g[4];
+            g[0] = F0[d];
+            g[1] = F1[d];
+            g[2] = -F2[d];
+            g[3] = eta[d];
+            for (int j = 0; j < 4; j++)
+                for (int k = 0; k < 4; k++) {
+                    double gg = g[j] * g[k];
+                    int at = 4 * j + k;
+                    p->gg[d][at] = gg;
+                    if (!f->started)
+                        p->G[d][at] = f->G[d][at];
+                    else if (delta == 1.0)
+                        p->G[d][at] = f->G[d][at] + half_h * (f->gg[d][at] + gg);
+                    else
+                        p->G[d][at] = delta * f->G[d][at] + half_h * (delta * f->gg[d][at] + gg);
+                }
+        }
+        for (int d = 0; d < 4; d++) {
+            const double *G = p->G[d];
+            double ge[6], gr[3];
+            ge[0] = G[0], ge[1] = G[1], ge[2] = G[5], ge[3] = G[2], ge[4] = G[6], ge[5] = G[10];
+            gr[0] = G[3], gr[1] = G[7], gr[2] = 2.0 * G[11] + G[15];
+            for (size_t i = 0; i < n; i++) {
+                double a = m->a[i * 4 + d], b = m->b[i * 4 + d];
+                double mono[6], Re, Rr;
+                mono[0] = a * a;
+                mono[1] = 2.0 * a * b;
+                mono[2] = b * b;
+                mono[3] = 2.0 * a;
+                mono[4] = 2.0 * b;
+                mono[5] = 1.0;
+                Re = ge[0] * mono[0];
+                for (int k = 1; k < 6; k++)
+                    Re = Re + ge[k] * mono[k];
+                Rr = gr[0] * mono[3] + gr[1] * mono[4] + gr[2] * mono[5];
+                Ie[d * n + i] = Re < 0.0 ? 0.0 : Re;
+                Ir[d * n + i] = Re + Rr;
+            }
+        }
+    } else {
+        /* each candidate's own integrals, per DOF (I, q: 2 x 4 x n) */
+        double *qe = m->q_new, *qr = m->q_new + 4 * n;
+        const double *Ie0 = m->I, *Ir0 = m->I + 4 * n, *qe0 = m->q, *qr0 = m->q + 4 * n;
+        for (int d = 0; d < 4; d++)
+            for (size_t i = 0; i < n; i++) {
+                size_t k = d * n + i;
+                if (f->started) {
+                    double e = m->a[i * 4 + d] * F0[d] + m->b[i * 4 + d] * F1[d] - F2[d];
+                    double r = e + eta[d];
+                    qe[k] = e * e;
+                    qr[k] = r * r;
+                    if (delta == 1.0) {
+                        Ie[k] = Ie0[k] + half_h * (qe0[k] + qe[k]);
+                        Ir[k] = Ir0[k] + half_h * (qr0[k] + qr[k]);
+                    } else {
+                        Ie[k] = delta * Ie0[k] + half_h * (delta * qe0[k] + qe[k]);
+                        Ir[k] = delta * Ir0[k] + half_h * (delta * qr0[k] + qr[k]);
+                    }
+                } else {
+                    qe[k] = qe0[k];
+                    qr[k] = eta[d] * eta[d];
+                    Ie[k] = Ie0[k];
+                    Ir[k] = Ir0[k];
+                }
+            }
+    }
+    {
+        double aIT = f->alpha * p->IT;
+        for (size_t i = 0; i < n; i++)
+            m->J[i] = (((Ie[i] + Ie[n + i]) + Ie[2 * n + i]) + Ie[3 * n + i] + aIT)
+                      / ((((Ir[i] + Ir[n + i]) + Ir[2 * n + i]) + Ir[3 * n + i]) + f->rho);
+        p->best = (int)argmin(m->J, n);
+    }
+    if (f->selection)
+        for (int d = 0; d < 4; d++) {
+            double aIT = f->alpha * p->IT_dof[d];
+            for (size_t i = 0; i < n; i++)
+                m->J_dof[d * n + i] = (Ie[d * n + i] + aIT) / (Ir[d * n + i] + f->rho);
+        }
+    {
+        /* Supervisor._select (bank rows) */
+        const double (*G)[16] = f->cost_form ? (const double (*)[16])p->G : NULL;
+        if (f->selection) {
+            for (int d = 0; d < 4; d++) {
+                const double *Jd = m->J_dof + d * n;
+                p->rows[d] = switch_row(m, G, f->loop_rows[d], Jd, d, d + 1, (int)argmin(Jd, n));
+            }
+        } else {
+            int r = switch_row(m, G, f->loop_rows[0], m->J, 0, 4, p->best);
+            for (int d = 0; d < 4; d++)
+                p->rows[d] = r;
+        }
+        for (int d = 0; d < 4; d++) {
+            p->M[d] = m->Mh[(size_t)p->rows[d] * 4 + d];
+            p->D[d] = m->Dh[(size_t)p->rows[d] * 4 + d];
+        }
+    }
+    {
+        /* Supervisor._loop_cost, the fictitious error of the candidate in the loop */
+        double e[4], sIe = 0.0, sIr = 0.0;
+        if (f->selection == 0 && p->rows[0] >= 0) {
+            p->J_loop = m->J[p->rows[0]];
+        } else {
+            for (int d = 0; d < 4; d++) {
+                sIe = sIe + Ie[d * n + (size_t)p->rows[d]];
+                sIr = sIr + Ir[d * n + (size_t)p->rows[d]];
+            }
+            p->J_loop = (sIe + f->alpha * p->IT) / (sIr + f->rho);
+        }
+        for (int d = 0; d < 4; d++)
+            e[d] = F0[d] / p->M[d] - (p->D[d] / p->M[d]) * F1[d] - F2[d];
+        p->e_loop = sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2] + e[3] * e[3]);
+    }
+    p->changed = 0;
+    for (int d = 0; d < 4; d++)
+        p->changed |= p->rows[d] != f->loop_rows[d] || p->M[d] != f->loop_M[d]
+                      || p->D[d] != f->loop_D[d];
+    p->selected = f->selection == 0 && p->rows[0] >= 0 ? p->rows[0] : -1;
+    force_of(c, m, p->M, p->D, p->T);
+}
+
 /* The update from the committed state to the current inputs (Supervisor._pending and
  * _pending_paper); the state is not changed. */
 static void pending(const Instance *c, Sup *m, Pending *p)
@@ -724,6 +964,10 @@ static void pending(const Instance *c, Sup *m, Pending *p)
         memcpy(p->Zs, f->Zs, sizeof p->Zs);
         p->IT = f->IT;
     }
+    if (f->selection || f->cost_form) {
+        pending_modes(c, m, p, force, h, delta, w_T);
+        return;
+    }
     {
         const double *F0 = p->Zs[0], *F1 = p->Zs[0] + 4, *F2 = p->Zs[0] + 8;
         double *Ie = m->I_new, *Ir = m->I_new + n, *qe = m->q_new, *qr = m->q_new + n;
@@ -761,40 +1005,36 @@ static void pending(const Instance *c, Sup *m, Pending *p)
             m->J[i] = (Ie[i] + aIT) / (Ir[i] + f->rho);
         }
     }
-    {
-        /* argmin (lowest index on ties; numpy's argmin stops at the first nan) */
-        size_t best = 0;
-        for (size_t i = 0; i < n; i++) {
-            double Ji = m->J[i];
-            if (Ji != Ji) {
-                best = i;
-                break;
-            }
-            if (Ji < m->J[best])
-                best = i;
-        }
-        p->best = (int)best;
-        p->selected = m->J[f->selected] > (1.0 + f->hysteresis) * m->J[best] ? (int)best
-                                                                             : f->selected;
-    }
+    p->best = (int)argmin(m->J, n);
+    p->selected = hysteresis_switch(f->selected, m->J, f->hysteresis, p->best);
+    p->changed = p->selected != f->selected;
     force_of(c, m, m->Mh + 4 * (size_t)p->selected, m->Dh + 4 * (size_t)p->selected, p->T);
 }
 
 /* Write the outputs of a pending update (Supervisor._evaluate). */
 static void write_outputs(Instance *c, Sup *m, const Pending *p)
 {
-    size_t n = (size_t)m->f.n;
+    const Fixed *f = &m->f;
     int sel = p->selected;
     for (int d = 0; d < 4; d++)
         c->real[VR_Tx + d] = p->T[d];
     c->integer[VR_selected] = sel;
+    c->real[VR_J_min] = m->J[p->best];
+    c->integer[VR_n_switches] = f->n_switches + p->changed;
+    if (f->selection || f->cost_form) {
+        for (int d = 0; d < 4; d++) {
+            c->real[VR_M11_hat + 2 * d] = p->M[d];
+            c->real[VR_M11_hat + 2 * d + 1] = p->D[d];
+            c->integer[VR_selected_x + d] = p->rows[d];
+        }
+        c->real[VR_J_selected] = p->J_loop;
+        c->real[VR_e_fict_selected] = p->e_loop;
+        return;
+    }
     for (int k = 0; k < N_PAR; k++)
         c->real[VR_M11_hat + k] = m->bank[(size_t)sel * N_PAR + k];
     c->real[VR_J_selected] = m->J[sel];
-    c->real[VR_J_min] = m->J[p->best];
-    c->integer[VR_n_switches] = m->f.n_switches + (sel != m->f.selected);
     c->real[VR_e_fict_selected] = sqrt(m->q_new[sel]);
-    (void)n;
     for (int d = 0; d < 4; d++)
         c->integer[VR_selected_x + d] = sel;
 }
@@ -901,8 +1141,7 @@ static int configure(Instance *c, Sup *m)
     /* what this file does not implement (after the checks: a bad value is named as such) */
     {
         static const struct { int vr; const char *what; } modes[] = {
-            {VR_continuous, "continuous = 1"}, {VR_refine_period, "refine_period > 0"},
-            {VR_cost_form, "cost_form = 1"}, {VR_selection, "selection = 1"}};
+            {VR_continuous, "continuous = 1"}, {VR_refine_period, "refine_period > 0"}};
         for (size_t k = 0; k < sizeof modes / sizeof modes[0]; k++) {
             int on = modes[k].vr == VR_refine_period ? r[VR_refine_period] > 0
                                                      : in[modes[k].vr] != 0;
@@ -920,6 +1159,8 @@ static int configure(Instance *c, Sup *m)
     f->hysteresis = r[VR_hysteresis];
     f->forgetting = r[VR_forgetting];
     f->measured_force = in[VR_measured_force];
+    f->selection = in[VR_selection];
+    f->cost_form = in[VR_cost_form];
     m->have_filter = 0;
     if (bank_file[0] != '\0') {
         if (!load_bank(c, m, bank_file))
@@ -944,10 +1185,9 @@ static int configure(Instance *c, Sup *m)
 static void reset_state(Sup *m)
 {
     Fixed *f = &m->f;
-    size_t n = (size_t)f->n;
     memset(f->Zs, 0, sizeof f->Zs);
-    memset(m->I, 0, 2 * n * sizeof(double));
-    memset(m->q, 0, 2 * n * sizeof(double));
+    memset(m->I, 0, integral_size(f) * sizeof(double));
+    memset(m->q, 0, integral_size(f) * sizeof(double));
     f->IT = 0.0;
     memset(f->T_prev, 0, sizeof f->T_prev);
     memset(f->vc_prev, 0, sizeof f->vc_prev);
@@ -956,6 +1196,15 @@ static void reset_state(Sup *m)
     f->h_last = 0.0;
     f->started = 0;
     f->t_start = 0.0;
+    for (int d = 0; d < 4; d++) {
+        f->loop_rows[d] = 0;
+        f->loop_M[d] = m->Mh[d];
+        f->loop_D[d] = m->Dh[d];
+        f->IT_dof[d] = 0.0;
+    }
+    memset(f->G, 0, sizeof f->G);
+    memset(f->gg, 0, sizeof f->gg);
+    f->n_points = 0;
 }
 
 void model_outputs(Instance *c)
@@ -996,12 +1245,26 @@ fmi2Status model_do_step(Instance *c, double h)
                     MODEL_VARS[vr].name, c->time, c->time);
             return fmi2Discard;
         }
-    if (p.selected != f->selected) {
+    if (p.changed)
         f->n_switches++;
-        f->selected = p.selected;
+    f->selected = p.selected;
+    if (f->selection || f->cost_form) {
+        for (int d = 0; d < 4; d++) {
+            f->loop_rows[d] = p.rows[d];
+            f->loop_M[d] = p.M[d];
+            f->loop_D[d] = p.D[d];
+            f->IT_dof[d] = p.IT_dof[d];
+        }
+        if (f->cost_form) {
+            memcpy(f->G, p.G, sizeof f->G);
+            memcpy(f->gg, p.gg, sizeof f->gg);
+        }
+        f->n_points++;
     }
-    swap = m->I, m->I = m->I_new, m->I_new = swap;
-    swap = m->q, m->q = m->q_new, m->q_new = swap;
+    if (!f->cost_form) {
+        swap = m->I, m->I = m->I_new, m->I_new = swap;
+        swap = m->q, m->q = m->q_new, m->q_new = swap;
+    }
     memcpy(f->Zs, p.Zs, sizeof f->Zs);
     f->IT = p.IT;
     memcpy(f->T_prev, p.T, sizeof f->T_prev);
@@ -1018,61 +1281,74 @@ fmi2Status model_do_step(Instance *c, double h)
 
 /* ------------------------------------------------------------------------- FMU state */
 
-/* Fixed, then the bank (n x 8) and the committed integrals I, q (2 x n each). */
+/* Fixed, then the bank (n x 8) and the committed integrals I and integrands q. */
+static size_t state_size(const Fixed *f)
+{
+    size_t n = f->configured ? (size_t)f->n : 0;
+    return sizeof(Fixed) + (n * N_PAR + (f->configured ? 2 * integral_size(f) : 0))
+                           * sizeof(double);
+}
+
 size_t model_state_size(const Instance *c)
 {
     const Sup *m = c->model;
-    size_t n = m->f.configured ? (size_t)m->f.n : 0;
-    return sizeof(Fixed) + (n * N_PAR + 4 * n) * sizeof(double);
+    return state_size(&m->f);
 }
 
 void model_state_save(const Instance *c, unsigned char *buf)
 {
     const Sup *m = c->model;
-    size_t n = m->f.configured ? (size_t)m->f.n : 0;
+    size_t n = m->f.configured ? (size_t)m->f.n : 0, ni = integral_size(&m->f);
     memcpy(buf, &m->f, sizeof(Fixed));
     buf += sizeof(Fixed);
     if (n == 0)
         return;
     memcpy(buf, m->bank, n * N_PAR * sizeof(double));
     buf += n * N_PAR * sizeof(double);
-    memcpy(buf, m->I, 2 * n * sizeof(double));
-    buf += 2 * n * sizeof(double);
-    memcpy(buf, m->q, 2 * n * sizeof(double));
+    memcpy(buf, m->I, ni * sizeof(double));
+    buf += ni * sizeof(double);
+    memcpy(buf, m->q, ni * sizeof(double));
 }
 
 fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
 {
     Sup *m = c->model;
     Fixed f;
-    size_t n;
+    size_t n, ni;
     if (size < sizeof(Fixed)) {
         fmu_log(c, fmi2Error, "UnfalsifiedSupervisor: FMU state of %zu bytes rejected (too "
                 "short)", size);
         return fmi2Error;
     }
     memcpy(&f, buf, sizeof f);
-    n = f.configured ? (size_t)f.n : 0;
-    if (f.configured && (f.n < 1 || f.n > MAX_CANDIDATES)) {
-        fmu_log(c, fmi2Error, "UnfalsifiedSupervisor: FMU state rejected (bank of %d)", f.n);
+    if (f.configured && (f.n < 1 || f.n > MAX_CANDIDATES || (f.selection & ~1)
+                         || (f.cost_form & ~1))) {
+        fmu_log(c, fmi2Error, "UnfalsifiedSupervisor: FMU state rejected (not a state of this "
+                "model)");
         return fmi2Error;
     }
-    if (size != sizeof(Fixed) + (n * N_PAR + 4 * n) * sizeof(double)) {
+    if (size != state_size(&f)) {
         fmu_log(c, fmi2Error, "UnfalsifiedSupervisor: FMU state of %zu bytes rejected (expected "
-                "%zu)", size, sizeof(Fixed) + (n * N_PAR + 4 * n) * sizeof(double));
+                "%zu)", size, state_size(&f));
         return fmi2Error;
     }
+    n = f.configured ? (size_t)f.n : 0;
+    ni = integral_size(&f);
     buf += sizeof(Fixed);
     if (n > 0) {
-        if ((size_t)m->f.n != n || m->bank == NULL) {
-            if (!alloc_arrays(c, m, n))
-                return fmi2Error;
+        /* the arrays for the state's bank size and modes */
+        Fixed keep = m->f;
+        m->f = f;
+        if (!alloc_arrays(c, m, n)) {
+            m->f = keep;
+            m->f.configured = 0;
+            return fmi2Error;
         }
         memcpy(m->bank, buf, n * N_PAR * sizeof(double));
         buf += n * N_PAR * sizeof(double);
-        memcpy(m->I, buf, 2 * n * sizeof(double));
-        buf += 2 * n * sizeof(double);
-        memcpy(m->q, buf, 2 * n * sizeof(double));
+        memcpy(m->I, buf, ni * sizeof(double));
+        buf += ni * sizeof(double);
+        memcpy(m->q, buf, ni * sizeof(double));
     }
     m->f = f;
     m->have_filter = 0;
