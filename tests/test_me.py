@@ -536,3 +536,16 @@ def test_a_bad_parameter_of_the_me_plant_exits_2_naming_it(mixed_system, capsys)
     rc = main(["simulate", str(mixed_system), "--interface", "plant=me", "--set",
                "plant.M11=-1", "--quiet"])
     assert_bad_input(rc, capsys, "M11")
+
+
+def test_events_that_accumulate_end_the_run(me_fmus, monkeypatch):
+    """e = 0.1: the ball comes to rest after ever shorter bounces (a Zeno point inside a
+    step); the unit stops at its bound of events per step (lowered here to 200, so the test
+    is quick) instead of looping."""
+    from auvcosim.cosim import me
+
+    monkeypatch.setattr(me, "EVENTS_PER_STEP", 200)
+    unit = MeUnit("ball", me_fmus["Ball"], settings={"e": 0.1})
+    with pytest.raises(RunFailure, match="ball failed at t = 0.5 s: .*more than 200 events in "
+                                         "one step"):
+        master.run({"ball": unit}, [], start=0.0, stop=2.0, base_step=0.5, steps={})

@@ -53,7 +53,8 @@ from ..model.variables import Interface
 from .fmi import FmuUnit, _log_tail
 from .sink import Beacon
 
-__all__ = ["MeUnit", "ME_SOLVERS", "DEFAULT_RTOL", "MAX_SUBSTEPS", "EVENT_ITERATIONS"]
+__all__ = ["MeUnit", "ME_SOLVERS", "DEFAULT_RTOL", "MAX_SUBSTEPS", "EVENT_ITERATIONS",
+           "EVENTS_PER_STEP"]
 
 ME_SOLVERS = ("rk4", "cvode")
 #: CVode's relative tolerance unless one is given.
@@ -62,6 +63,8 @@ DEFAULT_RTOL = 1e-6
 MAX_SUBSTEPS = 100_000
 #: Most fmi2NewDiscreteStates calls of one event iteration (a model that never settles).
 EVENT_ITERATIONS = 1000
+#: Most events inside one communication step (a Zeno model: a ball that comes to rest).
+EVENTS_PER_STEP = 10_000
 _BISECTIONS = 200
 _OK_OR_WARNING = 1
 
@@ -122,6 +125,7 @@ class MeUnit(FmuUnit):
         self.events = 0  # event iterations after initialization (time, state, step events)
         self._cvode: Any = None
         self._next_event: float | None = None
+        self._step_events = 0
         super().__init__(name, path, md, settings, interface, log_size, beacon, uid)
 
     @staticmethod
@@ -274,6 +278,7 @@ class MeUnit(FmuUnit):
             raise FmuCallError(f"{self.path.name}: step from t = {t:g} s, but the unit is at "
                                f"t = {self.time:g} s")
         end = t + h
+        self._step_events = 0
         if self.solver == "rk4":
             self._integrate_rk4(t, end, 1e-9 * h)
         else:
@@ -366,6 +371,11 @@ class MeUnit(FmuUnit):
 
     def _event(self, t: float) -> None:
         """The event iteration at ``t`` (the FMU holds time ``t`` and the states)."""
+        self._step_events += 1
+        if self._step_events > EVENTS_PER_STEP:
+            raise FmuCallError(f"{self.path.name}: more than {EVENTS_PER_STEP} events in one "
+                               f"step, the last at t = {t:.17g} s (events that accumulate: "
+                               "a Zeno model?)")
         self._put(t, self._xs)
         self._event_iteration(t)
         self.events += 1
