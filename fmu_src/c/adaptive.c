@@ -22,15 +22,31 @@
 #define N_DOF 4
 #define N_PAR 8
 
-static const char *const DOFS[N_DOF] = {"x", "y", "z", "psi"};
+/* Value references (the generated variables.h), per DOF x y z psi and per parameter in the
+ * order of theta. */
+static const int VR_ETA[N_DOF] = {VR_x, VR_y, VR_z, VR_psi};
+static const int VR_ETA_D[N_DOF] = {VR_x_dot, VR_y_dot, VR_z_dot, VR_psi_dot};
+static const int VR_DES[N_DOF] = {VR_x_des, VR_y_des, VR_z_des, VR_psi_des};
+static const int VR_DES_D[N_DOF] = {VR_x_des_dot, VR_y_des_dot, VR_z_des_dot, VR_psi_des_dot};
+static const int VR_DES_DD[N_DOF] = {VR_x_des_ddot, VR_y_des_ddot, VR_z_des_ddot,
+                                     VR_psi_des_ddot};
+static const int VR_VC[3] = {VR_vc_x, VR_vc_y, VR_vc_z};
+static const int VR_T[N_DOF] = {VR_Tx, VR_Ty, VR_Tz, VR_Tpsi};
+static const int VR_S[N_DOF] = {VR_s_x, VR_s_y, VR_s_z, VR_s_psi};
+static const int VR_KD[N_DOF] = {VR_Kd_x, VR_Kd_y, VR_Kd_z, VR_Kd_psi};
+static const int VR_HAT[N_PAR] = {VR_M11_hat, VR_D11_hat, VR_M22_hat, VR_D22_hat, VR_M33_hat,
+                                  VR_D33_hat, VR_M44_hat, VR_D44_hat};
+static const int VR_GAMMA[N_PAR] = {VR_Gamma_M11, VR_Gamma_D11, VR_Gamma_M22, VR_Gamma_D22,
+                                    VR_Gamma_M33, VR_Gamma_D33, VR_Gamma_M44, VR_Gamma_D44};
+static const int VR_MIN[N_PAR] = {VR_M11_min, VR_D11_min, VR_M22_min, VR_D22_min, VR_M33_min,
+                                  VR_D33_min, VR_M44_min, VR_D44_min};
+static const int VR_MAX[N_PAR] = {VR_M11_max, VR_D11_max, VR_M22_max, VR_D22_max, VR_M33_max,
+                                  VR_D33_max, VR_M44_max, VR_D44_max};
+static const int VR_HAT0[N_PAR] = {VR_M11_hat0, VR_D11_hat0, VR_M22_hat0, VR_D22_hat0,
+                                   VR_M33_hat0, VR_D33_hat0, VR_M44_hat0, VR_D44_hat0};
 static const char *const PARAMS[N_PAR] = {"M11", "D11", "M22", "D22", "M33", "D33", "M44",
                                           "D44"};
-
-typedef struct {
-    int pos[N_DOF], vel[N_DOF], des[N_DOF], des_dot[N_DOF], des_ddot[N_DOF], vc[3];
-    int T[N_DOF], hat[N_PAR], s[N_DOF];
-    int Lambda, Kd[N_DOF], Gamma[N_PAR], lo[N_PAR], hi[N_PAR], hat0[N_PAR];
-} Refs;
+#define NAME(vr) (MODEL_VARS[vr].name)
 
 typedef struct {
     int configured;
@@ -41,21 +57,11 @@ typedef struct {
 } AdaptiveState;
 
 typedef struct {
-    Refs vr;
     AdaptiveState s;
     double lam, Kd[N_DOF], Gamma[N_PAR], lo[N_PAR], hi[N_PAR];
 } Adaptive;
 
 /* ---------------------------------------------------------------------------------------- */
-
-static int find_vr(Instance *c, const char *name)
-{
-    for (int i = 0; i < N_VARS; i++)
-        if (strcmp(MODEL_VARS[i].name, name) == 0)
-            return i;
-    fmu_log(c, fmi2Fatal, "AdaptiveController: variable %s missing from variables.h", name);
-    return -1;
-}
 
 /* v as the shortest decimal that reads back as v (like Python's repr). */
 static const char *num(char *buf, double v)
@@ -106,53 +112,7 @@ static int check_non_negative(Instance *c, const char *name, double v)
 
 void *model_new(Instance *c)
 {
-    char name[64];
-    Adaptive *m = fmu_calloc(c, 1, sizeof(Adaptive));
-    if (m == NULL)
-        return NULL;
-    Refs *r = &m->vr;
-    int ok = 1;
-    for (int i = 0; i < N_DOF; i++) {
-        const char *d = DOFS[i];
-        ok &= (r->pos[i] = find_vr(c, d)) >= 0;
-        snprintf(name, sizeof name, "%s_dot", d);
-        ok &= (r->vel[i] = find_vr(c, name)) >= 0;
-        snprintf(name, sizeof name, "%s_des", d);
-        ok &= (r->des[i] = find_vr(c, name)) >= 0;
-        snprintf(name, sizeof name, "%s_des_dot", d);
-        ok &= (r->des_dot[i] = find_vr(c, name)) >= 0;
-        snprintf(name, sizeof name, "%s_des_ddot", d);
-        ok &= (r->des_ddot[i] = find_vr(c, name)) >= 0;
-        if (i < 3) {
-            snprintf(name, sizeof name, "vc_%s", d);
-            ok &= (r->vc[i] = find_vr(c, name)) >= 0;
-        }
-        snprintf(name, sizeof name, "T%s", d);
-        ok &= (r->T[i] = find_vr(c, name)) >= 0;
-        snprintf(name, sizeof name, "s_%s", d);
-        ok &= (r->s[i] = find_vr(c, name)) >= 0;
-        snprintf(name, sizeof name, "Kd_%s", d);
-        ok &= (r->Kd[i] = find_vr(c, name)) >= 0;
-    }
-    for (int j = 0; j < N_PAR; j++) {
-        const char *q = PARAMS[j];
-        snprintf(name, sizeof name, "%s_hat", q);
-        ok &= (r->hat[j] = find_vr(c, name)) >= 0;
-        snprintf(name, sizeof name, "Gamma_%s", q);
-        ok &= (r->Gamma[j] = find_vr(c, name)) >= 0;
-        snprintf(name, sizeof name, "%s_min", q);
-        ok &= (r->lo[j] = find_vr(c, name)) >= 0;
-        snprintf(name, sizeof name, "%s_max", q);
-        ok &= (r->hi[j] = find_vr(c, name)) >= 0;
-        snprintf(name, sizeof name, "%s_hat0", q);
-        ok &= (r->hat0[j] = find_vr(c, name)) >= 0;
-    }
-    ok &= (r->Lambda = find_vr(c, "Lambda")) >= 0;
-    if (!ok) {
-        fmu_free(c, m);
-        return NULL;
-    }
-    return m;
+    return fmu_calloc(c, 1, sizeof(Adaptive));
 }
 
 void model_free(Instance *c)
@@ -165,50 +125,40 @@ void model_free(Instance *c)
  * initial estimates. */
 static int configure(Instance *c, Adaptive *m, const double *p, double *theta0)
 {
-    const Refs *r = &m->vr;
-    char name[64], b1[32], b2[32], b3[32];
-    if (!check_positive(c, "Lambda", p[r->Lambda]))
+    char b1[32], b2[32], b3[32];
+    if (!check_positive(c, "Lambda", p[VR_Lambda]))
         return 0;
-    m->lam = p[r->Lambda];
+    m->lam = p[VR_Lambda];
     for (int i = 0; i < N_DOF; i++) {
-        snprintf(name, sizeof name, "Kd_%s", DOFS[i]);
-        if (!check_positive(c, name, p[r->Kd[i]]))
+        if (!check_positive(c, NAME(VR_KD[i]), p[VR_KD[i]]))
             return 0;
-        m->Kd[i] = p[r->Kd[i]];
+        m->Kd[i] = p[VR_KD[i]];
     }
     for (int j = 0; j < N_PAR; j++) {
-        snprintf(name, sizeof name, "Gamma_%s", PARAMS[j]);
-        if (!check_non_negative(c, name, p[r->Gamma[j]]))
+        if (!check_non_negative(c, NAME(VR_GAMMA[j]), p[VR_GAMMA[j]]))
             return 0;
-        m->Gamma[j] = p[r->Gamma[j]];
+        m->Gamma[j] = p[VR_GAMMA[j]];
     }
     for (int j = 0; j < N_PAR; j++) {   /* check_bounds */
-        const char *q = PARAMS[j];
-        double lo = p[r->lo[j]], hi = p[r->hi[j]];
-        snprintf(name, sizeof name, "%s_min", q);
-        if (!check_positive(c, name, lo))
-            return 0;
-        snprintf(name, sizeof name, "%s_max", q);
-        if (!check_positive(c, name, hi))
+        double lo = p[VR_MIN[j]], hi = p[VR_MAX[j]];
+        if (!check_positive(c, NAME(VR_MIN[j]), lo) || !check_positive(c, NAME(VR_MAX[j]), hi))
             return 0;
         if (lo > hi) {
-            fmu_log(c, fmi2Error, "bounds of %s: %s_min = %s > %s_max = %s", q, q, num(b1, lo),
-                    q, num(b2, hi));
+            fmu_log(c, fmi2Error, "bounds of %s: %s = %s > %s = %s", PARAMS[j], NAME(VR_MIN[j]),
+                    num(b1, lo), NAME(VR_MAX[j]), num(b2, hi));
             return 0;
         }
         m->lo[j] = lo;
         m->hi[j] = hi;
     }
     for (int j = 0; j < N_PAR; j++) {
-        const char *q = PARAMS[j];
-        double v = p[r->hat0[j]];
-        snprintf(name, sizeof name, "%s_hat0", q);
-        if (!check_finite(c, name, v))
+        double v = p[VR_HAT0[j]];
+        if (!check_finite(c, NAME(VR_HAT0[j]), v))
             return 0;
         if (!(m->lo[j] <= v && v <= m->hi[j])) {
-            fmu_log(c, fmi2Error, "parameter %s_hat0 = %s is outside its bounds [%s_min, "
-                    "%s_max] = [%s, %s]", q, num(b1, v), q, q, num(b2, m->lo[j]),
-                    num(b3, m->hi[j]));
+            fmu_log(c, fmi2Error, "parameter %s = %s is outside its bounds [%s, %s] = [%s, %s]",
+                    NAME(VR_HAT0[j]), num(b1, v), NAME(VR_MIN[j]), NAME(VR_MAX[j]),
+                    num(b2, m->lo[j]), num(b3, m->hi[j]));
             return 0;
         }
         theta0[j] = v;
@@ -219,16 +169,15 @@ static int configure(Instance *c, Adaptive *m, const double *p, double *theta0)
 /* (T, s, Y) per DOF from the current inputs and the committed estimates (the core's _law). */
 static void law(const Instance *c, const Adaptive *m, double *T, double *S, double Y[][2])
 {
-    const Refs *r = &m->vr;
     const double *v = c->real;
     const double lam = m->lam;
     const double *th = m->s.theta;
     for (int i = 0; i < N_DOF; i++) {
-        double vel = v[r->vel[i]];
-        double e = v[r->pos[i]] - v[r->des[i]], e_d = vel - v[r->des_dot[i]];
+        double vel = v[VR_ETA_D[i]];
+        double e = v[VR_ETA[i]] - v[VR_DES[i]], e_d = vel - v[VR_DES_D[i]];
         double s = e_d + lam * e;
-        double a_r = v[r->des_ddot[i]] - lam * e_d;
-        double nu = vel - (i < 3 ? v[r->vc[i]] : 0.0);  /* relative to the known current */
+        double a_r = v[VR_DES_DD[i]] - lam * e_d;
+        double nu = vel - (i < 3 ? v[VR_VC[i]] : 0.0);  /* relative to the known current */
         double y0 = a_r, y1 = fabs(nu) * nu;
         T[i] = th[2 * i] * y0 + th[2 * i + 1] * y1 - m->Kd[i] * s;
         S[i] = s;
@@ -240,11 +189,11 @@ static void law(const Instance *c, const Adaptive *m, double *T, double *S, doub
 static void put_outputs(Instance *c, const Adaptive *m, const double *T, const double *S)
 {
     for (int i = 0; i < N_DOF; i++) {
-        c->real[m->vr.T[i]] = T[i];
-        c->real[m->vr.s[i]] = S[i];
+        c->real[VR_T[i]] = T[i];
+        c->real[VR_S[i]] = S[i];
     }
     for (int j = 0; j < N_PAR; j++)
-        c->real[m->vr.hat[j]] = m->s.theta[j];
+        c->real[VR_HAT[j]] = m->s.theta[j];
 }
 
 fmi2Status model_exit_initialization(Instance *c)
@@ -272,8 +221,6 @@ void model_outputs(Instance *c)
 
 fmi2Status model_do_step(Instance *c, double h)
 {
-    static const char *const out_names[2 * N_DOF] = {"Tx", "Ty", "Tz", "Tpsi", "s_x", "s_y",
-                                                     "s_z", "s_psi"};
     Adaptive *m = c->model;
     double T[N_DOF], S[N_DOF], Y[N_DOF][2];
     char b[32];
@@ -283,8 +230,8 @@ fmi2Status model_do_step(Instance *c, double h)
         double v = i < N_DOF ? T[i] : S[i - N_DOF];
         if (!isfinite(v)) {
             fmu_log(c, fmi2Discard, "AdaptiveController: non-finite %s at t = %s; the step "
-                    "would commit a non-finite state (step rejected)", out_names[i],
-                    num(b, c->time));
+                    "would commit a non-finite state (step rejected)",
+                    NAME(i < N_DOF ? VR_T[i] : VR_S[i - N_DOF]), num(b, c->time));
             return fmi2Discard;
         }
     }

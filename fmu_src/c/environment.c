@@ -35,12 +35,14 @@
 #define NORM_POINTS 200000      /* midpoint rule of the JONSWAP normalisation */
 #define PI 3.141592653589793
 
-/* Value references, looked up by name in the generated MODEL_VARS. */
-typedef struct {
-    int pos[3], vc[3], TE[4], zeta;
-    int vc_mean[3], current_sigma, current_tau, Hs, Tp, gamma, wave_direction, n_waves,
-        wave_band_min, wave_band_max, Mw[3], seed;
-} Refs;
+/* Value references (the generated variables.h). */
+static const int VR_VC[3] = {VR_vc_x, VR_vc_y, VR_vc_z};
+static const int VR_VC_MEAN[3] = {VR_vc_x_mean, VR_vc_y_mean, VR_vc_z_mean};
+static const int VR_MW[3] = {VR_Mw11, VR_Mw22, VR_Mw33};
+/* the outputs, in their order */
+static const int VR_OUT[8] = {VR_vc_x, VR_vc_y, VR_vc_z, VR_TEx, VR_TEy, VR_TEz, VR_TEpsi,
+                              VR_zeta};
+#define NAME(vr) (MODEL_VARS[vr].name)
 
 /* What a configuration was made from (to rebuild the waves only when they change). */
 typedef struct {
@@ -61,7 +63,6 @@ typedef struct {
 } EnvState;
 
 typedef struct {
-    Refs vr;
     EnvState s;
     /* parameters */
     double vc_mean[3], sigma, tau, Mw[3];
@@ -74,15 +75,6 @@ typedef struct {
 } Env;
 
 /* ---------------------------------------------------------------------------------------- */
-
-static int find_vr(Instance *c, const char *name)
-{
-    for (int i = 0; i < N_VARS; i++)
-        if (strcmp(MODEL_VARS[i].name, name) == 0)
-            return i;
-    fmu_log(c, fmi2Fatal, "Environment: variable %s missing from variables.h", name);
-    return -1;
-}
 
 /* v as the shortest decimal that reads back as v (like Python's repr). */
 static const char *num(char *buf, double v)
@@ -207,41 +199,7 @@ static double jonswap_shape(double w, double Tp, double gamma)
 
 void *model_new(Instance *c)
 {
-    static const char *const dof[3] = {"x", "y", "z"};
-    static const char *const te[4] = {"TEx", "TEy", "TEz", "TEpsi"};
-    char name[64];
-    Env *m = fmu_calloc(c, 1, sizeof(Env));
-    if (m == NULL)
-        return NULL;
-    Refs *r = &m->vr;
-    int ok = 1;
-    for (int i = 0; i < 3; i++) {
-        ok &= (r->pos[i] = find_vr(c, dof[i])) >= 0;
-        snprintf(name, sizeof name, "vc_%s", dof[i]);
-        ok &= (r->vc[i] = find_vr(c, name)) >= 0;
-        snprintf(name, sizeof name, "vc_%s_mean", dof[i]);
-        ok &= (r->vc_mean[i] = find_vr(c, name)) >= 0;
-        snprintf(name, sizeof name, "Mw%d%d", i + 1, i + 1);
-        ok &= (r->Mw[i] = find_vr(c, name)) >= 0;
-    }
-    for (int i = 0; i < 4; i++)
-        ok &= (r->TE[i] = find_vr(c, te[i])) >= 0;
-    ok &= (r->zeta = find_vr(c, "zeta")) >= 0;
-    ok &= (r->current_sigma = find_vr(c, "current_sigma")) >= 0;
-    ok &= (r->current_tau = find_vr(c, "current_tau")) >= 0;
-    ok &= (r->Hs = find_vr(c, "Hs")) >= 0;
-    ok &= (r->Tp = find_vr(c, "Tp")) >= 0;
-    ok &= (r->gamma = find_vr(c, "gamma")) >= 0;
-    ok &= (r->wave_direction = find_vr(c, "wave_direction")) >= 0;
-    ok &= (r->n_waves = find_vr(c, "n_waves")) >= 0;
-    ok &= (r->wave_band_min = find_vr(c, "wave_band_min")) >= 0;
-    ok &= (r->wave_band_max = find_vr(c, "wave_band_max")) >= 0;
-    ok &= (r->seed = find_vr(c, "seed")) >= 0;
-    if (!ok) {
-        fmu_free(c, m);
-        return NULL;
-    }
-    return m;
+    return fmu_calloc(c, 1, sizeof(Env));
 }
 
 static void free_waves(Instance *c, Env *m)
@@ -266,24 +224,21 @@ void model_free(Instance *c)
  * core's _configure.  0 on a bad parameter (logged). */
 static int configure(Instance *c, Env *m, const double *p, const int *pint)
 {
-    static const char *const mean_names[3] = {"vc_x_mean", "vc_y_mean", "vc_z_mean"};
-    static const char *const mw_names[3] = {"Mw11", "Mw22", "Mw33"};
-    const Refs *r = &m->vr;
     char b1[32], b2[32];
     for (int i = 0; i < 3; i++) {
-        if (!check_finite(c, mean_names[i], p[r->vc_mean[i]]))
+        if (!check_finite(c, NAME(VR_VC_MEAN[i]), p[VR_VC_MEAN[i]]))
             return 0;
-        m->vc_mean[i] = p[r->vc_mean[i]];
+        m->vc_mean[i] = p[VR_VC_MEAN[i]];
     }
-    if (!check_non_negative(c, "current_sigma", p[r->current_sigma])
-        || !check_positive(c, "current_tau", p[r->current_tau]))
+    if (!check_non_negative(c, "current_sigma", p[VR_current_sigma])
+        || !check_positive(c, "current_tau", p[VR_current_tau]))
         return 0;
-    m->sigma = p[r->current_sigma];
-    m->tau = p[r->current_tau];
-    int seed = pint[r->seed];
+    m->sigma = p[VR_current_sigma];
+    m->tau = p[VR_current_tau];
+    int seed = pint[VR_seed];
     if (!check_whole(c, "seed", seed, 0, 0, 0))
         return 0;
-    double Hs = p[r->Hs], Tp = p[r->Tp], gamma = p[r->gamma];
+    double Hs = p[VR_Hs], Tp = p[VR_Tp], gamma = p[VR_gamma];
     if (!check_non_negative(c, "Hs", Hs) || !check_positive(c, "Tp", Tp)
         || !check_finite(c, "gamma", gamma))
         return 0;
@@ -291,10 +246,10 @@ static int configure(Instance *c, Env *m, const double *p, const int *pint)
         fmu_log(c, fmi2Error, "parameter gamma must be >= 1, got %s", num(b1, gamma));
         return 0;
     }
-    int n = pint[r->n_waves];
+    int n = pint[VR_n_waves];
     if (!check_whole(c, "n_waves", n, 1, MAX_WAVES, 1))
         return 0;
-    double lo = p[r->wave_band_min], hi = p[r->wave_band_max];
+    double lo = p[VR_wave_band_min], hi = p[VR_wave_band_max];
     if (!check_positive(c, "wave_band_min", lo) || !check_positive(c, "wave_band_max", hi))
         return 0;
     if (lo >= hi) {
@@ -302,13 +257,13 @@ static int configure(Instance *c, Env *m, const double *p, const int *pint)
                 "must have min < max", num(b1, lo), num(b2, hi));
         return 0;
     }
-    double beta = p[r->wave_direction];
+    double beta = p[VR_wave_direction];
     if (!check_finite(c, "wave_direction", beta))
         return 0;
     for (int i = 0; i < 3; i++) {
-        if (!check_positive(c, mw_names[i], p[r->Mw[i]]))
+        if (!check_positive(c, NAME(VR_MW[i]), p[VR_MW[i]]))
             return 0;
-        m->Mw[i] = p[r->Mw[i]];
+        m->Mw[i] = p[VR_MW[i]];
     }
 
     /* the sinusoids (draw_waves); kept if drawn from the same values already */
@@ -361,7 +316,7 @@ static int configure(Instance *c, Env *m, const double *p, const int *pint)
 /* The core's _reset_state: v_c(t0) = m + sigma xi_0 from default_rng([seed, 2]). */
 static void reset_state(Instance *c, Env *m)
 {
-    const uint32_t words[2] = {(uint32_t)c->integer[m->vr.seed], 2u};
+    const uint32_t words[2] = {(uint32_t)c->integer[VR_seed], 2u};
     rng_seed_words(&m->s.rng, words, 2);
     for (int i = 0; i < 3; i++)
         m->s.vc[i] = m->vc_mean[i] + m->sigma * rng_standard_normal(&m->s.rng);
@@ -371,9 +326,8 @@ static void reset_state(Instance *c, Env *m)
 /* Outputs at time t from the state and the inputs x, y, z. */
 static void outputs_at(Instance *c, const Env *m, double t)
 {
-    const Refs *r = &m->vr;
     double *v = c->real;
-    double x = v[r->pos[0]], y = v[r->pos[1]], z = v[r->pos[2]];
+    double x = v[VR_x], y = v[VR_y], z = v[VR_z];
     double a_h = 0.0, a_v = 0.0, zeta = 0.0;
     if (m->n > 0) {
         double X = x * m->cos_b + y * m->sin_b;
@@ -392,12 +346,12 @@ static void outputs_at(Instance *c, const Env *m, double t)
         zeta = se;
     }
     for (int i = 0; i < 3; i++)
-        v[r->vc[i]] = m->s.vc[i];
-    v[r->TE[0]] = m->Mw[0] * m->cos_b * a_h;
-    v[r->TE[1]] = m->Mw[1] * m->sin_b * a_h;
-    v[r->TE[2]] = m->Mw[2] * a_v;
-    v[r->TE[3]] = 0.0;
-    v[r->zeta] = zeta;
+        v[VR_VC[i]] = m->s.vc[i];
+    v[VR_TEx] = m->Mw[0] * m->cos_b * a_h;
+    v[VR_TEy] = m->Mw[1] * m->sin_b * a_h;
+    v[VR_TEz] = m->Mw[2] * a_v;
+    v[VR_TEpsi] = 0.0;
+    v[VR_zeta] = zeta;
 }
 
 fmi2Status model_exit_initialization(Instance *c)
@@ -422,18 +376,13 @@ void model_outputs(Instance *c)
 fmi2Status model_do_step(Instance *c, double h)
 {
     Env *m = c->model;
-    const Refs *r = &m->vr;
     /* what the step commits: the outputs at t (the layer has brought them up to date with
      * the inputs before this call) must be finite, as in the pythonfmu FMU */
-    static const char *const out_names[8] = {"vc_x", "vc_y", "vc_z", "TEx", "TEy", "TEz",
-                                             "TEpsi", "zeta"};
-    const int out_vr[8] = {r->vc[0], r->vc[1], r->vc[2], r->TE[0], r->TE[1], r->TE[2],
-                           r->TE[3], r->zeta};
     for (int i = 0; i < 8; i++)
-        if (!isfinite(c->real[out_vr[i]])) {
+        if (!isfinite(c->real[VR_OUT[i]])) {
             char b[32];
             fmu_log(c, fmi2Discard, "Environment: non-finite %s at t = %s; the step would "
-                    "commit a non-finite state (step rejected)", out_names[i], num(b, c->time));
+                    "commit a non-finite state (step rejected)", NAME(VR_OUT[i]), num(b, c->time));
             return fmi2Discard;
         }
     /* v_c(t + h) = m + phi (v_c - m) + sigma sqrt(1 - phi^2) xi */

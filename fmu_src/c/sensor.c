@@ -29,19 +29,30 @@
 #define N_OUT 16                /* outputs: the 12 channels and T*_applied */
 #define N_GROUPS 3
 
-static const char *const GROUPS[N_GROUPS] = {"position", "velocity", "acceleration"};
-static const char *const CHANNELS[N_MEAS] = {
-    "x", "y", "z", "psi", "x_dot", "y_dot", "z_dot", "psi_dot",
-    "x_ddot", "y_ddot", "z_ddot", "psi_ddot"};
-static const char *const OUTPUTS[N_OUT] = {
-    "x", "y", "z", "psi", "x_dot", "y_dot", "z_dot", "psi_dot",
-    "x_ddot", "y_ddot", "z_ddot", "psi_ddot",
-    "Tx_applied", "Ty_applied", "Tz_applied", "Tpsi_applied"};
-
-typedef struct {
-    int in[N_OUT], out[N_OUT];
-    int sigma[N_MEAS], quantum[N_MEAS], delay[N_GROUPS], dropout[N_GROUPS], seed;
-} Refs;
+/* Value references (the generated variables.h): inputs and outputs in the output order
+ * (eta, eta_d, eta_dd, T*_applied), the parameters per channel and per group. */
+static const int VR_IN[N_OUT] = {
+    VR_x_true, VR_y_true, VR_z_true, VR_psi_true,
+    VR_x_dot_true, VR_y_dot_true, VR_z_dot_true, VR_psi_dot_true,
+    VR_x_ddot_true, VR_y_ddot_true, VR_z_ddot_true, VR_psi_ddot_true,
+    VR_Tx_applied_true, VR_Ty_applied_true, VR_Tz_applied_true, VR_Tpsi_applied_true};
+static const int VR_OUT[N_OUT] = {
+    VR_x, VR_y, VR_z, VR_psi, VR_x_dot, VR_y_dot, VR_z_dot, VR_psi_dot,
+    VR_x_ddot, VR_y_ddot, VR_z_ddot, VR_psi_ddot,
+    VR_Tx_applied, VR_Ty_applied, VR_Tz_applied, VR_Tpsi_applied};
+static const int VR_SIGMA[N_MEAS] = {
+    VR_sigma_x, VR_sigma_y, VR_sigma_z, VR_sigma_psi,
+    VR_sigma_x_dot, VR_sigma_y_dot, VR_sigma_z_dot, VR_sigma_psi_dot,
+    VR_sigma_x_ddot, VR_sigma_y_ddot, VR_sigma_z_ddot, VR_sigma_psi_ddot};
+static const int VR_QUANTUM[N_MEAS] = {
+    VR_quantum_x, VR_quantum_y, VR_quantum_z, VR_quantum_psi,
+    VR_quantum_x_dot, VR_quantum_y_dot, VR_quantum_z_dot, VR_quantum_psi_dot,
+    VR_quantum_x_ddot, VR_quantum_y_ddot, VR_quantum_z_ddot, VR_quantum_psi_ddot};
+static const int VR_DELAY[N_GROUPS] = {VR_delay_position, VR_delay_velocity,
+                                       VR_delay_acceleration};
+static const int VR_DROPOUT[N_GROUPS] = {VR_dropout_position, VR_dropout_velocity,
+                                         VR_dropout_acceleration};
+#define NAME(vr) (MODEL_VARS[vr].name)
 
 /* The fixed-size part of the state (the ring of past samples follows it in an FMU state). */
 typedef struct {
@@ -58,7 +69,6 @@ typedef struct {
 } SensorState;
 
 typedef struct {
-    Refs vr;
     SensorState s;
     double *ring;               /* z(j) is row j % depth (N_OUT values a row) */
     double sigma[N_MEAS], quantum[N_MEAS], dropout[N_GROUPS];
@@ -67,15 +77,6 @@ typedef struct {
 } SensorModel;
 
 /* ---------------------------------------------------------------------------------------- */
-
-static int find_vr(Instance *c, const char *name)
-{
-    for (int i = 0; i < N_VARS; i++)
-        if (strcmp(MODEL_VARS[i].name, name) == 0)
-            return i;
-    fmu_log(c, fmi2Fatal, "Sensor: variable %s missing from variables.h", name);
-    return -1;
-}
 
 /* v as the shortest decimal that reads back as v (like Python's repr). */
 static const char *num(char *buf, double v)
@@ -122,34 +123,9 @@ static double quantise(double v, double q)
 
 void *model_new(Instance *c)
 {
-    char name[64];
     SensorModel *m = fmu_calloc(c, 1, sizeof(SensorModel));
     if (m == NULL)
         return NULL;
-    Refs *r = &m->vr;
-    int ok = 1;
-    for (int i = 0; i < N_OUT; i++) {
-        snprintf(name, sizeof name, "%s_true", OUTPUTS[i]);
-        ok &= (r->in[i] = find_vr(c, name)) >= 0;
-        ok &= (r->out[i] = find_vr(c, OUTPUTS[i])) >= 0;
-    }
-    for (int i = 0; i < N_MEAS; i++) {
-        snprintf(name, sizeof name, "sigma_%s", CHANNELS[i]);
-        ok &= (r->sigma[i] = find_vr(c, name)) >= 0;
-        snprintf(name, sizeof name, "quantum_%s", CHANNELS[i]);
-        ok &= (r->quantum[i] = find_vr(c, name)) >= 0;
-    }
-    for (int g = 0; g < N_GROUPS; g++) {
-        snprintf(name, sizeof name, "delay_%s", GROUPS[g]);
-        ok &= (r->delay[g] = find_vr(c, name)) >= 0;
-        snprintf(name, sizeof name, "dropout_%s", GROUPS[g]);
-        ok &= (r->dropout[g] = find_vr(c, name)) >= 0;
-    }
-    ok &= (r->seed = find_vr(c, "seed")) >= 0;
-    if (!ok) {
-        fmu_free(c, m);
-        return NULL;
-    }
     for (int i = 0; i < N_OUT; i++)
         m->group[i] = i < N_MEAS ? i / 4 : 2;
     return m;
@@ -168,27 +144,24 @@ void model_free(Instance *c)
 /* Check the parameters (the core's _configure) and allocate the ring; 0 on a bad one. */
 static int configure(Instance *c, SensorModel *m, const double *p, const int *pint)
 {
-    const Refs *r = &m->vr;
-    char name[64], b[32];
+    char b[32];
     for (int i = 0; i < N_MEAS; i++) {
-        snprintf(name, sizeof name, "sigma_%s", CHANNELS[i]);
-        if (!check_non_negative(c, name, p[r->sigma[i]]))
+        if (!check_non_negative(c, NAME(VR_SIGMA[i]), p[VR_SIGMA[i]]))
             return 0;
-        m->sigma[i] = p[r->sigma[i]];
+        m->sigma[i] = p[VR_SIGMA[i]];
     }
     for (int i = 0; i < N_MEAS; i++) {
-        snprintf(name, sizeof name, "quantum_%s", CHANNELS[i]);
-        if (!check_non_negative(c, name, p[r->quantum[i]]))
+        if (!check_non_negative(c, NAME(VR_QUANTUM[i]), p[VR_QUANTUM[i]]))
             return 0;
-        m->quantum[i] = p[r->quantum[i]];
+        m->quantum[i] = p[VR_QUANTUM[i]];
     }
     int depth = 1;
     m->any_delay = 0;
     for (int g = 0; g < N_GROUPS; g++) {
-        int d = pint[r->delay[g]];
+        int d = pint[VR_DELAY[g]];
         if (d < 0 || d > MAX_DELAY) {
-            fmu_log(c, fmi2Error, "parameter delay_%s must be an integer in 0..%d, got %d",
-                    GROUPS[g], MAX_DELAY, d);
+            fmu_log(c, fmi2Error, "parameter %s must be an integer in 0..%d, got %d",
+                    NAME(VR_DELAY[g]), MAX_DELAY, d);
             return 0;
         }
         m->delay[g] = d;
@@ -197,18 +170,17 @@ static int configure(Instance *c, SensorModel *m, const double *p, const int *pi
             depth = d;
     }
     for (int g = 0; g < N_GROUPS; g++) {
-        double prob = p[r->dropout[g]];
-        snprintf(name, sizeof name, "dropout_%s", GROUPS[g]);
-        if (!check_finite(c, name, prob))
+        double prob = p[VR_DROPOUT[g]];
+        if (!check_finite(c, NAME(VR_DROPOUT[g]), prob))
             return 0;
         if (!(0.0 <= prob && prob < 1.0)) {
-            fmu_log(c, fmi2Error, "parameter %s must be in [0, 1), got %s", name,
+            fmu_log(c, fmi2Error, "parameter %s must be in [0, 1), got %s", NAME(VR_DROPOUT[g]),
                     num(b, prob));
             return 0;
         }
         m->dropout[g] = prob;
     }
-    int seed = pint[r->seed];
+    int seed = pint[VR_seed];
     if (seed < 0) {
         fmu_log(c, fmi2Error, "parameter seed must be an integer >= 0, got %d", seed);
         return 0;
@@ -237,7 +209,7 @@ static void draw(SensorModel *m)
 /* The core's _reset_state. */
 static void reset_state(Instance *c, SensorModel *m)
 {
-    const uint32_t word = (uint32_t)c->integer[m->vr.seed];
+    const uint32_t word = (uint32_t)c->integer[VR_seed];
     rng_seed_words(&m->s.rng, &word, 1);
     memset(m->ring, 0, (size_t)m->s.depth * N_OUT * sizeof(double));
     memset(m->s.y_prev, 0, sizeof m->s.y_prev);
@@ -255,7 +227,7 @@ static void measure(const Instance *c, const SensorModel *m, double *z, double *
     const int64_t k = m->s.k;
     const int64_t rows = m->s.depth;
     for (int i = 0; i < N_OUT; i++) {
-        double v = u[m->vr.in[i]];
+        double v = u[VR_IN[i]];
         if (i < N_MEAS && (m->sigma[i] != 0.0 || m->quantum[i] != 0.0))
             v = quantise(v + m->sigma[i] * n[i], m->quantum[i]);
         z[i] = v;
@@ -278,10 +250,10 @@ static void measure(const Instance *c, const SensorModel *m, double *z, double *
     }
 }
 
-static void put_outputs(Instance *c, const SensorModel *m, const double *y)
+static void put_outputs(Instance *c, const double *y)
 {
     for (int i = 0; i < N_OUT; i++)
-        c->real[m->vr.out[i]] = y[i];
+        c->real[VR_OUT[i]] = y[i];
 }
 
 fmi2Status model_exit_initialization(Instance *c)
@@ -303,7 +275,7 @@ void model_outputs(Instance *c)
     if (m == NULL || !m->s.configured)
         return;
     measure(c, m, z, y);
-    put_outputs(c, m, y);
+    put_outputs(c, y);
 }
 
 fmi2Status model_do_step(Instance *c, double h)
@@ -313,11 +285,11 @@ fmi2Status model_do_step(Instance *c, double h)
     char b[32];
     (void)h;
     measure(c, m, z, y);
-    put_outputs(c, m, y);
+    put_outputs(c, y);
     for (int i = 0; i < N_OUT; i++)
         if (!isfinite(y[i])) {
             fmu_log(c, fmi2Discard, "Sensor: non-finite %s at t = %s; the step would commit a "
-                    "non-finite state (step rejected)", OUTPUTS[i], num(b, c->time));
+                    "non-finite state (step rejected)", NAME(VR_OUT[i]), num(b, c->time));
             return fmi2Discard;
         }
     if (m->any_delay)
