@@ -343,8 +343,12 @@ needs_c_plant = pytest.mark.skipif(not _c_plant_available(),
 
 
 @pytest.fixture(scope="session")
-def c_plant(c_fmus) -> Path:
-    return c_fmus["AuvPlant"]
+def c_plant(tmp_path_factory) -> Path:
+    """The C plant alone (the other C FMUs are not needed here)."""
+    from auvcosim.build.c import build_c_fmus
+
+    return build_c_fmus(tmp_path_factory.mktemp("c_plant"), models=("AuvPlant",),
+                        platforms=("linux64",))["AuvPlant"]
 
 
 @pytest.fixture(scope="session")
@@ -549,3 +553,30 @@ def test_events_that_accumulate_end_the_run(me_fmus, monkeypatch):
     with pytest.raises(RunFailure, match="ball failed at t = 0.5 s: .*more than 200 events in "
                                          "one step"):
         master.run({"ball": unit}, [], start=0.0, stop=2.0, base_step=0.5, steps={})
+
+
+@needs_c_plant
+@pytest.mark.parametrize("unit_class", ["cs", "me"])
+def test_a_c_fmu_in_our_units_logs_through_fmpy_and_has_no_pythonfmu_state(c_plant,
+                                                                            unit_class):
+    """The C plant's printf-style log messages reach the unit's log (fmpy's proxy formats
+    them); a non-finite force is refused with fmi2Discard and the message names the input;
+    pythonfmu's exit-time workaround finds nothing to release in a C binary."""
+    from auvcosim.cosim import fmilog
+    from auvcosim.cosim.fmi import FmuUnit
+    from auvcosim.errors import FmuCallError
+    from auvcosim.model.variables import PLANT
+
+    cls = FmuUnit if unit_class == "cs" else MeUnit
+    unit = cls("plant", c_plant, interface=PLANT)
+    try:
+        assert fmilog.release_pythonfmu(unit.fmu.dll) is False
+        unit.enter_initialization(0.0, 1.0)
+        unit.exit_initialization()
+        index = np.array([PLANT.input_names.index("Ty")])
+        with pytest.raises(FmuCallError, match=r"AuvPlant.fmu: fmi2(SetReal|DoStep).* returned "
+                                               r"discard; log: \[discard\].*Ty"):
+            unit.set_inputs(index, np.array([math.nan]))
+            unit.do_step(0.0, 1e-3)
+    finally:
+        unit.terminate()
