@@ -214,6 +214,7 @@ def test_terminate_simulation_ends_the_run_naming_the_component(me_fmus):
 @pytest.mark.parametrize(("solver", "t_kick", "tol"), [
     ("rk4", 0.255, 1e-11),  # inside a step: the step is split at the event
     ("rk4", 0.25, 1e-11),   # at a communication point: the row there is the left limit
+    ("rk4", 0.25 + 5e-12, 1e-11),  # within our 1e-9 h of a point, beyond the FMU's 1e-12
     ("cvode", 0.255, 1e-7),
 ])
 def test_oscillator_time_event_and_held_input_match_the_closed_form(me_fmus, solver, t_kick,

@@ -126,6 +126,7 @@ class MeUnit(FmuUnit):
         self._cvode: Any = None
         self._next_event: float | None = None
         self._step_events = 0
+        self._handled = math.nan  # the time of the last event iteration
         super().__init__(name, path, md, settings, interface, log_size, beacon, uid)
 
     @staticmethod
@@ -333,11 +334,9 @@ class MeUnit(FmuUnit):
     def _integrate_rk4(self, t: float, end: float, eps: float) -> None:
         tc = t
         while True:
-            if self._next_event is not None and self._next_event <= tc + eps:
+            if self._time_event_due(tc, eps):
                 self._event(tc)
-            stop = end
-            if self._next_event is not None and self._next_event < end - eps:
-                stop = self._next_event
+            stop = self._stop(tc, end, eps)
             n = self._substeps(stop - tc)
             dt = (stop - tc) / n
             z0 = self._indicators(tc) if self.nz else None
@@ -369,8 +368,23 @@ class MeUnit(FmuUnit):
             if stop == end:
                 return
 
+    def _time_event_due(self, tc: float, eps: float) -> bool:
+        """A time event at ``tc`` (within ``eps``) not handled there yet: an FMU that still
+        announces it after its event iteration is integrated up to it exactly (it may use a
+        tighter tolerance than ours), one that announces a past time is ignored until the
+        next step."""
+        te = self._next_event
+        return te is not None and te <= tc + eps and tc != self._handled
+
+    def _stop(self, tc: float, end: float, eps: float) -> float:
+        """Where the stretch from ``tc`` ends: the next time event if it is inside the step,
+        else the step's end."""
+        te = self._next_event
+        return te if te is not None and tc < te < end - eps else end
+
     def _event(self, t: float) -> None:
         """The event iteration at ``t`` (the FMU holds time ``t`` and the states)."""
+        self._handled = t
         self._step_events += 1
         if self._step_events > EVENTS_PER_STEP:
             raise FmuCallError(f"{self.path.name}: more than {EVENTS_PER_STEP} events in one "
@@ -391,11 +405,9 @@ class MeUnit(FmuUnit):
             solver.reset(t)  # the right-hand side jumped with the inputs
         tc = t
         while end - tc > eps:
-            if self._next_event is not None and self._next_event <= tc + eps:
+            if self._time_event_due(tc, eps):
                 self._event(tc)
-            stop = end
-            if self._next_event is not None and self._next_event < end - eps:
-                stop = self._next_event
+            stop = self._stop(tc, end, eps)
             try:
                 root, _, t_ret = solver.step(tc, stop)
             except Exception as exc:  # noqa: BLE001 - fmpy raises RuntimeError/Exception
