@@ -144,12 +144,15 @@ ALONE = [
     {"selection": 1, "forgetting": 1.0, "seed": 4},        # per DOF, fading memory
     {"cost_form": 1, "n_candidates": 100, "seed": 2},      # Gram matrices, joint
     {"cost_form": 1, "selection": 1, "forgetting": 0.5, "alpha": 0.0, "hysteresis": 0.0},
+    {"cost_form": 1, "refine_period": 0.25, "refine_fraction": 0.5, "seed": 3},
+    {"cost_form": 1, "selection": 1, "refine_period": 0.2, "n_candidates": 30},
 ]
 
 
 @pytest.mark.parametrize("params", ALONE, ids=["paper", "n200", "own-force", "forgetting",
                                                "per-dof", "per-dof-forgetting", "gram",
-                                               "gram-per-dof-forgetting"])
+                                               "gram-per-dof-forgetting", "refine",
+                                               "refine-per-dof"])
 def test_alone_on_recorded_inputs_equals_the_pythonfmu_supervisor(c_fmus, built_fmus, recorded,
                                                                    params, tmp_path):
     py = Slave(built_fmus[MODEL], str(tmp_path / "py"), params)
@@ -157,6 +160,12 @@ def test_alone_on_recorded_inputs_equals_the_pythonfmu_supervisor(c_fmus, built_
     py_out, c_out = py.run(recorded), c.run(recorded)
     _compare(c_out, py_out)
     assert py_out[1][-1, 1] >= 1  # switches happen: the comparison is of a changing selection
+    if params.get("refine_period"):  # refinements happen: estimates off the initial bank
+        p = {**SUPERVISOR.defaults(), **params}
+        initial = draw_bank({q: (p[f"{q}_min"], p[f"{q}_max"]) for q in PARAMETER_ORDER},
+                            p["n_candidates"], p["seed"])
+        hats = c_out[0][:, 4:12]
+        assert not np.isin(hats, initial).all(axis=1).all()
     for s in (py, c):
         s.close()
 
@@ -217,8 +226,8 @@ def test_a_bad_parameter_is_fmi2Error_with_the_cores_message(c_fmus, params, tmp
 
 
 @pytest.mark.parametrize("params,name", [
-    ({"cost_form": 1, "refine_period": 0.5}, "refine_period > 0"),
     ({"cost_form": 1, "continuous": 1}, "continuous = 1"),
+    ({"cost_form": 1, "continuous": 1, "selection": 1, "refine_period": 1.0}, "continuous = 1"),
 ])
 def test_a_mode_not_implemented_in_c_is_refused_naming_it(c_fmus, params, name, tmp_path):
     Supervisor(params)  # valid for the numpy core

@@ -59,6 +59,12 @@ static const int BOUND_VR[N_PAR][2] = {
     {VR_D22_min, VR_D22_max}, {VR_M33_min, VR_M33_max}, {VR_D33_min, VR_D33_max},
     {VR_M44_min, VR_M44_max}, {VR_D44_min, VR_D44_max}};
 
+/* for the ordering of a refinement: costs descending, ties by the higher index first */
+typedef struct Ranked {
+    double cost;
+    size_t index;
+} Ranked;
+
 /* The state an FMU state saves, besides the arrays (flat). */
 typedef struct {
     int configured;
@@ -80,6 +86,9 @@ typedef struct {
     double IT_dof[4];
     double G[4][16], gg[4][16];
     int n_points;
+    /* refinement */
+    int seed, n_refinements;
+    double refine_period, refine_fraction, lo[N_PAR], hi[N_PAR];
 } Fixed;
 
 typedef struct {
@@ -90,6 +99,9 @@ typedef struct {
     /* the pending update's arrays: I_new, q_new (as I, q; with cost_form 1 I_new holds the
      * forms' Ie, Ir per DOF, 2 x 4 x n), J (n), J_dof (4 x n, selection 1) */
     double *I_new, *q_new, *J, *J_dof;
+    /* refinement: the bank a refinement pending makes (bank, Mh, Dh, a, b) and scratch */
+    double *alt_bank, *alt_Mh, *alt_Dh, *alt_a, *alt_b, *column;
+    struct Ranked *order;
     /* caches of the step's filter (a pure function of h) */
     int have_filter;
     double filter_h, Ad[2][2], Bd[2];
@@ -107,7 +119,7 @@ typedef struct {
     int rows[4];
     double M[4], D[4];
     double J_loop, e_loop;
-    int changed;
+    int changed, refined;
 } Pending;
 
 /* the size of I and q (doubles) */
@@ -202,11 +214,14 @@ static int check_whole(Instance *c, const char *name, int v, int lo, int hi)
 static void free_arrays(Instance *c, Sup *m)
 {
     double **arrays[] = {&m->bank, &m->Mh, &m->Dh, &m->a, &m->b, &m->I, &m->q, &m->I_new,
-                         &m->q_new, &m->J, &m->J_dof};
+                         &m->q_new, &m->J, &m->J_dof, &m->alt_bank, &m->alt_Mh, &m->alt_Dh,
+                         &m->alt_a, &m->alt_b, &m->column};
     for (size_t k = 0; k < sizeof arrays / sizeof arrays[0]; k++) {
         fmu_free(c, *arrays[k]);
         *arrays[k] = NULL;
     }
+    fmu_free(c, m->order);
+    m->order = NULL;
 }
 
 /* Allocate the arrays of a bank of n (the bank itself included) for the modes of m->f.
@@ -227,6 +242,21 @@ static int alloc_arrays(Instance *c, Sup *m, size_t n)
     m->q_new = fmu_calloc(c, ni ? ni : 1, sizeof(double));
     m->J = fmu_calloc(c, n, sizeof(double));
     m->J_dof = fmu_calloc(c, m->f.selection ? 4 * n : 1, sizeof(double));
+    if (m->f.refine_period > 0) {
+        m->alt_bank = fmu_calloc(c, n * N_PAR, sizeof(double));
+        m->alt_Mh = fmu_calloc(c, n * 4, sizeof(double));
+        m->alt_Dh = fmu_calloc(c, n * 4, sizeof(double));
+        m->alt_a = fmu_calloc(c, n * 4, sizeof(double));
+        m->alt_b = fmu_calloc(c, n * 4, sizeof(double));
+        m->column = fmu_calloc(c, n, sizeof(double));
+        m->order = fmu_calloc(c, n, sizeof(struct Ranked));
+        if (!m->alt_bank || !m->alt_Mh || !m->alt_Dh || !m->alt_a || !m->alt_b || !m->column
+            || !m->order)
+        {
+            fmu_free(c, m->J);  /* reported below */
+            m->J = NULL;
+        }
+    }
     if (!m->bank || !m->Mh || !m->Dh || !m->a || !m->b || !m->I || !m->q || !m->I_new
         || !m->q_new || !m->J || !m->J_dof) {
         free_arrays(c, m);
@@ -776,7 +806,242 @@ static int switch_row(const Sup *m, const double G[4][16], int current, const do
                ? new : current;
 }
 
-/* Supervisor._pending_modes (without refinement and continuous candidates): per-DOF
+/* ------------------------------------------------------------------------ refinement */
+
+/* numpy's pairwise summation (pairwise_sum_DOUBLE) of x[0], x[s], ..., n terms */
+static double pairwise_sum(const double *x, size_t n, size_t s)
+{
+    if (n < 8) {
+        double res = 0.0;
+        for (size_t i = 0; i < n; i++)
+            res += x[i * s];
+        return res;
+    } else if (n <= 128) {
+        double r[8], res;
+        size_t i;
+        for (int j = 0; j < 8; j++)
+            r[j] = x[j * s];
+        for (i = 8; i < n - (n % 8); i += 8)
+            for (int j = 0; j < 8; j++)
+                r[j] += x[(i + j) * s];
+        res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
+        for (; i < n; i++)
+            res += x[i * s];
+        return res;
+    } else {
+        size_t n2 = n / 2;
+        n2 -= n2 % 8;
+        return pairwise_sum(x, n2, s) + pairwise_sum(x + n2 * s, n - n2, s);
+    }
+}
+
+/* numpy's remainder (npy_divmod's modulus: the sign of the divisor) */
+static double np_mod(double a, double b)
+{
+    double mod = fmod(a, b);
+    if (b == 0.0)
+        return mod;
+    if (mod != 0.0) {
+        if ((b < 0) != (mod < 0))
+            mod += b;
+    } else {
+        mod = copysign(0.0, b);
+    }
+    return mod;
+}
+
+static double clip(double x, double lo, double hi)
+{
+    /* np.clip: minimum(maximum(x, lo), hi) (nan stays nan) */
+    double y = (x >= lo || x != x) ? x : lo;
+    return (y <= hi || y != y) ? y : hi;
+}
+
+static int worst_first(const void *pa, const void *pb)
+{
+    const Ranked *a = pa, *b = pb;
+    if (a->cost > b->cost)
+        return -1;
+    if (a->cost < b->cost)
+        return 1;
+    return a->index > b->index ? -1 : a->index < b->index ? 1 : 0;
+}
+
+/* refine.refine of one unit: the k columns cols[] of the bank (n x 8, row major) with costs J
+ * (n), keep (a row never replaced, or -1), the bounds lo, hi (of those columns), draws from
+ * default_rng([seed, number, unit]).  pairwise: the bank's spread is summed as numpy sums a
+ * column that is contiguous (the per-DOF pairs: numpy's bank[:, cols] is column major),
+ * else row after row.  order, column: scratch for n. */
+static void refine_unit(Sup *m, double *bank, const double *J, int keep, const int *cols, int k,
+                        const double *lo, const double *hi, unsigned unit, int pairwise,
+                        Ranked *order, double *column)
+{
+    const Fixed *f = &m->f;
+    size_t n = (size_t)f->n, best = argmin(J, n), n_protected = 1, count, replaced = 0;
+    double j_best = J[best], j_q, shrink, spread[N_PAR], sigma[N_PAR], base[N_PAR];
+    Rng rng;
+    uint32_t words[3];
+    if (keep >= 0 && (size_t)keep != best)
+        n_protected = 2;
+    count = (size_t)floor(f->refine_fraction * (double)n);
+    if (count > n - n_protected)
+        count = n - n_protected;
+    if (count == 0 || n <= n_protected)
+        return;
+    for (size_t i = 0; i < n; i++) {
+        order[i].cost = J[i];
+        order[i].index = i;
+    }
+    qsort(order, n, sizeof(Ranked), worst_first);
+    /* the spread about the best: sqrt(mean((theta - theta_best)^2)) per column */
+    for (int p = 0; p < k; p++)
+        base[p] = bank[best * N_PAR + (size_t)cols[p]];
+    for (int p = 0; p < k; p++) {
+        double s = 0.0;
+        if (pairwise) {
+            for (size_t i = 0; i < n; i++) {
+                double dlt = bank[i * N_PAR + (size_t)cols[p]] - base[p];
+                column[i] = dlt * dlt;
+            }
+            s = 0.0 + pairwise_sum(column, n, 1);
+        } else {
+            for (size_t i = 0; i < n; i++) {
+                double dlt = bank[i * N_PAR + (size_t)cols[p]] - base[p];
+                s = i ? s + dlt * dlt : dlt * dlt;
+            }
+        }
+        spread[p] = sqrt(s / (double)n);
+    }
+    for (size_t r = 0; r < n && replaced < count; r++) {
+        size_t i = order[r].index;
+        if (i == best || (keep >= 0 && i == (size_t)keep))
+            continue;
+        order[replaced++].index = i;    /* the replaced rows, in order (r >= replaced) */
+    }
+    {
+        /* np.min of the replaced costs (nan propagates) */
+        j_q = J[order[0].index];
+        for (size_t r = 1; r < count; r++) {
+            double v = J[order[r].index];
+            if (v != v || j_q != j_q)
+                j_q = NAN;
+            else if (v < j_q)
+                j_q = v;
+        }
+    }
+    shrink = (j_q > 0 && isfinite(j_q)) ? sqrt(j_best / j_q) : 1.0;
+    if (!(shrink < 1.0) && shrink == shrink)
+        shrink = 1.0;   /* min(shrink, 1.0) */
+    for (int p = 0; p < k; p++) {
+        double width = hi[p] - lo[p];
+        sigma[p] = clip(shrink * spread[p], 1e-9 * width, 0.5 * width);
+    }
+    words[0] = (uint32_t)f->seed;
+    words[1] = (uint32_t)f->n_refinements;
+    words[2] = unit;
+    rng_seed_words(&rng, words, 3);
+    for (size_t r = 0; r < count; r++) {
+        size_t i = order[r].index;
+        for (int p = 0; p < k; p++) {
+            double z = rng_standard_normal(&rng);
+            double theta = base[p] + sigma[p] * z;
+            double w = hi[p] - lo[p], out;
+            if (w > 0) {
+                double rm = np_mod(theta - lo[p], 2.0 * w);
+                out = lo[p] + w - fabs(rm - w);
+            } else {
+                out = lo[p];
+            }
+            bank[i * N_PAR + (size_t)cols[p]] = clip(out, lo[p], hi[p]);
+        }
+    }
+}
+
+/* costs.quadratic_forms: every candidate's (int e^2 clipped at 0, int r^2) per DOF from the
+ * Gram matrices, into Ie, Ir (4 x n each) */
+static void quadratic_forms(const Sup *m, const double G4[4][16], double *Ie, double *Ir)
+{
+    size_t n = (size_t)m->f.n;
+    for (int d = 0; d < 4; d++) {
+        const double *G = G4[d];
+        double ge[6], gr[3];
+        ge[0] = G[0], ge[1] = G[1], ge[2] = G[5], ge[3] = G[2], ge[4] = G[6], ge[5] = G[10];
+        gr[0] = G[3], gr[1] = G[7], gr[2] = 2.0 * G[11] + G[15];
+        for (size_t i = 0; i < n; i++) {
+            double a = m->a[i * 4 + d], b = m->b[i * 4 + d];
+            double mono[6], Re, Rr;
+            mono[0] = a * a;
+            mono[1] = 2.0 * a * b;
+            mono[2] = b * b;
+            mono[3] = 2.0 * a;
+            mono[4] = 2.0 * b;
+            mono[5] = 1.0;
+            Re = ge[0] * mono[0];
+            for (int k = 1; k < 6; k++)
+                Re = Re + ge[k] * mono[k];
+            Rr = gr[0] * mono[3] + gr[1] * mono[4] + gr[2] * mono[5];
+            Ie[d * n + i] = Re < 0.0 ? 0.0 : Re;
+            Ir[d * n + i] = Re + Rr;
+        }
+    }
+}
+
+/* Supervisor._refine_due, at the current communication point c->time */
+static int refine_due(const Instance *c, const Fixed *f)
+{
+    double P = f->refine_period;
+    return P > 0 && f->started
+           && c->time >= f->t_start + (f->n_refinements + 1) * P - 1e-9 * P;
+}
+
+/* exchange the committed bank arrays with the alternative ones */
+static void swap_bank(Sup *m)
+{
+    double *t;
+    t = m->bank, m->bank = m->alt_bank, m->alt_bank = t;
+    t = m->Mh, m->Mh = m->alt_Mh, m->alt_Mh = t;
+    t = m->Dh, m->Dh = m->alt_Dh, m->alt_Dh = t;
+    t = m->a, m->a = m->alt_a, m->alt_a = t;
+    t = m->b, m->b = m->alt_b, m->alt_b = t;
+}
+
+/* Supervisor._refine: the refined bank (number n_refinements) into the alternative arrays,
+ * from the costs of the current bank (Ie, Ir per DOF; J and J_dof are used as scratch). */
+static void refine_bank(Sup *m, const Pending *p, const double *Ie, const double *Ir)
+{
+    const Fixed *f = &m->f;
+    size_t n = (size_t)f->n;
+    memcpy(m->alt_bank, m->bank, n * N_PAR * sizeof(double));
+    if (f->selection == 0) {
+        static const int all[N_PAR] = {0, 1, 2, 3, 4, 5, 6, 7};
+        double aIT = f->alpha * p->IT;
+        for (size_t i = 0; i < n; i++)
+            m->J[i] = (((Ie[i] + Ie[n + i]) + Ie[2 * n + i]) + Ie[3 * n + i] + aIT)
+                      / ((((Ir[i] + Ir[n + i]) + Ir[2 * n + i]) + Ir[3 * n + i]) + f->rho);
+        refine_unit(m, m->alt_bank, m->J, f->loop_rows[0], all, N_PAR, f->lo, f->hi, 0, 0,
+                    m->order, m->column);
+    } else {
+        for (int d = 0; d < 4; d++) {
+            int cols[2];
+            double lo[2], hi[2], aIT = f->alpha * p->IT_dof[d];
+            cols[0] = M_COL[d];
+            cols[1] = D_COL[d];
+            for (int k = 0; k < 2; k++) {
+                lo[k] = f->lo[cols[k]];
+                hi[k] = f->hi[cols[k]];
+            }
+            for (size_t i = 0; i < n; i++)
+                m->J[i] = (Ie[d * n + i] + aIT) / (Ir[d * n + i] + f->rho);
+            refine_unit(m, m->alt_bank, m->J, f->loop_rows[d], cols, 2, lo, hi, (unsigned)d, 1,
+                        m->order, m->column);
+        }
+    }
+    swap_bank(m);
+    bank_arrays(m);             /* Mh, Dh, a, b of the refined bank */
+    swap_bank(m);
+}
+
+/* Supervisor._pending_modes (without continuous candidates): per-DOF
  * selection and/or the Gram matrices.  F: the filtered channels (3 x 4). */
 static void pending_modes(const Instance *c, Sup *m, Pending *p, const double *force,
                           double h, double delta, double w_T)
@@ -787,6 +1052,7 @@ static void pending_modes(const Instance *c, Sup *m, Pending *p, const double *f
     size_t n = (size_t)f->n;
     double *Ie = m->I_new, *Ir = m->I_new + 4 * n;      /* (4, n) each */
     const double half_h = 0.5 * h;
+    p->refined = 0;
     for (int d = 0; d < 4; d++)
         p->IT_dof[d] = delta * f->IT_dof[d] + w_T * (force[d] * force[d]);
     if (f->cost_form) {
@@ -810,27 +1076,12 @@ static void pending_modes(const Instance *c, Sup *m, Pending *p, const double *f
                         p->G[d][at] = delta * f->G[d][at] + half_h * (delta * f->gg[d][at] + gg);
                 }
         }
-        for (int d = 0; d < 4; d++) {
-            const double *G = p->G[d];
-            double ge[6], gr[3];
-            ge[0] = G[0], ge[1] = G[1], ge[2] = G[5], ge[3] = G[2], ge[4] = G[6], ge[5] = G[10];
-            gr[0] = G[3], gr[1] = G[7], gr[2] = 2.0 * G[11] + G[15];
-            for (size_t i = 0; i < n; i++) {
-                double a = m->a[i * 4 + d], b = m->b[i * 4 + d];
-                double mono[6], Re, Rr;
-                mono[0] = a * a;
-                mono[1] = 2.0 * a * b;
-                mono[2] = b * b;
-                mono[3] = 2.0 * a;
-                mono[4] = 2.0 * b;
-                mono[5] = 1.0;
-                Re = ge[0] * mono[0];
-                for (int k = 1; k < 6; k++)
-                    Re = Re + ge[k] * mono[k];
-                Rr = gr[0] * mono[3] + gr[1] * mono[4] + gr[2] * mono[5];
-                Ie[d * n + i] = Re < 0.0 ? 0.0 : Re;
-                Ir[d * n + i] = Re + Rr;
-            }
+        quadratic_forms(m, (const double (*)[16])p->G, Ie, Ir);
+        if (refine_due(c, f)) {
+            refine_bank(m, p, Ie, Ir);
+            swap_bank(m);       /* the rest of this update runs on the refined bank */
+            quadratic_forms(m, (const double (*)[16])p->G, Ie, Ir);
+            p->refined = 1;
         }
     } else {
         /* each candidate's own integrals, per DOF (I, q: 2 x 4 x n) */
@@ -912,6 +1163,8 @@ static void pending_modes(const Instance *c, Sup *m, Pending *p, const double *f
                       || p->D[d] != f->loop_D[d];
     p->selected = f->selection == 0 && p->rows[0] >= 0 ? p->rows[0] : -1;
     force_of(c, m, p->M, p->D, p->T);
+    if (p->refined)
+        swap_bank(m);           /* the committed bank stays until the step commits */
 }
 
 /* The update from the committed state to the current inputs (Supervisor._pending and
@@ -924,6 +1177,7 @@ static void pending(const Instance *c, Sup *m, Pending *p)
     size_t n = (size_t)f->n;
     double force[4] = {0.0, 0.0, 0.0, 0.0};
     double h = 0.0, delta = 1.0, w_T = 0.0;
+    p->refined = 0;
     if (f->started) {
         double ch[12], rel[4], ff;
         h = f->h_last;
@@ -1141,7 +1395,7 @@ static int configure(Instance *c, Sup *m)
     /* what this file does not implement (after the checks: a bad value is named as such) */
     {
         static const struct { int vr; const char *what; } modes[] = {
-            {VR_continuous, "continuous = 1"}, {VR_refine_period, "refine_period > 0"}};
+            {VR_continuous, "continuous = 1"}};
         for (size_t k = 0; k < sizeof modes / sizeof modes[0]; k++) {
             int on = modes[k].vr == VR_refine_period ? r[VR_refine_period] > 0
                                                      : in[modes[k].vr] != 0;
@@ -1161,6 +1415,13 @@ static int configure(Instance *c, Sup *m)
     f->measured_force = in[VR_measured_force];
     f->selection = in[VR_selection];
     f->cost_form = in[VR_cost_form];
+    f->seed = in[VR_seed];
+    f->refine_period = r[VR_refine_period];
+    f->refine_fraction = r[VR_refine_fraction];
+    for (int p = 0; p < N_PAR; p++) {
+        f->lo[p] = need_bounds ? lo[p] : 0.0;
+        f->hi[p] = need_bounds ? hi[p] : 0.0;
+    }
     m->have_filter = 0;
     if (bank_file[0] != '\0') {
         if (!load_bank(c, m, bank_file))
@@ -1205,6 +1466,7 @@ static void reset_state(Sup *m)
     memset(f->G, 0, sizeof f->G);
     memset(f->gg, 0, sizeof f->gg);
     f->n_points = 0;
+    f->n_refinements = 0;
 }
 
 void model_outputs(Instance *c)
@@ -1259,6 +1521,10 @@ fmi2Status model_do_step(Instance *c, double h)
             memcpy(f->G, p.G, sizeof f->G);
             memcpy(f->gg, p.gg, sizeof f->gg);
         }
+        if (p.refined) {
+            swap_bank(m);
+            f->n_refinements++;
+        }
         f->n_points++;
     }
     if (!f->cost_form) {
@@ -1275,7 +1541,14 @@ fmi2Status model_do_step(Instance *c, double h)
     if (!f->started)
         f->t_start = c->time;
     f->started = 1;
-    model_outputs(c);           /* at t + h, for the inputs still set */
+    {
+        /* the outputs at t + h for the inputs still set (the layer advances the time after
+         * this call; a refinement due then is decided at t + h) */
+        double t = c->time;
+        c->time = t + h;
+        model_outputs(c);
+        c->time = t;
+    }
     return fmi2OK;
 }
 
