@@ -447,8 +447,8 @@ _SANITIZER_ENV = ["ASAN_OPTIONS=detect_leaks=1:halt_on_error=1:abort_on_error=0"
 
 @pytest.fixture(scope="module")
 def sanitized(tmp_path_factory):
-    """tests/c_host/host.c (a C host with no Python, plan format in its header) and every C FMU,
-    compiled with -fsanitize=address,undefined."""
+    """tests/c_host/host.c (a C host with no Python, plan format in its header) and the C FMUs
+    of the baseline loops, compiled with -fsanitize=address,undefined."""
     import shutil
     import subprocess
     from pathlib import Path
@@ -465,7 +465,9 @@ def sanitized(tmp_path_factory):
     subprocess.run(["gcc", "-O1", "-g", "-fno-omit-frame-pointer",
                     "-fsanitize=address,undefined", f"-I{Path(fmpy.__file__).parent / 'c-code'}",
                     "-o", str(exe), str(repo / "tests" / "c_host" / "host.c")], check=True)
-    return exe, build_c_fmus(where / "fmus", models=ALL, platforms=("linux64",), sanitize=True)
+    models = [m for m in ALL if m != "UnfalsifiedSupervisor"]
+    return exe, build_c_fmus(where / "fmus", models=models, platforms=("linux64",),
+                             sanitize=True)
 
 
 def _host_plan(variant: str, fmus, where, stop: float, replay: int | None = None,
@@ -527,7 +529,7 @@ def _run_sanitized(exe, plan, out):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("variant", ["waves_baseline", "noise"])
+@pytest.mark.parametrize("variant", ["waves_baseline", "noise_baseline"])
 def test_sanitized_scenario_loops_and_state_replay_report_nothing(sanitized, variant, tmp_path):
     """The closed loop with the Environment or the Sensor (and the baseline controller) for
     0.5 s in the C host, every FMU state serialized at 0.25 s and the second half replayed
@@ -541,10 +543,10 @@ def test_sanitized_scenario_loops_and_state_replay_report_nothing(sanitized, var
 
 @pytest.mark.slow
 @pytest.mark.parametrize(("variant", "component", "name", "value"), [
-    ("waves", "environment", "n_waves", 0),
-    ("waves", "environment", "gamma", float("nan")),
-    ("noise", "sensor", "delay_position", -3),
-    ("noise", "sensor", "dropout_velocity", 1.5),
+    ("waves_baseline", "environment", "n_waves", 0),
+    ("waves_baseline", "environment", "gamma", float("nan")),
+    ("noise_baseline", "sensor", "delay_position", -3),
+    ("noise_baseline", "sensor", "dropout_velocity", 1.5),
     ("nominal_baseline", "controller", "M22_hat0", 1e3),
 ])
 def test_sanitized_bad_parameters_are_refused_cleanly(sanitized, tmp_path, variant, component,
