@@ -211,14 +211,16 @@ def test_terminate_simulation_ends_the_run_naming_the_component(me_fmus):
     assert f"t = {t2:.4f}"[:-1] in str(exc.value)
 
 
-@pytest.mark.parametrize(("solver", "t_kick", "tol"), [
-    ("rk4", 0.255, 1e-11),  # inside a step: the step is split at the event
-    ("rk4", 0.25, 1e-11),   # at a communication point: the row there is the left limit
-    ("rk4", 0.25 + 5e-12, 1e-11),  # within our 1e-9 h of a point, beyond the FMU's 1e-12
-    ("cvode", 0.255, 1e-7),
+@pytest.mark.parametrize(("solver", "t_kick", "tol", "events"), [
+    ("rk4", 0.255, 1e-11, 1),  # inside a step: the step is split at the event
+    ("rk4", 0.25, 1e-11, 1),   # at a communication point: the row there is the left limit
+    # within our 1e-9 h of a point but beyond the FMU's 1e-12: an event iteration at the
+    # point (the FMU does nothing yet), then 5e-12 s of integration and the event itself
+    ("rk4", 0.25 + 5e-12, 1e-11, 2),
+    ("cvode", 0.255, 1e-7, 1),
 ])
 def test_oscillator_time_event_and_held_input_match_the_closed_form(me_fmus, solver, t_kick,
-                                                                    tol):
+                                                                    tol, events):
     """The force is set at each point and held over the step (the closed form holds it too);
     RK4 at h_int = 1 ms (w h = 2e-3: error ~1e-14), CVode at rtol 1e-10."""
     osc = MeUnit("osc", me_fmus["Osc"], settings={"t_kick": t_kick, "kick": 0.5},
@@ -230,7 +232,7 @@ def test_oscillator_time_event_and_held_input_match_the_closed_form(me_fmus, sol
     exact = oscillator_rows(times, 1.0 + np.sin(3.0 * times), t_kick, 0.5)
     np.testing.assert_allclose(res["osc.x"], exact[:, 0], rtol=0, atol=tol)
     np.testing.assert_allclose(res["osc.v"], exact[:, 1], rtol=0, atol=tol)
-    assert osc.events == 1
+    assert osc.events == events
     # the comparison has teeth: without the kick, or with the force of the step's end
     no_kick = oscillator_rows(times, 1.0 + np.sin(3.0 * times), 99.0, 0.0)
     assert np.max(np.abs(no_kick[:, 1] - res["osc.v"])) > 0.4
