@@ -273,12 +273,20 @@ def test_me_model_structure_declares_states_derivatives_and_feedthrough(c_fmus):
     for d in DOF:
         assert by_name[f"{d}_dot"].derivative is by_name[d]
         assert by_name[f"{d}_ddot"].derivative is by_name[f"{d}_dot"]
-    outputs = {u.variable.name: {v.name for v in u.dependencies} for u in md.outputs}
+    # the outputs depend on the inputs in ME only: undeclared ("every known") in Outputs, the
+    # acceleration's exact dependencies in Derivatives, those at initialization exactly too
+    assert [u.variable.name for u in md.outputs] == [v.name for v in PLANT.outputs]
+    assert all(u.dependencies is None for u in md.outputs)
+    derivatives = {u.variable.name: {v.name for v in u.dependencies} for u in md.derivatives}
+    initial = {u.variable.name: {v.name for v in u.dependencies} for u in md.initialUnknowns}
+    parameters = {v.name for v in PLANT.parameters}
     for d in DOF:
         expected = {f"{d}_dot", f"T{d}", f"TE{d}"} | ({f"vc_{d}"} if d != "psi" else set())
-        assert outputs[f"{d}_ddot"] == expected
-        assert outputs[f"T{d}_applied"] == {f"T{d}"}
-        assert outputs[d] == {d}
+        assert derivatives[f"{d}_ddot"] == expected
+        assert derivatives[f"{d}_dot"] == {f"{d}_dot"}
+        assert initial[f"{d}_ddot"] == (expected - {f"{d}_dot"}) | parameters
+        assert initial[f"T{d}_applied"] == {f"T{d}"} | parameters
+        assert initial[d] == parameters
     traj = read_model_description(str(c_fmus["ReferenceTrajectory"]))
     assert traj.modelExchange is not None and not traj.derivatives
     for m in ("AuvPlant", "ReferenceTrajectory"):

@@ -259,10 +259,13 @@ def _me_structure(root: ET.Element, itf: Interface) -> None:
     structure = root.find("ModelStructure")
     assert structure is not None
     structure.clear()
+    # One ModelStructure serves both interfaces (FMI 2.0 has no other): the outputs' direct
+    # dependencies differ (CS: on no input at a communication point; ME: eta_dd and T*_applied
+    # on T, TE, vc at every instant), so Outputs leaves them undeclared ("may depend on every
+    # known", true of both), and Derivatives and InitialUnknowns give them exactly.
     outputs = ET.SubElement(structure, "Outputs")
     for name in itf.output_names:
-        ET.SubElement(outputs, "Unknown", index=str(index[name]),
-                      dependencies=" ".join(str(i) for i in sorted(index[n] for n in deps[name])))
+        ET.SubElement(outputs, "Unknown", index=str(index[name]))
     if states:
         derivatives = ET.SubElement(structure, "Derivatives")
         for d in DOF:
