@@ -228,8 +228,8 @@ BAD = [
 @pytest.mark.parametrize("model,params,name", BAD,
                          ids=[f"{m}-{n}-{i}" for i, (m, _, n) in enumerate(BAD)])
 def test_a_bad_parameter_is_fmi2Error_naming_it(c_fmus, model, params, name):
-    # the numpy core refuses it too, naming the same variable (the two implementations agree)
-    with pytest.raises(ParameterError, match=name):
+    # the numpy core refuses it too, naming the same variable
+    with pytest.raises(ParameterError, match=name) as refused:
         CORES[model](params)
     messages = []
 
@@ -243,6 +243,7 @@ def test_a_bad_parameter_is_fmi2Error_naming_it(c_fmus, model, params, name):
     errors = [m for s, m in messages if s == 3]
     assert any(name in m for m in errors), messages
     assert all(len(m.splitlines()) == 1 for m in errors)
+    assert str(refused.value) in errors  # word for word the core's message
 
 
 def test_a_step_that_would_commit_non_finite_outputs_is_discarded(c_fmus, py_fmus):

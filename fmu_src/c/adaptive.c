@@ -63,14 +63,59 @@ typedef struct {
 
 /* ---------------------------------------------------------------------------------------- */
 
-/* v as the shortest decimal that reads back as v (like Python's repr). */
+/* v as Python's repr(v) writes it (the shortest digits that read back as v; an exponent below
+ * 1e-4 and from 1e16; ".0" on a whole number), so a message reads like the numpy core's. */
 static const char *num(char *buf, double v)
 {
-    for (int p = 15; p <= 17; p++) {
-        snprintf(buf, 32, "%.*g", p, v);
-        if (strtod(buf, NULL) == v || v != v)
+    char e[40], digits[20];
+    int p, nd = 0;
+    if (v != v)
+        return strcpy(buf, "nan");
+    if (isinf(v))
+        return strcpy(buf, v > 0 ? "inf" : "-inf");
+    for (p = 1; p < 17; p++) {
+        snprintf(e, sizeof e, "%.*e", p - 1, v);
+        if (strtod(e, NULL) == v)
             break;
     }
+    snprintf(e, sizeof e, "%.*e", p - 1, v);   /* [-]d.ddde[+-]xx */
+    const char *s = e + (e[0] == '-');
+    for (; *s != 'e'; s++)
+        if (*s != '.')
+            digits[nd++] = *s;
+    int x = atoi(s + 1);
+    char *o = buf;
+    if (e[0] == '-')
+        *o++ = '-';
+    if (x < -4 || x >= 16) {
+        *o++ = digits[0];
+        if (nd > 1) {
+            *o++ = '.';
+            memcpy(o, digits + 1, (size_t)nd - 1);
+            o += nd - 1;
+        }
+        sprintf(o, "e%c%02d", x < 0 ? '-' : '+', x < 0 ? -x : x);
+        return buf;
+    }
+    if (x < 0) {
+        *o++ = '0';
+        *o++ = '.';
+        for (int i = 0; i < -x - 1; i++)
+            *o++ = '0';
+        memcpy(o, digits, (size_t)nd);
+        o += nd;
+    } else {
+        for (int i = 0; i <= x; i++)
+            *o++ = i < nd ? digits[i] : '0';
+        *o++ = '.';
+        if (nd > x + 1) {
+            memcpy(o, digits + x + 1, (size_t)(nd - x - 1));
+            o += nd - x - 1;
+        } else {
+            *o++ = '0';
+        }
+    }
+    *o = '\0';
     return buf;
 }
 
