@@ -37,7 +37,7 @@ sys.path.insert(0, str(HERE))
 
 import run as common  # noqa: E402  (benchmarks/run.py: the shared drivers)
 
-from auvcosim.build import build_fmus  # noqa: E402
+from auvcosim.build import MODELS, build_fmus  # noqa: E402
 from auvcosim.build.c import build_c_fmus  # noqa: E402
 from auvcosim.simulation import simulate, split_settings  # noqa: E402
 from auvcosim.ssp import load_system  # noqa: E402
@@ -48,10 +48,10 @@ KINDS = ("c", "python")
 
 
 def _build(scratch: Path) -> dict[str, Path]:
-    """kind -> packed .ssp of the paper's loop."""
+    """kind -> packed .ssp of the paper's loop (every model: the .ssp holds every variant)."""
     out = {}
-    fmus = {"python": build_fmus(scratch / "fmus", common.REPO / "fmu_src", models=LOOP),
-            "c": build_c_fmus(scratch / "fmus-c", models=LOOP, platforms=("linux64",))}
+    fmus = {"python": build_fmus(scratch / "fmus", common.REPO / "fmu_src", models=MODELS),
+            "c": build_c_fmus(scratch / "fmus-c", models=MODELS, platforms=("linux64",))}
     for kind, built in fmus.items():
         folder = Path(next(iter(built.values()))).parent
         out[kind] = pack(scratch / f"loop-{kind}.ssp", folder, common.REPO / "ssp")
