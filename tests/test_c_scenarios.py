@@ -272,6 +272,79 @@ def test_a_step_that_would_commit_non_finite_outputs_is_discarded(c_fmus, py_fmu
         fmu.freeInstance()
 
 
+@pytest.mark.parametrize("model,params", [
+    ("Environment", {**CURRENT, **WAVES}),
+    ("Sensor", {**NOISE, "delay_velocity": 2}),
+    ("AdaptiveController", {}),
+])
+def test_refused_steps_leave_the_state_as_it_was(c_fmus, model, params, tmp_path):
+    """A non-finite input, h <= 0, a step from another time and one past the stop time are
+    each refused with fmi2Discard and a message; the run then goes on exactly as one that
+    never tried them (the random streams did not advance)."""
+    from fmpy import extract
+
+    path = str(c_fmus[model])
+    md = read_model_description(path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    itf = INTERFACES[model]
+    unzipped = extract(path, unzipdir=str(tmp_path / "x"))
+    ins, outs = [vr[n] for n in itf.input_names], [vr[n] for n in itf.output_names]
+    signals = _signals(model)
+
+    from fmpy.fmi2 import (
+        calloc,
+        fmi2CallbackAllocateMemoryTYPE,
+        fmi2CallbackFreeMemoryTYPE,
+        fmi2CallbackFunctions,
+        fmi2CallbackLoggerTYPE,
+        free,
+    )
+
+    logged: list[tuple[int, str]] = []
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(
+        lambda env, name, status, category, message: logged.append((status, message.decode())))
+    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+
+    def run(tries: bool) -> list[list[float]]:
+        logged.clear()
+        refused = 0
+        fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped,
+                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName=model)
+        fmu.instantiate(callbacks=callbacks)
+        fmu.setupExperiment(startTime=0.0, stopTime=20 * H)
+        fmu.enterInitializationMode()
+        for k, v in params.items():
+            if itf[k].type == "Integer":
+                fmu.setInteger([vr[k]], [int(v)])
+            else:
+                fmu.setReal([vr[k]], [float(v)])
+        fmu.exitInitializationMode()
+        rows = []
+        for k in range(20):
+            u = [float(signals[n][k]) for n in itf.input_names]
+            if tries and k in (3, 11):
+                for t, h, bad in ((k * H, H, float("nan")), (k * H, 0.0, None),
+                                  (k * H + 0.5 * H, H, None), (k * H, 30 * H, None)):
+                    fmu.setReal(ins, [bad if bad is not None else x for x in u])
+                    with pytest.raises(FMICallException) as exc:
+                        fmu.doStep(t, h)
+                    assert exc.value.status == 2  # fmi2Discard
+                    refused += 1
+            fmu.setReal(ins, u)
+            fmu.doStep(k * H, H)
+            rows.append(fmu.getReal(outs))
+        fmu.terminate()
+        fmu.freeInstance()
+        assert refused == (8 if tries else 0)
+        assert sum(status == 2 for status, _ in logged) == refused
+        assert all(len(m.splitlines()) == 1 for _, m in logged)
+        return rows
+
+    assert run(True) == run(False)
+
+
 # ---------------------------------------------------------------------------- FMU state
 
 
