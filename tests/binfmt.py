@@ -1,8 +1,10 @@
 """What a shared library exports and needs, read from the file itself (no toolchain needed).
 
-* :func:`pe_exports`: the names in the export directory of a PE32+ DLL (Windows);
-* :func:`macho_exports`: the names in the export trie (``LC_DYLD_INFO[_ONLY]`` or
-  ``LC_DYLD_EXPORTS_TRIE``) of a 64-bit Mach-O dylib, without the leading underscore;
+* :func:`pe_exports` and :func:`pe_imports`: the names in the export directory and the DLLs of
+  the import directory of a PE32+ DLL (Windows);
+* :func:`macho_exports` and :func:`macho_dylibs`: the names in the export trie
+  (``LC_DYLD_INFO[_ONLY]`` or ``LC_DYLD_EXPORTS_TRIE``) of a 64-bit Mach-O dylib, without the
+  leading underscore, and the libraries it loads (``LC_LOAD_DYLIB``);
 * :func:`elf_exports` and :func:`elf_needed`: the defined global dynamic symbols and the
   ``DT_NEEDED`` entries of a 64-bit little-endian ELF shared object (Linux);
 * :func:`exports`: by the file's magic.
@@ -15,7 +17,8 @@ from __future__ import annotations
 import struct
 from pathlib import Path
 
-__all__ = ["pe_exports", "macho_exports", "elf_exports", "elf_needed", "exports"]
+__all__ = ["pe_exports", "pe_imports", "macho_exports", "macho_dylibs", "elf_exports",
+           "elf_needed", "exports"]
 
 
 def _cstring(data: bytes, at: int) -> str:
@@ -26,8 +29,8 @@ def _cstring(data: bytes, at: int) -> str:
 # ------------------------------------------------------------------------------------- PE
 
 
-def pe_exports(data: bytes) -> set[str]:
-    """Exported names of a PE32+ image."""
+def _pe_directory(data: bytes, entry: int):
+    """(file offset of data directory ``entry`` or None, RVA -> file offset)."""
     if data[:2] != b"MZ":
         raise ValueError("not a PE file (no MZ header)")
     (pe,) = struct.unpack_from("<I", data, 0x3C)
@@ -41,11 +44,7 @@ def pe_exports(data: bytes) -> set[str]:
     if magic != 0x20B:
         raise ValueError(f"not a PE32+ image (optional header magic {magic:#x})")
     (n_dirs,) = struct.unpack_from("<I", data, opt + 108)
-    if n_dirs < 1:
-        return set()
-    export_rva, export_size = struct.unpack_from("<II", data, opt + 112)
-    if export_rva == 0:
-        return set()
+    rva = struct.unpack_from("<I", data, opt + 112 + 8 * entry)[0] if n_dirs > entry else 0
     sections = []
     for i in range(n_sections):
         s = opt + opt_size + 40 * i
@@ -58,7 +57,14 @@ def pe_exports(data: bytes) -> set[str]:
                 return rva - vaddr + raw
         raise ValueError(f"RVA {rva:#x} is in no section")
 
-    d = offset(export_rva)
+    return (offset(rva) if rva else None), offset
+
+
+def pe_exports(data: bytes) -> set[str]:
+    """Exported names of a PE32+ image."""
+    d, offset = _pe_directory(data, 0)
+    if d is None:
+        return set()
     (n_names,) = struct.unpack_from("<I", data, d + 24)
     (names_rva,) = struct.unpack_from("<I", data, d + 32)
     names = set()
@@ -66,6 +72,19 @@ def pe_exports(data: bytes) -> set[str]:
         (name_rva,) = struct.unpack_from("<I", data, offset(names_rva) + 4 * i)
         names.add(_cstring(data, offset(name_rva)))
     return names
+
+
+def pe_imports(data: bytes) -> list[str]:
+    """The DLLs of the import directory of a PE32+ image, in order."""
+    d, offset = _pe_directory(data, 1)
+    dlls: list[str] = []
+    while d is not None:
+        fields = struct.unpack_from("<IIIII", data, d)  # one import descriptor
+        if not any(fields):
+            break
+        dlls.append(_cstring(data, offset(fields[3])))
+        d += 20
+    return dlls
 
 
 # --------------------------------------------------------------------------------- Mach-O
@@ -126,6 +145,25 @@ def macho_exports(data: bytes) -> set[str]:
             return {n[1:] if n.startswith("_") else n for n in _trie(data, off, off + length)}
         at += size
     return set()
+
+
+_LC_LOAD_DYLIB = 0xC
+
+
+def macho_dylibs(data: bytes) -> list[str]:
+    """The libraries a 64-bit Mach-O file loads (``LC_LOAD_DYLIB``), in order."""
+    (magic,) = struct.unpack_from("<I", data, 0)
+    if magic != 0xFEEDFACF:
+        raise ValueError(f"not a 64-bit Mach-O file (magic {magic:#x})")
+    (ncmds,) = struct.unpack_from("<I", data, 16)
+    at, libs = 32, []
+    for _ in range(ncmds):
+        cmd, size = struct.unpack_from("<II", data, at)
+        if cmd == _LC_LOAD_DYLIB:
+            (name_offset,) = struct.unpack_from("<I", data, at + 8)
+            libs.append(_cstring(data, at + name_offset))
+        at += size
+    return libs
 
 
 # ------------------------------------------------------------------------------------ ELF

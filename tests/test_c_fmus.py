@@ -358,6 +358,11 @@ def test_cross_compiled_binaries_export_every_fmi2_function(cross):
         exported = binfmt.macho_exports(dylib)
         assert functions <= exported and exported - functions <= linker, model
         assert dll[:2] == b"MZ" and dylib[:4] == b"\xcf\xfa\xed\xfe"
+        # what they load: the Windows kernel and Universal C Runtime; macOS's libSystem
+        imports = binfmt.pe_imports(dll)
+        assert "KERNEL32.dll" in imports, imports
+        assert all(d == "KERNEL32.dll" or d.startswith("api-ms-win-crt-") for d in imports)
+        assert binfmt.macho_dylibs(dylib) == ["/usr/lib/libSystem.B.dylib"]
 
 
 @pytest.mark.slow
