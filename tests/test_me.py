@@ -519,6 +519,10 @@ def test_the_c_loop_packs_and_runs_with_its_plant_as_me(c_fmus, tmp_path):
         me = simulate(out, interfaces={"plant": "me"}, **kw)
         assert _relative_difference(me, cs, _plant_columns(cs)) < 1e-11, variant
         np.testing.assert_array_equal(me["supervisor.selected"], cs["supervisor.selected"])
+    # the trajectory is a closed form with no continuous states: as ME it is the CS one
+    both = simulate(out, stop_time=1.0, interfaces={"plant": "me", "trajectory": "me"})
+    plant_only = simulate(out, stop_time=1.0, interfaces={"plant": "me"})
+    np.testing.assert_array_equal(both.data, plant_only.data)
 
 
 def test_an_fmu_that_refuses_its_parameters_is_bad_input(me_fmus, tmp_path, capsys):
