@@ -7,8 +7,9 @@
 * The Environment against the closed form of one sinusoid.
 * Bad parameters give fmi2Error naming the variable (and the numpy core refuses them too); a
   step that would commit a non-finite output is discarded by both kinds.
-* The FMU state round trips, also into a fresh instance; two instances in one process keep
-  their own state; the source FMU compiles with fmpy's CMake project.
+* Refused steps (non-finite input, h <= 0, another time, past the stop time) leave the state
+  as it was; the FMU state round trips, also into a fresh instance; two instances in one
+  process keep their own state; the source FMU compiles with fmpy's CMake project.
 * Closed loops of all-C FMUs equal the all-pythonfmu loops (2 s at 1 ms) on the waves and
   sensor-noise variants, with the supervisor and with the baseline; under ASan/UBSan in the C
   host of ``tests/c_host`` the scenario loops (with an FMU-state replay) and bad parameters
@@ -17,14 +18,22 @@
 
 from __future__ import annotations
 
+import io
 import math
+import shutil
+import subprocess
+import zipfile
+from pathlib import Path
 
+import fmpy
 import numpy as np
 import pytest
-from fmpy import read_model_description, simulate_fmu
+from conftest import REPO
+from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
+from auvcosim.build import MODELS as ALL_MODELS
 from auvcosim.build import build_fmus
 from auvcosim.build.c import build_c_fmus
 from auvcosim.model.adaptive import AdaptiveController
@@ -172,10 +181,7 @@ def test_the_source_fmu_compiles_with_fmpy_and_runs(c_fmus, tmp_path):
     build with fmpy's own CMake project (its compiler and flags) into an FMU that gives the
     same outputs on the waves and the current (same operations: 1e-12). The three models'
     sources/ are made the same way; this one uses the most of them."""
-    import shutil
-    from pathlib import Path
 
-    from fmpy import extract
     from fmpy.build import build_platform_binary
 
     if shutil.which("cmake") is None:
@@ -246,15 +252,14 @@ def test_a_bad_parameter_is_fmi2Error_naming_it(c_fmus, model, params, name):
     assert str(refused.value) in errors  # word for word the core's message
 
 
-def test_a_step_that_would_commit_non_finite_outputs_is_discarded(c_fmus, py_fmus):
+def test_a_step_that_would_commit_non_finite_outputs_is_discarded(c_fmus, py_fmus, tmp_path):
     """A finite but huge velocity makes |nu| nu overflow: both kinds refuse the step
     (fmi2Discard) and keep their state."""
-    for fmus in (c_fmus, py_fmus):
-        md = read_model_description(str(fmus["AdaptiveController"]))
+    for kind, fmus in (("c", c_fmus), ("py", py_fmus)):
+        path = str(fmus["AdaptiveController"])
+        md = read_model_description(path)
         vr = {v.name: v.valueReference for v in md.modelVariables}
-        from fmpy import extract
-
-        fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmus["AdaptiveController"])),
+        fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path, str(tmp_path / kind)),
                         modelIdentifier=md.coSimulation.modelIdentifier,
                         instanceName="huge")
         fmu.instantiate()
@@ -281,7 +286,6 @@ def test_refused_steps_leave_the_state_as_it_was(c_fmus, model, params, tmp_path
     """A non-finite input, h <= 0, a step from another time and one past the stop time are
     each refused with fmi2Discard and a message; the run then goes on exactly as one that
     never tried them (the random streams did not advance)."""
-    from fmpy import extract
 
     path = str(c_fmus[model])
     md = read_model_description(path)
@@ -356,7 +360,6 @@ def test_refused_steps_leave_the_state_as_it_was(c_fmus, model, params, tmp_path
 def test_the_fmu_state_round_trips_also_into_a_fresh_instance(c_fmus, model, params, tmp_path):
     """Serialize after 30 steps, run 30 more, restore (in the same instance and in a new one
     that was never initialised with these parameters): the 30 steps repeat bit for bit."""
-    from fmpy import extract
 
     path = str(c_fmus[model])
     md = read_model_description(path)
@@ -411,7 +414,6 @@ def test_the_fmu_state_round_trips_also_into_a_fresh_instance(c_fmus, model, par
 def test_instances_in_one_process_keep_their_own_state(c_fmus, model, params, tmp_path):
     """Two instances (seeds 1 and 2) stepped in turn in one process give what each gives
     alone (no global state: the random streams and the rings are per instance)."""
-    from fmpy import extract
 
     path = str(c_fmus[model])
     md = read_model_description(path)
@@ -458,23 +460,18 @@ def test_instances_in_one_process_keep_their_own_state(c_fmus, model, params, tm
 @pytest.fixture(scope="module")
 def archives(tmp_path_factory):
     """The archive packed once from all-C FMUs and once from all-pythonfmu FMUs."""
-    from pathlib import Path
 
-    from auvcosim.build import MODELS as ALL
     from auvcosim.ssp.pack import pack
 
-    repo = Path(__file__).resolve().parents[1]
     c_dir, py_dir = tmp_path_factory.mktemp("all_c"), tmp_path_factory.mktemp("all_py")
-    build_c_fmus(c_dir, models=ALL, platforms=("linux64",))
-    build_fmus(py_dir, models=ALL)
+    build_c_fmus(c_dir, models=ALL_MODELS, platforms=("linux64",))
+    build_fmus(py_dir, models=ALL_MODELS)
     out = tmp_path_factory.mktemp("ssp")
-    return {"c": pack(out / "c.ssp", fmu_dir=c_dir, system=repo / "ssp"),
-            "py": pack(out / "py.ssp", fmu_dir=py_dir, system=repo / "ssp")}
+    return {"c": pack(out / "c.ssp", fmu_dir=c_dir, system=REPO / "ssp"),
+            "py": pack(out / "py.ssp", fmu_dir=py_dir, system=REPO / "ssp")}
 
 
 def _is_c_fmu(archive, model: str) -> bool:
-    import io
-    import zipfile
 
     with zipfile.ZipFile(archive) as z:
         inner = zipfile.ZipFile(io.BytesIO(z.read(f"resources/{model}.fmu")))
@@ -523,23 +520,17 @@ _SANITIZER_ENV = ["ASAN_OPTIONS=detect_leaks=1:halt_on_error=1:abort_on_error=0"
 def sanitized(tmp_path_factory):
     """tests/c_host/host.c (a C host with no Python, plan format in its header) and the C FMUs
     of the baseline loops, compiled with -fsanitize=address,undefined."""
-    import shutil
-    import subprocess
-    from pathlib import Path
 
-    import fmpy
 
-    from auvcosim.build import MODELS as ALL
 
     if shutil.which("gcc") is None:
         pytest.skip("needs gcc")
-    repo = Path(__file__).resolve().parents[1]
     where = tmp_path_factory.mktemp("asan")
     exe = where / "host"
     subprocess.run(["gcc", "-O1", "-g", "-fno-omit-frame-pointer",
                     "-fsanitize=address,undefined", f"-I{Path(fmpy.__file__).parent / 'c-code'}",
-                    "-o", str(exe), str(repo / "tests" / "c_host" / "host.c")], check=True)
-    models = [m for m in ALL if m != "UnfalsifiedSupervisor"]
+                    "-o", str(exe), str(REPO / "tests" / "c_host" / "host.c")], check=True)
+    models = [m for m in ALL_MODELS if m != "UnfalsifiedSupervisor"]
     return exe, build_c_fmus(where / "fmus", models=models, platforms=("linux64",),
                              sanitize=True)
 
@@ -548,14 +539,11 @@ def _host_plan(variant: str, fmus, where, stop: float, replay: int | None = None
                overrides: dict | None = None):
     """The host's plan for ``variant`` of the committed ``ssp/`` (units in dependency order,
     the SSD's parameters then ``overrides``, its connections, every plant output recorded)."""
-    import zipfile
-    from pathlib import Path
 
     from auvcosim.cosim.algorithm import dependency_order
     from auvcosim.ssp.read import load_system
 
-    repo = Path(__file__).resolve().parents[1]
-    spec = load_system(repo / "ssp", variant)
+    spec = load_system(REPO / "ssp", variant)
     mds = {n: read_model_description(str(fmus[c.model])) for n, c in spec.components.items()}
 
     class _Unit:  # co-simulation feedthrough as declared (the plant's is Model Exchange's only)
@@ -593,7 +581,6 @@ def _host_plan(variant: str, fmus, where, stop: float, replay: int | None = None
 
 
 def _run_sanitized(exe, plan, out):
-    import subprocess
 
     proc = subprocess.run(["env", "-i", *_SANITIZER_ENV, str(exe), str(plan), str(out)],
                           capture_output=True, text=True, timeout=300)
