@@ -1,9 +1,11 @@
 """The C UnfalsifiedSupervisor (``fmu_src/c/supervisor.c``) against the pythonfmu one, its second
 implementation: alone on recorded closed-loop inputs (outputs within 1e-9, ``selected`` and
-``n_switches`` identical at every step), in the all-C closed loop against the all-pythonfmu loop
-(paper scenario, the banks of seeds 2-4, 1000 candidates; Gauss-Seidel and Jacobi: the same
-selection and switch times, plant outputs within 1e-9), with ``bank_file``, and on bad
-parameters (fmi2Error naming the variable, the numpy core's own message).
+``n_switches`` identical at every step; the paper's supervisor and every mode of issue 13:
+per-DOF selection, forgetting, Gram matrices, refinement, continuous), in the all-C closed
+loop against the all-pythonfmu loop (paper scenario, the banks of seeds 2-4, 1000 candidates;
+Gauss-Seidel and Jacobi: the same selection and switch times, plant outputs within 1e-9), the
+C supervisor alone in the pythonfmu loop, with ``bank_file``, and on bad parameters and bank
+files (fmi2Error naming the variable, the numpy core's own message).
 """
 
 from __future__ import annotations
@@ -146,13 +148,17 @@ ALONE = [
     {"cost_form": 1, "selection": 1, "forgetting": 0.5, "alpha": 0.0, "hysteresis": 0.0},
     {"cost_form": 1, "refine_period": 0.25, "refine_fraction": 0.5, "seed": 3},
     {"cost_form": 1, "selection": 1, "refine_period": 0.2, "n_candidates": 30},
+    {"cost_form": 1, "continuous": 1, "seed": 2},
+    {"cost_form": 1, "continuous": 1, "selection": 1, "alpha": 0.0, "hysteresis": 0.01},
+    {"cost_form": 1, "continuous": 1, "refine_period": 0.3, "forgetting": 0.2},
 ]
 
 
 @pytest.mark.parametrize("params", ALONE, ids=["paper", "n200", "own-force", "forgetting",
                                                "per-dof", "per-dof-forgetting", "gram",
                                                "gram-per-dof-forgetting", "refine",
-                                               "refine-per-dof"])
+                                               "refine-per-dof", "continuous",
+                                               "continuous-per-dof", "continuous-refine"])
 def test_alone_on_recorded_inputs_equals_the_pythonfmu_supervisor(c_fmus, built_fmus, recorded,
                                                                    params, tmp_path):
     py = Slave(built_fmus[MODEL], str(tmp_path / "py"), params)
@@ -223,16 +229,6 @@ def test_a_bad_parameter_is_fmi2Error_with_the_cores_message(c_fmus, params, tmp
         Supervisor(params)
     messages = _c_messages(c_fmus, params, str(tmp_path))
     assert messages == [str(ref.value)]
-
-
-@pytest.mark.parametrize("params,name", [
-    ({"cost_form": 1, "continuous": 1}, "continuous = 1"),
-    ({"cost_form": 1, "continuous": 1, "selection": 1, "refine_period": 1.0}, "continuous = 1"),
-])
-def test_a_mode_not_implemented_in_c_is_refused_naming_it(c_fmus, params, name, tmp_path):
-    Supervisor(params)  # valid for the numpy core
-    messages = _c_messages(c_fmus, params, str(tmp_path))
-    assert messages == [f"{name} is not implemented in the C supervisor; use the pythonfmu FMU"]
 
 
 def _bad_bank(tmp_path, case: str):

@@ -22,14 +22,21 @@
  * The state is committed at each fmi2DoStep with the inputs of its start; the outputs are the
  * update pending from the committed state to the current inputs (direct feedthrough).
  *
- * Implemented: the paper's supervisor (selection = 0, cost_form = 0) with or without
- * forgetting.  selection = 1, cost_form = 1, refine_period > 0 and continuous = 1 are refused
- * at fmi2ExitInitializationMode (fmi2Error naming the parameter): use the pythonfmu FMU.
+ * Beyond the paper (issue 13, the core's docstring): selection = 1 (per-DOF costs and
+ * hysteresis), forgetting, cost_form = 1 (per DOF the 4 x 4 Gram matrix of
+ * [F[T], F[|v|v], -F[eta_dd], eta], any candidate's integrals as quadratic forms, a switch
+ * beating the rounding floor), refine_period/refine_fraction (the worst of the bank redrawn
+ * around the best, default_rng([seed, k, unit]) normals reflected into the bounds) and
+ * continuous = 1 (the minimiser of the cost over the box of bounds as the challenger,
+ * boxmin.py on floats).
  *
- * numpy evaluates the 2x2 filter product and the matrix exponential with BLAS, which may fuse
- * a multiply and an add (FMA) where this file, compiled with -ffp-contract=off, rounds twice:
- * the filter states then differ from the core's in the last bits, and so the costs (to about
- * 1e-15 relative); selections agree unless two costs tie to that accuracy.
+ * Rounding.  numpy evaluates the 2 x 2 filter product with BLAS (fused multiply-adds on
+ * hardware that has them, as here: this file calls fma() at that one place), the Gram forms
+ * with one BLAS matrix product (another summation order than the sequential one here) and some
+ * sums with SIMD: outputs agree with the core to rounding (measured: 1e-16 .. 4e-15 relative
+ * on recorded loop inputs), selections and switch times exactly.  A refinement draws around
+ * sqrt(J_best / J_q), where J_best, the Gram form of a near-true candidate, is a difference of
+ * large terms: there the new candidates, and then the force, agree to about 1e-10.
  */
 #include <errno.h>
 #include <locale.h>
@@ -87,7 +94,7 @@ typedef struct {
     double G[4][16], gg[4][16];
     int n_points;
     /* refinement */
-    int seed, n_refinements;
+    int seed, n_refinements, continuous;
     double refine_period, refine_fraction, lo[N_PAR], hi[N_PAR];
 } Fixed;
 
@@ -1041,7 +1048,235 @@ static void refine_bank(Sup *m, const Pending *p, const double *Ie, const double
     swap_bank(m);
 }
 
-/* Supervisor._pending_modes (without continuous candidates): per-DOF
+/* ------------------------------------------------------- continuous candidates (boxmin.py) */
+
+#define PD_TOL 1e-14
+#define PI 3.141592653589793
+
+static double pymin(double a, double b) { return b < a ? b : a; }   /* Python's min(a, b) */
+static double pymax(double a, double b) { return b > a ? b : a; }   /* Python's max(a, b) */
+
+/* u^T A w for 3-vectors */
+static double quad3(const double A[3][3], const double *u, const double *w)
+{
+    return u[0] * (A[0][0] * w[0] + A[0][1] * w[1] + A[0][2] * w[2])
+           + u[1] * (A[1][0] * w[0] + A[1][1] * w[1] + A[1][2] * w[2])
+           + u[2] * (A[2][0] * w[0] + A[2][1] * w[1] + A[2][2] * w[2]);
+}
+
+/* a unit eigenvector of the smallest eigenvalue of the symmetric C; 0 if none is preferred */
+static int smallest_eigenvector(double c00, double c01, double c02, double c11, double c12,
+                                double c22, double y[3])
+{
+    double q = (c00 + c11 + c22) / 3.0;
+    double d0 = c00 - q, d1 = c11 - q, d2 = c22 - q;
+    double p = sqrt((d0 * d0 + d1 * d1 + d2 * d2 + 2.0 * (c01 * c01 + c02 * c02 + c12 * c12))
+                    / 6.0);
+    double det, mu, r[3][3], best[3] = {0.0, 0.0, 0.0}, norm = 0.0, s;
+    static const int pairs[3][2] = {{0, 1}, {0, 2}, {1, 2}};
+    if (p == 0.0)
+        return 0;
+    det = (d0 * (d1 * d2 - c12 * c12) - c01 * (c01 * d2 - c12 * c02)
+           + c02 * (c01 * c12 - d1 * c02)) / (p * p * p);
+    mu = q + 2.0 * p * cos(acos(pymax(-1.0, pymin(1.0, 0.5 * det))) / 3.0 + 2.0 * PI / 3.0);
+    r[0][0] = c00 - mu, r[0][1] = c01, r[0][2] = c02;
+    r[1][0] = c01, r[1][1] = c11 - mu, r[1][2] = c12;
+    r[2][0] = c02, r[2][1] = c12, r[2][2] = c22 - mu;
+    for (int k = 0; k < 3; k++) {
+        const double *u = r[pairs[k][0]], *w = r[pairs[k][1]];
+        double cr[3], n;
+        cr[0] = u[1] * w[2] - u[2] * w[1];
+        cr[1] = u[2] * w[0] - u[0] * w[2];
+        cr[2] = u[0] * w[1] - u[1] * w[0];
+        n = cr[0] * cr[0] + cr[1] * cr[1] + cr[2] * cr[2];
+        if (n > norm) {
+            memcpy(best, cr, sizeof best);
+            norm = n;
+        }
+    }
+    if (norm == 0.0)
+        return 0;
+    s = 1.0 / sqrt(norm);
+    y[0] = best[0] * s, y[1] = best[1] * s, y[2] = best[2] * s;
+    return 1;
+}
+
+/* boxmin.interior: (a, b) of the bottom generalized eigenvector of (A, B); 0 if none */
+static int interior(const double A[3][3], const double B[3][3], double *a_out, double *b_out)
+{
+    double b00 = B[0][0], b01 = B[0][1], b02 = B[0][2], b11 = B[1][1], b12 = B[1][2],
+           b22 = B[2][2];
+    double s0, s1, s2, l10, l20, r12, t, l11, l21, l22, i10, i11, i20, i21, i22;
+    double a00, a01, a02, a11, a12, a22, w10, w11, w12, w20, w21, w22, y[3], x0, x1, x2;
+    if (!(b00 > 0.0 && b11 > 0.0 && b22 > 0.0))
+        return 0;
+    s0 = 1.0 / sqrt(b00), s1 = 1.0 / sqrt(b11), s2 = 1.0 / sqrt(b22);
+    l10 = b01 * s0 * s1, l20 = b02 * s0 * s2, r12 = b12 * s1 * s2;
+    t = 1.0 - l10 * l10;
+    if (t <= PD_TOL)
+        return 0;
+    l11 = sqrt(t);
+    l21 = (r12 - l20 * l10) / l11;
+    t = 1.0 - l20 * l20 - l21 * l21;
+    if (t <= PD_TOL)
+        return 0;
+    l22 = sqrt(t);
+    i10 = -l10 / l11, i11 = 1.0 / l11;
+    i20 = (l10 * l21 - l11 * l20) / (l11 * l22), i21 = -l21 / (l11 * l22), i22 = 1.0 / l22;
+    a00 = A[0][0] * s0 * s0, a01 = A[0][1] * s0 * s1, a02 = A[0][2] * s0 * s2;
+    a11 = A[1][1] * s1 * s1, a12 = A[1][2] * s1 * s2, a22 = A[2][2] * s2 * s2;
+    w10 = i10 * a00 + i11 * a01, w11 = i10 * a01 + i11 * a11, w12 = i10 * a02 + i11 * a12;
+    w20 = i20 * a00 + i21 * a01 + i22 * a02;
+    w21 = i20 * a01 + i21 * a11 + i22 * a12;
+    w22 = i20 * a02 + i21 * a12 + i22 * a22;
+    if (!smallest_eigenvector(a00, i10 * a00 + i11 * a01, i20 * a00 + i21 * a01 + i22 * a02,
+                              i10 * w10 + i11 * w11, i20 * w10 + i21 * w11 + i22 * w12,
+                              i20 * w20 + i21 * w21 + i22 * w22, y))
+        return 0;
+    x0 = s0 * (y[0] + i10 * y[1] + i20 * y[2]);
+    x1 = s1 * (i11 * y[1] + i21 * y[2]);
+    x2 = s2 * i22 * y[2];
+    if (x2 == 0.0)
+        return 0;
+    *a_out = x0 / x2;
+    *b_out = x1 / x2;
+    return 1;
+}
+
+static double edge_ratio(const double p[3], const double q[3], double s)
+{
+    return pymax(0.0, (p[0] * s + p[1]) * s + p[2]) / ((q[0] * s + q[1]) * s + q[2]);
+}
+
+/* boxmin.edges over the quadrilateral v (4 vertices (a, b) in order): (a, b) of the minimum */
+static void edges(const double A[3][3], const double B[3][3], const double v[4][2],
+                  double *a_out, double *b_out)
+{
+    double bestJ = INFINITY, ba = v[0][0], bb = v[0][1];
+    for (int k = 0; k < 4; k++) {
+        double a0 = v[k][0], b0 = v[k][1], a1 = v[(k + 1) % 4][0], b1 = v[(k + 1) % 4][1];
+        double x0[3], d[3], p[3], q[3], c2, c1, c0, roots[3];
+        int nr = 1;
+        x0[0] = a0, x0[1] = b0, x0[2] = 1.0;
+        d[0] = a1 - a0, d[1] = b1 - b0, d[2] = 0.0;
+        p[0] = quad3(A, d, d), p[1] = 2.0 * quad3(A, d, x0), p[2] = quad3(A, x0, x0);
+        q[0] = quad3(B, d, d), q[1] = 2.0 * quad3(B, d, x0), q[2] = quad3(B, x0, x0);
+        c2 = p[0] * q[1] - p[1] * q[0];
+        c1 = 2.0 * (p[0] * q[2] - p[2] * q[0]);
+        c0 = p[1] * q[2] - p[2] * q[1];
+        roots[0] = 0.0;
+        if (c2 != 0.0) {
+            double disc = c1 * c1 - 4.0 * c2 * c0;
+            if (disc >= 0.0) {
+                double r = -0.5 * (c1 + copysign(sqrt(disc), c1));
+                roots[nr++] = r / c2;
+                if (r != 0.0)
+                    roots[nr++] = c0 / r;
+            }
+        } else if (c1 != 0.0) {
+            roots[nr++] = -c0 / c1;
+        }
+        for (int j = 0; j < nr; j++) {
+            double s = roots[j];
+            if (0.0 <= s && s < 1.0) {
+                double J = edge_ratio(p, q, s);
+                if (J < bestJ) {
+                    bestJ = J;
+                    ba = a0 + s * d[0];
+                    bb = b0 + s * d[1];
+                }
+            }
+        }
+    }
+    *a_out = ba;
+    *b_out = bb;
+}
+
+/* boxmin.minimise: (M, D) minimising J over the box */
+static void box_minimum(const double A[3][3], const double B[3][3], double m_lo, double m_hi,
+                        double d_lo, double d_hi, double *M, double *D)
+{
+    double a, b, v[4][2];
+    const double md[4][2] = {{m_hi, d_lo}, {m_lo, d_lo}, {m_lo, d_hi}, {m_hi, d_hi}};
+    if (interior(A, B, &a, &b)) {
+        if (1.0 / m_hi <= a && a <= 1.0 / m_lo && d_lo <= -b / a && -b / a <= d_hi) {
+            *M = pymin(pymax(1.0 / a, m_lo), m_hi);
+            *D = pymin(pymax(-b / a, d_lo), d_hi);
+            return;
+        }
+    }
+    for (int k = 0; k < 4; k++) {
+        v[k][0] = 1.0 / md[k][0];
+        v[k][1] = -md[k][1] / md[k][0];
+    }
+    edges(A, B, (const double (*)[2])v, &a, &b);
+    *M = pymin(pymax(1.0 / a, m_lo), m_hi);
+    *D = pymin(pymax(-b / a, d_lo), d_hi);
+}
+
+/* costs.ratio_matrices of one DOF */
+static void ratio_matrices(const double *G, double IT, double alpha, double rho, double A[3][3],
+                           double B[3][3])
+{
+    double c0 = G[2] + G[3], c1 = G[6] + G[7];
+    A[0][0] = G[0], A[0][1] = G[1], A[0][2] = G[2];
+    A[1][0] = G[4], A[1][1] = G[5], A[1][2] = G[6];
+    A[2][0] = G[8], A[2][1] = G[9], A[2][2] = G[10] + alpha * IT;
+    B[0][0] = G[0], B[0][1] = G[1], B[0][2] = c0;
+    B[1][0] = G[4], B[1][1] = G[5], B[1][2] = c1;
+    B[2][0] = c0, B[2][1] = c1, B[2][2] = G[10] + 2.0 * G[11] + G[15] + rho;
+}
+
+/* Supervisor._continuous: the box minimiser per DOF as the challenger, switched in under
+ * hysteresis (rows -1 where a DOF runs a continuous candidate) */
+static void continuous_select(const Sup *m, const Pending *p, int rows[4], double M[4],
+                              double D[4])
+{
+    const Fixed *f = &m->f;
+    double ch[4][2], cur[4][3], nw[4][3], factor = 1.0 + f->hysteresis;
+    int sw[4];
+    for (int d = 0; d < 4; d++) {
+        double A[3][3], B[3][3];
+        int cm = M_COL[d], cd = D_COL[d];
+        ratio_matrices(p->G[d], p->IT_dof[d], f->alpha, f->rho, A, B);
+        box_minimum((const double (*)[3])A, (const double (*)[3])B, f->lo[cm], f->hi[cm],
+                    f->lo[cd], f->hi[cd], &ch[d][0], &ch[d][1]);
+        candidate_forms(p->G[d], 1.0 / f->loop_M[d], -f->loop_D[d] / f->loop_M[d], cur[d]);
+        candidate_forms(p->G[d], 1.0 / ch[d][0], -ch[d][1] / ch[d][0], nw[d]);
+    }
+    if (f->selection) {
+        for (int d = 0; d < 4; d++) {
+            double aIT = f->alpha * p->IT_dof[d];
+            double j_cur = (cur[d][0] + aIT) / (cur[d][1] + f->rho);
+            double j_new = (nw[d][0] + aIT) / (nw[d][1] + f->rho);
+            sw[d] = j_cur > factor * j_new
+                    && j_cur > factor * j_new + rounding_floor(f, cur[d][2], cur[d][1], nw[d][2],
+                                                               nw[d][1]);
+        }
+    } else {
+        double sums[2][3] = {{0.0, 0.0, 0.0}, {0.0, 0.0, 0.0}}, j_cur, j_new;
+        int on;
+        for (int k = 0; k < 3; k++)
+            for (int d = 0; d < 4; d++) {
+                sums[0][k] = sums[0][k] + cur[d][k];
+                sums[1][k] = sums[1][k] + nw[d][k];
+            }
+        j_cur = (sums[0][0] + f->alpha * p->IT) / (sums[0][1] + f->rho);
+        j_new = (sums[1][0] + f->alpha * p->IT) / (sums[1][1] + f->rho);
+        on = j_cur > factor * j_new
+             && j_cur > factor * j_new + rounding_floor(f, sums[0][2], sums[0][1], sums[1][2],
+                                                        sums[1][1]);
+        for (int d = 0; d < 4; d++)
+            sw[d] = on;
+    }
+    for (int d = 0; d < 4; d++) {
+        rows[d] = sw[d] ? -1 : f->loop_rows[d];
+        M[d] = sw[d] ? ch[d][0] : f->loop_M[d];
+        D[d] = sw[d] ? ch[d][1] : f->loop_D[d];
+    }
+}
+
+/* Supervisor._pending_modes: per-DOF
  * selection and/or the Gram matrices.  F: the filtered channels (3 x 4). */
 static void pending_modes(const Instance *c, Sup *m, Pending *p, const double *force,
                           double h, double delta, double w_T)
@@ -1124,21 +1359,34 @@ static void pending_modes(const Instance *c, Sup *m, Pending *p, const double *f
                 m->J_dof[d * n + i] = (Ie[d * n + i] + aIT) / (Ir[d * n + i] + f->rho);
         }
     {
-        /* Supervisor._select (bank rows) */
+        /* Supervisor._select */
         const double (*G)[16] = f->cost_form ? (const double (*)[16])p->G : NULL;
-        if (f->selection) {
-            for (int d = 0; d < 4; d++) {
-                const double *Jd = m->J_dof + d * n;
-                p->rows[d] = switch_row(m, G, f->loop_rows[d], Jd, d, d + 1, (int)argmin(Jd, n));
+        if (f->continuous) {
+            if (!f->started) {  /* no data yet: the first candidate stays */
+                for (int d = 0; d < 4; d++) {
+                    p->rows[d] = f->loop_rows[d];
+                    p->M[d] = f->loop_M[d];
+                    p->D[d] = f->loop_D[d];
+                }
+            } else {
+                continuous_select(m, p, p->rows, p->M, p->D);
             }
         } else {
-            int r = switch_row(m, G, f->loop_rows[0], m->J, 0, 4, p->best);
-            for (int d = 0; d < 4; d++)
-                p->rows[d] = r;
-        }
-        for (int d = 0; d < 4; d++) {
-            p->M[d] = m->Mh[(size_t)p->rows[d] * 4 + d];
-            p->D[d] = m->Dh[(size_t)p->rows[d] * 4 + d];
+            if (f->selection) {
+                for (int d = 0; d < 4; d++) {
+                    const double *Jd = m->J_dof + d * n;
+                    p->rows[d] = switch_row(m, G, f->loop_rows[d], Jd, d, d + 1,
+                                            (int)argmin(Jd, n));
+                }
+            } else {
+                int r = switch_row(m, G, f->loop_rows[0], m->J, 0, 4, p->best);
+                for (int d = 0; d < 4; d++)
+                    p->rows[d] = r;
+            }
+            for (int d = 0; d < 4; d++) {
+                p->M[d] = m->Mh[(size_t)p->rows[d] * 4 + d];
+                p->D[d] = m->Dh[(size_t)p->rows[d] * 4 + d];
+            }
         }
     }
     {
@@ -1148,8 +1396,15 @@ static void pending_modes(const Instance *c, Sup *m, Pending *p, const double *f
             p->J_loop = m->J[p->rows[0]];
         } else {
             for (int d = 0; d < 4; d++) {
-                sIe = sIe + Ie[d * n + (size_t)p->rows[d]];
-                sIr = sIr + Ir[d * n + (size_t)p->rows[d]];
+                if (p->rows[d] >= 0) {
+                    sIe = sIe + Ie[d * n + (size_t)p->rows[d]];
+                    sIr = sIr + Ir[d * n + (size_t)p->rows[d]];
+                } else {
+                    double fo[3];
+                    candidate_forms(p->G[d], 1.0 / p->M[d], -p->D[d] / p->M[d], fo);
+                    sIe = sIe + fo[0];
+                    sIr = sIr + fo[1];
+                }
             }
             p->J_loop = (sIe + f->alpha * p->IT) / (sIr + f->rho);
         }
@@ -1193,10 +1448,13 @@ static void pending(const Instance *c, Sup *m, Pending *p)
             ch[4 + d] = fabs(rel[d]) * rel[d];
             ch[8 + d] = u[VR_x_ddot + d];
         }
+        /* Ad.dot(Zs) + Bd * channels; numpy's dot is BLAS, which on hardware with FMA (as
+         * measured with the OpenBLAS of numpy's wheels) evaluates each 2-term product as
+         * fma(Ad_i1, Zs_1j, Ad_i0 Zs_0j): the same here (fma is exact rounding on any host) */
         for (int j = 0; j < 12; j++) {
-            p->Zs[0][j] = (m->Ad[0][0] * f->Zs[0][j] + m->Ad[0][1] * f->Zs[1][j])
+            p->Zs[0][j] = fma(m->Ad[0][1], f->Zs[1][j], m->Ad[0][0] * f->Zs[0][j])
                           + m->Bd[0] * ch[j];
-            p->Zs[1][j] = (m->Ad[1][0] * f->Zs[0][j] + m->Ad[1][1] * f->Zs[1][j])
+            p->Zs[1][j] = fma(m->Ad[1][1], f->Zs[1][j], m->Ad[1][0] * f->Zs[0][j])
                           + m->Bd[1] * ch[j];
         }
         if (f->forgetting == 0.0) {
@@ -1392,20 +1650,6 @@ static int configure(Instance *c, Sup *m)
             }
         }
     }
-    /* what this file does not implement (after the checks: a bad value is named as such) */
-    {
-        static const struct { int vr; const char *what; } modes[] = {
-            {VR_continuous, "continuous = 1"}};
-        for (size_t k = 0; k < sizeof modes / sizeof modes[0]; k++) {
-            int on = modes[k].vr == VR_refine_period ? r[VR_refine_period] > 0
-                                                     : in[modes[k].vr] != 0;
-            if (on) {
-                fmu_log(c, fmi2Error, "%s is not implemented in the C supervisor; use the "
-                        "pythonfmu FMU", modes[k].what);
-                return 0;
-            }
-        }
-    }
     f->lambda1 = r[VR_Lambda1];
     f->lambda2 = r[VR_Lambda2];
     f->alpha = r[VR_alpha];
@@ -1416,6 +1660,7 @@ static int configure(Instance *c, Sup *m)
     f->selection = in[VR_selection];
     f->cost_form = in[VR_cost_form];
     f->seed = in[VR_seed];
+    f->continuous = in[VR_continuous];
     f->refine_period = r[VR_refine_period];
     f->refine_fraction = r[VR_refine_fraction];
     for (int p = 0; p < N_PAR; p++) {
