@@ -447,6 +447,8 @@ def parse_interfaces(spec: SystemSpec, interfaces: Iterable[str] | Mapping[str, 
     ``cs`` or ``me``, and Model Exchange only on the FMI engine."""
     if interfaces is None:
         return {}
+    if isinstance(interfaces, str):
+        interfaces = [interfaces]
     pairs = dict(interfaces) if isinstance(interfaces, Mapping) else parse_pairs(
         interfaces, flag, "COMPONENT=cs|me")
     out: dict[str, str] = {}

@@ -124,9 +124,9 @@ class _Outputs:
         self._get_real = functions["fmi2GetReal"]
         self._real = buffers(real, fmi2Real)
         # the other types, read after the reals (fmi2Boolean is an int)
-        self._other = [(functions[call], call, *buffers(idx, fmi2Integer))
-                       for idx, call in ((ints, "fmi2GetInteger"), (bools, "fmi2GetBoolean"))
-                       if idx]
+        self._other: list[tuple[Any, ...]] = [
+            (functions[call], call, *buffers(idx, fmi2Integer))
+            for idx, call in ((ints, "fmi2GetInteger"), (bools, "fmi2GetBoolean")) if idx]
 
     def read(self) -> np.ndarray:
         self._slots[1] = self._code  # Beacon.CODE: this unit, reading its outputs
