@@ -322,6 +322,7 @@ def test_fmpy_validate_is_clean_for_every_c_fmu(c_fmus):
         assert validate_fmu(str(path)) == [], model
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("fmutool") is None
                     and not (Path(sys.executable).parent / "fmutool").exists(),
                     reason="fmu-manipulation-toolbox is not installed")
@@ -517,6 +518,12 @@ def test_bad_steps_are_discarded_and_the_state_kept(c_fmus, unzipped):
     np.testing.assert_array_equal(u.get(["x", "x_dot"]), ref.get(["x", "x_dot"]))
     u.free()
     ref.free()
+
+
+def test_a_step_that_would_commit_a_non_finite_state_is_discarded(c_fmus, unzipped):
+    u = Unit(c_fmus["AuvPlant"], unzipped["AuvPlant"], params={"Tx": 1e308, "TEx": 1e308})
+    _discarded(u, lambda: u.fmu.doStep(0.0, 0.01), r"state became non-finite")
+    u.free()
 
 
 def test_too_many_substeps_are_discarded_naming_h_int(c_fmus, unzipped):
