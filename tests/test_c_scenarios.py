@@ -34,7 +34,6 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
 from auvcosim.build import MODELS as ALL_MODELS
-from auvcosim.build import build_fmus
 from auvcosim.build.c import build_c_fmus
 from auvcosim.model.adaptive import AdaptiveController
 from auvcosim.model.environment import Environment
@@ -49,15 +48,12 @@ H = 0.01     # communication step of the single-FMU runs [s]
 STOP = 2.0   # their stop time [s]
 
 
-@pytest.fixture(scope="module")
-def c_fmus(tmp_path_factory):
-    return build_c_fmus(tmp_path_factory.mktemp("fmus_c"), models=MODELS,
-                        platforms=("linux64",))
+# c_fmus (every C FMU, linux64) and built_fmus (every pythonfmu FMU): conftest's, per session
 
 
 @pytest.fixture(scope="module")
-def py_fmus(tmp_path_factory):
-    return build_fmus(tmp_path_factory.mktemp("fmus_py"), models=MODELS)
+def py_fmus(built_fmus):
+    return built_fmus
 
 
 # ---------------------------------------------------------------------------- input signals
@@ -196,6 +192,31 @@ def test_the_source_fmu_compiles_with_fmpy_and_runs(c_fmus, tmp_path):
     for name in INTERFACES[model].output_names:
         np.testing.assert_allclose(compiled[name], ours[name], rtol=1e-12, atol=1e-12,
                                    err_msg=name)
+
+
+@pytest.mark.slow
+def test_cross_compiled_binaries_export_every_cs_function(tmp_path):
+    """win64 (PE) and darwin64 (Mach-O) builds of the three, read with tests/binfmt.py: every
+    fmi2* function a Co-Simulation FMU promises is exported, nothing else of ours is, and they
+    load only the system's C runtime."""
+    import binfmt
+
+    from auvcosim.build.c import COMMON_FUNCTIONS, CS_FUNCTIONS
+
+    promised = set(COMMON_FUNCTIONS) | set(CS_FUNCTIONS)
+    built = build_c_fmus(tmp_path, models=MODELS, platforms=("win64", "darwin64"))
+    for model, path in built.items():
+        z = zipfile.ZipFile(path)
+        dll = z.read(f"binaries/win64/{model}.dll")
+        dylib = z.read(f"binaries/darwin64/{model}.dylib")
+        assert dll[:2] == b"MZ" and dylib[:4] == b"\xcf\xfa\xed\xfe", model
+        for exported in (binfmt.pe_exports(dll), binfmt.macho_exports(dylib)):
+            ours = {f for f in exported if not f.startswith("_") or f.startswith("_fmi2")}
+            assert promised <= {f.lstrip("_") for f in ours}, (model, promised - ours)
+            assert all(f.lstrip("_").startswith("fmi2") for f in ours), (model, ours)
+        assert all(d == "KERNEL32.dll" or d.startswith("api-ms-win-crt-")
+                   for d in binfmt.pe_imports(dll)), model
+        assert binfmt.macho_dylibs(dylib) == ["/usr/lib/libSystem.B.dylib"], model
 
 
 # ---------------------------------------------------------------------------- bad parameters
@@ -458,17 +479,15 @@ def test_instances_in_one_process_keep_their_own_state(c_fmus, model, params, tm
 
 
 @pytest.fixture(scope="module")
-def archives(tmp_path_factory):
+def archives(c_fmus, built_fmus, tmp_path_factory):
     """The archive packed once from all-C FMUs and once from all-pythonfmu FMUs."""
-
     from auvcosim.ssp.pack import pack
 
-    c_dir, py_dir = tmp_path_factory.mktemp("all_c"), tmp_path_factory.mktemp("all_py")
-    build_c_fmus(c_dir, models=ALL_MODELS, platforms=("linux64",))
-    build_fmus(py_dir, models=ALL_MODELS)
+    assert set(c_fmus) == set(built_fmus) == set(ALL_MODELS)
     out = tmp_path_factory.mktemp("ssp")
-    return {"c": pack(out / "c.ssp", fmu_dir=c_dir, system=REPO / "ssp"),
-            "py": pack(out / "py.ssp", fmu_dir=py_dir, system=REPO / "ssp")}
+    return {"c": pack(out / "c.ssp", fmu_dir=c_fmus["AuvPlant"].parent, system=REPO / "ssp"),
+            "py": pack(out / "py.ssp", fmu_dir=built_fmus["AuvPlant"].parent,
+                       system=REPO / "ssp")}
 
 
 def _is_c_fmu(archive, model: str) -> bool:
