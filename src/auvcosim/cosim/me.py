@@ -127,6 +127,7 @@ class MeUnit(FmuUnit):
         self._next_event: float | None = None
         self._step_events = 0
         self._handled = math.nan  # the time of the last event iteration
+        self._held: tuple[float, Any] = (math.nan, None)  # what _put gave the FMU last
         super().__init__(name, path, md, settings, interface, log_size, beacon, uid)
 
     @staticmethod
@@ -180,15 +181,19 @@ class MeUnit(FmuUnit):
             self._fail(f"{call}(t = {t:g} s)", status)
 
     def _put(self, t: float, x: np.ndarray) -> None:
-        """Time and states into the FMU."""
+        """Time and states into the FMU (``x`` is never changed in place afterwards: the
+        integrators make new arrays, so ``(t, x)`` says what the FMU holds)."""
         self._check("fmi2SetTime", self._set_time(self._cp, t), t)
         if self.nx:
             self._x[:] = x
             self._check("fmi2SetContinuousStates",
                         self._set_x(self._cp, self._xbuf, self.nx), t)
+        self._held = (t, x)
 
     def _derivatives(self, t: float, x: np.ndarray) -> np.ndarray:
-        self._put(t, x)
+        held_t, held_x = self._held
+        if held_x is not x or held_t != t:  # (the FMU often holds them already)
+            self._put(t, x)
         self._check("fmi2GetDerivatives", self._get_dx(self._cp, self._dxbuf, self.nx), t)
         return self._dx.copy()
 
@@ -284,7 +289,8 @@ class MeUnit(FmuUnit):
             self._integrate_rk4(t, end, 1e-9 * h)
         else:
             self._integrate_cvode(t, end, 1e-9 * h)
-        self._put(end, self._xs)  # the outputs at the new time and states, inputs held
+        if self._held[0] != end or self._held[1] is not self._xs:
+            self._put(end, self._xs)  # the outputs at the new time and states, inputs held
         self.time = end
         self._inputs_changed = False
 
