@@ -600,3 +600,18 @@ def test_build_fmus_kind_folders_and_a_broken_c_source_exits_2(tmp_path, capsys)
     (src / "c" / "trajectory.c").write_text("int broken(void) { return nope; }\n")
     rc = main(["--kind", "c", "--out", str(tmp_path / "out")], source_dir=src)
     assert_bad_input(rc, capsys, "ReferenceTrajectory")
+
+
+def test_a_co_simulation_state_is_refused_by_a_model_exchange_instance(c_fmus, unzipped):
+    cs = Unit(c_fmus["AuvPlant"], unzipped["AuvPlant"], "cs")
+    cs.step(0.1)
+    state = cs.fmu.getFMUstate()
+    blob = cs.fmu.serializeFMUstate(state)
+    me = Unit(c_fmus["AuvPlant"], unzipped["AuvPlant"], "me", me=True)
+    with pytest.raises(FMICallException) as exc:
+        me.fmu.deSerializeFMUstate(blob)
+    assert exc.value.status == 3
+    assert "Co-Simulation instance, this one is Model Exchange" in me.log.records[-1][1]
+    cs.fmu.freeFMUstate(state)
+    cs.free()
+    me.free()

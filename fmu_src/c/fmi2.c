@@ -498,7 +498,7 @@ fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size
 /* ------------------------------------------------------------------------------ FMU state
  * Layout (native byte order; a state is for the same FMU on the same platform):
  *   "AUVCFMU1" | u64 total size | u32 N_VARS | u32 guid length | guid bytes
- *   | double time, start_time, stop_time | i32 stop_time_defined, phase, outputs_dirty
+ *   | double time, start_time, stop_time | i32 stop_time_defined, phase, outputs_dirty, type
  *   | double next_event | double real[N_VARS] | i32 integer[N_VARS]
  *   | per String variable: u64 length, bytes | u64 model size, model bytes */
 
@@ -541,6 +541,7 @@ static void write_state(const Instance *c, Cursor *w) {
     i32 = c->stop_time_defined; put(w, &i32, sizeof i32);
     i32 = (int32_t)c->phase; put(w, &i32, sizeof i32);
     i32 = l->outputs_dirty; put(w, &i32, sizeof i32);
+    i32 = (int32_t)c->type; put(w, &i32, sizeof i32);
     put(w, &l->next_event, sizeof(double));
     put(w, c->real, sizeof c->real);
     for (int i = 0; i < N_VARS; i++) {
@@ -580,7 +581,7 @@ static fmi2Status load_state(Instance *c, const unsigned char *data, size_t size
     char magic[8], guid[128];
     uint64_t total = 0, n64 = 0;
     uint32_t nvars = 0, glen = 0;
-    int32_t i32 = 0, defined = 0, phase = 0, dirty = 0;
+    int32_t i32 = 0, defined = 0, phase = 0, dirty = 0, type = 0;
     double time = 0, start = 0, stop = 0, next_event = -1;
     get(&r, magic, 8);
     get(&r, &total, sizeof total);
@@ -605,7 +606,15 @@ static fmi2Status load_state(Instance *c, const unsigned char *data, size_t size
     get(&r, &defined, sizeof defined);
     get(&r, &phase, sizeof phase);
     get(&r, &dirty, sizeof dirty);
+    get(&r, &type, sizeof type);
     get(&r, &next_event, sizeof next_event);
+    if (r.ok && type != (int32_t)c->type) {
+        fmu_log(c, fmi2Error, "%s: %s: the state is of a %s instance, this one is %s",
+                MODEL_IDENTIFIER_STRING, fn, type == fmi2ModelExchange ? "Model Exchange"
+                : "Co-Simulation", c->type == fmi2ModelExchange ? "Model Exchange"
+                : "Co-Simulation");
+        return fmi2Error;
+    }
     double real[N_VARS];
     int integer[N_VARS];
     get(&r, real, sizeof real);
