@@ -294,8 +294,14 @@ def test_write_bank_round_trips_through_the_c_reader(c_fmus, recorded, tmp_path)
 # ------------------------------------------------------------------------------ FMU state
 
 
-def test_fmu_state_round_trips_also_into_a_fresh_instance(c_fmus, recorded, tmp_path):
-    params = {"n_candidates": 50, "seed": 2, "forgetting": 0.5}
+@pytest.mark.parametrize("params", [
+    {"n_candidates": 50, "seed": 2, "forgetting": 0.5},
+    {"selection": 1, "n_candidates": 40},
+    {"cost_form": 1, "selection": 1, "refine_period": 0.1, "continuous": 1, "seed": 7},
+], ids=["paper-forgetting", "per-dof", "gram-refine-continuous"])
+def test_fmu_state_round_trips_also_into_a_fresh_instance(c_fmus, recorded, tmp_path, params):
+    """Serialize after 300 steps, run 300 more (refinements included), restore in the same
+    instance and in a fresh one configured otherwise: the 300 steps repeat bit for bit."""
     a = Slave(c_fmus[MODEL], str(tmp_path / "a"), params)
     a.run(recorded[:300])
     blob = a.fmu.serializeFMUstate(a.fmu.getFMUstate())
@@ -386,3 +392,164 @@ def test_the_c_supervisor_in_the_pythonfmu_loop_agrees(archives, algorithm):
     py = _loop_agrees(archives, 2.0, algorithm,
                       ["supervisor.n_candidates=1000", "supervisor.seed=3"], kind="mixed")
     assert int(py["supervisor.n_switches"][-1]) >= 1
+
+
+# ------------------------------------------------------------------------------ memory safety
+
+DRIVER = r"""
+/* Drives one supervisor FMU: parameters from argv, the inputs of a binary file of doubles
+ * (rows of 31), the FMU state saved at the middle row, set again at the end and the second
+ * half run once more; exit 1 if exit-initialization fails (after freeing the instance). */
+#include <dlfcn.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include "fmi2Functions.h"
+
+static void logger(fmi2ComponentEnvironment e, fmi2String n, fmi2Status s, fmi2String c,
+                   fmi2String msg, ...) {
+    (void)e; (void)n; (void)c;
+    fprintf(stderr, "[%d] %s\n", (int)s, msg);
+}
+
+#define F(name) fmi2##name##TYPE *name = (fmi2##name##TYPE *)dlsym(lib, "fmi2" #name)
+
+int main(int argc, char **argv) {
+    void *lib = dlopen(argv[1], RTLD_NOW);
+    if (!lib) { fprintf(stderr, "%s\n", dlerror()); return 2; }
+    F(Instantiate); F(SetupExperiment); F(EnterInitializationMode); F(ExitInitializationMode);
+    F(SetReal); F(SetInteger); F(SetString); F(GetReal); F(GetInteger); F(DoStep);
+    F(GetFMUstate); F(SetFMUstate); F(SerializedFMUstateSize); F(SerializeFMUstate);
+    F(DeSerializeFMUstate); F(FreeFMUstate); F(Terminate); F(FreeInstance);
+    fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
+    fmi2Component c = Instantiate("sup", fmi2CoSimulation, argv[2], argv[3], &cb, 0, 0);
+    FILE *fp = fopen(argv[4], "rb");
+    size_t rows = (size_t)atol(argv[5]);
+    double *u = malloc(rows * 31 * sizeof(double)), y[17];
+    fmi2ValueReference in[31], out[17], iout[6];
+    int yi[6];
+    if (fread(u, sizeof(double), rows * 31, fp) != rows * 31) return 2;
+    fclose(fp);
+    for (int i = 0; i < 31; i++) in[i] = (fmi2ValueReference)i;
+    for (int i = 0; i < 17; i++) out[i] = (fmi2ValueReference)(31 + i);
+    for (int i = 0; i < 6; i++) iout[i] = (fmi2ValueReference)(46 + i);
+    SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0);
+    EnterInitializationMode(c);
+    for (int k = 6; k < argc; k++) {   /* r:VR=value, i:VR=value, s:VR=text */
+        fmi2ValueReference vr = (fmi2ValueReference)atoi(argv[k] + 2);
+        const char *v = strchr(argv[k], '=') + 1;
+        if (argv[k][0] == 'r') { fmi2Real x = atof(v); SetReal(c, &vr, 1, &x); }
+        else if (argv[k][0] == 'i') { fmi2Integer x = atoi(v); SetInteger(c, &vr, 1, &x); }
+        else { fmi2String x = v; SetString(c, &vr, 1, &x); }
+    }
+    if (ExitInitializationMode(c) != fmi2OK) {
+        FreeInstance(c);
+        free(u);
+        dlclose(lib);
+        return 1;
+    }
+    fmi2FMUstate state = NULL;
+    fmi2Byte *blob = NULL;
+    size_t size = 0, half = rows / 2;
+    for (int pass = 0; pass < 2; pass++) {
+        for (size_t r = pass ? half : 0; r < rows; r++) {
+            if (!pass && r == half) {
+                GetFMUstate(c, &state);
+                SerializedFMUstateSize(c, state, &size);
+                blob = malloc(size);
+                SerializeFMUstate(c, state, blob, size);
+                FreeFMUstate(c, &state);
+            }
+            SetReal(c, in, 31, u + r * 31);
+            GetReal(c, out, 17, y);
+            GetInteger(c, iout, 6, yi);
+            if (DoStep(c, r * 0.001, 0.001, fmi2True) > fmi2Warning) return 3;
+        }
+        if (!pass) {
+            DeSerializeFMUstate(c, blob, size, &state);
+            SetFMUstate(c, state);
+            FreeFMUstate(c, &state);
+        }
+    }
+    printf("%.17g %d\n", y[13], yi[0]);
+    free(blob);
+    free(u);
+    Terminate(c);
+    FreeInstance(c);
+    dlclose(lib);
+    return 0;
+}
+"""
+
+_SANITIZER_REPORT = ("ERROR: AddressSanitizer", "ERROR: LeakSanitizer", "runtime error:")
+
+
+@pytest.fixture(scope="module")
+def sanitized(recorded, tmp_path_factory):
+    """The driver and the supervisor compiled with -fsanitize=address,undefined, the first
+    800 recorded rows as the driver's input."""
+    import shutil
+    import subprocess
+    import zipfile
+
+    from auvcosim.build.c import fmi2_header_dir
+
+    if shutil.which("gcc") is None:
+        pytest.skip("no gcc")
+    where = tmp_path_factory.mktemp("asan_sup")
+    (where / "driver.c").write_text(DRIVER)
+    exe = where / "driver"
+    subprocess.run(["gcc", "-O1", "-g", "-fno-omit-frame-pointer", "-fsanitize=address,undefined",
+                    f"-I{fmi2_header_dir()}", "-o", str(exe), str(where / "driver.c"), "-ldl"],
+                   check=True)
+    fmu = build_c_fmus(where / "fmu", models=(MODEL,), platforms=("linux64",),
+                       sanitize=True)[MODEL]
+    with zipfile.ZipFile(fmu) as z:
+        z.extractall(where / "x")
+    md = read_model_description(str(fmu))
+    rows = recorded[:800]
+    (where / "u.bin").write_bytes(np.ascontiguousarray(rows, dtype="<f8").tobytes())
+    lib = where / "x" / "binaries" / "linux64" / f"{MODEL}.so"
+    return [str(exe), str(lib), md.guid, (where / "x" / "resources").as_uri(),
+            str(where / "u.bin"), str(len(rows))]
+
+
+def _sanitized_run(sanitized, params: dict):
+    import subprocess
+
+    args = []
+    for k, v in params.items():
+        kind = {"Integer": "i", "String": "s", "Real": "r"}[SUPERVISOR[k].type]
+        args.append(f"{kind}:{SUPERVISOR.variables.index(SUPERVISOR[k])}={v}")
+    proc = subprocess.run(["env", "-i", "ASAN_OPTIONS=detect_leaks=1:halt_on_error=1",
+                           "UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1", *sanitized,
+                           *args], capture_output=True, text=True, timeout=300)
+    for report in _SANITIZER_REPORT:
+        assert report not in proc.stderr, proc.stderr[-3000:]
+    return proc
+
+
+@pytest.mark.slow
+def test_sanitized_runs_of_every_mode_and_bank_file_report_nothing(sanitized, tmp_path):
+    """Every mode (refinements and continuous candidates included), banks from a file, good
+    and bad, and the FMU state round trip under AddressSanitizer and UBSan: no report, no
+    leak; a bad bank is refused (exit 1) naming bank_file."""
+    good = tmp_path / "bank.csv"
+    good.write_text("\ufeffD11,M11,M22,D22,M33,D33,M44,D44\r\n\"5.0\",100,109,400,125,10,28.8,1.8"
+                    "\r\n\r\n7,90,110,395,120,8,30,2\n")
+    for params in ({}, {"selection": 1, "forgetting": 0.3},
+                   {"cost_form": 1, "selection": 1, "refine_period": 0.1, "continuous": 1},
+                   {"cost_form": 1, "refine_period": 0.15, "n_candidates": 300},
+                   {"bank_file": str(good)}):
+        proc = _sanitized_run(sanitized, params)
+        assert proc.returncode == 0, (params, proc.stderr[-3000:])
+        j_min, selected = proc.stdout.split()
+        assert 0.0 <= float(j_min) < math.inf and int(selected) >= -1
+    for case in BANK_CASES:
+        if case == "too-big":
+            continue  # covered above without the sanitizer (a sparse file of 256 MiB)
+        (tmp_path / case).mkdir()
+        path = _bad_bank(tmp_path / case, case)
+        proc = _sanitized_run(sanitized, {"bank_file": str(path)})
+        assert proc.returncode == 1 and "bank_file" in proc.stderr, (case, proc.stderr[-2000:])
