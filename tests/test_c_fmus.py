@@ -615,3 +615,37 @@ def test_a_co_simulation_state_is_refused_by_a_model_exchange_instance(c_fmus, u
     cs.fmu.freeFMUstate(state)
     cs.free()
     me.free()
+
+
+def test_variable_steps_start_time_and_a_change_at_a_point_bit_for_bit(c_fmus, built_fmus,
+                                                                      unzipped, tmp_path):
+    """Variable communication steps (substep counts ceil(h / h_int) on either side of an
+    integer), a start time other than 0 and a change_time within 1e-9 h of a communication
+    point: the C plant steps exactly as the pythonfmu plant."""
+    py_dir = Path(fmpy.extract(str(built_fmus["AuvPlant"]), str(tmp_path / "py")))
+    params = {"h_int": 0.1, "change_time": 2.3 + 1e-12, "M22_after": 50.0, "T_max_z": 5.0}
+    units = []
+    for fmu, folder in ((c_fmus["AuvPlant"], unzipped["AuvPlant"]),
+                        (built_fmus["AuvPlant"], py_dir)):
+        u = Unit(fmu, folder, init=False)
+        u.fmu.reset()
+        u.fmu.setupExperiment(startTime=1.5)
+        for k, v in params.items():
+            u.set(k, v)
+        u.fmu.enterInitializationMode()
+        u.fmu.exitInitializationMode()
+        u.time = 1.5
+        units.append(u)
+    outs = [v.name for v in PLANT.outputs]
+    steps = [0.3, 0.5, 0.7, 0.1, 0.25, 1e-3, 0.45, 0.05, 1.0]  # 1.5 + 0.3 + 0.5: change_time
+    for k, h in enumerate(steps):
+        rows = []
+        for u in units:
+            u.set("Ty", 30.0 * math.cos(k))
+            u.set("Tz", -12.0)
+            u.set("vc_y", 0.1 * k)
+            u.step(h)
+            rows.append(u.get(outs))
+        np.testing.assert_array_equal(rows[0], rows[1], err_msg=f"step {k} (h = {h!r})")
+    for u in units:
+        u.free()
