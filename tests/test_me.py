@@ -500,7 +500,8 @@ def test_a_campaign_runs_the_plant_as_me(mixed_system, tmp_path):
 def test_the_c_loop_packs_and_runs_with_its_plant_as_me(c_fmus, tmp_path):
     """`pack --fmu-dir <the C FMUs>` packs the all-C loop (every variant's components); its
     plant as ME equals its plant as CS to rounding, with and without a plant change (a time
-    event of the ME plant) and a current from the environment."""
+    event of the ME plant), a current from the environment, and a plant step of 2 ms split
+    into three RK4 steps."""
     from auvcosim.build.c import C_SOURCES
     from auvcosim.simulation import simulate
 
@@ -512,9 +513,11 @@ def test_the_c_loop_packs_and_runs_with_its_plant_as_me(c_fmus, tmp_path):
     with zipfile.ZipFile(out) as z:
         for model, fmu in c_fmus.items():
             assert z.read(f"resources/{model}.fmu") == fmu.read_bytes()
-    for variant, settings in (("nominal", []), ("payload", ["plant.change_time=0.5005"]),
-                              ("current", [])):
-        kw = dict(variant=variant, stop_time=1.0, settings=settings)
+    for variant, settings, steps in (
+            ("nominal", [], {}), ("payload", ["plant.change_time=0.5005"], {}),
+            ("current", [], {}),
+            ("nominal", ["plant.h_int=7e-4"], {"plant": 0.002})):  # 3 RK4 steps per 2 ms
+        kw = dict(variant=variant, stop_time=1.0, settings=settings, steps=steps)
         cs = simulate(out, **kw)
         me = simulate(out, interfaces={"plant": "me"}, **kw)
         assert _relative_difference(me, cs, _plant_columns(cs)) < 1e-11, variant
