@@ -467,6 +467,7 @@ def test_pack_fmu_option_errors(built_fmus, tmp_path, capsys):
 
 
 @needs_c_plant
+@pytest.mark.slow
 def test_a_campaign_runs_the_plant_as_me(mixed_system, tmp_path):
     """`interfaces = { plant = "me" }` in a campaign spec: each run's trace is the API's ME
     run, and the runs' ids differ from the same spec without it; a bad value names the key."""
