@@ -98,22 +98,6 @@ typedef struct {
     double refine_period, refine_fraction, lo[N_PAR], hi[N_PAR];
 } Fixed;
 
-typedef struct {
-    Fixed f;
-    /* arrays of n: bank n x 8; Mh, Dh, a, b n x 4 (candidate major); the integrals I and the
-     * integrands q ([|e|^2; |r|^2]: 2 x n joint, 2 x 4 x n per DOF, none with cost_form 1) */
-    double *bank, *Mh, *Dh, *a, *b, *I, *q;
-    /* the pending update's arrays: I_new, q_new (as I, q; with cost_form 1 I_new holds the
-     * forms' Ie, Ir per DOF, 2 x 4 x n), J (n), J_dof (4 x n, selection 1) */
-    double *I_new, *q_new, *J, *J_dof;
-    /* refinement: the bank a refinement pending makes (bank, Mh, Dh, a, b) and scratch */
-    double *alt_bank, *alt_Mh, *alt_Dh, *alt_a, *alt_b, *column;
-    struct Ranked *order;
-    /* caches of the step's filter (a pure function of h) */
-    int have_filter;
-    double filter_h, Ad[2][2], Bd[2];
-} Sup;
-
 /* What the next step commits (the arrays are Sup's I_new, q_new, J, J_dof). */
 typedef struct {
     double Zs[2][12];
@@ -128,6 +112,27 @@ typedef struct {
     double J_loop, e_loop;
     int changed, refined;
 } Pending;
+
+typedef struct {
+    Fixed f;
+    /* arrays of n: bank n x 8; Mh, Dh, a, b n x 4 (candidate major); the integrals I and the
+     * integrands q ([|e|^2; |r|^2]: 2 x n joint, 2 x 4 x n per DOF, none with cost_form 1) */
+    double *bank, *Mh, *Dh, *a, *b, *I, *q;
+    /* the pending update's arrays: I_new, q_new (as I, q; with cost_form 1 I_new holds the
+     * forms' Ie, Ir per DOF, 2 x 4 x n), J (n), J_dof (4 x n, selection 1) */
+    double *I_new, *q_new, *J, *J_dof;
+    /* refinement: the bank a refinement pending makes (bank, Mh, Dh, a, b) and scratch */
+    double *alt_bank, *alt_Mh, *alt_Dh, *alt_a, *alt_b, *column;
+    struct Ranked *order;
+    /* the update last computed by model_outputs (valid: for the current inputs and state;
+     * the layer refreshes the outputs before a step whenever an input changed) */
+    Pending pend;
+    int pend_valid;
+    /* caches of the step's filter (a pure function of h) */
+    int have_filter;
+    double filter_h, Ad[2][2], Bd[2];
+} Sup;
+
 
 /* the size of I and q (doubles) */
 static size_t integral_size(const Fixed *f)
@@ -1717,17 +1722,18 @@ static void reset_state(Sup *m)
 void model_outputs(Instance *c)
 {
     Sup *m = c->model;
-    Pending p;
     if (m == NULL || !m->f.configured)
         return;
-    pending(c, m, &p);
-    write_outputs(c, m, &p);
+    pending(c, m, &m->pend);
+    m->pend_valid = 1;
+    write_outputs(c, m, &m->pend);
 }
 
 fmi2Status model_exit_initialization(Instance *c)
 {
     Sup *m = c->model;
     m->f.configured = 0;
+    m->pend_valid = 0;
     if (!configure(c, m))
         return fmi2Error;
     reset_state(m);
@@ -1742,7 +1748,10 @@ fmi2Status model_do_step(Instance *c, double h)
     Fixed *f = &m->f;
     Pending p;
     double *swap;
-    pending(c, m, &p);
+    if (!m->pend_valid)
+        pending(c, m, &m->pend);
+    p = m->pend;
+    m->pend_valid = 0;
     write_outputs(c, m, &p);
     /* the step would commit a non-finite state: refuse it (the core's check of its outputs) */
     for (int vr = VR_Tx; vr <= VR_e_fict_selected; vr++)
@@ -1870,6 +1879,7 @@ fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
     }
     m->f = f;
     m->have_filter = 0;
+    m->pend_valid = 0;
     if (n > 0)
         bank_arrays(m);
     return fmi2OK;
