@@ -277,6 +277,18 @@ def test_a_bad_bank_file_is_fmi2Error_naming_it(c_fmus, case, tmp_path):
         assert messages[0] == want
 
 
+def test_a_bank_file_of_more_than_max_candidates_rows_is_refused(c_fmus, tmp_path):
+    """MAX_CANDIDATES + 1 rows (load_bank's cap, message as load_bank words it; the numpy
+    reader is not run on 10^6 rows here)."""
+    from auvcosim.model.supervisor import MAX_CANDIDATES
+
+    path = tmp_path / "huge.csv"
+    path.write_text(",".join(PARAMETER_ORDER) + "\n" + "1,1,1,1,1,1,1,1\n" * (MAX_CANDIDATES + 1))
+    messages = _c_messages(c_fmus, {"bank_file": str(path)}, str(tmp_path / "x"))
+    assert messages == [f"bank_file {path}: {MAX_CANDIDATES + 1} candidate rows, more than the "
+                        f"limit of {MAX_CANDIDATES} (n_candidates)"]
+
+
 def test_write_bank_round_trips_through_the_c_reader(c_fmus, recorded, tmp_path):
     """Banks as the project writes them (write_bank) with awkward numbers: the C reader gives
     the estimates bit for bit."""
