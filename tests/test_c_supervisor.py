@@ -289,6 +289,30 @@ def test_a_bank_file_of_more_than_max_candidates_rows_is_refused(c_fmus, tmp_pat
                         f"limit of {MAX_CANDIDATES} (n_candidates)"]
 
 
+def test_a_bank_file_named_with_percent_signs_is_named_as_it_is(c_fmus, tmp_path):
+    """FMI 2.0 loggers are printf-like and the layer hands them the message as the format: a
+    '%' of the file name must not be read as a conversion (it crashed the host). Run in a child
+    process, so that a regression fails this test only."""
+    import subprocess
+    import sys
+
+    folder = tmp_path / "100%s_%n"
+    folder.mkdir()
+    path = folder / "b%d.csv"
+    path.write_text("M11\n")
+    code = (f"import sys; sys.path.insert(0, {str(REPO / 'tests')!r}); "
+            "import test_c_supervisor as t; from pathlib import Path; m = []\n"
+            f"try: t.Slave(Path({str(c_fmus[MODEL])!r}), {str(tmp_path / 'x')!r}, "
+            f"{{'bank_file': {str(path)!r}}}, m)\n"
+            "except Exception: pass\n"
+            "print(repr(m))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.strip() == repr([(3, f"bank_file {path}: header must be "
+                                            "M11,D11,M22,D22,M33,D33,M44,D44, got M11")])
+
+
 def test_write_bank_round_trips_through_the_c_reader(c_fmus, recorded, tmp_path):
     """Banks as the project writes them (write_bank) with awkward numbers: the C reader gives
     the estimates bit for bit."""

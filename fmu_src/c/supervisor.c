@@ -503,6 +503,21 @@ static int is_folder(const char *path)
 #endif
 }
 
+/* s with every '%' doubled, into out (cut to size): the layer hands a log message to the
+ * host's logger as its format string (FMI 2.0 loggers are printf-like), so a file name with a
+ * '%' in it must not reach it raw. */
+static const char *escaped(const char *s, char *out, size_t size)
+{
+    size_t k = 0;
+    for (; *s && k + 3 < size; s++) {
+        out[k++] = *s;
+        if (*s == '%')
+            out[k++] = '%';
+    }
+    out[k] = '\0';
+    return out;
+}
+
 /* load_bank(path): the bank into m (m->f.n and the arrays).  0 on error (logged, naming
  * bank_file and, for a bad row, its line among the non-blank rows, as load_bank counts). */
 static int load_bank(Instance *c, Sup *m, const char *path)
@@ -513,35 +528,37 @@ static int load_bank(Instance *c, Sup *m, const char *path)
     size_t len, off = 0, nrows = 0;
     Row *rows = NULL;
     int oom, ok = 0, cols[N_PAR];
+    char shown_path[2048];
+    const char *shown = escaped(path, shown_path, sizeof shown_path);
     if (is_folder(path)) {
-        fmu_log(c, fmi2Error, "bank_file %s: is a folder, not a CSV file", path);
+        fmu_log(c, fmi2Error, "bank_file %s: is a folder, not a CSV file", shown);
         return 0;
     }
     fp = fopen(path, "rb");
     if (fp == NULL) {
-        fmu_log(c, fmi2Error, "bank_file %s: cannot read (%s)", path, strerror(errno));
+        fmu_log(c, fmi2Error, "bank_file %s: cannot read (%s)", shown, strerror(errno));
         return 0;
     }
     if (fseek(fp, 0, SEEK_END) != 0 || (size = ftell(fp)) < 0 || fseek(fp, 0, SEEK_SET) != 0) {
-        fmu_log(c, fmi2Error, "bank_file %s: cannot read (%s)", path, strerror(errno));
+        fmu_log(c, fmi2Error, "bank_file %s: cannot read (%s)", shown, strerror(errno));
         fclose(fp);
         return 0;
     }
     if (size > MAX_BANK_BYTES) {
-        fmu_log(c, fmi2Error, "bank_file %s: %ld bytes, more than the limit of %ld", path, size,
+        fmu_log(c, fmi2Error, "bank_file %s: %ld bytes, more than the limit of %ld", shown, size,
                 MAX_BANK_BYTES);
         fclose(fp);
         return 0;
     }
     data = fmu_calloc(c, (size_t)size + 1, 1);
     if (data == NULL) {
-        fmu_log(c, fmi2Error, "bank_file %s: out of memory for %ld bytes", path, size);
+        fmu_log(c, fmi2Error, "bank_file %s: out of memory for %ld bytes", shown, size);
         fclose(fp);
         return 0;
     }
     len = fread(data, 1, (size_t)size, fp);
     if (ferror(fp)) {
-        fmu_log(c, fmi2Error, "bank_file %s: cannot read (%s)", path, strerror(errno));
+        fmu_log(c, fmi2Error, "bank_file %s: cannot read (%s)", shown, strerror(errno));
         fclose(fp);
         goto done;
     }
@@ -553,29 +570,29 @@ static int load_bank(Instance *c, Sup *m, const char *path)
     for (size_t i = off; i < len;) {
         size_t k = utf8_seq(data + i, len - i);
         if (k == 0) {
-            fmu_log(c, fmi2Error, "bank_file %s: not UTF-8 text (byte %zu)", path, i - off);
+            fmu_log(c, fmi2Error, "bank_file %s: not UTF-8 text (byte %zu)", shown, i - off);
             goto done;
         }
         i += k;
     }
     for (size_t i = off; i < len; i++)
         if (data[i] == '\0') {
-            fmu_log(c, fmi2Error, "bank_file %s: not a CSV file (a NUL byte at %zu)", path,
+            fmu_log(c, fmi2Error, "bank_file %s: not a CSV file (a NUL byte at %zu)", shown,
                     i - off);
             goto done;
         }
     rows = split_csv(c, (char *)data + off, len - off, &nrows, &oom);
     if (oom) {
-        fmu_log(c, fmi2Error, "bank_file %s: out of memory", path);
+        fmu_log(c, fmi2Error, "bank_file %s: out of memory", shown);
         goto done;
     }
     if (nrows > 0 && nrows - 1 > MAX_CANDIDATES) {
         fmu_log(c, fmi2Error, "bank_file %s: %zu candidate rows, more than the limit of %d "
-                "(n_candidates)", path, nrows - 1, MAX_CANDIDATES);
+                "(n_candidates)", shown, nrows - 1, MAX_CANDIDATES);
         goto done;
     }
     if (nrows == 0) {
-        fmu_log(c, fmi2Error, "bank_file %s: empty", path);
+        fmu_log(c, fmi2Error, "bank_file %s: empty", shown);
         goto done;
     }
     {
@@ -607,39 +624,40 @@ static int load_bank(Instance *c, Sup *m, const char *path)
             char got[512] = "";
             size_t used = 0;
             for (size_t k = 0; k < rows[0].n && used + 2 < sizeof got; k++) {
+                char cell[256];
                 int w = snprintf(got + used, sizeof got - used, "%s%s", k ? "," : "",
-                                 rows[0].fields[k]);
+                                 escaped(rows[0].fields[k], cell, sizeof cell));
                 if (w < 0)
                     break;
                 used += (size_t)w;
             }
             fmu_log(c, fmi2Error, "bank_file %s: header must be "
-                    "M11,D11,M22,D22,M33,D33,M44,D44, got %s", path, got);
+                    "M11,D11,M22,D22,M33,D33,M44,D44, got %s", shown, got);
             goto done;
         }
     }
     if (nrows == 1) {
-        fmu_log(c, fmi2Error, "bank_file %s: no candidate rows", path);
+        fmu_log(c, fmi2Error, "bank_file %s: no candidate rows", shown);
         goto done;
     }
     /* check every row before allocating the bank */
     for (size_t r = 1; r < nrows; r++) {
         double v;
         if (rows[r].n != N_PAR) {
-            fmu_log(c, fmi2Error, "bank_file %s, line %zu: expected %d values", path, r + 1,
+            fmu_log(c, fmi2Error, "bank_file %s, line %zu: expected %d values", shown, r + 1,
                     N_PAR);
             goto done;
         }
         for (int p = 0; p < N_PAR; p++)
             if (!parse_float(rows[r].fields[cols[p]], &v)) {
-                fmu_log(c, fmi2Error, "bank_file %s, line %zu: not a number", path, r + 1);
+                fmu_log(c, fmi2Error, "bank_file %s, line %zu: not a number", shown, r + 1);
                 goto done;
             }
         for (int p = 0; p < N_PAR; p++) {
             char b[40];
             parse_float(rows[r].fields[cols[p]], &v);
             if (!(isfinite(v) && v > 0)) {
-                fmu_log(c, fmi2Error, "bank_file %s, line %zu: %s = %s must be > 0", path,
+                fmu_log(c, fmi2Error, "bank_file %s, line %zu: %s = %s must be > 0", shown,
                         r + 1, PARAMETER_ORDER[p], num(b, v));
                 goto done;
             }
