@@ -324,6 +324,25 @@ static size_t utf8_seq(const unsigned char *s, size_t len)
     return k;
 }
 
+/* Python's str.strip() whitespace (ASCII) */
+static int is_space(char ch)
+{
+    return ch == ' ' || ch == '\t' || ch == '\n' || ch == '\r' || ch == '\f' || ch == '\v';
+}
+
+/* s stripped: its first non-space character, *end cut after its last one (not written) */
+static const char *strip(const char *s, const char **end)
+{
+    const char *e;
+    while (is_space(*s))
+        s++;
+    e = s + strlen(s);
+    while (e > s && is_space(e[-1]))
+        e--;
+    *end = e;
+    return s;
+}
+
 /* Python's float() of one CSV field: surrounding whitespace allowed, underscores only between
  * digits, no hexadecimal; the decimal point read whatever the C locale. 0 if not a number. */
 static int parse_float(const char *field, double *out)
@@ -335,12 +354,7 @@ static int parse_float(const char *field, double *out)
     const struct lconv *lc = localeconv();
     if (lc && lc->decimal_point && lc->decimal_point[0])
         point = lc->decimal_point[0];
-    while (*s == ' ' || *s == '\t' || *s == '\n' || *s == '\r' || *s == '\f' || *s == '\v')
-        s++;
-    e = s + strlen(s);
-    while (e > s && (e[-1] == ' ' || e[-1] == '\t' || e[-1] == '\n' || e[-1] == '\r'
-                     || e[-1] == '\f' || e[-1] == '\v'))
-        e--;
+    s = strip(s, &e);
     if (e == s || (size_t)(e - s) >= sizeof buf)
         return 0;
     for (const char *p = s; p < e; p++) {
@@ -459,8 +473,7 @@ static Row *split_csv(Instance *c, char *text, size_t len, size_t *nrows, int *o
             int blank = 1;
             for (size_t k = 0; k < nf && blank; k++)
                 for (const char *p = fields[k]; *p; p++)
-                    if (!(*p == ' ' || *p == '\t' || *p == '\f' || *p == '\v' || *p == '\n'
-                          || *p == '\r')) {
+                    if (!is_space(*p)) {
                         blank = 0;
                         break;
                     }
@@ -602,14 +615,9 @@ static int load_bank(Instance *c, Sup *m, const char *path)
             cols[p] = -1;
         for (size_t k = 0; good && k < rows[0].n; k++) {
             /* strip the cell */
-            char *s = rows[0].fields[k], *e;
-            while (*s == ' ' || *s == '\t' || *s == '\r' || *s == '\n' || *s == '\f' || *s == '\v')
-                s++;
-            e = s + strlen(s);
-            while (e > s && (e[-1] == ' ' || e[-1] == '\t' || e[-1] == '\r' || e[-1] == '\n'
-                             || e[-1] == '\f' || e[-1] == '\v'))
-                e--;
-            *e = '\0';
+            const char *e;
+            char *s = (char *)strip(rows[0].fields[k], &e);
+            s[e - s] = '\0';
             rows[0].fields[k] = s;
             int found = 0;
             for (int p = 0; p < N_PAR; p++)
@@ -758,6 +766,15 @@ static void force_of(const Instance *c, const Sup *m, const double *Mh, const do
         T[d] = Mh[d] * (a_des + l1 * (v_des - vel) + l2 * (p_des - pos))
                + Dh[d] * fabs(rel[d]) * rel[d];
     }
+}
+
+/* costs.fading_integral of one value: delta I + (h/2)(delta f_prev + f), or the undecayed
+ * I + (h/2)(f_prev + f) when delta == 1 (half_h = 0.5 h) */
+static double fading_integral(double I, double f_prev, double f, double half_h, double delta)
+{
+    if (delta == 1.0)
+        return I + half_h * (f_prev + f);
+    return delta * I + half_h * (delta * f_prev + f);
 }
 
 /* argmin of x[0..n) (lowest index on ties; numpy's argmin stops at the first nan) */
@@ -987,6 +1004,17 @@ static void refine_unit(Sup *m, double *bank, const double *J, int keep, const i
     }
 }
 
+/* the joint cost (Ie.sum(axis=0) + alpha IT) / (Ir.sum(axis=0) + rho) of every candidate
+ * from the per-DOF integrals Ie, Ir (4 x n each) */
+static void joint_costs(const Fixed *f, const double *Ie, const double *Ir, double IT, double *J)
+{
+    size_t n = (size_t)f->n;
+    double aIT = f->alpha * IT;
+    for (size_t i = 0; i < n; i++)
+        J[i] = (((Ie[i] + Ie[n + i]) + Ie[2 * n + i]) + Ie[3 * n + i] + aIT)
+               / ((((Ir[i] + Ir[n + i]) + Ir[2 * n + i]) + Ir[3 * n + i]) + f->rho);
+}
+
 /* costs.quadratic_forms: every candidate's (int e^2 clipped at 0, int r^2) per DOF from the
  * Gram matrices, into Ie, Ir (4 x n each) */
 static void quadratic_forms(const Sup *m, const double G4[4][16], double *Ie, double *Ir)
@@ -1044,10 +1072,7 @@ static void refine_bank(Sup *m, const Pending *p, const double *Ie, const double
     memcpy(m->alt_bank, m->bank, n * N_PAR * sizeof(double));
     if (f->selection == 0) {
         static const int all[N_PAR] = {0, 1, 2, 3, 4, 5, 6, 7};
-        double aIT = f->alpha * p->IT;
-        for (size_t i = 0; i < n; i++)
-            m->J[i] = (((Ie[i] + Ie[n + i]) + Ie[2 * n + i]) + Ie[3 * n + i] + aIT)
-                      / ((((Ir[i] + Ir[n + i]) + Ir[2 * n + i]) + Ir[3 * n + i]) + f->rho);
+        joint_costs(f, Ie, Ir, p->IT, m->J);
         refine_unit(m, m->alt_bank, m->J, f->loop_rows[0], all, N_PAR, f->lo, f->hi, 0, 0,
                     m->order, m->column);
     } else {
@@ -1326,12 +1351,9 @@ static void pending_modes(const Instance *c, Sup *m, Pending *p, const double *f
                     double gg = g[j] * g[k];
                     int at = 4 * j + k;
                     p->gg[d][at] = gg;
-                    if (!f->started)
-                        p->G[d][at] = f->G[d][at];
-                    else if (delta == 1.0)
-                        p->G[d][at] = f->G[d][at] + half_h * (f->gg[d][at] + gg);
-                    else
-                        p->G[d][at] = delta * f->G[d][at] + half_h * (delta * f->gg[d][at] + gg);
+                    p->G[d][at] = f->started ? fading_integral(f->G[d][at], f->gg[d][at], gg,
+                                                               half_h, delta)
+                                             : f->G[d][at];
                 }
         }
         quadratic_forms(m, (const double (*)[16])p->G, Ie, Ir);
@@ -1353,13 +1375,8 @@ static void pending_modes(const Instance *c, Sup *m, Pending *p, const double *f
                     double r = e + eta[d];
                     qe[k] = e * e;
                     qr[k] = r * r;
-                    if (delta == 1.0) {
-                        Ie[k] = Ie0[k] + half_h * (qe0[k] + qe[k]);
-                        Ir[k] = Ir0[k] + half_h * (qr0[k] + qr[k]);
-                    } else {
-                        Ie[k] = delta * Ie0[k] + half_h * (delta * qe0[k] + qe[k]);
-                        Ir[k] = delta * Ir0[k] + half_h * (delta * qr0[k] + qr[k]);
-                    }
+                    Ie[k] = fading_integral(Ie0[k], qe0[k], qe[k], half_h, delta);
+                    Ir[k] = fading_integral(Ir0[k], qr0[k], qr[k], half_h, delta);
                 } else {
                     qe[k] = qe0[k];
                     qr[k] = eta[d] * eta[d];
@@ -1368,13 +1385,8 @@ static void pending_modes(const Instance *c, Sup *m, Pending *p, const double *f
                 }
             }
     }
-    {
-        double aIT = f->alpha * p->IT;
-        for (size_t i = 0; i < n; i++)
-            m->J[i] = (((Ie[i] + Ie[n + i]) + Ie[2 * n + i]) + Ie[3 * n + i] + aIT)
-                      / ((((Ir[i] + Ir[n + i]) + Ir[2 * n + i]) + Ir[3 * n + i]) + f->rho);
-        p->best = (int)argmin(m->J, n);
-    }
+    joint_costs(f, Ie, Ir, p->IT, m->J);
+    p->best = (int)argmin(m->J, n);
     if (f->selection)
         for (int d = 0; d < 4; d++) {
             double aIT = f->alpha * p->IT_dof[d];
@@ -1524,13 +1536,8 @@ static void pending(const Instance *c, Sup *m, Pending *p)
                 }
                 qe[i] = se;
                 qr[i] = sr;
-                if (delta == 1.0) {
-                    Ie[i] = Ie0[i] + half_h * (qe0[i] + se);
-                    Ir[i] = Ir0[i] + half_h * (qr0[i] + sr);
-                } else {
-                    Ie[i] = delta * Ie0[i] + half_h * (delta * qe0[i] + se);
-                    Ir[i] = delta * Ir0[i] + half_h * (delta * qr0[i] + sr);
-                }
+                Ie[i] = fading_integral(Ie0[i], qe0[i], se, half_h, delta);
+                Ir[i] = fading_integral(Ir0[i], qr0[i], sr, half_h, delta);
             } else {
                 qe[i] = qe0[i];
                 qr[i] = eta2;
