@@ -211,6 +211,12 @@ BAD = [
     {"selection": 2}, {"cost_form": -1}, {"continuous": 3}, {"forgetting": -1.0},
     {"refine_period": -0.5}, {"refine_fraction": 1.0}, {"refine_period": 1.0},
     {"continuous": 1},
+    # the modes that draw check seed and bounds before n_candidates, the paper's after
+    {"cost_form": 1, "refine_period": 1.0, "n_candidates": 0, "seed": -3},
+    {"cost_form": 1, "continuous": 1, "n_candidates": 0, "D33_min": -1.0},
+    {"n_candidates": 0, "seed": -3},
+    {"bank_file": "/nonexistent.csv", "seed": -3},
+    {"bank_file": "/nonexistent.csv", "seed": -3, "cost_form": 1, "refine_period": 1.0},
 ]
 
 

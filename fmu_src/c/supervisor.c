@@ -1598,6 +1598,31 @@ void model_free(Instance *c)
     c->model = NULL;
 }
 
+/* check_whole(seed, >= 0) and check_bounds: the bounds into lo, hi (PARAMETER_ORDER) */
+static int seed_and_bounds(Instance *c, double lo[N_PAR], double hi[N_PAR])
+{
+    const double *r = c->real;
+    char b[40], b2[40], name[16];
+    if (!check_whole(c, "seed", c->integer[VR_seed], 0, -1))
+        return 0;
+    for (int p = 0; p < N_PAR; p++) {
+        snprintf(name, sizeof name, "%s_min", PARAMETER_ORDER[p]);
+        if (!check_positive(c, name, r[BOUND_VR[p][0]]))
+            return 0;
+        snprintf(name, sizeof name, "%s_max", PARAMETER_ORDER[p]);
+        if (!check_positive(c, name, r[BOUND_VR[p][1]]))
+            return 0;
+        lo[p] = r[BOUND_VR[p][0]];
+        hi[p] = r[BOUND_VR[p][1]];
+        if (lo[p] > hi[p]) {
+            fmu_log(c, fmi2Error, "bounds of %s: %s_min = %s > %s_max = %s", PARAMETER_ORDER[p],
+                    PARAMETER_ORDER[p], num(b, lo[p]), PARAMETER_ORDER[p], num(b2, hi[p]));
+            return 0;
+        }
+    }
+    return 1;
+}
+
 /* Supervisor._configure and _configure_modes: every check in the core's order. */
 static int configure(Instance *c, Sup *m)
 {
@@ -1607,7 +1632,7 @@ static int configure(Instance *c, Sup *m)
     const char *bank_file = c->string[VR_bank_file] ? c->string[VR_bank_file] : "";
     char b[40];
     double lo[N_PAR], hi[N_PAR];
-    int need_bounds;
+    int need_bounds, mode_bounds;
     if (!check_positive(c, "Lambda1", r[VR_Lambda1]) || !check_positive(c, "Lambda2",
                                                                          r[VR_Lambda2]))
         return 0;
@@ -1654,31 +1679,17 @@ static int configure(Instance *c, Sup *m)
                 "candidates without a history come from the Gram matrices)");
         return 0;
     }
-    need_bounds = r[VR_refine_period] > 0 || in[VR_continuous] || bank_file[0] == '\0';
-    if (bank_file[0] == '\0' && !check_whole(c, "n_candidates", in[VR_n_candidates], 1,
-                                             MAX_CANDIDATES))
+    /* seed and bounds: first for the modes that draw (as _configure_modes checks them), then,
+     * without a bank_file, after n_candidates (as _configure does) */
+    mode_bounds = r[VR_refine_period] > 0 || in[VR_continuous];
+    need_bounds = mode_bounds || bank_file[0] == '\0';
+    if (mode_bounds && !seed_and_bounds(c, lo, hi))
         return 0;
-    if (need_bounds) {
-        if (!check_whole(c, "seed", in[VR_seed], 0, -1))
+    if (bank_file[0] == '\0') {
+        if (!check_whole(c, "n_candidates", in[VR_n_candidates], 1, MAX_CANDIDATES))
             return 0;
-        for (int p = 0; p < N_PAR; p++) {
-            char name[16];
-            snprintf(name, sizeof name, "%s_min", PARAMETER_ORDER[p]);
-            if (!check_positive(c, name, r[BOUND_VR[p][0]]))
-                return 0;
-            snprintf(name, sizeof name, "%s_max", PARAMETER_ORDER[p]);
-            if (!check_positive(c, name, r[BOUND_VR[p][1]]))
-                return 0;
-            lo[p] = r[BOUND_VR[p][0]];
-            hi[p] = r[BOUND_VR[p][1]];
-            if (lo[p] > hi[p]) {
-                char b2[40];
-                fmu_log(c, fmi2Error, "bounds of %s: %s_min = %s > %s_max = %s",
-                        PARAMETER_ORDER[p], PARAMETER_ORDER[p], num(b, lo[p]), PARAMETER_ORDER[p],
-                        num(b2, hi[p]));
-                return 0;
-            }
-        }
+        if (!mode_bounds && !seed_and_bounds(c, lo, hi))
+            return 0;
     }
     f->lambda1 = r[VR_Lambda1];
     f->lambda2 = r[VR_Lambda2];
