@@ -30,7 +30,14 @@ from fmpy.logging import addLoggerProxy
 from auvcosim.build.c import build_c_fmus
 from auvcosim.model.errors import ParameterError
 from auvcosim.model.parameters import PARAMETER_ORDER
-from auvcosim.model.supervisor import MAX_BANK_BYTES, Supervisor, draw_bank, load_bank, write_bank
+from auvcosim.model.supervisor import (
+    MAX_BANK_BYTES,
+    MAX_CANDIDATES,
+    Supervisor,
+    draw_bank,
+    load_bank,
+    write_bank,
+)
 from auvcosim.model.variables import PLANT, SUPERVISOR
 from auvcosim.simulation import simulate
 from auvcosim.ssp.pack import pack
@@ -124,7 +131,6 @@ def recorded(built_fmus, tmp_path_factory) -> np.ndarray:
             cols.append(-0.1 * np.ones_like(t))
         else:
             cols.append(np.zeros_like(t))
-    assert PLANT.output_names  # the recording is of the plant's outputs
     return np.stack(cols, axis=1)[:-1]
 
 
@@ -277,8 +283,8 @@ def test_a_bad_bank_file_is_fmi2Error_naming_it(c_fmus, case, tmp_path):
     messages = _c_messages(c_fmus, {"bank_file": str(path)}, str(tmp_path / "x"))
     assert len(messages) == 1 and messages[0].startswith(f"bank_file {path}"), messages
     want = str(ref.value)
-    if case in ("missing", "not-utf8"):  # the reason's wording is the platform's / codec's
-        assert messages[0].split(":")[1] == want.split(":")[1], (messages, want)
+    if case == "missing":  # the reason (strerror) is worded by the platform
+        assert messages[0].split(" (")[0] == want.split(" (")[0], (messages, want)
     else:
         assert messages[0] == want
 
@@ -286,8 +292,6 @@ def test_a_bad_bank_file_is_fmi2Error_naming_it(c_fmus, case, tmp_path):
 def test_a_bank_file_of_more_than_max_candidates_rows_is_refused(c_fmus, tmp_path):
     """MAX_CANDIDATES + 1 rows (load_bank's cap, message as load_bank words it; the numpy
     reader is not run on 10^6 rows here)."""
-    from auvcosim.model.supervisor import MAX_CANDIDATES
-
     path = tmp_path / "huge.csv"
     path.write_text(",".join(PARAMETER_ORDER) + "\n" + "1,1,1,1,1,1,1,1\n" * (MAX_CANDIDATES + 1))
     messages = _c_messages(c_fmus, {"bank_file": str(path)}, str(tmp_path / "x"))
