@@ -272,8 +272,8 @@ static int alloc_arrays(Instance *c, Sup *m, size_t n)
     if (!m->bank || !m->Mh || !m->Dh || !m->a || !m->b || !m->I || !m->q || !m->I_new
         || !m->q_new || !m->J || !m->J_dof) {
         free_arrays(c, m);
-        fmu_log(c, fmi2Error, "UnfalsifiedSupervisor: out of memory for a bank of %zu "
-                "candidates", n);
+        fmu_log(c, fmi2Error, "UnfalsifiedSupervisor: out of memory for a bank of %llu "
+                "candidates", (unsigned long long)n);
         return 0;
     }
     return 1;
@@ -583,15 +583,16 @@ static int load_bank(Instance *c, Sup *m, const char *path)
     for (size_t i = off; i < len;) {
         size_t k = utf8_seq(data + i, len - i);
         if (k == 0) {
-            fmu_log(c, fmi2Error, "bank_file %s: not UTF-8 text (byte %zu)", shown, i - off);
+            fmu_log(c, fmi2Error, "bank_file %s: not UTF-8 text (byte %llu)", shown,
+                    (unsigned long long)(i - off));
             goto done;
         }
         i += k;
     }
     for (size_t i = off; i < len; i++)
         if (data[i] == '\0') {
-            fmu_log(c, fmi2Error, "bank_file %s: not a CSV file (a NUL byte at %zu)", shown,
-                    i - off);
+            fmu_log(c, fmi2Error, "bank_file %s: not a CSV file (a NUL byte at %llu)", shown,
+                    (unsigned long long)(i - off));
             goto done;
         }
     rows = split_csv(c, (char *)data + off, len - off, &nrows, &oom);
@@ -600,8 +601,8 @@ static int load_bank(Instance *c, Sup *m, const char *path)
         goto done;
     }
     if (nrows > 0 && nrows - 1 > MAX_CANDIDATES) {
-        fmu_log(c, fmi2Error, "bank_file %s: %zu candidate rows, more than the limit of %d "
-                "(n_candidates)", shown, nrows - 1, MAX_CANDIDATES);
+        fmu_log(c, fmi2Error, "bank_file %s: %llu candidate rows, more than the limit of %d "
+                "(n_candidates)", shown, (unsigned long long)(nrows - 1), MAX_CANDIDATES);
         goto done;
     }
     if (nrows == 0) {
@@ -652,21 +653,23 @@ static int load_bank(Instance *c, Sup *m, const char *path)
     for (size_t r = 1; r < nrows; r++) {
         double v;
         if (rows[r].n != N_PAR) {
-            fmu_log(c, fmi2Error, "bank_file %s, line %zu: expected %d values", shown, r + 1,
+            fmu_log(c, fmi2Error, "bank_file %s, line %llu: expected %d values", shown,
+                    (unsigned long long)(r + 1),
                     N_PAR);
             goto done;
         }
         for (int p = 0; p < N_PAR; p++)
             if (!parse_float(rows[r].fields[cols[p]], &v)) {
-                fmu_log(c, fmi2Error, "bank_file %s, line %zu: not a number", shown, r + 1);
+                fmu_log(c, fmi2Error, "bank_file %s, line %llu: not a number", shown,
+                        (unsigned long long)(r + 1));
                 goto done;
             }
         for (int p = 0; p < N_PAR; p++) {
             char b[40];
             parse_float(rows[r].fields[cols[p]], &v);
             if (!(isfinite(v) && v > 0)) {
-                fmu_log(c, fmi2Error, "bank_file %s, line %zu: %s = %s must be > 0", shown,
-                        r + 1, PARAMETER_ORDER[p], num(b, v));
+                fmu_log(c, fmi2Error, "bank_file %s, line %llu: %s = %s must be > 0", shown,
+                        (unsigned long long)(r + 1), PARAMETER_ORDER[p], num(b, v));
                 goto done;
             }
         }
@@ -1879,8 +1882,8 @@ fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
     Fixed f;
     size_t n, ni;
     if (size < sizeof(Fixed)) {
-        fmu_log(c, fmi2Error, "UnfalsifiedSupervisor: FMU state of %zu bytes rejected (too "
-                "short)", size);
+        fmu_log(c, fmi2Error, "UnfalsifiedSupervisor: FMU state of %llu bytes rejected (too "
+                "short)", (unsigned long long)size);
         return fmi2Error;
     }
     memcpy(&f, buf, sizeof f);
@@ -1891,8 +1894,8 @@ fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
         return fmi2Error;
     }
     if (size != state_size(&f)) {
-        fmu_log(c, fmi2Error, "UnfalsifiedSupervisor: FMU state of %zu bytes rejected (expected "
-                "%zu)", size, state_size(&f));
+        fmu_log(c, fmi2Error, "UnfalsifiedSupervisor: FMU state of %llu bytes rejected "
+                "(expected %llu)", (unsigned long long)size, (unsigned long long)state_size(&f));
         return fmi2Error;
     }
     n = f.configured ? (size_t)f.n : 0;
