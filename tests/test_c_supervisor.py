@@ -599,3 +599,22 @@ def test_sanitized_runs_of_every_mode_and_bank_file_report_nothing(sanitized, tm
         path = _bad_bank(tmp_path / case, case)
         proc = _sanitized_run(sanitized, {"bank_file": str(path)})
         assert proc.returncode == 1 and "bank_file" in proc.stderr, (case, proc.stderr[-2000:])
+
+
+def test_the_sources_compile_without_a_warning(c_fmus, tmp_path):
+    """supervisor.c and random.c as the FMU carries them: -std=c99 -Wall -Wextra -pedantic
+    -Werror with gcc (the builder compiles them for every platform)."""
+    import shutil
+    import subprocess
+    import zipfile
+
+    if shutil.which("gcc") is None:
+        pytest.skip("no gcc")
+    with zipfile.ZipFile(c_fmus[MODEL]) as z:
+        z.extractall(tmp_path)
+    src = tmp_path / "sources"
+    for name in ("supervisor.c", "random.c"):
+        proc = subprocess.run(["gcc", "-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra",
+                               "-pedantic", "-Werror", "-c", f"-I{src}", str(src / name), "-o",
+                               str(tmp_path / f"{name}.o")], capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
