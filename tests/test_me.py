@@ -378,9 +378,9 @@ def _relative_difference(a, b, columns) -> float:
 @pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
 def test_c_plant_as_me_with_rk4_equals_the_cs_loop(mixed_system, algorithm):
     """The same RK4 at the same h_int (the plant's own parameter, the default): the ME loop
-    is the CS loop to rounding (the plant's derivative is written once for ME and once inside
-    its CS step, so not bit for bit); the supervisor selects the same candidates at the same
-    times. A plant change inside a step and at a point (its time event) included."""
+    is the CS loop bit for bit (our RK4 over the ME derivatives does the CS step's operations
+    in its order), so the supervisor selects the same candidates at the same times. A plant
+    change inside a step and at a point (its time event) included."""
     from auvcosim.simulation import simulate
 
     for change in ("-1", "0.3005", "0.3"):
@@ -388,8 +388,8 @@ def test_c_plant_as_me_with_rk4_equals_the_cs_loop(mixed_system, algorithm):
                                                                 "plant.M22_after=400"])
         cs = simulate(mixed_system, **kw)
         me = simulate(mixed_system, interfaces={"plant": "me"}, **kw)
-        assert _relative_difference(me, cs, _plant_columns(cs)) < 1e-11, change
-        np.testing.assert_array_equal(me["supervisor.selected"], cs["supervisor.selected"])
+        for column in _plant_columns(cs) + ["supervisor.selected", "supervisor.Tx"]:
+            np.testing.assert_array_equal(me[column], cs[column], err_msg=f"{change} {column}")
     unchanged = simulate(mixed_system, stop_time=0.6, algorithm=algorithm)
     assert _relative_difference(unchanged, cs, ["plant.y_ddot"]) > 1e-3  # the change counts
 

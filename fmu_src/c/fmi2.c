@@ -30,6 +30,7 @@ typedef struct {
     int log_all;                /* category logAll on */
     int log_error;              /* category logError on */
     double next_event;          /* ME: the time event announced last (< 0: none) */
+    int quiet;                  /* no log messages (outputs previewed in initialization mode) */
 } Layer;
 
 typedef struct {
@@ -41,17 +42,25 @@ typedef struct {
 
 void fmu_log(Instance *c, fmi2Status status, const char *fmt, ...) {
     Layer *l = (Layer *)c;
-    if (c == NULL || c->cb.logger == NULL) return;
+    if (c == NULL || c->cb.logger == NULL || l->quiet) return;
     int always = status == fmi2Discard || status == fmi2Error || status == fmi2Fatal;
     int wanted = status == fmi2OK ? l->log_all : (l->log_all || l->log_error);
     if (!always && !(c->logging_on && wanted)) return;
-    char buf[1024];
+    char buf[1024], escaped[2 * sizeof buf];
     va_list ap;
     va_start(ap, fmt);
     vsnprintf(buf, sizeof buf, fmt, ap);
     va_end(ap);
+    /* FMI 2.0 loggers are printf-like (fmpy's formats the message with its varargs): every '%'
+     * of the finished message (a file name, say) is doubled so that it reaches the log as is */
+    size_t k = 0;
+    for (const char *s = buf; *s; s++) {
+        escaped[k++] = *s;
+        if (*s == '%') escaped[k++] = '%';
+    }
+    escaped[k] = '\0';
     c->cb.logger(c->cb.componentEnvironment, c->instance_name ? c->instance_name : "", status,
-                 status == fmi2OK ? "logAll" : "logError", buf);
+                 status == fmi2OK ? "logAll" : "logError", escaped);
 }
 
 void *fmu_calloc(Instance *c, size_t n, size_t size) {
@@ -133,6 +142,19 @@ static int strings_ok(Instance *c) {
 /* ME, and CS of a model with direct feedthrough: outputs from the current inputs/state. */
 static void refresh(Instance *c) {
     Layer *l = (Layer *)c;
+#if !FEEDTHROUGH
+    /* A model without direct feedthrough (the plant, the trajectory) answers in initialization
+     * mode with the outputs its parameters give at the start time, as the pythonfmu FMUs do (a
+     * Jacobi master passes them on before fmi2ExitInitializationMode): model_exit_initialization
+     * run quietly, on the parameters set so far. A bad parameter leaves the start values; it is
+     * reported when initialization mode is left. */
+    if (c->phase == PHASE_INITIALIZATION) {
+        l->quiet = 1;
+        (void)model_exit_initialization(c);
+        l->quiet = 0;
+        return;
+    }
+#endif
     if (!l->outputs_dirty) return;
     if (c->phase != PHASE_STEP && c->phase != PHASE_CONTINUOUS && c->phase != PHASE_TERMINATED)
         return;

@@ -311,11 +311,22 @@ void model_set_states(Instance *c, const double *x) {
     }
 }
 
+/* eta_dot = eta_d, eta_dd = T/M - (D/M) |eta_d - vc| (eta_d - vc): the acceleration in the
+ * form and order of the Co-Simulation step's RK4 stages (rk4_dof), so that a host's RK4 with the
+ * plant's h_int gives the CS plant's result bit for bit (the output x_ddot keeps the form of
+ * plant.py's acceleration(), (f - D |r| r) / M, which can differ from this in the last bit). */
 void model_derivatives(Instance *c, double *dx) {
+    const Plant *s = c->model;
+    double T[NDOF], vc[NDOF];
     model_outputs(c);
+    held_inputs(c, s, T, vc);
+    const double *M = s->changed ? s->M_after : s->M;
+    const double *D = s->changed ? s->D_after : s->D;
     for (int i = 0; i < NDOF; i++) {
-        dx[i] = c->real[VR_ETA_D[i]];
-        dx[NDOF + i] = c->real[VR_ETA_DD[i]];
+        double v = c->real[VR_ETA_D[i]], r = v - vc[i];
+        double fm = (T[i] + c->real[VR_TE[i]]) / M[i], dm = D[i] / M[i];
+        dx[i] = v;
+        dx[NDOF + i] = fm - dm * fabs(r) * r;
     }
 }
 

@@ -516,21 +516,6 @@ static int is_folder(const char *path)
 #endif
 }
 
-/* s with every '%' doubled, into out (cut to size): the layer hands a log message to the
- * host's logger as its format string (FMI 2.0 loggers are printf-like), so a file name with a
- * '%' in it must not reach it raw. */
-static const char *escaped(const char *s, char *out, size_t size)
-{
-    size_t k = 0;
-    for (; *s && k + 3 < size; s++) {
-        out[k++] = *s;
-        if (*s == '%')
-            out[k++] = '%';
-    }
-    out[k] = '\0';
-    return out;
-}
-
 /* load_bank(path): the bank into m (m->f.n and the arrays).  0 on error (logged, naming
  * bank_file and, for a bad row, its line among the non-blank rows, as load_bank counts). */
 static int load_bank(Instance *c, Sup *m, const char *path)
@@ -541,8 +526,7 @@ static int load_bank(Instance *c, Sup *m, const char *path)
     size_t len, off = 0, nrows = 0;
     Row *rows = NULL;
     int oom, ok = 0, cols[N_PAR];
-    char shown_path[2048];
-    const char *shown = escaped(path, shown_path, sizeof shown_path);
+    const char *shown = path;
     if (is_folder(path)) {
         fmu_log(c, fmi2Error, "bank_file %s: is a folder, not a CSV file", shown);
         return 0;
@@ -633,9 +617,8 @@ static int load_bank(Instance *c, Sup *m, const char *path)
             char got[512] = "";
             size_t used = 0;
             for (size_t k = 0; k < rows[0].n && used + 2 < sizeof got; k++) {
-                char cell[256];
                 int w = snprintf(got + used, sizeof got - used, "%s%s", k ? "," : "",
-                                 escaped(rows[0].fields[k], cell, sizeof cell));
+                                 rows[0].fields[k]);
                 if (w < 0)
                     break;
                 used += (size_t)w;

@@ -286,7 +286,7 @@ class MeUnit(FmuUnit):
         end = t + h
         self._step_events = 0
         if self.solver == "rk4":
-            self._integrate_rk4(t, end, 1e-9 * h)
+            self._integrate_rk4(t, end, h, 1e-9 * h)
         else:
             self._integrate_cvode(t, end, 1e-9 * h)
         if self._held[0] != end or self._held[1] is not self._xs:
@@ -337,26 +337,31 @@ class MeUnit(FmuUnit):
         self._put(t + hi, self._xs)
         return t + hi
 
-    def _integrate_rk4(self, t: float, end: float, eps: float) -> None:
+    def _integrate_rk4(self, t: float, end: float, h: float, eps: float) -> None:
+        """RK4 from ``t`` to ``end = t + h`` in equal substeps of each stretch between events.
+        A stretch that is the whole step has the length ``h`` itself, not ``end - t`` (which
+        differs from it in the last bits), and every substep the same ``dt``: the CS plant's
+        arithmetic, so that the C plant as ME equals it as CS bit for bit."""
         tc = t
         while True:
             if self._time_event_due(tc, eps):
                 self._event(tc)
             stop = self._stop(tc, end, eps)
-            n = self._substeps(stop - tc)
-            dt = (stop - tc) / n
+            length = h if (tc == t and stop == end) else stop - tc
+            n = self._substeps(length)
+            dt = length / n
             z0 = self._indicators(tc) if self.nz else None
             located = None
             for i in range(n):
                 t_i = tc + i * dt
                 t_next = stop if i == n - 1 else tc + (i + 1) * dt
                 x0 = self._xs
-                self._xs = self._rk4(t_i, x0, t_next - t_i)
+                self._xs = self._rk4(t_i, x0, dt)
                 self._put(t_next, self._xs)
                 if z0 is not None:
                     z1 = self._indicators(t_next)
                     if self._crossed(z0, z1):
-                        located = self._locate(t_i, x0, t_next - t_i, z0)
+                        located = self._locate(t_i, x0, dt, z0)
                         self._completed_step(located)
                         self._event(located)
                         break
