@@ -1,21 +1,22 @@
 """Shared fixtures.
 
 ``built_fmus``
-    The three FMUs, built once per test session into a temporary folder by
+    The six pythonfmu FMUs, built once per test session into a temporary folder by
     :func:`auvcosim.build.build_fmus` (what ``python build_fmus.py`` runs) from this checkout's
     ``fmu_src/``. A dict model name -> ``Path`` of the ``.fmu``::
 
         def test_something(built_fmus):
             plant = built_fmus["AuvPlant"]            # also "UnfalsifiedSupervisor",
-            ...                                       # "ReferenceTrajectory"
+            ...                                       # "ReferenceTrajectory", "Environment",
+                                                      # "Sensor", "AdaptiveController"
 
     The files are shared by every test of the session: read them, copy them, extract them,
     but do not modify or delete them. Building takes well under a second.
 
 ``c_fmus``
-    The C FMUs (:func:`auvcosim.build.c.build_c_fmus`) of every model whose C files exist in
-    ``fmu_src/c/``, with a ``linux64`` binary, built once per session: a dict model name ->
-    ``Path``, to be treated like ``built_fmus``.
+    The six C FMUs (:func:`auvcosim.build.c.build_c_fmus`, from ``fmu_src/c/``), with a
+    ``linux64`` binary, built once per session: a dict model name -> ``Path``, to be treated
+    like ``built_fmus``.
 
 Every test runs in a fresh, empty working directory (``_isolated_cwd``), so no test depends on
 where pytest was started: name files through ``REPO`` (the checkout) or ``tmp_path``.
@@ -73,15 +74,11 @@ def built_fmus(tmp_path_factory) -> dict[str, Path]:
 
 @pytest.fixture(scope="session")
 def c_fmus(tmp_path_factory) -> dict[str, Path]:
-    """Model name -> path of the freshly built C FMU, for the models whose C files exist (see
-    the module docstring)."""
-    from auvcosim.build.c import C_SOURCES, COMMON_SOURCES, build_c_fmus
+    """Model name -> path of the freshly built C FMU (see the module docstring)."""
+    from auvcosim.build.c import C_SOURCES, build_c_fmus
 
-    source = REPO / "fmu_src" / "c"
-    models = [m for m, files in C_SOURCES.items()
-              if all((source / f).is_file() for f in COMMON_SOURCES + files)]
-    return build_c_fmus(tmp_path_factory.mktemp("fmus-c"), models, platforms=("linux64",),
-                        source_dir=source)
+    return build_c_fmus(tmp_path_factory.mktemp("fmus-c"), tuple(C_SOURCES),
+                        platforms=("linux64",), source_dir=REPO / "fmu_src" / "c")
 
 
 @pytest.fixture(scope="session")

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+import os
 import re
 import shutil
 import subprocess
@@ -374,10 +375,12 @@ def test_builds_are_reproducible(cross, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(shutil.which("cmake") is None, reason="fmpy compile needs cmake")
-def test_source_fmu_compiles_with_fmpy_and_runs(c_fmus, tmp_path):
+def test_source_fmu_compiles_with_fmpy_and_runs(c_fmus, tmp_path, monkeypatch):
     from fmpy.build import build_platform_binary
 
+    # fmpy compiles with CMake: the one the test extra installs beside this interpreter
+    monkeypatch.setenv("PATH", f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
+    assert shutil.which("cmake"), "cmake (the test extra's) is not installed"
     sig = _plant_input()
     for model in OWN:
         folder = Path(fmpy.extract(str(c_fmus[model]), str(tmp_path / model)))

@@ -704,10 +704,12 @@ def test_fmus_run_in_a_host_with_only_fmpy_and_numpy(built_fmus, tmp_path):
 def test_build_script_builds_valid_fmus_and_can_be_rerun(tmp_path):
     out = tmp_path / "fmus"
     for _ in range(2):
-        proc = subprocess.run([sys.executable, str(REPO / "build_fmus.py"), "--out", str(out)],
+        proc = subprocess.run([sys.executable, str(REPO / "build_fmus.py"), "--kind", "python",
+                               "--out", str(out)],
                               capture_output=True, text=True, timeout=120)
         assert proc.returncode == 0, proc.stderr
     assert sorted(p.name for p in out.iterdir()) == sorted(f"{m}.fmu" for m in MODELS)
+    assert not (tmp_path / "fmus-c").exists()  # --kind python builds no C FMUs
     for m in MODELS:
         assert validate_fmu(str(out / f"{m}.fmu")) == []
 

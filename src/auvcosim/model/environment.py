@@ -123,7 +123,8 @@ def jonswap_normalisation(gamma: float, n: int = 200_000) -> float:
 
 def jonswap(omega: np.ndarray, Hs: float, Tp: float, gamma: float) -> np.ndarray:
     """The normalised JONSWAP spectrum ``S(w)`` [m^2 s] (module docstring)."""
-    return Hs**2 * jonswap_normalisation(gamma) * jonswap_shape(omega, Tp, gamma)
+    spectrum: np.ndarray = Hs**2 * jonswap_normalisation(gamma) * jonswap_shape(omega, Tp, gamma)
+    return spectrum
 
 
 class WaveComponents:
