@@ -18,6 +18,8 @@ demo: $(STAMP)
 	$(VENV)/bin/auvcosim pack --out build/AUVUnfalsified.ssp
 	$(VENV)/bin/auvcosim pack --fmu-dir build/fmus-c --out build/AUVUnfalsified-c.ssp
 	$(VENV)/bin/auvcosim simulate build/AUVUnfalsified.ssp --output-file build/results/paper.csv --summary build/results/summary.json
+	$(VENV)/bin/auvcosim simulate build/AUVUnfalsified-c.ssp --output-file build/results/paper_c.csv --summary build/results/summary_c.json
+	$(VENV)/bin/auvcosim simulate build/AUVUnfalsified-c.ssp --interface plant=me --output-file build/results/paper_c_me.csv --summary build/results/summary_c_me.json
 	$(VENV)/bin/auvcosim variants build/AUVUnfalsified.ssp
 	$(VENV)/bin/auvcosim simulate build/AUVUnfalsified.ssp --variant waves --output-file build/results/waves.csv --summary build/results/waves_summary.json
 	$(VENV)/bin/auvcosim simulate build/AUVUnfalsified.ssp --variant waves_baseline --output-file build/results/waves_baseline.csv --summary build/results/waves_baseline_summary.json

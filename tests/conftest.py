@@ -64,6 +64,23 @@ def _isolated_cwd(tmp_path_factory, monkeypatch):
     monkeypatch.chdir(tmp_path_factory.mktemp("cwd"))
 
 
+@pytest.fixture(autouse=True)
+def _fmpy_logger_proxy():
+    """fmpy's native logger proxy forwards every FMU's log messages to ONE process-wide Python
+    callback: the last one given to fmpy (``simulate_fmu(logger=...)``,
+    ``instantiate(callbacks=...)``). A test's own logger dies with the test, and the next FMU
+    that logs through the proxy would call freed memory (a segfault, seen in the full suite
+    only, depending on what the garbage collector reused). After each test the proxy points
+    at auvcosim's dispatcher again, which lives as long as the process."""
+    yield
+    from collections import deque
+
+    from auvcosim.cosim import fmilog
+
+    _, env = fmilog.callbacks(deque())
+    fmilog.forget(env)
+
+
 @pytest.fixture(scope="session")
 def built_fmus(tmp_path_factory) -> dict[str, Path]:
     """Model name -> path of the freshly built FMU (see the module docstring)."""
