@@ -63,95 +63,6 @@ typedef struct {
 
 /* ---------------------------------------------------------------------------------------- */
 
-/* v as Python's repr(v) writes it (the shortest digits that read back as v; an exponent below
- * 1e-4 and from 1e16; ".0" on a whole number), so a message reads like the numpy core's. */
-static const char *num(char *buf, double v)
-{
-    char e[40], digits[20];
-    int p, nd = 0;
-    if (v != v)
-        return strcpy(buf, "nan");
-    if (isinf(v))
-        return strcpy(buf, v > 0 ? "inf" : "-inf");
-    for (p = 1; p < 17; p++) {
-        snprintf(e, sizeof e, "%.*e", p - 1, v);
-        if (strtod(e, NULL) == v)
-            break;
-    }
-    snprintf(e, sizeof e, "%.*e", p - 1, v);   /* [-]d.ddde[+-]xx */
-    const char *s = e + (e[0] == '-');
-    for (; *s != 'e'; s++)
-        if (*s != '.')
-            digits[nd++] = *s;
-    int x = atoi(s + 1);
-    char *o = buf;
-    if (e[0] == '-')
-        *o++ = '-';
-    if (x < -4 || x >= 16) {
-        *o++ = digits[0];
-        if (nd > 1) {
-            *o++ = '.';
-            memcpy(o, digits + 1, (size_t)nd - 1);
-            o += nd - 1;
-        }
-        sprintf(o, "e%c%02d", x < 0 ? '-' : '+', x < 0 ? -x : x);
-        return buf;
-    }
-    if (x < 0) {
-        *o++ = '0';
-        *o++ = '.';
-        for (int i = 0; i < -x - 1; i++)
-            *o++ = '0';
-        memcpy(o, digits, (size_t)nd);
-        o += nd;
-    } else {
-        for (int i = 0; i <= x; i++)
-            *o++ = i < nd ? digits[i] : '0';
-        *o++ = '.';
-        if (nd > x + 1) {
-            memcpy(o, digits + x + 1, (size_t)(nd - x - 1));
-            o += nd - x - 1;
-        } else {
-            *o++ = '0';
-        }
-    }
-    *o = '\0';
-    return buf;
-}
-
-static int check_finite(Instance *c, const char *name, double v)
-{
-    if (!isfinite(v)) {
-        char b[32];
-        fmu_log(c, fmi2Error, "parameter %s: %s is not finite", name, num(b, v));
-        return 0;
-    }
-    return 1;
-}
-
-static int check_positive(Instance *c, const char *name, double v)
-{
-    char b[32];
-    if (!check_finite(c, name, v))
-        return 0;
-    if (v <= 0.0) {
-        fmu_log(c, fmi2Error, "parameter %s must be > 0, got %s", name, num(b, v));
-        return 0;
-    }
-    return 1;
-}
-
-static int check_non_negative(Instance *c, const char *name, double v)
-{
-    char b[32];
-    if (!check_finite(c, name, v))
-        return 0;
-    if (v < 0.0) {
-        fmu_log(c, fmi2Error, "parameter %s must be >= 0, got %s", name, num(b, v));
-        return 0;
-    }
-    return 1;
-}
 
 /* ---------------------------------------------------------------------------------------- */
 
@@ -171,26 +82,26 @@ void model_free(Instance *c)
 static int configure(Instance *c, Adaptive *m, const double *p, double *theta0)
 {
     char b1[32], b2[32], b3[32];
-    if (!check_positive(c, "Lambda", p[VR_Lambda]))
+    if (!fmu_check_positive(c, "Lambda", p[VR_Lambda]))
         return 0;
     m->lam = p[VR_Lambda];
     for (int i = 0; i < N_DOF; i++) {
-        if (!check_positive(c, NAME(VR_KD[i]), p[VR_KD[i]]))
+        if (!fmu_check_positive(c, NAME(VR_KD[i]), p[VR_KD[i]]))
             return 0;
         m->Kd[i] = p[VR_KD[i]];
     }
     for (int j = 0; j < N_PAR; j++) {
-        if (!check_non_negative(c, NAME(VR_GAMMA[j]), p[VR_GAMMA[j]]))
+        if (!fmu_check_non_negative(c, NAME(VR_GAMMA[j]), p[VR_GAMMA[j]]))
             return 0;
         m->Gamma[j] = p[VR_GAMMA[j]];
     }
     for (int j = 0; j < N_PAR; j++) {   /* check_bounds */
         double lo = p[VR_MIN[j]], hi = p[VR_MAX[j]];
-        if (!check_positive(c, NAME(VR_MIN[j]), lo) || !check_positive(c, NAME(VR_MAX[j]), hi))
+        if (!fmu_check_positive(c, NAME(VR_MIN[j]), lo) || !fmu_check_positive(c, NAME(VR_MAX[j]), hi))
             return 0;
         if (lo > hi) {
             fmu_log(c, fmi2Error, "bounds of %s: %s = %s > %s = %s", PARAMS[j], NAME(VR_MIN[j]),
-                    num(b1, lo), NAME(VR_MAX[j]), num(b2, hi));
+                    fmu_repr(b1, lo), NAME(VR_MAX[j]), fmu_repr(b2, hi));
             return 0;
         }
         m->lo[j] = lo;
@@ -198,12 +109,12 @@ static int configure(Instance *c, Adaptive *m, const double *p, double *theta0)
     }
     for (int j = 0; j < N_PAR; j++) {
         double v = p[VR_HAT0[j]];
-        if (!check_finite(c, NAME(VR_HAT0[j]), v))
+        if (!fmu_check_finite(c, NAME(VR_HAT0[j]), v))
             return 0;
         if (!(m->lo[j] <= v && v <= m->hi[j])) {
             fmu_log(c, fmi2Error, "parameter %s = %s is outside its bounds [%s, %s] = [%s, %s]",
-                    NAME(VR_HAT0[j]), num(b1, v), NAME(VR_MIN[j]), NAME(VR_MAX[j]),
-                    num(b2, m->lo[j]), num(b3, m->hi[j]));
+                    NAME(VR_HAT0[j]), fmu_repr(b1, v), NAME(VR_MIN[j]), NAME(VR_MAX[j]),
+                    fmu_repr(b2, m->lo[j]), fmu_repr(b3, m->hi[j]));
             return 0;
         }
         theta0[j] = v;
@@ -276,7 +187,7 @@ fmi2Status model_do_step(Instance *c, double h)
         if (!isfinite(v)) {
             fmu_log(c, fmi2Discard, "AdaptiveController: non-finite %s at t = %s; the step "
                     "would commit a non-finite state (step rejected)",
-                    NAME(i < N_DOF ? VR_T[i] : VR_S[i - N_DOF]), num(b, c->time));
+                    NAME(i < N_DOF ? VR_T[i] : VR_S[i - N_DOF]), fmu_repr(b, c->time));
             return fmi2Discard;
         }
     }

@@ -76,95 +76,6 @@ typedef struct {
 
 /* ---------------------------------------------------------------------------------------- */
 
-/* v as Python's repr(v) writes it (the shortest digits that read back as v; an exponent below
- * 1e-4 and from 1e16; ".0" on a whole number), so a message reads like the numpy core's. */
-static const char *num(char *buf, double v)
-{
-    char e[40], digits[20];
-    int p, nd = 0;
-    if (v != v)
-        return strcpy(buf, "nan");
-    if (isinf(v))
-        return strcpy(buf, v > 0 ? "inf" : "-inf");
-    for (p = 1; p < 17; p++) {
-        snprintf(e, sizeof e, "%.*e", p - 1, v);
-        if (strtod(e, NULL) == v)
-            break;
-    }
-    snprintf(e, sizeof e, "%.*e", p - 1, v);   /* [-]d.ddde[+-]xx */
-    const char *s = e + (e[0] == '-');
-    for (; *s != 'e'; s++)
-        if (*s != '.')
-            digits[nd++] = *s;
-    int x = atoi(s + 1);
-    char *o = buf;
-    if (e[0] == '-')
-        *o++ = '-';
-    if (x < -4 || x >= 16) {
-        *o++ = digits[0];
-        if (nd > 1) {
-            *o++ = '.';
-            memcpy(o, digits + 1, (size_t)nd - 1);
-            o += nd - 1;
-        }
-        sprintf(o, "e%c%02d", x < 0 ? '-' : '+', x < 0 ? -x : x);
-        return buf;
-    }
-    if (x < 0) {
-        *o++ = '0';
-        *o++ = '.';
-        for (int i = 0; i < -x - 1; i++)
-            *o++ = '0';
-        memcpy(o, digits, (size_t)nd);
-        o += nd;
-    } else {
-        for (int i = 0; i <= x; i++)
-            *o++ = i < nd ? digits[i] : '0';
-        *o++ = '.';
-        if (nd > x + 1) {
-            memcpy(o, digits + x + 1, (size_t)(nd - x - 1));
-            o += nd - x - 1;
-        } else {
-            *o++ = '0';
-        }
-    }
-    *o = '\0';
-    return buf;
-}
-
-static int check_finite(Instance *c, const char *name, double v)
-{
-    if (!isfinite(v)) {
-        char b[32];
-        fmu_log(c, fmi2Error, "parameter %s: %s is not finite", name, num(b, v));
-        return 0;
-    }
-    return 1;
-}
-
-static int check_positive(Instance *c, const char *name, double v)
-{
-    char b[32];
-    if (!check_finite(c, name, v))
-        return 0;
-    if (v <= 0.0) {
-        fmu_log(c, fmi2Error, "parameter %s must be > 0, got %s", name, num(b, v));
-        return 0;
-    }
-    return 1;
-}
-
-static int check_non_negative(Instance *c, const char *name, double v)
-{
-    char b[32];
-    if (!check_finite(c, name, v))
-        return 0;
-    if (v < 0.0) {
-        fmu_log(c, fmi2Error, "parameter %s must be >= 0, got %s", name, num(b, v));
-        return 0;
-    }
-    return 1;
-}
 
 static int check_whole(Instance *c, const char *name, int v, int lo, int hi, int has_hi)
 {
@@ -271,12 +182,12 @@ static int configure(Instance *c, Env *m, const double *p, const int *pint)
 {
     char b1[32], b2[32];
     for (int i = 0; i < 3; i++) {
-        if (!check_finite(c, NAME(VR_VC_MEAN[i]), p[VR_VC_MEAN[i]]))
+        if (!fmu_check_finite(c, NAME(VR_VC_MEAN[i]), p[VR_VC_MEAN[i]]))
             return 0;
         m->vc_mean[i] = p[VR_VC_MEAN[i]];
     }
-    if (!check_non_negative(c, "current_sigma", p[VR_current_sigma])
-        || !check_positive(c, "current_tau", p[VR_current_tau]))
+    if (!fmu_check_non_negative(c, "current_sigma", p[VR_current_sigma])
+        || !fmu_check_positive(c, "current_tau", p[VR_current_tau]))
         return 0;
     m->sigma = p[VR_current_sigma];
     m->tau = p[VR_current_tau];
@@ -284,29 +195,29 @@ static int configure(Instance *c, Env *m, const double *p, const int *pint)
     if (!check_whole(c, "seed", seed, 0, 0, 0))
         return 0;
     double Hs = p[VR_Hs], Tp = p[VR_Tp], gamma = p[VR_gamma];
-    if (!check_non_negative(c, "Hs", Hs) || !check_positive(c, "Tp", Tp)
-        || !check_finite(c, "gamma", gamma))
+    if (!fmu_check_non_negative(c, "Hs", Hs) || !fmu_check_positive(c, "Tp", Tp)
+        || !fmu_check_finite(c, "gamma", gamma))
         return 0;
     if (gamma < 1.0) {
-        fmu_log(c, fmi2Error, "parameter gamma must be >= 1, got %s", num(b1, gamma));
+        fmu_log(c, fmi2Error, "parameter gamma must be >= 1, got %s", fmu_repr(b1, gamma));
         return 0;
     }
     int n = pint[VR_n_waves];
     if (!check_whole(c, "n_waves", n, 1, MAX_WAVES, 1))
         return 0;
     double lo = p[VR_wave_band_min], hi = p[VR_wave_band_max];
-    if (!check_positive(c, "wave_band_min", lo) || !check_positive(c, "wave_band_max", hi))
+    if (!fmu_check_positive(c, "wave_band_min", lo) || !fmu_check_positive(c, "wave_band_max", hi))
         return 0;
     if (lo >= hi) {
         fmu_log(c, fmi2Error, "parameters wave_band_min = %s and wave_band_max = %s: the band "
-                "must have min < max", num(b1, lo), num(b2, hi));
+                "must have min < max", fmu_repr(b1, lo), fmu_repr(b2, hi));
         return 0;
     }
     double beta = p[VR_wave_direction];
-    if (!check_finite(c, "wave_direction", beta))
+    if (!fmu_check_finite(c, "wave_direction", beta))
         return 0;
     for (int i = 0; i < 3; i++) {
-        if (!check_positive(c, NAME(VR_MW[i]), p[VR_MW[i]]))
+        if (!fmu_check_positive(c, NAME(VR_MW[i]), p[VR_MW[i]]))
             return 0;
         m->Mw[i] = p[VR_MW[i]];
     }
@@ -427,7 +338,7 @@ fmi2Status model_do_step(Instance *c, double h)
         if (!isfinite(c->real[VR_OUT[i]])) {
             char b[32];
             fmu_log(c, fmi2Discard, "Environment: non-finite %s at t = %s; the step would "
-                    "commit a non-finite state (step rejected)", NAME(VR_OUT[i]), num(b, c->time));
+                    "commit a non-finite state (step rejected)", NAME(VR_OUT[i]), fmu_repr(b, c->time));
             return fmi2Discard;
         }
     /* v_c(t + h) = m + phi (v_c - m) + sigma sqrt(1 - phi^2) xi */

@@ -75,6 +75,96 @@ void fmu_free(Instance *c, void *p) {
     else free(p);
 }
 
+/* v as Python's repr(v) writes it (the shortest digits that read back as v; an exponent below
+ * 1e-4 and from 1e16; ".0" on a whole number), so a message reads like the numpy core's. */
+const char *fmu_repr(char *buf, double v)
+{
+    char e[40], digits[20];
+    int p, nd = 0;
+    if (v != v)
+        return strcpy(buf, "nan");
+    if (isinf(v))
+        return strcpy(buf, v > 0 ? "inf" : "-inf");
+    for (p = 1; p < 17; p++) {
+        snprintf(e, sizeof e, "%.*e", p - 1, v);
+        if (strtod(e, NULL) == v)
+            break;
+    }
+    snprintf(e, sizeof e, "%.*e", p - 1, v);   /* [-]d.ddde[+-]xx */
+    const char *s = e + (e[0] == '-');
+    for (; *s != 'e'; s++)
+        if (*s != '.')
+            digits[nd++] = *s;
+    int x = atoi(s + 1);
+    char *o = buf;
+    if (e[0] == '-')
+        *o++ = '-';
+    if (x < -4 || x >= 16) {
+        *o++ = digits[0];
+        if (nd > 1) {
+            *o++ = '.';
+            memcpy(o, digits + 1, (size_t)nd - 1);
+            o += nd - 1;
+        }
+        sprintf(o, "e%c%02d", x < 0 ? '-' : '+', x < 0 ? -x : x);
+        return buf;
+    }
+    if (x < 0) {
+        *o++ = '0';
+        *o++ = '.';
+        for (int i = 0; i < -x - 1; i++)
+            *o++ = '0';
+        memcpy(o, digits, (size_t)nd);
+        o += nd;
+    } else {
+        for (int i = 0; i <= x; i++)
+            *o++ = i < nd ? digits[i] : '0';
+        *o++ = '.';
+        if (nd > x + 1) {
+            memcpy(o, digits + x + 1, (size_t)(nd - x - 1));
+            o += nd - x - 1;
+        } else {
+            *o++ = '0';
+        }
+    }
+    *o = '\0';
+    return buf;
+}
+
+int fmu_check_finite(Instance *c, const char *name, double v)
+{
+    if (!isfinite(v)) {
+        char b[32];
+        fmu_log(c, fmi2Error, "parameter %s: %s is not finite", name, fmu_repr(b, v));
+        return 0;
+    }
+    return 1;
+}
+
+int fmu_check_positive(Instance *c, const char *name, double v)
+{
+    char b[32];
+    if (!fmu_check_finite(c, name, v))
+        return 0;
+    if (v <= 0.0) {
+        fmu_log(c, fmi2Error, "parameter %s must be > 0, got %s", name, fmu_repr(b, v));
+        return 0;
+    }
+    return 1;
+}
+
+int fmu_check_non_negative(Instance *c, const char *name, double v)
+{
+    char b[32];
+    if (!fmu_check_finite(c, name, v))
+        return 0;
+    if (v < 0.0) {
+        fmu_log(c, fmi2Error, "parameter %s must be >= 0, got %s", name, fmu_repr(b, v));
+        return 0;
+    }
+    return 1;
+}
+
 char *fmu_strdup(Instance *c, const char *s) {
     size_t n = strlen(s) + 1;
     char *p = fmu_calloc(c, n, 1);

@@ -66,6 +66,16 @@ void fmu_free(Instance *c, void *p);
 /* Copy of the string s, with the host's allocator (NULL if out of memory). */
 char *fmu_strdup(Instance *c, const char *s);
 
+/* v as Python's repr(v) writes it, into buf (at least 32 chars), so that a C FMU's message
+ * reads word for word like the numpy core's. */
+const char *fmu_repr(char *buf, double v);
+/* The numpy cores' parameter checks: 1 if v is finite (> 0, >= 0); else 0, with the core's
+ * message logged as fmi2Error ("parameter NAME: V is not finite", "parameter NAME must be > 0,
+ * got V", "... must be >= 0, got V"). */
+int fmu_check_finite(Instance *c, const char *name, double v);
+int fmu_check_positive(Instance *c, const char *name, double v);
+int fmu_check_non_negative(Instance *c, const char *name, double v);
+
 /* ---- provided by the model file ---------------------------------------------------------- */
 
 /* At fmi2Instantiate, after the layer set every variable to its start value: allocate the

@@ -78,83 +78,6 @@ typedef struct {
 
 /* ---------------------------------------------------------------------------------------- */
 
-/* v as Python's repr(v) writes it (the shortest digits that read back as v; an exponent below
- * 1e-4 and from 1e16; ".0" on a whole number), so a message reads like the numpy core's. */
-static const char *num(char *buf, double v)
-{
-    char e[40], digits[20];
-    int p, nd = 0;
-    if (v != v)
-        return strcpy(buf, "nan");
-    if (isinf(v))
-        return strcpy(buf, v > 0 ? "inf" : "-inf");
-    for (p = 1; p < 17; p++) {
-        snprintf(e, sizeof e, "%.*e", p - 1, v);
-        if (strtod(e, NULL) == v)
-            break;
-    }
-    snprintf(e, sizeof e, "%.*e", p - 1, v);   /* [-]d.ddde[+-]xx */
-    const char *s = e + (e[0] == '-');
-    for (; *s != 'e'; s++)
-        if (*s != '.')
-            digits[nd++] = *s;
-    int x = atoi(s + 1);
-    char *o = buf;
-    if (e[0] == '-')
-        *o++ = '-';
-    if (x < -4 || x >= 16) {
-        *o++ = digits[0];
-        if (nd > 1) {
-            *o++ = '.';
-            memcpy(o, digits + 1, (size_t)nd - 1);
-            o += nd - 1;
-        }
-        sprintf(o, "e%c%02d", x < 0 ? '-' : '+', x < 0 ? -x : x);
-        return buf;
-    }
-    if (x < 0) {
-        *o++ = '0';
-        *o++ = '.';
-        for (int i = 0; i < -x - 1; i++)
-            *o++ = '0';
-        memcpy(o, digits, (size_t)nd);
-        o += nd;
-    } else {
-        for (int i = 0; i <= x; i++)
-            *o++ = i < nd ? digits[i] : '0';
-        *o++ = '.';
-        if (nd > x + 1) {
-            memcpy(o, digits + x + 1, (size_t)(nd - x - 1));
-            o += nd - x - 1;
-        } else {
-            *o++ = '0';
-        }
-    }
-    *o = '\0';
-    return buf;
-}
-
-static int check_finite(Instance *c, const char *name, double v)
-{
-    if (!isfinite(v)) {
-        char b[32];
-        fmu_log(c, fmi2Error, "parameter %s: %s is not finite", name, num(b, v));
-        return 0;
-    }
-    return 1;
-}
-
-static int check_non_negative(Instance *c, const char *name, double v)
-{
-    char b[32];
-    if (!check_finite(c, name, v))
-        return 0;
-    if (v < 0.0) {
-        fmu_log(c, fmi2Error, "parameter %s must be >= 0, got %s", name, num(b, v));
-        return 0;
-    }
-    return 1;
-}
 
 /* Q(v) = q floor(v / q + 1/2): v rounded half up to a multiple of q (q = 0: v). */
 static double quantise(double v, double q)
@@ -191,12 +114,12 @@ static int configure(Instance *c, SensorModel *m, const double *p, const int *pi
 {
     char b[32];
     for (int i = 0; i < N_MEAS; i++) {
-        if (!check_non_negative(c, NAME(VR_SIGMA[i]), p[VR_SIGMA[i]]))
+        if (!fmu_check_non_negative(c, NAME(VR_SIGMA[i]), p[VR_SIGMA[i]]))
             return 0;
         m->sigma[i] = p[VR_SIGMA[i]];
     }
     for (int i = 0; i < N_MEAS; i++) {
-        if (!check_non_negative(c, NAME(VR_QUANTUM[i]), p[VR_QUANTUM[i]]))
+        if (!fmu_check_non_negative(c, NAME(VR_QUANTUM[i]), p[VR_QUANTUM[i]]))
             return 0;
         m->quantum[i] = p[VR_QUANTUM[i]];
     }
@@ -216,11 +139,11 @@ static int configure(Instance *c, SensorModel *m, const double *p, const int *pi
     }
     for (int g = 0; g < N_GROUPS; g++) {
         double prob = p[VR_DROPOUT[g]];
-        if (!check_finite(c, NAME(VR_DROPOUT[g]), prob))
+        if (!fmu_check_finite(c, NAME(VR_DROPOUT[g]), prob))
             return 0;
         if (!(0.0 <= prob && prob < 1.0)) {
             fmu_log(c, fmi2Error, "parameter %s must be in [0, 1), got %s", NAME(VR_DROPOUT[g]),
-                    num(b, prob));
+                    fmu_repr(b, prob));
             return 0;
         }
         m->dropout[g] = prob;
@@ -334,7 +257,7 @@ fmi2Status model_do_step(Instance *c, double h)
     for (int i = 0; i < N_OUT; i++)
         if (!isfinite(y[i])) {
             fmu_log(c, fmi2Discard, "Sensor: non-finite %s at t = %s; the step would commit a "
-                    "non-finite state (step rejected)", NAME(VR_OUT[i]), num(b, c->time));
+                    "non-finite state (step rejected)", NAME(VR_OUT[i]), fmu_repr(b, c->time));
             return fmi2Discard;
         }
     if (m->any_delay)

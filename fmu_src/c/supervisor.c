@@ -142,70 +142,6 @@ static size_t integral_size(const Fixed *f)
 
 /* ---------------------------------------------------------------------------- messages */
 
-/* v as Python's repr writes it: the shortest decimal that reads back as v, fixed notation
- * for decimal exponents -4..15 (with ".0" for a whole number), else d.ddde+XX. */
-static const char *num(char *buf, double v)
-{
-    char e[40];
-    int p, x;
-    if (v != v) {
-        strcpy(buf, "nan");
-        return buf;
-    }
-    if (isinf(v)) {
-        strcpy(buf, v > 0 ? "inf" : "-inf");
-        return buf;
-    }
-    for (p = 1; p < 17; p++) {
-        snprintf(e, sizeof e, "%.*e", p - 1, v);
-        if (strtod(e, NULL) == v)
-            break;
-    }
-    snprintf(e, sizeof e, "%.*e", p - 1, v);
-    x = atoi(strchr(e, 'e') + 1);
-    if (x >= -4 && x < 16) {
-        snprintf(buf, 40, "%.*f", p - 1 - x > 0 ? p - 1 - x : 0, v);
-        if (strchr(buf, '.') == NULL)
-            strcat(buf, ".0");
-    } else {
-        strcpy(buf, e);
-    }
-    return buf;
-}
-
-static int check_finite(Instance *c, const char *name, double v)
-{
-    char b[40];
-    if (!isfinite(v)) {
-        fmu_log(c, fmi2Error, "parameter %s: %s is not finite", name, num(b, v));
-        return 0;
-    }
-    return 1;
-}
-
-static int check_positive(Instance *c, const char *name, double v)
-{
-    char b[40];
-    if (!check_finite(c, name, v))
-        return 0;
-    if (v <= 0.0) {
-        fmu_log(c, fmi2Error, "parameter %s must be > 0, got %s", name, num(b, v));
-        return 0;
-    }
-    return 1;
-}
-
-static int check_non_negative(Instance *c, const char *name, double v)
-{
-    char b[40];
-    if (!check_finite(c, name, v))
-        return 0;
-    if (v < 0.0) {
-        fmu_log(c, fmi2Error, "parameter %s must be >= 0, got %s", name, num(b, v));
-        return 0;
-    }
-    return 1;
-}
 
 /* an Integer parameter in lo..hi (hi < lo: no upper bound) */
 static int check_whole(Instance *c, const char *name, int v, int lo, int hi)
@@ -652,7 +588,7 @@ static int load_bank(Instance *c, Sup *m, const char *path)
             parse_float(rows[r].fields[cols[p]], &v);
             if (!(isfinite(v) && v > 0)) {
                 fmu_log(c, fmi2Error, "bank_file %s, line %llu: %s = %s must be > 0", shown,
-                        (unsigned long long)(r + 1), PARAMETER_ORDER[p], num(b, v));
+                        (unsigned long long)(r + 1), PARAMETER_ORDER[p], fmu_repr(b, v));
                 goto done;
             }
         }
@@ -1593,16 +1529,16 @@ static int seed_and_bounds(Instance *c, double lo[N_PAR], double hi[N_PAR])
         return 0;
     for (int p = 0; p < N_PAR; p++) {
         snprintf(name, sizeof name, "%s_min", PARAMETER_ORDER[p]);
-        if (!check_positive(c, name, r[BOUND_VR[p][0]]))
+        if (!fmu_check_positive(c, name, r[BOUND_VR[p][0]]))
             return 0;
         snprintf(name, sizeof name, "%s_max", PARAMETER_ORDER[p]);
-        if (!check_positive(c, name, r[BOUND_VR[p][1]]))
+        if (!fmu_check_positive(c, name, r[BOUND_VR[p][1]]))
             return 0;
         lo[p] = r[BOUND_VR[p][0]];
         hi[p] = r[BOUND_VR[p][1]];
         if (lo[p] > hi[p]) {
             fmu_log(c, fmi2Error, "bounds of %s: %s_min = %s > %s_max = %s", PARAMETER_ORDER[p],
-                    PARAMETER_ORDER[p], num(b, lo[p]), PARAMETER_ORDER[p], num(b2, hi[p]));
+                    PARAMETER_ORDER[p], fmu_repr(b, lo[p]), PARAMETER_ORDER[p], fmu_repr(b2, hi[p]));
             return 0;
         }
     }
@@ -1619,20 +1555,20 @@ static int configure(Instance *c, Sup *m)
     char b[40];
     double lo[N_PAR], hi[N_PAR];
     int need_bounds, mode_bounds;
-    if (!check_positive(c, "Lambda1", r[VR_Lambda1]) || !check_positive(c, "Lambda2",
+    if (!fmu_check_positive(c, "Lambda1", r[VR_Lambda1]) || !fmu_check_positive(c, "Lambda2",
                                                                          r[VR_Lambda2]))
         return 0;
-    if (!check_finite(c, "alpha", r[VR_alpha]))
+    if (!fmu_check_finite(c, "alpha", r[VR_alpha]))
         return 0;
     if (r[VR_alpha] < 0) {
-        fmu_log(c, fmi2Error, "parameter alpha must be >= 0, got %s", num(b, r[VR_alpha]));
+        fmu_log(c, fmi2Error, "parameter alpha must be >= 0, got %s", fmu_repr(b, r[VR_alpha]));
         return 0;
     }
-    if (!check_positive(c, "rho", r[VR_rho]) || !check_finite(c, "hysteresis", r[VR_hysteresis]))
+    if (!fmu_check_positive(c, "rho", r[VR_rho]) || !fmu_check_finite(c, "hysteresis", r[VR_hysteresis]))
         return 0;
     if (r[VR_hysteresis] < 0) {
         fmu_log(c, fmi2Error, "parameter hysteresis must be >= 0, got %s",
-                num(b, r[VR_hysteresis]));
+                fmu_repr(b, r[VR_hysteresis]));
         return 0;
     }
     if (in[VR_measured_force] != 0 && in[VR_measured_force] != 1) {
@@ -1644,15 +1580,15 @@ static int configure(Instance *c, Sup *m)
     if (!check_whole(c, "selection", in[VR_selection], 0, 1)
         || !check_whole(c, "cost_form", in[VR_cost_form], 0, 1)
         || !check_whole(c, "continuous", in[VR_continuous], 0, 1)
-        || !check_finite(c, "forgetting", r[VR_forgetting])
-        || !check_finite(c, "refine_period", r[VR_refine_period])
-        || !check_finite(c, "refine_fraction", r[VR_refine_fraction])
-        || !check_non_negative(c, "forgetting", r[VR_forgetting])
-        || !check_non_negative(c, "refine_period", r[VR_refine_period]))
+        || !fmu_check_finite(c, "forgetting", r[VR_forgetting])
+        || !fmu_check_finite(c, "refine_period", r[VR_refine_period])
+        || !fmu_check_finite(c, "refine_fraction", r[VR_refine_fraction])
+        || !fmu_check_non_negative(c, "forgetting", r[VR_forgetting])
+        || !fmu_check_non_negative(c, "refine_period", r[VR_refine_period]))
         return 0;
     if (!(r[VR_refine_fraction] >= 0.0 && r[VR_refine_fraction] < 1.0)) {
         fmu_log(c, fmi2Error, "parameter refine_fraction must be in [0, 1), got %s",
-                num(b, r[VR_refine_fraction]));
+                fmu_repr(b, r[VR_refine_fraction]));
         return 0;
     }
     if (r[VR_refine_period] > 0 && !in[VR_cost_form]) {
