@@ -32,6 +32,7 @@ from conftest import REPO
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
+from test_c_host import _run_sanitized  # the sanitized C host's runner and its checks
 
 from auvcosim.build import MODELS as ALL_MODELS
 from auvcosim.build.c import build_c_fmus
@@ -530,18 +531,11 @@ def test_all_c_loop_equals_the_pythonfmu_loop(archives, variant, scenario, exact
 
 # ---------------------------------------------------------------------------- memory safety
 
-_SANITIZER_REPORT = ("ERROR: AddressSanitizer", "ERROR: LeakSanitizer", "runtime error:")
-_SANITIZER_ENV = ["ASAN_OPTIONS=detect_leaks=1:halt_on_error=1:abort_on_error=0",
-                  "UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1"]
-
 
 @pytest.fixture(scope="module")
 def sanitized(tmp_path_factory):
     """tests/c_host/host.c (a C host with no Python, plan format in its header) and the C FMUs
     of the baseline loops, compiled with -fsanitize=address,undefined."""
-
-
-
     if shutil.which("gcc") is None:
         pytest.skip("needs gcc")
     where = tmp_path_factory.mktemp("asan")
@@ -597,15 +591,6 @@ def _host_plan(variant: str, fmus, where, stop: float, replay: int | None = None
     plan = where / "plan.txt"
     plan.write_text("\n".join(lines) + "\n")
     return plan
-
-
-def _run_sanitized(exe, plan, out):
-
-    proc = subprocess.run(["env", "-i", *_SANITIZER_ENV, str(exe), str(plan), str(out)],
-                          capture_output=True, text=True, timeout=300)
-    for report in _SANITIZER_REPORT:
-        assert report not in proc.stderr, proc.stderr[-3000:]
-    return proc
 
 
 @pytest.mark.slow
