@@ -36,6 +36,8 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/run.py --json build/bench.json
 	$(PY) benchmarks/campaign.py --json build/bench_campaign.json
+	$(PY) benchmarks/c_fmus.py --json build/bench_c.json
+	$(PY) benchmarks/ecos.py --json build/bench_ecos.json
 
 clean:
 	rm -rf build $(VENV)

@@ -8,7 +8,8 @@ Builds both kinds from this checkout (``auvcosim.build.build_fmus`` and
 
 * ``scenario``: the paper's scenario (``--stop-time`` s at 1 ms, Gauss-Seidel) in our master
   (the FMI engine) and in libcosim (libcosimpy, every output recorded), for the all-C loop and
-  the all-pythonfmu loop: median wall time, real-time factor, and the ratio pythonfmu / C;
+  the all-pythonfmu loop: median wall time of the whole call (loading the archive and the FMUs
+  included) and of the stepping alone, real-time factors, and the ratio pythonfmu / C;
 * ``fmu_step``: one communication step (set inputs + get outputs + doStep, our master's calls)
   of each FMU of each kind, driven by the inputs recorded from the native run, and of the same
   numpy core in process (the master's floor);
@@ -65,13 +66,19 @@ def bench_scenario(ssps: dict[str, Path], stop: float, repeat: int, skip: set) -
     out: dict = {"stop_time": stop}
     for engine, make in engines.items():
         times: dict[str, list[float]] = {k: [] for k in KINDS}
+        loops: dict[str, list[float]] = {k: [] for k in KINDS}
         runs = {k: make(ssps[k]) for k in KINDS}
         for _ in range(repeat):
             for kind in KINDS:  # alternated, so load changes hit both kinds alike
-                times[kind].append(runs[kind]()["wall_s"])
-                common._progress(f"{engine} {kind}: {times[kind][-1]:.2f} s")
+                r = runs[kind]()
+                times[kind].append(r["wall_s"])
+                loops[kind].append(r["loop_s"])
+                common._progress(f"{engine} {kind}: {times[kind][-1]:.2f} s "
+                                 f"(stepping {loops[kind][-1]:.2f} s)")
         entry = {k: {"wall_s": statistics.median(v), "x_real_time": stop / statistics.median(v),
-                     "runs": v} for k, v in times.items()}
+                     "loop_s": statistics.median(loops[k]),
+                     "loop_x_real_time": stop / statistics.median(loops[k]), "runs": v}
+                 for k, v in times.items()}
         entry["python_over_c"] = entry["python"]["wall_s"] / entry["c"]["wall_s"]
         out[engine] = entry
     return out
@@ -137,8 +144,10 @@ def main(argv=None) -> int:
         report["profile"] = bench_profile(ssps["c"], args.stop_time)
     ours = report["scenario"]["ours"]
     report["targets"] = [
-        {"target": "all-C in our master >= 60x real time",
+        {"target": "all-C in our master >= 60x real time (the whole call)",
          "measured": ours["c"]["x_real_time"], "met": ours["c"]["x_real_time"] >= 60},
+        {"target": "all-C in our master >= 60x real time (the stepping)",
+         "measured": ours["c"]["loop_x_real_time"], "met": ours["c"]["loop_x_real_time"] >= 60},
         {"target": "all-C >= 5x faster than the pythonfmu loop (our master)",
          "measured": ours["python_over_c"], "met": ours["python_over_c"] >= 5},
     ]
@@ -152,12 +161,14 @@ def main(argv=None) -> int:
 def _print(report: dict) -> None:
     sc = report["scenario"]
     print(f"\npaper scenario, {sc['stop_time']:g} s at 1 ms, Gauss-Seidel (median wall time)")
-    print(f"{'engine':10} {'kind':8} {'wall [s]':>9} {'x real time':>12}")
+    print(f"{'engine':10} {'kind':8} {'wall [s]':>9} {'x real time':>12} {'stepping [s]':>13} "
+          f"{'x real time':>12}")
     for engine in ("ours", "libcosim"):
         if engine in sc:
             for kind in KINDS:
                 e = sc[engine][kind]
-                print(f"{engine:10} {kind:8} {e['wall_s']:9.3f} {e['x_real_time']:12.1f}")
+                print(f"{engine:10} {kind:8} {e['wall_s']:9.3f} {e['x_real_time']:12.1f} "
+                      f"{e['loop_s']:13.3f} {e['loop_x_real_time']:12.1f}")
             print(f"{'':10} pythonfmu / C = {sc[engine]['python_over_c']:.2f}")
     print("\nper communication step [us] (set + get + doStep)")
     for name, e in report["fmu_step"].items():
