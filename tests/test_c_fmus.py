@@ -151,7 +151,9 @@ def _plant_input() -> np.ndarray:
     {},
     {"T_max_x": 30.0, "T_max_y": 25.0, "h_int": 0.003, "change_time": 1.005,
      "M11_after": 300.0, "D22_after": 200.0, "x_dot0": 0.4, "psi0": -1.0},
-], ids=["nominal", "saturated-changing"])
+    # changed from the start: the start acceleration is the changed plant's too
+    {"change_time": 0.0, "M11_after": 300.0, "D11_after": 40.0, "x_dot0": 2.0},
+], ids=["nominal", "saturated-changing", "changed-at-start"])
 def test_c_plant_equals_the_pythonfmu_plant_bit_for_bit(c_fmus, built_fmus, params):
     sig = _plant_input()
     runs = [fmpy.simulate_fmu(str(f["AuvPlant"]), stop_time=2.0, output_interval=0.01,
@@ -160,9 +162,12 @@ def test_c_plant_equals_the_pythonfmu_plant_bit_for_bit(c_fmus, built_fmus, para
     assert c.dtype.names == py.dtype.names and len(c) == 201
     for name in c.dtype.names:
         np.testing.assert_array_equal(c[name], py[name], err_msg=name)
-    if params:  # the case exercised saturation and the change
+    if "T_max_x" in params:  # the case exercised saturation and the change
         assert np.max(np.abs(c["Tx_applied"])) == 30.0
         assert not np.array_equal(c["Tx_applied"], np.interp(c["time"], sig["time"], sig["Tx"]))
+    if params.get("change_time") == 0.0:  # the changed plant from the first row on
+        v = params["x_dot0"]
+        assert c["x_ddot"][0] == -params["D11_after"] * abs(v) * v / params["M11_after"]
 
 
 @pytest.mark.parametrize("params", [{}, {"radius": 3.5, "omega": -0.7, "x_center": 2.0,
@@ -521,6 +526,25 @@ def test_bad_steps_are_discarded_and_the_state_kept(c_fmus, unzipped):
     np.testing.assert_array_equal(u.get(["x", "x_dot"]), ref.get(["x", "x_dot"]))
     u.free()
     ref.free()
+
+
+def test_status_queries_after_a_discarded_step(c_fmus, unzipped):
+    """After a discarded step a host may ask for the status (FMI 2.0 section 4.2.3): the last
+    successful time is the one before the step; what the FMU cannot tell (it never returns
+    fmi2Pending) is fmi2Discard, not fmi2Error (which would mean a broken instance)."""
+    from fmpy.fmi2 import fmi2Real, fmi2Status
+
+    u = Unit(c_fmus["AuvPlant"], unzipped["AuvPlant"], params={"Tx": 10.0}, stop=1.0)
+    u.step(0.5)
+    _discarded(u, lambda: u.fmu.doStep(0.5, 0.0), r"step size h = 0 must be > 0")
+    last = fmi2Real()
+    assert u.fmu.dll.fmi2GetRealStatus(u.fmu.component, 2, ctypes.byref(last)) == 0
+    assert last.value == 0.5  # fmi2LastSuccessfulTime
+    status = fmi2Status()
+    assert u.fmu.dll.fmi2GetStatus(u.fmu.component, 0, ctypes.byref(status)) == 2
+    assert "not available" in u.log.records[-1][1]
+    u.step(0.5)  # the instance is fine
+    u.free()
 
 
 def test_a_step_that_would_commit_a_non_finite_state_is_discarded(c_fmus, unzipped):

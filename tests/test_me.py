@@ -383,9 +383,10 @@ def test_c_plant_as_me_with_rk4_equals_the_cs_loop(mixed_system, algorithm):
     change inside a step and at a point (its time event) included."""
     from auvcosim.simulation import simulate
 
-    for change in ("-1", "0.3005", "0.3"):
+    for change in ("-1", "0.3005", "0.3", "0"):
         kw = dict(stop_time=0.6, algorithm=algorithm, settings=[f"plant.change_time={change}",
-                                                                "plant.M22_after=400"])
+                                                                "plant.M22_after=400",
+                                                                "plant.y_dot0=1.5"])
         cs = simulate(mixed_system, **kw)
         me = simulate(mixed_system, interfaces={"plant": "me"}, **kw)
         for column in _plant_columns(cs) + ["supervisor.selected", "supervisor.Tx"]:

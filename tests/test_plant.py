@@ -134,6 +134,20 @@ def test_parameter_change_matches_solve_ivp_with_the_switched_parameters(change_
     assert np.max(np.abs(unchanged.outputs()[:8] - ref)) > 1e-4
 
 
+def test_a_change_at_the_start_gives_the_changed_plant_from_the_first_output():
+    """change_time = 0 (the start): the first acceleration is the changed plant's force-free
+    one, -D_after |v0| v0 / M_after (closed form), and a later one at 0.5 s is not."""
+    v0 = {"x_dot0": 2.0, "y_dot0": -1.5}
+    after = {"M11_after": 300.0, "D11_after": 40.0, "M22_after": 150.0, "D22_after": 900.0}
+    for change_time, M, D in ((0.0, (300.0, 150.0), (40.0, 900.0)),
+                              (0.5, (NOMINAL["M11"], NOMINAL["M22"]),
+                               (NOMINAL["D11"], NOMINAL["D22"]))):
+        plant = Plant({**v0, **after, "change_time": change_time})
+        out = dict(zip(plant.interface.output_names, plant.outputs(), strict=True))
+        for d, m, dd, v in zip("xy", M, D, v0.values(), strict=True):
+            assert out[f"{d}_ddot"] == pytest.approx(-dd * abs(v) * v / m, rel=1e-15), change_time
+
+
 def test_negative_change_time_means_never():
     params = {f"{p}_after": v for p, v in AFTER.items()}
     plants = [Plant({**params, "change_time": -1.0}), Plant()]

@@ -267,6 +267,7 @@ fmi2Status fmi2SetDebugLogging(fmi2Component comp, fmi2Boolean loggingOn, size_t
         l->log_all = l->log_error = 1;
         return fmi2OK;
     }
+    if (loggingOn) l->log_all = l->log_error = 0;  /* only the categories listed */
     if (categories == NULL) {
         fmu_log(c, fmi2Error, "%s: fmi2SetDebugLogging: categories is NULL",
                 MODEL_IDENTIFIER_STRING);
@@ -942,9 +943,20 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint,
 
 fmi2Status fmi2CancelStep(fmi2Component comp) { return unsupported(comp, "fmi2CancelStep"); }
 
+/* A status this FMU cannot give (it never runs a step asynchronously): fmi2Discard, as FMI
+ * 2.0 section 4.2.3 asks ("the information is not available"), not fmi2Error, which would
+ * tell the host the instance is broken. */
+static fmi2Status unavailable(fmi2Component comp, const char *fn) {
+    Instance *c = comp;
+    if (c == NULL) return fmi2Error;
+    fmu_log(c, fmi2Discard, "%s: %s: this status is not available (doStep never returns "
+            "fmi2Pending)", MODEL_IDENTIFIER_STRING, fn);
+    return fmi2Discard;
+}
+
 fmi2Status fmi2GetStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Status *value) {
     (void)s; (void)value;
-    return unsupported(comp, "fmi2GetStatus");
+    return unavailable(comp, "fmi2GetStatus");
 }
 
 fmi2Status fmi2GetRealStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Real *value) {
@@ -953,12 +965,12 @@ fmi2Status fmi2GetRealStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Rea
         *value = c->time;
         return fmi2OK;
     }
-    return unsupported(comp, "fmi2GetRealStatus (other than fmi2LastSuccessfulTime)");
+    return unavailable(comp, "fmi2GetRealStatus (other than fmi2LastSuccessfulTime)");
 }
 
 fmi2Status fmi2GetIntegerStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Integer *value) {
     (void)s; (void)value;
-    return unsupported(comp, "fmi2GetIntegerStatus");
+    return unavailable(comp, "fmi2GetIntegerStatus");
 }
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Boolean *value) {
@@ -967,12 +979,12 @@ fmi2Status fmi2GetBooleanStatus(fmi2Component comp, const fmi2StatusKind s, fmi2
         *value = fmi2False;
         return fmi2OK;
     }
-    return unsupported(comp, "fmi2GetBooleanStatus (other than fmi2Terminated)");
+    return unavailable(comp, "fmi2GetBooleanStatus (other than fmi2Terminated)");
 }
 
 fmi2Status fmi2GetStringStatus(fmi2Component comp, const fmi2StatusKind s, fmi2String *value) {
     (void)s; (void)value;
-    return unsupported(comp, "fmi2GetStringStatus");
+    return unavailable(comp, "fmi2GetStringStatus");
 }
 
 /* ----------------------------------------------------------------------- Model Exchange */
@@ -1101,6 +1113,7 @@ fmi2Status fmi2GetContinuousStates(fmi2Component comp, fmi2Real x[], size_t nx) 
     if (!check_nx(c, nx, "fmi2GetContinuousStates")) return fmi2Error;
 #if N_STATES > 0
     if (x == NULL) return unsupported(comp, "fmi2GetContinuousStates(NULL)");
+    refresh(c);  /* in initialization mode: the states the parameters set so far give */
     model_get_states(c, x);
 #else
     (void)x;

@@ -61,27 +61,17 @@ void model_free(Instance *c) {
 
 /* ---- parameter checks: the conditions (and order) of Plant._configure ----------------- */
 
+/* the numpy core's checks and messages, word for word (fmu_check_* of the layer) */
 static int finite_param(Instance *c, unsigned vr) {
-    if (isfinite(c->real[vr])) return 1;
-    fmu_log(c, fmi2Error, "AuvPlant: parameter %s: %g is not finite", MODEL_VARS[vr].name,
-            c->real[vr]);
-    return 0;
+    return fmu_check_finite(c, MODEL_VARS[vr].name, c->real[vr]);
 }
 
 static int positive_param(Instance *c, unsigned vr) {
-    if (!finite_param(c, vr)) return 0;
-    if (c->real[vr] > 0.0) return 1;
-    fmu_log(c, fmi2Error, "AuvPlant: parameter %s must be > 0, got %.17g", MODEL_VARS[vr].name,
-            c->real[vr]);
-    return 0;
+    return fmu_check_positive(c, MODEL_VARS[vr].name, c->real[vr]);
 }
 
 static int non_negative_param(Instance *c, unsigned vr) {
-    if (!finite_param(c, vr)) return 0;
-    if (c->real[vr] >= 0.0) return 1;
-    fmu_log(c, fmi2Error, "AuvPlant: parameter %s must be >= 0, got %.17g", MODEL_VARS[vr].name,
-            c->real[vr]);
-    return 0;
+    return fmu_check_non_negative(c, MODEL_VARS[vr].name, c->real[vr]);
 }
 
 static int check_parameters(Instance *c) {
@@ -180,12 +170,15 @@ fmi2Status model_exit_initialization(Instance *c) {
     s->h_int = c->real[VR_h_int];
     s->change_time = c->real[VR_change_time];
     s->changed = s->change_time >= 0.0 && c->time >= s->change_time;
-    /* the state at the start: eta0, eta_d0, the force-free acceleration, no force applied */
+    /* the state at the start: eta0, eta_d0, the force-free acceleration (of the changed plant
+     * if the change is at or before the start time), no force applied */
+    const double *M = s->changed ? s->M_after : s->M;
+    const double *D = s->changed ? s->D_after : s->D;
     for (int i = 0; i < NDOF; i++) {
         double v = c->real[VR_ETA_D0[i]];
         c->real[VR_ETA[i]] = c->real[VR_ETA0[i]];
         c->real[VR_ETA_D[i]] = v;
-        c->real[VR_ETA_DD[i]] = (0.0 - s->D[i] * fabs(v - 0.0) * (v - 0.0)) / s->M[i];
+        c->real[VR_ETA_DD[i]] = (0.0 - D[i] * fabs(v - 0.0) * (v - 0.0)) / M[i];
         c->real[VR_T_APPLIED[i]] = 0.0;
     }
     if (c->type == fmi2ModelExchange) model_outputs(c);
@@ -196,8 +189,9 @@ static fmi2Status commit(Instance *c, double t, const double pos[NDOF], const do
                          const double acc[NDOF], const double T[NDOF]) {
     for (int i = 0; i < NDOF; i++) {
         if (!isfinite(pos[i]) || !isfinite(vel[i]) || !isfinite(acc[i])) {
+            char b[32];
             fmu_log(c, fmi2Discard, "AuvPlant: state became non-finite in the step from "
-                    "t = %.17g (step rejected, state kept)", t);
+                    "t = %s (step rejected, state kept)", fmu_repr(b, t));
             return fmi2Discard;
         }
     }

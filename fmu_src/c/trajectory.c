@@ -23,22 +23,15 @@ void model_free(Instance *c) {
     c->model = NULL;
 }
 
+/* the numpy core's checks and messages, word for word (fmu_check_* of the layer) */
 static int finite_param(Instance *c, unsigned vr) {
-    if (isfinite(c->real[vr])) return 1;
-    fmu_log(c, fmi2Error, "ReferenceTrajectory: parameter %s: %g is not finite",
-            MODEL_VARS[vr].name, c->real[vr]);
-    return 0;
+    return fmu_check_finite(c, MODEL_VARS[vr].name, c->real[vr]);
 }
 
 fmi2Status model_exit_initialization(Instance *c) {
     Trajectory *s = c->model;
     /* the checks of Trajectory._configure, in its order */
-    if (!finite_param(c, VR_radius)) return fmi2Error;
-    if (!(c->real[VR_radius] > 0.0)) {
-        fmu_log(c, fmi2Error, "ReferenceTrajectory: parameter radius must be > 0, got %.17g",
-                c->real[VR_radius]);
-        return fmi2Error;
-    }
+    if (!fmu_check_positive(c, "radius", c->real[VR_radius])) return fmi2Error;
     static const unsigned finite[] = {VR_omega, VR_x_center, VR_y_center, VR_depth, VR_heading};
     for (size_t i = 0; i < sizeof finite / sizeof finite[0]; i++)
         if (!finite_param(c, finite[i])) return fmi2Error;

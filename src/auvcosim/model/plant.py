@@ -176,7 +176,13 @@ class Plant(Core):
     def _reset_state(self) -> None:
         self.eta = self.eta0.copy()
         self.eta_d = self.eta_d0.copy()
-        self.eta_dd = acceleration(self.eta_d, np.zeros(4), self.M, self.D)
+        # the force-free acceleration of the plant at the start: the changed one if the change
+        # is at (or before) the start time
+        M, D = self.M, self.D
+        if 0.0 <= self.change_time <= self.time:
+            M = np.array([m for m, _ in self._MD_after])
+            D = np.array([d for _, d in self._MD_after])
+        self.eta_dd = acceleration(self.eta_d, np.zeros(4), M, D)
         self.T_applied = np.zeros(4)
 
     def _evaluate(self) -> np.ndarray:
