@@ -102,6 +102,15 @@ CASES = [
 ]
 
 
+
+def _set_parameters(fmu, itf, vr, params) -> None:
+    """``params`` set on an fmpy slave, each by its type in the interface ``itf``."""
+    for k, v in params.items():
+        if itf[k].type == "Integer":
+            fmu.setInteger([vr[k]], [int(v)])
+        else:
+            fmu.setReal([vr[k]], [float(v)])
+
 @pytest.mark.parametrize("model,params,exact", CASES,
                          ids=[f"{m}-{i}" for i, (m, _, _) in enumerate(CASES)])
 def test_c_fmu_equals_the_pythonfmu_fmu(c_fmus, py_fmus, model, params, exact):
@@ -341,11 +350,7 @@ def test_refused_steps_leave_the_state_as_it_was(c_fmus, model, params, tmp_path
         fmu.instantiate(callbacks=callbacks)
         fmu.setupExperiment(startTime=0.0, stopTime=20 * H)
         fmu.enterInitializationMode()
-        for k, v in params.items():
-            if itf[k].type == "Integer":
-                fmu.setInteger([vr[k]], [int(v)])
-            else:
-                fmu.setReal([vr[k]], [float(v)])
+        _set_parameters(fmu, itf, vr, params)
         fmu.exitInitializationMode()
         rows = []
         for k in range(20):
@@ -399,11 +404,7 @@ def test_the_fmu_state_round_trips_also_into_a_fresh_instance(c_fmus, model, par
         fmu.setupExperiment(startTime=0.0)
         fmu.enterInitializationMode()
         if with_params:
-            for k, v in params.items():
-                if itf[k].type == "Integer":
-                    fmu.setInteger([vr[k]], [int(v)])
-                else:
-                    fmu.setReal([vr[k]], [float(v)])
+            _set_parameters(fmu, itf, vr, params)
         fmu.exitInitializationMode()
         return fmu
 
