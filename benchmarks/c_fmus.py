@@ -2,8 +2,8 @@
 
     python benchmarks/c_fmus.py [--json out.json] [--repeat 5] [--stop-time 20] [--quick]
 
-Builds both kinds from this checkout (``auvcosim.build.build_fmus`` and
-``auvcosim.build.c.build_c_fmus``) into a temporary folder, packs each with the committed
+Builds both kinds from this checkout (``auvcosim.export.build_fmus`` and
+``auvcosim.export.c.build_c_fmus``) into a temporary folder, packs each with the committed
 ``ssp/`` and measures, alternating the two kinds run by run:
 
 * ``scenario``: the paper's scenario (``--stop-time`` s at 1 ms, Gauss-Seidel) in our master
@@ -38,8 +38,8 @@ sys.path.insert(0, str(HERE))
 
 import run as common  # noqa: E402  (benchmarks/run.py: the shared drivers)
 
-from auvcosim.build import MODELS, build_fmus  # noqa: E402
-from auvcosim.build.c import build_c_fmus  # noqa: E402
+from auvcosim.export import MODELS, build_fmus  # noqa: E402
+from auvcosim.export.c import build_c_fmus  # noqa: E402
 from auvcosim.simulation import simulate, split_settings  # noqa: E402
 from auvcosim.ssp import load_system  # noqa: E402
 from auvcosim.ssp.pack import pack  # noqa: E402

@@ -38,10 +38,10 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO / "src") not in sys.path:  # run from a checkout without installing
     sys.path.insert(0, str(REPO / "src"))
 
-from auvcosim.analysis.results import summary  # noqa: E402
-from auvcosim.build import build_fmus  # noqa: E402
 from auvcosim.campaign import execute, load_spec, run  # noqa: E402
 from auvcosim.campaign.report import write_report  # noqa: E402
+from auvcosim.export import build_fmus  # noqa: E402
+from auvcosim.results.summary import summary  # noqa: E402
 from auvcosim.simulation import simulate  # noqa: E402
 from auvcosim.ssp.pack import pack  # noqa: E402
 

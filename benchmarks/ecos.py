@@ -69,7 +69,7 @@ def main(argv=None) -> int:
     if ecos is None:
         print("ecos not found (pip install ecospy; it needs Debian's libtbb12): nothing run")
         return 0
-    from auvcosim.build.c import build_c_fmus
+    from auvcosim.export.c import build_c_fmus
     from auvcosim.simulation import simulate
     from auvcosim.ssp.pack import pack
 

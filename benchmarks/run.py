@@ -2,7 +2,7 @@
 
     python benchmarks/run.py [--json out.json] [--quick] [--repeat N]
 
-Measures (see ``--help``; nothing here is asserted, ``tests/test_benchmarks.py`` only checks
+Measures (see ``--help``; nothing here is asserted, ``tests/cli/test_benchmarks.py`` only checks
 that it runs and writes sane values):
 
 * ``scenario``: the paper's scenario (20 s simulated, the archive's default steps, base step
@@ -52,8 +52,8 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO / "src") not in sys.path:  # run from a checkout without installing
     sys.path.insert(0, str(REPO / "src"))
 
-from auvcosim.build import build_fmus  # noqa: E402
 from auvcosim.cosim import native  # noqa: E402
+from auvcosim.export import build_fmus  # noqa: E402
 from auvcosim.model.supervisor import Supervisor  # noqa: E402
 from auvcosim.model.variables import INTERFACES  # noqa: E402
 from auvcosim.simulation import make_units, simulate, split_settings  # noqa: E402
@@ -577,8 +577,8 @@ def bench_memory(ssp: Path, cfg: dict, scratch: Path) -> dict:
 
 def _contained_pair(ssp: Path, engine: str, stop: float, out: Path, to_file: bool):
     """(in process, contained) run functions returning their wall time."""
-    from auvcosim.analysis.output import CsvWriter
-    from auvcosim.analysis.results import write_csv
+    from auvcosim.results.summary import write_csv
+    from auvcosim.results.writers import CsvWriter
 
     def inline():
         t = time.perf_counter()

@@ -2,7 +2,7 @@
 
 ``built_fmus``
     The six pythonfmu FMUs, built once per test session into a temporary folder by
-    :func:`auvcosim.build.build_fmus` (what ``python build_fmus.py`` runs) from this checkout's
+    :func:`auvcosim.export.build_fmus` (what ``python build_fmus.py`` runs) from this checkout's
     ``fmu_src/``. A dict model name -> ``Path`` of the ``.fmu``::
 
         def test_something(built_fmus):
@@ -14,7 +14,7 @@
     but do not modify or delete them. Building takes well under a second.
 
 ``c_fmus``
-    The six C FMUs (:func:`auvcosim.build.c.build_c_fmus`, from ``fmu_src/c/``), with a
+    The six C FMUs (:func:`auvcosim.export.c.build_c_fmus`, from ``fmu_src/c/``), with a
     ``linux64`` binary, built once per session: a dict model name -> ``Path``, to be treated
     like ``built_fmus``.
 
@@ -45,9 +45,9 @@ def known_current_system(tmp_path: Path) -> Path:
     supervisor's ``vc_*`` inputs (a current known to it, e.g. from an ADCP)."""
     import dataclasses
 
+    from auvcosim.scenarios.catalogue import VARIANTS
     from auvcosim.ssp import write_ssd
     from auvcosim.ssp.system import Connection
-    from auvcosim.ssp.variants import VARIANTS
 
     folder = tmp_path / "system"
     shutil.copytree(REPO / "ssp", folder)
@@ -84,7 +84,7 @@ def _fmpy_logger_proxy():
 @pytest.fixture(scope="session")
 def built_fmus(tmp_path_factory) -> dict[str, Path]:
     """Model name -> path of the freshly built FMU (see the module docstring)."""
-    from auvcosim.build import build_fmus
+    from auvcosim.export import build_fmus
 
     return build_fmus(tmp_path_factory.mktemp("fmus"), REPO / "fmu_src")
 
@@ -92,7 +92,7 @@ def built_fmus(tmp_path_factory) -> dict[str, Path]:
 @pytest.fixture(scope="session")
 def c_fmus(tmp_path_factory) -> dict[str, Path]:
     """Model name -> path of the freshly built C FMU (see the module docstring)."""
-    from auvcosim.build.c import C_SOURCES, build_c_fmus
+    from auvcosim.export.c import C_SOURCES, build_c_fmus
 
     return build_c_fmus(tmp_path_factory.mktemp("fmus-c"), tuple(C_SOURCES),
                         platforms=("linux64",), source_dir=REPO / "fmu_src" / "c")

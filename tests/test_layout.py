@@ -19,12 +19,15 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "auvcosim"
 LAYERS = {
     "model": 0,
     "errors": 1, "files": 1, "fmu": 1,
-    "ssp": 2, "cosim": 2, "build": 2,
-    "simulation": 3,
-    "analysis": 4,
-    "campaign": 5,
-    "study": 6,
-    "cli": 7,
+    # the file format and the scenario catalogue it writes share a layer: the catalogue's
+    # records use ssp.system's Connection, and ssp.write writes the catalogue's variants
+    "ssp": 2, "scenarios": 2, "cosim": 2, "export": 2,
+    "results": 3,
+    "simulation": 4,
+    "analysis": 5,
+    "campaign": 6,
+    "study": 7,
+    "cli": 8,
 }
 MAX_LINES = 120
 

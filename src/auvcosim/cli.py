@@ -4,7 +4,7 @@ Exit codes: 0 ok, 1 the run failed (results so far are written and marked) or, f
 the verification failed (e.g. A_C not Hurwitz; the report is still written), 2 bad input,
 130 / 143 interrupted by SIGINT / SIGTERM (results so far written and marked). ``simulate``
 runs the co-simulation in a supervised child process (:mod:`auvcosim.cosim.contained`) and
-streams its rows to the output file (:mod:`auvcosim.analysis.output`); every message is one
+streams its rows to the output file (:mod:`auvcosim.results.writers`); every message is one
 line.
 Each command imports what it needs only when it runs.
 """
@@ -218,11 +218,11 @@ def _fits_on_disk(out: Path | None, prepared) -> None:
 def _run_and_write(args, prepared, out: Path | None, summary_path: Path | None,
                    timeouts: tuple[float | None, float | None]) -> int:
     """The contained run, its rows streamed to ``out`` and the summary; the exit code."""
-    from .analysis.output import partial_pattern, writer_for
-    from .analysis.results import Summary, write_summary
     from .cosim.contained import signals_recorded
     from .cosim.sink import Tee
     from .errors import OutputWriteError, RunFailure, RunInterrupted
+    from .results.summary import Summary, write_summary
+    from .results.writers import partial_pattern, writer_for
     from .simulation import run_prepared
 
     acc = Summary(prepared.spec.roles())

@@ -311,11 +311,11 @@ def simulate(
     """Run the system and return its result (raises :class:`auvcosim.errors.RunFailure` with
     the partial result if a unit fails mid-run, :class:`auvcosim.errors.InputError` on bad
     input). ``variant`` picks one of the archive's or folder's SSDs
-    (:mod:`auvcosim.ssp.variants`; default ``SystemStructure.ssd``). ``result.extra`` holds
+    (:mod:`auvcosim.scenarios.catalogue`; default ``SystemStructure.ssd``). ``result.extra`` holds
     the ``engine``, the ``variant`` and the components' ``models``.
 
     ``consumer`` (a :class:`~auvcosim.cosim.sink.RowConsumer`, e.g. a file writer of
-    :mod:`auvcosim.analysis.output`) gets the rows in bounded chunks as the run goes, and the
+    :mod:`auvcosim.results.writers`) gets the rows in bounded chunks as the run goes, and the
     result's ``data`` is then empty; by default every row is kept in memory and returned.
     ``contained=True`` runs the units in a supervised child process
     (:mod:`auvcosim.cosim.contained`): an FMU that crashes or hangs (``timeout`` for the run,

@@ -3,7 +3,7 @@
  *
  *   host PLAN OUT.csv
  *
- * PLAN is a text file, one directive a line (tests/test_c_host.py writes it from the SSD):
+ * PLAN is a text file, one directive a line (tests/c/test_c_host.py writes it from the SSD):
  *   step H                          communication step (every unit)
  *   stop T                          stop time (steps = round(T / H))
  *   fmu NAME LIBRARY GUID RESOURCES one unit, in dependency order (sources first)

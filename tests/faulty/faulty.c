@@ -1,4 +1,4 @@
-/* A minimal FMI 2.0 co-simulation FMU that misbehaves on purpose (for tests/test_faults.py).
+/* A minimal FMI 2.0 co-simulation FMU that misbehaves on purpose (for tests/cosim/test_faults.py).
  *
  * Variables (value references): y (0, Real output) = the time, fault_time (1, Real parameter),
  * fault (2, Integer parameter; its start value, 1 in an FMU whose guid names "Segfault", 2

@@ -1,4 +1,4 @@
-/* Two small third-party-style FMI 2.0 Model Exchange FMUs for tests/test_me.py, one source:
+/* Two small third-party-style FMI 2.0 Model Exchange FMUs for tests/cosim/test_me.py, one source:
  *   -DBALL: a bouncing ball, h' = v, v' = -g; a state event (indicator h) at the floor sets
  *           v = -e v; after max_bounces bounces (0: never) it asks to terminate the simulation.
  *   -DOSC:  a linear oscillator with a held force, x' = v, v' = F - w^2 x; a time event at

@@ -1,6 +1,6 @@
-"""What the runs mean: results, stability, the paper's claims, and the reports.
+"""What the runs mean: stability, the paper's claims, and the reports (result files and the
+summary metrics are :mod:`auvcosim.results`).
 
-* :mod:`~auvcosim.analysis.results`: result files (CSV, MAT), the summary metrics, JSON;
 * :mod:`~auvcosim.analysis.stability`: python-control checks of A_C, Lyapunov and the bounds;
 * :mod:`~auvcosim.analysis.claims`: the paper's claims, one definition each;
 * :mod:`~auvcosim.analysis.bank`: every candidate's cost over a run (an observer);

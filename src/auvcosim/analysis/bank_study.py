@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from ..results.summary import write_rows
 from . import report
-from .results import write_rows
 
 __all__ = ["FACTOR", "read_runs", "aggregate", "section"]
 

@@ -1,6 +1,6 @@
 """``auvcosim reproduce``, section "Beyond the paper": the supervisor's modes, measured.
 
-Two studies, on the native engine (it agrees with the FMUs, see tests/test_supervisor_modes.py):
+Two studies, on the native engine (it agrees with the FMUs, see tests/model/test_supervisor_modes.py):
 
 * **The paper's scenario** (20 candidates, seed 1, 20 s, 1 ms): the paper's supervisor against
   each mode of :mod:`auvcosim.model.supervisor` (per-DOF selection, refinement, continuous
@@ -38,9 +38,9 @@ import numpy as np
 from ..model.parameters import BOUNDS, PARAMETER_ORDER, SUPERVISOR_DEFAULTS
 from ..model.supervisor import Supervisor, write_bank
 from ..model.variables import DOF, PLANT, SUPERVISOR
+from ..results.summary import summary, tracking_error, write_json, write_rows
 from ..ssp.read import load_system
 from . import report
-from .results import summary, tracking_error, write_json, write_rows
 from .roles import simulate_by_role
 
 __all__ = ["Mode", "MODES", "FORGETTING_RATES", "PlantChange", "MASS_CHANGE", "modes_study",

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..model.variables import DOF
-from .results import settle_time
+from ..results.summary import settle_time
 
 __all__ = ["PAPER_CONVERGENCE_TIME", "CONVERGENCE_THRESHOLD", "verdict", "convergence",
            "switching"]

@@ -25,6 +25,14 @@ from ..model.parameters import (
     UNITS,
 )
 from ..model.variables import DOF
+from ..results.summary import (
+    summary,
+    tracking_error,
+    write_csv,
+    write_json,
+    write_rows,
+    write_summary,
+)
 from ..ssp.read import load_system
 from . import bank_study as bank_study_
 from . import claims as claims_
@@ -32,7 +40,6 @@ from . import report
 from .bank import BankRecorder
 from .beyond import beyond as beyond_section
 from .claims import PAPER_CONVERGENCE_TIME, verdict
-from .results import summary, tracking_error, write_csv, write_json, write_rows, write_summary
 from .roles import SHIPPED_NAMES, loop_names, simulate_by_role
 
 __all__ = ["run_scenario", "step_study", "reproduce"]
@@ -42,7 +49,7 @@ STUDY_SEEDS = (1, 2, 3, 4)
 
 
 def run_scenario(system, settings=(), steps=None, record_costs=False):
-    """One run on the native engine (it agrees with the FMUs to 1e-9, see tests/test_master.py
+    """One run on the native engine (it agrees with the FMUs to 1e-9, see tests/cosim/test_master.py
     and it exposes every candidate's cost); returns (result, summary, (t, J) or None, bank).
 
     ``settings`` and ``steps`` name the components as the shipped loop does

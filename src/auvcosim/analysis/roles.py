@@ -15,10 +15,10 @@ from typing import Any
 
 from ..errors import SystemDescriptionError
 from ..model.variables import ROLE_MODELS, SUPERVISOR
+from ..results.summary import with_role_names
 from ..simulation import simulate
 from ..ssp.read import load_system
 from ..ssp.system import SystemSpec
-from .results import with_role_names
 
 __all__ = ["SHIPPED_NAMES", "loop_names", "simulate_by_role"]
 

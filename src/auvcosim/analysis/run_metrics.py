@@ -38,8 +38,8 @@ import numpy as np
 
 from ..model.parameters import PARAMETER_ORDER, finite_float
 from ..model.variables import DOF, INTERFACES, PLANT
+from ..results.summary import controller_component, settle_time, tracking_error
 from .claims import CONVERGENCE_THRESHOLD
-from .results import controller_component, settle_time, tracking_error
 
 __all__ = ["SETTLE_THRESHOLDS", "ENVELOPE_STEP", "XY_PARAMETERS", "control_energy",
            "error_envelope", "true_parameters", "estimate_distance", "run_metrics", "ANALYSES"]

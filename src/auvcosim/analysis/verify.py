@@ -50,13 +50,13 @@ from ..errors import RunFailure, SettingError, SystemDescriptionError
 from ..files import write_atomic
 from ..model.parameters import PARAMETER_ORDER, check_finite
 from ..model.variables import DOF, PLANT, SUPERVISOR, TRAJECTORY
+from ..results.summary import write_json
 from ..simulation import apply_parameter_sets, parse_assignments, simulate, split_settings
 from ..ssp.read import load_system
 from ..ssp.system import SystemSpec
 from . import stability as stab
 from .bank import BankRecorder
 from .claims import PAPER_CONVERGENCE_TIME
-from .results import write_json
 from .verify_claims import (
     Costs,
     Linearization,

@@ -32,15 +32,15 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from ..analysis.results import CONTROLLER_MODELS, Summary, write_results
 from ..analysis.run_metrics import ANALYSES
-from ..build import embed
 from ..cosim.contained import scratch
 from ..cosim.sink import Recorder, Tee
 from ..errors import AuvcosimError, InputError, RunFailure, RunInterrupted, one_line
+from ..export import embed
 from ..files import archive_limits
 from ..model.parameters import PARAMETER_ORDER
 from ..model.variables import INTERFACES
+from ..results.summary import CONTROLLER_MODELS, Summary, write_results
 from ..simulation import prepare, run_prepared
 from ..ssp.read import locate_fmu
 from . import payload as payload_
@@ -103,7 +103,7 @@ def _model_package() -> str:
 
 def _preload(prepared: Any) -> None:
     """Before the first contained FMI run in this process: if one of its FMUs carries this
-    installation's model package, import that here once (:func:`auvcosim.build.embed.preload`)
+    installation's model package, import that here once (:func:`auvcosim.export.embed.preload`)
     so the forked children need not compile it every run."""
     name = _model_package()
     if name in sys.modules:

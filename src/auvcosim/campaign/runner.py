@@ -25,9 +25,9 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from ..analysis.results import write_json
 from ..errors import SettingError
 from ..files import current_limits
+from ..results.summary import write_json
 from .execute import Outcome, run_in_process
 from .spec import CampaignSpec, load_spec
 from .table import Journal, columns, write_tables
@@ -235,11 +235,6 @@ def _report(result: CampaignResult) -> None:
     from .report import write_report
 
     write_report(result)
-
-
-def load_rows(output_dir: str | Path) -> list[dict[str, Any]]:
-    """The rows of a finished campaign's journal in ``output_dir`` (any order)."""
-    return list(Journal(Path(output_dir) / "runs.jsonl").read().values())
 
 
 def manifest(output_dir: str | Path) -> dict[str, Any]:

@@ -7,7 +7,7 @@ by its spec key, e.g. ``supervisor.seed``), ``status`` (``ok``; ``failed``: the 
 repeatedly), ``message``, then the metrics of :data:`METRICS` (empty for a run that did not
 complete), ``final_time`` (how far the run got), ``wall_time_s`` and ``worker``.
 
-The metrics are those of :func:`auvcosim.analysis.results.summary` (selected candidate, number
+The metrics are those of :func:`auvcosim.results.summary.summary` (selected candidate, number
 of switches, settle times, steady rms error and peak force per DOF), the selected candidate's
 estimates ``est_<p>``, and ``estimate_distance``: the distance of the estimates to the plant's
 own parameters, each difference divided by the width of the supervisor's bounds,
@@ -30,10 +30,10 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from ..analysis.results import jsonable
 from ..files import write_atomic
 from ..model.parameters import PARAMETER_ORDER
 from ..model.variables import DOF
+from ..results.summary import jsonable
 
 __all__ = ["METRICS", "TIMING", "Journal", "columns", "metrics_of", "write_tables", "STATUS"]
 
@@ -61,7 +61,7 @@ def columns(factors: Sequence[str]) -> list[str]:
 def metrics_of(summ: Mapping[str, Any], nominal: Mapping[str, float] | None,
                bounds: Mapping[str, tuple[float, float]] | None) -> dict[str, Any]:
     """The metric columns of one completed run from its summary (empty where the system lacks
-    the role a metric needs, :data:`auvcosim.analysis.results.SUMMARY_ROLES`); ``nominal``
+    the role a metric needs, :data:`auvcosim.results.summary.SUMMARY_ROLES`); ``nominal``
     (the plant's own parameters) and ``bounds`` (the supervisor's) give
     ``estimate_distance``."""
     def per_dof(key: str) -> dict[str, Any]:

@@ -2,7 +2,7 @@
 
 libcosim loads the archive on its own (SSD, ParameterBindings, OSP step-size annotations, FMUs)
 and runs its fixed-step algorithm, which is what our ``jacobi`` algorithm reproduces. Used by
-``tests/test_libcosim.py`` (agreement) and ``benchmarks/run.py`` (speed).
+``tests/cosim/test_libcosim.py`` (agreement) and ``benchmarks/run.py`` (speed).
 
 >>> from auvcosim.cosim import libcosim
 >>> run = libcosim.run("build/AUVUnfalsified.ssp", 1.0, ["plant.x"])  # doctest: +SKIP

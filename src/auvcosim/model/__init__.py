@@ -16,7 +16,7 @@
 * :mod:`~auvcosim.model.errors`: the errors the cores raise.
 
 The build copies this package whole into every pythonfmu FMU, under a private name made of the
-version and a hash of its sources (``auvcosim.build``), so an FMU runs the code it carries in
+version and a hash of its sources (``auvcosim.export``), so an FMU runs the code it carries in
 any host, ours included. Nothing here imports from outside the package but numpy, the standard
 library and (in ``slave``) pythonfmu; a test checks it. Modules import each other relatively.
 """

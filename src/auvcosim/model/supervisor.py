@@ -77,7 +77,7 @@ and n quadratic forms, none of which carries a history, so a candidate drawn now
 or anywhere in the box (``continuous``) has its whole-history cost at once. The cost per step no
 longer grows with the integrals the bank keeps (none); it still evaluates n forms for the argmin.
 For the true candidate ``Ie`` is a difference of large terms: its rounding is measured in
-``tests/test_supervisor_modes.py`` against ``eps * sum |terms|``; ``Ie`` is clipped at 0.
+``tests/model/test_supervisor_modes.py`` against ``eps * sum |terms|``; ``Ie`` is clipped at 0.
 
 *Selection.* ``selection = 0``: joint, as the paper; output ``selected`` is the bank row.
 ``selection = 1``: per DOF; for each DOF separately ``best_d = argmin_i J_id`` (lowest index on

@@ -56,7 +56,7 @@ def pack(out: Path, fmu_dir: Path, system: Path,
         :func:`auvcosim.ssp.read.locate_fmu` (``fmu_dir`` first).
     system
         A folder holding ``SystemStructure.ssd`` (``ssp/``), whose every root-level ``.ssd``
-        (the variants, :mod:`auvcosim.ssp.variants`) goes into the archive; or one ``.ssd``
+        (the variants, :mod:`auvcosim.scenarios.catalogue`) goes into the archive; or one ``.ssd``
         file, packed as the archive's ``SystemStructure.ssd``.
     fmus
         ``{component: FMU file}`` taken instead of ``fmu_dir``'s for that component in every

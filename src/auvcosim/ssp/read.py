@@ -24,6 +24,7 @@ from typing import Any
 from ..errors import FmuNotFoundError, SystemDescriptionError
 from ..files import archive_names, extract_archive, parse_xml, unsafe_member
 from ..model.parameters import finite_float
+from ..scenarios.catalogue import DEFAULT_FILE, NOMINAL_VARIANT, VARIANTS
 from .system import (
     DEFAULT_STOP_TIME,
     NS,
@@ -33,7 +34,6 @@ from .system import (
     SystemSpec,
     tag,
 )
-from .variants import DEFAULT_FILE, NOMINAL_VARIANT, VARIANTS
 
 __all__ = [
     "FMU_FALLBACK_DIR",
@@ -233,7 +233,7 @@ def load_system(system: str | Path, variant: str | None = None) -> SystemSpec:
     """Read an ``.ssp`` archive, an ``.ssd`` file or a folder holding ``SystemStructure.ssd``.
 
     ``variant`` picks another SSD at the root of the archive or folder (``<variant>.ssd``;
-    ``nominal`` is ``SystemStructure.ssd``, the default); see :mod:`auvcosim.ssp.variants`.
+    ``nominal`` is ``SystemStructure.ssd``, the default); see :mod:`auvcosim.scenarios.catalogue`.
     Whichever SSD is picked is read as untrusted (see the module docstring).
     """
     ssd, tmp = _resolve(system, variant)

@@ -1,7 +1,7 @@
 """Write the closed loop's SSD and SSV files (SSP 1.0).
 
 The SSDs are generated from the variable tables (:mod:`auvcosim.model.variables`) and the
-variants (:mod:`auvcosim.ssp.variants`), so connectors, units and connections can never
+variants (:mod:`auvcosim.scenarios.catalogue`), so connectors, units and connections can never
 disagree with the FMUs. Step sizes are written in the Open
 Simulation Platform's annotations (``osp:FixedStepAlgorithm baseStepSize``,
 ``osp:StepSizeHint``), which libcosim reads; our master reads the same annotations.
@@ -13,6 +13,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 from ..model.variables import INTERFACES, Interface, base_unit
+from ..scenarios.catalogue import NOMINAL_VARIANT, PARAMETER_SETS, VARIANTS, Variant, available
 from .system import (
     DEFAULT_BASE_STEP,
     DEFAULT_STEPS,
@@ -21,7 +22,6 @@ from .system import (
     Connection,
 )
 from .system import tag as _tag
-from .variants import NOMINAL_VARIANT, PARAMETER_SETS, VARIANTS, Variant, available
 
 __all__ = ["CONNECTIONS", "write_ssv", "write_ssd", "write_system_folder"]
 
@@ -58,7 +58,7 @@ def write_ssd(path: Path, steps: dict | None = None, base_step: float = DEFAULT_
               stop_time: float = DEFAULT_STOP_TIME, fmu_dir: str = "resources",
               variant: str | Variant = NOMINAL_VARIANT) -> None:
     """Write the SSD of a variant of the closed loop (SSP 1.0; default: the nominal
-    ``SystemStructure.ssd``), named or given as a :class:`~auvcosim.ssp.variants.Variant`.
+    ``SystemStructure.ssd``), named or given as a :class:`~auvcosim.scenarios.catalogue.Variant`.
     ``steps`` maps component names to communication steps."""
     var = VARIANTS[variant] if isinstance(variant, str) else variant
     steps = {**{c: DEFAULT_BASE_STEP for c, _, _ in var.components}, **DEFAULT_STEPS,

@@ -35,7 +35,7 @@ import numpy as np
 
 from ..analysis.claims import CONVERGENCE_THRESHOLD, PAPER_CONVERGENCE_TIME
 from ..analysis.run_metrics import SETTLE_THRESHOLDS
-from ..ssp.variants import SCENARIOS
+from ..scenarios.catalogue import SCENARIOS
 from .design import BEST_MODE, Controller, seed_key, worst_candidate
 
 __all__ = ["METRICS", "COMPARED", "PAPER_BASELINE_TIME", "metrics_of", "cell_stats",

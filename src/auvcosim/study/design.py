@@ -21,7 +21,7 @@
   without adapting, the baseline's counterpart of ``ideal``. It separates what the baseline owes
   to its feedback structure (``Kd s``) from what it owes to adaptation.
 
-**Scenarios**: every variant of :data:`auvcosim.ssp.variants.SCENARIOS`. A scenario is *seeded*
+**Scenarios**: every variant of :data:`auvcosim.scenarios.SCENARIOS`. A scenario is *seeded*
 if one of its extra components (the environment, the sensor) has a ``seed`` parameter
 (:func:`seed_key`): it runs with seeds 1..n, the others once.
 
@@ -43,12 +43,12 @@ from typing import Any
 
 import numpy as np
 
-from ..analysis.results import CONTROLLER_MODELS
 from ..analysis.run_metrics import estimate_distance
 from ..model.parameters import NOMINAL, PARAMETER_ORDER, finite_float
 from ..model.supervisor import draw_bank, write_bank
 from ..model.variables import INTERFACES, SUPERVISOR
-from ..ssp.variants import PARAMETER_SETS, SCENARIOS, VARIANTS
+from ..results.summary import CONTROLLER_MODELS
+from ..scenarios.catalogue import PARAMETER_SETS, SCENARIOS, VARIANTS
 from ..ssp.write import write_ssv, write_system_folder
 
 __all__ = ["Controller", "CONTROLLERS", "BEST_MODE", "paper_bank", "paper_bounds",

@@ -27,8 +27,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..analysis.results import write_json
 from ..errors import SettingError
+from ..results.summary import write_json
 from .aggregate import assemble
 from .design import CONTROLLERS, SPEC_DIR, SYSTEM_DIR, Controller, Run, stage, write_specs
 
