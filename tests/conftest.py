@@ -18,6 +18,11 @@
     ``linux64`` binary, built once per session: a dict model name -> ``Path``, to be treated
     like ``built_fmus``.
 
+``c_build``
+    ``c_build(platforms=("linux64",), sanitize=False)``: the six C FMUs for that platform set
+    and sanitizer flag, each combination built once per test session and shared by every test
+    that asks for it (``c_fmus`` is ``c_build()``). Treat the files like ``built_fmus``.
+
 Every test runs in a fresh, empty working directory (``_isolated_cwd``), so no test depends on
 where pytest was started: name files through ``REPO`` (the checkout) or ``tmp_path``.
 """
@@ -90,12 +95,34 @@ def built_fmus(tmp_path_factory) -> dict[str, Path]:
 
 
 @pytest.fixture(scope="session")
-def c_fmus(tmp_path_factory) -> dict[str, Path]:
-    """Model name -> path of the freshly built C FMU (see the module docstring)."""
+def c_build(tmp_path_factory):
+    """``(platforms, sanitize) -> {model: Path}``, each combination built once (see above)."""
     from auvcosim.export.c import C_SOURCES, build_c_fmus
 
-    return build_c_fmus(tmp_path_factory.mktemp("fmus-c"), tuple(C_SOURCES),
-                        platforms=("linux64",), source_dir=REPO / "fmu_src" / "c")
+    cache: dict[tuple[tuple[str, ...], bool], dict[str, Path]] = {}
+
+    def build(platforms: tuple[str, ...] = ("linux64",),
+              sanitize: bool = False) -> dict[str, Path]:
+        key = (tuple(platforms), bool(sanitize))
+        if key not in cache:
+            if sanitize and shutil.which("gcc") is None:
+                pytest.skip("sanitize builds need gcc")
+            cache[key] = build_c_fmus(tmp_path_factory.mktemp("fmus-c"), tuple(C_SOURCES),
+                                      platforms=key[0], sanitize=key[1],
+                                      source_dir=REPO / "fmu_src" / "c")
+        return cache[key]
+
+    return build
+
+
+#: Every platform the C build targets, for the tests of the cross-compiled binaries.
+ALL_PLATFORMS = ("linux64", "win64", "darwin64")
+
+
+@pytest.fixture(scope="session")
+def c_fmus(c_build) -> dict[str, Path]:
+    """Model name -> path of the freshly built C FMU (see the module docstring)."""
+    return c_build()
 
 
 @pytest.fixture(scope="session")

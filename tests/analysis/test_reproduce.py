@@ -42,5 +42,14 @@ def test_reproduce_paper_cost_claim_is_measured(tmp_path, capsys):
     claims = json.loads((tmp_path / "claims.json").read_text())
     last = claims["claims"][-1]
     assert "alpha = 1e-8" in last["claim"]
-    assert claims["paper_cost_summary"]["selected"] == json.loads(
-        (tmp_path / "summary_paper_cost.json").read_text())["selected"]
+    # a second path to the same run: the Python API with the paper's alpha and rho, whose
+    # final selection and estimates the report's paper-cost summary must give
+    from auvcosim.model.parameters import PAPER_COST, PARAMETER_ORDER
+    from auvcosim.simulation import simulate
+
+    direct = simulate(REPO / "ssp", engine="native",
+                      settings=[f"supervisor.{k}={v}" for k, v in PAPER_COST.items()])
+    paper = claims["paper_cost_summary"]
+    assert paper["selected"] == direct["supervisor.selected"][-1]
+    for p in PARAMETER_ORDER:
+        assert paper["estimates"][p] == direct[f"supervisor.{p}_hat"][-1], p

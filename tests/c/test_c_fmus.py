@@ -52,10 +52,11 @@ OWN = ("AuvPlant", "ReferenceTrajectory")
 
 
 @pytest.fixture(scope="module")
-def cross(tmp_path_factory):
-    """The plant and the trajectory with binaries for linux64, win64 and darwin64."""
-    return build_c_fmus(tmp_path_factory.mktemp("cross"), OWN,
-                        platforms=("linux64", "win64", "darwin64"))
+def cross(c_build):
+    """The C FMUs with binaries for linux64, win64 and darwin64 (the session's one build)."""
+    from conftest import ALL_PLATFORMS
+
+    return c_build(ALL_PLATFORMS)
 
 
 def _fmi2_functions() -> set[str]:
@@ -603,10 +604,10 @@ def test_me_trajectory_is_the_circle_at_the_solver_times(c_fmus):
     np.testing.assert_array_equal(res["psi_des"], math.pi / 3)
 
 
-def test_a_sanitize_build_is_linux64_only_and_links_the_sanitizers(tmp_path):
+def test_a_sanitize_build_is_linux64_only_and_links_the_sanitizers(c_build):
     if shutil.which("gcc") is None:
         pytest.skip("sanitize builds need gcc")
-    fmu = build_c_fmus(tmp_path, ("ReferenceTrajectory",), sanitize=True)["ReferenceTrajectory"]
+    fmu = c_build(sanitize=True)["ReferenceTrajectory"]
     z = zipfile.ZipFile(fmu)
     binaries = [n for n in z.namelist() if n.startswith("binaries/")]
     assert binaries == ["binaries/linux64/ReferenceTrajectory.so"]

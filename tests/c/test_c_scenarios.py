@@ -35,7 +35,6 @@ from fmpy.fmi2 import FMU2Slave
 from test_c_host import _run_sanitized  # the sanitized C host's runner and its checks
 
 from auvcosim.export import MODELS as ALL_MODELS
-from auvcosim.export.c import build_c_fmus
 from auvcosim.model.adaptive import AdaptiveController
 from auvcosim.model.environment import Environment
 from auvcosim.model.errors import ParameterError
@@ -205,7 +204,7 @@ def test_the_source_fmu_compiles_with_fmpy_and_runs(c_fmus, tmp_path):
 
 
 @pytest.mark.slow
-def test_cross_compiled_binaries_export_every_cs_function(tmp_path):
+def test_cross_compiled_binaries_export_every_cs_function(c_build):
     """win64 (PE) and darwin64 (Mach-O) builds of the three, read with tests/binfmt.py: every
     fmi2* function a Co-Simulation FMU promises is exported, nothing else of ours is, and they
     load only the system's C runtime."""
@@ -214,8 +213,11 @@ def test_cross_compiled_binaries_export_every_cs_function(tmp_path):
     from auvcosim.export.c import COMMON_FUNCTIONS, CS_FUNCTIONS
 
     promised = set(COMMON_FUNCTIONS) | set(CS_FUNCTIONS)
-    built = build_c_fmus(tmp_path, models=MODELS, platforms=("win64", "darwin64"))
-    for model, path in built.items():
+    from conftest import ALL_PLATFORMS
+
+    built = c_build(ALL_PLATFORMS)
+    for model in MODELS:
+        path = built[model]
         z = zipfile.ZipFile(path)
         dll = z.read(f"binaries/win64/{model}.dll")
         dylib = z.read(f"binaries/darwin64/{model}.dylib")
@@ -534,7 +536,7 @@ def test_all_c_loop_equals_the_pythonfmu_loop(archives, variant, scenario, exact
 
 
 @pytest.fixture(scope="module")
-def sanitized(tmp_path_factory):
+def sanitized(tmp_path_factory, c_build):
     """tests/c_host/host.c (a C host with no Python, plan format in its header) and the C FMUs
     of the baseline loops, compiled with -fsanitize=address,undefined."""
     if shutil.which("gcc") is None:
@@ -545,8 +547,8 @@ def sanitized(tmp_path_factory):
                     "-fsanitize=address,undefined", f"-I{Path(fmpy.__file__).parent / 'c-code'}",
                     "-o", str(exe), str(REPO / "tests" / "c_host" / "host.c")], check=True)
     models = [m for m in ALL_MODELS if m != "UnfalsifiedSupervisor"]
-    return exe, build_c_fmus(where / "fmus", models=models, platforms=("linux64",),
-                             sanitize=True)
+    built = c_build(sanitize=True)
+    return exe, {m: built[m] for m in models}
 
 
 def _host_plan(variant: str, fmus, where, stop: float, replay: int | None = None,

@@ -27,7 +27,6 @@ from fmpy.fmi2 import (
 )
 from fmpy.logging import addLoggerProxy
 
-from auvcosim.export.c import build_c_fmus
 from auvcosim.model.errors import ParameterError
 from auvcosim.model.parameters import PARAMETER_ORDER
 from auvcosim.model.supervisor import (
@@ -50,11 +49,6 @@ H = 0.001
 PAPER_SSD = REPO / "ssp" / "SystemStructure.ssd"
 INTEGERS = ("selected", "n_switches", "selected_x", "selected_y", "selected_z", "selected_psi")
 REALS = tuple(n for n in SUPERVISOR.output_names if n not in INTEGERS)
-
-
-@pytest.fixture(scope="module")
-def c_fmus(tmp_path_factory):
-    return build_c_fmus(tmp_path_factory.mktemp("fmus_c"), models=LOOP, platforms=("linux64",))
 
 
 # ------------------------------------------------------------------------------ one FMU
@@ -532,7 +526,7 @@ _SANITIZER_REPORT = ("ERROR: AddressSanitizer", "ERROR: LeakSanitizer", "runtime
 
 
 @pytest.fixture(scope="module")
-def sanitized(recorded, tmp_path_factory):
+def sanitized(recorded, tmp_path_factory, c_build):
     """The driver and the supervisor compiled with -fsanitize=address,undefined, the first
     800 recorded rows as the driver's input."""
     import shutil
@@ -549,8 +543,7 @@ def sanitized(recorded, tmp_path_factory):
     subprocess.run(["gcc", "-O1", "-g", "-fno-omit-frame-pointer", "-fsanitize=address,undefined",
                     f"-I{fmi2_header_dir()}", "-o", str(exe), str(where / "driver.c"), "-ldl"],
                    check=True)
-    fmu = build_c_fmus(where / "fmu", models=(MODEL,), platforms=("linux64",),
-                       sanitize=True)[MODEL]
+    fmu = c_build(sanitize=True)[MODEL]
     with zipfile.ZipFile(fmu) as z:
         z.extractall(where / "x")
     md = read_model_description(str(fmu))

@@ -56,7 +56,10 @@ def test_scenario_figures(quick):
         for key in ("wall_s", "loop_s", "real_time_factor", "ratio_to_native", "step_us"):
             assert _positive(e[key]), (name, key, e[key])
         assert e["loop_s"] <= e["wall_s"]
-    assert runs["native"]["ratio_to_native"] == 1.0
+    # each ratio is its engine's measured wall time over the native engine's, in the same run
+    for name in ENGINES:
+        assert runs[name]["ratio_to_native"] == pytest.approx(
+            runs[name]["wall_s"] / runs["native"]["wall_s"], rel=1e-12), name
     fmpy = runs["fmpy-simulate_ssp"]  # runs, but not our system: said so, measured anyway
     assert fmpy["notes"] and fmpy["status"].startswith(("ran", "failed"))
     if fmpy["status"].startswith("ran"):
@@ -85,14 +88,21 @@ def test_fmu_step_and_supervisor_scaling_figures(quick):
     for e in sizes.values():
         assert _positive(e["native_us"]) and _positive(e["fmi_us"])
         assert _positive(e["native_ratio_to_20"]) and _positive(e["fmi_ratio_to_20"])
-    assert sizes["20"]["native_ratio_to_20"] == 1.0
+    for e in sizes.values():  # each ratio is that size's time over the 20-candidate time
+        assert e["native_ratio_to_20"] == pytest.approx(e["native_us"] / sizes["20"]["native_us"],
+                                                        rel=1e-12)
+        assert e["fmi_ratio_to_20"] == pytest.approx(e["fmi_us"] / sizes["20"]["fmi_us"],
+                                                     rel=1e-12)
     modes = report["supervisor_scaling"]["modes"]
     assert {"paper", "per DOF", "Gram, per DOF", "refinement, per DOF",
             "continuous, per DOF"} <= set(modes)
     for e in modes.values():
         assert list(e) == ["20", "1000", "5000"]
         assert all(_positive(v["us"]) and _positive(v["ratio_to_paper"]) for v in e.values())
-    assert all(v["ratio_to_paper"] == 1.0 for v in modes["paper"].values())
+    for e in modes.values():  # each ratio is that mode's time over the paper mode's, per size
+        for size, v in e.items():
+            assert v["ratio_to_paper"] == pytest.approx(v["us"] / modes["paper"][size]["us"],
+                                                        rel=1e-12)
 
 
 @pytest.mark.slow

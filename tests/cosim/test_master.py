@@ -67,11 +67,34 @@ def test_jacobi_fmi_agrees_with_native(system):
 
 def test_jacobi_lags_the_feedthrough_by_one_step(system):
     """Jacobi: the force recorded at t_k was computed from eta(t_{k-1}); Gauss-Seidel: from
-    eta(t_k). So the two algorithms differ, by a one-step lag of the feedthrough."""
-    gs = simulate(system, engine="fmi", stop_time=0.05)
-    ja = simulate(system, engine="fmi", algorithm="jacobi", stop_time=0.05)
-    assert gs["supervisor.Tx"][0] == ja["supervisor.Tx"][0]  # initialization propagates both
-    assert np.max(np.abs(gs["plant.x"] - ja["plant.x"])) > 1e-9
+    eta(t_k). Checked on the FMI engine by the computed-torque law itself, per DOF: the
+    supervisor's T at row k equals Mh (eta_des_dd + L1 e_d + L2 e) + Dh |eta_d| eta_d with the
+    estimates of row k and the plant's and trajectory's outputs of row k (Gauss-Seidel) or of
+    row k - 1 (Jacobi), and not the other way round."""
+    runs = {a: simulate(system, engine="fmi", algorithm=a, stop_time=0.05)
+            for a in ("gauss-seidel", "jacobi")}
+    k = np.arange(1, len(runs["jacobi"]["time"]))
+    params = {"x": ("M11", "D11"), "y": ("M22", "D22"), "z": ("M33", "D33"),
+              "psi": ("M44", "D44")}
+
+    def law(res, dof: str, inputs: np.ndarray) -> np.ndarray:
+        m, d = params[dof]
+        eta, eta_d = res[f"plant.{dof}"][inputs], res[f"plant.{dof}_dot"][inputs]
+        e = res[f"trajectory.{dof}_des"][inputs] - eta
+        e_d = res[f"trajectory.{dof}_des_dot"][inputs] - eta_d
+        return res[f"supervisor.{m}_hat"][k] * (res[f"trajectory.{dof}_des_ddot"][inputs]
+                                                + 25.0 * e_d + 625.0 * e) \
+            + res[f"supervisor.{d}_hat"][k] * np.abs(eta_d) * eta_d
+
+    for algorithm, own, other in (("gauss-seidel", k, k - 1), ("jacobi", k - 1, k)):
+        res = runs[algorithm]
+        for dof in params:
+            force = res[f"supervisor.T{dof}"][k]
+            np.testing.assert_allclose(force, law(res, dof, own), rtol=1e-13, atol=1e-9,
+                                       err_msg=f"{algorithm} {dof}")
+            assert np.max(np.abs(force - law(res, dof, other))) > 1e-3, (algorithm, dof)
+    # initialization propagates both: row 0 is the same law on row 0's values
+    assert runs["gauss-seidel"]["supervisor.Tx"][0] == runs["jacobi"]["supervisor.Tx"][0]
 
 
 def test_plant_communication_step_of_10ms_with_1ms_internal_step_changes_nothing(system):

@@ -346,12 +346,9 @@ needs_c_plant = pytest.mark.skipif(not _c_plant_available(),
 
 
 @pytest.fixture(scope="session")
-def c_plant(tmp_path_factory) -> Path:
-    """The C plant alone (the other C FMUs are not needed here)."""
-    from auvcosim.export.c import build_c_fmus
-
-    return build_c_fmus(tmp_path_factory.mktemp("c_plant"), models=("AuvPlant",),
-                        platforms=("linux64",))["AuvPlant"]
+def c_plant(c_fmus) -> Path:
+    """The C plant of the session's C build."""
+    return c_fmus["AuvPlant"]
 
 
 @pytest.fixture(scope="session")

@@ -7,8 +7,6 @@ DOF alone, scipy's generalized eigensolver and a brute-force grid, the true plan
 
 from __future__ import annotations
 
-import csv
-import hashlib
 import math
 from pathlib import Path
 
@@ -30,7 +28,6 @@ from auvcosim.model.refine import refine, reflect
 from auvcosim.model.slave import state_from_bytes, state_to_bytes
 from auvcosim.model.supervisor import Supervisor, draw_bank, write_bank
 from auvcosim.model.variables import DOF
-from auvcosim.results.summary import write_csv
 from auvcosim.scenarios.catalogue import SATURATION
 from auvcosim.simulation import simulate
 
@@ -43,33 +40,52 @@ GRAM = "supervisor.cost_form=1"
 PER_DOF = "supervisor.selection=1"
 CONTINUOUS = "supervisor.continuous=1"
 
-#: sha256 of the result CSV of the previous main (commit 53e25a4, the paper's supervisor before
-#: these modes existed: 20 s, native engine, defaults) restricted to its 46 columns, rows joined
-#: by newlines: /work/baseline/native.csv and native_jacobi.csv of that round.
-PREVIOUS_MAIN = {
-    "gauss-seidel": "00d9d4649792d03c9098d0fe12c8b0941f276840094c4671c255727bcc35ae19",
-    "jacobi": "36ebf6fcc007b22369349bb74845e623ed04dbb0e778b26167735696e08fa12a",
-}
 NEW_COLUMNS = tuple(f"supervisor.selected_{d}" for d in DOF)
+#: Each DOF's position, mass and damping names.
+_DOF_PARAMS = {"x": ("M11", "D11"), "y": ("M22", "D22"), "z": ("M33", "D33"),
+               "psi": ("M44", "D44")}
 
 
-def _old_columns_sha(path: Path) -> str:
-    with path.open(newline="") as f:
-        rows = list(csv.reader(f))
-    keep = [i for i, name in enumerate(rows[0]) if name not in NEW_COLUMNS]
-    assert len(keep) == 46
-    return hashlib.sha256("\n".join(",".join(r[i] for i in keep) for r in rows).encode()
-                          ).hexdigest()
+def _computed_torque(res, dof: str, rows: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+    """The paper's law T = Mh (eta_des_dd + L1 e_d + L2 e) + Dh |eta_d| eta_d with the estimates
+    of ``rows`` and the measured and desired signals of ``inputs`` (L1 = 25, L2 = 625)."""
+    m, d = _DOF_PARAMS[dof]
+    mh, dh = res[f"supervisor.{m}_hat"][rows], res[f"supervisor.{d}_hat"][rows]
+    eta, eta_d = res[f"plant.{dof}"][inputs], res[f"plant.{dof}_dot"][inputs]
+    e = res[f"trajectory.{dof}_des"][inputs] - eta
+    e_d = res[f"trajectory.{dof}_des_dot"][inputs] - eta_d
+    return mh * (res[f"trajectory.{dof}_des_ddot"][inputs] + 25.0 * e_d + 625.0 * e) \
+        + dh * np.abs(eta_d) * eta_d
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
-def test_defaults_equal_the_previous_main_bit_for_bit(algorithm, tmp_path):
-    """The paper's supervisor (every new parameter at its default) writes the same CSV text as
-    before, column for column; the new columns only add the per-DOF rows (all = selected)."""
+def test_defaults_are_the_papers_supervisor(algorithm):
+    """Every new parameter at its default gives the paper's supervisor, checked by its equations
+    over the 20 s scenario: the force is the computed torque of the selected candidate (from the
+    same row's measurements under Gauss-Seidel, the previous row's under Jacobi); the estimates
+    are the selected row of the bank drawn with the default seed, inside the bounds, changing
+    only at a switch; hysteresis holds (J_selected <= (1 + h) J_min at every row, and a switch
+    goes to the minimum); the per-DOF selections all equal ``selected``."""
     res = simulate(REPO / "ssp", engine="native", algorithm=algorithm)
-    write_csv(res.data, tmp_path / "r.csv")
-    assert _old_columns_sha(tmp_path / "r.csv") == PREVIOUS_MAIN[algorithm]
+    n = len(res["time"])
+    rows = np.arange(1, n)
+    inputs = rows if algorithm == "gauss-seidel" else rows - 1
+    for dof in DOF:
+        force = res[f"supervisor.T{dof}"][rows]
+        np.testing.assert_allclose(force, _computed_torque(res, dof, rows, inputs),
+                                   rtol=1e-13, atol=1e-9, err_msg=dof)
+    sel = res["supervisor.selected"].astype(int)
+    bank = draw_bank(BOUNDS, 20, 1)
+    estimates = np.column_stack([res[f"supervisor.{p}_hat"] for p in PARAMETER_ORDER])
+    np.testing.assert_array_equal(estimates, bank[sel])
+    assert np.all((estimates >= LO) & (estimates <= HI))
+    switches = np.flatnonzero(np.diff(sel)) + 1
+    assert np.count_nonzero(np.any(np.diff(estimates, axis=0) != 0, axis=1)) <= len(switches)
+    np.testing.assert_array_equal(res["supervisor.n_switches"][-1], len(switches))
+    J, J_min = res["supervisor.J_selected"], res["supervisor.J_min"]
+    assert np.all(J <= 1.05 * J_min * (1 + 4 * EPS)), np.max(J / np.maximum(J_min, 1e-300))
+    np.testing.assert_array_equal(J[switches], J_min[switches])
     for col in NEW_COLUMNS:
         np.testing.assert_array_equal(res[col], res["supervisor.selected"])
 
