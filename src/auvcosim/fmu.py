@@ -15,12 +15,26 @@ from .errors import FmuError, SystemDescriptionError
 from .files import parse_xml, read_member
 
 __all__ = ["read_model_description", "check_connectors", "INTERFACE_KINDS", "offered_interfaces",
-           "pick_interface"]
+           "pick_interface", "FMI_VERSIONS", "base_type"]
+
+#: The FMI versions the engine imports.
+FMI_VERSIONS = ("2.0", "3.0")
+
+#: FMI 3.0 types by the FMI 2.0 / SSP 1.0 type that carries them (``Real``, ``Integer``).
+_BASE_TYPES = {"Float64": "Real", "Float32": "Real", **{
+    f"{u}Int{n}": "Integer" for u in ("", "U") for n in (8, 16, 32, 64)}}
+
+
+def base_type(type_name: str) -> str:
+    """The FMI 2.0 (and SSP 1.0 connector) type of an FMI 3.0 type: Float64 and Float32 are
+    Real, the integer types Integer; FMI 2.0 types, Boolean, String and Enumeration are
+    themselves."""
+    return _BASE_TYPES.get(type_name, type_name)
 
 
 def _fmi_version(path: Path, component: str) -> None:
     """The archive checked within the limits (:func:`auvcosim.files.check_archive`) and its
-    ``modelDescription.xml`` parsed safely: it must say ``fmiVersion="2.0"``."""
+    ``modelDescription.xml`` parsed safely: it must say ``fmiVersion="2.0"`` or ``"3.0"``."""
     label = f"component {component}: {path}"
     if Path(path).is_dir():
         raise FmuError(f"{label} is a folder, not an FMU (zip) archive")
@@ -38,9 +52,9 @@ def _fmi_version(path: Path, component: str) -> None:
         raise
     except SystemDescriptionError as exc:
         raise FmuError(str(exc)) from None
-    if version != "2.0":
+    if version not in FMI_VERSIONS:
         raise FmuError(f"{label}: FMI {version} is not supported by this engine (FMI 2.0 "
-                       "co-simulation and model exchange only)")
+                       "co-simulation and model exchange, FMI 3.0 co-simulation)")
 
 
 #: The FMI 2.0 interfaces a component can run as: ``cs`` (Co-Simulation) or ``me`` (Model
@@ -85,9 +99,10 @@ def read_model_description(path: Path, component: str, interface: str | None = N
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise FmuError(f"component {component}: {path}: unreadable model description ({msg})") \
             from None
-    if md.fmiVersion != "2.0" or (md.coSimulation is None and md.modelExchange is None):
-        raise FmuError(f"component {component}: {path} is not an FMI 2.0 co-simulation or "
-                       f"model exchange FMU (fmiVersion {md.fmiVersion})")
+    if md.fmiVersion not in FMI_VERSIONS or (md.coSimulation is None
+                                             and md.modelExchange is None):
+        raise FmuError(f"component {component}: {path} is not an FMI 2.0 or 3.0 co-simulation "
+                       f"or model exchange FMU (fmiVersion {md.fmiVersion})")
     if interface is not None:
         pick_interface(md, component, path, interface)
     return md
@@ -100,7 +115,8 @@ def check_connectors(component: str, connectors: Mapping[str, str | None], md: A
     variables = {v.name: v for v in md.modelVariables}
     for name, given in (types or {}).items():
         v = variables.get(name)
-        if v is not None and given != v.type and (v.type, given) != ("Enumeration", "Integer"):
+        if v is not None and given != base_type(v.type) \
+                and (v.type, given) != ("Enumeration", "Integer"):
             raise FmuError(f"component {component}: connector {name} is {given} in the SSD but "
                            f"{v.type} in {path}")
     for name, kind in connectors.items():

@@ -19,7 +19,14 @@ import numpy as np
 from .cosim import algorithm as master
 from .cosim.algorithm import CosimResult, Unit
 from .cosim.sink import Beacon, BufferedSink, Recorder, RowConsumer
-from .errors import InputError, RunFailure, RunInterrupted, SettingError, SystemDescriptionError
+from .errors import (
+    FmuError,
+    InputError,
+    RunFailure,
+    RunInterrupted,
+    SettingError,
+    SystemDescriptionError,
+)
 from .model.variables import INTERFACES, coerce
 from .ssp.read import fmu_candidates, load_system, locate_fmu, read_ssv_typed
 from .ssp.system import SystemSpec
@@ -221,10 +228,8 @@ def _fmi_units(spec: SystemSpec, settings: dict[str, dict[str, object]],
     their cores: the native engine's one-line messages), before any is loaded. A component
     runs as Co-Simulation unless ``interfaces`` asks for ``me`` or its FMU offers only Model
     Exchange (:func:`auvcosim.fmu.pick_interface`)."""
-    from .cosim.fmi import FmuUnit
-    from .cosim.me import MeUnit
     from .cosim.native import CORES, build_core
-    from .fmu import check_connectors, pick_interface, read_model_description
+    from .fmu import base_type, check_connectors, pick_interface, read_model_description
 
     paths = {name: locate_fmu(spec, name) for name in spec.components}
     descriptions, kinds = {}, {}
@@ -238,7 +243,7 @@ def _fmi_units(spec: SystemSpec, settings: dict[str, dict[str, object]],
             if var in variables and var in settings.get(name, {}):
                 origin = comp.parameter_origin.get(var, "")
                 check_value_type(f"parameter set {origin}: {name}.{var}".replace("  ", " "),
-                                 var, given, variables[var].type)
+                                 var, given, base_type(variables[var].type))
         descriptions[name] = md
         if comp.model in CORES:
             _core(build_core, comp, settings.get(name, {}))
@@ -248,13 +253,31 @@ def _fmi_units(spec: SystemSpec, settings: dict[str, dict[str, object]],
         for uid, (name, comp) in enumerate(spec.components.items()):
             args = (name, paths[name], descriptions[name], settings.get(name, {}),
                     INTERFACES.get(comp.model), 20, beacon, uid)
-            units[name] = FmuUnit(*args) if kinds[name] == "cs" else MeUnit(
-                *args, solver=me.solver, rtol=me.rtol, h_int=me.h_int)
+            units[name] = _fmu_unit(descriptions[name], kinds[name], args, me)
     except BaseException:
         for unit in units.values():
             unit.terminate()
         raise
     return units
+
+
+def _fmu_unit(md: Any, kind: str, args: tuple[Any, ...], me: MeOptions) -> Unit:
+    """The unit of one FMU: FMI 2.0 or 3.0, Co-Simulation or Model Exchange (``kind``)."""
+    if md.fmiVersion == "3.0":
+        if kind != "cs":
+            raise FmuError(f"component {args[0]}: {args[1]}: FMI 3.0 Model Exchange is not "
+                           "supported by this engine yet; run it as Co-Simulation "
+                           f"(--interface {args[0]}=cs)")
+        from .cosim.fmi3 import Fmu3Unit
+
+        return Fmu3Unit(*args)
+    if kind == "cs":
+        from .cosim.fmi import FmuUnit
+
+        return FmuUnit(*args)
+    from .cosim.me import MeUnit
+
+    return MeUnit(*args, solver=me.solver, rtol=me.rtol, h_int=me.h_int)
 
 
 def make_units(spec: SystemSpec, settings: dict[str, dict[str, object]],

@@ -203,8 +203,7 @@ class FmuUnit:
         except BaseException:
             self.terminate()
             raise
-        self._outputs = _Outputs(outputs, self._cp, self._functions, self._fail,
-                                 self._beacon_slots, self._code + 3)
+        self._outputs = self._make_outputs(outputs)
         self.get_outputs: Callable[[], np.ndarray] = self._outputs.read
         self._slots: dict[int, tuple[Any, ...]] = {}
 
@@ -215,7 +214,7 @@ class FmuUnit:
         if interface is None:
             return ([v for v in md.modelVariables if v.causality == "input"],
                     [v for v in md.modelVariables if v.causality == "output"
-                     and v.type != "String"])
+                     and v.type not in ("String", "Binary", "Clock")])
         missing = [n for n in interface.input_names + interface.output_names
                    if n not in variables]
         if missing:
@@ -268,18 +267,30 @@ class FmuUnit:
         self._do_step = dll.fmi2DoStep  # fmpy gave it its argtypes
         self._do_step.restype = ctypes.c_int
 
+    def _make_outputs(self, outputs: Sequence[Any]) -> Any:
+        """What reads the outputs (an object with ``read() -> array``), made once."""
+        return _Outputs(outputs, self._cp, self._functions, self._fail, self._beacon_slots,
+                        self._code + 3)
+
+    def _settable(self, var_name: str, variables: dict[str, Any]) -> Any:
+        """The variable ``var_name``, if a setting may set it (a parameter or an input that is
+        not constant); else :class:`~auvcosim.errors.FmuError` naming it."""
+        where = f"{self.name}.{var_name}"
+        v = variables.get(var_name)
+        if v is None:
+            raise FmuError(f"{where}: {self.path.name} has no variable {var_name!r}")
+        if v.causality not in ("parameter", "input") or v.variability == "constant":
+            raise FmuError(f"{where}: {v.causality} {v.variability} variable of "
+                           f"{self.path.name} cannot be set")
+        return v
+
     def _apply_settings(self, settings: dict[str, object], variables: dict[str, Any]) -> None:
         from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2String, fmi2ValueReference
 
         groups: dict[str, list[tuple[str, int, Any]]] = {}
         for var_name, value in settings.items():
             where = f"{self.name}.{var_name}"
-            v = variables.get(var_name)
-            if v is None:
-                raise FmuError(f"{where}: {self.path.name} has no variable {var_name!r}")
-            if v.causality not in ("parameter", "input") or v.variability == "constant":
-                raise FmuError(f"{where}: {v.causality} {v.variability} variable of "
-                               f"{self.path.name} cannot be set")
+            v = self._settable(var_name, variables)
             kind = "Integer" if v.type == "Enumeration" else v.type
             groups.setdefault(kind, []).append((var_name, v.valueReference,
                                                 _coerce(v, value, where)))
