@@ -19,14 +19,7 @@ import numpy as np
 from .cosim import algorithm as master
 from .cosim.algorithm import CosimResult, Unit
 from .cosim.sink import Beacon, BufferedSink, Recorder, RowConsumer
-from .errors import (
-    FmuError,
-    InputError,
-    RunFailure,
-    RunInterrupted,
-    SettingError,
-    SystemDescriptionError,
-)
+from .errors import InputError, RunFailure, RunInterrupted, SettingError, SystemDescriptionError
 from .model.variables import INTERFACES, coerce
 from .ssp.read import fmu_candidates, load_system, locate_fmu, read_ssv_typed
 from .ssp.system import SystemSpec
@@ -264,13 +257,11 @@ def _fmi_units(spec: SystemSpec, settings: dict[str, dict[str, object]],
 def _fmu_unit(md: Any, kind: str, args: tuple[Any, ...], me: MeOptions) -> Unit:
     """The unit of one FMU: FMI 2.0 or 3.0, Co-Simulation or Model Exchange (``kind``)."""
     if md.fmiVersion == "3.0":
-        if kind != "cs":
-            raise FmuError(f"component {args[0]}: {args[1]}: FMI 3.0 Model Exchange is not "
-                           "supported by this engine yet; run it as Co-Simulation "
-                           f"(--interface {args[0]}=cs)")
-        from .cosim.fmi3 import Fmu3Unit
+        from .cosim.fmi3 import Fmu3Unit, Me3Unit
 
-        return Fmu3Unit(*args)
+        if kind == "cs":
+            return Fmu3Unit(*args)
+        return Me3Unit(*args, solver=me.solver, rtol=me.rtol, h_int=me.h_int)
     if kind == "cs":
         from .cosim.fmi import FmuUnit
 

@@ -162,10 +162,46 @@ def test_typed_outputs_of_an_fmi3_fmu_are_recorded(ref3, tmp_path):
         np.testing.assert_array_equal(res[f"f.{name}"], value, err_msg=name)
 
 
-def test_fmi3_model_exchange_is_refused_in_one_line(ref3, tmp_path, capsys):
-    system = _system(tmp_path / "sys", [("d", ref3["Dahlquist"], [])], stop=0.5)
-    assert_bad_input(main(["simulate", str(system), "--interface", "d=me", "--quiet"]), capsys,
-                     "FMI 3.0 Model Exchange is not supported")
+def test_fmi3_model_exchange_with_rk4_is_rk4s_closed_form(ref3, tmp_path):
+    """Dahlquist as FMI 3.0 Model Exchange, integrated by our master with RK4 at h_int = h:
+    on x' = -k x one RK4 step multiplies x by 1 - kh + (kh)^2/2 - (kh)^3/6 + (kh)^4/24."""
+    system = _system(tmp_path / "sys", [("d", ref3["Dahlquist"], [])], stop=2.0)
+    res = simulate(system, engine="fmi", base_step=0.05, steps={"d": 0.05}, settings=["d.k=2"],
+                   interfaces={"d": "me"}, me_h_int=0.05)
+    z = 2 * 0.05
+    g = 1 - z + z**2 / 2 - z**3 / 6 + z**4 / 24
+    n = np.rint(res["time"] / 0.05)
+    np.testing.assert_allclose(res["d.x"], g ** n, rtol=1e-13, atol=0)
+
+
+def test_fmi3_model_exchange_with_cvode_follows_solve_ivp(ref3, tmp_path):
+    """VanDerPol as FMI 3.0 Model Exchange with CVode (rtol 1e-10) against scipy's solve_ivp
+    (rtol 1e-11) on the same equations, x0'' = mu (1 - x0^2) x0' - x0."""
+    from scipy.integrate import solve_ivp
+
+    system = _system(tmp_path / "sys", [("v", ref3["VanDerPol"], [])], stop=3.0)
+    res = simulate(system, engine="fmi", base_step=0.01, steps={"v": 0.01},
+                   interfaces={"v": "me"}, me_solver="cvode", me_rtol=1e-10)
+    ref = solve_ivp(lambda t, x: [x[1], (1 - x[0] ** 2) * x[1] - x[0]], (0, 3.0), [2.0, 0.0],
+                    t_eval=res["time"], rtol=1e-11, atol=1e-12, method="DOP853")
+    np.testing.assert_allclose(res["v.x0"], ref.y[0], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(res["v.x1"], ref.y[1], rtol=0, atol=1e-6)
+
+
+def test_fmi3_model_exchange_state_events_bounce_the_ball(ref3, tmp_path):
+    """BouncingBall (FMI 3.0 ME, a state event at h = 0): RK4 is exact on free fall, and the
+    master locates the crossing by bisection, so the ball first lands at sqrt(2 h0 / g) and
+    rises to e^2 h0 (energy times e^2), sampled at 10 ms (peak within g dt^2 / 8)."""
+    system = _system(tmp_path / "sys", [("b", ref3["BouncingBall"], [])], stop=1.2)
+    res = simulate(system, engine="fmi", base_step=0.01, steps={"b": 0.01},
+                   interfaces={"b": "me"}, me_h_int=0.001)
+    t, h, v = res["time"], res["b.h"], res["b.v"]
+    assert np.all(h > -1e-9)
+    land = np.sqrt(2 * 1.0 / 9.81)
+    first_up = t[np.argmax(v > 0)]
+    assert land < first_up <= land + 0.01 + 1e-9
+    after = t > land
+    assert abs(np.max(h[after]) - 0.7**2 * 1.0) < 9.81 * 0.01**2 / 8 + 1e-9
 
 
 def test_an_unknown_fmi_version_is_refused_in_one_line(ref3, tmp_path, capsys):

@@ -34,9 +34,10 @@ from ..files import extract_archive
 from ..fmu import base_type
 from . import fmilog
 from .fmi import FmuUnit, _log_tail, _raw
+from .me import MeUnit
 from .sink import Beacon
 
-__all__ = ["Fmu3Unit"]
+__all__ = ["Fmu3Unit", "Me3Unit"]
 
 _OK_OR_WARNING = 1
 _ERROR = 3
@@ -111,7 +112,7 @@ class Fmu3Unit(FmuUnit):
     def _load(self, md: Any) -> None:
         """Extract, load and instantiate the FMU (FMI 3.0 Co-Simulation, no event mode, no
         early return); bind the FMI functions the unit calls."""
-        from fmpy.fmi3 import FMU3Slave, fmi3LogMessageCallback
+        from fmpy.fmi3 import fmi3LogMessageCallback
 
         folder = tempfile.mkdtemp(prefix="auvcosim-fmu-")
         try:
@@ -120,9 +121,7 @@ class Fmu3Unit(FmuUnit):
             shutil.rmtree(folder, ignore_errors=True)
             raise FmuError(str(exc)) from None
         try:
-            self.fmu = FMU3Slave(guid=md.guid, unzipDirectory=folder,
-                                 modelIdentifier=md.coSimulation.modelIdentifier,
-                                 instanceName=self.name)
+            self.fmu = self._open(md, folder)
         except Exception as exc:  # noqa: BLE001 - fmpy raises bare Exception
             shutil.rmtree(folder, ignore_errors=True)
             raise FmuError(f"component {self.name}: cannot load {self.path}: {exc}") from None
@@ -138,6 +137,17 @@ class Fmu3Unit(FmuUnit):
         self._cp = ctypes.c_void_p(self._c)
         dll = self.fmu.dll
         self._set_float64 = _raw(dll, "fmi3SetFloat64")
+        self._bind_calls(dll)
+
+    def _open(self, md: Any, folder: str) -> Any:
+        """The fmpy object of the extracted FMU (an FMI 3.0 co-simulation instance)."""
+        from fmpy.fmi3 import FMU3Slave
+
+        return FMU3Slave(guid=md.guid, unzipDirectory=folder,
+                         modelIdentifier=md.coSimulation.modelIdentifier, instanceName=self.name)
+
+    def _bind_calls(self, dll: Any) -> None:
+        """The calls of the interface's own step (here ``fmi3DoStep`` and its flags)."""
         self._do_step3 = _raw(dll, "fmi3DoStep")
         self._step_flags = [ctypes.c_bool() for _ in range(3)]
         self._last_time = ctypes.c_double()
@@ -274,3 +284,41 @@ class Fmu3Unit(FmuUnit):
             pass
         finally:
             self._finalizer()
+
+
+class Me3Unit(MeUnit, Fmu3Unit):
+    """An FMI 3.0 Model Exchange FMU, integrated by our master inside each communication step
+    exactly as :class:`~auvcosim.cosim.me.MeUnit` integrates an FMI 2.0 one (RK4 or CVode,
+    time and state events, the event iteration): only the calls are FMI 3.0's
+    (``fmi3GetContinuousStateDerivatives``, ``fmi3UpdateDiscreteStates``, Boolean flags of one
+    byte)."""
+
+    _API = "fmi3"
+    _GET_DERIVATIVES = "getContinuousStateDerivatives"
+    _NEW_DISCRETE_STATES = "updateDiscreteStates"
+
+    def _open(self, md: Any, folder: str) -> Any:
+        from fmpy.fmi3 import FMU3Model
+
+        return FMU3Model(guid=md.guid, unzipDirectory=folder,
+                         modelIdentifier=md.modelExchange.modelIdentifier,
+                         instanceName=self.name)
+
+    def _bind_calls(self, dll: Any) -> None:
+        c_int, c_void_p, c_double, c_size_t = (ctypes.c_int, ctypes.c_void_p, ctypes.c_double,
+                                               ctypes.c_size_t)
+        vec = ctypes.POINTER(c_double)
+
+        def bind(fn: str, *argtypes: Any) -> Any:
+            return ctypes.CFUNCTYPE(c_int, c_void_p, *argtypes)((fn, dll))
+
+        self._set_time = bind("fmi3SetTime", c_double)
+        self._set_x = bind("fmi3SetContinuousStates", vec, c_size_t)
+        self._get_x = bind("fmi3GetContinuousStates", vec, c_size_t)
+        self._get_dx = bind("fmi3GetContinuousStateDerivatives", vec, c_size_t)
+        self._get_z = bind("fmi3GetEventIndicators", vec, c_size_t)
+        self._completed = bind("fmi3CompletedIntegratorStep", ctypes.c_bool,
+                               ctypes.POINTER(ctypes.c_bool), ctypes.POINTER(ctypes.c_bool))
+        self._buffers()
+        self._enter = ctypes.c_bool()
+        self._terminate = ctypes.c_bool()

@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import FmuCallError, FmuError
+from ..fmu import base_type
 from ..model.variables import Interface
 from .fmi import FmuUnit, _log_tail
 from .sink import Beacon
@@ -88,7 +89,9 @@ def _positive(value: object, what: str) -> float:
 
 
 class MeUnit(FmuUnit):
-    """An FMI 2.0 Model Exchange FMU as a unit of :mod:`auvcosim.cosim.algorithm`.
+    """An FMI 2.0 Model Exchange FMU as a unit of :mod:`auvcosim.cosim.algorithm` (the
+    integration is version-neutral: :class:`~auvcosim.cosim.fmi3.Me3Unit` is the FMI 3.0 one,
+    with the calls named by the class attributes below).
 
     Parameters are those of :class:`~auvcosim.cosim.fmi.FmuUnit`, and
 
@@ -100,6 +103,11 @@ class MeUnit(FmuUnit):
     rtol
         CVode's relative tolerance (default :data:`DEFAULT_RTOL`).
     """
+
+    #: The FMI calls whose names differ between versions (fmpy's methods, the C functions).
+    _API = "fmi2"
+    _GET_DERIVATIVES = "getDerivatives"
+    _NEW_DISCRETE_STATES = "newDiscreteStates"
 
     def __init__(self, name: str, path: Path, md: Any = None,
                  settings: Mapping[str, object] | None = None,
@@ -135,8 +143,8 @@ class MeUnit(FmuUnit):
                        h_int: float | None) -> float | None:
         if h_int is not None:
             return _positive(h_int, f"component {name}: h_int of the Model Exchange solver")
-        own = next((v for v in md.modelVariables if v.name == "h_int" and v.type == "Real"
-                    and v.causality == "parameter"), None)
+        own = next((v for v in md.modelVariables if v.name == "h_int"
+                    and base_type(v.type) == "Real" and v.causality == "parameter"), None)
         if own is None:
             return None
         value = settings.get("h_int", own.start)
@@ -165,6 +173,13 @@ class MeUnit(FmuUnit):
         self._get_z = bind("fmi2GetEventIndicators", vec, c_size_t)
         self._completed = bind("fmi2CompletedIntegratorStep", c_int,
                                ctypes.POINTER(c_int), ctypes.POINTER(c_int))
+        self._buffers()
+        self._enter: Any = c_int()
+        self._terminate: Any = c_int()
+
+    def _buffers(self) -> None:
+        """States, derivatives and event indicators, as ctypes buffers and numpy views."""
+        c_double = ctypes.c_double
         n = max(self.nx, 1)
         self._xbuf = (c_double * n)()
         self._dxbuf = (c_double * n)()
@@ -172,8 +187,6 @@ class MeUnit(FmuUnit):
         self._x = np.ctypeslib.as_array(self._xbuf)[:self.nx]
         self._dx = np.ctypeslib.as_array(self._dxbuf)[:self.nx]
         self._z = np.ctypeslib.as_array(self._zbuf)[:self.nz]
-        self._enter = c_int()
-        self._terminate = c_int()
 
     # -- calls ----------------------------------------------------------------------------
     def _check(self, call: str, status: int, t: float) -> None:
@@ -183,10 +196,10 @@ class MeUnit(FmuUnit):
     def _put(self, t: float, x: np.ndarray) -> None:
         """Time and states into the FMU (``x`` is never changed in place afterwards: the
         integrators make new arrays, so ``(t, x)`` says what the FMU holds)."""
-        self._check("fmi2SetTime", self._set_time(self._cp, t), t)
+        self._check(f"{self._API}SetTime", self._set_time(self._cp, t), t)
         if self.nx:
             self._x[:] = x
-            self._check("fmi2SetContinuousStates",
+            self._check(f"{self._API}SetContinuousStates",
                         self._set_x(self._cp, self._xbuf, self.nx), t)
         self._held = (t, x)
 
@@ -194,24 +207,27 @@ class MeUnit(FmuUnit):
         held_t, held_x = self._held
         if held_x is not x or held_t != t:  # (the FMU often holds them already)
             self._put(t, x)
-        self._check("fmi2GetDerivatives", self._get_dx(self._cp, self._dxbuf, self.nx), t)
+        self._check(f"{self._API}Get{self._GET_DERIVATIVES[3:]}",
+                    self._get_dx(self._cp, self._dxbuf, self.nx), t)
         return self._dx.copy()
 
     def _states(self, t: float) -> np.ndarray:
         if not self.nx:
             return np.zeros(0)
-        self._check("fmi2GetContinuousStates", self._get_x(self._cp, self._xbuf, self.nx), t)
+        self._check(f"{self._API}GetContinuousStates",
+                    self._get_x(self._cp, self._xbuf, self.nx), t)
         return self._x.copy()
 
     def _indicators(self, t: float) -> np.ndarray:
-        self._check("fmi2GetEventIndicators", self._get_z(self._cp, self._zbuf, self.nz), t)
+        self._check(f"{self._API}GetEventIndicators",
+                    self._get_z(self._cp, self._zbuf, self.nz), t)
         return self._z.copy()
 
     def _completed_step(self, t: float) -> bool:
         """fmi2CompletedIntegratorStep: True if the FMU asks for an event now."""
         if not self.needs_completed_step:
             return False
-        self._check("fmi2CompletedIntegratorStep",
+        self._check(f"{self._API}CompletedIntegratorStep",
                     self._completed(self._cp, 1, ctypes.byref(self._enter),
                                     ctypes.byref(self._terminate)), t)
         if self._terminate.value:
@@ -232,15 +248,17 @@ class MeUnit(FmuUnit):
             if enter:
                 fmu.enterEventMode()
             for _ in range(EVENT_ITERATIONS):
-                needed, terminate, _, _, defined, next_time = fmu.newDiscreteStates()
+                needed, terminate, _, _, defined, next_time = getattr(
+                    fmu, self._NEW_DISCRETE_STATES)()
                 if terminate:
                     self._terminated(t)
                 if not needed:
                     break
             else:
                 raise FmuCallError(f"{self.path.name}: the event iteration at t = {t:g} s did "
-                                   f"not settle in {EVENT_ITERATIONS} fmi2NewDiscreteStates "
-                                   "calls")
+                                   f"not settle in {EVENT_ITERATIONS} "
+                                   f"{self._API}{self._NEW_DISCRETE_STATES[0].upper()}"
+                                   f"{self._NEW_DISCRETE_STATES[1:]} calls")
             fmu.enterContinuousTimeMode()
         except FMICallException as exc:
             self._fail(f"event iteration (t = {t:g} s)", exc.status)
@@ -269,7 +287,7 @@ class MeUnit(FmuUnit):
         fmu = self.fmu
         self._cvode = CVodeSolver(
             nx=self.nx, nz=self.nz, get_x=fmu.getContinuousStates,
-            set_x=fmu.setContinuousStates, get_dx=fmu.getDerivatives,
+            set_x=fmu.setContinuousStates, get_dx=getattr(fmu, self._GET_DERIVATIVES),
             get_z=fmu.getEventIndicators, get_nominals=fmu.getNominalsOfContinuousStates,
             set_time=fmu.setTime, input=_HeldInputs(), startTime=t,
             relativeTolerance=self.rtol, maxNumSteps=100_000)
