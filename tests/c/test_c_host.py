@@ -61,9 +61,12 @@ def _needed(library: Path) -> set[str]:
 
 def _write_plan(spec, c_fmus: dict[str, Path], where: Path, *, stop: float = STOP,
                 overrides: dict[str, dict[str, object]] | None = None,
-                replay: int | None = None) -> tuple[Path, list[str]]:
+                replay: int | None = None, platform: str = "linux64", suffix: str = ".so",
+                host_path=str) -> tuple[Path, list[str]]:
     """The host's plan from the SSD: units in dependency order, parameters (the SSD's bindings,
-    then ``overrides``: component -> name -> value), connections, the recorded outputs."""
+    then ``overrides``: component -> name -> value), connections, the recorded outputs. The
+    binaries are those of ``platform`` (with ``suffix``), named as ``host_path`` gives a path to
+    the host (for Wine, a Windows path)."""
 
     class _Unit:
         def __init__(self, feedthrough: bool):
@@ -84,8 +87,9 @@ def _write_plan(spec, c_fmus: dict[str, Path], where: Path, *, stop: float = STO
         folder = where / name
         with zipfile.ZipFile(c_fmus[comp.model]) as z:
             z.extractall(folder)
-        library = folder / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
-        lines.append(f"fmu {name} {library} {md.guid} {(folder / 'resources').as_uri()}")
+        library = folder / "binaries" / platform / f"{md.coSimulation.modelIdentifier}{suffix}"
+        lines.append(f"fmu {name} {host_path(library)} {md.guid} "
+                     f"{(folder / 'resources').as_uri()}")
     for name in order:
         md = mds[name]
         vrs = {v.name: v for v in md.modelVariables}

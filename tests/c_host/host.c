@@ -1,5 +1,8 @@
 /* A co-simulation host with no Python: loads FMI 2.0 co-simulation FMUs with dlopen(RTLD_NOW)
- * and runs them with the Gauss-Seidel fixed-step algorithm of auvcosim's master.
+ * (LoadLibrary on Windows) and runs them with the Gauss-Seidel fixed-step algorithm of
+ * auvcosim's master.  Portable C99: it builds for Linux (x86_64, aarch64) and Windows, so the
+ * FMUs' win64 and aarch64-linux binaries are run, not only compiled (tests/c/test_platforms.py
+ * runs it under Wine and qemu-user).
  *
  *   host PLAN OUT.csv
  *
@@ -24,7 +27,6 @@
  * mode, and once more after fmi2ExitInitializationMode.  Any status above fmi2Warning ends the
  * run with a message naming the unit and the call, and exit code 1.
  */
-#include <dlfcn.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -32,12 +34,34 @@
 
 #include "fmi2Functions.h"
 
+#ifdef _WIN32
+#include <windows.h>
+typedef HMODULE Library;
+static Library open_library(const char *path) { return LoadLibraryA(path); }
+static void *library_symbol(Library lib, const char *name) {
+    return (void *)(size_t)GetProcAddress(lib, name);
+}
+static void close_library(Library lib) { FreeLibrary(lib); }
+static const char *library_error(void) {
+    static char text[32];
+    snprintf(text, sizeof text, "error %lu", (unsigned long)GetLastError());
+    return text;
+}
+#else
+#include <dlfcn.h>
+typedef void *Library;
+static Library open_library(const char *path) { return dlopen(path, RTLD_NOW | RTLD_LOCAL); }
+static void *library_symbol(Library lib, const char *name) { return dlsym(lib, name); }
+static void close_library(Library lib) { dlclose(lib); }
+static const char *library_error(void) { return dlerror(); }
+#endif
+
 #define MAX_UNITS 8
 #define MAX_LINKS 256
 
 typedef struct {
     char name[64];
-    void *lib;
+    Library lib;
     fmi2Component c;
     fmi2InstantiateTYPE *instantiate;
     fmi2SetupExperimentTYPE *setup;
@@ -80,7 +104,7 @@ static void teardown(void) {
         if (units[u].c) units[u].free_instance(units[u].c);
         units[u].c = NULL;
         free(units[u].saved);
-        if (units[u].lib) dlclose(units[u].lib);
+        if (units[u].lib) close_library(units[u].lib);
     }
 }
 
@@ -112,7 +136,7 @@ static void check(fmi2Status s, const Unit *u, const char *call) {
 }
 
 static void *symbol(Unit *u, const char *name) {
-    void *f = dlsym(u->lib, name);
+    void *f = library_symbol(u->lib, name);
     if (!f) fail("%s: no symbol %s", u->name, name);
     return f;
 }
@@ -120,8 +144,8 @@ static void *symbol(Unit *u, const char *name) {
 static const fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
 
 static void load(Unit *u, const char *library, const char *guid, const char *resources) {
-    u->lib = dlopen(library, RTLD_NOW | RTLD_LOCAL);
-    if (!u->lib) fail("%s: dlopen: %s", u->name, dlerror());
+    u->lib = open_library(library);
+    if (!u->lib) fail("%s: cannot load %s: %s", u->name, library, library_error());
     u->instantiate = (fmi2InstantiateTYPE *)symbol(u, "fmi2Instantiate");
     u->setup = (fmi2SetupExperimentTYPE *)symbol(u, "fmi2SetupExperiment");
     u->enter_init = (fmi2EnterInitializationModeTYPE *)symbol(u, "fmi2EnterInitializationMode");

@@ -36,7 +36,8 @@ from ..model.plant import MAX_SUBSTEPS
 from ..model.variables import DOF, INTERFACES, Interface
 from .model_description import complete, content_guid
 
-__all__ = ["C_SOURCES", "COMMON_SOURCES", "ME_MODELS", "PLATFORMS", "DEFAULT_C_SOURCE_DIR",
+__all__ = ["C_SOURCES", "COMMON_SOURCES", "ME_MODELS", "PLATFORMS", "DEFAULT_PLATFORMS",
+           "DEFAULT_C_SOURCE_DIR",
            "state_names", "variables_h", "model_description", "build_c_fmu", "build_c_fmus",
            "compile_binary", "fmi2_header_dir"]
 
@@ -59,12 +60,17 @@ FMI2_HEADERS: tuple[str, ...] = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2
 #: Models that are Model Exchange FMUs too.
 ME_MODELS: frozenset[str] = frozenset({"AuvPlant", "ReferenceTrajectory"})
 
-#: FMI 2.0 platform -> (zig target, binary suffix).
+#: FMI 2.0 platform folder -> (zig target, binary suffix). ``aarch64-linux`` (64-bit ARM Linux,
+#: what vehicle computers run; glibc 2.17 or later) is outside FMI 2.0's list of platforms: it
+#: takes FMI 3.0's name, as tools that load FMI 2.0 FMUs on ARM look for it.
 PLATFORMS: dict[str, tuple[str, str]] = {
     "linux64": ("x86_64-linux-gnu", ".so"),
     "win64": ("x86_64-windows-gnu", ".dll"),
     "darwin64": ("x86_64-macos", ".dylib"),
+    "aarch64-linux": ("aarch64-linux-gnu.2.17", ".so"),
 }
+#: The platforms a build makes unless told otherwise: FMI 2.0's own names.
+DEFAULT_PLATFORMS: tuple[str, ...] = ("linux64", "win64", "darwin64")
 FLAGS: tuple[str, ...] = ("-std=c99", "-O2", "-ffp-contract=off", "-fvisibility=hidden",
                           "-Wall", "-Wextra", "-shared")
 SANITIZE_FLAGS: tuple[str, ...] = ("-fsanitize=address,undefined", "-fno-omit-frame-pointer",
@@ -327,7 +333,7 @@ def compile_binary(model: str, sources_dir: Path, c_files: Sequence[str], platfo
     return out
 
 
-def build_c_fmu(model: str, out_dir: Path, platforms: Sequence[str] = tuple(PLATFORMS),
+def build_c_fmu(model: str, out_dir: Path, platforms: Sequence[str] = DEFAULT_PLATFORMS,
                 sanitize: bool = False, source_dir: Path = DEFAULT_C_SOURCE_DIR) -> Path:
     """Build the C FMU of ``model`` into ``out_dir/<model>.fmu`` (see the module docstring)."""
     itf = INTERFACES.get(model)
@@ -379,7 +385,7 @@ def build_c_fmu(model: str, out_dir: Path, platforms: Sequence[str] = tuple(PLAT
 
 
 def build_c_fmus(out_dir: Path, models: Sequence[str] = tuple(C_SOURCES),
-                 platforms: Sequence[str] = tuple(PLATFORMS), sanitize: bool = False,
+                 platforms: Sequence[str] = DEFAULT_PLATFORMS, sanitize: bool = False,
                  source_dir: Path = DEFAULT_C_SOURCE_DIR) -> dict[str, Path]:
     """Build the C FMUs of ``models``; returns model name -> FMU path."""
     unknown = [p for p in platforms if p not in PLATFORMS]
