@@ -48,14 +48,7 @@ from typing import Any
 import numpy as np
 
 from .core import Core
-from .parameters import (
-    PARAMETER_ORDER,
-    ParameterError,
-    check_bounds,
-    check_finite,
-    check_non_negative,
-    check_positive,
-)
+from .parameters import PARAMETER_ORDER
 from .variables import ADAPTIVE_CONTROLLER, DOF
 
 __all__ = ["AdaptiveController"]
@@ -70,20 +63,12 @@ class AdaptiveController(Core):
     _state_fields = ("theta",)
 
     def _configure(self, p: dict[str, Any]) -> None:
-        self.lam = check_positive("Lambda", p["Lambda"])
-        self.Kd = [check_positive(f"Kd_{d}", p[f"Kd_{d}"]) for d in DOF]
-        self.Gamma = [check_non_negative(f"Gamma_{q}", p[f"Gamma_{q}"]) for q in PARAMETER_ORDER]
-        bounds = check_bounds({q: (p[f"{q}_min"], p[f"{q}_max"]) for q in PARAMETER_ORDER})
-        self.lo = [bounds[q][0] for q in PARAMETER_ORDER]
-        self.hi = [bounds[q][1] for q in PARAMETER_ORDER]
-        theta0 = []
-        for q, lo, hi in zip(PARAMETER_ORDER, self.lo, self.hi, strict=True):
-            v = check_finite(f"{q}_hat0", p[f"{q}_hat0"])
-            if not lo <= v <= hi:
-                raise ParameterError(f"parameter {q}_hat0 = {v} is outside its bounds "
-                                     f"[{q}_min, {q}_max] = [{lo}, {hi}]")
-            theta0.append(v)
-        self.theta0 = tuple(theta0)
+        self.lam = p["Lambda"]
+        self.Kd = [p[f"Kd_{d}"] for d in DOF]
+        self.Gamma = [p[f"Gamma_{q}"] for q in PARAMETER_ORDER]
+        self.lo = [p[f"{q}_min"] for q in PARAMETER_ORDER]
+        self.hi = [p[f"{q}_max"] for q in PARAMETER_ORDER]
+        self.theta0 = tuple(p[f"{q}_hat0"] for q in PARAMETER_ORDER)
 
     def _reset_state(self) -> None:
         #: the committed estimates, ``PARAMETER_ORDER`` (M11, D11, M22, ...)

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ParameterError, StepError
+from .rules import check_parameters
 from .variables import Interface
 
 __all__ = ["Core", "Seeded", "StepError", "all_finite"]
@@ -52,12 +53,14 @@ class Core:
                 raise ParameterError(f"{self.interface.model}: unknown parameter {name!r}")
             values[name] = value
         self.parameters = values
-        self._configure(values)
+        self._configure(check_parameters(self.interface, values))
         self._input_start = np.array([v.start for v in self.interface.inputs], dtype=float)
         self.reset()
 
     # -- to implement -------------------------------------------------------------------------
-    def _configure(self, p: dict[str, Any]) -> None:  # validate and precompute
+    def _configure(self, p: dict[str, Any]) -> None:
+        """Precompute from the parameters ``p``, already checked by the model's rules
+        (:mod:`~auvcosim.model.rules`; the checked ones converted to float, int, str)."""
         raise NotImplementedError
 
     def _reset_state(self) -> None:

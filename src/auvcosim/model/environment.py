@@ -75,13 +75,6 @@ from typing import Any
 import numpy as np
 
 from .core import Core, Seeded
-from .parameters import (
-    ParameterError,
-    check_finite,
-    check_non_negative,
-    check_positive,
-    check_whole,
-)
 from .variables import ENVIRONMENT
 
 __all__ = ["G", "jonswap_shape", "jonswap_normalisation", "jonswap", "WaveComponents",
@@ -89,8 +82,6 @@ __all__ = ["G", "jonswap_shape", "jonswap_normalisation", "jonswap", "WaveCompon
 
 #: Gravity [m/s^2] of the dispersion relation.
 G = 9.81
-#: Largest number of sinusoids.
-MAX_WAVES = 100_000
 
 
 def jonswap_shape(omega: np.ndarray, Tp: float, gamma: float) -> np.ndarray:
@@ -185,25 +176,14 @@ class Environment(Seeded, Core):
     _state_fields = ("vc", "rng_state")
 
     def _configure(self, p: dict[str, Any]) -> None:
-        self.vc_mean = np.array([check_finite(f"vc_{d}_mean", p[f"vc_{d}_mean"])
-                                 for d in ("x", "y", "z")])
-        self.sigma = check_non_negative("current_sigma", p["current_sigma"])
-        self.tau = check_positive("current_tau", p["current_tau"])
-        self.seed = check_whole("seed", p["seed"], 0)
-        Hs = check_non_negative("Hs", p["Hs"])
-        Tp = check_positive("Tp", p["Tp"])
-        gamma = check_finite("gamma", p["gamma"])
-        if gamma < 1.0:
-            raise ParameterError(f"parameter gamma must be >= 1, got {gamma}")
-        n = check_whole("n_waves", p["n_waves"], 1, MAX_WAVES)
-        lo = check_positive("wave_band_min", p["wave_band_min"])
-        hi = check_positive("wave_band_max", p["wave_band_max"])
-        if lo >= hi:
-            raise ParameterError(f"parameters wave_band_min = {lo} and wave_band_max = {hi}: "
-                                 "the band must have min < max")
-        beta = check_finite("wave_direction", p["wave_direction"])
-        self.Mw = [check_positive(f"Mw{i}{i}", p[f"Mw{i}{i}"]) for i in (1, 2, 3)]
-        self.waves = draw_waves(Hs, Tp, gamma, n, (lo, hi), beta, self.seed)
+        self.vc_mean = np.array([p[f"vc_{d}_mean"] for d in ("x", "y", "z")])
+        self.sigma = p["current_sigma"]
+        self.tau = p["current_tau"]
+        self.seed = p["seed"]
+        self.Mw = [p[f"Mw{i}{i}"] for i in (1, 2, 3)]
+        self.waves = draw_waves(p["Hs"], p["Tp"], p["gamma"], p["n_waves"],
+                                (p["wave_band_min"], p["wave_band_max"]), p["wave_direction"],
+                                self.seed)
 
     def _reset_state(self) -> None:
         self._rng = np.random.default_rng([self.seed, 2])

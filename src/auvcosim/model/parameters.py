@@ -35,10 +35,6 @@ __all__ = [
     "ParameterError",
     "finite_float",
     "check_finite",
-    "check_positive",
-    "check_non_negative",
-    "check_bounds",
-    "check_whole",
     "vector",
 ]
 
@@ -131,49 +127,6 @@ def check_finite(name: str, value: float) -> float:
         return finite_float(value)
     except ValueError as exc:
         raise ParameterError(f"parameter {name}: {exc}") from None
-
-
-def check_positive(name: str, value: float) -> float:
-    """Return ``value`` as float if finite and > 0, else raise :class:`ParameterError`."""
-    v = check_finite(name, value)
-    if v <= 0.0:
-        raise ParameterError(f"parameter {name} must be > 0, got {v}")
-    return v
-
-
-def check_non_negative(name: str, value: float) -> float:
-    """Return ``value`` as float if finite and >= 0, else raise :class:`ParameterError`."""
-    v = check_finite(name, value)
-    if v < 0.0:
-        raise ParameterError(f"parameter {name} must be >= 0, got {v}")
-    return v
-
-
-def check_whole(name: str, value: object, lo: int, hi: int | None = None) -> int:
-    """``value`` as an int in ``lo..hi`` (a float with an integral value is accepted, a bool is
-    not), or :class:`ParameterError` naming ``name``."""
-    if isinstance(value, float) and value.is_integer():
-        value = int(value)
-    if not isinstance(value, int) or isinstance(value, bool) or value < lo \
-            or (hi is not None and value > hi):
-        span = f"in {lo}..{hi}" if hi is not None else f">= {lo}"
-        raise ParameterError(f"parameter {name} must be an integer {span}, got {value!r}")
-    return value
-
-
-def check_bounds(bounds: Mapping[str, tuple[float, float]]) -> dict[str, tuple[float, float]]:
-    """Validate candidate bounds: each finite, min > 0, min <= max."""
-    out = {}
-    for name in PARAMETER_ORDER:
-        if name not in bounds:
-            raise ParameterError(f"bounds: missing bound for {name}")
-        lo, hi = bounds[name]
-        lo = check_positive(f"{name}_min", lo)
-        hi = check_positive(f"{name}_max", hi)
-        if lo > hi:
-            raise ParameterError(f"bounds of {name}: {name}_min = {lo} > {name}_max = {hi}")
-        out[name] = (lo, hi)
-    return out
 
 
 def vector(values: Mapping[str, float], prefix: str) -> np.ndarray:

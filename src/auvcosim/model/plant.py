@@ -37,13 +37,7 @@ from numpy.typing import ArrayLike
 
 from .core import Core, StepError, all_finite
 from .errors import ParameterError
-from .parameters import (
-    PARAMETER_ORDER,
-    check_finite,
-    check_non_negative,
-    check_positive,
-    vector,
-)
+from .parameters import PARAMETER_ORDER, vector
 from .variables import DOF, PLANT
 
 __all__ = ["acceleration", "saturate", "dynamics", "rk4_advance", "Plant", "MAX_SUBSTEPS",
@@ -157,19 +151,17 @@ class Plant(Core):
     _state_fields = ("eta", "eta_d", "eta_dd", "T_applied")
 
     def _configure(self, p: dict[str, Any]) -> None:
-        for name in PARAMETER_ORDER:
-            check_positive(name, p[name])
         self.M = vector(p, "M")
         self.D = vector(p, "D")
-        self.h_int = check_positive("h_int", p["h_int"])
-        self.eta0 = np.array([check_finite(f"{d}0", p[f"{d}0"]) for d in DOF])
-        self.eta_d0 = np.array([check_finite(f"{d}_dot0", p[f"{d}_dot0"]) for d in DOF])
-        self.T_max = [check_non_negative(f"T_max_{d}", p[f"T_max_{d}"]) for d in DOF]
+        self.h_int = p["h_int"]
+        self.eta0 = np.array([p[f"{d}0"] for d in DOF])
+        self.eta_d0 = np.array([p[f"{d}_dot0"] for d in DOF])
+        self.T_max = [p[f"T_max_{d}"] for d in DOF]
         self._saturates = any(self.T_max)
         self._MD = list(zip(self.M.tolist(), self.D.tolist(), strict=True))
         self._substeps: dict[float, int] = {}
-        self.change_time = check_finite("change_time", p["change_time"])
-        after = {q: check_positive(f"{q}_after", p[f"{q}_after"]) for q in PARAMETER_ORDER}
+        self.change_time = p["change_time"]
+        after = {q: p[f"{q}_after"] for q in PARAMETER_ORDER}
         self._MD_after = list(zip(vector(after, "M").tolist(), vector(after, "D").tolist(),
                                   strict=True))
 

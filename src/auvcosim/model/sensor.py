@@ -42,13 +42,10 @@ from typing import Any
 import numpy as np
 
 from .core import Core, Seeded
-from .parameters import ParameterError, check_finite, check_non_negative, check_whole
+from .rules import MAX_DELAY
 from .variables import SENSOR, SENSOR_GROUPS
 
 __all__ = ["quantise", "Sensor", "MAX_DELAY"]
-
-#: Longest delay [samples].
-MAX_DELAY = 100_000
 _N = sum(len(c) for c in SENSOR_GROUPS.values())  # measured channels (12)
 
 
@@ -68,17 +65,11 @@ class Sensor(Seeded, Core):
 
     def _configure(self, p: dict[str, Any]) -> None:
         channels = [c for chans in SENSOR_GROUPS.values() for c in chans]
-        self.sigma = [check_non_negative(f"sigma_{c}", p[f"sigma_{c}"]) for c in channels]
-        self.quantum = [check_non_negative(f"quantum_{c}", p[f"quantum_{c}"]) for c in channels]
-        self.delay = [check_whole(f"delay_{g}", p[f"delay_{g}"], 0, MAX_DELAY)
-                      for g in SENSOR_GROUPS]
-        self.dropout = []
-        for g in SENSOR_GROUPS:
-            prob = check_finite(f"dropout_{g}", p[f"dropout_{g}"])
-            if not 0.0 <= prob < 1.0:
-                raise ParameterError(f"parameter dropout_{g} must be in [0, 1), got {prob}")
-            self.dropout.append(prob)
-        self.seed = check_whole("seed", p["seed"], 0)
+        self.sigma = [p[f"sigma_{c}"] for c in channels]
+        self.quantum = [p[f"quantum_{c}"] for c in channels]
+        self.delay = [p[f"delay_{g}"] for g in SENSOR_GROUPS]
+        self.dropout = [p[f"dropout_{g}"] for g in SENSOR_GROUPS]
+        self.seed = p["seed"]
         # per output: its group (0..2); T*_applied goes with the acceleration (2)
         self._group = [i // 4 for i in range(_N)] + [2, 2, 2, 2]
         self._depth = max(max(self.delay), 1)  # rows of the ring of past samples

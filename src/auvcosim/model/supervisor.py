@@ -142,17 +142,10 @@ from .costs import (
     quadratic_forms,
     ratio_matrices,
 )
-from .parameters import (
-    D_COLUMNS,
-    M_COLUMNS,
-    PARAMETER_ORDER,
-    ParameterError,
-    check_bounds,
-    check_finite,
-    check_positive,
-    check_whole,
-)
+from .errors import ParameterError
+from .parameters import D_COLUMNS, M_COLUMNS, PARAMETER_ORDER
 from .refine import refine
+from .rules import MAX_CANDIDATES, check_bounds
 from .variables import SUPERVISOR
 
 __all__ = [
@@ -166,12 +159,9 @@ __all__ = [
     "Modes",
     "PendingUpdate",
     "Supervisor",
+    "MAX_CANDIDATES",
+    "MAX_BANK_BYTES",
 ]
-
-
-
-#: Largest bank drawn from the bounds (about 0.5 GB of working arrays).
-MAX_CANDIDATES = 1_000_000
 
 
 def draw_bank(bounds: dict[str, tuple[float, float]], n: int, seed: int) -> np.ndarray:
@@ -425,10 +415,6 @@ class PendingUpdate:
         return row
 
 
-def _flag(name: str, value: object) -> int:
-    return check_whole(name, value, 0, 1)
-
-
 #: The rounding floor of a Gram-form comparison, in ``eps sqrt(k + 1) sum |terms|`` (the
 #: measured rounding of a true candidate's ``int e^2`` stays below 0.35 of that unit).
 ROUNDING = 8.0
@@ -469,58 +455,36 @@ class Supervisor(Core):
     )
 
     def _configure(self, p: dict[str, Any]) -> None:
-        self.lambda1 = check_positive("Lambda1", p["Lambda1"])
-        self.lambda2 = check_positive("Lambda2", p["Lambda2"])
-        self.alpha = check_finite("alpha", p["alpha"])
-        if self.alpha < 0:
-            raise ParameterError(f"parameter alpha must be >= 0, got {self.alpha}")
-        self.rho = check_positive("rho", p["rho"])
-        self.hysteresis = check_finite("hysteresis", p["hysteresis"])
-        if self.hysteresis < 0:
-            raise ParameterError(f"parameter hysteresis must be >= 0, got {self.hysteresis}")
-        if p["measured_force"] not in (0, 1):
-            raise ParameterError(f"parameter measured_force must be 0 or 1, got "
-                                 f"{p['measured_force']!r}")
+        self.lambda1: float = p["Lambda1"]
+        self.lambda2: float = p["Lambda2"]
+        self.alpha: float = p["alpha"]
+        self.rho: float = p["rho"]
+        self.hysteresis: float = p["hysteresis"]
         self.measured_force = bool(p["measured_force"])
         self._configure_modes(p)
-        bank_file = str(p["bank_file"] or "")
-        if bank_file:
-            bank = load_bank(bank_file)
+        if p["bank_file"]:
+            bank = load_bank(p["bank_file"])
         else:
-            n = check_whole("n_candidates", p["n_candidates"], 1, MAX_CANDIDATES)
-            seed = check_whole("seed", p["seed"], 0)
             bounds = {q: (p[f"{q}_min"], p[f"{q}_max"]) for q in PARAMETER_ORDER}
-            bank = draw_bank(bounds, n, seed)
+            bank = draw_bank(bounds, p["n_candidates"], p["seed"])
         self._initial = BankArrays.of(bank, gram=bool(self.cost_form))
         self._set_arrays(self._initial)
         self._filters: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         self._fadings: dict[float, tuple[float, float]] = {}
 
     def _configure_modes(self, p: dict[str, Any]) -> None:
-        """The parameters beyond the paper (module docstring), checked."""
-        self.selection = _flag("selection", p["selection"])
-        self.cost_form = _flag("cost_form", p["cost_form"])
-        self.continuous = _flag("continuous", p["continuous"])
-        self.forgetting = check_finite("forgetting", p["forgetting"])
-        self.refine_period = check_finite("refine_period", p["refine_period"])
-        self.refine_fraction = check_finite("refine_fraction", p["refine_fraction"])
-        for name in ("forgetting", "refine_period"):
-            if getattr(self, name) < 0:
-                raise ParameterError(f"parameter {name} must be >= 0, got {getattr(self, name)}")
-        if not 0.0 <= self.refine_fraction < 1.0:
-            raise ParameterError("parameter refine_fraction must be in [0, 1), got "
-                                 f"{self.refine_fraction}")
-        for name, on in (("refine_period", self.refine_period > 0),
-                         ("continuous", self.continuous)):
-            if on and not self.cost_form:
-                raise ParameterError(f"parameter {name}: needs cost_form = 1 (the costs of "
-                                     "candidates without a history come from the Gram matrices)")
+        """The parameters beyond the paper (module docstring)."""
+        self.selection: int = p["selection"]
+        self.cost_form: int = p["cost_form"]
+        self.continuous: int = p["continuous"]
+        self.forgetting: float = p["forgetting"]
+        self.refine_period: float = p["refine_period"]
+        self.refine_fraction: float = p["refine_fraction"]
         self._paper = not (self.selection or self.cost_form)
         if self.refine_period > 0 or self.continuous:
-            self.seed = check_whole("seed", p["seed"], 0)
-            bounds = check_bounds({q: (p[f"{q}_min"], p[f"{q}_max"]) for q in PARAMETER_ORDER})
-            self._lo = np.array([bounds[q][0] for q in PARAMETER_ORDER])
-            self._hi = np.array([bounds[q][1] for q in PARAMETER_ORDER])
+            self.seed = p["seed"]
+            self._lo = np.array([p[f"{q}_min"] for q in PARAMETER_ORDER])
+            self._hi = np.array([p[f"{q}_max"] for q in PARAMETER_ORDER])
             # per DOF ((M_min, D_min), (M_max, D_max))
             self._box = tuple([(float(x[m]), float(x[d])) for m, d in
                                zip(M_COLUMNS, D_COLUMNS, strict=True)]

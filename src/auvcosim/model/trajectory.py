@@ -13,7 +13,6 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .core import Core
-from .parameters import check_finite, check_positive
 from .variables import TRAJECTORY
 
 __all__ = ["circle", "Trajectory"]
@@ -38,11 +37,8 @@ class Trajectory(Core):
     interface = TRAJECTORY
 
     def _configure(self, p: dict[str, Any]) -> None:
-        self.shape = {
-            "radius": check_positive("radius", p["radius"]),
-            "omega": check_finite("omega", p["omega"]),
-            **{k: check_finite(k, p[k]) for k in ("x_center", "y_center", "depth", "heading")},
-        }
+        self.shape = {k: p[k] for k in ("radius", "omega", "x_center", "y_center", "depth",
+                                        "heading")}
 
     def _reset_state(self) -> None:
         pass

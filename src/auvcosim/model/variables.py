@@ -30,6 +30,8 @@ __all__ = [
     "INTERFACES",
     "COMPONENT_MODELS",
     "ROLE_MODELS",
+    "FMI_INTEGER",
+    "fmi_type_error",
     "coerce",
     "base_unit",
 ]
@@ -151,11 +153,36 @@ def base_unit(unit: str) -> dict[str, int]:
     return {b: exps[b] for b in _BASE_ORDER if exps.get(b)}
 
 
+#: The range of an FMI 2.0 Integer (and Enumeration): ``fmi2Integer`` is a 32-bit ``int``.
+FMI_INTEGER: tuple[int, int] = (-2**31, 2**31 - 1)
+
+
+def fmi_type_error(type_name: str, value: object) -> str | None:
+    """Why ``value`` cannot travel as an FMI ``type_name`` without being changed on the way,
+    or None: an Integer (Enumeration) outside :data:`FMI_INTEGER` (a host would wrap it), a
+    String holding a NUL character (a C FMU would read it cut short). The one wording of these
+    rules: the host's :func:`coerce` and the cores' parameter checks both give it."""
+    if type_name in ("Integer", "Enumeration"):
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        lo, hi = FMI_INTEGER
+        if isinstance(value, int) and not isinstance(value, bool) and not lo <= value <= hi:
+            return f"{value} is outside the FMI Integer range {lo}..{hi}"
+    if type_name == "String" and isinstance(value, str) and "\0" in value:
+        return f"{value!r} holds a NUL character, which an FMI String cannot carry"
+    return None
+
+
 def coerce(type_name: str, value: object) -> float | int | bool | str:
     """``value`` (a string from ``--set`` or an SSV, or a number) as an FMI scalar of
-    ``type_name`` (Real, Integer, Enumeration, Boolean, String); ``ValueError`` if it is not."""
+    ``type_name`` (Real, Integer, Enumeration, Boolean, String); ``ValueError`` if it is not,
+    or if the FMI type cannot carry it (:func:`fmi_type_error`)."""
     if type_name == "String":
-        return str(value)
+        text = str(value)
+        error = fmi_type_error(type_name, text)
+        if error:
+            raise ValueError(error)
+        return text
     if type_name == "Boolean":
         if isinstance(value, str):
             if value.lower() not in ("true", "false", "1", "0"):
@@ -174,6 +201,9 @@ def coerce(type_name: str, value: object) -> float | int | bool | str:
         return x
     if not x.is_integer():
         raise ValueError(f"{value!r} is not an {type_name}")
+    error = fmi_type_error(type_name, int(x))
+    if error:
+        raise ValueError(error)
     return int(x)
 
 
