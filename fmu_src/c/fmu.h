@@ -76,6 +76,13 @@ int fmu_check_finite(Instance *c, const char *name, double v);
 int fmu_check_positive(Instance *c, const char *name, double v);
 int fmu_check_non_negative(Instance *c, const char *name, double v);
 
+/* ---- generated (checks.c, from auvcosim/model/rules.py) ---------------------------------- */
+
+/* Check the parameters r (Reals), in (Integers), s (Strings), indexed by value reference, by
+ * the model's rules in their order: 1 if all hold; else 0, with the numpy core's message of
+ * the first violated rule logged as fmi2Error. */
+int model_check_parameters(Instance *c, const double *r, const int *in, char *const *s);
+
 /* ---- provided by the model file ---------------------------------------------------------- */
 
 /* At fmi2Instantiate, after the layer set every variable to its start value: allocate the

@@ -20,6 +20,7 @@ from .cosim import algorithm as master
 from .cosim.algorithm import CosimResult, Unit
 from .cosim.sink import Beacon, BufferedSink, Recorder, RowConsumer
 from .errors import InputError, RunFailure, RunInterrupted, SettingError, SystemDescriptionError
+from .model.rules import file_parameters
 from .model.variables import INTERFACES, coerce
 from .ssp.read import fmu_candidates, load_system, locate_fmu, read_ssv_typed
 from .ssp.system import SystemSpec
@@ -78,9 +79,10 @@ def apply_parameter_sets(spec: SystemSpec, parameter_sets: Mapping[str, str | Pa
     return dataclasses.replace(spec, components=components)
 
 
-def _resolve_bank_file(spec: SystemSpec, value: str) -> str:
-    """A relative ``bank_file`` is looked up next to the SSD first, then in the working
-    directory, so an archive or a system folder can carry its own bank."""
+def _resolve_file(spec: SystemSpec, value: str) -> str:
+    """A relative file name (a String parameter of kind ``"file"``, such as ``bank_file``) is
+    looked up next to the SSD first, then in the working directory, so an archive or a system
+    folder can carry its own files."""
     if not value or Path(value).is_absolute():
         return value
     beside = spec.root / value
@@ -137,8 +139,8 @@ def split_settings(spec: SystemSpec, overrides: Mapping[str, Mapping[str, object
                     value = coerce(var.type, raw)
                 except ValueError as exc:
                     raise SettingError(f"{where}: {exc}") from None
-                if var_name == "bank_file":
-                    value = _resolve_bank_file(spec, str(value))
+                if var_name in file_parameters(itf):
+                    value = _resolve_file(spec, str(value))
                 merged[var_name] = value
         settings[name] = merged
     return settings
@@ -273,14 +275,17 @@ def make_units(spec: SystemSpec, settings: dict[str, dict[str, object]],
 
 def input_files(prepared: Prepared) -> list[Path]:
     """Every file a prepared run reads: the system (``.ssp``, ``.ssd``), its parameter sets,
-    bank files and FMUs (outside an archive). Outputs must be none of them."""
+    the files its parameters name (bank files) and FMUs (outside an archive). Outputs must be
+    none of them."""
     spec = prepared.spec
     found: list[Path] = [p for p in (spec.origin, spec.path) if p is not None]
     for name, comp in spec.components.items():
         found += [Path(o) for o in comp.parameter_origin.values()]
-        bank = prepared.settings.get(name, {}).get("bank_file")
-        if bank:
-            found.append(Path(str(bank)))
+        itf = INTERFACES.get(comp.model)
+        for var_name in file_parameters(itf) if itf is not None else ():
+            named = prepared.settings.get(name, {}).get(var_name)
+            if named:
+                found.append(Path(str(named)))
         if not spec.is_archive:
             found += [p for p in fmu_candidates(spec, name) if p.is_file()][:1]
     return [p for p in dict.fromkeys(found) if p.exists()]

@@ -1,0 +1,165 @@
+"""Generate a C FMU's parameter checks (``checks.c``) from :data:`auvcosim.model.rules.RULES`.
+
+The numpy core and the C FMU of a model check their parameters by the same rules, in the same
+order, with the same messages: this module translates each rule's
+:class:`~auvcosim.model.rules.Check` s (a condition under which the rule is violated and its
+message) into C, and the rules' :class:`~auvcosim.model.rules.Only` groups into ``if`` blocks.
+The generated function is::
+
+    int model_check_parameters(Instance *c, const double *r, const int *in, char *const *s);
+
+It reads the parameters from ``r`` (Reals), ``in`` (Integers) and ``s`` (Strings), indexed by
+value reference (``c->real``, ``c->integer``, ``c->string``, or the copies an FMU state keeps);
+on the first violated rule it logs the core's message as ``fmi2Error`` and returns 0, else 1.
+A value is written as the core writes it: a Real through ``fmu_repr`` (Python's ``repr``), an
+Integer with ``%d``. What only a Python core can be given (a value that is not a number, an
+Integer beyond 32 bits, a String with a NUL character) cannot reach C through the FMI types;
+the host refuses it (:func:`auvcosim.model.variables.coerce`).
+"""
+
+from __future__ import annotations
+
+from ..errors import BuildError
+from ..model import __version__
+from ..model.rules import (
+    RULES,
+    AllOf,
+    AnyOf,
+    Compare,
+    Cond,
+    Condition,
+    Message,
+    Not,
+    NotFinite,
+    Only,
+    Rule,
+    Val,
+)
+from ..model.variables import FMI_INTEGER, Interface
+
+__all__ = ["checks_c", "CHECKS_FILE"]
+
+#: The generated file's name in ``sources/``.
+CHECKS_FILE = "checks.c"
+#: Buffers for the Reals of one message (``fmu_repr``).
+_BUFFERS = 3
+
+
+def _access(itf: Interface, name: str) -> str:
+    var = itf[name]
+    if var.causality != "parameter":
+        raise BuildError(f"{itf.model}: a rule reads {name}, which is not a parameter")
+    array = {"Real": "r", "Integer": "in", "String": "s"}[var.type]
+    return f"{array}[VR_{name}]"
+
+
+def _constant(itf: Interface, name: str, value: float | int | str) -> str:
+    typ = itf[name].type
+    if typ == "Real":
+        text = repr(float(value))
+        if text in ("inf", "-inf", "nan"):
+            raise BuildError(f"{itf.model}: rule on {name} with the constant {text}")
+        return text
+    if typ == "Integer":
+        return str(int(value))
+    raise BuildError(f"{itf.model}: rule compares the String {name} with a constant")
+
+
+def condition_c(itf: Interface, cond: Condition) -> str:
+    """``cond`` as a C expression on ``r``, ``in``, ``s``."""
+    if isinstance(cond, Cond):
+        if itf[cond.name].type == "String":
+            if cond.value != "" or cond.op not in ("==", "!="):
+                raise BuildError(f"{itf.model}: only == '' and != '' are rules on the String "
+                                 f"{cond.name}")
+            a = _access(itf, cond.name)
+            empty = f"({a} == NULL || {a}[0] == '\\0')"
+            return empty if cond.op == "==" else f"!{empty}"
+        return f"{_access(itf, cond.name)} {cond.op} {_constant(itf, cond.name, cond.value)}"
+    if isinstance(cond, Compare):
+        return f"{_access(itf, cond.left)} {cond.op} {_access(itf, cond.right)}"
+    if isinstance(cond, NotFinite):
+        return f"!isfinite({_access(itf, cond.name)})"
+    if isinstance(cond, AnyOf):
+        return "(" + " || ".join(condition_c(itf, c) for c in cond.conds) + ")"
+    if isinstance(cond, AllOf):
+        return "(" + " && ".join(condition_c(itf, c) for c in cond.conds) + ")"
+    return f"!({condition_c(itf, cond.cond)})"
+
+
+def _c_literal(text: str) -> str:
+    out = text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
+    return f'"{out}"'
+
+
+def message_c(itf: Interface, message: Message) -> str:
+    """The arguments of ``fmu_log`` after the status: the format and the values."""
+    fmt, args = [], []
+    buffers = 0
+    for part in message:
+        if not isinstance(part, Val):
+            fmt.append(part.replace("%", "%%"))
+            continue
+        typ = itf[part.name].type
+        if typ == "Real":
+            if buffers == _BUFFERS:
+                raise BuildError(f"{itf.model}: a message with more than {_BUFFERS} Reals")
+            fmt.append("%s")
+            args.append(f"fmu_repr(b{buffers}, {_access(itf, part.name)})")
+            buffers += 1
+        elif typ == "Integer":
+            fmt.append("%d")
+            args.append(_access(itf, part.name))
+        else:
+            raise BuildError(f"{itf.model}: a message shows the String {part.name}")
+    return ", ".join([_c_literal("".join(fmt)), *args])
+
+
+def _rule_lines(itf: Interface, rule: Rule, indent: str) -> list[str]:
+    if isinstance(rule, Only):
+        lines = [f"{indent}if ({condition_c(itf, rule.when)}) {{"]
+        for inner in rule.rules:
+            lines += _rule_lines(itf, inner, indent + "    ")
+        return lines + [f"{indent}}}"]
+    lines = []
+    for check in rule.checks():
+        lines += [f"{indent}if ({condition_c(itf, check.violated)}) {{",
+                  f"{indent}    fmu_log(c, fmi2Error, {message_c(itf, check.message)});",
+                  f"{indent}    return 0;",
+                  f"{indent}}}"]
+    return lines
+
+
+def checks_c(itf: Interface) -> str:
+    """The text of ``checks.c`` for ``itf`` (see the module docstring)."""
+    lo, hi = FMI_INTEGER
+    body: list[str] = []
+    for rule in RULES[itf.model]:
+        body += _rule_lines(itf, rule, "    ")
+    buffers = ", ".join(f"b{i}[32]" for i in range(_BUFFERS))
+    unused = " ".join(f"(void)b{i};" for i in range(_BUFFERS))
+    return "\n".join([
+        f"/* Generated by auvcosim {__version__} (auvcosim.build.checks) from "
+        "auvcosim/model/rules.py: do not edit.",
+        f" * The parameter checks of {itf.model}, in the order and with the messages of its "
+        "numpy core. */",
+        "#include <limits.h>",
+        "#include <math.h>",
+        "#include <stddef.h>",
+        "",
+        '#include "fmu.h"',
+        "",
+        "/* an FMI Integer is the range the rules assume (auvcosim.model.variables.FMI_INTEGER) "
+        "*/",
+        f"typedef char fmi_integer_range[(INT_MIN == {lo + 1} - 1 && INT_MAX == {hi}) ? 1 : -1];",
+        "",
+        "int model_check_parameters(Instance *c, const double *r, const int *in, "
+        "char *const *s)",
+        "{",
+        f"    char {buffers};",
+        f"    (void)r; (void)in; (void)s; {unused}",
+        *body,
+        "    return 1;",
+        "}",
+        "",
+    ])
