@@ -602,8 +602,9 @@ def test_sanitized_runs_of_every_mode_and_bank_file_report_nothing(sanitized, tm
 
 
 def test_the_sources_compile_without_a_warning(c_fmus, tmp_path):
-    """supervisor.c and random.c as the FMU carries them: -std=c99 -Wall -Wextra -pedantic
-    -Werror with gcc (the builder compiles them for every platform)."""
+    """The supervisor's C files (supervisor.c, costs.c, refine.c, boxmin.c, bank.c) and random.c
+    as the FMU carries them: -std=c99 -Wall -Wextra -pedantic -Werror with gcc (the builder
+    compiles them for every platform)."""
     import shutil
     import subprocess
     import zipfile
@@ -613,7 +614,11 @@ def test_the_sources_compile_without_a_warning(c_fmus, tmp_path):
     with zipfile.ZipFile(c_fmus[MODEL]) as z:
         z.extractall(tmp_path)
     src = tmp_path / "sources"
-    for name in ("supervisor.c", "random.c"):
+    from auvcosim.build.c import C_SOURCES
+
+    names = [n for n in C_SOURCES[MODEL] if n.endswith(".c")]
+    assert {"supervisor.c", "costs.c", "refine.c", "boxmin.c", "bank.c", "random.c"} <= set(names)
+    for name in names:
         proc = subprocess.run(["gcc", "-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra",
                                "-pedantic", "-Werror", "-c", f"-I{src}", str(src / name), "-o",
                                str(tmp_path / f"{name}.o")], capture_output=True, text=True)

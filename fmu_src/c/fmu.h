@@ -1,9 +1,10 @@
-/* The contract between the shared FMI 2.0 layer (fmi2.c) and one model file.
+/* The contract between the shared FMI 2.0 layer (fmi2.c) and one model's files.
  *
- * Every C FMU is fmi2.c + one model file (plant.c, supervisor.c, trajectory.c, environment.c,
- * sensor.c, adaptive.c) + what that model needs (random.c) + the generated variables.h of its
- * model (value references, types, causalities and start values from auvcosim/model/variables.py;
- * never written by hand).  The layer owns the FMI surface: argument and state-machine checks,
+ * Every C FMU is fmi2.c + its model's files (plant.c, trajectory.c, environment.c, sensor.c,
+ * adaptive.c; the supervisor is cut like its numpy core: supervisor.c, costs.c, refine.c,
+ * boxmin.c, bank.c with supervisor_internal.h) + what that model needs (random.c) + the
+ * generated variables.h of its model (value references, types, causalities and start values
+ * from auvcosim/model/variables.py; never written by hand).  The layer owns the FMI surface: argument and state-machine checks,
  * get/set by value reference, logging, FMU state, Model Exchange bookkeeping.  The model file
  * owns the equations and its own state.  There is no global mutable state anywhere: everything
  * lives in an Instance, so many instances run in one process.

@@ -43,11 +43,12 @@ __all__ = ["C_SOURCES", "COMMON_SOURCES", "ME_MODELS", "PLATFORMS", "DEFAULT_C_S
 #: ``fmu_src/c/`` of a source checkout.
 DEFAULT_C_SOURCE_DIR = Path(__file__).resolve().parents[3] / "fmu_src" / "c"
 
-#: Model -> its own C files (besides the layer).
+#: Model -> its own C files and headers (besides the layer); the ``.c`` files are compiled.
 C_SOURCES: dict[str, tuple[str, ...]] = {
     "AuvPlant": ("plant.c",),
     "ReferenceTrajectory": ("trajectory.c",),
-    "UnfalsifiedSupervisor": ("supervisor.c", "random.c"),
+    "UnfalsifiedSupervisor": ("supervisor.c", "costs.c", "refine.c", "boxmin.c", "bank.c",
+                              "random.c", "supervisor_internal.h"),
     "Environment": ("environment.c", "random.c"),
     "Sensor": ("sensor.c", "random.c"),
     "AdaptiveController": ("adaptive.c",),
@@ -339,7 +340,7 @@ def build_c_fmu(model: str, out_dir: Path, platforms: Sequence[str] = tuple(PLAT
     if missing:
         raise BuildError(f"{model}: {', '.join(str(source_dir / n) for n in missing)}: "
                          "no such file")
-    c_files = tuple(dict.fromkeys(n for n in ("fmi2.c",) + C_SOURCES[model]))
+    c_files = tuple(dict.fromkeys(n for n in ("fmi2.c",) + C_SOURCES[model] if n.endswith(".c")))
     sources: dict[str, bytes] = {n: (source_dir / n).read_bytes() for n in names}
     headers = fmi2_header_dir()
     for h in FMI2_HEADERS:
