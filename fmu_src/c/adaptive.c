@@ -28,29 +28,27 @@ static const int VR_ETA[N_DOF] = {VR_x, VR_y, VR_z, VR_psi};
 static const int VR_ETA_D[N_DOF] = {VR_x_dot, VR_y_dot, VR_z_dot, VR_psi_dot};
 static const int VR_DES[N_DOF] = {VR_x_des, VR_y_des, VR_z_des, VR_psi_des};
 static const int VR_DES_D[N_DOF] = {VR_x_des_dot, VR_y_des_dot, VR_z_des_dot, VR_psi_des_dot};
-static const int VR_DES_DD[N_DOF] = {VR_x_des_ddot, VR_y_des_ddot, VR_z_des_ddot,
-                                     VR_psi_des_ddot};
+static const int VR_DES_DD[N_DOF] = {VR_x_des_ddot, VR_y_des_ddot, VR_z_des_ddot, VR_psi_des_ddot};
 static const int VR_VC[3] = {VR_vc_x, VR_vc_y, VR_vc_z};
 static const int VR_T[N_DOF] = {VR_Tx, VR_Ty, VR_Tz, VR_Tpsi};
 static const int VR_S[N_DOF] = {VR_s_x, VR_s_y, VR_s_z, VR_s_psi};
 static const int VR_KD[N_DOF] = {VR_Kd_x, VR_Kd_y, VR_Kd_z, VR_Kd_psi};
-static const int VR_HAT[N_PAR] = {VR_M11_hat, VR_D11_hat, VR_M22_hat, VR_D22_hat, VR_M33_hat,
-                                  VR_D33_hat, VR_M44_hat, VR_D44_hat};
+static const int VR_HAT[N_PAR] = {VR_M11_hat, VR_D11_hat, VR_M22_hat, VR_D22_hat,
+                                  VR_M33_hat, VR_D33_hat, VR_M44_hat, VR_D44_hat};
 static const int VR_GAMMA[N_PAR] = {VR_Gamma_M11, VR_Gamma_D11, VR_Gamma_M22, VR_Gamma_D22,
                                     VR_Gamma_M33, VR_Gamma_D33, VR_Gamma_M44, VR_Gamma_D44};
-static const int VR_MIN[N_PAR] = {VR_M11_min, VR_D11_min, VR_M22_min, VR_D22_min, VR_M33_min,
-                                  VR_D33_min, VR_M44_min, VR_D44_min};
-static const int VR_MAX[N_PAR] = {VR_M11_max, VR_D11_max, VR_M22_max, VR_D22_max, VR_M33_max,
-                                  VR_D33_max, VR_M44_max, VR_D44_max};
+static const int VR_MIN[N_PAR] = {VR_M11_min, VR_D11_min, VR_M22_min, VR_D22_min,
+                                  VR_M33_min, VR_D33_min, VR_M44_min, VR_D44_min};
+static const int VR_MAX[N_PAR] = {VR_M11_max, VR_D11_max, VR_M22_max, VR_D22_max,
+                                  VR_M33_max, VR_D33_max, VR_M44_max, VR_D44_max};
 static const int VR_HAT0[N_PAR] = {VR_M11_hat0, VR_D11_hat0, VR_M22_hat0, VR_D22_hat0,
                                    VR_M33_hat0, VR_D33_hat0, VR_M44_hat0, VR_D44_hat0};
-static const char *const PARAMS[N_PAR] = {"M11", "D11", "M22", "D22", "M33", "D33", "M44",
-                                          "D44"};
+static const char *const PARAMS[N_PAR] = {"M11", "D11", "M22", "D22", "M33", "D33", "M44", "D44"};
 #define NAME(vr) (MODEL_VARS[vr].name)
 
 typedef struct {
     int configured;
-    double theta[N_PAR];        /* the committed estimates */
+    double theta[N_PAR]; /* the committed estimates */
     /* the parameter values the instance was configured from (a state loaded into another
      * instance takes its gains from them: the layer restores the variables after the model) */
     double par_real[N_VARS];
@@ -63,13 +61,9 @@ typedef struct {
 
 /* ---------------------------------------------------------------------------------------- */
 
-
 /* ---------------------------------------------------------------------------------------- */
 
-void *model_new(Instance *c)
-{
-    return fmu_calloc(c, 1, sizeof(Adaptive));
-}
+void *model_new(Instance *c) { return fmu_calloc(c, 1, sizeof(Adaptive)); }
 
 void model_free(Instance *c)
 {
@@ -95,9 +89,10 @@ static int configure(Instance *c, Adaptive *m, const double *p, double *theta0)
             return 0;
         m->Gamma[j] = p[VR_GAMMA[j]];
     }
-    for (int j = 0; j < N_PAR; j++) {   /* check_bounds */
+    for (int j = 0; j < N_PAR; j++) { /* check_bounds */
         double lo = p[VR_MIN[j]], hi = p[VR_MAX[j]];
-        if (!fmu_check_positive(c, NAME(VR_MIN[j]), lo) || !fmu_check_positive(c, NAME(VR_MAX[j]), hi))
+        if (!fmu_check_positive(c, NAME(VR_MIN[j]), lo)
+            || !fmu_check_positive(c, NAME(VR_MAX[j]), hi))
             return 0;
         if (lo > hi) {
             fmu_log(c, fmi2Error, "bounds of %s: %s = %s > %s = %s", PARAMS[j], NAME(VR_MIN[j]),
@@ -133,7 +128,7 @@ static void law(const Instance *c, const Adaptive *m, double *T, double *S, doub
         double e = v[VR_ETA[i]] - v[VR_DES[i]], e_d = vel - v[VR_DES_D[i]];
         double s = e_d + lam * e;
         double a_r = v[VR_DES_DD[i]] - lam * e_d;
-        double nu = vel - (i < 3 ? v[VR_VC[i]] : 0.0);  /* relative to the known current */
+        double nu = vel - (i < 3 ? v[VR_VC[i]] : 0.0); /* relative to the known current */
         double y0 = a_r, y1 = fabs(nu) * nu;
         T[i] = th[2 * i] * y0 + th[2 * i + 1] * y1 - m->Kd[i] * s;
         S[i] = s;
@@ -185,14 +180,15 @@ fmi2Status model_do_step(Instance *c, double h)
     for (int i = 0; i < 2 * N_DOF; i++) {
         double v = i < N_DOF ? T[i] : S[i - N_DOF];
         if (!isfinite(v)) {
-            fmu_log(c, fmi2Discard, "AdaptiveController: non-finite %s at t = %s; the step "
+            fmu_log(c, fmi2Discard,
+                    "AdaptiveController: non-finite %s at t = %s; the step "
                     "would commit a non-finite state (step rejected)",
                     NAME(i < N_DOF ? VR_T[i] : VR_S[i - N_DOF]), fmu_repr(b, c->time));
             return fmi2Discard;
         }
     }
     for (int j = 0; j < N_PAR; j++) {
-        int i = j / 2, k = j % 2;   /* DOF, and 0: mass, 1: damping */
+        int i = j / 2, k = j % 2; /* DOF, and 0: mass, 1: damping */
         double q = m->s.theta[j] - h * m->Gamma[j] * Y[i][k] * S[i];
         /* Python's min(max(q, lo), hi) */
         q = m->lo[j] > q ? m->lo[j] : q;
@@ -221,8 +217,10 @@ fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
     AdaptiveState s;
     double theta0[N_PAR];
     if (size != sizeof(AdaptiveState)) {
-        fmu_log(c, fmi2Error, "AdaptiveController: FMU state of %zu bytes rejected (expected "
-                "%zu)", size, sizeof(AdaptiveState));
+        fmu_log(c, fmi2Error,
+                "AdaptiveController: FMU state of %zu bytes rejected (expected "
+                "%zu)",
+                size, sizeof(AdaptiveState));
         return fmi2Error;
     }
     memcpy(&s, buf, sizeof s);

@@ -35,8 +35,8 @@ static size_t utf8_seq(const unsigned char *s, size_t len)
             return 0;
         cp = (cp << 6) | (s[i] & 0x3f);
     }
-    if ((k == 3 && (cp < 0x800 || (cp >= 0xd800 && cp <= 0xdfff))) || (k == 4 && (cp < 0x10000
-                                                                                  || cp > 0x10ffff)))
+    if ((k == 3 && (cp < 0x800 || (cp >= 0xd800 && cp <= 0xdfff)))
+        || (k == 4 && (cp < 0x10000 || cp > 0x10ffff)))
         return 0;
     return k;
 }
@@ -88,7 +88,7 @@ static int parse_float(const char *field, double *out)
         if (ch == '.')
             ch = point;
         else if (ch == point)
-            return 0;           /* a locale's own point is not Python's */
+            return 0; /* a locale's own point is not Python's */
         buf[n++] = ch;
     }
     buf[n] = '\0';
@@ -98,7 +98,7 @@ static int parse_float(const char *field, double *out)
         double v = strtod(buf, &end);
         if (end != buf + n)
             return 0;
-        *out = v;               /* overflow gives +-inf, as Python's float() does */
+        *out = v; /* overflow gives +-inf, as Python's float() does */
     }
     return 1;
 }
@@ -171,7 +171,7 @@ static Row *split_csv(Instance *c, char *text, size_t len, size_t *nrows, int *o
                 i++;
                 end_of_record = 1;
             }
-            *w = '\0';          /* w never passes the delimiter it replaced */
+            *w = '\0'; /* w never passes the delimiter it replaced */
             if (nf == cap_f) {
                 char **more = fmu_calloc(c, 2 * cap_f, sizeof(char *));
                 if (more == NULL) {
@@ -302,8 +302,10 @@ int load_bank(Instance *c, Sup *m, const char *path)
         goto done;
     }
     if (nrows > 0 && nrows - 1 > MAX_CANDIDATES) {
-        fmu_log(c, fmi2Error, "bank_file %s: %llu candidate rows, more than the limit of %d "
-                "(n_candidates)", shown, (unsigned long long)(nrows - 1), MAX_CANDIDATES);
+        fmu_log(c, fmi2Error,
+                "bank_file %s: %llu candidate rows, more than the limit of %d "
+                "(n_candidates)",
+                shown, (unsigned long long)(nrows - 1), MAX_CANDIDATES);
         goto done;
     }
     if (nrows == 0) {
@@ -340,8 +342,10 @@ int load_bank(Instance *c, Sup *m, const char *path)
                     break;
                 used += (size_t)w;
             }
-            fmu_log(c, fmi2Error, "bank_file %s: header must be "
-                    "M11,D11,M22,D22,M33,D33,M44,D44, got %s", shown, got);
+            fmu_log(c, fmi2Error,
+                    "bank_file %s: header must be "
+                    "M11,D11,M22,D22,M33,D33,M44,D44, got %s",
+                    shown, got);
             goto done;
         }
     }
@@ -354,8 +358,7 @@ int load_bank(Instance *c, Sup *m, const char *path)
         double v;
         if (rows[r].n != N_PAR) {
             fmu_log(c, fmi2Error, "bank_file %s, line %llu: expected %d values", shown,
-                    (unsigned long long)(r + 1),
-                    N_PAR);
+                    (unsigned long long)(r + 1), N_PAR);
             goto done;
         }
         for (int p = 0; p < N_PAR; p++)

@@ -9,8 +9,8 @@
 #define PD_TOL 1e-14
 #define PI 3.141592653589793
 
-static double pymin(double a, double b) { return b < a ? b : a; }   /* Python's min(a, b) */
-static double pymax(double a, double b) { return b > a ? b : a; }   /* Python's max(a, b) */
+static double pymin(double a, double b) { return b < a ? b : a; } /* Python's min(a, b) */
+static double pymax(double a, double b) { return b > a ? b : a; } /* Python's max(a, b) */
 
 /* u^T A w for 3-vectors */
 static double quad3(const double A[3][3], const double *u, const double *w)
@@ -26,14 +26,14 @@ static int smallest_eigenvector(double c00, double c01, double c02, double c11, 
 {
     double q = (c00 + c11 + c22) / 3.0;
     double d0 = c00 - q, d1 = c11 - q, d2 = c22 - q;
-    double p = sqrt((d0 * d0 + d1 * d1 + d2 * d2 + 2.0 * (c01 * c01 + c02 * c02 + c12 * c12))
-                    / 6.0);
+    double p =
+        sqrt((d0 * d0 + d1 * d1 + d2 * d2 + 2.0 * (c01 * c01 + c02 * c02 + c12 * c12)) / 6.0);
     double det, mu, r[3][3], best[3] = {0.0, 0.0, 0.0}, norm = 0.0, s;
     static const int pairs[3][2] = {{0, 1}, {0, 2}, {1, 2}};
     if (p == 0.0)
         return 0;
-    det = (d0 * (d1 * d2 - c12 * c12) - c01 * (c01 * d2 - c12 * c02)
-           + c02 * (c01 * c12 - d1 * c02)) / (p * p * p);
+    det = (d0 * (d1 * d2 - c12 * c12) - c01 * (c01 * d2 - c12 * c02) + c02 * (c01 * c12 - d1 * c02))
+          / (p * p * p);
     mu = q + 2.0 * p * cos(acos(pymax(-1.0, pymin(1.0, 0.5 * det))) / 3.0 + 2.0 * PI / 3.0);
     r[0][0] = c00 - mu, r[0][1] = c01, r[0][2] = c02;
     r[1][0] = c01, r[1][1] = c11 - mu, r[1][2] = c12;
@@ -60,8 +60,7 @@ static int smallest_eigenvector(double c00, double c01, double c02, double c11, 
 /* boxmin.interior: (a, b) of the bottom generalized eigenvector of (A, B); 0 if none */
 static int interior(const double A[3][3], const double B[3][3], double *a_out, double *b_out)
 {
-    double b00 = B[0][0], b01 = B[0][1], b02 = B[0][2], b11 = B[1][1], b12 = B[1][2],
-           b22 = B[2][2];
+    double b00 = B[0][0], b01 = B[0][1], b02 = B[0][2], b11 = B[1][1], b12 = B[1][2], b22 = B[2][2];
     double s0, s1, s2, l10, l20, r12, t, l11, l21, l22, i10, i11, i20, i21, i22;
     double a00, a01, a02, a11, a12, a22, w10, w11, w12, w20, w21, w22, y[3], x0, x1, x2;
     if (!(b00 > 0.0 && b11 > 0.0 && b22 > 0.0))
@@ -105,8 +104,8 @@ static double edge_ratio(const double p[3], const double q[3], double s)
 }
 
 /* boxmin.edges over the quadrilateral v (4 vertices (a, b) in order): (a, b) of the minimum */
-static void edges(const double A[3][3], const double B[3][3], const double v[4][2],
-                  double *a_out, double *b_out)
+static void edges(const double A[3][3], const double B[3][3], const double v[4][2], double *a_out,
+                  double *b_out)
 {
     double bestJ = INFINITY, ba = v[0][0], bb = v[0][1];
     for (int k = 0; k < 4; k++) {
@@ -149,8 +148,8 @@ static void edges(const double A[3][3], const double B[3][3], const double v[4][
 }
 
 /* boxmin.minimise: (M, D) minimising J over the box */
-void box_minimum(const double A[3][3], const double B[3][3], double m_lo, double m_hi,
-                        double d_lo, double d_hi, double *M, double *D)
+void box_minimum(const double A[3][3], const double B[3][3], double m_lo, double m_hi, double d_lo,
+                 double d_hi, double *M, double *D)
 {
     double a, b, v[4][2];
     const double md[4][2] = {{m_hi, d_lo}, {m_lo, d_lo}, {m_lo, d_hi}, {m_hi, d_hi}};

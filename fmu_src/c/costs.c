@@ -91,7 +91,7 @@ void quadratic_forms(const Sup *m, const double G4[4][16], double *Ie, double *I
 
 /* costs.ratio_matrices of one DOF */
 void ratio_matrices(const double *G, double IT, double alpha, double rho, double A[3][3],
-                           double B[3][3])
+                    double B[3][3])
 {
     double c0 = G[2] + G[3], c1 = G[6] + G[7];
     A[0][0] = G[0], A[0][1] = G[1], A[0][2] = G[2];

@@ -30,9 +30,9 @@
 #include "fmu.h"
 #include "random.h"
 
-#define G 9.81                  /* gravity of the dispersion relation [m/s^2] */
-#define MAX_WAVES 100000        /* largest number of sinusoids */
-#define NORM_POINTS 200000      /* midpoint rule of the JONSWAP normalisation */
+#define G 9.81             /* gravity of the dispersion relation [m/s^2] */
+#define MAX_WAVES 100000   /* largest number of sinusoids */
+#define NORM_POINTS 200000 /* midpoint rule of the JONSWAP normalisation */
 #define PI 3.141592653589793
 
 /* Value references (the generated variables.h). */
@@ -40,8 +40,7 @@ static const int VR_VC[3] = {VR_vc_x, VR_vc_y, VR_vc_z};
 static const int VR_VC_MEAN[3] = {VR_vc_x_mean, VR_vc_y_mean, VR_vc_z_mean};
 static const int VR_MW[3] = {VR_Mw11, VR_Mw22, VR_Mw33};
 /* the outputs, in their order */
-static const int VR_OUT[8] = {VR_vc_x, VR_vc_y, VR_vc_z, VR_TEx, VR_TEy, VR_TEz, VR_TEpsi,
-                              VR_zeta};
+static const int VR_OUT[8] = {VR_vc_x, VR_vc_y, VR_vc_z, VR_TEx, VR_TEy, VR_TEz, VR_TEpsi, VR_zeta};
 #define NAME(vr) (MODEL_VARS[vr].name)
 
 /* What a configuration was made from (to rebuild the waves only when they change). */
@@ -53,8 +52,8 @@ typedef struct {
 /* The state an FMU state saves (flat). */
 typedef struct {
     int configured;
-    double vc[3];               /* the current v_c(t_k) */
-    Rng rng;                    /* default_rng([seed, 2]) */
+    double vc[3]; /* the current v_c(t_k) */
+    Rng rng;      /* default_rng([seed, 2]) */
     /* the parameter values the instance was configured from (a state loaded into another
      * instance rebuilds its waves from them: the layer restores the variables after the
      * model) */
@@ -68,7 +67,7 @@ typedef struct {
     double vc_mean[3], sigma, tau, Mw[3];
     /* the sinusoids (n of each; n = 0 without waves) */
     int n;
-    double *omega, *k, *a, *phase, *w2a;   /* one allocation (omega) */
+    double *omega, *k, *a, *phase, *w2a; /* one allocation (omega) */
     double cos_b, sin_b;
     WaveKey key;
     int have_key;
@@ -76,13 +75,12 @@ typedef struct {
 
 /* ---------------------------------------------------------------------------------------- */
 
-
 static int check_whole(Instance *c, const char *name, int v, int lo, int hi, int has_hi)
 {
     if (v < lo || (has_hi && v > hi)) {
         if (has_hi)
-            fmu_log(c, fmi2Error, "parameter %s must be an integer in %d..%d, got %d",
-                    name, lo, hi, v);
+            fmu_log(c, fmi2Error, "parameter %s must be an integer in %d..%d, got %d", name, lo, hi,
+                    v);
         else
             fmu_log(c, fmi2Error, "parameter %s must be an integer >= %d, got %d", name, lo, v);
         return 0;
@@ -147,16 +145,12 @@ static double jonswap_shape(double w, double Tp, double gamma)
     double s = w <= wp ? 0.07 : 0.09;
     double d = w - wp;
     double r = exp(-(d * d) / ((2.0 * (s * s)) * pow(wp, 2.0)));
-    return 5.0 / 16.0 * pow(wp, 4.0) * pow(w, -5.0) * exp(-1.25 * pow(wp / w, 4.0))
-           * pow(gamma, r);
+    return 5.0 / 16.0 * pow(wp, 4.0) * pow(w, -5.0) * exp(-1.25 * pow(wp / w, 4.0)) * pow(gamma, r);
 }
 
 /* ---------------------------------------------------------------------------------------- */
 
-void *model_new(Instance *c)
-{
-    return fmu_calloc(c, 1, sizeof(Env));
-}
+void *model_new(Instance *c) { return fmu_calloc(c, 1, sizeof(Env)); }
 
 static void free_waves(Instance *c, Env *m)
 {
@@ -209,8 +203,10 @@ static int configure(Instance *c, Env *m, const double *p, const int *pint)
     if (!fmu_check_positive(c, "wave_band_min", lo) || !fmu_check_positive(c, "wave_band_max", hi))
         return 0;
     if (lo >= hi) {
-        fmu_log(c, fmi2Error, "parameters wave_band_min = %s and wave_band_max = %s: the band "
-                "must have min < max", fmu_repr(b1, lo), fmu_repr(b2, hi));
+        fmu_log(c, fmi2Error,
+                "parameters wave_band_min = %s and wave_band_max = %s: the band "
+                "must have min < max",
+                fmu_repr(b1, lo), fmu_repr(b2, hi));
         return 0;
     }
     double beta = p[VR_wave_direction];
@@ -255,7 +251,7 @@ static int configure(Instance *c, Env *m, const double *p, const int *pint)
             m->omega[j] = w_lo + ((double)j + rng_random(&rng)) * dw;
         for (int j = 0; j < n; j++)
             m->phase[j] = 2.0 * PI * rng_random(&rng);
-        double scale = pow(Hs, 2.0) * A;   /* Hs^2 A */
+        double scale = pow(Hs, 2.0) * A; /* Hs^2 A */
         for (int j = 0; j < n; j++) {
             double w = m->omega[j];
             double S = scale * jonswap_shape(w, Tp, gamma);
@@ -287,7 +283,7 @@ static void outputs_at(Instance *c, const Env *m, double t)
     double a_h = 0.0, a_v = 0.0, zeta = 0.0;
     if (m->n > 0) {
         double X = x * m->cos_b + y * m->sin_b;
-        double zc = 0.0 > z ? 0.0 : z;   /* Python's max(z, 0.0) */
+        double zc = 0.0 > z ? 0.0 : z; /* Python's max(z, 0.0) */
         double sh = 0.0, sv = 0.0, se = 0.0;
         for (int j = 0; j < m->n; j++) {
             double th = m->omega[j] * t - m->k[j] * X + m->phase[j];
@@ -337,8 +333,10 @@ fmi2Status model_do_step(Instance *c, double h)
     for (int i = 0; i < 8; i++)
         if (!isfinite(c->real[VR_OUT[i]])) {
             char b[32];
-            fmu_log(c, fmi2Discard, "Environment: non-finite %s at t = %s; the step would "
-                    "commit a non-finite state (step rejected)", NAME(VR_OUT[i]), fmu_repr(b, c->time));
+            fmu_log(c, fmi2Discard,
+                    "Environment: non-finite %s at t = %s; the step would "
+                    "commit a non-finite state (step rejected)",
+                    NAME(VR_OUT[i]), fmu_repr(b, c->time));
             return fmi2Discard;
         }
     /* v_c(t + h) = m + phi (v_c - m) + sigma sqrt(1 - phi^2) xi */
@@ -369,8 +367,8 @@ fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
     Env *m = c->model;
     EnvState s;
     if (size != sizeof(EnvState)) {
-        fmu_log(c, fmi2Error, "Environment: FMU state of %zu bytes rejected (expected %zu)",
-                size, sizeof(EnvState));
+        fmu_log(c, fmi2Error, "Environment: FMU state of %zu bytes rejected (expected %zu)", size,
+                sizeof(EnvState));
         return fmi2Error;
     }
     memcpy(&s, buf, sizeof s);

@@ -26,11 +26,11 @@
 /* The layer's instance: the model-facing Instance first (so an Instance * is a Layer *). */
 typedef struct {
     Instance inst;
-    int outputs_dirty;          /* an input, the time or a state changed since model_outputs */
-    int log_all;                /* category logAll on */
-    int log_error;              /* category logError on */
-    double next_event;          /* ME: the time event announced last (< 0: none) */
-    int quiet;                  /* no log messages (outputs previewed in initialization mode) */
+    int outputs_dirty; /* an input, the time or a state changed since model_outputs */
+    int log_all;       /* category logAll on */
+    int log_error;     /* category logError on */
+    double next_event; /* ME: the time event announced last (< 0: none) */
+    int quiet;         /* no log messages (outputs previewed in initialization mode) */
 } Layer;
 
 typedef struct {
@@ -40,12 +40,15 @@ typedef struct {
 
 /* ------------------------------------------------------------------ services for the model */
 
-void fmu_log(Instance *c, fmi2Status status, const char *fmt, ...) {
+void fmu_log(Instance *c, fmi2Status status, const char *fmt, ...)
+{
     Layer *l = (Layer *)c;
-    if (c == NULL || c->cb.logger == NULL || l->quiet) return;
+    if (c == NULL || c->cb.logger == NULL || l->quiet)
+        return;
     int always = status == fmi2Discard || status == fmi2Error || status == fmi2Fatal;
     int wanted = status == fmi2OK ? l->log_all : (l->log_all || l->log_error);
-    if (!always && !(c->logging_on && wanted)) return;
+    if (!always && !(c->logging_on && wanted))
+        return;
     char buf[1024], escaped[2 * sizeof buf];
     va_list ap;
     va_start(ap, fmt);
@@ -56,23 +59,31 @@ void fmu_log(Instance *c, fmi2Status status, const char *fmt, ...) {
     size_t k = 0;
     for (const char *s = buf; *s; s++) {
         escaped[k++] = *s;
-        if (*s == '%') escaped[k++] = '%';
+        if (*s == '%')
+            escaped[k++] = '%';
     }
     escaped[k] = '\0';
     c->cb.logger(c->cb.componentEnvironment, c->instance_name ? c->instance_name : "", status,
                  status == fmi2OK ? "logAll" : "logError", escaped);
 }
 
-void *fmu_calloc(Instance *c, size_t n, size_t size) {
-    if (n == 0 || size == 0) n = size = 1;
-    if (c->cb.allocateMemory) return c->cb.allocateMemory(n, size);
+void *fmu_calloc(Instance *c, size_t n, size_t size)
+{
+    if (n == 0 || size == 0)
+        n = size = 1;
+    if (c->cb.allocateMemory)
+        return c->cb.allocateMemory(n, size);
     return calloc(n, size);
 }
 
-void fmu_free(Instance *c, void *p) {
-    if (p == NULL) return;
-    if (c->cb.freeMemory) c->cb.freeMemory(p);
-    else free(p);
+void fmu_free(Instance *c, void *p)
+{
+    if (p == NULL)
+        return;
+    if (c->cb.freeMemory)
+        c->cb.freeMemory(p);
+    else
+        free(p);
 }
 
 /* v as Python's repr(v) writes it (the shortest digits that read back as v; an exponent below
@@ -90,7 +101,7 @@ const char *fmu_repr(char *buf, double v)
         if (strtod(e, NULL) == v)
             break;
     }
-    snprintf(e, sizeof e, "%.*e", p - 1, v);   /* [-]d.ddde[+-]xx */
+    snprintf(e, sizeof e, "%.*e", p - 1, v); /* [-]d.ddde[+-]xx */
     const char *s = e + (e[0] == '-');
     for (; *s != 'e'; s++)
         if (*s != '.')
@@ -165,72 +176,91 @@ int fmu_check_non_negative(Instance *c, const char *name, double v)
     return 1;
 }
 
-char *fmu_strdup(Instance *c, const char *s) {
+char *fmu_strdup(Instance *c, const char *s)
+{
     size_t n = strlen(s) + 1;
     char *p = fmu_calloc(c, n, 1);
-    if (p) memcpy(p, s, n);
+    if (p)
+        memcpy(p, s, n);
     return p;
 }
 
 /* ------------------------------------------------------------------------------ helpers */
 
-static const char *phase_name(Phase p) {
+static const char *phase_name(Phase p)
+{
     switch (p) {
-    case PHASE_INSTANTIATED: return "instantiated";
-    case PHASE_INITIALIZATION: return "initialization mode";
-    case PHASE_STEP: return "step/event mode";
-    case PHASE_CONTINUOUS: return "continuous-time mode";
-    case PHASE_TERMINATED: return "terminated";
-    default: return "error";
+    case PHASE_INSTANTIATED:
+        return "instantiated";
+    case PHASE_INITIALIZATION:
+        return "initialization mode";
+    case PHASE_STEP:
+        return "step/event mode";
+    case PHASE_CONTINUOUS:
+        return "continuous-time mode";
+    case PHASE_TERMINATED:
+        return "terminated";
+    default:
+        return "error";
     }
 }
 
 /* The phases (bit set) in which `fn` may be called; otherwise fmi2Error with a message. */
 #define P(x) (1u << (x))
-static int allowed(Instance *c, unsigned phases, const char *fn) {
-    if (c == NULL) return 0;
-    if (phases & P(c->phase)) return 1;
+static int allowed(Instance *c, unsigned phases, const char *fn)
+{
+    if (c == NULL)
+        return 0;
+    if (phases & P(c->phase))
+        return 1;
     fmu_log(c, fmi2Error, "%s: %s is not allowed in %s", MODEL_IDENTIFIER_STRING, fn,
             phase_name(c->phase));
     return 0;
 }
-#define ANY_LIVE (P(PHASE_INSTANTIATED) | P(PHASE_INITIALIZATION) | P(PHASE_STEP) | \
-                  P(PHASE_CONTINUOUS) | P(PHASE_TERMINATED))
+#define ANY_LIVE                                                                                   \
+    (P(PHASE_INSTANTIATED) | P(PHASE_INITIALIZATION) | P(PHASE_STEP) | P(PHASE_CONTINUOUS)         \
+     | P(PHASE_TERMINATED))
 
-static fmi2Status unsupported(fmi2Component comp, const char *fn) {
+static fmi2Status unsupported(fmi2Component comp, const char *fn)
+{
     Instance *c = comp;
-    if (c) fmu_log(c, fmi2Error, "%s: %s is not supported by this FMU", MODEL_IDENTIFIER_STRING,
-                   fn);
+    if (c)
+        fmu_log(c, fmi2Error, "%s: %s is not supported by this FMU", MODEL_IDENTIFIER_STRING, fn);
     return fmi2Error;
 }
 
-static void reset_values(Instance *c) {
+static void reset_values(Instance *c)
+{
     for (int i = 0; i < N_VARS; i++) {
         c->real[i] = MODEL_VARS[i].start_real;
         c->integer[i] = MODEL_VARS[i].start_integer;
         if (MODEL_VARS[i].type == VAR_STRING) {
             fmu_free(c, c->string[i]);
-            c->string[i] = fmu_strdup(c, MODEL_VARS[i].start_string ? MODEL_VARS[i].start_string
-                                                                    : "");
+            c->string[i] =
+                fmu_strdup(c, MODEL_VARS[i].start_string ? MODEL_VARS[i].start_string : "");
         }
     }
 }
 
-static void free_strings(Instance *c) {
+static void free_strings(Instance *c)
+{
     for (int i = 0; i < N_VARS; i++) {
         fmu_free(c, c->string[i]);
         c->string[i] = NULL;
     }
 }
 
-static int strings_ok(Instance *c) {
+static int strings_ok(Instance *c)
+{
     for (int i = 0; i < N_VARS; i++)
-        if (MODEL_VARS[i].type == VAR_STRING && c->string[i] == NULL) return 0;
+        if (MODEL_VARS[i].type == VAR_STRING && c->string[i] == NULL)
+            return 0;
     return 1;
 }
 
 /* ME, and CS of a model with direct feedthrough: outputs from the current inputs/state. */
-static void refresh(Instance *c) {
+static void refresh(Instance *c)
+{
     Layer *l = (Layer *)c;
 #if !FEEDTHROUGH
     /* A model without direct feedthrough (the plant, the trajectory) answers in initialization
@@ -245,10 +275,12 @@ static void refresh(Instance *c) {
         return;
     }
 #endif
-    if (!l->outputs_dirty) return;
+    if (!l->outputs_dirty)
+        return;
     if (c->phase != PHASE_STEP && c->phase != PHASE_CONTINUOUS && c->phase != PHASE_TERMINATED)
         return;
-    if (c->type == fmi2ModelExchange || FEEDTHROUGH) model_outputs(c);
+    if (c->type == fmi2ModelExchange || FEEDTHROUGH)
+        model_outputs(c);
     l->outputs_dirty = 0;
 }
 
@@ -258,16 +290,19 @@ const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char *fmi2GetVersion(void) { return fmi2Version; }
 
 fmi2Status fmi2SetDebugLogging(fmi2Component comp, fmi2Boolean loggingOn, size_t nCategories,
-                               const fmi2String categories[]) {
+                               const fmi2String categories[])
+{
     Instance *c = comp;
     Layer *l = comp;
-    if (!allowed(c, ANY_LIVE | P(PHASE_ERROR), "fmi2SetDebugLogging")) return fmi2Error;
+    if (!allowed(c, ANY_LIVE | P(PHASE_ERROR), "fmi2SetDebugLogging"))
+        return fmi2Error;
     c->logging_on = loggingOn;
     if (nCategories == 0) {
         l->log_all = l->log_error = 1;
         return fmi2OK;
     }
-    if (loggingOn) l->log_all = l->log_error = 0;  /* only the categories listed */
+    if (loggingOn)
+        l->log_all = l->log_error = 0; /* only the categories listed */
     if (categories == NULL) {
         fmu_log(c, fmi2Error, "%s: fmi2SetDebugLogging: categories is NULL",
                 MODEL_IDENTIFIER_STRING);
@@ -275,11 +310,15 @@ fmi2Status fmi2SetDebugLogging(fmi2Component comp, fmi2Boolean loggingOn, size_t
     }
     for (size_t i = 0; i < nCategories; i++) {
         const char *cat = categories[i];
-        if (cat && strcmp(cat, "logAll") == 0) l->log_all = loggingOn ? 1 : 0;
-        else if (cat && strcmp(cat, "logError") == 0) l->log_error = loggingOn ? 1 : 0;
+        if (cat && strcmp(cat, "logAll") == 0)
+            l->log_all = loggingOn ? 1 : 0;
+        else if (cat && strcmp(cat, "logError") == 0)
+            l->log_error = loggingOn ? 1 : 0;
         else {
-            fmu_log(c, fmi2Error, "%s: fmi2SetDebugLogging: unknown log category '%s' (known: "
-                    "logAll, logError)", MODEL_IDENTIFIER_STRING, cat ? cat : "(null)");
+            fmu_log(c, fmi2Error,
+                    "%s: fmi2SetDebugLogging: unknown log category '%s' (known: "
+                    "logAll, logError)",
+                    MODEL_IDENTIFIER_STRING, cat ? cat : "(null)");
             return fmi2Error;
         }
     }
@@ -289,11 +328,13 @@ fmi2Status fmi2SetDebugLogging(fmi2Component comp, fmi2Boolean loggingOn, size_t
 fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                               fmi2String fmuResourceLocation,
                               const fmi2CallbackFunctions *functions, fmi2Boolean visible,
-                              fmi2Boolean loggingOn) {
+                              fmi2Boolean loggingOn)
+{
     (void)fmuResourceLocation;
     (void)visible;
-    if (functions == NULL) return NULL;
-    Instance probe;  /* enough of an instance to log through */
+    if (functions == NULL)
+        return NULL;
+    Instance probe; /* enough of an instance to log through */
     memset(&probe, 0, sizeof probe);
     probe.cb = *functions;
     probe.instance_name = (char *)(instanceName ? instanceName : "");
@@ -353,29 +394,38 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     return c;
 }
 
-void fmi2FreeInstance(fmi2Component comp) {
+void fmi2FreeInstance(fmi2Component comp)
+{
     Instance *c = comp;
-    if (c == NULL) return;
-    if (c->model) model_free(c);
+    if (c == NULL)
+        return;
+    if (c->model)
+        model_free(c);
     c->model = NULL;
     free_strings(c);
     fmu_free(c, c->instance_name);
     c->instance_name = NULL;
     fmi2CallbackFreeMemory release = c->cb.freeMemory;
-    if (release) release(c);
-    else free(c);
+    if (release)
+        release(c);
+    else
+        free(c);
 }
 
-fmi2Status fmi2SetupExperiment(fmi2Component comp, fmi2Boolean toleranceDefined,
-                               fmi2Real tolerance, fmi2Real startTime,
-                               fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
+fmi2Status fmi2SetupExperiment(fmi2Component comp, fmi2Boolean toleranceDefined, fmi2Real tolerance,
+                               fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime)
+{
     Instance *c = comp;
     (void)toleranceDefined;
     (void)tolerance;
-    if (!allowed(c, P(PHASE_INSTANTIATED), "fmi2SetupExperiment")) return fmi2Error;
-    if (!isfinite(startTime) || (stopTimeDefined && !(isfinite(stopTime) && stopTime >= startTime))) {
-        fmu_log(c, fmi2Error, "%s: fmi2SetupExperiment: start time %.17g / stop time %.17g "
-                "invalid (finite, stop >= start)", MODEL_IDENTIFIER_STRING, startTime, stopTime);
+    if (!allowed(c, P(PHASE_INSTANTIATED), "fmi2SetupExperiment"))
+        return fmi2Error;
+    if (!isfinite(startTime)
+        || (stopTimeDefined && !(isfinite(stopTime) && stopTime >= startTime))) {
+        fmu_log(c, fmi2Error,
+                "%s: fmi2SetupExperiment: start time %.17g / stop time %.17g "
+                "invalid (finite, stop >= start)",
+                MODEL_IDENTIFIER_STRING, startTime, stopTime);
         return fmi2Error;
     }
     c->start_time = c->time = startTime;
@@ -384,43 +434,53 @@ fmi2Status fmi2SetupExperiment(fmi2Component comp, fmi2Boolean toleranceDefined,
     return fmi2OK;
 }
 
-fmi2Status fmi2EnterInitializationMode(fmi2Component comp) {
+fmi2Status fmi2EnterInitializationMode(fmi2Component comp)
+{
     Instance *c = comp;
-    if (!allowed(c, P(PHASE_INSTANTIATED), "fmi2EnterInitializationMode")) return fmi2Error;
+    if (!allowed(c, P(PHASE_INSTANTIATED), "fmi2EnterInitializationMode"))
+        return fmi2Error;
     c->phase = PHASE_INITIALIZATION;
     return fmi2OK;
 }
 
-fmi2Status fmi2ExitInitializationMode(fmi2Component comp) {
+fmi2Status fmi2ExitInitializationMode(fmi2Component comp)
+{
     Instance *c = comp;
     Layer *l = comp;
-    if (!allowed(c, P(PHASE_INITIALIZATION), "fmi2ExitInitializationMode")) return fmi2Error;
+    if (!allowed(c, P(PHASE_INITIALIZATION), "fmi2ExitInitializationMode"))
+        return fmi2Error;
     fmi2Status s = model_exit_initialization(c);
     if (s > fmi2Warning) {
         c->phase = PHASE_ERROR;
         return s == fmi2Fatal ? fmi2Fatal : fmi2Error;
     }
-    c->phase = PHASE_STEP;  /* CS: stepping; ME: event mode */
+    c->phase = PHASE_STEP; /* CS: stepping; ME: event mode */
     l->outputs_dirty = 1;
 #ifdef MODEL_EXCHANGE
-    if (c->type == fmi2ModelExchange) l->next_event = model_next_event_time(c);
+    if (c->type == fmi2ModelExchange)
+        l->next_event = model_next_event_time(c);
 #endif
     return s;
 }
 
-fmi2Status fmi2Terminate(fmi2Component comp) {
+fmi2Status fmi2Terminate(fmi2Component comp)
+{
     Instance *c = comp;
-    if (!allowed(c, P(PHASE_STEP) | P(PHASE_CONTINUOUS), "fmi2Terminate")) return fmi2Error;
+    if (!allowed(c, P(PHASE_STEP) | P(PHASE_CONTINUOUS), "fmi2Terminate"))
+        return fmi2Error;
     refresh(c);
     c->phase = PHASE_TERMINATED;
     return fmi2OK;
 }
 
-fmi2Status fmi2Reset(fmi2Component comp) {
+fmi2Status fmi2Reset(fmi2Component comp)
+{
     Instance *c = comp;
     Layer *l = comp;
-    if (!allowed(c, ANY_LIVE | P(PHASE_ERROR), "fmi2Reset")) return fmi2Error;
-    if (c->model) model_free(c);
+    if (!allowed(c, ANY_LIVE | P(PHASE_ERROR), "fmi2Reset"))
+        return fmi2Error;
+    if (c->model)
+        model_free(c);
     c->model = NULL;
     reset_values(c);
     c->time = c->start_time = c->stop_time = 0.0;
@@ -439,7 +499,8 @@ fmi2Status fmi2Reset(fmi2Component comp) {
 
 /* ------------------------------------------------------------------------- get and set */
 
-static int check_vr(Instance *c, fmi2ValueReference vr, VarType type, const char *fn) {
+static int check_vr(Instance *c, fmi2ValueReference vr, VarType type, const char *fn)
+{
     static const char *const type_names[] = {"Real", "Integer", "String"};
     if (vr >= (fmi2ValueReference)N_VARS) {
         fmu_log(c, fmi2Error, "%s: %s: unknown value reference %u", MODEL_IDENTIFIER_STRING, fn,
@@ -455,55 +516,73 @@ static int check_vr(Instance *c, fmi2ValueReference vr, VarType type, const char
     return 1;
 }
 
-#define GET_PHASES (P(PHASE_INSTANTIATED) | P(PHASE_INITIALIZATION) | P(PHASE_STEP) | \
-                    P(PHASE_CONTINUOUS) | P(PHASE_TERMINATED) | P(PHASE_ERROR))
+#define GET_PHASES                                                                                 \
+    (P(PHASE_INSTANTIATED) | P(PHASE_INITIALIZATION) | P(PHASE_STEP) | P(PHASE_CONTINUOUS)         \
+     | P(PHASE_TERMINATED) | P(PHASE_ERROR))
 
 fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
-                       fmi2Real value[]) {
+                       fmi2Real value[])
+{
     Instance *c = comp;
-    if (!allowed(c, GET_PHASES, "fmi2GetReal")) return fmi2Error;
-    if (nvr > 0 && (vr == NULL || value == NULL)) return unsupported(comp, "fmi2GetReal(NULL)");
+    if (!allowed(c, GET_PHASES, "fmi2GetReal"))
+        return fmi2Error;
+    if (nvr > 0 && (vr == NULL || value == NULL))
+        return unsupported(comp, "fmi2GetReal(NULL)");
     refresh(c);
     for (size_t i = 0; i < nvr; i++) {
-        if (!check_vr(c, vr[i], VAR_REAL, "fmi2GetReal")) return fmi2Error;
+        if (!check_vr(c, vr[i], VAR_REAL, "fmi2GetReal"))
+            return fmi2Error;
         value[i] = c->real[vr[i]];
     }
     return fmi2OK;
 }
 
 fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
-                          fmi2Integer value[]) {
+                          fmi2Integer value[])
+{
     Instance *c = comp;
-    if (!allowed(c, GET_PHASES, "fmi2GetInteger")) return fmi2Error;
-    if (nvr > 0 && (vr == NULL || value == NULL)) return unsupported(comp, "fmi2GetInteger(NULL)");
+    if (!allowed(c, GET_PHASES, "fmi2GetInteger"))
+        return fmi2Error;
+    if (nvr > 0 && (vr == NULL || value == NULL))
+        return unsupported(comp, "fmi2GetInteger(NULL)");
     refresh(c);
     for (size_t i = 0; i < nvr; i++) {
-        if (!check_vr(c, vr[i], VAR_INTEGER, "fmi2GetInteger")) return fmi2Error;
+        if (!check_vr(c, vr[i], VAR_INTEGER, "fmi2GetInteger"))
+            return fmi2Error;
         value[i] = c->integer[vr[i]];
     }
     return fmi2OK;
 }
 
 fmi2Status fmi2GetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
-                          fmi2Boolean value[]) {
+                          fmi2Boolean value[])
+{
     Instance *c = comp;
     (void)vr;
     (void)value;
-    if (!allowed(c, GET_PHASES, "fmi2GetBoolean")) return fmi2Error;
-    if (nvr == 0) return fmi2OK;
-    fmu_log(c, fmi2Error, "%s: fmi2GetBoolean: unknown value reference %u (this FMU has no "
-            "Boolean variables)", MODEL_IDENTIFIER_STRING, (unsigned)vr[0]);
+    if (!allowed(c, GET_PHASES, "fmi2GetBoolean"))
+        return fmi2Error;
+    if (nvr == 0)
+        return fmi2OK;
+    fmu_log(c, fmi2Error,
+            "%s: fmi2GetBoolean: unknown value reference %u (this FMU has no "
+            "Boolean variables)",
+            MODEL_IDENTIFIER_STRING, (unsigned)vr[0]);
     return fmi2Error;
 }
 
 fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
-                         fmi2String value[]) {
+                         fmi2String value[])
+{
     Instance *c = comp;
-    if (!allowed(c, GET_PHASES, "fmi2GetString")) return fmi2Error;
-    if (nvr > 0 && (vr == NULL || value == NULL)) return unsupported(comp, "fmi2GetString(NULL)");
+    if (!allowed(c, GET_PHASES, "fmi2GetString"))
+        return fmi2Error;
+    if (nvr > 0 && (vr == NULL || value == NULL))
+        return unsupported(comp, "fmi2GetString(NULL)");
     refresh(c);
     for (size_t i = 0; i < nvr; i++) {
-        if (!check_vr(c, vr[i], VAR_STRING, "fmi2GetString")) return fmi2Error;
+        if (!check_vr(c, vr[i], VAR_STRING, "fmi2GetString"))
+            return fmi2Error;
         value[i] = c->string[vr[i]];
     }
     return fmi2OK;
@@ -511,7 +590,8 @@ fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size
 
 /* May the variable vr be set now?  Parameters before the end of initialization, inputs in
  * every live phase, outputs never. */
-static int settable(Instance *c, fmi2ValueReference vr, const char *fn) {
+static int settable(Instance *c, fmi2ValueReference vr, const char *fn)
+{
     const VarInfo *v = &MODEL_VARS[vr];
     if (v->causality == VAR_OUTPUT) {
         fmu_log(c, fmi2Error, "%s: %s: variable %s is an output and cannot be set",
@@ -527,16 +607,19 @@ static int settable(Instance *c, fmi2ValueReference vr, const char *fn) {
     return 1;
 }
 
-#define SET_PHASES (P(PHASE_INSTANTIATED) | P(PHASE_INITIALIZATION) | P(PHASE_STEP) | \
-                    P(PHASE_CONTINUOUS))
+#define SET_PHASES                                                                                 \
+    (P(PHASE_INSTANTIATED) | P(PHASE_INITIALIZATION) | P(PHASE_STEP) | P(PHASE_CONTINUOUS))
 
 fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
-                       const fmi2Real value[]) {
+                       const fmi2Real value[])
+{
     Instance *c = comp;
     Layer *l = comp;
     fmi2Status status = fmi2OK;
-    if (!allowed(c, SET_PHASES, "fmi2SetReal")) return fmi2Error;
-    if (nvr > 0 && (vr == NULL || value == NULL)) return unsupported(comp, "fmi2SetReal(NULL)");
+    if (!allowed(c, SET_PHASES, "fmi2SetReal"))
+        return fmi2Error;
+    if (nvr > 0 && (vr == NULL || value == NULL))
+        return unsupported(comp, "fmi2SetReal(NULL)");
     for (size_t i = 0; i < nvr; i++)
         if (!check_vr(c, vr[i], VAR_REAL, "fmi2SetReal") || !settable(c, vr[i], "fmi2SetReal"))
             return fmi2Error;
@@ -549,49 +632,63 @@ fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t
             status = fmi2Discard;
         }
     }
-    if (nvr > 0) l->outputs_dirty = 1;
+    if (nvr > 0)
+        l->outputs_dirty = 1;
     return status;
 }
 
 fmi2Status fmi2SetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
-                          const fmi2Integer value[]) {
+                          const fmi2Integer value[])
+{
     Instance *c = comp;
     Layer *l = comp;
-    if (!allowed(c, SET_PHASES, "fmi2SetInteger")) return fmi2Error;
-    if (nvr > 0 && (vr == NULL || value == NULL)) return unsupported(comp, "fmi2SetInteger(NULL)");
+    if (!allowed(c, SET_PHASES, "fmi2SetInteger"))
+        return fmi2Error;
+    if (nvr > 0 && (vr == NULL || value == NULL))
+        return unsupported(comp, "fmi2SetInteger(NULL)");
     for (size_t i = 0; i < nvr; i++)
         if (!check_vr(c, vr[i], VAR_INTEGER, "fmi2SetInteger")
             || !settable(c, vr[i], "fmi2SetInteger"))
             return fmi2Error;
-    for (size_t i = 0; i < nvr; i++) c->integer[vr[i]] = value[i];
-    if (nvr > 0) l->outputs_dirty = 1;
+    for (size_t i = 0; i < nvr; i++)
+        c->integer[vr[i]] = value[i];
+    if (nvr > 0)
+        l->outputs_dirty = 1;
     return fmi2OK;
 }
 
 fmi2Status fmi2SetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
-                          const fmi2Boolean value[]) {
+                          const fmi2Boolean value[])
+{
     Instance *c = comp;
     (void)value;
-    if (!allowed(c, SET_PHASES, "fmi2SetBoolean")) return fmi2Error;
-    if (nvr == 0) return fmi2OK;
-    fmu_log(c, fmi2Error, "%s: fmi2SetBoolean: unknown value reference %u (this FMU has no "
-            "Boolean variables)", MODEL_IDENTIFIER_STRING, (unsigned)vr[0]);
+    if (!allowed(c, SET_PHASES, "fmi2SetBoolean"))
+        return fmi2Error;
+    if (nvr == 0)
+        return fmi2OK;
+    fmu_log(c, fmi2Error,
+            "%s: fmi2SetBoolean: unknown value reference %u (this FMU has no "
+            "Boolean variables)",
+            MODEL_IDENTIFIER_STRING, (unsigned)vr[0]);
     return fmi2Error;
 }
 
 fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
-                         const fmi2String value[]) {
+                         const fmi2String value[])
+{
     Instance *c = comp;
     Layer *l = comp;
-    if (!allowed(c, SET_PHASES, "fmi2SetString")) return fmi2Error;
-    if (nvr > 0 && (vr == NULL || value == NULL)) return unsupported(comp, "fmi2SetString(NULL)");
+    if (!allowed(c, SET_PHASES, "fmi2SetString"))
+        return fmi2Error;
+    if (nvr > 0 && (vr == NULL || value == NULL))
+        return unsupported(comp, "fmi2SetString(NULL)");
     for (size_t i = 0; i < nvr; i++) {
         if (!check_vr(c, vr[i], VAR_STRING, "fmi2SetString")
             || !settable(c, vr[i], "fmi2SetString"))
             return fmi2Error;
         if (value[i] == NULL) {
-            fmu_log(c, fmi2Error, "%s: fmi2SetString: NULL value for %s",
-                    MODEL_IDENTIFIER_STRING, MODEL_VARS[vr[i]].name);
+            fmu_log(c, fmi2Error, "%s: fmi2SetString: NULL value for %s", MODEL_IDENTIFIER_STRING,
+                    MODEL_VARS[vr[i]].name);
             return fmi2Error;
         }
     }
@@ -604,7 +701,8 @@ fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size
         fmu_free(c, c->string[vr[i]]);
         c->string[vr[i]] = copy;
     }
-    if (nvr > 0) l->outputs_dirty = 1;
+    if (nvr > 0)
+        l->outputs_dirty = 1;
     return fmi2OK;
 }
 
@@ -621,12 +719,15 @@ typedef struct {
     int ok;
 } Cursor;
 
-static void put(Cursor *w, const void *src, size_t n) {
-    if (w->p) memcpy(w->p + w->at, src, n);
+static void put(Cursor *w, const void *src, size_t n)
+{
+    if (w->p)
+        memcpy(w->p + w->at, src, n);
     w->at += n;
 }
 
-static void get(Cursor *r, void *dst, size_t n) {
+static void get(Cursor *r, void *dst, size_t n)
+{
     if (!r->ok || r->at + n > r->size || r->at + n < r->at) {
         r->ok = 0;
         return;
@@ -636,7 +737,8 @@ static void get(Cursor *r, void *dst, size_t n) {
 }
 
 /* Writes the state into w (w->p NULL: only counts its size). */
-static void write_state(const Instance *c, Cursor *w) {
+static void write_state(const Instance *c, Cursor *w)
+{
     const Layer *l = (const Layer *)c;
     uint64_t total = 0, n64;
     uint32_t nvars = N_VARS, glen = (uint32_t)strlen(MODEL_GUID);
@@ -651,10 +753,14 @@ static void write_state(const Instance *c, Cursor *w) {
     put(w, &c->time, sizeof(double));
     put(w, &c->start_time, sizeof(double));
     put(w, &c->stop_time, sizeof(double));
-    i32 = c->stop_time_defined; put(w, &i32, sizeof i32);
-    i32 = (int32_t)c->phase; put(w, &i32, sizeof i32);
-    i32 = l->outputs_dirty; put(w, &i32, sizeof i32);
-    i32 = (int32_t)c->type; put(w, &i32, sizeof i32);
+    i32 = c->stop_time_defined;
+    put(w, &i32, sizeof i32);
+    i32 = (int32_t)c->phase;
+    put(w, &i32, sizeof i32);
+    i32 = l->outputs_dirty;
+    put(w, &i32, sizeof i32);
+    i32 = (int32_t)c->type;
+    put(w, &i32, sizeof i32);
     put(w, &l->next_event, sizeof(double));
     put(w, c->real, sizeof c->real);
     for (int i = 0; i < N_VARS; i++) {
@@ -662,24 +768,29 @@ static void write_state(const Instance *c, Cursor *w) {
         put(w, &i32, sizeof i32);
     }
     for (int i = 0; i < N_VARS; i++) {
-        if (MODEL_VARS[i].type != VAR_STRING) continue;
+        if (MODEL_VARS[i].type != VAR_STRING)
+            continue;
         n64 = strlen(c->string[i]);
         put(w, &n64, sizeof n64);
         put(w, c->string[i], (size_t)n64);
     }
     n64 = model_state_size(c);
     put(w, &n64, sizeof n64);
-    if (w->p) model_state_save(c, w->p + w->at);
+    if (w->p)
+        model_state_save(c, w->p + w->at);
     w->at += (size_t)n64;
     total = w->at;
-    if (w->p) memcpy(w->p + total_at, &total, sizeof total);
+    if (w->p)
+        memcpy(w->p + total_at, &total, sizeof total);
 }
 
-static SavedState *save_state(Instance *c) {
+static SavedState *save_state(Instance *c)
+{
     Cursor w = {NULL, 0, 0, 1};
     write_state(c, &w);
     SavedState *s = fmu_calloc(c, 1, sizeof(SavedState) + w.at);
-    if (s == NULL) return NULL;
+    if (s == NULL)
+        return NULL;
     s->size = w.at;
     w.p = s->data;
     w.at = 0;
@@ -687,8 +798,8 @@ static SavedState *save_state(Instance *c) {
     return s;
 }
 
-static fmi2Status load_state(Instance *c, const unsigned char *data, size_t size,
-                             const char *fn) {
+static fmi2Status load_state(Instance *c, const unsigned char *data, size_t size, const char *fn)
+{
     Layer *l = (Layer *)c;
     Cursor r = {(unsigned char *)data, 0, size, 1};
     char magic[8], guid[128];
@@ -723,9 +834,9 @@ static fmi2Status load_state(Instance *c, const unsigned char *data, size_t size
     get(&r, &next_event, sizeof next_event);
     if (r.ok && type != (int32_t)c->type) {
         fmu_log(c, fmi2Error, "%s: %s: the state is of a %s instance, this one is %s",
-                MODEL_IDENTIFIER_STRING, fn, type == fmi2ModelExchange ? "Model Exchange"
-                : "Co-Simulation", c->type == fmi2ModelExchange ? "Model Exchange"
-                : "Co-Simulation");
+                MODEL_IDENTIFIER_STRING, fn,
+                type == fmi2ModelExchange ? "Model Exchange" : "Co-Simulation",
+                c->type == fmi2ModelExchange ? "Model Exchange" : "Co-Simulation");
         return fmi2Error;
     }
     double real[N_VARS];
@@ -738,10 +849,13 @@ static fmi2Status load_state(Instance *c, const unsigned char *data, size_t size
     /* strings: check the whole rest before changing anything */
     size_t strings_at = r.at;
     for (int i = 0; i < N_VARS && r.ok; i++) {
-        if (MODEL_VARS[i].type != VAR_STRING) continue;
+        if (MODEL_VARS[i].type != VAR_STRING)
+            continue;
         get(&r, &n64, sizeof n64);
-        if (!r.ok || n64 > r.size - r.at) r.ok = 0;
-        else r.at += (size_t)n64;
+        if (!r.ok || n64 > r.size - r.at)
+            r.ok = 0;
+        else
+            r.at += (size_t)n64;
     }
     get(&r, &n64, sizeof n64);
     if (!r.ok || n64 != r.size - r.at || phase < PHASE_INSTANTIATED || phase > PHASE_ERROR) {
@@ -757,7 +871,8 @@ static fmi2Status load_state(Instance *c, const unsigned char *data, size_t size
     }
     r.at = strings_at;
     for (int i = 0; i < N_VARS; i++) {
-        if (MODEL_VARS[i].type != VAR_STRING) continue;
+        if (MODEL_VARS[i].type != VAR_STRING)
+            continue;
         get(&r, &n64, sizeof n64);
         char *copy = fmu_calloc(c, (size_t)n64 + 1, 1);
         if (copy == NULL) {
@@ -781,10 +896,13 @@ static fmi2Status load_state(Instance *c, const unsigned char *data, size_t size
     return fmi2OK;
 }
 
-fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate) {
+fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate)
+{
     Instance *c = comp;
-    if (!allowed(c, GET_PHASES, "fmi2GetFMUstate")) return fmi2Error;
-    if (FMUstate == NULL) return unsupported(comp, "fmi2GetFMUstate(NULL)");
+    if (!allowed(c, GET_PHASES, "fmi2GetFMUstate"))
+        return fmi2Error;
+    if (FMUstate == NULL)
+        return unsupported(comp, "fmi2GetFMUstate(NULL)");
     SavedState *s = save_state(c);
     if (s == NULL) {
         fmu_log(c, fmi2Error, "%s: out of memory", MODEL_IDENTIFIER_STRING);
@@ -795,9 +913,11 @@ fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate) {
     return fmi2OK;
 }
 
-fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate FMUstate) {
+fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate FMUstate)
+{
     Instance *c = comp;
-    if (!allowed(c, GET_PHASES, "fmi2SetFMUstate")) return fmi2Error;
+    if (!allowed(c, GET_PHASES, "fmi2SetFMUstate"))
+        return fmi2Error;
     if (FMUstate == NULL) {
         fmu_log(c, fmi2Error, "%s: fmi2SetFMUstate: NULL state", MODEL_IDENTIFIER_STRING);
         return fmi2Error;
@@ -806,18 +926,23 @@ fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate FMUstate) {
     return load_state(c, s->data, s->size, "fmi2SetFMUstate");
 }
 
-fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate) {
+fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate)
+{
     Instance *c = comp;
-    if (c == NULL) return fmi2Error;
-    if (FMUstate == NULL) return fmi2OK;
+    if (c == NULL)
+        return fmi2Error;
+    if (FMUstate == NULL)
+        return fmi2OK;
     fmu_free(c, *FMUstate);
     *FMUstate = NULL;
     return fmi2OK;
 }
 
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate FMUstate, size_t *size) {
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate FMUstate, size_t *size)
+{
     Instance *c = comp;
-    if (!allowed(c, GET_PHASES, "fmi2SerializedFMUstateSize")) return fmi2Error;
+    if (!allowed(c, GET_PHASES, "fmi2SerializedFMUstateSize"))
+        return fmi2Error;
     if (FMUstate == NULL || size == NULL)
         return unsupported(comp, "fmi2SerializedFMUstateSize(NULL)");
     *size = ((SavedState *)FMUstate)->size;
@@ -825,15 +950,19 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate FMUstate,
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate FMUstate,
-                                 fmi2Byte serializedState[], size_t size) {
+                                 fmi2Byte serializedState[], size_t size)
+{
     Instance *c = comp;
-    if (!allowed(c, GET_PHASES, "fmi2SerializeFMUstate")) return fmi2Error;
+    if (!allowed(c, GET_PHASES, "fmi2SerializeFMUstate"))
+        return fmi2Error;
     if (FMUstate == NULL || serializedState == NULL)
         return unsupported(comp, "fmi2SerializeFMUstate(NULL)");
     SavedState *s = FMUstate;
     if (size < s->size) {
-        fmu_log(c, fmi2Error, "%s: fmi2SerializeFMUstate: buffer of %zu bytes, the state needs "
-                "%zu", MODEL_IDENTIFIER_STRING, size, s->size);
+        fmu_log(c, fmi2Error,
+                "%s: fmi2SerializeFMUstate: buffer of %zu bytes, the state needs "
+                "%zu",
+                MODEL_IDENTIFIER_STRING, size, s->size);
         return fmi2Error;
     }
     memcpy(serializedState, s->data, s->size);
@@ -841,9 +970,11 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate FMUstate,
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte serializedState[],
-                                   size_t size, fmi2FMUstate *FMUstate) {
+                                   size_t size, fmi2FMUstate *FMUstate)
+{
     Instance *c = comp;
-    if (!allowed(c, GET_PHASES, "fmi2DeSerializeFMUstate")) return fmi2Error;
+    if (!allowed(c, GET_PHASES, "fmi2DeSerializeFMUstate"))
+        return fmi2Error;
     if (serializedState == NULL || FMUstate == NULL)
         return unsupported(comp, "fmi2DeSerializeFMUstate(NULL)");
     /* check it by loading it into a copy of the current state, then keep the bytes */
@@ -852,11 +983,12 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte serialized
         fmu_log(c, fmi2Error, "%s: out of memory", MODEL_IDENTIFIER_STRING);
         return fmi2Error;
     }
-    fmi2Status s = load_state(c, (const unsigned char *)serializedState, size,
-                              "fmi2DeSerializeFMUstate");
+    fmi2Status s =
+        load_state(c, (const unsigned char *)serializedState, size, "fmi2DeSerializeFMUstate");
     load_state(c, current->data, current->size, "fmi2DeSerializeFMUstate");
     fmu_free(c, current);
-    if (s != fmi2OK) return s;
+    if (s != fmi2OK)
+        return s;
     SavedState *copy = fmu_calloc(c, 1, sizeof(SavedState) + size);
     if (copy == NULL) {
         fmu_log(c, fmi2Error, "%s: out of memory", MODEL_IDENTIFIER_STRING);
@@ -872,8 +1004,14 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte serialized
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component comp, const fmi2ValueReference vUnknown[],
                                         size_t nUnknown, const fmi2ValueReference vKnown[],
                                         size_t nKnown, const fmi2Real dvKnown[],
-                                        fmi2Real dvUnknown[]) {
-    (void)vUnknown; (void)nUnknown; (void)vKnown; (void)nKnown; (void)dvKnown; (void)dvUnknown;
+                                        fmi2Real dvUnknown[])
+{
+    (void)vUnknown;
+    (void)nUnknown;
+    (void)vKnown;
+    (void)nKnown;
+    (void)dvKnown;
+    (void)dvUnknown;
     return unsupported(comp, "fmi2GetDirectionalDerivative");
 }
 
@@ -881,30 +1019,43 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component comp, const fmi2ValueRefer
 
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component comp, const fmi2ValueReference vr[],
                                        size_t nvr, const fmi2Integer order[],
-                                       const fmi2Real value[]) {
-    (void)vr; (void)nvr; (void)order; (void)value;
+                                       const fmi2Real value[])
+{
+    (void)vr;
+    (void)nvr;
+    (void)order;
+    (void)value;
     return unsupported(comp, "fmi2SetRealInputDerivatives");
 }
 
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component comp, const fmi2ValueReference vr[],
-                                        size_t nvr, const fmi2Integer order[],
-                                        fmi2Real value[]) {
-    (void)vr; (void)nvr; (void)order; (void)value;
+                                        size_t nvr, const fmi2Integer order[], fmi2Real value[])
+{
+    (void)vr;
+    (void)nvr;
+    (void)order;
+    (void)value;
     return unsupported(comp, "fmi2GetRealOutputDerivatives");
 }
 
 fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint,
-                      fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
+                      fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint)
+{
     Instance *c = comp;
     Layer *l = comp;
     double t = currentCommunicationPoint, h = communicationStepSize;
     (void)noSetFMUStatePriorToCurrentPoint;
-    if (c == NULL) return fmi2Error;
-    if (c->type != fmi2CoSimulation) return unsupported(comp, "fmi2DoStep (Model Exchange)");
-    if (!allowed(c, P(PHASE_STEP), "fmi2DoStep")) return fmi2Error;
+    if (c == NULL)
+        return fmi2Error;
+    if (c->type != fmi2CoSimulation)
+        return unsupported(comp, "fmi2DoStep (Model Exchange)");
+    if (!allowed(c, P(PHASE_STEP), "fmi2DoStep"))
+        return fmi2Error;
     if (!(h > 0.0) || !isfinite(h)) {
-        fmu_log(c, fmi2Discard, "%s: step size h = %g must be > 0 (step rejected, state kept at "
-                "t = %.17g)", MODEL_IDENTIFIER_STRING, h, c->time);
+        fmu_log(c, fmi2Discard,
+                "%s: step size h = %g must be > 0 (step rejected, state kept at "
+                "t = %.17g)",
+                MODEL_IDENTIFIER_STRING, h, c->time);
         return fmi2Discard;
     }
     if (!isfinite(t) || fabs(t - c->time) > TIME_TOL * fmax(1.0, fabs(t))) {
@@ -912,18 +1063,20 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint,
                 MODEL_IDENTIFIER_STRING, t, c->time);
         return fmi2Discard;
     }
-    if (c->stop_time_defined
-        && t + h > c->stop_time + TIME_TOL * fmax(1.0, fabs(c->stop_time))) {
-        fmu_log(c, fmi2Discard, "%s: step from t = %.17g by h = %.17g rejected: it ends past "
-                "the stop time %.17g of fmi2SetupExperiment", MODEL_IDENTIFIER_STRING, t, h,
-                c->stop_time);
+    if (c->stop_time_defined && t + h > c->stop_time + TIME_TOL * fmax(1.0, fabs(c->stop_time))) {
+        fmu_log(c, fmi2Discard,
+                "%s: step from t = %.17g by h = %.17g rejected: it ends past "
+                "the stop time %.17g of fmi2SetupExperiment",
+                MODEL_IDENTIFIER_STRING, t, h, c->stop_time);
         return fmi2Discard;
     }
     for (int i = 0; i < N_VARS; i++) {
         if (MODEL_VARS[i].causality == VAR_INPUT && MODEL_VARS[i].type == VAR_REAL
             && !isfinite(c->real[i])) {
-            fmu_log(c, fmi2Discard, "%s: non-finite input %s = %g at t = %.17g (step rejected, "
-                    "state kept)", MODEL_IDENTIFIER_STRING, MODEL_VARS[i].name, c->real[i], t);
+            fmu_log(c, fmi2Discard,
+                    "%s: non-finite input %s = %g at t = %.17g (step rejected, "
+                    "state kept)",
+                    MODEL_IDENTIFIER_STRING, MODEL_VARS[i].name, c->real[i], t);
             return fmi2Discard;
         }
     }
@@ -933,7 +1086,8 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint,
     fmi2Status s = model_do_step(c, h);
     if (s > fmi2Warning) {
         c->time = saved;
-        if (s == fmi2Error || s == fmi2Fatal) c->phase = PHASE_ERROR;
+        if (s == fmi2Error || s == fmi2Fatal)
+            c->phase = PHASE_ERROR;
         return s;
     }
     c->time = t + h;
@@ -946,20 +1100,27 @@ fmi2Status fmi2CancelStep(fmi2Component comp) { return unsupported(comp, "fmi2Ca
 /* A status this FMU cannot give (it never runs a step asynchronously): fmi2Discard, as FMI
  * 2.0 section 4.2.3 asks ("the information is not available"), not fmi2Error, which would
  * tell the host the instance is broken. */
-static fmi2Status unavailable(fmi2Component comp, const char *fn) {
+static fmi2Status unavailable(fmi2Component comp, const char *fn)
+{
     Instance *c = comp;
-    if (c == NULL) return fmi2Error;
-    fmu_log(c, fmi2Discard, "%s: %s: this status is not available (doStep never returns "
-            "fmi2Pending)", MODEL_IDENTIFIER_STRING, fn);
+    if (c == NULL)
+        return fmi2Error;
+    fmu_log(c, fmi2Discard,
+            "%s: %s: this status is not available (doStep never returns "
+            "fmi2Pending)",
+            MODEL_IDENTIFIER_STRING, fn);
     return fmi2Discard;
 }
 
-fmi2Status fmi2GetStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Status *value) {
-    (void)s; (void)value;
+fmi2Status fmi2GetStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Status *value)
+{
+    (void)s;
+    (void)value;
     return unavailable(comp, "fmi2GetStatus");
 }
 
-fmi2Status fmi2GetRealStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Real *value) {
+fmi2Status fmi2GetRealStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Real *value)
+{
     Instance *c = comp;
     if (c && s == fmi2LastSuccessfulTime && value) {
         *value = c->time;
@@ -968,12 +1129,15 @@ fmi2Status fmi2GetRealStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Rea
     return unavailable(comp, "fmi2GetRealStatus (other than fmi2LastSuccessfulTime)");
 }
 
-fmi2Status fmi2GetIntegerStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Integer *value) {
-    (void)s; (void)value;
+fmi2Status fmi2GetIntegerStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Integer *value)
+{
+    (void)s;
+    (void)value;
     return unavailable(comp, "fmi2GetIntegerStatus");
 }
 
-fmi2Status fmi2GetBooleanStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Boolean *value) {
+fmi2Status fmi2GetBooleanStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Boolean *value)
+{
     Instance *c = comp;
     if (c && s == fmi2Terminated && value) {
         *value = fmi2False;
@@ -982,32 +1146,42 @@ fmi2Status fmi2GetBooleanStatus(fmi2Component comp, const fmi2StatusKind s, fmi2
     return unavailable(comp, "fmi2GetBooleanStatus (other than fmi2Terminated)");
 }
 
-fmi2Status fmi2GetStringStatus(fmi2Component comp, const fmi2StatusKind s, fmi2String *value) {
-    (void)s; (void)value;
+fmi2Status fmi2GetStringStatus(fmi2Component comp, const fmi2StatusKind s, fmi2String *value)
+{
+    (void)s;
+    (void)value;
     return unavailable(comp, "fmi2GetStringStatus");
 }
 
 /* ----------------------------------------------------------------------- Model Exchange */
 
-#define ME_ONLY(c, fn) \
-    do { if ((c) == NULL) return fmi2Error; \
-         if ((c)->type != fmi2ModelExchange) return unsupported((c), fn " (Co-Simulation)"); \
+#define ME_ONLY(c, fn)                                                                             \
+    do {                                                                                           \
+        if ((c) == NULL)                                                                           \
+            return fmi2Error;                                                                      \
+        if ((c)->type != fmi2ModelExchange)                                                        \
+            return unsupported((c), fn " (Co-Simulation)");                                        \
     } while (0)
 
-fmi2Status fmi2EnterEventMode(fmi2Component comp) {
+fmi2Status fmi2EnterEventMode(fmi2Component comp)
+{
     Instance *c = comp;
     ME_ONLY(c, "fmi2EnterEventMode");
-    if (!allowed(c, P(PHASE_STEP) | P(PHASE_CONTINUOUS), "fmi2EnterEventMode")) return fmi2Error;
+    if (!allowed(c, P(PHASE_STEP) | P(PHASE_CONTINUOUS), "fmi2EnterEventMode"))
+        return fmi2Error;
     c->phase = PHASE_STEP;
     return fmi2OK;
 }
 
-fmi2Status fmi2NewDiscreteStates(fmi2Component comp, fmi2EventInfo *info) {
+fmi2Status fmi2NewDiscreteStates(fmi2Component comp, fmi2EventInfo *info)
+{
     Instance *c = comp;
     Layer *l = comp;
     ME_ONLY(c, "fmi2NewDiscreteStates");
-    if (!allowed(c, P(PHASE_STEP), "fmi2NewDiscreteStates")) return fmi2Error;
-    if (info == NULL) return unsupported(comp, "fmi2NewDiscreteStates(NULL)");
+    if (!allowed(c, P(PHASE_STEP), "fmi2NewDiscreteStates"))
+        return fmi2Error;
+    if (info == NULL)
+        return unsupported(comp, "fmi2NewDiscreteStates(NULL)");
     info->newDiscreteStatesNeeded = fmi2False;
     info->terminateSimulation = fmi2False;
     info->nominalsOfContinuousStatesChanged = fmi2False;
@@ -1033,10 +1207,12 @@ fmi2Status fmi2NewDiscreteStates(fmi2Component comp, fmi2EventInfo *info) {
     return fmi2OK;
 }
 
-fmi2Status fmi2EnterContinuousTimeMode(fmi2Component comp) {
+fmi2Status fmi2EnterContinuousTimeMode(fmi2Component comp)
+{
     Instance *c = comp;
     ME_ONLY(c, "fmi2EnterContinuousTimeMode");
-    if (!allowed(c, P(PHASE_STEP), "fmi2EnterContinuousTimeMode")) return fmi2Error;
+    if (!allowed(c, P(PHASE_STEP), "fmi2EnterContinuousTimeMode"))
+        return fmi2Error;
     c->phase = PHASE_CONTINUOUS;
     return fmi2OK;
 }
@@ -1044,22 +1220,29 @@ fmi2Status fmi2EnterContinuousTimeMode(fmi2Component comp) {
 fmi2Status fmi2CompletedIntegratorStep(fmi2Component comp,
                                        fmi2Boolean noSetFMUStatePriorToCurrentPoint,
                                        fmi2Boolean *enterEventMode,
-                                       fmi2Boolean *terminateSimulation) {
+                                       fmi2Boolean *terminateSimulation)
+{
     Instance *c = comp;
     (void)noSetFMUStatePriorToCurrentPoint;
     ME_ONLY(c, "fmi2CompletedIntegratorStep");
-    if (!allowed(c, P(PHASE_CONTINUOUS), "fmi2CompletedIntegratorStep")) return fmi2Error;
-    if (enterEventMode) *enterEventMode = fmi2False;
-    if (terminateSimulation) *terminateSimulation = fmi2False;
+    if (!allowed(c, P(PHASE_CONTINUOUS), "fmi2CompletedIntegratorStep"))
+        return fmi2Error;
+    if (enterEventMode)
+        *enterEventMode = fmi2False;
+    if (terminateSimulation)
+        *terminateSimulation = fmi2False;
     return fmi2OK;
 }
 
-fmi2Status fmi2SetTime(fmi2Component comp, fmi2Real time) {
+fmi2Status fmi2SetTime(fmi2Component comp, fmi2Real time)
+{
     Instance *c = comp;
     Layer *l = comp;
     ME_ONLY(c, "fmi2SetTime");
-    if (!allowed(c, P(PHASE_INITIALIZATION) | P(PHASE_STEP) | P(PHASE_CONTINUOUS) |
-                 P(PHASE_INSTANTIATED), "fmi2SetTime"))
+    if (!allowed(c,
+                 P(PHASE_INITIALIZATION) | P(PHASE_STEP) | P(PHASE_CONTINUOUS)
+                     | P(PHASE_INSTANTIATED),
+                 "fmi2SetTime"))
         return fmi2Error;
     if (!isfinite(time)) {
         fmu_log(c, fmi2Error, "%s: fmi2SetTime: time %g is not finite", MODEL_IDENTIFIER_STRING,
@@ -1071,25 +1254,30 @@ fmi2Status fmi2SetTime(fmi2Component comp, fmi2Real time) {
     return fmi2OK;
 }
 
-#define ME_PHASES (P(PHASE_INITIALIZATION) | P(PHASE_STEP) | P(PHASE_CONTINUOUS) | \
-                   P(PHASE_TERMINATED))
+#define ME_PHASES                                                                                  \
+    (P(PHASE_INITIALIZATION) | P(PHASE_STEP) | P(PHASE_CONTINUOUS) | P(PHASE_TERMINATED))
 
-static int check_nx(Instance *c, size_t nx, const char *fn) {
-    if (nx == (size_t)N_STATES) return 1;
+static int check_nx(Instance *c, size_t nx, const char *fn)
+{
+    if (nx == (size_t)N_STATES)
+        return 1;
     fmu_log(c, fmi2Error, "%s: %s: %zu states asked for, the FMU has %d", MODEL_IDENTIFIER_STRING,
             fn, nx, N_STATES);
     return 0;
 }
 
-fmi2Status fmi2SetContinuousStates(fmi2Component comp, const fmi2Real x[], size_t nx) {
+fmi2Status fmi2SetContinuousStates(fmi2Component comp, const fmi2Real x[], size_t nx)
+{
     Instance *c = comp;
     Layer *l = comp;
     ME_ONLY(c, "fmi2SetContinuousStates");
     if (!allowed(c, P(PHASE_STEP) | P(PHASE_CONTINUOUS), "fmi2SetContinuousStates"))
         return fmi2Error;
-    if (!check_nx(c, nx, "fmi2SetContinuousStates")) return fmi2Error;
+    if (!check_nx(c, nx, "fmi2SetContinuousStates"))
+        return fmi2Error;
 #if N_STATES > 0
-    if (x == NULL) return unsupported(comp, "fmi2SetContinuousStates(NULL)");
+    if (x == NULL)
+        return unsupported(comp, "fmi2SetContinuousStates(NULL)");
     for (size_t i = 0; i < nx; i++) {
         if (!isfinite(x[i])) {
             static const unsigned vrs[] = STATE_VRS;
@@ -1106,14 +1294,18 @@ fmi2Status fmi2SetContinuousStates(fmi2Component comp, const fmi2Real x[], size_
     return fmi2OK;
 }
 
-fmi2Status fmi2GetContinuousStates(fmi2Component comp, fmi2Real x[], size_t nx) {
+fmi2Status fmi2GetContinuousStates(fmi2Component comp, fmi2Real x[], size_t nx)
+{
     Instance *c = comp;
     ME_ONLY(c, "fmi2GetContinuousStates");
-    if (!allowed(c, ME_PHASES, "fmi2GetContinuousStates")) return fmi2Error;
-    if (!check_nx(c, nx, "fmi2GetContinuousStates")) return fmi2Error;
+    if (!allowed(c, ME_PHASES, "fmi2GetContinuousStates"))
+        return fmi2Error;
+    if (!check_nx(c, nx, "fmi2GetContinuousStates"))
+        return fmi2Error;
 #if N_STATES > 0
-    if (x == NULL) return unsupported(comp, "fmi2GetContinuousStates(NULL)");
-    refresh(c);  /* in initialization mode: the states the parameters set so far give */
+    if (x == NULL)
+        return unsupported(comp, "fmi2GetContinuousStates(NULL)");
+    refresh(c); /* in initialization mode: the states the parameters set so far give */
     model_get_states(c, x);
 #else
     (void)x;
@@ -1121,13 +1313,17 @@ fmi2Status fmi2GetContinuousStates(fmi2Component comp, fmi2Real x[], size_t nx) 
     return fmi2OK;
 }
 
-fmi2Status fmi2GetDerivatives(fmi2Component comp, fmi2Real derivatives[], size_t nx) {
+fmi2Status fmi2GetDerivatives(fmi2Component comp, fmi2Real derivatives[], size_t nx)
+{
     Instance *c = comp;
     ME_ONLY(c, "fmi2GetDerivatives");
-    if (!allowed(c, ME_PHASES, "fmi2GetDerivatives")) return fmi2Error;
-    if (!check_nx(c, nx, "fmi2GetDerivatives")) return fmi2Error;
+    if (!allowed(c, ME_PHASES, "fmi2GetDerivatives"))
+        return fmi2Error;
+    if (!check_nx(c, nx, "fmi2GetDerivatives"))
+        return fmi2Error;
 #if N_STATES > 0
-    if (derivatives == NULL) return unsupported(comp, "fmi2GetDerivatives(NULL)");
+    if (derivatives == NULL)
+        return unsupported(comp, "fmi2GetDerivatives(NULL)");
     refresh(c);
     model_derivatives(c, derivatives);
 #else
@@ -1136,21 +1332,26 @@ fmi2Status fmi2GetDerivatives(fmi2Component comp, fmi2Real derivatives[], size_t
     return fmi2OK;
 }
 
-fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component comp, fmi2Real x_nominal[],
-                                             size_t nx) {
+fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component comp, fmi2Real x_nominal[], size_t nx)
+{
     Instance *c = comp;
     ME_ONLY(c, "fmi2GetNominalsOfContinuousStates");
-    if (!allowed(c, ANY_LIVE, "fmi2GetNominalsOfContinuousStates")) return fmi2Error;
-    if (!check_nx(c, nx, "fmi2GetNominalsOfContinuousStates")) return fmi2Error;
-    for (size_t i = 0; i < nx; i++) x_nominal[i] = 1.0;
+    if (!allowed(c, ANY_LIVE, "fmi2GetNominalsOfContinuousStates"))
+        return fmi2Error;
+    if (!check_nx(c, nx, "fmi2GetNominalsOfContinuousStates"))
+        return fmi2Error;
+    for (size_t i = 0; i < nx; i++)
+        x_nominal[i] = 1.0;
     return fmi2OK;
 }
 
-fmi2Status fmi2GetEventIndicators(fmi2Component comp, fmi2Real eventIndicators[], size_t ni) {
+fmi2Status fmi2GetEventIndicators(fmi2Component comp, fmi2Real eventIndicators[], size_t ni)
+{
     Instance *c = comp;
     (void)eventIndicators;
     ME_ONLY(c, "fmi2GetEventIndicators");
-    if (!allowed(c, ME_PHASES, "fmi2GetEventIndicators")) return fmi2Error;
+    if (!allowed(c, ME_PHASES, "fmi2GetEventIndicators"))
+        return fmi2Error;
     if (ni != 0) {
         fmu_log(c, fmi2Error, "%s: fmi2GetEventIndicators: %zu asked for, the FMU has none",
                 MODEL_IDENTIFIER_STRING, ni);

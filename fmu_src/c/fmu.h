@@ -24,9 +24,9 @@ typedef struct {
     const char *name;
     VarType type;
     VarCausality causality;
-    double start_real;          /* VAR_REAL */
-    int start_integer;          /* VAR_INTEGER */
-    const char *start_string;   /* VAR_STRING */
+    double start_real;        /* VAR_REAL */
+    int start_integer;        /* VAR_INTEGER */
+    const char *start_string; /* VAR_STRING */
 } VarInfo;
 
 /* The generated table of this model (macros N_VARS, N_STATES, VR_<name>, ... and MODEL_VARS);
@@ -34,8 +34,12 @@ typedef struct {
 #include "variables.h"
 
 typedef enum {
-    PHASE_INSTANTIATED, PHASE_INITIALIZATION, PHASE_STEP /* CS stepping or ME event mode */,
-    PHASE_CONTINUOUS /* ME continuous-time mode */, PHASE_TERMINATED, PHASE_ERROR
+    PHASE_INSTANTIATED,
+    PHASE_INITIALIZATION,
+    PHASE_STEP /* CS stepping or ME event mode */,
+    PHASE_CONTINUOUS /* ME continuous-time mode */,
+    PHASE_TERMINATED,
+    PHASE_ERROR
 } Phase;
 
 /* What the layer keeps for every instance.  Values live by value reference: real[vr] for a
@@ -43,17 +47,17 @@ typedef enum {
  * a vr are unused.  The model reads parameters and inputs and writes outputs there. */
 typedef struct Instance {
     char *instance_name;
-    fmi2Type type;                      /* fmi2CoSimulation or fmi2ModelExchange */
-    fmi2CallbackFunctions cb;           /* a copy of the host's callbacks */
+    fmi2Type type;            /* fmi2CoSimulation or fmi2ModelExchange */
+    fmi2CallbackFunctions cb; /* a copy of the host's callbacks */
     fmi2Boolean logging_on;
     Phase phase;
-    double time;                        /* CS: current communication point; ME: fmi2SetTime */
+    double time; /* CS: current communication point; ME: fmi2SetTime */
     double start_time, stop_time;
     int stop_time_defined;
     double real[N_VARS];
     int integer[N_VARS];
     char *string[N_VARS];
-    void *model;                        /* the model's own state (model_new) */
+    void *model; /* the model's own state (model_new) */
 } Instance;
 
 /* ---- provided by the layer (fmi2.c), for the model file ---------------------------------- */

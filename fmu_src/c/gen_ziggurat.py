@@ -37,8 +37,9 @@ ULP_TOLERANCE = 256
 KI_TOLERANCE = 64
 
 RANDOM_C = Path(__file__).with_name("random.c")
-BEGIN = "/* BEGIN TABLES (gen_ziggurat.py) */\n"
-END = "/* END TABLES */\n"
+# the tables keep the generator's layout (.clang-format leaves them alone)
+BEGIN = "/* BEGIN TABLES (gen_ziggurat.py) */\n/* clang-format off */\n"
+END = "/* clang-format on */\n/* END TABLES */\n"
 
 
 def _f(x: float) -> float:

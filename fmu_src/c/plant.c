@@ -31,13 +31,11 @@ static const unsigned VR_ETA[NDOF] = {VR_x, VR_y, VR_z, VR_psi};
 static const unsigned VR_ETA_D[NDOF] = {VR_x_dot, VR_y_dot, VR_z_dot, VR_psi_dot};
 static const unsigned VR_ETA_DD[NDOF] = {VR_x_ddot, VR_y_ddot, VR_z_ddot, VR_psi_ddot};
 static const unsigned VR_T_APPLIED[NDOF] = {VR_Tx_applied, VR_Ty_applied, VR_Tz_applied,
-                                           VR_Tpsi_applied};
+                                            VR_Tpsi_applied};
 static const unsigned VR_Mii[NDOF] = {VR_M11, VR_M22, VR_M33, VR_M44};
 static const unsigned VR_Dii[NDOF] = {VR_D11, VR_D22, VR_D33, VR_D44};
-static const unsigned VR_Mii_AFTER[NDOF] = {VR_M11_after, VR_M22_after, VR_M33_after,
-                                           VR_M44_after};
-static const unsigned VR_Dii_AFTER[NDOF] = {VR_D11_after, VR_D22_after, VR_D33_after,
-                                           VR_D44_after};
+static const unsigned VR_Mii_AFTER[NDOF] = {VR_M11_after, VR_M22_after, VR_M33_after, VR_M44_after};
+static const unsigned VR_Dii_AFTER[NDOF] = {VR_D11_after, VR_D22_after, VR_D33_after, VR_D44_after};
 static const unsigned VR_ETA0[NDOF] = {VR_x0, VR_y0, VR_z0, VR_psi0};
 static const unsigned VR_ETA_D0[NDOF] = {VR_x_dot0, VR_y_dot0, VR_z_dot0, VR_psi_dot0};
 static const unsigned VR_T_MAX[NDOF] = {VR_T_max_x, VR_T_max_y, VR_T_max_z, VR_T_max_psi};
@@ -48,13 +46,14 @@ typedef struct {
     double T_max[NDOF];                  /* thruster limits (0: unlimited) */
     int saturates;
     double h_int;
-    double change_time;                  /* < 0: never */
-    int changed;                         /* ME: the parameters are those after change_time */
+    double change_time; /* < 0: never */
+    int changed;        /* ME: the parameters are those after change_time */
 } Plant;
 
 void *model_new(Instance *c) { return fmu_calloc(c, 1, sizeof(Plant)); }
 
-void model_free(Instance *c) {
+void model_free(Instance *c)
+{
     fmu_free(c, c->model);
     c->model = NULL;
 }
@@ -62,26 +61,39 @@ void model_free(Instance *c) {
 /* ---- parameter checks: the conditions (and order) of Plant._configure ----------------- */
 
 /* the numpy core's checks and messages, word for word (fmu_check_* of the layer) */
-static int finite_param(Instance *c, unsigned vr) {
+static int finite_param(Instance *c, unsigned vr)
+{
     return fmu_check_finite(c, MODEL_VARS[vr].name, c->real[vr]);
 }
 
-static int positive_param(Instance *c, unsigned vr) {
+static int positive_param(Instance *c, unsigned vr)
+{
     return fmu_check_positive(c, MODEL_VARS[vr].name, c->real[vr]);
 }
 
-static int non_negative_param(Instance *c, unsigned vr) {
+static int non_negative_param(Instance *c, unsigned vr)
+{
     return fmu_check_non_negative(c, MODEL_VARS[vr].name, c->real[vr]);
 }
 
-static int check_parameters(Instance *c) {
+static int check_parameters(Instance *c)
+{
     for (int i = 0; i < NDOF; i++) /* M11, D11, M22, D22, ... (PARAMETER_ORDER) */
-        if (!positive_param(c, VR_Mii[i]) || !positive_param(c, VR_Dii[i])) return 0;
-    if (!positive_param(c, VR_h_int)) return 0;
-    for (int i = 0; i < NDOF; i++) if (!finite_param(c, VR_ETA0[i])) return 0;
-    for (int i = 0; i < NDOF; i++) if (!finite_param(c, VR_ETA_D0[i])) return 0;
-    for (int i = 0; i < NDOF; i++) if (!non_negative_param(c, VR_T_MAX[i])) return 0;
-    if (!finite_param(c, VR_change_time)) return 0;
+        if (!positive_param(c, VR_Mii[i]) || !positive_param(c, VR_Dii[i]))
+            return 0;
+    if (!positive_param(c, VR_h_int))
+        return 0;
+    for (int i = 0; i < NDOF; i++)
+        if (!finite_param(c, VR_ETA0[i]))
+            return 0;
+    for (int i = 0; i < NDOF; i++)
+        if (!finite_param(c, VR_ETA_D0[i]))
+            return 0;
+    for (int i = 0; i < NDOF; i++)
+        if (!non_negative_param(c, VR_T_MAX[i]))
+            return 0;
+    if (!finite_param(c, VR_change_time))
+        return 0;
     for (int i = 0; i < NDOF; i++)
         if (!positive_param(c, VR_Mii_AFTER[i]) || !positive_param(c, VR_Dii_AFTER[i]))
             return 0;
@@ -91,17 +103,22 @@ static int check_parameters(Instance *c) {
 /* ---- the equations ---------------------------------------------------------------------- */
 
 /* sat(T)_i = min(max(T_i, -T_max_i), T_max_i) where T_max_i > 0, T_i where it is 0 */
-static double saturate(double tau, double tm) {
-    if (!(tm > 0.0)) return tau;
+static double saturate(double tau, double tm)
+{
+    if (!(tm > 0.0))
+        return tau;
     double s = tau;
-    if (-tm > s) s = -tm;   /* max(tau, -tm) */
-    if (tm < s) s = tm;     /* min(., tm) */
+    if (-tm > s)
+        s = -tm; /* max(tau, -tm) */
+    if (tm < s)
+        s = tm; /* min(., tm) */
     return s;
 }
 
 /* n RK4 steps of one DOF: p_dot = v, v_dot = a(v) = T/M - (D/M) |v - vc| (v - vc)
  * (plant.py _rk4_dof: fm = f / m, dm = d / m) */
-static void rk4_dof(double *pp, double *pv, double fm, double dm, double h, long n, double vc) {
+static void rk4_dof(double *pp, double *pv, double fm, double dm, double h, long n, double vc)
+{
     double p = *pp, v = *pv;
     double h2 = 0.5 * h, h6 = h / 6.0;
     for (long k = 0; k < n; k++) {
@@ -124,19 +141,22 @@ static void rk4_dof(double *pp, double *pv, double fm, double dm, double h, long
 }
 
 /* eta_dd_i = (f_i - D_i |r| r) / M_i, r = eta_d_i - vc_i (plant.py acceleration) */
-static double accel(double f, double v, double vc, double m, double d) {
+static double accel(double f, double v, double vc, double m, double d)
+{
     double r = v - vc;
     return (f - d * fabs(r) * r) / m;
 }
 
 /* ceil(h / h_int) equal RK4 steps (at least 1), or 0 (with a log message naming h_int) when
  * that is more than MAX_SUBSTEPS (plant.py substeps) */
-static long substeps(Instance *c, double h, double h_int) {
+static long substeps(Instance *c, double h, double h_int)
+{
     double ratio = h / h_int;
     if (!(ratio <= MAX_SUBSTEPS + 1e-9)) {
-        fmu_log(c, fmi2Discard, "AuvPlant: parameter h_int = %g s splits a %g s step into %.3g "
-                "RK4 steps, more than the limit of %d; use h_int >= %g s", h_int, h, ratio,
-                MAX_SUBSTEPS, h / MAX_SUBSTEPS);
+        fmu_log(c, fmi2Discard,
+                "AuvPlant: parameter h_int = %g s splits a %g s step into %.3g "
+                "RK4 steps, more than the limit of %d; use h_int >= %g s",
+                h_int, h, ratio, MAX_SUBSTEPS, h / MAX_SUBSTEPS);
         return 0;
     }
     double n = ceil(ratio - 1e-9);
@@ -144,10 +164,12 @@ static long substeps(Instance *c, double h, double h_int) {
 }
 
 /* the held inputs: the applied force T (saturated) and the current [vc_x vc_y vc_z 0] */
-static void held_inputs(const Instance *c, const Plant *s, double T[NDOF], double vc[NDOF]) {
+static void held_inputs(const Instance *c, const Plant *s, double T[NDOF], double vc[NDOF])
+{
     for (int i = 0; i < NDOF; i++) {
         T[i] = c->real[VR_T[i]];
-        if (s->saturates) T[i] = saturate(T[i], s->T_max[i]);
+        if (s->saturates)
+            T[i] = saturate(T[i], s->T_max[i]);
     }
     vc[0] = c->real[VR_vc_x];
     vc[1] = c->real[VR_vc_y];
@@ -155,9 +177,11 @@ static void held_inputs(const Instance *c, const Plant *s, double T[NDOF], doubl
     vc[3] = 0.0;
 }
 
-fmi2Status model_exit_initialization(Instance *c) {
+fmi2Status model_exit_initialization(Instance *c)
+{
     Plant *s = c->model;
-    if (!check_parameters(c)) return fmi2Error;
+    if (!check_parameters(c))
+        return fmi2Error;
     for (int i = 0; i < NDOF; i++) {
         s->M[i] = c->real[VR_Mii[i]];
         s->D[i] = c->real[VR_Dii[i]];
@@ -166,7 +190,9 @@ fmi2Status model_exit_initialization(Instance *c) {
         s->T_max[i] = c->real[VR_T_MAX[i]];
     }
     s->saturates = 0;
-    for (int i = 0; i < NDOF; i++) if (s->T_max[i] != 0.0) s->saturates = 1;
+    for (int i = 0; i < NDOF; i++)
+        if (s->T_max[i] != 0.0)
+            s->saturates = 1;
     s->h_int = c->real[VR_h_int];
     s->change_time = c->real[VR_change_time];
     s->changed = s->change_time >= 0.0 && c->time >= s->change_time;
@@ -181,17 +207,21 @@ fmi2Status model_exit_initialization(Instance *c) {
         c->real[VR_ETA_DD[i]] = (0.0 - D[i] * fabs(v - 0.0) * (v - 0.0)) / M[i];
         c->real[VR_T_APPLIED[i]] = 0.0;
     }
-    if (c->type == fmi2ModelExchange) model_outputs(c);
+    if (c->type == fmi2ModelExchange)
+        model_outputs(c);
     return fmi2OK;
 }
 
 static fmi2Status commit(Instance *c, double t, const double pos[NDOF], const double vel[NDOF],
-                         const double acc[NDOF], const double T[NDOF]) {
+                         const double acc[NDOF], const double T[NDOF])
+{
     for (int i = 0; i < NDOF; i++) {
         if (!isfinite(pos[i]) || !isfinite(vel[i]) || !isfinite(acc[i])) {
             char b[32];
-            fmu_log(c, fmi2Discard, "AuvPlant: state became non-finite in the step from "
-                    "t = %s (step rejected, state kept)", fmu_repr(b, t));
+            fmu_log(c, fmi2Discard,
+                    "AuvPlant: state became non-finite in the step from "
+                    "t = %s (step rejected, state kept)",
+                    fmu_repr(b, t));
             return fmi2Discard;
         }
     }
@@ -204,12 +234,14 @@ static fmi2Status commit(Instance *c, double t, const double pos[NDOF], const do
     return fmi2OK;
 }
 
-fmi2Status model_do_step(Instance *c, double h) {
+fmi2Status model_do_step(Instance *c, double h)
+{
     const Plant *s = c->model;
     double t = c->time;
     double T[NDOF], vc[NDOF], f[NDOF], pos[NDOF], vel[NDOF], acc[NDOF];
-    long n = substeps(c, h, s->h_int);  /* the whole step is bounded as a plain one */
-    if (n == 0) return fmi2Discard;
+    long n = substeps(c, h, s->h_int); /* the whole step is bounded as a plain one */
+    if (n == 0)
+        return fmi2Discard;
     held_inputs(c, s, T, vc);
     for (int i = 0; i < NDOF; i++) {
         f[i] = T[i] + c->real[VR_TE[i]];
@@ -246,22 +278,25 @@ fmi2Status model_do_step(Instance *c, double h) {
     }
     for (int k = 0; k < pieces; k++) {
         long nk = substeps(c, lengths[k], s->h_int);
-        if (nk == 0) return fmi2Discard;
+        if (nk == 0)
+            return fmi2Discard;
         for (int i = 0; i < NDOF; i++)
-            rk4_dof(&pos[i], &vel[i], f[i] / Ms[k][i], Ds[k][i] / Ms[k][i],
-                    lengths[k] / (double)nk, nk, vc[i]);
+            rk4_dof(&pos[i], &vel[i], f[i] / Ms[k][i], Ds[k][i] / Ms[k][i], lengths[k] / (double)nk,
+                    nk, vc[i]);
     }
-    for (int i = 0; i < NDOF; i++) acc[i] = accel(f[i], vel[i], vc[i], s->M_after[i],
-                                                  s->D_after[i]);
+    for (int i = 0; i < NDOF; i++)
+        acc[i] = accel(f[i], vel[i], vc[i], s->M_after[i], s->D_after[i]);
     return commit(c, t, pos, vel, acc, T);
 }
 
 /* Model Exchange: eta_dd and T*_applied of the current states and inputs (CS: the outputs
  * are those of the last step, nothing to do). */
-void model_outputs(Instance *c) {
+void model_outputs(Instance *c)
+{
     const Plant *s = c->model;
     double T[NDOF], vc[NDOF];
-    if (c->type != fmi2ModelExchange) return;
+    if (c->type != fmi2ModelExchange)
+        return;
     held_inputs(c, s, T, vc);
     const double *M = s->changed ? s->M_after : s->M;
     const double *D = s->changed ? s->D_after : s->D;
@@ -272,14 +307,19 @@ void model_outputs(Instance *c) {
     }
 }
 
-size_t model_state_size(const Instance *c) {
+size_t model_state_size(const Instance *c)
+{
     (void)c;
     return sizeof(Plant);
 }
 
-void model_state_save(const Instance *c, unsigned char *buf) { memcpy(buf, c->model, sizeof(Plant)); }
+void model_state_save(const Instance *c, unsigned char *buf)
+{
+    memcpy(buf, c->model, sizeof(Plant));
+}
 
-fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size) {
+fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
+{
     if (size != sizeof(Plant)) {
         fmu_log(c, fmi2Error, "AuvPlant: FMU state of %zu bytes, expected %zu", size,
                 sizeof(Plant));
@@ -291,14 +331,16 @@ fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size) 
 
 /* ---- Model Exchange: x = [eta, eta_d] ---------------------------------------------------- */
 
-void model_get_states(const Instance *c, double *x) {
+void model_get_states(const Instance *c, double *x)
+{
     for (int i = 0; i < NDOF; i++) {
         x[i] = c->real[VR_ETA[i]];
         x[NDOF + i] = c->real[VR_ETA_D[i]];
     }
 }
 
-void model_set_states(Instance *c, const double *x) {
+void model_set_states(Instance *c, const double *x)
+{
     for (int i = 0; i < NDOF; i++) {
         c->real[VR_ETA[i]] = x[i];
         c->real[VR_ETA_D[i]] = x[NDOF + i];
@@ -309,7 +351,8 @@ void model_set_states(Instance *c, const double *x) {
  * form and order of the Co-Simulation step's RK4 stages (rk4_dof), so that a host's RK4 with the
  * plant's h_int gives the CS plant's result bit for bit (the output x_ddot keeps the form of
  * plant.py's acceleration(), (f - D |r| r) / M, which can differ from this in the last bit). */
-void model_derivatives(Instance *c, double *dx) {
+void model_derivatives(Instance *c, double *dx)
+{
     const Plant *s = c->model;
     double T[NDOF], vc[NDOF];
     model_outputs(c);
@@ -324,12 +367,14 @@ void model_derivatives(Instance *c, double *dx) {
     }
 }
 
-double model_next_event_time(const Instance *c) {
+double model_next_event_time(const Instance *c)
+{
     const Plant *s = c->model;
     return (s->change_time >= 0.0 && !s->changed) ? s->change_time : -1.0;
 }
 
-void model_event_update(Instance *c) {
+void model_event_update(Instance *c)
+{
     Plant *s = c->model;
     if (s->change_time >= 0.0 && c->time >= s->change_time - 1e-9 * fmax(1.0, fabs(s->change_time)))
         s->changed = 1;

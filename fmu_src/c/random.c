@@ -19,7 +19,8 @@
 #define MIX_MULT_R 0x4973f715u
 #define XSHIFT 16
 
-static uint32_t hashmix(uint32_t value, uint32_t *hash_const) {
+static uint32_t hashmix(uint32_t value, uint32_t *hash_const)
+{
     value ^= *hash_const;
     *hash_const *= MULT_A;
     value *= *hash_const;
@@ -27,14 +28,16 @@ static uint32_t hashmix(uint32_t value, uint32_t *hash_const) {
     return value;
 }
 
-static uint32_t mix(uint32_t x, uint32_t y) {
+static uint32_t mix(uint32_t x, uint32_t y)
+{
     uint32_t result = MIX_MULT_L * x - MIX_MULT_R * y;
     result ^= result >> XSHIFT;
     return result;
 }
 
 /* SeedSequence(entropy).generate_state(4, uint64): the 8 uint32 words, paired little end first. */
-static void seed_sequence_state(const uint32_t *entropy, size_t n, uint64_t out[4]) {
+static void seed_sequence_state(const uint32_t *entropy, size_t n, uint64_t out[4])
+{
     uint32_t pool[POOL_SIZE];
     uint32_t hash_const = INIT_A;
     size_t i, j;
@@ -75,7 +78,8 @@ static void seed_sequence_state(const uint32_t *entropy, size_t n, uint64_t out[
 #define MULT_LO 0x4385df649fccf645ull
 
 /* (hi, lo) of the full 128-bit product of two 64-bit numbers */
-static void mul64(uint64_t x, uint64_t y, uint64_t *hi, uint64_t *lo) {
+static void mul64(uint64_t x, uint64_t y, uint64_t *hi, uint64_t *lo)
+{
     uint64_t x0 = x & 0xffffffffull, x1 = x >> 32;
     uint64_t y0 = y & 0xffffffffull, y1 = y >> 32;
     uint64_t w0 = x0 * y0;
@@ -86,7 +90,8 @@ static void mul64(uint64_t x, uint64_t y, uint64_t *hi, uint64_t *lo) {
 }
 
 /* state = state * MULT + inc (mod 2^128) */
-static void lcg_step(Rng *rng) {
+static void lcg_step(Rng *rng)
+{
     uint64_t hi, lo;
     mul64(rng->state_lo, MULT_LO, &hi, &lo);
     hi += rng->state_hi * MULT_LO + rng->state_lo * MULT_HI;
@@ -97,7 +102,8 @@ static void lcg_step(Rng *rng) {
 }
 
 /* numpy's pcg64_set_seed: pcg_setseq_128_srandom_r(state, initstate, initseq) */
-static void pcg64_set_seed(Rng *rng, const uint64_t seed[2], const uint64_t inc[2]) {
+static void pcg64_set_seed(Rng *rng, const uint64_t seed[2], const uint64_t inc[2])
+{
     uint64_t lo;
     rng->state_hi = 0;
     rng->state_lo = 0;
@@ -112,20 +118,23 @@ static void pcg64_set_seed(Rng *rng, const uint64_t seed[2], const uint64_t inc[
     rng->uinteger = 0;
 }
 
-void rng_seed_words(Rng *rng, const uint32_t *entropy, size_t n) {
+void rng_seed_words(Rng *rng, const uint32_t *entropy, size_t n)
+{
     uint64_t s[4];
     seed_sequence_state(entropy, n, s);
     pcg64_set_seed(rng, s, s + 2);
 }
 
-void rng_seed_u64(Rng *rng, uint64_t seed) {
+void rng_seed_u64(Rng *rng, uint64_t seed)
+{
     uint32_t w[2];
     w[0] = (uint32_t)(seed & 0xffffffffull);
     w[1] = (uint32_t)(seed >> 32);
     rng_seed_words(rng, w, w[1] ? 2 : 1);
 }
 
-uint64_t rng_next64(Rng *rng) {
+uint64_t rng_next64(Rng *rng)
+{
     uint64_t x;
     unsigned rot;
     lcg_step(rng);
@@ -135,12 +144,11 @@ uint64_t rng_next64(Rng *rng) {
     return (x >> rot) | (x << ((64u - rot) & 63u));
 }
 
-double rng_random(Rng *rng) {
-    return (double)(rng_next64(rng) >> 11) * (1.0 / 9007199254740992.0);
-}
+double rng_random(Rng *rng) { return (double)(rng_next64(rng) >> 11) * (1.0 / 9007199254740992.0); }
 
 /* ---- the ziggurat ------------------------------------------------------------------------ */
 /* BEGIN TABLES (gen_ziggurat.py) */
+/* clang-format off */
 static const uint64_t ki_double[256] = {
     0x000EF33D8025EF6Aull, 0x0000000000000000ull, 0x000C08BE98FBC6A8ull,
     0x000DA354FABD8142ull, 0x000E51F67EC1EEEAull, 0x000EB255E9D3F77Eull,
@@ -405,11 +413,13 @@ static const double fi_double[256] = {
     0.0055224032992509916, 0.0040379725933630236, 0.0026090727461021593,
     0.001260285930498598,
 };
+/* clang-format on */
 /* END TABLES */
 static const double ziggurat_nor_r = 3.6541528853610087963519472518;
 static const double ziggurat_nor_inv_r = 0.27366123732975827203338247596;
 
-double rng_standard_normal(Rng *rng) {
+double rng_standard_normal(Rng *rng)
+{
     for (;;) {
         uint64_t r = rng_next64(rng);
         int idx = (int)(r & 0xff);

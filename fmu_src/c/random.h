@@ -8,9 +8,9 @@
 #include <stdint.h>
 
 typedef struct {
-    uint64_t state_hi, state_lo;   /* 128-bit LCG state */
-    uint64_t inc_hi, inc_lo;       /* 128-bit increment (odd) */
-    int has_uint32;                /* numpy's buffered half of a 64-bit draw */
+    uint64_t state_hi, state_lo; /* 128-bit LCG state */
+    uint64_t inc_hi, inc_lo;     /* 128-bit increment (odd) */
+    int has_uint32;              /* numpy's buffered half of a 64-bit draw */
     uint32_t uinteger;
 } Rng;
 
@@ -20,7 +20,7 @@ typedef struct {
 void rng_seed_words(Rng *rng, const uint32_t *entropy, size_t n);
 void rng_seed_u64(Rng *rng, uint64_t seed);
 uint64_t rng_next64(Rng *rng);
-double rng_random(Rng *rng);            /* Generator.random() */
-double rng_standard_normal(Rng *rng);   /* Generator.standard_normal() */
+double rng_random(Rng *rng);          /* Generator.random() */
+double rng_standard_normal(Rng *rng); /* Generator.standard_normal() */
 
 #endif

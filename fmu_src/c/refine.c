@@ -74,8 +74,8 @@ static int worst_first(const void *pa, const void *pb)
  * column that is contiguous (the per-DOF pairs: numpy's bank[:, cols] is column major),
  * else row after row.  order, column: scratch for n. */
 void refine_unit(Sup *m, double *bank, const double *J, int keep, const int *cols, int k,
-                        const double *lo, const double *hi, unsigned unit, int pairwise,
-                        Ranked *order, double *column)
+                 const double *lo, const double *hi, unsigned unit, int pairwise, Ranked *order,
+                 double *column)
 {
     const Fixed *f = &m->f;
     size_t n = (size_t)f->n, best = argmin(J, n), n_protected = 1, count, replaced = 0;
@@ -117,7 +117,7 @@ void refine_unit(Sup *m, double *bank, const double *J, int keep, const int *col
         size_t i = order[r].index;
         if (i == best || (keep >= 0 && i == (size_t)keep))
             continue;
-        order[replaced++].index = i;    /* the replaced rows, in order (r >= replaced) */
+        order[replaced++].index = i; /* the replaced rows, in order (r >= replaced) */
     }
     {
         /* np.min of the replaced costs (nan propagates) */
@@ -132,7 +132,7 @@ void refine_unit(Sup *m, double *bank, const double *J, int keep, const int *col
     }
     shrink = (j_q > 0 && isfinite(j_q)) ? sqrt(j_best / j_q) : 1.0;
     if (!(shrink < 1.0) && shrink == shrink)
-        shrink = 1.0;   /* min(shrink, 1.0) */
+        shrink = 1.0; /* min(shrink, 1.0) */
     for (int p = 0; p < k; p++) {
         double width = hi[p] - lo[p];
         sigma[p] = clip(shrink * spread[p], 1e-9 * width, 0.5 * width);

@@ -24,32 +24,31 @@
 #include "fmu.h"
 #include "random.h"
 
-#define MAX_DELAY 100000        /* longest delay [samples] */
-#define N_MEAS 12               /* measured channels */
-#define N_OUT 16                /* outputs: the 12 channels and T*_applied */
+#define MAX_DELAY 100000 /* longest delay [samples] */
+#define N_MEAS 12        /* measured channels */
+#define N_OUT 16         /* outputs: the 12 channels and T*_applied */
 #define N_GROUPS 3
 
 /* Value references (the generated variables.h): inputs and outputs in the output order
  * (eta, eta_d, eta_dd, T*_applied), the parameters per channel and per group. */
 static const int VR_IN[N_OUT] = {
-    VR_x_true, VR_y_true, VR_z_true, VR_psi_true,
-    VR_x_dot_true, VR_y_dot_true, VR_z_dot_true, VR_psi_dot_true,
-    VR_x_ddot_true, VR_y_ddot_true, VR_z_ddot_true, VR_psi_ddot_true,
+    VR_x_true,          VR_y_true,          VR_z_true,          VR_psi_true,
+    VR_x_dot_true,      VR_y_dot_true,      VR_z_dot_true,      VR_psi_dot_true,
+    VR_x_ddot_true,     VR_y_ddot_true,     VR_z_ddot_true,     VR_psi_ddot_true,
     VR_Tx_applied_true, VR_Ty_applied_true, VR_Tz_applied_true, VR_Tpsi_applied_true};
-static const int VR_OUT[N_OUT] = {
-    VR_x, VR_y, VR_z, VR_psi, VR_x_dot, VR_y_dot, VR_z_dot, VR_psi_dot,
-    VR_x_ddot, VR_y_ddot, VR_z_ddot, VR_psi_ddot,
-    VR_Tx_applied, VR_Ty_applied, VR_Tz_applied, VR_Tpsi_applied};
-static const int VR_SIGMA[N_MEAS] = {
-    VR_sigma_x, VR_sigma_y, VR_sigma_z, VR_sigma_psi,
-    VR_sigma_x_dot, VR_sigma_y_dot, VR_sigma_z_dot, VR_sigma_psi_dot,
-    VR_sigma_x_ddot, VR_sigma_y_ddot, VR_sigma_z_ddot, VR_sigma_psi_ddot};
-static const int VR_QUANTUM[N_MEAS] = {
-    VR_quantum_x, VR_quantum_y, VR_quantum_z, VR_quantum_psi,
-    VR_quantum_x_dot, VR_quantum_y_dot, VR_quantum_z_dot, VR_quantum_psi_dot,
-    VR_quantum_x_ddot, VR_quantum_y_ddot, VR_quantum_z_ddot, VR_quantum_psi_ddot};
-static const int VR_DELAY[N_GROUPS] = {VR_delay_position, VR_delay_velocity,
-                                       VR_delay_acceleration};
+static const int VR_OUT[N_OUT] = {VR_x,          VR_y,          VR_z,          VR_psi,
+                                  VR_x_dot,      VR_y_dot,      VR_z_dot,      VR_psi_dot,
+                                  VR_x_ddot,     VR_y_ddot,     VR_z_ddot,     VR_psi_ddot,
+                                  VR_Tx_applied, VR_Ty_applied, VR_Tz_applied, VR_Tpsi_applied};
+static const int VR_SIGMA[N_MEAS] = {VR_sigma_x,      VR_sigma_y,       VR_sigma_z,
+                                     VR_sigma_psi,    VR_sigma_x_dot,   VR_sigma_y_dot,
+                                     VR_sigma_z_dot,  VR_sigma_psi_dot, VR_sigma_x_ddot,
+                                     VR_sigma_y_ddot, VR_sigma_z_ddot,  VR_sigma_psi_ddot};
+static const int VR_QUANTUM[N_MEAS] = {VR_quantum_x,      VR_quantum_y,       VR_quantum_z,
+                                       VR_quantum_psi,    VR_quantum_x_dot,   VR_quantum_y_dot,
+                                       VR_quantum_z_dot,  VR_quantum_psi_dot, VR_quantum_x_ddot,
+                                       VR_quantum_y_ddot, VR_quantum_z_ddot,  VR_quantum_psi_ddot};
+static const int VR_DELAY[N_GROUPS] = {VR_delay_position, VR_delay_velocity, VR_delay_acceleration};
 static const int VR_DROPOUT[N_GROUPS] = {VR_dropout_position, VR_dropout_velocity,
                                          VR_dropout_acceleration};
 #define NAME(vr) (MODEL_VARS[vr].name)
@@ -57,11 +56,11 @@ static const int VR_DROPOUT[N_GROUPS] = {VR_dropout_position, VR_dropout_velocit
 /* The fixed-size part of the state (the ring of past samples follows it in an FMU state). */
 typedef struct {
     int configured;
-    int depth;                  /* rows of the ring: max(max(delay), 1) */
-    int64_t k;                  /* the sample at the current time */
-    double y_prev[N_OUT];       /* y(k - 1) */
-    double draws[N_MEAS + N_GROUPS];   /* the draws of sample k */
-    Rng rng;                    /* default_rng(seed) */
+    int depth;                       /* rows of the ring: max(max(delay), 1) */
+    int64_t k;                       /* the sample at the current time */
+    double y_prev[N_OUT];            /* y(k - 1) */
+    double draws[N_MEAS + N_GROUPS]; /* the draws of sample k */
+    Rng rng;                         /* default_rng(seed) */
     /* the parameter values the instance was configured from (a state loaded into another
      * instance rebuilds from them: the layer restores the variables after the model) */
     double par_real[N_VARS];
@@ -70,14 +69,13 @@ typedef struct {
 
 typedef struct {
     SensorState s;
-    double *ring;               /* z(j) is row j % depth (N_OUT values a row) */
+    double *ring; /* z(j) is row j % depth (N_OUT values a row) */
     double sigma[N_MEAS], quantum[N_MEAS], dropout[N_GROUPS];
     int delay[N_GROUPS], any_delay;
-    int group[N_OUT];           /* the group of each output; T*_applied: acceleration */
+    int group[N_OUT]; /* the group of each output; T*_applied: acceleration */
 } SensorModel;
 
 /* ---------------------------------------------------------------------------------------- */
-
 
 /* Q(v) = q floor(v / q + 1/2): v rounded half up to a multiple of q (q = 0: v). */
 static double quantise(double v, double q)
@@ -208,7 +206,7 @@ static void measure(const Instance *c, const SensorModel *m, double *z, double *
             delayed[g] = z;
         else if (k >= d)
             delayed[g] = m->ring + ((k - d) % rows) * N_OUT;
-        else  /* z(0), the first sample (k = 0: this one) */
+        else /* z(0), the first sample (k = 0: this one) */
             delayed[g] = k ? m->ring : z;
         lost[g] = k > 0 && n[N_MEAS + g] < m->dropout[g];
     }
@@ -256,8 +254,10 @@ fmi2Status model_do_step(Instance *c, double h)
     put_outputs(c, y);
     for (int i = 0; i < N_OUT; i++)
         if (!isfinite(y[i])) {
-            fmu_log(c, fmi2Discard, "Sensor: non-finite %s at t = %s; the step would commit a "
-                    "non-finite state (step rejected)", NAME(VR_OUT[i]), fmu_repr(b, c->time));
+            fmu_log(c, fmi2Discard,
+                    "Sensor: non-finite %s at t = %s; the step would commit a "
+                    "non-finite state (step rejected)",
+                    NAME(VR_OUT[i]), fmu_repr(b, c->time));
             return fmi2Discard;
         }
     if (m->any_delay)
@@ -281,8 +281,7 @@ void model_state_save(const Instance *c, unsigned char *buf)
     const SensorModel *m = c->model;
     memcpy(buf, &m->s, sizeof(SensorState));
     if (m->s.configured)
-        memcpy(buf + sizeof(SensorState), m->ring,
-               (size_t)m->s.depth * N_OUT * sizeof(double));
+        memcpy(buf + sizeof(SensorState), m->ring, (size_t)m->s.depth * N_OUT * sizeof(double));
 }
 
 fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
@@ -309,8 +308,10 @@ fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
     if (!configure(c, m, s.par_real, s.par_int))
         return fmi2Error;
     if (m->s.depth != s.depth) {
-        fmu_log(c, fmi2Error, "Sensor: FMU state with a ring of %d rows rejected (the delays "
-                "give %d)", s.depth, m->s.depth);
+        fmu_log(c, fmi2Error,
+                "Sensor: FMU state with a ring of %d rows rejected (the delays "
+                "give %d)",
+                s.depth, m->s.depth);
         return fmi2Error;
     }
     m->s = s;

@@ -50,16 +50,14 @@
 #include "supervisor_internal.h"
 #include "random.h"
 
-const char *const PARAMETER_ORDER[N_PAR] = {"M11", "D11", "M22", "D22",
-                                            "M33", "D33", "M44", "D44"};
+const char *const PARAMETER_ORDER[N_PAR] = {"M11", "D11", "M22", "D22", "M33", "D33", "M44", "D44"};
 const int M_COL[4] = {0, 2, 4, 6};
 const int D_COL[4] = {1, 3, 5, 7};
 /* value references of the bounds, PARAMETER_ORDER: (min, max) */
-static const int BOUND_VR[N_PAR][2] = {
-    {VR_M11_min, VR_M11_max}, {VR_D11_min, VR_D11_max}, {VR_M22_min, VR_M22_max},
-    {VR_D22_min, VR_D22_max}, {VR_M33_min, VR_M33_max}, {VR_D33_min, VR_D33_max},
-    {VR_M44_min, VR_M44_max}, {VR_D44_min, VR_D44_max}};
-
+static const int BOUND_VR[N_PAR][2] = {{VR_M11_min, VR_M11_max}, {VR_D11_min, VR_D11_max},
+                                       {VR_M22_min, VR_M22_max}, {VR_D22_min, VR_D22_max},
+                                       {VR_M33_min, VR_M33_max}, {VR_D33_min, VR_D33_max},
+                                       {VR_M44_min, VR_M44_max}, {VR_D44_min, VR_D44_max}};
 
 /* the size of I and q (doubles) */
 static size_t integral_size(const Fixed *f)
@@ -69,14 +67,13 @@ static size_t integral_size(const Fixed *f)
 
 /* ---------------------------------------------------------------------------- messages */
 
-
 /* an Integer parameter in lo..hi (hi < lo: no upper bound) */
 static int check_whole(Instance *c, const char *name, int v, int lo, int hi)
 {
     if (v < lo || (hi >= lo && v > hi)) {
         if (hi >= lo)
-            fmu_log(c, fmi2Error, "parameter %s must be an integer in %d..%d, got %d", name, lo,
-                    hi, v);
+            fmu_log(c, fmi2Error, "parameter %s must be an integer in %d..%d, got %d", name, lo, hi,
+                    v);
         else
             fmu_log(c, fmi2Error, "parameter %s must be an integer >= %d, got %d", name, lo, v);
         return 0;
@@ -88,9 +85,9 @@ static int check_whole(Instance *c, const char *name, int v, int lo, int hi)
 
 static void free_arrays(Instance *c, Sup *m)
 {
-    double **arrays[] = {&m->bank, &m->Mh, &m->Dh, &m->a, &m->b, &m->I, &m->q, &m->I_new,
-                         &m->q_new, &m->J, &m->J_dof, &m->alt_bank, &m->alt_Mh, &m->alt_Dh,
-                         &m->alt_a, &m->alt_b, &m->column};
+    double **arrays[] = {&m->bank,   &m->Mh,     &m->Dh,    &m->a,     &m->b,     &m->I,
+                         &m->q,      &m->I_new,  &m->q_new, &m->J,     &m->J_dof, &m->alt_bank,
+                         &m->alt_Mh, &m->alt_Dh, &m->alt_a, &m->alt_b, &m->column};
     for (size_t k = 0; k < sizeof arrays / sizeof arrays[0]; k++) {
         fmu_free(c, *arrays[k]);
         *arrays[k] = NULL;
@@ -126,17 +123,18 @@ int alloc_arrays(Instance *c, Sup *m, size_t n)
         m->column = fmu_calloc(c, n, sizeof(double));
         m->order = fmu_calloc(c, n, sizeof(struct Ranked));
         if (!m->alt_bank || !m->alt_Mh || !m->alt_Dh || !m->alt_a || !m->alt_b || !m->column
-            || !m->order)
-        {
-            fmu_free(c, m->J);  /* reported below */
+            || !m->order) {
+            fmu_free(c, m->J); /* reported below */
             m->J = NULL;
         }
     }
-    if (!m->bank || !m->Mh || !m->Dh || !m->a || !m->b || !m->I || !m->q || !m->I_new
-        || !m->q_new || !m->J || !m->J_dof) {
+    if (!m->bank || !m->Mh || !m->Dh || !m->a || !m->b || !m->I || !m->q || !m->I_new || !m->q_new
+        || !m->J || !m->J_dof) {
         free_arrays(c, m);
-        fmu_log(c, fmi2Error, "UnfalsifiedSupervisor: out of memory for a bank of %llu "
-                "candidates", (unsigned long long)n);
+        fmu_log(c, fmi2Error,
+                "UnfalsifiedSupervisor: out of memory for a bank of %llu "
+                "candidates",
+                (unsigned long long)n);
         return 0;
     }
     return 1;
@@ -180,8 +178,8 @@ static void expm3(const double a[3][3], double out[3][3])
     for (int k = 1; k < 20; k++) {
         for (int i = 0; i < 3; i++)
             for (int j = 0; j < 3; j++)
-                tmp[i][j] = (term[i][0] * x[0][j] + term[i][1] * x[1][j] + term[i][2] * x[2][j])
-                            / k;
+                tmp[i][j] =
+                    (term[i][0] * x[0][j] + term[i][1] * x[1][j] + term[i][2] * x[2][j]) / k;
         for (int i = 0; i < 3; i++)
             for (int j = 0; j < 3; j++) {
                 term[i][j] = tmp[i][j];
@@ -259,12 +257,12 @@ static double rounding_floor(const Fixed *f, double s_cur, double ir_cur, double
 
 /* Supervisor._switch_row: hysteresis switching among bank rows on the costs J (n) of the
  * DOFs d0..d1-1; with Gram matrices (G) a switch must also beat the rounding floor. */
-static int switch_row(const Sup *m, const double G[4][16], int current, const double *J,
-                      int d0, int d1, int best)
+static int switch_row(const Sup *m, const double G[4][16], int current, const double *J, int d0,
+                      int d1, int best)
 {
     const Fixed *f = &m->f;
     int new = hysteresis_switch(current, J, f->hysteresis, best);
-    double sum[2][2] = {{0.0, 0.0}, {0.0, 0.0}};  /* per (cur, new): (S, Ir) */
+    double sum[2][2] = {{0.0, 0.0}, {0.0, 0.0}}; /* per (cur, new): (S, Ir) */
     if (new == current || G == NULL)
         return new;
     for (int k = 0; k < 2; k++) {
@@ -277,16 +275,16 @@ static int switch_row(const Sup *m, const double G[4][16], int current, const do
         }
     }
     return J[current] > (1.0 + f->hysteresis) * J[new]
-                        + rounding_floor(f, sum[0][0], sum[0][1], sum[1][0], sum[1][1])
-               ? new : current;
+                            + rounding_floor(f, sum[0][0], sum[0][1], sum[1][0], sum[1][1])
+               ? new
+               : current;
 }
 
 /* Supervisor._refine_due, at the current communication point c->time */
 static int refine_due(const Instance *c, const Fixed *f)
 {
     double P = f->refine_period;
-    return P > 0 && f->started
-           && c->time >= f->t_start + (f->n_refinements + 1) * P - 1e-9 * P;
+    return P > 0 && f->started && c->time >= f->t_start + (f->n_refinements + 1) * P - 1e-9 * P;
 }
 
 /* exchange the committed bank arrays with the alternative ones */
@@ -310,8 +308,8 @@ static void refine_bank(Sup *m, const Pending *p, const double *Ie, const double
     if (f->selection == 0) {
         static const int all[N_PAR] = {0, 1, 2, 3, 4, 5, 6, 7};
         joint_costs(f, Ie, Ir, p->IT, m->J);
-        refine_unit(m, m->alt_bank, m->J, f->loop_rows[0], all, N_PAR, f->lo, f->hi, 0, 0,
-                    m->order, m->column);
+        refine_unit(m, m->alt_bank, m->J, f->loop_rows[0], all, N_PAR, f->lo, f->hi, 0, 0, m->order,
+                    m->column);
     } else {
         for (int d = 0; d < 4; d++) {
             int cols[2];
@@ -329,14 +327,13 @@ static void refine_bank(Sup *m, const Pending *p, const double *Ie, const double
         }
     }
     swap_bank(m);
-    bank_arrays(m);             /* Mh, Dh, a, b of the refined bank */
+    bank_arrays(m); /* Mh, Dh, a, b of the refined bank */
     swap_bank(m);
 }
 
 /* Supervisor._continuous: the box minimiser per DOF as the challenger, switched in under
  * hysteresis (rows -1 where a DOF runs a continuous candidate) */
-static void continuous_select(const Sup *m, const Pending *p, int rows[4], double M[4],
-                              double D[4])
+static void continuous_select(const Sup *m, const Pending *p, int rows[4], double M[4], double D[4])
 {
     const Fixed *f = &m->f;
     double ch[4][2], cur[4][3], nw[4][3], factor = 1.0 + f->hysteresis;
@@ -345,8 +342,8 @@ static void continuous_select(const Sup *m, const Pending *p, int rows[4], doubl
         double A[3][3], B[3][3];
         int cm = M_COL[d], cd = D_COL[d];
         ratio_matrices(p->G[d], p->IT_dof[d], f->alpha, f->rho, A, B);
-        box_minimum((const double (*)[3])A, (const double (*)[3])B, f->lo[cm], f->hi[cm],
-                    f->lo[cd], f->hi[cd], &ch[d][0], &ch[d][1]);
+        box_minimum((const double (*)[3])A, (const double (*)[3])B, f->lo[cm], f->hi[cm], f->lo[cd],
+                    f->hi[cd], &ch[d][0], &ch[d][1]);
         candidate_forms(p->G[d], 1.0 / f->loop_M[d], -f->loop_D[d] / f->loop_M[d], cur[d]);
         candidate_forms(p->G[d], 1.0 / ch[d][0], -ch[d][1] / ch[d][0], nw[d]);
     }
@@ -356,8 +353,8 @@ static void continuous_select(const Sup *m, const Pending *p, int rows[4], doubl
             double j_cur = (cur[d][0] + aIT) / (cur[d][1] + f->rho);
             double j_new = (nw[d][0] + aIT) / (nw[d][1] + f->rho);
             sw[d] = j_cur > factor * j_new
-                    && j_cur > factor * j_new + rounding_floor(f, cur[d][2], cur[d][1], nw[d][2],
-                                                               nw[d][1]);
+                    && j_cur > factor * j_new
+                                   + rounding_floor(f, cur[d][2], cur[d][1], nw[d][2], nw[d][1]);
         }
     } else {
         double sums[2][3] = {{0.0, 0.0, 0.0}, {0.0, 0.0, 0.0}}, j_cur, j_new;
@@ -370,8 +367,8 @@ static void continuous_select(const Sup *m, const Pending *p, int rows[4], doubl
         j_cur = (sums[0][0] + f->alpha * p->IT) / (sums[0][1] + f->rho);
         j_new = (sums[1][0] + f->alpha * p->IT) / (sums[1][1] + f->rho);
         on = j_cur > factor * j_new
-             && j_cur > factor * j_new + rounding_floor(f, sums[0][2], sums[0][1], sums[1][2],
-                                                        sums[1][1]);
+             && j_cur > factor * j_new
+                            + rounding_floor(f, sums[0][2], sums[0][1], sums[1][2], sums[1][1]);
         for (int d = 0; d < 4; d++)
             sw[d] = on;
     }
@@ -384,14 +381,14 @@ static void continuous_select(const Sup *m, const Pending *p, int rows[4], doubl
 
 /* Supervisor._pending_modes: per-DOF
  * selection and/or the Gram matrices.  F: the filtered channels (3 x 4). */
-static void pending_modes(const Instance *c, Sup *m, Pending *p, const double *force,
-                          double h, double delta, double w_T)
+static void pending_modes(const Instance *c, Sup *m, Pending *p, const double *force, double h,
+                          double delta, double w_T)
 {
     const Fixed *f = &m->f;
     const double *eta = c->real + VR_x;
     const double *F0 = p->Zs[0], *F1 = p->Zs[0] + 4, *F2 = p->Zs[0] + 8;
     size_t n = (size_t)f->n;
-    double *Ie = m->I_new, *Ir = m->I_new + 4 * n;      /* (4, n) each */
+    double *Ie = m->I_new, *Ir = m->I_new + 4 * n; /* (4, n) each */
     const double half_h = 0.5 * h;
     p->refined = 0;
     for (int d = 0; d < 4; d++)
@@ -409,15 +406,15 @@ static void pending_modes(const Instance *c, Sup *m, Pending *p, const double *f
                     double gg = g[j] * g[k];
                     int at = 4 * j + k;
                     p->gg[d][at] = gg;
-                    p->G[d][at] = f->started ? fading_integral(f->G[d][at], f->gg[d][at], gg,
-                                                               half_h, delta)
-                                             : f->G[d][at];
+                    p->G[d][at] =
+                        f->started ? fading_integral(f->G[d][at], f->gg[d][at], gg, half_h, delta)
+                                   : f->G[d][at];
                 }
         }
         quadratic_forms(m, (const double (*)[16])p->G, Ie, Ir);
         if (refine_due(c, f)) {
             refine_bank(m, p, Ie, Ir);
-            swap_bank(m);       /* the rest of this update runs on the refined bank */
+            swap_bank(m); /* the rest of this update runs on the refined bank */
             quadratic_forms(m, (const double (*)[16])p->G, Ie, Ir);
             p->refined = 1;
         }
@@ -455,7 +452,7 @@ static void pending_modes(const Instance *c, Sup *m, Pending *p, const double *f
         /* Supervisor._select */
         const double (*G)[16] = f->cost_form ? (const double (*)[16])p->G : NULL;
         if (f->continuous) {
-            if (!f->started) {  /* no data yet: the first candidate stays */
+            if (!f->started) { /* no data yet: the first candidate stays */
                 for (int d = 0; d < 4; d++) {
                     p->rows[d] = f->loop_rows[d];
                     p->M[d] = f->loop_M[d];
@@ -468,8 +465,8 @@ static void pending_modes(const Instance *c, Sup *m, Pending *p, const double *f
             if (f->selection) {
                 for (int d = 0; d < 4; d++) {
                     const double *Jd = m->J_dof + d * n;
-                    p->rows[d] = switch_row(m, G, f->loop_rows[d], Jd, d, d + 1,
-                                            (int)argmin(Jd, n));
+                    p->rows[d] =
+                        switch_row(m, G, f->loop_rows[d], Jd, d, d + 1, (int)argmin(Jd, n));
                 }
             } else {
                 int r = switch_row(m, G, f->loop_rows[0], m->J, 0, 4, p->best);
@@ -507,12 +504,12 @@ static void pending_modes(const Instance *c, Sup *m, Pending *p, const double *f
     }
     p->changed = 0;
     for (int d = 0; d < 4; d++)
-        p->changed |= p->rows[d] != f->loop_rows[d] || p->M[d] != f->loop_M[d]
-                      || p->D[d] != f->loop_D[d];
+        p->changed |=
+            p->rows[d] != f->loop_rows[d] || p->M[d] != f->loop_M[d] || p->D[d] != f->loop_D[d];
     p->selected = f->selection == 0 && p->rows[0] >= 0 ? p->rows[0] : -1;
     force_of(c, m, p->M, p->D, p->T);
     if (p->refined)
-        swap_bank(m);           /* the committed bank stays until the step commits */
+        swap_bank(m); /* the committed bank stays until the step commits */
 }
 
 /* The update from the committed state to the current inputs (Supervisor._pending and
@@ -545,10 +542,10 @@ static void pending(const Instance *c, Sup *m, Pending *p)
          * measured with the OpenBLAS of numpy's wheels) evaluates each 2-term product as
          * fma(Ad_i1, Zs_1j, Ad_i0 Zs_0j): the same here (fma is exact rounding on any host) */
         for (int j = 0; j < 12; j++) {
-            p->Zs[0][j] = fma(m->Ad[0][1], f->Zs[1][j], m->Ad[0][0] * f->Zs[0][j])
-                          + m->Bd[0] * ch[j];
-            p->Zs[1][j] = fma(m->Ad[1][1], f->Zs[1][j], m->Ad[1][0] * f->Zs[0][j])
-                          + m->Bd[1] * ch[j];
+            p->Zs[0][j] =
+                fma(m->Ad[0][1], f->Zs[1][j], m->Ad[0][0] * f->Zs[0][j]) + m->Bd[0] * ch[j];
+            p->Zs[1][j] =
+                fma(m->Ad[1][1], f->Zs[1][j], m->Ad[1][0] * f->Zs[0][j]) + m->Bd[1] * ch[j];
         }
         if (f->forgetting == 0.0) {
             delta = 1.0;
@@ -565,7 +562,7 @@ static void pending(const Instance *c, Sup *m, Pending *p)
             p->IT = f->IT + h * ff;
         else
             p->IT = delta * f->IT + w_T * ff;
-    } else {  /* t0: r(0) = eta(0), r_d(0) = eta_d(0), all integrals zero */
+    } else { /* t0: r(0) = eta(0), r_d(0) = eta_d(0), all integrals zero */
         memcpy(p->Zs, f->Zs, sizeof p->Zs);
         p->IT = f->IT;
     }
@@ -641,10 +638,7 @@ static void write_outputs(Instance *c, Sup *m, const Pending *p)
 
 /* ------------------------------------------------------------------------ the contract */
 
-void *model_new(Instance *c)
-{
-    return fmu_calloc(c, 1, sizeof(Sup));
-}
+void *model_new(Instance *c) { return fmu_calloc(c, 1, sizeof(Sup)); }
 
 void model_free(Instance *c)
 {
@@ -674,7 +668,8 @@ static int seed_and_bounds(Instance *c, double lo[N_PAR], double hi[N_PAR])
         hi[p] = r[BOUND_VR[p][1]];
         if (lo[p] > hi[p]) {
             fmu_log(c, fmi2Error, "bounds of %s: %s_min = %s > %s_max = %s", PARAMETER_ORDER[p],
-                    PARAMETER_ORDER[p], fmu_repr(b, lo[p]), PARAMETER_ORDER[p], fmu_repr(b2, hi[p]));
+                    PARAMETER_ORDER[p], fmu_repr(b, lo[p]), PARAMETER_ORDER[p],
+                    fmu_repr(b2, hi[p]));
             return 0;
         }
     }
@@ -691,8 +686,8 @@ static int configure(Instance *c, Sup *m)
     char b[40];
     double lo[N_PAR], hi[N_PAR];
     int need_bounds, mode_bounds;
-    if (!fmu_check_positive(c, "Lambda1", r[VR_Lambda1]) || !fmu_check_positive(c, "Lambda2",
-                                                                         r[VR_Lambda2]))
+    if (!fmu_check_positive(c, "Lambda1", r[VR_Lambda1])
+        || !fmu_check_positive(c, "Lambda2", r[VR_Lambda2]))
         return 0;
     if (!fmu_check_finite(c, "alpha", r[VR_alpha]))
         return 0;
@@ -700,7 +695,8 @@ static int configure(Instance *c, Sup *m)
         fmu_log(c, fmi2Error, "parameter alpha must be >= 0, got %s", fmu_repr(b, r[VR_alpha]));
         return 0;
     }
-    if (!fmu_check_positive(c, "rho", r[VR_rho]) || !fmu_check_finite(c, "hysteresis", r[VR_hysteresis]))
+    if (!fmu_check_positive(c, "rho", r[VR_rho])
+        || !fmu_check_finite(c, "hysteresis", r[VR_hysteresis]))
         return 0;
     if (r[VR_hysteresis] < 0) {
         fmu_log(c, fmi2Error, "parameter hysteresis must be >= 0, got %s",
@@ -728,12 +724,14 @@ static int configure(Instance *c, Sup *m)
         return 0;
     }
     if (r[VR_refine_period] > 0 && !in[VR_cost_form]) {
-        fmu_log(c, fmi2Error, "parameter refine_period: needs cost_form = 1 (the costs of "
+        fmu_log(c, fmi2Error,
+                "parameter refine_period: needs cost_form = 1 (the costs of "
                 "candidates without a history come from the Gram matrices)");
         return 0;
     }
     if (in[VR_continuous] && !in[VR_cost_form]) {
-        fmu_log(c, fmi2Error, "parameter continuous: needs cost_form = 1 (the costs of "
+        fmu_log(c, fmi2Error,
+                "parameter continuous: needs cost_form = 1 (the costs of "
                 "candidates without a history come from the Gram matrices)");
         return 0;
     }
@@ -850,7 +848,8 @@ fmi2Status model_do_step(Instance *c, double h)
     /* the step would commit a non-finite state: refuse it (the core's check of its outputs) */
     for (int vr = VR_Tx; vr <= VR_e_fict_selected; vr++)
         if (MODEL_VARS[vr].type == VAR_REAL && !isfinite(c->real[vr])) {
-            fmu_log(c, fmi2Discard, "UnfalsifiedSupervisor: non-finite %s at t = %.17g; the step "
+            fmu_log(c, fmi2Discard,
+                    "UnfalsifiedSupervisor: non-finite %s at t = %.17g; the step "
                     "would commit a non-finite state (step rejected, state kept at t = %.17g)",
                     MODEL_VARS[vr].name, c->time, c->time);
             return fmi2Discard;
@@ -906,8 +905,8 @@ fmi2Status model_do_step(Instance *c, double h)
 static size_t state_size(const Fixed *f)
 {
     size_t n = f->configured ? (size_t)f->n : 0;
-    return sizeof(Fixed) + (n * N_PAR + (f->configured ? 2 * integral_size(f) : 0))
-                           * sizeof(double);
+    return sizeof(Fixed)
+           + (n * N_PAR + (f->configured ? 2 * integral_size(f) : 0)) * sizeof(double);
 }
 
 size_t model_state_size(const Instance *c)
@@ -937,20 +936,25 @@ fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
     Fixed f;
     size_t n, ni;
     if (size < sizeof(Fixed)) {
-        fmu_log(c, fmi2Error, "UnfalsifiedSupervisor: FMU state of %llu bytes rejected (too "
-                "short)", (unsigned long long)size);
+        fmu_log(c, fmi2Error,
+                "UnfalsifiedSupervisor: FMU state of %llu bytes rejected (too "
+                "short)",
+                (unsigned long long)size);
         return fmi2Error;
     }
     memcpy(&f, buf, sizeof f);
-    if (f.configured && (f.n < 1 || f.n > MAX_CANDIDATES || (f.selection & ~1)
-                         || (f.cost_form & ~1))) {
-        fmu_log(c, fmi2Error, "UnfalsifiedSupervisor: FMU state rejected (not a state of this "
+    if (f.configured
+        && (f.n < 1 || f.n > MAX_CANDIDATES || (f.selection & ~1) || (f.cost_form & ~1))) {
+        fmu_log(c, fmi2Error,
+                "UnfalsifiedSupervisor: FMU state rejected (not a state of this "
                 "model)");
         return fmi2Error;
     }
     if (size != state_size(&f)) {
-        fmu_log(c, fmi2Error, "UnfalsifiedSupervisor: FMU state of %llu bytes rejected "
-                "(expected %llu)", (unsigned long long)size, (unsigned long long)state_size(&f));
+        fmu_log(c, fmi2Error,
+                "UnfalsifiedSupervisor: FMU state of %llu bytes rejected "
+                "(expected %llu)",
+                (unsigned long long)size, (unsigned long long)state_size(&f));
         return fmi2Error;
     }
     n = f.configured ? (size_t)f.n : 0;
@@ -978,4 +982,3 @@ fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
         bank_arrays(m);
     return fmi2OK;
 }
-

@@ -32,19 +32,18 @@ typedef struct Ranked {
     size_t index;
 } Ranked;
 
-
 /* The state an FMU state saves, besides the arrays (flat). */
 typedef struct {
     int configured;
-    int n;                      /* bank size */
+    int n; /* bank size */
     /* configuration (a state loaded into another instance carries its own) */
     double lambda1, lambda2, alpha, rho, hysteresis, forgetting;
     int measured_force, selection, cost_form;
     /* committed state */
-    double Zs[2][12];           /* [F; F_dot] of the channels T, |v| v, eta_dd (4 each) */
-    double IT;                  /* int |T|^2 */
+    double Zs[2][12]; /* [F; F_dot] of the channels T, |v| v, eta_dd (4 each) */
+    double IT;        /* int |T|^2 */
     double T_prev[4];
-    double vc_prev[3];          /* the known current read at the last point */
+    double vc_prev[3]; /* the known current read at the last point */
     int selected, n_switches, started;
     double h_last, t_start;
     /* beyond the paper: the candidate in the loop per DOF (bank row, Mh, Dh), int T_d^2,
@@ -119,12 +118,12 @@ void ratio_matrices(const double *G, double IT, double alpha, double rho, double
 /* ---- refine.c ---------------------------------------------------------------------------- */
 
 void refine_unit(Sup *m, double *bank, const double *J, int keep, const int *cols, int k,
-                 const double *lo, const double *hi, unsigned unit, int pairwise,
-                 Ranked *order, double *column);
+                 const double *lo, const double *hi, unsigned unit, int pairwise, Ranked *order,
+                 double *column);
 
 /* ---- boxmin.c ---------------------------------------------------------------------------- */
 
-void box_minimum(const double A[3][3], const double B[3][3], double m_lo, double m_hi,
-                 double d_lo, double d_hi, double *M, double *D);
+void box_minimum(const double A[3][3], const double B[3][3], double m_lo, double m_hi, double d_lo,
+                 double d_hi, double *M, double *D);
 
 #endif

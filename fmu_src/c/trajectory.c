@@ -18,23 +18,28 @@ typedef struct {
 
 void *model_new(Instance *c) { return fmu_calloc(c, 1, sizeof(Trajectory)); }
 
-void model_free(Instance *c) {
+void model_free(Instance *c)
+{
     fmu_free(c, c->model);
     c->model = NULL;
 }
 
 /* the numpy core's checks and messages, word for word (fmu_check_* of the layer) */
-static int finite_param(Instance *c, unsigned vr) {
+static int finite_param(Instance *c, unsigned vr)
+{
     return fmu_check_finite(c, MODEL_VARS[vr].name, c->real[vr]);
 }
 
-fmi2Status model_exit_initialization(Instance *c) {
+fmi2Status model_exit_initialization(Instance *c)
+{
     Trajectory *s = c->model;
     /* the checks of Trajectory._configure, in its order */
-    if (!fmu_check_positive(c, "radius", c->real[VR_radius])) return fmi2Error;
+    if (!fmu_check_positive(c, "radius", c->real[VR_radius]))
+        return fmi2Error;
     static const unsigned finite[] = {VR_omega, VR_x_center, VR_y_center, VR_depth, VR_heading};
     for (size_t i = 0; i < sizeof finite / sizeof finite[0]; i++)
-        if (!finite_param(c, finite[i])) return fmi2Error;
+        if (!finite_param(c, finite[i]))
+            return fmi2Error;
     s->radius = c->real[VR_radius];
     s->omega = c->real[VR_omega];
     s->x_center = c->real[VR_x_center];
@@ -45,7 +50,8 @@ fmi2Status model_exit_initialization(Instance *c) {
     return fmi2OK;
 }
 
-void model_outputs(Instance *c) {
+void model_outputs(Instance *c)
+{
     const Trajectory *s = c->model;
     double w = s->omega, r = s->radius;
     double sn = sin(w * c->time), cs = cos(w * c->time);
@@ -64,24 +70,28 @@ void model_outputs(Instance *c) {
     y[VR_psi_des_ddot] = 0.0;
 }
 
-fmi2Status model_do_step(Instance *c, double h) {
+fmi2Status model_do_step(Instance *c, double h)
+{
     double t = c->time;
-    c->time = t + h;  /* the outputs at the end of the step (the time the layer sets next) */
+    c->time = t + h; /* the outputs at the end of the step (the time the layer sets next) */
     model_outputs(c);
     c->time = t;
     return fmi2OK;
 }
 
-size_t model_state_size(const Instance *c) {
+size_t model_state_size(const Instance *c)
+{
     (void)c;
     return sizeof(Trajectory);
 }
 
-void model_state_save(const Instance *c, unsigned char *buf) {
+void model_state_save(const Instance *c, unsigned char *buf)
+{
     memcpy(buf, c->model, sizeof(Trajectory));
 }
 
-fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size) {
+fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
+{
     if (size != sizeof(Trajectory)) {
         fmu_log(c, fmi2Error, "ReferenceTrajectory: FMU state of %zu bytes, expected %zu", size,
                 sizeof(Trajectory));
@@ -92,8 +102,24 @@ fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size) 
 }
 
 /* Model Exchange: no continuous states, no events */
-void model_get_states(const Instance *c, double *x) { (void)c; (void)x; }
-void model_set_states(Instance *c, const double *x) { (void)c; (void)x; }
-void model_derivatives(Instance *c, double *dx) { (void)c; (void)dx; }
-double model_next_event_time(const Instance *c) { (void)c; return -1.0; }
+void model_get_states(const Instance *c, double *x)
+{
+    (void)c;
+    (void)x;
+}
+void model_set_states(Instance *c, const double *x)
+{
+    (void)c;
+    (void)x;
+}
+void model_derivatives(Instance *c, double *dx)
+{
+    (void)c;
+    (void)dx;
+}
+double model_next_event_time(const Instance *c)
+{
+    (void)c;
+    return -1.0;
+}
 void model_event_update(Instance *c) { (void)c; }
