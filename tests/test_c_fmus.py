@@ -299,7 +299,9 @@ def test_me_model_structure_declares_states_derivatives_and_feedthrough(c_fmus):
         root = ET.fromstring(zipfile.ZipFile(c_fmus[m]).read("modelDescription.xml"))
         for iface in ("ModelExchange", "CoSimulation"):
             files = [f.get("name") for f in root.find(iface).find("SourceFiles")]
-            assert files[0] == "fmi2.c" and len(files) == 2
+            # the layer, the model file and its generated parameter checks
+            assert files == ["fmi2.c", {"AuvPlant": "plant.c"}.get(m, "trajectory.c"),
+                             "checks.c"]
 
 
 def test_me_time_event_at_change_time(c_fmus, unzipped):

@@ -43,7 +43,6 @@ static const int VR_MAX[N_PAR] = {VR_M11_max, VR_D11_max, VR_M22_max, VR_D22_max
                                   VR_M33_max, VR_D33_max, VR_M44_max, VR_D44_max};
 static const int VR_HAT0[N_PAR] = {VR_M11_hat0, VR_D11_hat0, VR_M22_hat0, VR_D22_hat0,
                                    VR_M33_hat0, VR_D33_hat0, VR_M44_hat0, VR_D44_hat0};
-static const char *const PARAMS[N_PAR] = {"M11", "D11", "M22", "D22", "M33", "D33", "M44", "D44"};
 #define NAME(vr) (MODEL_VARS[vr].name)
 
 typedef struct {
@@ -75,44 +74,18 @@ void model_free(Instance *c)
  * initial estimates. */
 static int configure(Instance *c, Adaptive *m, const double *p, double *theta0)
 {
-    char b1[32], b2[32], b3[32];
-    if (!fmu_check_positive(c, "Lambda", p[VR_Lambda]))
+    /* the rules of auvcosim/model/rules.py, generated (checks.c; no Integer or String
+     * parameters) */
+    if (!model_check_parameters(c, p, c->integer, c->string))
         return 0;
     m->lam = p[VR_Lambda];
-    for (int i = 0; i < N_DOF; i++) {
-        if (!fmu_check_positive(c, NAME(VR_KD[i]), p[VR_KD[i]]))
-            return 0;
+    for (int i = 0; i < N_DOF; i++)
         m->Kd[i] = p[VR_KD[i]];
-    }
     for (int j = 0; j < N_PAR; j++) {
-        if (!fmu_check_non_negative(c, NAME(VR_GAMMA[j]), p[VR_GAMMA[j]]))
-            return 0;
         m->Gamma[j] = p[VR_GAMMA[j]];
-    }
-    for (int j = 0; j < N_PAR; j++) { /* check_bounds */
-        double lo = p[VR_MIN[j]], hi = p[VR_MAX[j]];
-        if (!fmu_check_positive(c, NAME(VR_MIN[j]), lo)
-            || !fmu_check_positive(c, NAME(VR_MAX[j]), hi))
-            return 0;
-        if (lo > hi) {
-            fmu_log(c, fmi2Error, "bounds of %s: %s = %s > %s = %s", PARAMS[j], NAME(VR_MIN[j]),
-                    fmu_repr(b1, lo), NAME(VR_MAX[j]), fmu_repr(b2, hi));
-            return 0;
-        }
-        m->lo[j] = lo;
-        m->hi[j] = hi;
-    }
-    for (int j = 0; j < N_PAR; j++) {
-        double v = p[VR_HAT0[j]];
-        if (!fmu_check_finite(c, NAME(VR_HAT0[j]), v))
-            return 0;
-        if (!(m->lo[j] <= v && v <= m->hi[j])) {
-            fmu_log(c, fmi2Error, "parameter %s = %s is outside its bounds [%s, %s] = [%s, %s]",
-                    NAME(VR_HAT0[j]), fmu_repr(b1, v), NAME(VR_MIN[j]), NAME(VR_MAX[j]),
-                    fmu_repr(b2, m->lo[j]), fmu_repr(b3, m->hi[j]));
-            return 0;
-        }
-        theta0[j] = v;
+        m->lo[j] = p[VR_MIN[j]];
+        m->hi[j] = p[VR_MAX[j]];
+        theta0[j] = p[VR_HAT0[j]];
     }
     return 1;
 }

@@ -31,7 +31,6 @@
 #include "random.h"
 
 #define G 9.81             /* gravity of the dispersion relation [m/s^2] */
-#define MAX_WAVES 100000   /* largest number of sinusoids */
 #define NORM_POINTS 200000 /* midpoint rule of the JONSWAP normalisation */
 #define PI 3.141592653589793
 
@@ -72,21 +71,6 @@ typedef struct {
     WaveKey key;
     int have_key;
 } Env;
-
-/* ---------------------------------------------------------------------------------------- */
-
-static int check_whole(Instance *c, const char *name, int v, int lo, int hi, int has_hi)
-{
-    if (v < lo || (has_hi && v > hi)) {
-        if (has_hi)
-            fmu_log(c, fmi2Error, "parameter %s must be an integer in %d..%d, got %d", name, lo, hi,
-                    v);
-        else
-            fmu_log(c, fmi2Error, "parameter %s must be an integer >= %d, got %d", name, lo, v);
-        return 0;
-    }
-    return 1;
-}
 
 /* ------------------------------------------------------------------------------ spectrum */
 
@@ -174,49 +158,18 @@ void model_free(Instance *c)
  * core's _configure.  0 on a bad parameter (logged). */
 static int configure(Instance *c, Env *m, const double *p, const int *pint)
 {
-    char b1[32], b2[32];
+    /* the rules of auvcosim/model/rules.py, generated (checks.c) */
+    if (!model_check_parameters(c, p, pint, c->string))
+        return 0;
     for (int i = 0; i < 3; i++) {
-        if (!fmu_check_finite(c, NAME(VR_VC_MEAN[i]), p[VR_VC_MEAN[i]]))
-            return 0;
         m->vc_mean[i] = p[VR_VC_MEAN[i]];
-    }
-    if (!fmu_check_non_negative(c, "current_sigma", p[VR_current_sigma])
-        || !fmu_check_positive(c, "current_tau", p[VR_current_tau]))
-        return 0;
-    m->sigma = p[VR_current_sigma];
-    m->tau = p[VR_current_tau];
-    int seed = pint[VR_seed];
-    if (!check_whole(c, "seed", seed, 0, 0, 0))
-        return 0;
-    double Hs = p[VR_Hs], Tp = p[VR_Tp], gamma = p[VR_gamma];
-    if (!fmu_check_non_negative(c, "Hs", Hs) || !fmu_check_positive(c, "Tp", Tp)
-        || !fmu_check_finite(c, "gamma", gamma))
-        return 0;
-    if (gamma < 1.0) {
-        fmu_log(c, fmi2Error, "parameter gamma must be >= 1, got %s", fmu_repr(b1, gamma));
-        return 0;
-    }
-    int n = pint[VR_n_waves];
-    if (!check_whole(c, "n_waves", n, 1, MAX_WAVES, 1))
-        return 0;
-    double lo = p[VR_wave_band_min], hi = p[VR_wave_band_max];
-    if (!fmu_check_positive(c, "wave_band_min", lo) || !fmu_check_positive(c, "wave_band_max", hi))
-        return 0;
-    if (lo >= hi) {
-        fmu_log(c, fmi2Error,
-                "parameters wave_band_min = %s and wave_band_max = %s: the band "
-                "must have min < max",
-                fmu_repr(b1, lo), fmu_repr(b2, hi));
-        return 0;
-    }
-    double beta = p[VR_wave_direction];
-    if (!fmu_check_finite(c, "wave_direction", beta))
-        return 0;
-    for (int i = 0; i < 3; i++) {
-        if (!fmu_check_positive(c, NAME(VR_MW[i]), p[VR_MW[i]]))
-            return 0;
         m->Mw[i] = p[VR_MW[i]];
     }
+    m->sigma = p[VR_current_sigma];
+    m->tau = p[VR_current_tau];
+    int seed = pint[VR_seed], n = pint[VR_n_waves];
+    double Hs = p[VR_Hs], Tp = p[VR_Tp], gamma = p[VR_gamma];
+    double lo = p[VR_wave_band_min], hi = p[VR_wave_band_max], beta = p[VR_wave_direction];
 
     /* the sinusoids (draw_waves); kept if drawn from the same values already */
     WaveKey key = {Hs, Tp, gamma, lo, hi, beta, n, seed};

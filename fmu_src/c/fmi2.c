@@ -142,40 +142,6 @@ const char *fmu_repr(char *buf, double v)
     return buf;
 }
 
-int fmu_check_finite(Instance *c, const char *name, double v)
-{
-    if (!isfinite(v)) {
-        char b[32];
-        fmu_log(c, fmi2Error, "parameter %s: %s is not finite", name, fmu_repr(b, v));
-        return 0;
-    }
-    return 1;
-}
-
-int fmu_check_positive(Instance *c, const char *name, double v)
-{
-    char b[32];
-    if (!fmu_check_finite(c, name, v))
-        return 0;
-    if (v <= 0.0) {
-        fmu_log(c, fmi2Error, "parameter %s must be > 0, got %s", name, fmu_repr(b, v));
-        return 0;
-    }
-    return 1;
-}
-
-int fmu_check_non_negative(Instance *c, const char *name, double v)
-{
-    char b[32];
-    if (!fmu_check_finite(c, name, v))
-        return 0;
-    if (v < 0.0) {
-        fmu_log(c, fmi2Error, "parameter %s must be >= 0, got %s", name, fmu_repr(b, v));
-        return 0;
-    }
-    return 1;
-}
-
 char *fmu_strdup(Instance *c, const char *s)
 {
     size_t n = strlen(s) + 1;

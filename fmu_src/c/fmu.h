@@ -4,7 +4,9 @@
  * adaptive.c; the supervisor is cut like its numpy core: supervisor.c, costs.c, refine.c,
  * boxmin.c, bank.c with supervisor_internal.h) + what that model needs (random.c) + the
  * generated variables.h of its model (value references, types, causalities and start values
- * from auvcosim/model/variables.py; never written by hand).  The layer owns the FMI surface: argument and state-machine checks,
+ * from auvcosim/model/variables.py) and the generated checks.c (its parameter checks, from
+ * auvcosim/model/rules.py); neither is written by hand.  The layer owns the FMI surface:
+ * argument and state-machine checks,
  * get/set by value reference, logging, FMU state, Model Exchange bookkeeping.  The model file
  * owns the equations and its own state.  There is no global mutable state anywhere: everything
  * lives in an Instance, so many instances run in one process.
@@ -74,18 +76,14 @@ char *fmu_strdup(Instance *c, const char *s);
 /* v as Python's repr(v) writes it, into buf (at least 32 chars), so that a C FMU's message
  * reads word for word like the numpy core's. */
 const char *fmu_repr(char *buf, double v);
-/* The numpy cores' parameter checks: 1 if v is finite (> 0, >= 0); else 0, with the core's
- * message logged as fmi2Error ("parameter NAME: V is not finite", "parameter NAME must be > 0,
- * got V", "... must be >= 0, got V"). */
-int fmu_check_finite(Instance *c, const char *name, double v);
-int fmu_check_positive(Instance *c, const char *name, double v);
-int fmu_check_non_negative(Instance *c, const char *name, double v);
 
 /* ---- generated (checks.c, from auvcosim/model/rules.py) ---------------------------------- */
 
 /* Check the parameters r (Reals), in (Integers), s (Strings), indexed by value reference, by
  * the model's rules in their order: 1 if all hold; else 0, with the numpy core's message of
- * the first violated rule logged as fmi2Error. */
+ * the first violated rule logged as fmi2Error (values as fmu_repr writes them).  A model calls
+ * it first thing in its configuration, with c->real, c->integer, c->string or the copies of
+ * an FMU state; there are no hand-written parameter checks. */
 int model_check_parameters(Instance *c, const double *r, const int *in, char *const *s);
 
 /* ---- provided by the model file ---------------------------------------------------------- */
@@ -95,7 +93,7 @@ int model_check_parameters(Instance *c, const double *r, const int *in, char *co
 void *model_new(Instance *c);
 /* At fmi2FreeInstance: free everything model_new and later calls allocated. */
 void model_free(Instance *c);
-/* At fmi2ExitInitializationMode: check every parameter (a bad one: fmu_log naming it and
+/* At fmi2ExitInitializationMode: check every parameter (model_check_parameters; a bad one:
  * return fmi2Error, never fmi2Fatal), set up the state from the parameters at c->time and
  * compute the outputs. */
 fmi2Status model_exit_initialization(Instance *c);

@@ -58,48 +58,6 @@ void model_free(Instance *c)
     c->model = NULL;
 }
 
-/* ---- parameter checks: the conditions (and order) of Plant._configure ----------------- */
-
-/* the numpy core's checks and messages, word for word (fmu_check_* of the layer) */
-static int finite_param(Instance *c, unsigned vr)
-{
-    return fmu_check_finite(c, MODEL_VARS[vr].name, c->real[vr]);
-}
-
-static int positive_param(Instance *c, unsigned vr)
-{
-    return fmu_check_positive(c, MODEL_VARS[vr].name, c->real[vr]);
-}
-
-static int non_negative_param(Instance *c, unsigned vr)
-{
-    return fmu_check_non_negative(c, MODEL_VARS[vr].name, c->real[vr]);
-}
-
-static int check_parameters(Instance *c)
-{
-    for (int i = 0; i < NDOF; i++) /* M11, D11, M22, D22, ... (PARAMETER_ORDER) */
-        if (!positive_param(c, VR_Mii[i]) || !positive_param(c, VR_Dii[i]))
-            return 0;
-    if (!positive_param(c, VR_h_int))
-        return 0;
-    for (int i = 0; i < NDOF; i++)
-        if (!finite_param(c, VR_ETA0[i]))
-            return 0;
-    for (int i = 0; i < NDOF; i++)
-        if (!finite_param(c, VR_ETA_D0[i]))
-            return 0;
-    for (int i = 0; i < NDOF; i++)
-        if (!non_negative_param(c, VR_T_MAX[i]))
-            return 0;
-    if (!finite_param(c, VR_change_time))
-        return 0;
-    for (int i = 0; i < NDOF; i++)
-        if (!positive_param(c, VR_Mii_AFTER[i]) || !positive_param(c, VR_Dii_AFTER[i]))
-            return 0;
-    return 1;
-}
-
 /* ---- the equations ---------------------------------------------------------------------- */
 
 /* sat(T)_i = min(max(T_i, -T_max_i), T_max_i) where T_max_i > 0, T_i where it is 0 */
@@ -180,7 +138,8 @@ static void held_inputs(const Instance *c, const Plant *s, double T[NDOF], doubl
 fmi2Status model_exit_initialization(Instance *c)
 {
     Plant *s = c->model;
-    if (!check_parameters(c))
+    /* the rules of auvcosim/model/rules.py, generated (checks.c) */
+    if (!model_check_parameters(c, c->real, c->integer, c->string))
         return fmi2Error;
     for (int i = 0; i < NDOF; i++) {
         s->M[i] = c->real[VR_Mii[i]];

@@ -24,9 +24,8 @@
 #include "fmu.h"
 #include "random.h"
 
-#define MAX_DELAY 100000 /* longest delay [samples] */
-#define N_MEAS 12        /* measured channels */
-#define N_OUT 16         /* outputs: the 12 channels and T*_applied */
+#define N_MEAS 12 /* measured channels */
+#define N_OUT 16  /* outputs: the 12 channels and T*_applied */
 #define N_GROUPS 3
 
 /* Value references (the generated variables.h): inputs and outputs in the output order
@@ -110,46 +109,22 @@ void model_free(Instance *c)
 /* Check the parameters (the core's _configure) and allocate the ring; 0 on a bad one. */
 static int configure(Instance *c, SensorModel *m, const double *p, const int *pint)
 {
-    char b[32];
+    /* the rules of auvcosim/model/rules.py, generated (checks.c) */
+    if (!model_check_parameters(c, p, pint, c->string))
+        return 0;
     for (int i = 0; i < N_MEAS; i++) {
-        if (!fmu_check_non_negative(c, NAME(VR_SIGMA[i]), p[VR_SIGMA[i]]))
-            return 0;
         m->sigma[i] = p[VR_SIGMA[i]];
-    }
-    for (int i = 0; i < N_MEAS; i++) {
-        if (!fmu_check_non_negative(c, NAME(VR_QUANTUM[i]), p[VR_QUANTUM[i]]))
-            return 0;
         m->quantum[i] = p[VR_QUANTUM[i]];
     }
     int depth = 1;
     m->any_delay = 0;
     for (int g = 0; g < N_GROUPS; g++) {
         int d = pint[VR_DELAY[g]];
-        if (d < 0 || d > MAX_DELAY) {
-            fmu_log(c, fmi2Error, "parameter %s must be an integer in 0..%d, got %d",
-                    NAME(VR_DELAY[g]), MAX_DELAY, d);
-            return 0;
-        }
         m->delay[g] = d;
         m->any_delay |= d != 0;
         if (d > depth)
             depth = d;
-    }
-    for (int g = 0; g < N_GROUPS; g++) {
-        double prob = p[VR_DROPOUT[g]];
-        if (!fmu_check_finite(c, NAME(VR_DROPOUT[g]), prob))
-            return 0;
-        if (!(0.0 <= prob && prob < 1.0)) {
-            fmu_log(c, fmi2Error, "parameter %s must be in [0, 1), got %s", NAME(VR_DROPOUT[g]),
-                    fmu_repr(b, prob));
-            return 0;
-        }
-        m->dropout[g] = prob;
-    }
-    int seed = pint[VR_seed];
-    if (seed < 0) {
-        fmu_log(c, fmi2Error, "parameter seed must be an integer >= 0, got %d", seed);
-        return 0;
+        m->dropout[g] = p[VR_DROPOUT[g]];
     }
     if (m->ring == NULL || m->s.depth != depth) {
         fmu_free(c, m->ring);

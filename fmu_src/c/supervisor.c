@@ -43,7 +43,6 @@
  */
 #include <math.h>
 #include <stdint.h>
-#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -63,22 +62,6 @@ static const int BOUND_VR[N_PAR][2] = {{VR_M11_min, VR_M11_max}, {VR_D11_min, VR
 static size_t integral_size(const Fixed *f)
 {
     return f->cost_form ? 0 : (f->selection ? 8 : 2) * (size_t)f->n;
-}
-
-/* ---------------------------------------------------------------------------- messages */
-
-/* an Integer parameter in lo..hi (hi < lo: no upper bound) */
-static int check_whole(Instance *c, const char *name, int v, int lo, int hi)
-{
-    if (v < lo || (hi >= lo && v > hi)) {
-        if (hi >= lo)
-            fmu_log(c, fmi2Error, "parameter %s must be an integer in %d..%d, got %d", name, lo, hi,
-                    v);
-        else
-            fmu_log(c, fmi2Error, "parameter %s must be an integer >= %d, got %d", name, lo, v);
-        return 0;
-    }
-    return 1;
 }
 
 /* ------------------------------------------------------------------------------ arrays */
@@ -650,102 +633,22 @@ void model_free(Instance *c)
     c->model = NULL;
 }
 
-/* check_whole(seed, >= 0) and check_bounds: the bounds into lo, hi (PARAMETER_ORDER) */
-static int seed_and_bounds(Instance *c, double lo[N_PAR], double hi[N_PAR])
-{
-    const double *r = c->real;
-    char b[40], b2[40], name[16];
-    if (!check_whole(c, "seed", c->integer[VR_seed], 0, -1))
-        return 0;
-    for (int p = 0; p < N_PAR; p++) {
-        snprintf(name, sizeof name, "%s_min", PARAMETER_ORDER[p]);
-        if (!fmu_check_positive(c, name, r[BOUND_VR[p][0]]))
-            return 0;
-        snprintf(name, sizeof name, "%s_max", PARAMETER_ORDER[p]);
-        if (!fmu_check_positive(c, name, r[BOUND_VR[p][1]]))
-            return 0;
-        lo[p] = r[BOUND_VR[p][0]];
-        hi[p] = r[BOUND_VR[p][1]];
-        if (lo[p] > hi[p]) {
-            fmu_log(c, fmi2Error, "bounds of %s: %s_min = %s > %s_max = %s", PARAMETER_ORDER[p],
-                    PARAMETER_ORDER[p], fmu_repr(b, lo[p]), PARAMETER_ORDER[p],
-                    fmu_repr(b2, hi[p]));
-            return 0;
-        }
-    }
-    return 1;
-}
-
-/* Supervisor._configure and _configure_modes: every check in the core's order. */
+/* Supervisor._configure and _configure_modes: the parameters, checked by the rules of
+ * auvcosim/model/rules.py (the generated checks.c: seed and the bounds only for the modes that
+ * draw and for a bank drawn from the bounds, as the core), then the bank. */
 static int configure(Instance *c, Sup *m)
 {
     const double *r = c->real;
     const int *in = c->integer;
     Fixed *f = &m->f;
     const char *bank_file = c->string[VR_bank_file] ? c->string[VR_bank_file] : "";
-    char b[40];
     double lo[N_PAR], hi[N_PAR];
-    int need_bounds, mode_bounds;
-    if (!fmu_check_positive(c, "Lambda1", r[VR_Lambda1])
-        || !fmu_check_positive(c, "Lambda2", r[VR_Lambda2]))
+    if (!model_check_parameters(c, r, in, c->string))
         return 0;
-    if (!fmu_check_finite(c, "alpha", r[VR_alpha]))
-        return 0;
-    if (r[VR_alpha] < 0) {
-        fmu_log(c, fmi2Error, "parameter alpha must be >= 0, got %s", fmu_repr(b, r[VR_alpha]));
-        return 0;
-    }
-    if (!fmu_check_positive(c, "rho", r[VR_rho])
-        || !fmu_check_finite(c, "hysteresis", r[VR_hysteresis]))
-        return 0;
-    if (r[VR_hysteresis] < 0) {
-        fmu_log(c, fmi2Error, "parameter hysteresis must be >= 0, got %s",
-                fmu_repr(b, r[VR_hysteresis]));
-        return 0;
-    }
-    if (in[VR_measured_force] != 0 && in[VR_measured_force] != 1) {
-        fmu_log(c, fmi2Error, "parameter measured_force must be 0 or 1, got %d",
-                in[VR_measured_force]);
-        return 0;
-    }
-    /* the modes beyond the paper */
-    if (!check_whole(c, "selection", in[VR_selection], 0, 1)
-        || !check_whole(c, "cost_form", in[VR_cost_form], 0, 1)
-        || !check_whole(c, "continuous", in[VR_continuous], 0, 1)
-        || !fmu_check_finite(c, "forgetting", r[VR_forgetting])
-        || !fmu_check_finite(c, "refine_period", r[VR_refine_period])
-        || !fmu_check_finite(c, "refine_fraction", r[VR_refine_fraction])
-        || !fmu_check_non_negative(c, "forgetting", r[VR_forgetting])
-        || !fmu_check_non_negative(c, "refine_period", r[VR_refine_period]))
-        return 0;
-    if (!(r[VR_refine_fraction] >= 0.0 && r[VR_refine_fraction] < 1.0)) {
-        fmu_log(c, fmi2Error, "parameter refine_fraction must be in [0, 1), got %s",
-                fmu_repr(b, r[VR_refine_fraction]));
-        return 0;
-    }
-    if (r[VR_refine_period] > 0 && !in[VR_cost_form]) {
-        fmu_log(c, fmi2Error,
-                "parameter refine_period: needs cost_form = 1 (the costs of "
-                "candidates without a history come from the Gram matrices)");
-        return 0;
-    }
-    if (in[VR_continuous] && !in[VR_cost_form]) {
-        fmu_log(c, fmi2Error,
-                "parameter continuous: needs cost_form = 1 (the costs of "
-                "candidates without a history come from the Gram matrices)");
-        return 0;
-    }
-    /* seed and bounds: first for the modes that draw (as _configure_modes checks them), then,
-     * without a bank_file, after n_candidates (as _configure does) */
-    mode_bounds = r[VR_refine_period] > 0 || in[VR_continuous];
-    need_bounds = mode_bounds || bank_file[0] == '\0';
-    if (mode_bounds && !seed_and_bounds(c, lo, hi))
-        return 0;
-    if (bank_file[0] == '\0') {
-        if (!check_whole(c, "n_candidates", in[VR_n_candidates], 1, MAX_CANDIDATES))
-            return 0;
-        if (!mode_bounds && !seed_and_bounds(c, lo, hi))
-            return 0;
+    int need_bounds = r[VR_refine_period] > 0 || in[VR_continuous] || bank_file[0] == '\0';
+    for (int p = 0; p < N_PAR; p++) {
+        lo[p] = need_bounds ? r[BOUND_VR[p][0]] : 0.0;
+        hi[p] = need_bounds ? r[BOUND_VR[p][1]] : 0.0;
     }
     f->lambda1 = r[VR_Lambda1];
     f->lambda2 = r[VR_Lambda2];
@@ -761,8 +664,8 @@ static int configure(Instance *c, Sup *m)
     f->refine_period = r[VR_refine_period];
     f->refine_fraction = r[VR_refine_fraction];
     for (int p = 0; p < N_PAR; p++) {
-        f->lo[p] = need_bounds ? lo[p] : 0.0;
-        f->hi[p] = need_bounds ? hi[p] : 0.0;
+        f->lo[p] = lo[p];
+        f->hi[p] = hi[p];
     }
     m->have_filter = 0;
     if (bank_file[0] != '\0') {

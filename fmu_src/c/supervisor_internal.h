@@ -17,7 +17,7 @@
 #include "variables.h"
 #include "fmu.h"
 
-#define MAX_CANDIDATES 1000000
+/* MAX_CANDIDATES: variables.h (from auvcosim/model/rules.py) */
 #define MAX_BANK_BYTES (256L * 1024L * 1024L)
 #define N_PAR 8
 

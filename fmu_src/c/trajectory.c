@@ -24,22 +24,12 @@ void model_free(Instance *c)
     c->model = NULL;
 }
 
-/* the numpy core's checks and messages, word for word (fmu_check_* of the layer) */
-static int finite_param(Instance *c, unsigned vr)
-{
-    return fmu_check_finite(c, MODEL_VARS[vr].name, c->real[vr]);
-}
-
 fmi2Status model_exit_initialization(Instance *c)
 {
     Trajectory *s = c->model;
-    /* the checks of Trajectory._configure, in its order */
-    if (!fmu_check_positive(c, "radius", c->real[VR_radius]))
+    /* the rules of auvcosim/model/rules.py, generated (checks.c) */
+    if (!model_check_parameters(c, c->real, c->integer, c->string))
         return fmi2Error;
-    static const unsigned finite[] = {VR_omega, VR_x_center, VR_y_center, VR_depth, VR_heading};
-    for (size_t i = 0; i < sizeof finite / sizeof finite[0]; i++)
-        if (!finite_param(c, finite[i]))
-            return fmi2Error;
     s->radius = c->real[VR_radius];
     s->omega = c->real[VR_omega];
     s->x_center = c->real[VR_x_center];
