@@ -2,6 +2,8 @@
 
 * :mod:`~auvcosim.model.parameters`: nominal values, bounds, units, validation;
 * :mod:`~auvcosim.model.variables`: the one declaration of every FMU variable;
+* :mod:`~auvcosim.model.rules`: the one declaration of every parameter rule (the cores check
+  through it; the C FMUs' checks are generated from it);
 * :mod:`~auvcosim.model.core`: the common interface of a core (parameters, inputs, steps);
 * :mod:`~auvcosim.model.plant`: the AUV, ``M eta_dd + D |eta_d| eta_d = T + T_E``, RK4
   (with a water current and thruster limits);

@@ -54,8 +54,8 @@ __all__ = [
     "MAX_CANDIDATES", "MAX_WAVES", "MAX_DELAY", "STRING_KINDS",
     "Val", "Message", "Cond", "Compare", "NotFinite", "AnyOf", "AllOf", "Not", "Condition",
     "Check", "Finite", "Greater", "AtLeast", "InRange", "Whole", "OneOf", "Text", "Ordered",
-    "Within", "Needs", "Only", "Rule", "RULES", "render", "holds", "check_parameters",
-    "check_bounds", "walk", "file_parameters",
+    "Within", "Needs", "Only", "Rule", "RULES", "BOUNDS_RULES", "render", "holds",
+    "check_parameters", "check_bounds", "walk", "file_parameters",
 ]
 
 #: Largest bank drawn from the bounds, and read from a file (about 0.5 GB of working arrays).
