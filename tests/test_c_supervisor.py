@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import ctypes
 import math
+import os
+import sys
 
 import numpy as np
 import pytest
@@ -283,7 +285,7 @@ def test_a_bad_bank_file_is_fmi2Error_naming_it(c_fmus, case, tmp_path):
     messages = _c_messages(c_fmus, {"bank_file": str(path)}, str(tmp_path / "x"))
     assert len(messages) == 1 and messages[0].startswith(f"bank_file {path}"), messages
     want = str(ref.value)
-    if case == "missing":  # the reason (strerror) is worded by the platform
+    if case == "missing" and sys.platform != "linux":  # the reason: glibc's words in both
         assert messages[0].split(" (")[0] == want.split(" (")[0], (messages, want)
     else:
         assert messages[0] == want
@@ -295,8 +297,8 @@ def test_a_bank_file_of_more_than_max_candidates_rows_is_refused(c_fmus, tmp_pat
     path = tmp_path / "huge.csv"
     path.write_text(",".join(PARAMETER_ORDER) + "\n" + "1,1,1,1,1,1,1,1\n" * (MAX_CANDIDATES + 1))
     messages = _c_messages(c_fmus, {"bank_file": str(path)}, str(tmp_path / "x"))
-    assert messages == [f"bank_file {path}: {MAX_CANDIDATES + 1} candidate rows, more than the "
-                        f"limit of {MAX_CANDIDATES} (n_candidates)"]
+    assert messages == [f"bank_file {path}: more than {MAX_CANDIDATES} candidate rows (the "
+                        "limit of n_candidates)"]
 
 
 def test_a_bank_file_named_with_percent_signs_is_named_as_it_is(c_fmus, tmp_path):
@@ -599,6 +601,10 @@ def test_sanitized_runs_of_every_mode_and_bank_file_report_nothing(sanitized, tm
         path = _bad_bank(tmp_path / case, case)
         proc = _sanitized_run(sanitized, {"bank_file": str(path)})
         assert proc.returncode == 1 and "bank_file" in proc.stderr, (case, proc.stderr[-2000:])
+    os.mkfifo(tmp_path / "fifo")  # no writer: opened non-blocking, refused by its type
+    for path in ("/dev/zero", str(tmp_path / "fifo")):
+        proc = _sanitized_run(sanitized, {"bank_file": path})
+        assert proc.returncode == 1 and "not a regular file" in proc.stderr, proc.stderr[-2000:]
 
 
 def test_the_sources_compile_without_a_warning(c_fmus, tmp_path):

@@ -894,7 +894,8 @@ def test_bank_files_bom_non_utf8_oversized_and_too_many_rows(tmp_path, tmpdir_fo
     monkeypatch.setattr(supervisor, "MAX_BANK_BYTES", 10**9)
     monkeypatch.setattr(supervisor, "MAX_CANDIDATES", 3)
     _refused([str(REPO / "ssp"), "--engine", "native", "--set", f"supervisor.bank_file={big}"],
-             capsys, tmp_path, tmpdir_for_runs, "big.csv", "5 candidate rows", "limit of 3")
+             capsys, tmp_path, tmpdir_for_runs, "big.csv", "more than 3 candidate rows",
+             "limit of n_candidates")
 
 
 @pytest.mark.parametrize("version", ["1.0", "3.0"])
@@ -1229,3 +1230,120 @@ def test_kill_9_of_the_parent_while_an_fmu_loops_leaves_no_orphan(faulty_binary,
               "the temporary files to go")
     assert out.read_text() == "previous\n"
     proc.communicate(timeout=20)
+
+
+# ----------------------------------------------- file parameters read with bounds (issue 20, 6)
+
+#: A child process: the bank file argv[2] read by the numpy core (argv[1] == "numpy") or by the
+#: C supervisor FMU argv[3] at fmi2ExitInitializationMode ("c"); prints the error message (or
+#: "ok") and the peak resident memory in bytes; argv[4], if given, is the numpy core's
+#: MAX_CANDIDATES.
+_BANK_CHILD = r"""
+import ctypes, resource, sys
+kind, path = sys.argv[1], sys.argv[2]
+if kind == "numpy":
+    from auvcosim.model import supervisor
+    from auvcosim.model.errors import ParameterError
+    from auvcosim.model.supervisor import load_bank
+    if len(sys.argv) > 4:
+        supervisor.MAX_CANDIDATES = int(sys.argv[4])
+    try:
+        load_bank(path)
+        message = "ok"
+    except ParameterError as exc:
+        message = str(exc)
+else:
+    from fmpy import calloc, extract, free, read_model_description
+    from fmpy.fmi1 import FMICallException
+    from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                           fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+    from fmpy.logging import addLoggerProxy
+    fmu = sys.argv[3]
+    md = read_model_description(fmu)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    messages = []
+    def log(env, instance, status, category, text):
+        if status == 3:
+            messages.append(text.decode())
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(log)
+    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    addLoggerProxy(ctypes.byref(callbacks))
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(fmu),
+                      modelIdentifier=md.coSimulation.modelIdentifier)
+    slave.instantiate(callbacks=callbacks, loggingOn=False)
+    slave.setupExperiment(startTime=0.0)
+    slave.enterInitializationMode()
+    slave.setString([vr["bank_file"]], [path])
+    try:
+        slave.exitInitializationMode()
+        message = "ok"
+    except FMICallException:
+        message = " | ".join(messages)
+print(message)
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
+"""
+
+
+def _read_bank(kind: str, path: Path, fmu: Path, *limit: int) -> tuple[str, int]:
+    """(message, peak RSS in bytes) of a child reading ``path``; never hangs the suite."""
+    env = {**os.environ, "PYTHONPATH": str(REPO / "src")}
+    proc = subprocess.run([PY, "-c", _BANK_CHILD, kind, str(path), str(fmu), *map(str, limit)],
+                          capture_output=True, text=True, timeout=120, env=env)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    message, peak = proc.stdout.splitlines()[-2:]
+    return message, int(peak)
+
+
+def _fifo(tmp_path: Path) -> Path:
+    fifo = tmp_path / "bank.fifo"
+    os.mkfifo(fifo)
+    return fifo
+
+
+@pytest.mark.parametrize("case", ["dev-zero", "fifo", "folder"])
+def test_a_bank_file_that_is_not_a_regular_file_is_refused_at_once(c_fmus, tmp_path, case):
+    """/dev/zero (size 0, endless), a FIFO without a writer (it would block an open or a read)
+    and a folder: both kinds refuse them by the open descriptor's type, the same words,
+    naming the parameter and the file; a child that hung would fail on its timeout."""
+    if case == "fifo" and not hasattr(os, "mkfifo"):
+        pytest.skip("no FIFOs on this platform")
+    path = {"dev-zero": lambda: Path("/dev/zero"), "fifo": lambda: _fifo(tmp_path),
+            "folder": lambda: tmp_path}[case]()
+    fmu = c_fmus["UnfalsifiedSupervisor"]
+    numpy_message, _ = _read_bank("numpy", path, fmu)
+    c_message, _ = _read_bank("c", path, fmu)
+    reason = "is a folder, not a CSV file" if case == "folder" else \
+        "not a regular file (a device, FIFO or socket)"
+    assert numpy_message == c_message == f"bank_file {path}: {reason}"
+
+
+@pytest.mark.slow
+def test_a_huge_bank_of_short_rows_is_refused_by_the_row_limit_in_bounded_memory(c_fmus,
+                                                                                 tmp_path):
+    """100 MiB of the shortest rows (6.5 million, over the limit of 10^6): the C FMU refuses
+    it at the first row over the limit with a peak memory of at most 3x the file's size above
+    a child that reads a one-row bank (it took 4.9 GB when the rows were split before the limit
+    was checked); the numpy core the same, word for word (run with a limit of 10^4 rows: its
+    rows cost microseconds each)."""
+    from auvcosim.model.parameters import PARAMETER_ORDER
+    from auvcosim.model.supervisor import MAX_CANDIDATES
+
+    header = ",".join(PARAMETER_ORDER) + "\n"
+    row = "1,1,1,1,1,1,1,1\n"
+    huge, small = tmp_path / "huge.csv", tmp_path / "small.csv"
+    with huge.open("w") as f:
+        f.write(header)
+        block = row * 65536
+        while f.tell() < 100 * 2**20:
+            f.write(block)
+    small.write_text(header + row)
+    size = huge.stat().st_size
+    fmu = c_fmus["UnfalsifiedSupervisor"]
+    for kind, limit in (("c", MAX_CANDIDATES), ("numpy", 10**4)):
+        message, peak = _read_bank(kind, huge, fmu, *([limit] if kind == "numpy" else []))
+        ok, base = _read_bank(kind, small, fmu)
+        assert message == (f"bank_file {huge}: more than {limit} candidate rows (the limit of "
+                           "n_candidates)") and ok == "ok", (kind, message, ok)
+        assert peak - base <= 3 * size, (kind, peak, base, size)

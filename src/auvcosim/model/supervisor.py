@@ -120,9 +120,13 @@ of its fictitious error.
 
 from __future__ import annotations
 
+import array
 import csv
 import io
 import math
+import os
+import re
+import stat
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -188,40 +192,87 @@ def draw_bank(bounds: dict[str, tuple[float, float]], n: int, seed: int) -> np.n
 MAX_BANK_BYTES = 256 * 2**20
 
 
+def _read_bank_bytes(path: Path) -> bytearray:
+    """The bytes of the bank file ``path``, opened once: refused unless a regular file (the
+    open descriptor's ``fstat``; opened non-blocking, so a FIFO without a writer never blocks),
+    read with the cap :data:`MAX_BANK_BYTES` whatever its size claims."""
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0)
+    try:
+        fd = os.open(path, flags)
+    except OSError as exc:
+        raise ParameterError(f"bank_file {path}: cannot read ({exc.strerror})") from None
+    try:
+        st = os.fstat(fd)
+        if stat.S_ISDIR(st.st_mode):
+            raise ParameterError(f"bank_file {path}: is a folder, not a CSV file")
+        if not stat.S_ISREG(st.st_mode):
+            raise ParameterError(f"bank_file {path}: not a regular file (a device, FIFO or "
+                                 "socket)")
+        if st.st_size > MAX_BANK_BYTES:
+            raise ParameterError(f"bank_file {path}: {st.st_size} bytes, more than the limit of "
+                                 f"{MAX_BANK_BYTES}")
+        data = bytearray(st.st_size + 1)  # a file grown since the fstat: read on, up to the cap
+        n = 0
+        with io.FileIO(fd, "rb", closefd=False) as f:
+            while True:
+                if n == len(data):
+                    if n > MAX_BANK_BYTES:
+                        raise ParameterError(f"bank_file {path}: {n} bytes, more than the "
+                                             f"limit of {MAX_BANK_BYTES}")
+                    data.extend(bytes(min(len(data), MAX_BANK_BYTES + 1 - n)))
+                got = f.readinto(memoryview(data)[n:])
+                if not got:
+                    del data[n:]
+                    return data
+                n += got
+    except OSError as exc:
+        raise ParameterError(f"bank_file {path}: cannot read ({exc.strerror})") from None
+    finally:
+        os.close(fd)
+
+
+#: One line with its ending (\r\n, \r or \n), as ``io.StringIO(newline="")`` splits them; lines
+#: are taken one at a time (a StringIO would hold the text again, four bytes a character).
+_LINE = re.compile(r"[^\r\n]*(?:\r\n|\r|\n|$)")
+
+
 def load_bank(path: str | Path) -> np.ndarray:
     """Read a bank CSV (header ``M11,D11,M22,D22,M33,D33,M44,D44``); errors name file and line.
 
-    The file is UTF-8 text, with or without a byte-order mark, of at most
-    :data:`MAX_BANK_BYTES` bytes and :data:`MAX_CANDIDATES` candidate rows.
+    The file is a regular file of UTF-8 text, with or without a byte-order mark, of at most
+    :data:`MAX_BANK_BYTES` bytes and :data:`MAX_CANDIDATES` candidate rows. The rows are
+    checked as they are read (blank ones skipped; a line number counts the rows before it that
+    are not blank), so a file of too many rows is refused at the first row over the limit and
+    memory stays within a small multiple of the file's size. ``fmu_src/c/bank.c`` is the C
+    twin, message for message.
     """
     path = Path(path)
+    raw = _read_bank_bytes(path)
     try:
-        if path.is_dir():
-            raise ParameterError(f"bank_file {path}: is a folder, not a CSV file")
-        size = path.stat().st_size
-        if size > MAX_BANK_BYTES:
-            raise ParameterError(f"bank_file {path}: {size} bytes, more than the limit of "
-                                 f"{MAX_BANK_BYTES}")
-        text = path.read_bytes().decode("utf-8-sig")
-    except OSError as exc:
-        raise ParameterError(f"bank_file {path}: cannot read ({exc.strerror})") from None
+        text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise ParameterError(f"bank_file {path}: not UTF-8 text (byte {exc.start})") from None
-    rows = list(csv.reader(io.StringIO(text, newline="")))
-    rows = [r for r in rows if r and any(c.strip() for c in r)]
-    if len(rows) - 1 > MAX_CANDIDATES:
-        raise ParameterError(f"bank_file {path}: {len(rows) - 1} candidate rows, more than the "
-                             f"limit of {MAX_CANDIDATES} (n_candidates)")
-    if not rows:
+    nul = raw.find(b"\0")
+    if nul >= 0:
+        bom = 3 if raw.startswith(b"\xef\xbb\xbf") else 0
+        raise ParameterError(f"bank_file {path}: not a CSV file (a NUL byte at {nul - bom})")
+    del raw
+    lines = (m.group() for m in _LINE.finditer(text) if m.group())  # as StringIO(newline="")
+    rows = (r for r in csv.reader(lines) if any(c.strip() for c in r))
+    first = next(rows, None)
+    if first is None:
         raise ParameterError(f"bank_file {path}: empty")
-    header = [c.strip() for c in rows[0]]
+    header = [c.strip() for c in first]
     if sorted(header) != sorted(PARAMETER_ORDER):
         raise ParameterError(
             f"bank_file {path}: header must be {','.join(PARAMETER_ORDER)}, got {','.join(header)}"
         )
     cols = [header.index(p) for p in PARAMETER_ORDER]
-    bank = []
-    for lineno, row in enumerate(rows[1:], start=2):
+    bank = array.array("d")
+    for lineno, row in enumerate(rows, start=2):
+        if lineno - 1 > MAX_CANDIDATES:
+            raise ParameterError(f"bank_file {path}: more than {MAX_CANDIDATES} candidate rows "
+                                 "(the limit of n_candidates)")
         if len(row) != len(header):
             raise ParameterError(f"bank_file {path}, line {lineno}: expected {len(header)} values")
         try:
@@ -231,10 +282,11 @@ def load_bank(path: str | Path) -> np.ndarray:
         for p, v in zip(PARAMETER_ORDER, values, strict=True):
             if not (math.isfinite(v) and v > 0):
                 raise ParameterError(f"bank_file {path}, line {lineno}: {p} = {v} must be > 0")
-        bank.append(values)
+        bank.extend(values)
     if not bank:
         raise ParameterError(f"bank_file {path}: no candidate rows")
-    return np.array(bank)
+    out: np.ndarray = np.frombuffer(bank, dtype=float).reshape(-1, len(PARAMETER_ORDER)).copy()
+    return out
 
 
 def write_bank(path: str | Path, bank: np.ndarray) -> None:
