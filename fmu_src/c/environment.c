@@ -170,6 +170,59 @@ void model_free(Instance *c)
     c->model = NULL;
 }
 
+/* The sinusoids of the checked parameters key (draw_waves); kept if drawn from the same
+ * values already. */
+static int draw_waves(Instance *c, Env *m, const WaveKey *kp)
+{
+    const WaveKey key = *kp;
+    const double Hs = key.Hs, Tp = key.Tp, gamma = key.gamma, lo = key.lo, hi = key.hi;
+    const double beta = key.beta;
+    const int n = key.n, seed = key.seed;
+    if (m->have_key && memcmp(&key, &m->key, sizeof key) == 0)
+        return 1;
+    free_waves(c, m);
+    m->cos_b = cos(beta);
+    m->sin_b = sin(beta);
+    if (Hs != 0.0) {
+        size_t nn = (size_t)n;
+        /* first the normalisation's integrand, then the five arrays of the sinusoids */
+        size_t cells = 5 * nn > NORM_POINTS ? 5 * nn : NORM_POINTS;
+        double *buf = fmu_calloc(c, cells, sizeof(double));
+        if (buf == NULL) {
+            fmu_log(c, fmi2Error, "Environment: out of memory for n_waves = %d", n);
+            return 0;
+        }
+        double A = jonswap_normalisation(gamma, buf);
+        m->omega = buf;
+        m->k = buf + nn;
+        m->a = buf + 2 * nn;
+        m->phase = buf + 3 * nn;
+        m->w2a = buf + 4 * nn;
+        m->n = n;
+        double wp = 2.0 * PI / Tp;
+        double w_lo = lo * wp, w_hi = hi * wp;
+        double dw = (w_hi - w_lo) / n;
+        Rng rng;
+        const uint32_t words[2] = {(uint32_t)seed, 1u};
+        rng_seed_words(&rng, words, 2);
+        for (int j = 0; j < n; j++)
+            m->omega[j] = w_lo + ((double)j + rng_random(&rng)) * dw;
+        for (int j = 0; j < n; j++)
+            m->phase[j] = 2.0 * PI * rng_random(&rng);
+        double scale = pow(Hs, 2.0) * A; /* Hs^2 A */
+        for (int j = 0; j < n; j++) {
+            double w = m->omega[j];
+            double S = scale * jonswap_shape(w, Tp, gamma);
+            m->a[j] = sqrt(2.0 * S * dw);
+            m->k[j] = (w * w) / G;
+            m->w2a[j] = (w * w) * m->a[j];
+        }
+    }
+    m->key = key;
+    m->have_key = 1;
+    return 1;
+}
+
 /* Check the parameters and set up everything they determine (not the random state): the
  * core's _configure.  0 on a bad parameter (logged). */
 static int configure(Instance *c, Env *m, const double *p, const int *pint)
@@ -218,51 +271,8 @@ static int configure(Instance *c, Env *m, const double *p, const int *pint)
         m->Mw[i] = p[VR_MW[i]];
     }
 
-    /* the sinusoids (draw_waves); kept if drawn from the same values already */
     WaveKey key = {Hs, Tp, gamma, lo, hi, beta, n, seed};
-    if (m->have_key && memcmp(&key, &m->key, sizeof key) == 0)
-        return 1;
-    free_waves(c, m);
-    m->cos_b = cos(beta);
-    m->sin_b = sin(beta);
-    if (Hs != 0.0) {
-        size_t nn = (size_t)n;
-        /* first the normalisation's integrand, then the five arrays of the sinusoids */
-        size_t cells = 5 * nn > NORM_POINTS ? 5 * nn : NORM_POINTS;
-        double *buf = fmu_calloc(c, cells, sizeof(double));
-        if (buf == NULL) {
-            fmu_log(c, fmi2Error, "Environment: out of memory for n_waves = %d", n);
-            return 0;
-        }
-        double A = jonswap_normalisation(gamma, buf);
-        m->omega = buf;
-        m->k = buf + nn;
-        m->a = buf + 2 * nn;
-        m->phase = buf + 3 * nn;
-        m->w2a = buf + 4 * nn;
-        m->n = n;
-        double wp = 2.0 * PI / Tp;
-        double w_lo = lo * wp, w_hi = hi * wp;
-        double dw = (w_hi - w_lo) / n;
-        Rng rng;
-        const uint32_t words[2] = {(uint32_t)seed, 1u};
-        rng_seed_words(&rng, words, 2);
-        for (int j = 0; j < n; j++)
-            m->omega[j] = w_lo + ((double)j + rng_random(&rng)) * dw;
-        for (int j = 0; j < n; j++)
-            m->phase[j] = 2.0 * PI * rng_random(&rng);
-        double scale = pow(Hs, 2.0) * A; /* Hs^2 A */
-        for (int j = 0; j < n; j++) {
-            double w = m->omega[j];
-            double S = scale * jonswap_shape(w, Tp, gamma);
-            m->a[j] = sqrt(2.0 * S * dw);
-            m->k[j] = (w * w) / G;
-            m->w2a[j] = (w * w) * m->a[j];
-        }
-    }
-    m->key = key;
-    m->have_key = 1;
-    return 1;
+    return draw_waves(c, m, &key);
 }
 
 /* The core's _reset_state: v_c(t0) = m + sigma xi_0 from default_rng([seed, 2]). */

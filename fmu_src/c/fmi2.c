@@ -798,32 +798,63 @@ static SavedState *save_state(Instance *c)
     return s;
 }
 
+/* The state's header (magic, total size, number of variables, the guid of this FMU); 0 with
+ * a message if it is not a state of this FMU. */
+static int read_header(Instance *c, Cursor *r, size_t size, const char *fn)
+{
+    char magic[8], guid[128];
+    uint64_t total = 0;
+    uint32_t nvars = 0, glen = 0;
+    get(r, magic, 8);
+    get(r, &total, sizeof total);
+    get(r, &nvars, sizeof nvars);
+    get(r, &glen, sizeof glen);
+    if (!r->ok || memcmp(magic, STATE_MAGIC, 8) != 0 || total != size || nvars != N_VARS
+        || glen >= sizeof guid) {
+        fmu_log(c, fmi2Error, "%s: %s: not a state of this FMU (bad header or size %zu)",
+                MODEL_IDENTIFIER_STRING, fn, size);
+        return 0;
+    }
+    get(r, guid, glen);
+    guid[glen] = '\0';
+    if (!r->ok || strcmp(guid, MODEL_GUID) != 0) {
+        fmu_log(c, fmi2Error, "%s: %s: the state is of another FMU (guid %s)",
+                MODEL_IDENTIFIER_STRING, fn, guid);
+        return 0;
+    }
+    return 1;
+}
+
+/* The String values of a checked state from r (at its strings) into c. */
+static int restore_strings(Instance *c, Cursor *r)
+{
+    uint64_t n64 = 0;
+    for (int i = 0; i < N_VARS; i++) {
+        if (MODEL_VARS[i].type != VAR_STRING)
+            continue;
+        get(r, &n64, sizeof n64);
+        char *copy = fmu_calloc(c, (size_t)n64 + 1, 1);
+        if (copy == NULL) {
+            fmu_log(c, fmi2Error, "%s: out of memory", MODEL_IDENTIFIER_STRING);
+            return 0;
+        }
+        memcpy(copy, r->p + r->at, (size_t)n64);
+        r->at += (size_t)n64;
+        fmu_free(c, c->string[i]);
+        c->string[i] = copy;
+    }
+    return 1;
+}
+
 static fmi2Status load_state(Instance *c, const unsigned char *data, size_t size, const char *fn)
 {
     Layer *l = (Layer *)c;
     Cursor r = {(unsigned char *)data, 0, size, 1};
-    char magic[8], guid[128];
-    uint64_t total = 0, n64 = 0;
-    uint32_t nvars = 0, glen = 0;
+    uint64_t n64 = 0;
     int32_t i32 = 0, defined = 0, phase = 0, dirty = 0, type = 0;
     double time = 0, start = 0, stop = 0, next_event = -1;
-    get(&r, magic, 8);
-    get(&r, &total, sizeof total);
-    get(&r, &nvars, sizeof nvars);
-    get(&r, &glen, sizeof glen);
-    if (!r.ok || memcmp(magic, STATE_MAGIC, 8) != 0 || total != size || nvars != N_VARS
-        || glen >= sizeof guid) {
-        fmu_log(c, fmi2Error, "%s: %s: not a state of this FMU (bad header or size %zu)",
-                MODEL_IDENTIFIER_STRING, fn, size);
+    if (!read_header(c, &r, size, fn))
         return fmi2Error;
-    }
-    get(&r, guid, glen);
-    guid[glen] = '\0';
-    if (!r.ok || strcmp(guid, MODEL_GUID) != 0) {
-        fmu_log(c, fmi2Error, "%s: %s: the state is of another FMU (guid %s)",
-                MODEL_IDENTIFIER_STRING, fn, guid);
-        return fmi2Error;
-    }
     get(&r, &time, sizeof time);
     get(&r, &start, sizeof start);
     get(&r, &stop, sizeof stop);
@@ -870,20 +901,8 @@ static fmi2Status load_state(Instance *c, const unsigned char *data, size_t size
         return fmi2Error;
     }
     r.at = strings_at;
-    for (int i = 0; i < N_VARS; i++) {
-        if (MODEL_VARS[i].type != VAR_STRING)
-            continue;
-        get(&r, &n64, sizeof n64);
-        char *copy = fmu_calloc(c, (size_t)n64 + 1, 1);
-        if (copy == NULL) {
-            fmu_log(c, fmi2Error, "%s: out of memory", MODEL_IDENTIFIER_STRING);
-            return fmi2Error;
-        }
-        memcpy(copy, data + r.at, (size_t)n64);
-        r.at += (size_t)n64;
-        fmu_free(c, c->string[i]);
-        c->string[i] = copy;
-    }
+    if (!restore_strings(c, &r))
+        return fmi2Error;
     memcpy(c->real, real, sizeof real);
     memcpy(c->integer, integer, sizeof integer);
     c->time = time;

@@ -68,6 +68,43 @@ static int worst_first(const void *pa, const void *pb)
     return a->index > b->index ? -1 : a->index < b->index ? 1 : 0;
 }
 
+/* The bank's spread about the best (base): sqrt(mean((theta - theta_best)^2)) per column of
+ * cols (k of them), summed as refine_unit says (pairwise); column: scratch for n. */
+static void spread_about(const double *bank, size_t n, const int *cols, int k, const double *base,
+                         int pairwise, double *column, double *spread)
+{
+    for (int p = 0; p < k; p++) {
+        double s = 0.0;
+        if (pairwise) {
+            for (size_t i = 0; i < n; i++) {
+                double dlt = bank[i * N_PAR + (size_t)cols[p]] - base[p];
+                column[i] = dlt * dlt;
+            }
+            s = 0.0 + pairwise_sum(column, n, 1);
+        } else {
+            for (size_t i = 0; i < n; i++) {
+                double dlt = bank[i * N_PAR + (size_t)cols[p]] - base[p];
+                s = i ? s + dlt * dlt : dlt * dlt;
+            }
+        }
+        spread[p] = sqrt(s / (double)n);
+    }
+}
+
+/* np.min of the costs of the first count rows of order (nan propagates) */
+static double min_cost(const double *J, const Ranked *order, size_t count)
+{
+    double j_q = J[order[0].index];
+    for (size_t r = 1; r < count; r++) {
+        double v = J[order[r].index];
+        if (v != v || j_q != j_q)
+            j_q = NAN;
+        else if (v < j_q)
+            j_q = v;
+    }
+    return j_q;
+}
+
 /* refine.refine of one unit: the k columns cols[] of the bank (n x 8, row major) with costs J
  * (n), keep (a row never replaced, or -1), the bounds lo, hi (of those columns), draws from
  * default_rng([seed, number, unit]).  pairwise: the bank's spread is summed as numpy sums a
@@ -94,42 +131,16 @@ void refine_unit(Sup *m, double *bank, const double *J, int keep, const int *col
         order[i].index = i;
     }
     qsort(order, n, sizeof(Ranked), worst_first);
-    /* the spread about the best: sqrt(mean((theta - theta_best)^2)) per column */
     for (int p = 0; p < k; p++)
         base[p] = bank[best * N_PAR + (size_t)cols[p]];
-    for (int p = 0; p < k; p++) {
-        double s = 0.0;
-        if (pairwise) {
-            for (size_t i = 0; i < n; i++) {
-                double dlt = bank[i * N_PAR + (size_t)cols[p]] - base[p];
-                column[i] = dlt * dlt;
-            }
-            s = 0.0 + pairwise_sum(column, n, 1);
-        } else {
-            for (size_t i = 0; i < n; i++) {
-                double dlt = bank[i * N_PAR + (size_t)cols[p]] - base[p];
-                s = i ? s + dlt * dlt : dlt * dlt;
-            }
-        }
-        spread[p] = sqrt(s / (double)n);
-    }
+    spread_about(bank, n, cols, k, base, pairwise, column, spread);
     for (size_t r = 0; r < n && replaced < count; r++) {
         size_t i = order[r].index;
         if (i == best || (keep >= 0 && i == (size_t)keep))
             continue;
         order[replaced++].index = i; /* the replaced rows, in order (r >= replaced) */
     }
-    {
-        /* np.min of the replaced costs (nan propagates) */
-        j_q = J[order[0].index];
-        for (size_t r = 1; r < count; r++) {
-            double v = J[order[r].index];
-            if (v != v || j_q != j_q)
-                j_q = NAN;
-            else if (v < j_q)
-                j_q = v;
-        }
-    }
+    j_q = min_cost(J, order, count);
     shrink = (j_q > 0 && isfinite(j_q)) ? sqrt(j_best / j_q) : 1.0;
     if (!(shrink < 1.0) && shrink == shrink)
         shrink = 1.0; /* min(shrink, 1.0) */

@@ -379,67 +379,147 @@ static void continuous_select(const Sup *m, const Pending *p, int rows[4], doubl
     }
 }
 
-/* Supervisor._pending_modes: per-DOF
- * selection and/or the Gram matrices.  F: the filtered channels (3 x 4). */
-static void pending_modes(const Instance *c, Sup *m, Pending *p, const double *force, double h,
-                          double delta, double w_T)
+/* Gram mode (cost_form 1): the Gram matrices of the update, any candidate's integrals from
+ * them into Ie, Ir (4 x n each), and a refinement when one is due (p->refined; the bank is
+ * then the refined one until pending_modes swaps it back). */
+static void pending_grams(const Instance *c, Sup *m, Pending *p, double half_h, double delta,
+                          double *Ie, double *Ir)
 {
     const Fixed *f = &m->f;
     const double *eta = c->real + VR_x;
     const double *F0 = p->Zs[0], *F1 = p->Zs[0] + 4, *F2 = p->Zs[0] + 8;
+    for (int d = 0; d < 4; d++) {
+        double g[4];
+        g[0] = F0[d];
+        g[1] = F1[d];
+        g[2] = -F2[d];
+        g[3] = eta[d];
+        for (int j = 0; j < 4; j++)
+            for (int k = 0; k < 4; k++) {
+                double gg = g[j] * g[k];
+                int at = 4 * j + k;
+                p->gg[d][at] = gg;
+                p->G[d][at] = f->started
+                                  ? fading_integral(f->G[d][at], f->gg[d][at], gg, half_h, delta)
+                                  : f->G[d][at];
+            }
+    }
+    quadratic_forms(m, (const double (*)[16])p->G, Ie, Ir);
+    if (refine_due(c, f)) {
+        refine_bank(m, p, Ie, Ir);
+        swap_bank(m); /* the rest of this update runs on the refined bank */
+        quadratic_forms(m, (const double (*)[16])p->G, Ie, Ir);
+        p->refined = 1;
+    }
+}
+
+/* Per-DOF selection without Gram matrices: each candidate's own integrals, per DOF (I, q:
+ * 2 x 4 x n), into Ie, Ir (4 x n each) and q_new. */
+static void pending_dof_integrals(const Instance *c, Sup *m, const Pending *p, double half_h,
+                                  double delta, double *Ie, double *Ir)
+{
+    const Fixed *f = &m->f;
+    const double *eta = c->real + VR_x;
+    const double *F0 = p->Zs[0], *F1 = p->Zs[0] + 4, *F2 = p->Zs[0] + 8;
+    size_t n = (size_t)f->n;
+    double *qe = m->q_new, *qr = m->q_new + 4 * n;
+    const double *Ie0 = m->I, *Ir0 = m->I + 4 * n, *qe0 = m->q, *qr0 = m->q + 4 * n;
+    for (int d = 0; d < 4; d++)
+        for (size_t i = 0; i < n; i++) {
+            size_t k = d * n + i;
+            if (f->started) {
+                double e = m->a[i * 4 + d] * F0[d] + m->b[i * 4 + d] * F1[d] - F2[d];
+                double r = e + eta[d];
+                qe[k] = e * e;
+                qr[k] = r * r;
+                Ie[k] = fading_integral(Ie0[k], qe0[k], qe[k], half_h, delta);
+                Ir[k] = fading_integral(Ir0[k], qr0[k], qr[k], half_h, delta);
+            } else {
+                qe[k] = qe0[k];
+                qr[k] = eta[d] * eta[d];
+                Ie[k] = Ie0[k];
+                Ir[k] = Ir0[k];
+            }
+        }
+}
+
+/* Supervisor._select: the candidate in the loop per DOF (p->rows, p->M, p->D) */
+static void select_modes(const Sup *m, Pending *p)
+{
+    const Fixed *f = &m->f;
+    size_t n = (size_t)f->n;
+    const double (*G)[16] = f->cost_form ? (const double (*)[16])p->G : NULL;
+    if (f->continuous) {
+        if (!f->started) { /* no data yet: the first candidate stays */
+            for (int d = 0; d < 4; d++) {
+                p->rows[d] = f->loop_rows[d];
+                p->M[d] = f->loop_M[d];
+                p->D[d] = f->loop_D[d];
+            }
+        } else {
+            continuous_select(m, p, p->rows, p->M, p->D);
+        }
+        return;
+    }
+    if (f->selection) {
+        for (int d = 0; d < 4; d++) {
+            const double *Jd = m->J_dof + d * n;
+            p->rows[d] = switch_row(m, G, f->loop_rows[d], Jd, d, d + 1, (int)argmin(Jd, n));
+        }
+    } else {
+        int r = switch_row(m, G, f->loop_rows[0], m->J, 0, 4, p->best);
+        for (int d = 0; d < 4; d++)
+            p->rows[d] = r;
+    }
+    for (int d = 0; d < 4; d++) {
+        p->M[d] = m->Mh[(size_t)p->rows[d] * 4 + d];
+        p->D[d] = m->Dh[(size_t)p->rows[d] * 4 + d];
+    }
+}
+
+/* Supervisor._loop_cost: the cost and the fictitious error of the candidate in the loop */
+static void loop_cost(const Sup *m, Pending *p, const double *Ie, const double *Ir)
+{
+    const Fixed *f = &m->f;
+    const double *F0 = p->Zs[0], *F1 = p->Zs[0] + 4, *F2 = p->Zs[0] + 8;
+    size_t n = (size_t)f->n;
+    double e[4], sIe = 0.0, sIr = 0.0;
+    if (f->selection == 0 && p->rows[0] >= 0) {
+        p->J_loop = m->J[p->rows[0]];
+    } else {
+        for (int d = 0; d < 4; d++) {
+            if (p->rows[d] >= 0) {
+                sIe = sIe + Ie[d * n + (size_t)p->rows[d]];
+                sIr = sIr + Ir[d * n + (size_t)p->rows[d]];
+            } else {
+                double fo[3];
+                candidate_forms(p->G[d], 1.0 / p->M[d], -p->D[d] / p->M[d], fo);
+                sIe = sIe + fo[0];
+                sIr = sIr + fo[1];
+            }
+        }
+        p->J_loop = (sIe + f->alpha * p->IT) / (sIr + f->rho);
+    }
+    for (int d = 0; d < 4; d++)
+        e[d] = F0[d] / p->M[d] - (p->D[d] / p->M[d]) * F1[d] - F2[d];
+    p->e_loop = sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2] + e[3] * e[3]);
+}
+
+/* Supervisor._pending_modes: per-DOF selection and/or the Gram matrices. */
+static void pending_modes(const Instance *c, Sup *m, Pending *p, const double *force, double h,
+                          double delta, double w_T)
+{
+    const Fixed *f = &m->f;
     size_t n = (size_t)f->n;
     double *Ie = m->I_new, *Ir = m->I_new + 4 * n; /* (4, n) each */
     const double half_h = 0.5 * h;
     p->refined = 0;
     for (int d = 0; d < 4; d++)
         p->IT_dof[d] = delta * f->IT_dof[d] + w_T * (force[d] * force[d]);
-    if (f->cost_form) {
-        /* the Gram matrices, and any candidate's integrals from them */
-        for (int d = 0; d < 4; d++) {
-            double g[4];
-            g[0] = F0[d];
-            g[1] = F1[d];
-            g[2] = -F2[d];
-            g[3] = eta[d];
-            for (int j = 0; j < 4; j++)
-                for (int k = 0; k < 4; k++) {
-                    double gg = g[j] * g[k];
-                    int at = 4 * j + k;
-                    p->gg[d][at] = gg;
-                    p->G[d][at] =
-                        f->started ? fading_integral(f->G[d][at], f->gg[d][at], gg, half_h, delta)
-                                   : f->G[d][at];
-                }
-        }
-        quadratic_forms(m, (const double (*)[16])p->G, Ie, Ir);
-        if (refine_due(c, f)) {
-            refine_bank(m, p, Ie, Ir);
-            swap_bank(m); /* the rest of this update runs on the refined bank */
-            quadratic_forms(m, (const double (*)[16])p->G, Ie, Ir);
-            p->refined = 1;
-        }
-    } else {
-        /* each candidate's own integrals, per DOF (I, q: 2 x 4 x n) */
-        double *qe = m->q_new, *qr = m->q_new + 4 * n;
-        const double *Ie0 = m->I, *Ir0 = m->I + 4 * n, *qe0 = m->q, *qr0 = m->q + 4 * n;
-        for (int d = 0; d < 4; d++)
-            for (size_t i = 0; i < n; i++) {
-                size_t k = d * n + i;
-                if (f->started) {
-                    double e = m->a[i * 4 + d] * F0[d] + m->b[i * 4 + d] * F1[d] - F2[d];
-                    double r = e + eta[d];
-                    qe[k] = e * e;
-                    qr[k] = r * r;
-                    Ie[k] = fading_integral(Ie0[k], qe0[k], qe[k], half_h, delta);
-                    Ir[k] = fading_integral(Ir0[k], qr0[k], qr[k], half_h, delta);
-                } else {
-                    qe[k] = qe0[k];
-                    qr[k] = eta[d] * eta[d];
-                    Ie[k] = Ie0[k];
-                    Ir[k] = Ir0[k];
-                }
-            }
-    }
+    if (f->cost_form)
+        pending_grams(c, m, p, half_h, delta, Ie, Ir);
+    else
+        pending_dof_integrals(c, m, p, half_h, delta, Ie, Ir);
     joint_costs(f, Ie, Ir, p->IT, m->J);
     p->best = (int)argmin(m->J, n);
     if (f->selection)
@@ -448,60 +528,8 @@ static void pending_modes(const Instance *c, Sup *m, Pending *p, const double *f
             for (size_t i = 0; i < n; i++)
                 m->J_dof[d * n + i] = (Ie[d * n + i] + aIT) / (Ir[d * n + i] + f->rho);
         }
-    {
-        /* Supervisor._select */
-        const double (*G)[16] = f->cost_form ? (const double (*)[16])p->G : NULL;
-        if (f->continuous) {
-            if (!f->started) { /* no data yet: the first candidate stays */
-                for (int d = 0; d < 4; d++) {
-                    p->rows[d] = f->loop_rows[d];
-                    p->M[d] = f->loop_M[d];
-                    p->D[d] = f->loop_D[d];
-                }
-            } else {
-                continuous_select(m, p, p->rows, p->M, p->D);
-            }
-        } else {
-            if (f->selection) {
-                for (int d = 0; d < 4; d++) {
-                    const double *Jd = m->J_dof + d * n;
-                    p->rows[d] =
-                        switch_row(m, G, f->loop_rows[d], Jd, d, d + 1, (int)argmin(Jd, n));
-                }
-            } else {
-                int r = switch_row(m, G, f->loop_rows[0], m->J, 0, 4, p->best);
-                for (int d = 0; d < 4; d++)
-                    p->rows[d] = r;
-            }
-            for (int d = 0; d < 4; d++) {
-                p->M[d] = m->Mh[(size_t)p->rows[d] * 4 + d];
-                p->D[d] = m->Dh[(size_t)p->rows[d] * 4 + d];
-            }
-        }
-    }
-    {
-        /* Supervisor._loop_cost, the fictitious error of the candidate in the loop */
-        double e[4], sIe = 0.0, sIr = 0.0;
-        if (f->selection == 0 && p->rows[0] >= 0) {
-            p->J_loop = m->J[p->rows[0]];
-        } else {
-            for (int d = 0; d < 4; d++) {
-                if (p->rows[d] >= 0) {
-                    sIe = sIe + Ie[d * n + (size_t)p->rows[d]];
-                    sIr = sIr + Ir[d * n + (size_t)p->rows[d]];
-                } else {
-                    double fo[3];
-                    candidate_forms(p->G[d], 1.0 / p->M[d], -p->D[d] / p->M[d], fo);
-                    sIe = sIe + fo[0];
-                    sIr = sIr + fo[1];
-                }
-            }
-            p->J_loop = (sIe + f->alpha * p->IT) / (sIr + f->rho);
-        }
-        for (int d = 0; d < 4; d++)
-            e[d] = F0[d] / p->M[d] - (p->D[d] / p->M[d]) * F1[d] - F2[d];
-        p->e_loop = sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2] + e[3] * e[3]);
-    }
+    select_modes(m, p);
+    loop_cost(m, p, Ie, Ir);
     p->changed = 0;
     for (int d = 0; d < 4; d++)
         p->changed |=
@@ -512,100 +540,112 @@ static void pending_modes(const Instance *c, Sup *m, Pending *p, const double *f
         swap_bank(m); /* the committed bank stays until the step commits */
 }
 
-/* The update from the committed state to the current inputs (Supervisor._pending and
- * _pending_paper); the state is not changed. */
-static void pending(const Instance *c, Sup *m, Pending *p)
+/* The filter, int |T|^2 and the fading of a step h from the committed state (started): into
+ * p->Zs, p->IT, force (the force applied over the interval), *delta and *w_T. */
+static void advance_filter(const Instance *c, Sup *m, Pending *p, double h, double force[4],
+                           double *delta, double *w_T)
 {
     const Fixed *f = &m->f;
     const double *u = c->real;
-    const double *eta = u + VR_x;
+    double ch[12], rel[4], ff;
+    filter(m, h);
+    for (int d = 0; d < 4; d++)
+        force[d] = f->measured_force ? u[VR_Tx_applied + d] : f->T_prev[d];
+    rel[0] = u[VR_x_dot] - f->vc_prev[0];
+    rel[1] = u[VR_y_dot] - f->vc_prev[1];
+    rel[2] = u[VR_z_dot] - f->vc_prev[2];
+    rel[3] = u[VR_psi_dot];
+    for (int d = 0; d < 4; d++) {
+        ch[d] = force[d];
+        ch[4 + d] = fabs(rel[d]) * rel[d];
+        ch[8 + d] = u[VR_x_ddot + d];
+    }
+    /* Ad.dot(Zs) + Bd * channels; numpy's dot is BLAS, which on hardware with FMA (as
+     * measured with the OpenBLAS of numpy's wheels) evaluates each 2-term product as
+     * fma(Ad_i1, Zs_1j, Ad_i0 Zs_0j): the same here (fma is exact rounding on any host) */
+    for (int j = 0; j < 12; j++) {
+        p->Zs[0][j] = fma(m->Ad[0][1], f->Zs[1][j], m->Ad[0][0] * f->Zs[0][j]) + m->Bd[0] * ch[j];
+        p->Zs[1][j] = fma(m->Ad[1][1], f->Zs[1][j], m->Ad[1][0] * f->Zs[0][j]) + m->Bd[1] * ch[j];
+    }
+    if (f->forgetting == 0.0) {
+        *delta = 1.0;
+        *w_T = h;
+    } else {
+        *delta = exp(-f->forgetting * h);
+        *w_T = -expm1(-f->forgetting * h) / f->forgetting;
+    }
+    ff = force[0] * force[0];
+    ff = ff + force[1] * force[1];
+    ff = ff + force[2] * force[2];
+    ff = ff + force[3] * force[3];
+    if (*delta == 1.0)
+        p->IT = f->IT + h * ff;
+    else
+        p->IT = *delta * f->IT + *w_T * ff;
+}
+
+/* Supervisor._pending_paper: the paper's joint cost, each candidate's own integrals (I, q:
+ * 2 x n), the hysteresis switch and the selected candidate's force. */
+static void pending_paper(const Instance *c, Sup *m, Pending *p, double h, double delta)
+{
+    const Fixed *f = &m->f;
+    const double *eta = c->real + VR_x;
     size_t n = (size_t)f->n;
-    double force[4] = {0.0, 0.0, 0.0, 0.0};
-    double h = 0.0, delta = 1.0, w_T = 0.0;
-    p->refined = 0;
-    if (f->started) {
-        double ch[12], rel[4], ff;
-        h = f->h_last;
-        filter(m, h);
-        for (int d = 0; d < 4; d++)
-            force[d] = f->measured_force ? u[VR_Tx_applied + d] : f->T_prev[d];
-        rel[0] = u[VR_x_dot] - f->vc_prev[0];
-        rel[1] = u[VR_y_dot] - f->vc_prev[1];
-        rel[2] = u[VR_z_dot] - f->vc_prev[2];
-        rel[3] = u[VR_psi_dot];
-        for (int d = 0; d < 4; d++) {
-            ch[d] = force[d];
-            ch[4 + d] = fabs(rel[d]) * rel[d];
-            ch[8 + d] = u[VR_x_ddot + d];
-        }
-        /* Ad.dot(Zs) + Bd * channels; numpy's dot is BLAS, which on hardware with FMA (as
-         * measured with the OpenBLAS of numpy's wheels) evaluates each 2-term product as
-         * fma(Ad_i1, Zs_1j, Ad_i0 Zs_0j): the same here (fma is exact rounding on any host) */
-        for (int j = 0; j < 12; j++) {
-            p->Zs[0][j] =
-                fma(m->Ad[0][1], f->Zs[1][j], m->Ad[0][0] * f->Zs[0][j]) + m->Bd[0] * ch[j];
-            p->Zs[1][j] =
-                fma(m->Ad[1][1], f->Zs[1][j], m->Ad[1][0] * f->Zs[0][j]) + m->Bd[1] * ch[j];
-        }
-        if (f->forgetting == 0.0) {
-            delta = 1.0;
-            w_T = h;
-        } else {
-            delta = exp(-f->forgetting * h);
-            w_T = -expm1(-f->forgetting * h) / f->forgetting;
-        }
-        ff = force[0] * force[0];
-        ff = ff + force[1] * force[1];
-        ff = ff + force[2] * force[2];
-        ff = ff + force[3] * force[3];
-        if (delta == 1.0)
-            p->IT = f->IT + h * ff;
-        else
-            p->IT = delta * f->IT + w_T * ff;
-    } else { /* t0: r(0) = eta(0), r_d(0) = eta_d(0), all integrals zero */
-        memcpy(p->Zs, f->Zs, sizeof p->Zs);
-        p->IT = f->IT;
-    }
-    if (f->selection || f->cost_form) {
-        pending_modes(c, m, p, force, h, delta, w_T);
-        return;
-    }
-    {
-        const double *F0 = p->Zs[0], *F1 = p->Zs[0] + 4, *F2 = p->Zs[0] + 8;
-        double *Ie = m->I_new, *Ir = m->I_new + n, *qe = m->q_new, *qr = m->q_new + n;
-        const double *Ie0 = m->I, *Ir0 = m->I + n, *qe0 = m->q, *qr0 = m->q + n;
-        double half_h = 0.5 * h, aIT = f->alpha * p->IT;
-        double eta2 = eta[0] * eta[0];
-        eta2 = eta2 + eta[1] * eta[1];
-        eta2 = eta2 + eta[2] * eta[2];
-        eta2 = eta2 + eta[3] * eta[3];
-        for (size_t i = 0; i < n; i++) {
-            if (f->started) {
-                const double *a = m->a + 4 * i, *b = m->b + 4 * i;
-                double se = 0.0, sr = 0.0;
-                for (int d = 0; d < 4; d++) {
-                    double e = a[d] * F0[d] + b[d] * F1[d] + -1.0 * F2[d];
-                    double r = e + eta[d];
-                    se = d ? se + e * e : e * e;
-                    sr = d ? sr + r * r : r * r;
-                }
-                qe[i] = se;
-                qr[i] = sr;
-                Ie[i] = fading_integral(Ie0[i], qe0[i], se, half_h, delta);
-                Ir[i] = fading_integral(Ir0[i], qr0[i], sr, half_h, delta);
-            } else {
-                qe[i] = qe0[i];
-                qr[i] = eta2;
-                Ie[i] = Ie0[i];
-                Ir[i] = Ir0[i];
+    const double *F0 = p->Zs[0], *F1 = p->Zs[0] + 4, *F2 = p->Zs[0] + 8;
+    double *Ie = m->I_new, *Ir = m->I_new + n, *qe = m->q_new, *qr = m->q_new + n;
+    const double *Ie0 = m->I, *Ir0 = m->I + n, *qe0 = m->q, *qr0 = m->q + n;
+    double half_h = 0.5 * h, aIT = f->alpha * p->IT;
+    double eta2 = eta[0] * eta[0];
+    eta2 = eta2 + eta[1] * eta[1];
+    eta2 = eta2 + eta[2] * eta[2];
+    eta2 = eta2 + eta[3] * eta[3];
+    for (size_t i = 0; i < n; i++) {
+        if (f->started) {
+            const double *a = m->a + 4 * i, *b = m->b + 4 * i;
+            double se = 0.0, sr = 0.0;
+            for (int d = 0; d < 4; d++) {
+                double e = a[d] * F0[d] + b[d] * F1[d] + -1.0 * F2[d];
+                double r = e + eta[d];
+                se = d ? se + e * e : e * e;
+                sr = d ? sr + r * r : r * r;
             }
-            m->J[i] = (Ie[i] + aIT) / (Ir[i] + f->rho);
+            qe[i] = se;
+            qr[i] = sr;
+            Ie[i] = fading_integral(Ie0[i], qe0[i], se, half_h, delta);
+            Ir[i] = fading_integral(Ir0[i], qr0[i], sr, half_h, delta);
+        } else {
+            qe[i] = qe0[i];
+            qr[i] = eta2;
+            Ie[i] = Ie0[i];
+            Ir[i] = Ir0[i];
         }
+        m->J[i] = (Ie[i] + aIT) / (Ir[i] + f->rho);
     }
     p->best = (int)argmin(m->J, n);
     p->selected = hysteresis_switch(f->selected, m->J, f->hysteresis, p->best);
     p->changed = p->selected != f->selected;
     force_of(c, m, m->Mh + 4 * (size_t)p->selected, m->Dh + 4 * (size_t)p->selected, p->T);
+}
+
+/* The update from the committed state to the current inputs (Supervisor._pending); the state
+ * is not changed. */
+static void pending(const Instance *c, Sup *m, Pending *p)
+{
+    const Fixed *f = &m->f;
+    double force[4] = {0.0, 0.0, 0.0, 0.0};
+    double h = 0.0, delta = 1.0, w_T = 0.0;
+    p->refined = 0;
+    if (f->started) {
+        h = f->h_last;
+        advance_filter(c, m, p, h, force, &delta, &w_T);
+    } else { /* t0: r(0) = eta(0), r_d(0) = eta_d(0), all integrals zero */
+        memcpy(p->Zs, f->Zs, sizeof p->Zs);
+        p->IT = f->IT;
+    }
+    if (f->selection || f->cost_form)
+        pending_modes(c, m, p, force, h, delta, w_T);
+    else
+        pending_paper(c, m, p, h, delta);
 }
 
 /* Write the outputs of a pending update (Supervisor._evaluate). */
@@ -673,6 +713,54 @@ static int seed_and_bounds(Instance *c, double lo[N_PAR], double hi[N_PAR])
             return 0;
         }
     }
+    return 1;
+}
+
+/* The checked parameters into f (the bounds only where a mode or the drawn bank needs them). */
+static void store_configuration(const Instance *c, Fixed *f, const double lo[N_PAR],
+                                const double hi[N_PAR], int need_bounds)
+{
+    const double *r = c->real;
+    const int *in = c->integer;
+    f->lambda1 = r[VR_Lambda1];
+    f->lambda2 = r[VR_Lambda2];
+    f->alpha = r[VR_alpha];
+    f->rho = r[VR_rho];
+    f->hysteresis = r[VR_hysteresis];
+    f->forgetting = r[VR_forgetting];
+    f->measured_force = in[VR_measured_force];
+    f->selection = in[VR_selection];
+    f->cost_form = in[VR_cost_form];
+    f->seed = in[VR_seed];
+    f->continuous = in[VR_continuous];
+    f->refine_period = r[VR_refine_period];
+    f->refine_fraction = r[VR_refine_fraction];
+    for (int p = 0; p < N_PAR; p++) {
+        f->lo[p] = need_bounds ? lo[p] : 0.0;
+        f->hi[p] = need_bounds ? hi[p] : 0.0;
+    }
+}
+
+/* The bank: bank_file's, or drawn (draw_bank: lo + (hi - lo) * default_rng(seed).random((n,
+ * 8)), row major), and its arrays.  0 on error (logged). */
+static int make_bank(Instance *c, Sup *m, const char *bank_file, const double lo[N_PAR],
+                     const double hi[N_PAR])
+{
+    if (bank_file[0] != '\0') {
+        if (!load_bank(c, m, bank_file))
+            return 0;
+    } else {
+        Rng rng;
+        size_t n = (size_t)c->integer[VR_n_candidates];
+        if (!alloc_arrays(c, m, n))
+            return 0;
+        m->f.n = (int)n;
+        rng_seed_u64(&rng, (uint64_t)c->integer[VR_seed]);
+        for (size_t i = 0; i < n; i++)
+            for (int p = 0; p < N_PAR; p++)
+                m->bank[i * N_PAR + p] = lo[p] + (hi[p] - lo[p]) * rng_random(&rng);
+    }
+    bank_arrays(m);
     return 1;
 }
 
@@ -747,41 +835,9 @@ static int configure(Instance *c, Sup *m)
         if (!mode_bounds && !seed_and_bounds(c, lo, hi))
             return 0;
     }
-    f->lambda1 = r[VR_Lambda1];
-    f->lambda2 = r[VR_Lambda2];
-    f->alpha = r[VR_alpha];
-    f->rho = r[VR_rho];
-    f->hysteresis = r[VR_hysteresis];
-    f->forgetting = r[VR_forgetting];
-    f->measured_force = in[VR_measured_force];
-    f->selection = in[VR_selection];
-    f->cost_form = in[VR_cost_form];
-    f->seed = in[VR_seed];
-    f->continuous = in[VR_continuous];
-    f->refine_period = r[VR_refine_period];
-    f->refine_fraction = r[VR_refine_fraction];
-    for (int p = 0; p < N_PAR; p++) {
-        f->lo[p] = need_bounds ? lo[p] : 0.0;
-        f->hi[p] = need_bounds ? hi[p] : 0.0;
-    }
+    store_configuration(c, f, lo, hi, need_bounds);
     m->have_filter = 0;
-    if (bank_file[0] != '\0') {
-        if (!load_bank(c, m, bank_file))
-            return 0;
-    } else {
-        /* draw_bank: lo + (hi - lo) * default_rng(seed).random((n, 8)), row major */
-        Rng rng;
-        size_t n = (size_t)in[VR_n_candidates];
-        if (!alloc_arrays(c, m, n))
-            return 0;
-        f->n = (int)n;
-        rng_seed_u64(&rng, (uint64_t)in[VR_seed]);
-        for (size_t i = 0; i < n; i++)
-            for (int p = 0; p < N_PAR; p++)
-                m->bank[i * N_PAR + p] = lo[p] + (hi[p] - lo[p]) * rng_random(&rng);
-    }
-    bank_arrays(m);
-    return 1;
+    return make_bank(c, m, bank_file, lo, hi);
 }
 
 /* Supervisor._reset_state */
