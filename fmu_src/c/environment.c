@@ -154,25 +154,14 @@ void model_free(Instance *c)
     c->model = NULL;
 }
 
-/* Check the parameters and set up everything they determine (not the random state): the
- * core's _configure.  0 on a bad parameter (logged). */
-static int configure(Instance *c, Env *m, const double *p, const int *pint)
+/* The sinusoids of the checked parameters key (draw_waves); kept if drawn from the same
+ * values already. */
+static int draw_waves(Instance *c, Env *m, const WaveKey *kp)
 {
-    /* the rules of auvcosim/model/rules.py, generated (checks.c) */
-    if (!model_check_parameters(c, p, pint, c->string))
-        return 0;
-    for (int i = 0; i < 3; i++) {
-        m->vc_mean[i] = p[VR_VC_MEAN[i]];
-        m->Mw[i] = p[VR_MW[i]];
-    }
-    m->sigma = p[VR_current_sigma];
-    m->tau = p[VR_current_tau];
-    int seed = pint[VR_seed], n = pint[VR_n_waves];
-    double Hs = p[VR_Hs], Tp = p[VR_Tp], gamma = p[VR_gamma];
-    double lo = p[VR_wave_band_min], hi = p[VR_wave_band_max], beta = p[VR_wave_direction];
-
-    /* the sinusoids (draw_waves); kept if drawn from the same values already */
-    WaveKey key = {Hs, Tp, gamma, lo, hi, beta, n, seed};
+    const WaveKey key = *kp;
+    const double Hs = key.Hs, Tp = key.Tp, gamma = key.gamma, lo = key.lo, hi = key.hi;
+    const double beta = key.beta;
+    const int n = key.n, seed = key.seed;
     if (m->have_key && memcmp(&key, &m->key, sizeof key) == 0)
         return 1;
     free_waves(c, m);
@@ -216,6 +205,27 @@ static int configure(Instance *c, Env *m, const double *p, const int *pint)
     m->key = key;
     m->have_key = 1;
     return 1;
+}
+
+/* Check the parameters and set up everything they determine (not the random state): the
+ * core's _configure.  0 on a bad parameter (logged). */
+static int configure(Instance *c, Env *m, const double *p, const int *pint)
+{
+    /* the rules of auvcosim/model/rules.py, generated (checks.c) */
+    if (!model_check_parameters(c, p, pint, c->string))
+        return 0;
+    for (int i = 0; i < 3; i++) {
+        m->vc_mean[i] = p[VR_VC_MEAN[i]];
+        m->Mw[i] = p[VR_MW[i]];
+    }
+    m->sigma = p[VR_current_sigma];
+    m->tau = p[VR_current_tau];
+    int seed = pint[VR_seed], n = pint[VR_n_waves];
+    double Hs = p[VR_Hs], Tp = p[VR_Tp], gamma = p[VR_gamma];
+    double lo = p[VR_wave_band_min], hi = p[VR_wave_band_max], beta = p[VR_wave_direction];
+
+    WaveKey key = {Hs, Tp, gamma, lo, hi, beta, n, seed};
+    return draw_waves(c, m, &key);
 }
 
 /* The core's _reset_state: v_c(t0) = m + sigma xi_0 from default_rng([seed, 2]). */
