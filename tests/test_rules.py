@@ -26,6 +26,7 @@ from fmpy.fmi2 import (
     fmi2CallbackLoggerTYPE,
 )
 from fmpy.logging import addLoggerProxy
+from test_c_style import MAX_FUNCTION_LINES, function_lengths
 
 from auvcosim.build.checks import checks_c
 from auvcosim.cli import main
@@ -313,9 +314,12 @@ def test_a_value_the_fmi_type_cannot_carry_is_refused_on_every_engine(kind, sett
 
 
 @pytest.mark.parametrize("model", sorted(RULES))
-def test_generated_checks_log_each_rule_message_once(model):
-    """checks.c holds each check's message as one format literal (a sanity view of the
-    generator; the walk above runs it)."""
+def test_generated_checks_log_each_message_once_in_functions_of_at_most_80_lines(model):
+    """checks.c holds each check's message as one format literal (the walk above runs them),
+    in functions no longer than the C sources' own (tests/test_c_style.py)."""
     text = checks_c(INTERFACES[model])
     n_checks = sum(len(rule.checks()) for rule, _ in walk(RULES[model]))
     assert text.count("fmu_log(c, fmi2Error,") == n_checks
+    lengths = dict(function_lengths(text))
+    assert "model_check_parameters" in lengths
+    assert max(lengths.values()) <= MAX_FUNCTION_LINES, lengths
