@@ -29,8 +29,10 @@ its checks; the FMI types cannot carry such values to a C FMU, and the host refu
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Iterator, Mapping
+import operator
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -143,25 +145,37 @@ class Not:
 
 Condition = Cond | Compare | NotFinite | AnyOf | AllOf | Not
 
-_OPS: dict[str, Any] = {
-    "==": lambda a, b: a == b, "!=": lambda a, b: a != b, ">": lambda a, b: a > b,
-    ">=": lambda a, b: a >= b, "<": lambda a, b: a < b, "<=": lambda a, b: a <= b,
+_OPS: dict[str, Callable[[Any, Any], Any]] = {
+    "==": operator.eq, "!=": operator.ne, ">": operator.gt, ">=": operator.ge, "<": operator.lt,
+    "<=": operator.le,
 }
 
 
 def holds(cond: Condition, v: Mapping[str, Any]) -> bool:
     """Whether ``cond`` holds for the (converted) parameter values ``v``."""
+    return _predicate(cond)(v)
+
+
+@functools.cache
+def _predicate(cond: Condition) -> Callable[[Mapping[str, Any]], bool]:
+    """``cond`` as a function of the values, made once per condition (checking a model's
+    parameters then costs what the hand-written checks did)."""
     if isinstance(cond, Cond):
-        return bool(_OPS[cond.op](v[cond.name], cond.value))
+        op, name, value = _OPS[cond.op], cond.name, cond.value
+        return lambda v: bool(op(v[name], value))
     if isinstance(cond, Compare):
-        return bool(_OPS[cond.op](v[cond.left], v[cond.right]))
+        op, left, right = _OPS[cond.op], cond.left, cond.right
+        return lambda v: bool(op(v[left], v[right]))
     if isinstance(cond, NotFinite):
-        return not math.isfinite(v[cond.name])
-    if isinstance(cond, AnyOf):
-        return any(holds(c, v) for c in cond.conds)
-    if isinstance(cond, AllOf):
-        return all(holds(c, v) for c in cond.conds)
-    return not holds(cond.cond, v)
+        name = cond.name
+        return lambda v: not math.isfinite(v[name])
+    if isinstance(cond, (AnyOf, AllOf)):
+        parts = tuple(_predicate(c) for c in cond.conds)
+        if isinstance(cond, AnyOf):
+            return lambda v: any(p(v) for p in parts)
+        return lambda v: all(p(v) for p in parts)
+    inner = _predicate(cond.cond)
+    return lambda v: not inner(v)
 
 
 @dataclass(frozen=True)
@@ -383,16 +397,44 @@ Rule = (Finite | Greater | AtLeast | InRange | Whole | OneOf | Text | Ordered | 
         | Only)
 
 
-def _apply(rule: Rule, raw: Mapping[str, object], out: dict[str, Any]) -> None:
-    if isinstance(rule, Only):
-        if holds(rule.when, out):
-            for r in rule.rules:
-                _apply(r, raw, out)
-        return
-    rule.convert(raw, out)
-    for check in rule.checks():
-        if holds(check.violated, out):
-            raise ParameterError(render(check.message, {**raw, **out}))
+_Predicate = Callable[[Mapping[str, Any]], bool]
+
+
+@dataclass(frozen=True)
+class _Step:
+    """A rule made ready to run: its conversion and its checks as functions of the values
+    (with their messages), or for an :class:`Only` group its condition and its steps."""
+
+    convert: Callable[[Mapping[str, object], dict[str, Any]], None] | None
+    checks: tuple[tuple[_Predicate, Message], ...] = ()
+    when: _Predicate | None = None
+    steps: tuple[_Step, ...] = ()
+
+
+def _steps(rules: tuple[Rule, ...]) -> tuple[_Step, ...]:
+    return tuple(
+        _Step(None, when=_predicate(r.when), steps=_steps(r.rules)) if isinstance(r, Only)
+        else _Step(r.convert, tuple((_predicate(c.violated), c.message) for c in r.checks()))
+        for r in rules)
+
+
+@functools.cache
+def _program(model: str) -> tuple[_Step, ...]:
+    """The rules of ``model`` made ready to run, once."""
+    return _steps(RULES[model])
+
+
+def _run(steps: tuple[_Step, ...], raw: Mapping[str, object], out: dict[str, Any]) -> None:
+    for step in steps:
+        if step.convert is None:
+            assert step.when is not None
+            if step.when(out):
+                _run(step.steps, raw, out)
+            continue
+        step.convert(raw, out)
+        for violated, message in step.checks:
+            if violated(out):
+                raise ParameterError(render(message, {**raw, **out}))
 
 
 def check_parameters(itf: Interface, values: Mapping[str, object]) -> dict[str, Any]:
@@ -401,8 +443,7 @@ def check_parameters(itf: Interface, values: Mapping[str, object]) -> dict[str, 
     ``values`` with the parameters that were checked converted to their types (float, int,
     str)."""
     out: dict[str, Any] = {}
-    for rule in RULES[itf.model]:
-        _apply(rule, values, out)
+    _run(_program(itf.model), values, out)
     return {**values, **out}
 
 
@@ -435,6 +476,7 @@ def _bounds(p: str) -> tuple[Rule, ...]:
 
 #: The bounds of every parameter of ``PARAMETER_ORDER``, in that order.
 BOUNDS_RULES: tuple[Rule, ...] = tuple(r for p in PARAMETER_ORDER for r in _bounds(p))
+_BOUNDS_STEPS = _steps(BOUNDS_RULES)
 
 
 def check_bounds(bounds: Mapping[str, tuple[float, float]]) -> dict[str, tuple[float, float]]:
@@ -446,8 +488,7 @@ def check_bounds(bounds: Mapping[str, tuple[float, float]]) -> dict[str, tuple[f
     values: dict[str, object] = {f"{p}_{end}": bounds[p][i] for p in PARAMETER_ORDER
                                  for i, end in enumerate(("min", "max"))}
     out: dict[str, Any] = {}
-    for rule in BOUNDS_RULES:
-        _apply(rule, values, out)
+    _run(_BOUNDS_STEPS, values, out)
     return {p: (out[f"{p}_min"], out[f"{p}_max"]) for p in PARAMETER_ORDER}
 
 
