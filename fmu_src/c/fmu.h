@@ -1,9 +1,12 @@
-/* The contract between the shared FMI 2.0 layer (fmi2.c) and one model file.
+/* The contract between the shared FMI 2.0 layer (fmi2.c) and one model's files.
  *
- * Every C FMU is fmi2.c + one model file (plant.c, supervisor.c, trajectory.c, environment.c,
- * sensor.c, adaptive.c) + what that model needs (random.c) + the generated variables.h of its
- * model (value references, types, causalities and start values from auvcosim/model/variables.py;
- * never written by hand).  The layer owns the FMI surface: argument and state-machine checks,
+ * Every C FMU is fmi2.c + its model's files (plant.c, trajectory.c, environment.c, sensor.c,
+ * adaptive.c; the supervisor is cut like its numpy core: supervisor.c, costs.c, refine.c,
+ * boxmin.c, bank.c with supervisor_internal.h) + what that model needs (random.c) + the
+ * generated variables.h of its model (value references, types, causalities and start values
+ * from auvcosim/model/variables.py) and the generated checks.c (its parameter checks, from
+ * auvcosim/model/rules.py); neither is written by hand.  The layer owns the FMI surface:
+ * argument and state-machine checks,
  * get/set by value reference, logging, FMU state, Model Exchange bookkeeping.  The model file
  * owns the equations and its own state.  There is no global mutable state anywhere: everything
  * lives in an Instance, so many instances run in one process.
@@ -23,9 +26,9 @@ typedef struct {
     const char *name;
     VarType type;
     VarCausality causality;
-    double start_real;          /* VAR_REAL */
-    int start_integer;          /* VAR_INTEGER */
-    const char *start_string;   /* VAR_STRING */
+    double start_real;        /* VAR_REAL */
+    int start_integer;        /* VAR_INTEGER */
+    const char *start_string; /* VAR_STRING */
 } VarInfo;
 
 /* The generated table of this model (macros N_VARS, N_STATES, VR_<name>, ... and MODEL_VARS);
@@ -33,8 +36,12 @@ typedef struct {
 #include "variables.h"
 
 typedef enum {
-    PHASE_INSTANTIATED, PHASE_INITIALIZATION, PHASE_STEP /* CS stepping or ME event mode */,
-    PHASE_CONTINUOUS /* ME continuous-time mode */, PHASE_TERMINATED, PHASE_ERROR
+    PHASE_INSTANTIATED,
+    PHASE_INITIALIZATION,
+    PHASE_STEP /* CS stepping or ME event mode */,
+    PHASE_CONTINUOUS /* ME continuous-time mode */,
+    PHASE_TERMINATED,
+    PHASE_ERROR
 } Phase;
 
 /* What the layer keeps for every instance.  Values live by value reference: real[vr] for a
@@ -42,17 +49,17 @@ typedef enum {
  * a vr are unused.  The model reads parameters and inputs and writes outputs there. */
 typedef struct Instance {
     char *instance_name;
-    fmi2Type type;                      /* fmi2CoSimulation or fmi2ModelExchange */
-    fmi2CallbackFunctions cb;           /* a copy of the host's callbacks */
+    fmi2Type type;            /* fmi2CoSimulation or fmi2ModelExchange */
+    fmi2CallbackFunctions cb; /* a copy of the host's callbacks */
     fmi2Boolean logging_on;
     Phase phase;
-    double time;                        /* CS: current communication point; ME: fmi2SetTime */
+    double time; /* CS: current communication point; ME: fmi2SetTime */
     double start_time, stop_time;
     int stop_time_defined;
     double real[N_VARS];
     int integer[N_VARS];
     char *string[N_VARS];
-    void *model;                        /* the model's own state (model_new) */
+    void *model; /* the model's own state (model_new) */
 } Instance;
 
 /* ---- provided by the layer (fmi2.c), for the model file ---------------------------------- */
@@ -69,12 +76,15 @@ char *fmu_strdup(Instance *c, const char *s);
 /* v as Python's repr(v) writes it, into buf (at least 32 chars), so that a C FMU's message
  * reads word for word like the numpy core's. */
 const char *fmu_repr(char *buf, double v);
-/* The numpy cores' parameter checks: 1 if v is finite (> 0, >= 0); else 0, with the core's
- * message logged as fmi2Error ("parameter NAME: V is not finite", "parameter NAME must be > 0,
- * got V", "... must be >= 0, got V"). */
-int fmu_check_finite(Instance *c, const char *name, double v);
-int fmu_check_positive(Instance *c, const char *name, double v);
-int fmu_check_non_negative(Instance *c, const char *name, double v);
+
+/* ---- generated (checks.c, from auvcosim/model/rules.py) ---------------------------------- */
+
+/* Check the parameters r (Reals), in (Integers), s (Strings), indexed by value reference, by
+ * the model's rules in their order: 1 if all hold; else 0, with the numpy core's message of
+ * the first violated rule logged as fmi2Error (values as fmu_repr writes them).  A model calls
+ * it first thing in its configuration, with c->real, c->integer, c->string or the copies of
+ * an FMU state; there are no hand-written parameter checks. */
+int model_check_parameters(Instance *c, const double *r, const int *in, char *const *s);
 
 /* ---- provided by the model file ---------------------------------------------------------- */
 
@@ -83,7 +93,7 @@ int fmu_check_non_negative(Instance *c, const char *name, double v);
 void *model_new(Instance *c);
 /* At fmi2FreeInstance: free everything model_new and later calls allocated. */
 void model_free(Instance *c);
-/* At fmi2ExitInitializationMode: check every parameter (a bad one: fmu_log naming it and
+/* At fmi2ExitInitializationMode: check every parameter (model_check_parameters; a bad one:
  * return fmi2Error, never fmi2Fatal), set up the state from the parameters at c->time and
  * compute the outputs. */
 fmi2Status model_exit_initialization(Instance *c);

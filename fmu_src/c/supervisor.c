@@ -1,7 +1,10 @@
 /* UnfalsifiedSupervisor: candidate bank, fictitious references (eq. 20), cost (eq. 31),
  * hysteresis switching and the selected candidate's computed-torque force (eq. 13).
  *
- * The C twin of auvcosim/model/supervisor.py (its docstring states the model): the same bank
+ * The C twin of auvcosim/model/supervisor.py (its docstring states the model), cut like it:
+ * this file holds switching, the pending update, the outputs, the configuration and the FMU
+ * state; costs.c, refine.c, boxmin.c and bank.c the rest (supervisor_internal.h lists them).
+ * The same bank
  * for the same (n_candidates, seed) (lo + (hi - lo) * default_rng(seed).random((n, 8)), row
  * major), bank_file read as load_bank reads it, the same filter, fictitious reference, cost,
  * hysteresis, measured_force semantics and outputs, every expression in the numpy core's order.
@@ -38,101 +41,22 @@
  * sqrt(J_best / J_q), where J_best, the Gram form of a near-true candidate, is a difference of
  * large terms: there the new candidates, and then the force, agree to about 1e-10.
  */
-#include <errno.h>
-#include <locale.h>
 #include <math.h>
 #include <stdint.h>
-#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/stat.h>
 
-#include "variables.h"
-#include "fmu.h"
+#include "supervisor_internal.h"
 #include "random.h"
 
-#define MAX_CANDIDATES 1000000
-#define MAX_BANK_BYTES (256L * 1024L * 1024L)
-#define N_PAR 8
-
-/* PARAMETER_ORDER, and the columns of M and D per DOF */
-static const char *const PARAMETER_ORDER[N_PAR] = {"M11", "D11", "M22", "D22",
-                                                   "M33", "D33", "M44", "D44"};
-static const int M_COL[4] = {0, 2, 4, 6};
-static const int D_COL[4] = {1, 3, 5, 7};
+const char *const PARAMETER_ORDER[N_PAR] = {"M11", "D11", "M22", "D22", "M33", "D33", "M44", "D44"};
+const int M_COL[4] = {0, 2, 4, 6};
+const int D_COL[4] = {1, 3, 5, 7};
 /* value references of the bounds, PARAMETER_ORDER: (min, max) */
-static const int BOUND_VR[N_PAR][2] = {
-    {VR_M11_min, VR_M11_max}, {VR_D11_min, VR_D11_max}, {VR_M22_min, VR_M22_max},
-    {VR_D22_min, VR_D22_max}, {VR_M33_min, VR_M33_max}, {VR_D33_min, VR_D33_max},
-    {VR_M44_min, VR_M44_max}, {VR_D44_min, VR_D44_max}};
-
-/* for the ordering of a refinement: costs descending, ties by the higher index first */
-typedef struct Ranked {
-    double cost;
-    size_t index;
-} Ranked;
-
-/* The state an FMU state saves, besides the arrays (flat). */
-typedef struct {
-    int configured;
-    int n;                      /* bank size */
-    /* configuration (a state loaded into another instance carries its own) */
-    double lambda1, lambda2, alpha, rho, hysteresis, forgetting;
-    int measured_force, selection, cost_form;
-    /* committed state */
-    double Zs[2][12];           /* [F; F_dot] of the channels T, |v| v, eta_dd (4 each) */
-    double IT;                  /* int |T|^2 */
-    double T_prev[4];
-    double vc_prev[3];          /* the known current read at the last point */
-    int selected, n_switches, started;
-    double h_last, t_start;
-    /* beyond the paper: the candidate in the loop per DOF (bank row, Mh, Dh), int T_d^2,
-     * the Gram matrices G_d and g_d g_d^T (row major 4 x 4 per DOF), the points so far */
-    int loop_rows[4];
-    double loop_M[4], loop_D[4];
-    double IT_dof[4];
-    double G[4][16], gg[4][16];
-    int n_points;
-    /* refinement */
-    int seed, n_refinements, continuous;
-    double refine_period, refine_fraction, lo[N_PAR], hi[N_PAR];
-} Fixed;
-
-/* What the next step commits (the arrays are Sup's I_new, q_new, J, J_dof). */
-typedef struct {
-    double Zs[2][12];
-    double IT;
-    int best, selected;
-    double T[4];
-    /* beyond the paper */
-    double IT_dof[4];
-    double G[4][16], gg[4][16];
-    int rows[4];
-    double M[4], D[4];
-    double J_loop, e_loop;
-    int changed, refined;
-} Pending;
-
-typedef struct {
-    Fixed f;
-    /* arrays of n: bank n x 8; Mh, Dh, a, b n x 4 (candidate major); the integrals I and the
-     * integrands q ([|e|^2; |r|^2]: 2 x n joint, 2 x 4 x n per DOF, none with cost_form 1) */
-    double *bank, *Mh, *Dh, *a, *b, *I, *q;
-    /* the pending update's arrays: I_new, q_new (as I, q; with cost_form 1 I_new holds the
-     * forms' Ie, Ir per DOF, 2 x 4 x n), J (n), J_dof (4 x n, selection 1) */
-    double *I_new, *q_new, *J, *J_dof;
-    /* refinement: the bank a refinement pending makes (bank, Mh, Dh, a, b) and scratch */
-    double *alt_bank, *alt_Mh, *alt_Dh, *alt_a, *alt_b, *column;
-    struct Ranked *order;
-    /* the update last computed by model_outputs (valid: for the current inputs and state;
-     * the layer refreshes the outputs before a step whenever an input changed) */
-    Pending pend;
-    int pend_valid;
-    /* caches of the step's filter (a pure function of h) */
-    int have_filter;
-    double filter_h, Ad[2][2], Bd[2];
-} Sup;
-
+static const int BOUND_VR[N_PAR][2] = {{VR_M11_min, VR_M11_max}, {VR_D11_min, VR_D11_max},
+                                       {VR_M22_min, VR_M22_max}, {VR_D22_min, VR_D22_max},
+                                       {VR_M33_min, VR_M33_max}, {VR_D33_min, VR_D33_max},
+                                       {VR_M44_min, VR_M44_max}, {VR_D44_min, VR_D44_max}};
 
 /* the size of I and q (doubles) */
 static size_t integral_size(const Fixed *f)
@@ -140,30 +64,13 @@ static size_t integral_size(const Fixed *f)
     return f->cost_form ? 0 : (f->selection ? 8 : 2) * (size_t)f->n;
 }
 
-/* ---------------------------------------------------------------------------- messages */
-
-
-/* an Integer parameter in lo..hi (hi < lo: no upper bound) */
-static int check_whole(Instance *c, const char *name, int v, int lo, int hi)
-{
-    if (v < lo || (hi >= lo && v > hi)) {
-        if (hi >= lo)
-            fmu_log(c, fmi2Error, "parameter %s must be an integer in %d..%d, got %d", name, lo,
-                    hi, v);
-        else
-            fmu_log(c, fmi2Error, "parameter %s must be an integer >= %d, got %d", name, lo, v);
-        return 0;
-    }
-    return 1;
-}
-
 /* ------------------------------------------------------------------------------ arrays */
 
 static void free_arrays(Instance *c, Sup *m)
 {
-    double **arrays[] = {&m->bank, &m->Mh, &m->Dh, &m->a, &m->b, &m->I, &m->q, &m->I_new,
-                         &m->q_new, &m->J, &m->J_dof, &m->alt_bank, &m->alt_Mh, &m->alt_Dh,
-                         &m->alt_a, &m->alt_b, &m->column};
+    double **arrays[] = {&m->bank,   &m->Mh,     &m->Dh,    &m->a,     &m->b,     &m->I,
+                         &m->q,      &m->I_new,  &m->q_new, &m->J,     &m->J_dof, &m->alt_bank,
+                         &m->alt_Mh, &m->alt_Dh, &m->alt_a, &m->alt_b, &m->column};
     for (size_t k = 0; k < sizeof arrays / sizeof arrays[0]; k++) {
         fmu_free(c, *arrays[k]);
         *arrays[k] = NULL;
@@ -174,7 +81,7 @@ static void free_arrays(Instance *c, Sup *m)
 
 /* Allocate the arrays of a bank of n (the bank itself included) for the modes of m->f.
  * 0: out of memory (logged). */
-static int alloc_arrays(Instance *c, Sup *m, size_t n)
+int alloc_arrays(Instance *c, Sup *m, size_t n)
 {
     size_t ni = m->f.cost_form ? 0 : (m->f.selection ? 8 : 2) * n;
     size_t nw = m->f.cost_form ? 8 * n : ni;
@@ -199,17 +106,18 @@ static int alloc_arrays(Instance *c, Sup *m, size_t n)
         m->column = fmu_calloc(c, n, sizeof(double));
         m->order = fmu_calloc(c, n, sizeof(struct Ranked));
         if (!m->alt_bank || !m->alt_Mh || !m->alt_Dh || !m->alt_a || !m->alt_b || !m->column
-            || !m->order)
-        {
-            fmu_free(c, m->J);  /* reported below */
+            || !m->order) {
+            fmu_free(c, m->J); /* reported below */
             m->J = NULL;
         }
     }
-    if (!m->bank || !m->Mh || !m->Dh || !m->a || !m->b || !m->I || !m->q || !m->I_new
-        || !m->q_new || !m->J || !m->J_dof) {
+    if (!m->bank || !m->Mh || !m->Dh || !m->a || !m->b || !m->I || !m->q || !m->I_new || !m->q_new
+        || !m->J || !m->J_dof) {
         free_arrays(c, m);
-        fmu_log(c, fmi2Error, "UnfalsifiedSupervisor: out of memory for a bank of %llu "
-                "candidates", (unsigned long long)n);
+        fmu_log(c, fmi2Error,
+                "UnfalsifiedSupervisor: out of memory for a bank of %llu "
+                "candidates",
+                (unsigned long long)n);
         return 0;
     }
     return 1;
@@ -227,383 +135,6 @@ static void bank_arrays(Sup *m)
             m->a[i * 4 + d] = 1.0 / M;
             m->b[i * 4 + d] = -D / M;
         }
-}
-
-/* ------------------------------------------------------------------------- bank_file */
-
-/* The number of bytes of a valid UTF-8 sequence at s (at most len), or 0 if invalid. */
-static size_t utf8_seq(const unsigned char *s, size_t len)
-{
-    unsigned char b = s[0];
-    size_t k;
-    uint32_t cp;
-    if (b < 0x80)
-        return 1;
-    if (b >= 0xc2 && b <= 0xdf)
-        k = 2, cp = b & 0x1f;
-    else if (b >= 0xe0 && b <= 0xef)
-        k = 3, cp = b & 0x0f;
-    else if (b >= 0xf0 && b <= 0xf4)
-        k = 4, cp = b & 0x07;
-    else
-        return 0;
-    if (len < k)
-        return 0;
-    for (size_t i = 1; i < k; i++) {
-        if ((s[i] & 0xc0) != 0x80)
-            return 0;
-        cp = (cp << 6) | (s[i] & 0x3f);
-    }
-    if ((k == 3 && (cp < 0x800 || (cp >= 0xd800 && cp <= 0xdfff))) || (k == 4 && (cp < 0x10000
-                                                                                  || cp > 0x10ffff)))
-        return 0;
-    return k;
-}
-
-/* Python's str.strip() whitespace (ASCII) */
-static int is_space(char ch)
-{
-    return ch == ' ' || ch == '\t' || ch == '\n' || ch == '\r' || ch == '\f' || ch == '\v';
-}
-
-/* s stripped: its first non-space character, *end cut after its last one (not written) */
-static const char *strip(const char *s, const char **end)
-{
-    const char *e;
-    while (is_space(*s))
-        s++;
-    e = s + strlen(s);
-    while (e > s && is_space(e[-1]))
-        e--;
-    *end = e;
-    return s;
-}
-
-/* Python's float() of one CSV field: surrounding whitespace allowed, underscores only between
- * digits, no hexadecimal; the decimal point read whatever the C locale. 0 if not a number. */
-static int parse_float(const char *field, double *out)
-{
-    char buf[512];
-    size_t n = 0;
-    const char *s = field, *e;
-    char point = '.';
-    const struct lconv *lc = localeconv();
-    if (lc && lc->decimal_point && lc->decimal_point[0])
-        point = lc->decimal_point[0];
-    s = strip(s, &e);
-    if (e == s || (size_t)(e - s) >= sizeof buf)
-        return 0;
-    for (const char *p = s; p < e; p++) {
-        char ch = *p;
-        if (ch == 'x' || ch == 'X' || ch == '(' || ch == ',')
-            return 0;
-        if (ch == '_') {
-            int digit_before = p > s && p[-1] >= '0' && p[-1] <= '9';
-            int digit_after = p + 1 < e && p[1] >= '0' && p[1] <= '9';
-            if (!digit_before || !digit_after)
-                return 0;
-            continue;
-        }
-        if (ch == '.')
-            ch = point;
-        else if (ch == point)
-            return 0;           /* a locale's own point is not Python's */
-        buf[n++] = ch;
-    }
-    buf[n] = '\0';
-    {
-        char *end;
-        errno = 0;
-        double v = strtod(buf, &end);
-        if (end != buf + n)
-            return 0;
-        *out = v;               /* overflow gives +-inf, as Python's float() does */
-    }
-    return 1;
-}
-
-typedef struct {
-    char **fields;
-    size_t n;
-} Row;
-
-static void free_rows(Instance *c, Row *rows, size_t nrows)
-{
-    if (rows == NULL)
-        return;
-    for (size_t i = 0; i < nrows; i++)
-        fmu_free(c, rows[i].fields);
-    fmu_free(c, rows);
-}
-
-/* Split text (NUL-terminated, modified in place) into rows of fields as Python's csv.reader
- * does with the default dialect (',' delimiter, '"' quotes, "" an escaped quote, \r, \n or
- * \r\n ending a record outside quotes).  Rows that are empty or only whitespace are dropped,
- * as load_bank drops them.  NULL (with *nrows = 0) if out of memory. */
-static Row *split_csv(Instance *c, char *text, size_t len, size_t *nrows, int *oom)
-{
-    size_t cap_rows = 64, n_rows = 0;
-    Row *rows = fmu_calloc(c, cap_rows, sizeof(Row));
-    size_t i = 0;
-    *oom = 0;
-    *nrows = 0;
-    if (rows == NULL) {
-        *oom = 1;
-        return NULL;
-    }
-    while (i < len) {
-        size_t cap_f = 8, nf = 0;
-        char **fields = fmu_calloc(c, cap_f, sizeof(char *));
-        int end_of_record = 0;
-        if (fields == NULL)
-            goto out_of_memory;
-        while (!end_of_record) {
-            /* one field, written compactly at its own start */
-            char *start = text + i, *w = start;
-            if (i < len && text[i] == '"') {
-                i++;
-                for (;;) {
-                    if (i >= len)
-                        break;
-                    if (text[i] == '"') {
-                        if (i + 1 < len && text[i + 1] == '"') {
-                            *w++ = '"';
-                            i += 2;
-                            continue;
-                        }
-                        i++;
-                        break;
-                    }
-                    *w++ = text[i++];
-                }
-            }
-            /* unquoted part (or what follows a closing quote) */
-            while (i < len && text[i] != ',' && text[i] != '\n' && text[i] != '\r')
-                *w++ = text[i++];
-            if (i >= len) {
-                end_of_record = 1;
-            } else if (text[i] == ',') {
-                i++;
-            } else {
-                if (text[i] == '\r' && i + 1 < len && text[i + 1] == '\n')
-                    i++;
-                i++;
-                end_of_record = 1;
-            }
-            *w = '\0';          /* w never passes the delimiter it replaced */
-            if (nf == cap_f) {
-                char **more = fmu_calloc(c, 2 * cap_f, sizeof(char *));
-                if (more == NULL) {
-                    fmu_free(c, fields);
-                    goto out_of_memory;
-                }
-                memcpy(more, fields, nf * sizeof(char *));
-                fmu_free(c, fields);
-                fields = more;
-                cap_f *= 2;
-            }
-            fields[nf++] = start;
-        }
-        {
-            /* a record with one empty field is an empty line; keep rows with a non-blank cell */
-            int blank = 1;
-            for (size_t k = 0; k < nf && blank; k++)
-                for (const char *p = fields[k]; *p; p++)
-                    if (!is_space(*p)) {
-                        blank = 0;
-                        break;
-                    }
-            if (blank) {
-                fmu_free(c, fields);
-                continue;
-            }
-        }
-        if (n_rows == cap_rows) {
-            Row *more = fmu_calloc(c, 2 * cap_rows, sizeof(Row));
-            if (more == NULL) {
-                fmu_free(c, fields);
-                goto out_of_memory;
-            }
-            memcpy(more, rows, n_rows * sizeof(Row));
-            fmu_free(c, rows);
-            rows = more;
-            cap_rows *= 2;
-        }
-        rows[n_rows].fields = fields;
-        rows[n_rows].n = nf;
-        n_rows++;
-    }
-    *nrows = n_rows;
-    return rows;
-out_of_memory:
-    free_rows(c, rows, n_rows);
-    *oom = 1;
-    return NULL;
-}
-
-static int is_folder(const char *path)
-{
-#ifdef _WIN32
-    struct _stat64 st;
-    return _stat64(path, &st) == 0 && (st.st_mode & _S_IFMT) == _S_IFDIR;
-#else
-    struct stat st;
-    return stat(path, &st) == 0 && S_ISDIR(st.st_mode);
-#endif
-}
-
-/* load_bank(path): the bank into m (m->f.n and the arrays).  0 on error (logged, naming
- * bank_file and, for a bad row, its line among the non-blank rows, as load_bank counts). */
-static int load_bank(Instance *c, Sup *m, const char *path)
-{
-    FILE *fp;
-    long size;
-    unsigned char *data = NULL;
-    size_t len, off = 0, nrows = 0;
-    Row *rows = NULL;
-    int oom, ok = 0, cols[N_PAR];
-    const char *shown = path;
-    if (is_folder(path)) {
-        fmu_log(c, fmi2Error, "bank_file %s: is a folder, not a CSV file", shown);
-        return 0;
-    }
-    fp = fopen(path, "rb");
-    if (fp == NULL) {
-        fmu_log(c, fmi2Error, "bank_file %s: cannot read (%s)", shown, strerror(errno));
-        return 0;
-    }
-    if (fseek(fp, 0, SEEK_END) != 0 || (size = ftell(fp)) < 0 || fseek(fp, 0, SEEK_SET) != 0) {
-        fmu_log(c, fmi2Error, "bank_file %s: cannot read (%s)", shown, strerror(errno));
-        fclose(fp);
-        return 0;
-    }
-    if (size > MAX_BANK_BYTES) {
-        fmu_log(c, fmi2Error, "bank_file %s: %ld bytes, more than the limit of %ld", shown, size,
-                MAX_BANK_BYTES);
-        fclose(fp);
-        return 0;
-    }
-    data = fmu_calloc(c, (size_t)size + 1, 1);
-    if (data == NULL) {
-        fmu_log(c, fmi2Error, "bank_file %s: out of memory for %ld bytes", shown, size);
-        fclose(fp);
-        return 0;
-    }
-    len = fread(data, 1, (size_t)size, fp);
-    if (ferror(fp)) {
-        fmu_log(c, fmi2Error, "bank_file %s: cannot read (%s)", shown, strerror(errno));
-        fclose(fp);
-        goto done;
-    }
-    fclose(fp);
-    data[len] = '\0';
-    /* UTF-8, an optional byte-order mark */
-    if (len >= 3 && data[0] == 0xef && data[1] == 0xbb && data[2] == 0xbf)
-        off = 3;
-    for (size_t i = off; i < len;) {
-        size_t k = utf8_seq(data + i, len - i);
-        if (k == 0) {
-            fmu_log(c, fmi2Error, "bank_file %s: not UTF-8 text (byte %llu)", shown,
-                    (unsigned long long)(i - off));
-            goto done;
-        }
-        i += k;
-    }
-    for (size_t i = off; i < len; i++)
-        if (data[i] == '\0') {
-            fmu_log(c, fmi2Error, "bank_file %s: not a CSV file (a NUL byte at %llu)", shown,
-                    (unsigned long long)(i - off));
-            goto done;
-        }
-    rows = split_csv(c, (char *)data + off, len - off, &nrows, &oom);
-    if (oom) {
-        fmu_log(c, fmi2Error, "bank_file %s: out of memory", shown);
-        goto done;
-    }
-    if (nrows > 0 && nrows - 1 > MAX_CANDIDATES) {
-        fmu_log(c, fmi2Error, "bank_file %s: %llu candidate rows, more than the limit of %d "
-                "(n_candidates)", shown, (unsigned long long)(nrows - 1), MAX_CANDIDATES);
-        goto done;
-    }
-    if (nrows == 0) {
-        fmu_log(c, fmi2Error, "bank_file %s: empty", shown);
-        goto done;
-    }
-    {
-        /* the header: the eight names in any order, each once */
-        int good = rows[0].n == N_PAR;
-        for (int p = 0; p < N_PAR; p++)
-            cols[p] = -1;
-        for (size_t k = 0; good && k < rows[0].n; k++) {
-            /* strip the cell */
-            const char *e;
-            char *s = (char *)strip(rows[0].fields[k], &e);
-            s[e - s] = '\0';
-            rows[0].fields[k] = s;
-            int found = 0;
-            for (int p = 0; p < N_PAR; p++)
-                if (strcmp(s, PARAMETER_ORDER[p]) == 0 && cols[p] < 0) {
-                    cols[p] = (int)k;
-                    found = 1;
-                    break;
-                }
-            good = found;
-        }
-        if (!good) {
-            char got[512] = "";
-            size_t used = 0;
-            for (size_t k = 0; k < rows[0].n && used + 2 < sizeof got; k++) {
-                int w = snprintf(got + used, sizeof got - used, "%s%s", k ? "," : "",
-                                 rows[0].fields[k]);
-                if (w < 0)
-                    break;
-                used += (size_t)w;
-            }
-            fmu_log(c, fmi2Error, "bank_file %s: header must be "
-                    "M11,D11,M22,D22,M33,D33,M44,D44, got %s", shown, got);
-            goto done;
-        }
-    }
-    if (nrows == 1) {
-        fmu_log(c, fmi2Error, "bank_file %s: no candidate rows", shown);
-        goto done;
-    }
-    /* check every row before allocating the bank */
-    for (size_t r = 1; r < nrows; r++) {
-        double v;
-        if (rows[r].n != N_PAR) {
-            fmu_log(c, fmi2Error, "bank_file %s, line %llu: expected %d values", shown,
-                    (unsigned long long)(r + 1),
-                    N_PAR);
-            goto done;
-        }
-        for (int p = 0; p < N_PAR; p++)
-            if (!parse_float(rows[r].fields[cols[p]], &v)) {
-                fmu_log(c, fmi2Error, "bank_file %s, line %llu: not a number", shown,
-                        (unsigned long long)(r + 1));
-                goto done;
-            }
-        for (int p = 0; p < N_PAR; p++) {
-            char b[40];
-            parse_float(rows[r].fields[cols[p]], &v);
-            if (!(isfinite(v) && v > 0)) {
-                fmu_log(c, fmi2Error, "bank_file %s, line %llu: %s = %s must be > 0", shown,
-                        (unsigned long long)(r + 1), PARAMETER_ORDER[p], fmu_repr(b, v));
-                goto done;
-            }
-        }
-    }
-    if (!alloc_arrays(c, m, nrows - 1))
-        goto done;
-    m->f.n = (int)(nrows - 1);
-    for (size_t r = 1; r < nrows; r++)
-        for (int p = 0; p < N_PAR; p++)
-            parse_float(rows[r].fields[cols[p]], &m->bank[(r - 1) * N_PAR + p]);
-    ok = 1;
-done:
-    free_rows(c, rows, nrows);
-    fmu_free(c, data);
-    return ok;
 }
 
 /* ------------------------------------------------------------------------ the numerics */
@@ -630,8 +161,8 @@ static void expm3(const double a[3][3], double out[3][3])
     for (int k = 1; k < 20; k++) {
         for (int i = 0; i < 3; i++)
             for (int j = 0; j < 3; j++)
-                tmp[i][j] = (term[i][0] * x[0][j] + term[i][1] * x[1][j] + term[i][2] * x[2][j])
-                            / k;
+                tmp[i][j] =
+                    (term[i][0] * x[0][j] + term[i][1] * x[1][j] + term[i][2] * x[2][j]) / k;
         for (int i = 0; i < 3; i++)
             for (int j = 0; j < 3; j++) {
                 term[i][j] = tmp[i][j];
@@ -690,54 +221,10 @@ static void force_of(const Instance *c, const Sup *m, const double *Mh, const do
     }
 }
 
-/* costs.fading_integral of one value: delta I + (h/2)(delta f_prev + f), or the undecayed
- * I + (h/2)(f_prev + f) when delta == 1 (half_h = 0.5 h) */
-static double fading_integral(double I, double f_prev, double f, double half_h, double delta)
-{
-    if (delta == 1.0)
-        return I + half_h * (f_prev + f);
-    return delta * I + half_h * (delta * f_prev + f);
-}
-
-/* argmin of x[0..n) (lowest index on ties; numpy's argmin stops at the first nan) */
-static size_t argmin(const double *x, size_t n)
-{
-    size_t best = 0;
-    for (size_t i = 0; i < n; i++) {
-        if (x[i] != x[i])
-            return i;
-        if (x[i] < x[best])
-            best = i;
-    }
-    return best;
-}
-
 /* hysteresis_switch: to best only if J[current] > (1 + hysteresis) J[best] */
 static int hysteresis_switch(int current, const double *J, double hysteresis, int best)
 {
     return J[current] > (1.0 + hysteresis) * J[best] ? best : current;
-}
-
-/* costs.candidate_forms: (int e^2 clipped at 0, int r^2, sum |terms of int e^2|) of (a, b) on
- * one DOF's Gram matrix G (4 x 4 row major) */
-static void candidate_forms(const double *G, double a, double b, double out[3])
-{
-    double t[6], Ie, S;
-    t[0] = a * a * G[0];
-    t[1] = 2.0 * a * b * G[1];
-    t[2] = b * b * G[5];
-    t[3] = 2.0 * a * G[2];
-    t[4] = 2.0 * b * G[6];
-    t[5] = G[10];
-    Ie = t[0];
-    S = fabs(t[0]);
-    for (int k = 1; k < 6; k++) {
-        Ie = Ie + t[k];
-        S = S + fabs(t[k]);
-    }
-    out[1] = Ie + 2.0 * (a * G[3] + b * G[7] + G[11]) + G[15];
-    out[0] = 0.0 > Ie ? 0.0 : Ie;
-    out[2] = S;
 }
 
 #define ROUNDING 8.0
@@ -753,12 +240,12 @@ static double rounding_floor(const Fixed *f, double s_cur, double ir_cur, double
 
 /* Supervisor._switch_row: hysteresis switching among bank rows on the costs J (n) of the
  * DOFs d0..d1-1; with Gram matrices (G) a switch must also beat the rounding floor. */
-static int switch_row(const Sup *m, const double G[4][16], int current, const double *J,
-                      int d0, int d1, int best)
+static int switch_row(const Sup *m, const double G[4][16], int current, const double *J, int d0,
+                      int d1, int best)
 {
     const Fixed *f = &m->f;
     int new = hysteresis_switch(current, J, f->hysteresis, best);
-    double sum[2][2] = {{0.0, 0.0}, {0.0, 0.0}};  /* per (cur, new): (S, Ir) */
+    double sum[2][2] = {{0.0, 0.0}, {0.0, 0.0}}; /* per (cur, new): (S, Ir) */
     if (new == current || G == NULL)
         return new;
     for (int k = 0; k < 2; k++) {
@@ -771,207 +258,16 @@ static int switch_row(const Sup *m, const double G[4][16], int current, const do
         }
     }
     return J[current] > (1.0 + f->hysteresis) * J[new]
-                        + rounding_floor(f, sum[0][0], sum[0][1], sum[1][0], sum[1][1])
-               ? new : current;
-}
-
-/* ------------------------------------------------------------------------ refinement */
-
-/* numpy's pairwise summation (pairwise_sum_DOUBLE) of x[0], x[s], ..., n terms */
-static double pairwise_sum(const double *x, size_t n, size_t s)
-{
-    if (n < 8) {
-        double res = 0.0;
-        for (size_t i = 0; i < n; i++)
-            res += x[i * s];
-        return res;
-    } else if (n <= 128) {
-        double r[8], res;
-        size_t i;
-        for (int j = 0; j < 8; j++)
-            r[j] = x[j * s];
-        for (i = 8; i < n - (n % 8); i += 8)
-            for (int j = 0; j < 8; j++)
-                r[j] += x[(i + j) * s];
-        res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
-        for (; i < n; i++)
-            res += x[i * s];
-        return res;
-    } else {
-        size_t n2 = n / 2;
-        n2 -= n2 % 8;
-        return pairwise_sum(x, n2, s) + pairwise_sum(x + n2 * s, n - n2, s);
-    }
-}
-
-/* numpy's remainder (npy_divmod's modulus: the sign of the divisor) */
-static double np_mod(double a, double b)
-{
-    double mod = fmod(a, b);
-    if (b == 0.0)
-        return mod;
-    if (mod != 0.0) {
-        if ((b < 0) != (mod < 0))
-            mod += b;
-    } else {
-        mod = copysign(0.0, b);
-    }
-    return mod;
-}
-
-static double clip(double x, double lo, double hi)
-{
-    /* np.clip: minimum(maximum(x, lo), hi) (nan stays nan) */
-    double y = (x >= lo || x != x) ? x : lo;
-    return (y <= hi || y != y) ? y : hi;
-}
-
-static int worst_first(const void *pa, const void *pb)
-{
-    const Ranked *a = pa, *b = pb;
-    if (a->cost > b->cost)
-        return -1;
-    if (a->cost < b->cost)
-        return 1;
-    return a->index > b->index ? -1 : a->index < b->index ? 1 : 0;
-}
-
-/* refine.refine of one unit: the k columns cols[] of the bank (n x 8, row major) with costs J
- * (n), keep (a row never replaced, or -1), the bounds lo, hi (of those columns), draws from
- * default_rng([seed, number, unit]).  pairwise: the bank's spread is summed as numpy sums a
- * column that is contiguous (the per-DOF pairs: numpy's bank[:, cols] is column major),
- * else row after row.  order, column: scratch for n. */
-static void refine_unit(Sup *m, double *bank, const double *J, int keep, const int *cols, int k,
-                        const double *lo, const double *hi, unsigned unit, int pairwise,
-                        Ranked *order, double *column)
-{
-    const Fixed *f = &m->f;
-    size_t n = (size_t)f->n, best = argmin(J, n), n_protected = 1, count, replaced = 0;
-    double j_best = J[best], j_q, shrink, spread[N_PAR], sigma[N_PAR], base[N_PAR];
-    Rng rng;
-    uint32_t words[3];
-    if (keep >= 0 && (size_t)keep != best)
-        n_protected = 2;
-    count = (size_t)floor(f->refine_fraction * (double)n);
-    if (count > n - n_protected)
-        count = n - n_protected;
-    if (count == 0 || n <= n_protected)
-        return;
-    for (size_t i = 0; i < n; i++) {
-        order[i].cost = J[i];
-        order[i].index = i;
-    }
-    qsort(order, n, sizeof(Ranked), worst_first);
-    /* the spread about the best: sqrt(mean((theta - theta_best)^2)) per column */
-    for (int p = 0; p < k; p++)
-        base[p] = bank[best * N_PAR + (size_t)cols[p]];
-    for (int p = 0; p < k; p++) {
-        double s = 0.0;
-        if (pairwise) {
-            for (size_t i = 0; i < n; i++) {
-                double dlt = bank[i * N_PAR + (size_t)cols[p]] - base[p];
-                column[i] = dlt * dlt;
-            }
-            s = 0.0 + pairwise_sum(column, n, 1);
-        } else {
-            for (size_t i = 0; i < n; i++) {
-                double dlt = bank[i * N_PAR + (size_t)cols[p]] - base[p];
-                s = i ? s + dlt * dlt : dlt * dlt;
-            }
-        }
-        spread[p] = sqrt(s / (double)n);
-    }
-    for (size_t r = 0; r < n && replaced < count; r++) {
-        size_t i = order[r].index;
-        if (i == best || (keep >= 0 && i == (size_t)keep))
-            continue;
-        order[replaced++].index = i;    /* the replaced rows, in order (r >= replaced) */
-    }
-    {
-        /* np.min of the replaced costs (nan propagates) */
-        j_q = J[order[0].index];
-        for (size_t r = 1; r < count; r++) {
-            double v = J[order[r].index];
-            if (v != v || j_q != j_q)
-                j_q = NAN;
-            else if (v < j_q)
-                j_q = v;
-        }
-    }
-    shrink = (j_q > 0 && isfinite(j_q)) ? sqrt(j_best / j_q) : 1.0;
-    if (!(shrink < 1.0) && shrink == shrink)
-        shrink = 1.0;   /* min(shrink, 1.0) */
-    for (int p = 0; p < k; p++) {
-        double width = hi[p] - lo[p];
-        sigma[p] = clip(shrink * spread[p], 1e-9 * width, 0.5 * width);
-    }
-    words[0] = (uint32_t)f->seed;
-    words[1] = (uint32_t)f->n_refinements;
-    words[2] = unit;
-    rng_seed_words(&rng, words, 3);
-    for (size_t r = 0; r < count; r++) {
-        size_t i = order[r].index;
-        for (int p = 0; p < k; p++) {
-            double z = rng_standard_normal(&rng);
-            double theta = base[p] + sigma[p] * z;
-            double w = hi[p] - lo[p], out;
-            if (w > 0) {
-                double rm = np_mod(theta - lo[p], 2.0 * w);
-                out = lo[p] + w - fabs(rm - w);
-            } else {
-                out = lo[p];
-            }
-            bank[i * N_PAR + (size_t)cols[p]] = clip(out, lo[p], hi[p]);
-        }
-    }
-}
-
-/* the joint cost (Ie.sum(axis=0) + alpha IT) / (Ir.sum(axis=0) + rho) of every candidate
- * from the per-DOF integrals Ie, Ir (4 x n each) */
-static void joint_costs(const Fixed *f, const double *Ie, const double *Ir, double IT, double *J)
-{
-    size_t n = (size_t)f->n;
-    double aIT = f->alpha * IT;
-    for (size_t i = 0; i < n; i++)
-        J[i] = (((Ie[i] + Ie[n + i]) + Ie[2 * n + i]) + Ie[3 * n + i] + aIT)
-               / ((((Ir[i] + Ir[n + i]) + Ir[2 * n + i]) + Ir[3 * n + i]) + f->rho);
-}
-
-/* costs.quadratic_forms: every candidate's (int e^2 clipped at 0, int r^2) per DOF from the
- * Gram matrices, into Ie, Ir (4 x n each) */
-static void quadratic_forms(const Sup *m, const double G4[4][16], double *Ie, double *Ir)
-{
-    size_t n = (size_t)m->f.n;
-    for (int d = 0; d < 4; d++) {
-        const double *G = G4[d];
-        double ge[6], gr[3];
-        ge[0] = G[0], ge[1] = G[1], ge[2] = G[5], ge[3] = G[2], ge[4] = G[6], ge[5] = G[10];
-        gr[0] = G[3], gr[1] = G[7], gr[2] = 2.0 * G[11] + G[15];
-        for (size_t i = 0; i < n; i++) {
-            double a = m->a[i * 4 + d], b = m->b[i * 4 + d];
-            double mono[6], Re, Rr;
-            mono[0] = a * a;
-            mono[1] = 2.0 * a * b;
-            mono[2] = b * b;
-            mono[3] = 2.0 * a;
-            mono[4] = 2.0 * b;
-            mono[5] = 1.0;
-            Re = ge[0] * mono[0];
-            for (int k = 1; k < 6; k++)
-                Re = Re + ge[k] * mono[k];
-            Rr = gr[0] * mono[3] + gr[1] * mono[4] + gr[2] * mono[5];
-            Ie[d * n + i] = Re < 0.0 ? 0.0 : Re;
-            Ir[d * n + i] = Re + Rr;
-        }
-    }
+                            + rounding_floor(f, sum[0][0], sum[0][1], sum[1][0], sum[1][1])
+               ? new
+               : current;
 }
 
 /* Supervisor._refine_due, at the current communication point c->time */
 static int refine_due(const Instance *c, const Fixed *f)
 {
     double P = f->refine_period;
-    return P > 0 && f->started
-           && c->time >= f->t_start + (f->n_refinements + 1) * P - 1e-9 * P;
+    return P > 0 && f->started && c->time >= f->t_start + (f->n_refinements + 1) * P - 1e-9 * P;
 }
 
 /* exchange the committed bank arrays with the alternative ones */
@@ -995,8 +291,8 @@ static void refine_bank(Sup *m, const Pending *p, const double *Ie, const double
     if (f->selection == 0) {
         static const int all[N_PAR] = {0, 1, 2, 3, 4, 5, 6, 7};
         joint_costs(f, Ie, Ir, p->IT, m->J);
-        refine_unit(m, m->alt_bank, m->J, f->loop_rows[0], all, N_PAR, f->lo, f->hi, 0, 0,
-                    m->order, m->column);
+        refine_unit(m, m->alt_bank, m->J, f->loop_rows[0], all, N_PAR, f->lo, f->hi, 0, 0, m->order,
+                    m->column);
     } else {
         for (int d = 0; d < 4; d++) {
             int cols[2];
@@ -1014,193 +310,13 @@ static void refine_bank(Sup *m, const Pending *p, const double *Ie, const double
         }
     }
     swap_bank(m);
-    bank_arrays(m);             /* Mh, Dh, a, b of the refined bank */
+    bank_arrays(m); /* Mh, Dh, a, b of the refined bank */
     swap_bank(m);
-}
-
-/* ------------------------------------------------------- continuous candidates (boxmin.py) */
-
-#define PD_TOL 1e-14
-#define PI 3.141592653589793
-
-static double pymin(double a, double b) { return b < a ? b : a; }   /* Python's min(a, b) */
-static double pymax(double a, double b) { return b > a ? b : a; }   /* Python's max(a, b) */
-
-/* u^T A w for 3-vectors */
-static double quad3(const double A[3][3], const double *u, const double *w)
-{
-    return u[0] * (A[0][0] * w[0] + A[0][1] * w[1] + A[0][2] * w[2])
-           + u[1] * (A[1][0] * w[0] + A[1][1] * w[1] + A[1][2] * w[2])
-           + u[2] * (A[2][0] * w[0] + A[2][1] * w[1] + A[2][2] * w[2]);
-}
-
-/* a unit eigenvector of the smallest eigenvalue of the symmetric C; 0 if none is preferred */
-static int smallest_eigenvector(double c00, double c01, double c02, double c11, double c12,
-                                double c22, double y[3])
-{
-    double q = (c00 + c11 + c22) / 3.0;
-    double d0 = c00 - q, d1 = c11 - q, d2 = c22 - q;
-    double p = sqrt((d0 * d0 + d1 * d1 + d2 * d2 + 2.0 * (c01 * c01 + c02 * c02 + c12 * c12))
-                    / 6.0);
-    double det, mu, r[3][3], best[3] = {0.0, 0.0, 0.0}, norm = 0.0, s;
-    static const int pairs[3][2] = {{0, 1}, {0, 2}, {1, 2}};
-    if (p == 0.0)
-        return 0;
-    det = (d0 * (d1 * d2 - c12 * c12) - c01 * (c01 * d2 - c12 * c02)
-           + c02 * (c01 * c12 - d1 * c02)) / (p * p * p);
-    mu = q + 2.0 * p * cos(acos(pymax(-1.0, pymin(1.0, 0.5 * det))) / 3.0 + 2.0 * PI / 3.0);
-    r[0][0] = c00 - mu, r[0][1] = c01, r[0][2] = c02;
-    r[1][0] = c01, r[1][1] = c11 - mu, r[1][2] = c12;
-    r[2][0] = c02, r[2][1] = c12, r[2][2] = c22 - mu;
-    for (int k = 0; k < 3; k++) {
-        const double *u = r[pairs[k][0]], *w = r[pairs[k][1]];
-        double cr[3], n;
-        cr[0] = u[1] * w[2] - u[2] * w[1];
-        cr[1] = u[2] * w[0] - u[0] * w[2];
-        cr[2] = u[0] * w[1] - u[1] * w[0];
-        n = cr[0] * cr[0] + cr[1] * cr[1] + cr[2] * cr[2];
-        if (n > norm) {
-            memcpy(best, cr, sizeof best);
-            norm = n;
-        }
-    }
-    if (norm == 0.0)
-        return 0;
-    s = 1.0 / sqrt(norm);
-    y[0] = best[0] * s, y[1] = best[1] * s, y[2] = best[2] * s;
-    return 1;
-}
-
-/* boxmin.interior: (a, b) of the bottom generalized eigenvector of (A, B); 0 if none */
-static int interior(const double A[3][3], const double B[3][3], double *a_out, double *b_out)
-{
-    double b00 = B[0][0], b01 = B[0][1], b02 = B[0][2], b11 = B[1][1], b12 = B[1][2],
-           b22 = B[2][2];
-    double s0, s1, s2, l10, l20, r12, t, l11, l21, l22, i10, i11, i20, i21, i22;
-    double a00, a01, a02, a11, a12, a22, w10, w11, w12, w20, w21, w22, y[3], x0, x1, x2;
-    if (!(b00 > 0.0 && b11 > 0.0 && b22 > 0.0))
-        return 0;
-    s0 = 1.0 / sqrt(b00), s1 = 1.0 / sqrt(b11), s2 = 1.0 / sqrt(b22);
-    l10 = b01 * s0 * s1, l20 = b02 * s0 * s2, r12 = b12 * s1 * s2;
-    t = 1.0 - l10 * l10;
-    if (t <= PD_TOL)
-        return 0;
-    l11 = sqrt(t);
-    l21 = (r12 - l20 * l10) / l11;
-    t = 1.0 - l20 * l20 - l21 * l21;
-    if (t <= PD_TOL)
-        return 0;
-    l22 = sqrt(t);
-    i10 = -l10 / l11, i11 = 1.0 / l11;
-    i20 = (l10 * l21 - l11 * l20) / (l11 * l22), i21 = -l21 / (l11 * l22), i22 = 1.0 / l22;
-    a00 = A[0][0] * s0 * s0, a01 = A[0][1] * s0 * s1, a02 = A[0][2] * s0 * s2;
-    a11 = A[1][1] * s1 * s1, a12 = A[1][2] * s1 * s2, a22 = A[2][2] * s2 * s2;
-    w10 = i10 * a00 + i11 * a01, w11 = i10 * a01 + i11 * a11, w12 = i10 * a02 + i11 * a12;
-    w20 = i20 * a00 + i21 * a01 + i22 * a02;
-    w21 = i20 * a01 + i21 * a11 + i22 * a12;
-    w22 = i20 * a02 + i21 * a12 + i22 * a22;
-    if (!smallest_eigenvector(a00, i10 * a00 + i11 * a01, i20 * a00 + i21 * a01 + i22 * a02,
-                              i10 * w10 + i11 * w11, i20 * w10 + i21 * w11 + i22 * w12,
-                              i20 * w20 + i21 * w21 + i22 * w22, y))
-        return 0;
-    x0 = s0 * (y[0] + i10 * y[1] + i20 * y[2]);
-    x1 = s1 * (i11 * y[1] + i21 * y[2]);
-    x2 = s2 * i22 * y[2];
-    if (x2 == 0.0)
-        return 0;
-    *a_out = x0 / x2;
-    *b_out = x1 / x2;
-    return 1;
-}
-
-static double edge_ratio(const double p[3], const double q[3], double s)
-{
-    return pymax(0.0, (p[0] * s + p[1]) * s + p[2]) / ((q[0] * s + q[1]) * s + q[2]);
-}
-
-/* boxmin.edges over the quadrilateral v (4 vertices (a, b) in order): (a, b) of the minimum */
-static void edges(const double A[3][3], const double B[3][3], const double v[4][2],
-                  double *a_out, double *b_out)
-{
-    double bestJ = INFINITY, ba = v[0][0], bb = v[0][1];
-    for (int k = 0; k < 4; k++) {
-        double a0 = v[k][0], b0 = v[k][1], a1 = v[(k + 1) % 4][0], b1 = v[(k + 1) % 4][1];
-        double x0[3], d[3], p[3], q[3], c2, c1, c0, roots[3];
-        int nr = 1;
-        x0[0] = a0, x0[1] = b0, x0[2] = 1.0;
-        d[0] = a1 - a0, d[1] = b1 - b0, d[2] = 0.0;
-        p[0] = quad3(A, d, d), p[1] = 2.0 * quad3(A, d, x0), p[2] = quad3(A, x0, x0);
-        q[0] = quad3(B, d, d), q[1] = 2.0 * quad3(B, d, x0), q[2] = quad3(B, x0, x0);
-        c2 = p[0] * q[1] - p[1] * q[0];
-        c1 = 2.0 * (p[0] * q[2] - p[2] * q[0]);
-        c0 = p[1] * q[2] - p[2] * q[1];
-        roots[0] = 0.0;
-        if (c2 != 0.0) {
-            double disc = c1 * c1 - 4.0 * c2 * c0;
-            if (disc >= 0.0) {
-                double r = -0.5 * (c1 + copysign(sqrt(disc), c1));
-                roots[nr++] = r / c2;
-                if (r != 0.0)
-                    roots[nr++] = c0 / r;
-            }
-        } else if (c1 != 0.0) {
-            roots[nr++] = -c0 / c1;
-        }
-        for (int j = 0; j < nr; j++) {
-            double s = roots[j];
-            if (0.0 <= s && s < 1.0) {
-                double J = edge_ratio(p, q, s);
-                if (J < bestJ) {
-                    bestJ = J;
-                    ba = a0 + s * d[0];
-                    bb = b0 + s * d[1];
-                }
-            }
-        }
-    }
-    *a_out = ba;
-    *b_out = bb;
-}
-
-/* boxmin.minimise: (M, D) minimising J over the box */
-static void box_minimum(const double A[3][3], const double B[3][3], double m_lo, double m_hi,
-                        double d_lo, double d_hi, double *M, double *D)
-{
-    double a, b, v[4][2];
-    const double md[4][2] = {{m_hi, d_lo}, {m_lo, d_lo}, {m_lo, d_hi}, {m_hi, d_hi}};
-    if (interior(A, B, &a, &b)) {
-        if (1.0 / m_hi <= a && a <= 1.0 / m_lo && d_lo <= -b / a && -b / a <= d_hi) {
-            *M = pymin(pymax(1.0 / a, m_lo), m_hi);
-            *D = pymin(pymax(-b / a, d_lo), d_hi);
-            return;
-        }
-    }
-    for (int k = 0; k < 4; k++) {
-        v[k][0] = 1.0 / md[k][0];
-        v[k][1] = -md[k][1] / md[k][0];
-    }
-    edges(A, B, (const double (*)[2])v, &a, &b);
-    *M = pymin(pymax(1.0 / a, m_lo), m_hi);
-    *D = pymin(pymax(-b / a, d_lo), d_hi);
-}
-
-/* costs.ratio_matrices of one DOF */
-static void ratio_matrices(const double *G, double IT, double alpha, double rho, double A[3][3],
-                           double B[3][3])
-{
-    double c0 = G[2] + G[3], c1 = G[6] + G[7];
-    A[0][0] = G[0], A[0][1] = G[1], A[0][2] = G[2];
-    A[1][0] = G[4], A[1][1] = G[5], A[1][2] = G[6];
-    A[2][0] = G[8], A[2][1] = G[9], A[2][2] = G[10] + alpha * IT;
-    B[0][0] = G[0], B[0][1] = G[1], B[0][2] = c0;
-    B[1][0] = G[4], B[1][1] = G[5], B[1][2] = c1;
-    B[2][0] = c0, B[2][1] = c1, B[2][2] = G[10] + 2.0 * G[11] + G[15] + rho;
 }
 
 /* Supervisor._continuous: the box minimiser per DOF as the challenger, switched in under
  * hysteresis (rows -1 where a DOF runs a continuous candidate) */
-static void continuous_select(const Sup *m, const Pending *p, int rows[4], double M[4],
-                              double D[4])
+static void continuous_select(const Sup *m, const Pending *p, int rows[4], double M[4], double D[4])
 {
     const Fixed *f = &m->f;
     double ch[4][2], cur[4][3], nw[4][3], factor = 1.0 + f->hysteresis;
@@ -1209,8 +325,8 @@ static void continuous_select(const Sup *m, const Pending *p, int rows[4], doubl
         double A[3][3], B[3][3];
         int cm = M_COL[d], cd = D_COL[d];
         ratio_matrices(p->G[d], p->IT_dof[d], f->alpha, f->rho, A, B);
-        box_minimum((const double (*)[3])A, (const double (*)[3])B, f->lo[cm], f->hi[cm],
-                    f->lo[cd], f->hi[cd], &ch[d][0], &ch[d][1]);
+        box_minimum((const double (*)[3])A, (const double (*)[3])B, f->lo[cm], f->hi[cm], f->lo[cd],
+                    f->hi[cd], &ch[d][0], &ch[d][1]);
         candidate_forms(p->G[d], 1.0 / f->loop_M[d], -f->loop_D[d] / f->loop_M[d], cur[d]);
         candidate_forms(p->G[d], 1.0 / ch[d][0], -ch[d][1] / ch[d][0], nw[d]);
     }
@@ -1220,8 +336,8 @@ static void continuous_select(const Sup *m, const Pending *p, int rows[4], doubl
             double j_cur = (cur[d][0] + aIT) / (cur[d][1] + f->rho);
             double j_new = (nw[d][0] + aIT) / (nw[d][1] + f->rho);
             sw[d] = j_cur > factor * j_new
-                    && j_cur > factor * j_new + rounding_floor(f, cur[d][2], cur[d][1], nw[d][2],
-                                                               nw[d][1]);
+                    && j_cur > factor * j_new
+                                   + rounding_floor(f, cur[d][2], cur[d][1], nw[d][2], nw[d][1]);
         }
     } else {
         double sums[2][3] = {{0.0, 0.0, 0.0}, {0.0, 0.0, 0.0}}, j_cur, j_new;
@@ -1234,8 +350,8 @@ static void continuous_select(const Sup *m, const Pending *p, int rows[4], doubl
         j_cur = (sums[0][0] + f->alpha * p->IT) / (sums[0][1] + f->rho);
         j_new = (sums[1][0] + f->alpha * p->IT) / (sums[1][1] + f->rho);
         on = j_cur > factor * j_new
-             && j_cur > factor * j_new + rounding_floor(f, sums[0][2], sums[0][1], sums[1][2],
-                                                        sums[1][1]);
+             && j_cur > factor * j_new
+                            + rounding_floor(f, sums[0][2], sums[0][1], sums[1][2], sums[1][1]);
         for (int d = 0; d < 4; d++)
             sw[d] = on;
     }
@@ -1246,67 +362,147 @@ static void continuous_select(const Sup *m, const Pending *p, int rows[4], doubl
     }
 }
 
-/* Supervisor._pending_modes: per-DOF
- * selection and/or the Gram matrices.  F: the filtered channels (3 x 4). */
-static void pending_modes(const Instance *c, Sup *m, Pending *p, const double *force,
-                          double h, double delta, double w_T)
+/* Gram mode (cost_form 1): the Gram matrices of the update, any candidate's integrals from
+ * them into Ie, Ir (4 x n each), and a refinement when one is due (p->refined; the bank is
+ * then the refined one until pending_modes swaps it back). */
+static void pending_grams(const Instance *c, Sup *m, Pending *p, double half_h, double delta,
+                          double *Ie, double *Ir)
+{
+    const Fixed *f = &m->f;
+    const double *eta = c->real + VR_x;
+    const double *F0 = p->Zs[0], *F1 = p->Zs[0] + 4, *F2 = p->Zs[0] + 8;
+    for (int d = 0; d < 4; d++) {
+        double g[4];
+        g[0] = F0[d];
+        g[1] = F1[d];
+        g[2] = -F2[d];
+        g[3] = eta[d];
+        for (int j = 0; j < 4; j++)
+            for (int k = 0; k < 4; k++) {
+                double gg = g[j] * g[k];
+                int at = 4 * j + k;
+                p->gg[d][at] = gg;
+                p->G[d][at] = f->started
+                                  ? fading_integral(f->G[d][at], f->gg[d][at], gg, half_h, delta)
+                                  : f->G[d][at];
+            }
+    }
+    quadratic_forms(m, (const double (*)[16])p->G, Ie, Ir);
+    if (refine_due(c, f)) {
+        refine_bank(m, p, Ie, Ir);
+        swap_bank(m); /* the rest of this update runs on the refined bank */
+        quadratic_forms(m, (const double (*)[16])p->G, Ie, Ir);
+        p->refined = 1;
+    }
+}
+
+/* Per-DOF selection without Gram matrices: each candidate's own integrals, per DOF (I, q:
+ * 2 x 4 x n), into Ie, Ir (4 x n each) and q_new. */
+static void pending_dof_integrals(const Instance *c, Sup *m, const Pending *p, double half_h,
+                                  double delta, double *Ie, double *Ir)
 {
     const Fixed *f = &m->f;
     const double *eta = c->real + VR_x;
     const double *F0 = p->Zs[0], *F1 = p->Zs[0] + 4, *F2 = p->Zs[0] + 8;
     size_t n = (size_t)f->n;
-    double *Ie = m->I_new, *Ir = m->I_new + 4 * n;      /* (4, n) each */
+    double *qe = m->q_new, *qr = m->q_new + 4 * n;
+    const double *Ie0 = m->I, *Ir0 = m->I + 4 * n, *qe0 = m->q, *qr0 = m->q + 4 * n;
+    for (int d = 0; d < 4; d++)
+        for (size_t i = 0; i < n; i++) {
+            size_t k = d * n + i;
+            if (f->started) {
+                double e = m->a[i * 4 + d] * F0[d] + m->b[i * 4 + d] * F1[d] - F2[d];
+                double r = e + eta[d];
+                qe[k] = e * e;
+                qr[k] = r * r;
+                Ie[k] = fading_integral(Ie0[k], qe0[k], qe[k], half_h, delta);
+                Ir[k] = fading_integral(Ir0[k], qr0[k], qr[k], half_h, delta);
+            } else {
+                qe[k] = qe0[k];
+                qr[k] = eta[d] * eta[d];
+                Ie[k] = Ie0[k];
+                Ir[k] = Ir0[k];
+            }
+        }
+}
+
+/* Supervisor._select: the candidate in the loop per DOF (p->rows, p->M, p->D) */
+static void select_modes(const Sup *m, Pending *p)
+{
+    const Fixed *f = &m->f;
+    size_t n = (size_t)f->n;
+    const double (*G)[16] = f->cost_form ? (const double (*)[16])p->G : NULL;
+    if (f->continuous) {
+        if (!f->started) { /* no data yet: the first candidate stays */
+            for (int d = 0; d < 4; d++) {
+                p->rows[d] = f->loop_rows[d];
+                p->M[d] = f->loop_M[d];
+                p->D[d] = f->loop_D[d];
+            }
+        } else {
+            continuous_select(m, p, p->rows, p->M, p->D);
+        }
+        return;
+    }
+    if (f->selection) {
+        for (int d = 0; d < 4; d++) {
+            const double *Jd = m->J_dof + d * n;
+            p->rows[d] = switch_row(m, G, f->loop_rows[d], Jd, d, d + 1, (int)argmin(Jd, n));
+        }
+    } else {
+        int r = switch_row(m, G, f->loop_rows[0], m->J, 0, 4, p->best);
+        for (int d = 0; d < 4; d++)
+            p->rows[d] = r;
+    }
+    for (int d = 0; d < 4; d++) {
+        p->M[d] = m->Mh[(size_t)p->rows[d] * 4 + d];
+        p->D[d] = m->Dh[(size_t)p->rows[d] * 4 + d];
+    }
+}
+
+/* Supervisor._loop_cost: the cost and the fictitious error of the candidate in the loop */
+static void loop_cost(const Sup *m, Pending *p, const double *Ie, const double *Ir)
+{
+    const Fixed *f = &m->f;
+    const double *F0 = p->Zs[0], *F1 = p->Zs[0] + 4, *F2 = p->Zs[0] + 8;
+    size_t n = (size_t)f->n;
+    double e[4], sIe = 0.0, sIr = 0.0;
+    if (f->selection == 0 && p->rows[0] >= 0) {
+        p->J_loop = m->J[p->rows[0]];
+    } else {
+        for (int d = 0; d < 4; d++) {
+            if (p->rows[d] >= 0) {
+                sIe = sIe + Ie[d * n + (size_t)p->rows[d]];
+                sIr = sIr + Ir[d * n + (size_t)p->rows[d]];
+            } else {
+                double fo[3];
+                candidate_forms(p->G[d], 1.0 / p->M[d], -p->D[d] / p->M[d], fo);
+                sIe = sIe + fo[0];
+                sIr = sIr + fo[1];
+            }
+        }
+        p->J_loop = (sIe + f->alpha * p->IT) / (sIr + f->rho);
+    }
+    for (int d = 0; d < 4; d++)
+        e[d] = F0[d] / p->M[d] - (p->D[d] / p->M[d]) * F1[d] - F2[d];
+    p->e_loop = sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2] + e[3] * e[3]);
+}
+
+/* Supervisor._pending_modes: per-DOF selection and/or the Gram matrices. */
+static void pending_modes(const Instance *c, Sup *m, Pending *p, const double *force, double h,
+                          double delta, double w_T)
+{
+    const Fixed *f = &m->f;
+    size_t n = (size_t)f->n;
+    double *Ie = m->I_new, *Ir = m->I_new + 4 * n; /* (4, n) each */
     const double half_h = 0.5 * h;
     p->refined = 0;
     for (int d = 0; d < 4; d++)
         p->IT_dof[d] = delta * f->IT_dof[d] + w_T * (force[d] * force[d]);
-    if (f->cost_form) {
-        /* the Gram matrices, and any candidate's integrals from them */
-        for (int d = 0; d < 4; d++) {
-            double g[4];
-            g[0] = F0[d];
-            g[1] = F1[d];
-            g[2] = -F2[d];
-            g[3] = eta[d];
-            for (int j = 0; j < 4; j++)
-                for (int k = 0; k < 4; k++) {
-                    double gg = g[j] * g[k];
-                    int at = 4 * j + k;
-                    p->gg[d][at] = gg;
-                    p->G[d][at] = f->started ? fading_integral(f->G[d][at], f->gg[d][at], gg,
-                                                               half_h, delta)
-                                             : f->G[d][at];
-                }
-        }
-        quadratic_forms(m, (const double (*)[16])p->G, Ie, Ir);
-        if (refine_due(c, f)) {
-            refine_bank(m, p, Ie, Ir);
-            swap_bank(m);       /* the rest of this update runs on the refined bank */
-            quadratic_forms(m, (const double (*)[16])p->G, Ie, Ir);
-            p->refined = 1;
-        }
-    } else {
-        /* each candidate's own integrals, per DOF (I, q: 2 x 4 x n) */
-        double *qe = m->q_new, *qr = m->q_new + 4 * n;
-        const double *Ie0 = m->I, *Ir0 = m->I + 4 * n, *qe0 = m->q, *qr0 = m->q + 4 * n;
-        for (int d = 0; d < 4; d++)
-            for (size_t i = 0; i < n; i++) {
-                size_t k = d * n + i;
-                if (f->started) {
-                    double e = m->a[i * 4 + d] * F0[d] + m->b[i * 4 + d] * F1[d] - F2[d];
-                    double r = e + eta[d];
-                    qe[k] = e * e;
-                    qr[k] = r * r;
-                    Ie[k] = fading_integral(Ie0[k], qe0[k], qe[k], half_h, delta);
-                    Ir[k] = fading_integral(Ir0[k], qr0[k], qr[k], half_h, delta);
-                } else {
-                    qe[k] = qe0[k];
-                    qr[k] = eta[d] * eta[d];
-                    Ie[k] = Ie0[k];
-                    Ir[k] = Ir0[k];
-                }
-            }
-    }
+    if (f->cost_form)
+        pending_grams(c, m, p, half_h, delta, Ie, Ir);
+    else
+        pending_dof_integrals(c, m, p, half_h, delta, Ie, Ir);
     joint_costs(f, Ie, Ir, p->IT, m->J);
     p->best = (int)argmin(m->J, n);
     if (f->selection)
@@ -1315,164 +511,124 @@ static void pending_modes(const Instance *c, Sup *m, Pending *p, const double *f
             for (size_t i = 0; i < n; i++)
                 m->J_dof[d * n + i] = (Ie[d * n + i] + aIT) / (Ir[d * n + i] + f->rho);
         }
-    {
-        /* Supervisor._select */
-        const double (*G)[16] = f->cost_form ? (const double (*)[16])p->G : NULL;
-        if (f->continuous) {
-            if (!f->started) {  /* no data yet: the first candidate stays */
-                for (int d = 0; d < 4; d++) {
-                    p->rows[d] = f->loop_rows[d];
-                    p->M[d] = f->loop_M[d];
-                    p->D[d] = f->loop_D[d];
-                }
-            } else {
-                continuous_select(m, p, p->rows, p->M, p->D);
-            }
-        } else {
-            if (f->selection) {
-                for (int d = 0; d < 4; d++) {
-                    const double *Jd = m->J_dof + d * n;
-                    p->rows[d] = switch_row(m, G, f->loop_rows[d], Jd, d, d + 1,
-                                            (int)argmin(Jd, n));
-                }
-            } else {
-                int r = switch_row(m, G, f->loop_rows[0], m->J, 0, 4, p->best);
-                for (int d = 0; d < 4; d++)
-                    p->rows[d] = r;
-            }
-            for (int d = 0; d < 4; d++) {
-                p->M[d] = m->Mh[(size_t)p->rows[d] * 4 + d];
-                p->D[d] = m->Dh[(size_t)p->rows[d] * 4 + d];
-            }
-        }
-    }
-    {
-        /* Supervisor._loop_cost, the fictitious error of the candidate in the loop */
-        double e[4], sIe = 0.0, sIr = 0.0;
-        if (f->selection == 0 && p->rows[0] >= 0) {
-            p->J_loop = m->J[p->rows[0]];
-        } else {
-            for (int d = 0; d < 4; d++) {
-                if (p->rows[d] >= 0) {
-                    sIe = sIe + Ie[d * n + (size_t)p->rows[d]];
-                    sIr = sIr + Ir[d * n + (size_t)p->rows[d]];
-                } else {
-                    double fo[3];
-                    candidate_forms(p->G[d], 1.0 / p->M[d], -p->D[d] / p->M[d], fo);
-                    sIe = sIe + fo[0];
-                    sIr = sIr + fo[1];
-                }
-            }
-            p->J_loop = (sIe + f->alpha * p->IT) / (sIr + f->rho);
-        }
-        for (int d = 0; d < 4; d++)
-            e[d] = F0[d] / p->M[d] - (p->D[d] / p->M[d]) * F1[d] - F2[d];
-        p->e_loop = sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2] + e[3] * e[3]);
-    }
+    select_modes(m, p);
+    loop_cost(m, p, Ie, Ir);
     p->changed = 0;
     for (int d = 0; d < 4; d++)
-        p->changed |= p->rows[d] != f->loop_rows[d] || p->M[d] != f->loop_M[d]
-                      || p->D[d] != f->loop_D[d];
+        p->changed |=
+            p->rows[d] != f->loop_rows[d] || p->M[d] != f->loop_M[d] || p->D[d] != f->loop_D[d];
     p->selected = f->selection == 0 && p->rows[0] >= 0 ? p->rows[0] : -1;
     force_of(c, m, p->M, p->D, p->T);
     if (p->refined)
-        swap_bank(m);           /* the committed bank stays until the step commits */
+        swap_bank(m); /* the committed bank stays until the step commits */
 }
 
-/* The update from the committed state to the current inputs (Supervisor._pending and
- * _pending_paper); the state is not changed. */
-static void pending(const Instance *c, Sup *m, Pending *p)
+/* The filter, int |T|^2 and the fading of a step h from the committed state (started): into
+ * p->Zs, p->IT, force (the force applied over the interval), *delta and *w_T. */
+static void advance_filter(const Instance *c, Sup *m, Pending *p, double h, double force[4],
+                           double *delta, double *w_T)
 {
     const Fixed *f = &m->f;
     const double *u = c->real;
-    const double *eta = u + VR_x;
+    double ch[12], rel[4], ff;
+    filter(m, h);
+    for (int d = 0; d < 4; d++)
+        force[d] = f->measured_force ? u[VR_Tx_applied + d] : f->T_prev[d];
+    rel[0] = u[VR_x_dot] - f->vc_prev[0];
+    rel[1] = u[VR_y_dot] - f->vc_prev[1];
+    rel[2] = u[VR_z_dot] - f->vc_prev[2];
+    rel[3] = u[VR_psi_dot];
+    for (int d = 0; d < 4; d++) {
+        ch[d] = force[d];
+        ch[4 + d] = fabs(rel[d]) * rel[d];
+        ch[8 + d] = u[VR_x_ddot + d];
+    }
+    /* Ad.dot(Zs) + Bd * channels; numpy's dot is BLAS, which on hardware with FMA (as
+     * measured with the OpenBLAS of numpy's wheels) evaluates each 2-term product as
+     * fma(Ad_i1, Zs_1j, Ad_i0 Zs_0j): the same here (fma is exact rounding on any host) */
+    for (int j = 0; j < 12; j++) {
+        p->Zs[0][j] = fma(m->Ad[0][1], f->Zs[1][j], m->Ad[0][0] * f->Zs[0][j]) + m->Bd[0] * ch[j];
+        p->Zs[1][j] = fma(m->Ad[1][1], f->Zs[1][j], m->Ad[1][0] * f->Zs[0][j]) + m->Bd[1] * ch[j];
+    }
+    if (f->forgetting == 0.0) {
+        *delta = 1.0;
+        *w_T = h;
+    } else {
+        *delta = exp(-f->forgetting * h);
+        *w_T = -expm1(-f->forgetting * h) / f->forgetting;
+    }
+    ff = force[0] * force[0];
+    ff = ff + force[1] * force[1];
+    ff = ff + force[2] * force[2];
+    ff = ff + force[3] * force[3];
+    if (*delta == 1.0)
+        p->IT = f->IT + h * ff;
+    else
+        p->IT = *delta * f->IT + *w_T * ff;
+}
+
+/* Supervisor._pending_paper: the paper's joint cost, each candidate's own integrals (I, q:
+ * 2 x n), the hysteresis switch and the selected candidate's force. */
+static void pending_paper(const Instance *c, Sup *m, Pending *p, double h, double delta)
+{
+    const Fixed *f = &m->f;
+    const double *eta = c->real + VR_x;
     size_t n = (size_t)f->n;
-    double force[4] = {0.0, 0.0, 0.0, 0.0};
-    double h = 0.0, delta = 1.0, w_T = 0.0;
-    p->refined = 0;
-    if (f->started) {
-        double ch[12], rel[4], ff;
-        h = f->h_last;
-        filter(m, h);
-        for (int d = 0; d < 4; d++)
-            force[d] = f->measured_force ? u[VR_Tx_applied + d] : f->T_prev[d];
-        rel[0] = u[VR_x_dot] - f->vc_prev[0];
-        rel[1] = u[VR_y_dot] - f->vc_prev[1];
-        rel[2] = u[VR_z_dot] - f->vc_prev[2];
-        rel[3] = u[VR_psi_dot];
-        for (int d = 0; d < 4; d++) {
-            ch[d] = force[d];
-            ch[4 + d] = fabs(rel[d]) * rel[d];
-            ch[8 + d] = u[VR_x_ddot + d];
-        }
-        /* Ad.dot(Zs) + Bd * channels; numpy's dot is BLAS, which on hardware with FMA (as
-         * measured with the OpenBLAS of numpy's wheels) evaluates each 2-term product as
-         * fma(Ad_i1, Zs_1j, Ad_i0 Zs_0j): the same here (fma is exact rounding on any host) */
-        for (int j = 0; j < 12; j++) {
-            p->Zs[0][j] = fma(m->Ad[0][1], f->Zs[1][j], m->Ad[0][0] * f->Zs[0][j])
-                          + m->Bd[0] * ch[j];
-            p->Zs[1][j] = fma(m->Ad[1][1], f->Zs[1][j], m->Ad[1][0] * f->Zs[0][j])
-                          + m->Bd[1] * ch[j];
-        }
-        if (f->forgetting == 0.0) {
-            delta = 1.0;
-            w_T = h;
-        } else {
-            delta = exp(-f->forgetting * h);
-            w_T = -expm1(-f->forgetting * h) / f->forgetting;
-        }
-        ff = force[0] * force[0];
-        ff = ff + force[1] * force[1];
-        ff = ff + force[2] * force[2];
-        ff = ff + force[3] * force[3];
-        if (delta == 1.0)
-            p->IT = f->IT + h * ff;
-        else
-            p->IT = delta * f->IT + w_T * ff;
-    } else {  /* t0: r(0) = eta(0), r_d(0) = eta_d(0), all integrals zero */
-        memcpy(p->Zs, f->Zs, sizeof p->Zs);
-        p->IT = f->IT;
-    }
-    if (f->selection || f->cost_form) {
-        pending_modes(c, m, p, force, h, delta, w_T);
-        return;
-    }
-    {
-        const double *F0 = p->Zs[0], *F1 = p->Zs[0] + 4, *F2 = p->Zs[0] + 8;
-        double *Ie = m->I_new, *Ir = m->I_new + n, *qe = m->q_new, *qr = m->q_new + n;
-        const double *Ie0 = m->I, *Ir0 = m->I + n, *qe0 = m->q, *qr0 = m->q + n;
-        double half_h = 0.5 * h, aIT = f->alpha * p->IT;
-        double eta2 = eta[0] * eta[0];
-        eta2 = eta2 + eta[1] * eta[1];
-        eta2 = eta2 + eta[2] * eta[2];
-        eta2 = eta2 + eta[3] * eta[3];
-        for (size_t i = 0; i < n; i++) {
-            if (f->started) {
-                const double *a = m->a + 4 * i, *b = m->b + 4 * i;
-                double se = 0.0, sr = 0.0;
-                for (int d = 0; d < 4; d++) {
-                    double e = a[d] * F0[d] + b[d] * F1[d] + -1.0 * F2[d];
-                    double r = e + eta[d];
-                    se = d ? se + e * e : e * e;
-                    sr = d ? sr + r * r : r * r;
-                }
-                qe[i] = se;
-                qr[i] = sr;
-                Ie[i] = fading_integral(Ie0[i], qe0[i], se, half_h, delta);
-                Ir[i] = fading_integral(Ir0[i], qr0[i], sr, half_h, delta);
-            } else {
-                qe[i] = qe0[i];
-                qr[i] = eta2;
-                Ie[i] = Ie0[i];
-                Ir[i] = Ir0[i];
+    const double *F0 = p->Zs[0], *F1 = p->Zs[0] + 4, *F2 = p->Zs[0] + 8;
+    double *Ie = m->I_new, *Ir = m->I_new + n, *qe = m->q_new, *qr = m->q_new + n;
+    const double *Ie0 = m->I, *Ir0 = m->I + n, *qe0 = m->q, *qr0 = m->q + n;
+    double half_h = 0.5 * h, aIT = f->alpha * p->IT;
+    double eta2 = eta[0] * eta[0];
+    eta2 = eta2 + eta[1] * eta[1];
+    eta2 = eta2 + eta[2] * eta[2];
+    eta2 = eta2 + eta[3] * eta[3];
+    for (size_t i = 0; i < n; i++) {
+        if (f->started) {
+            const double *a = m->a + 4 * i, *b = m->b + 4 * i;
+            double se = 0.0, sr = 0.0;
+            for (int d = 0; d < 4; d++) {
+                double e = a[d] * F0[d] + b[d] * F1[d] + -1.0 * F2[d];
+                double r = e + eta[d];
+                se = d ? se + e * e : e * e;
+                sr = d ? sr + r * r : r * r;
             }
-            m->J[i] = (Ie[i] + aIT) / (Ir[i] + f->rho);
+            qe[i] = se;
+            qr[i] = sr;
+            Ie[i] = fading_integral(Ie0[i], qe0[i], se, half_h, delta);
+            Ir[i] = fading_integral(Ir0[i], qr0[i], sr, half_h, delta);
+        } else {
+            qe[i] = qe0[i];
+            qr[i] = eta2;
+            Ie[i] = Ie0[i];
+            Ir[i] = Ir0[i];
         }
+        m->J[i] = (Ie[i] + aIT) / (Ir[i] + f->rho);
     }
     p->best = (int)argmin(m->J, n);
     p->selected = hysteresis_switch(f->selected, m->J, f->hysteresis, p->best);
     p->changed = p->selected != f->selected;
     force_of(c, m, m->Mh + 4 * (size_t)p->selected, m->Dh + 4 * (size_t)p->selected, p->T);
+}
+
+/* The update from the committed state to the current inputs (Supervisor._pending); the state
+ * is not changed. */
+static void pending(const Instance *c, Sup *m, Pending *p)
+{
+    const Fixed *f = &m->f;
+    double force[4] = {0.0, 0.0, 0.0, 0.0};
+    double h = 0.0, delta = 1.0, w_T = 0.0;
+    p->refined = 0;
+    if (f->started) {
+        h = f->h_last;
+        advance_filter(c, m, p, h, force, &delta, &w_T);
+    } else { /* t0: r(0) = eta(0), r_d(0) = eta_d(0), all integrals zero */
+        memcpy(p->Zs, f->Zs, sizeof p->Zs);
+        p->IT = f->IT;
+    }
+    if (f->selection || f->cost_form)
+        pending_modes(c, m, p, force, h, delta, w_T);
+    else
+        pending_paper(c, m, p, h, delta);
 }
 
 /* Write the outputs of a pending update (Supervisor._evaluate). */
@@ -1505,10 +661,7 @@ static void write_outputs(Instance *c, Sup *m, const Pending *p)
 
 /* ------------------------------------------------------------------------ the contract */
 
-void *model_new(Instance *c)
-{
-    return fmu_calloc(c, 1, sizeof(Sup));
-}
+void *model_new(Instance *c) { return fmu_calloc(c, 1, sizeof(Sup)); }
 
 void model_free(Instance *c)
 {
@@ -1520,99 +673,12 @@ void model_free(Instance *c)
     c->model = NULL;
 }
 
-/* check_whole(seed, >= 0) and check_bounds: the bounds into lo, hi (PARAMETER_ORDER) */
-static int seed_and_bounds(Instance *c, double lo[N_PAR], double hi[N_PAR])
-{
-    const double *r = c->real;
-    char b[40], b2[40], name[16];
-    if (!check_whole(c, "seed", c->integer[VR_seed], 0, -1))
-        return 0;
-    for (int p = 0; p < N_PAR; p++) {
-        snprintf(name, sizeof name, "%s_min", PARAMETER_ORDER[p]);
-        if (!fmu_check_positive(c, name, r[BOUND_VR[p][0]]))
-            return 0;
-        snprintf(name, sizeof name, "%s_max", PARAMETER_ORDER[p]);
-        if (!fmu_check_positive(c, name, r[BOUND_VR[p][1]]))
-            return 0;
-        lo[p] = r[BOUND_VR[p][0]];
-        hi[p] = r[BOUND_VR[p][1]];
-        if (lo[p] > hi[p]) {
-            fmu_log(c, fmi2Error, "bounds of %s: %s_min = %s > %s_max = %s", PARAMETER_ORDER[p],
-                    PARAMETER_ORDER[p], fmu_repr(b, lo[p]), PARAMETER_ORDER[p], fmu_repr(b2, hi[p]));
-            return 0;
-        }
-    }
-    return 1;
-}
-
-/* Supervisor._configure and _configure_modes: every check in the core's order. */
-static int configure(Instance *c, Sup *m)
+/* The checked parameters into f (the bounds only where a mode or the drawn bank needs them). */
+static void store_configuration(const Instance *c, Fixed *f, const double lo[N_PAR],
+                                const double hi[N_PAR], int need_bounds)
 {
     const double *r = c->real;
     const int *in = c->integer;
-    Fixed *f = &m->f;
-    const char *bank_file = c->string[VR_bank_file] ? c->string[VR_bank_file] : "";
-    char b[40];
-    double lo[N_PAR], hi[N_PAR];
-    int need_bounds, mode_bounds;
-    if (!fmu_check_positive(c, "Lambda1", r[VR_Lambda1]) || !fmu_check_positive(c, "Lambda2",
-                                                                         r[VR_Lambda2]))
-        return 0;
-    if (!fmu_check_finite(c, "alpha", r[VR_alpha]))
-        return 0;
-    if (r[VR_alpha] < 0) {
-        fmu_log(c, fmi2Error, "parameter alpha must be >= 0, got %s", fmu_repr(b, r[VR_alpha]));
-        return 0;
-    }
-    if (!fmu_check_positive(c, "rho", r[VR_rho]) || !fmu_check_finite(c, "hysteresis", r[VR_hysteresis]))
-        return 0;
-    if (r[VR_hysteresis] < 0) {
-        fmu_log(c, fmi2Error, "parameter hysteresis must be >= 0, got %s",
-                fmu_repr(b, r[VR_hysteresis]));
-        return 0;
-    }
-    if (in[VR_measured_force] != 0 && in[VR_measured_force] != 1) {
-        fmu_log(c, fmi2Error, "parameter measured_force must be 0 or 1, got %d",
-                in[VR_measured_force]);
-        return 0;
-    }
-    /* the modes beyond the paper */
-    if (!check_whole(c, "selection", in[VR_selection], 0, 1)
-        || !check_whole(c, "cost_form", in[VR_cost_form], 0, 1)
-        || !check_whole(c, "continuous", in[VR_continuous], 0, 1)
-        || !fmu_check_finite(c, "forgetting", r[VR_forgetting])
-        || !fmu_check_finite(c, "refine_period", r[VR_refine_period])
-        || !fmu_check_finite(c, "refine_fraction", r[VR_refine_fraction])
-        || !fmu_check_non_negative(c, "forgetting", r[VR_forgetting])
-        || !fmu_check_non_negative(c, "refine_period", r[VR_refine_period]))
-        return 0;
-    if (!(r[VR_refine_fraction] >= 0.0 && r[VR_refine_fraction] < 1.0)) {
-        fmu_log(c, fmi2Error, "parameter refine_fraction must be in [0, 1), got %s",
-                fmu_repr(b, r[VR_refine_fraction]));
-        return 0;
-    }
-    if (r[VR_refine_period] > 0 && !in[VR_cost_form]) {
-        fmu_log(c, fmi2Error, "parameter refine_period: needs cost_form = 1 (the costs of "
-                "candidates without a history come from the Gram matrices)");
-        return 0;
-    }
-    if (in[VR_continuous] && !in[VR_cost_form]) {
-        fmu_log(c, fmi2Error, "parameter continuous: needs cost_form = 1 (the costs of "
-                "candidates without a history come from the Gram matrices)");
-        return 0;
-    }
-    /* seed and bounds: first for the modes that draw (as _configure_modes checks them), then,
-     * without a bank_file, after n_candidates (as _configure does) */
-    mode_bounds = r[VR_refine_period] > 0 || in[VR_continuous];
-    need_bounds = mode_bounds || bank_file[0] == '\0';
-    if (mode_bounds && !seed_and_bounds(c, lo, hi))
-        return 0;
-    if (bank_file[0] == '\0') {
-        if (!check_whole(c, "n_candidates", in[VR_n_candidates], 1, MAX_CANDIDATES))
-            return 0;
-        if (!mode_bounds && !seed_and_bounds(c, lo, hi))
-            return 0;
-    }
     f->lambda1 = r[VR_Lambda1];
     f->lambda2 = r[VR_Lambda2];
     f->alpha = r[VR_alpha];
@@ -1630,24 +696,51 @@ static int configure(Instance *c, Sup *m)
         f->lo[p] = need_bounds ? lo[p] : 0.0;
         f->hi[p] = need_bounds ? hi[p] : 0.0;
     }
-    m->have_filter = 0;
+}
+
+/* The bank: bank_file's, or drawn (draw_bank: lo + (hi - lo) * default_rng(seed).random((n,
+ * 8)), row major), and its arrays.  0 on error (logged). */
+static int make_bank(Instance *c, Sup *m, const char *bank_file, const double lo[N_PAR],
+                     const double hi[N_PAR])
+{
     if (bank_file[0] != '\0') {
         if (!load_bank(c, m, bank_file))
             return 0;
     } else {
-        /* draw_bank: lo + (hi - lo) * default_rng(seed).random((n, 8)), row major */
         Rng rng;
-        size_t n = (size_t)in[VR_n_candidates];
+        size_t n = (size_t)c->integer[VR_n_candidates];
         if (!alloc_arrays(c, m, n))
             return 0;
-        f->n = (int)n;
-        rng_seed_u64(&rng, (uint64_t)in[VR_seed]);
+        m->f.n = (int)n;
+        rng_seed_u64(&rng, (uint64_t)c->integer[VR_seed]);
         for (size_t i = 0; i < n; i++)
             for (int p = 0; p < N_PAR; p++)
                 m->bank[i * N_PAR + p] = lo[p] + (hi[p] - lo[p]) * rng_random(&rng);
     }
     bank_arrays(m);
     return 1;
+}
+
+/* Supervisor._configure and _configure_modes: the parameters, checked by the rules of
+ * auvcosim/model/rules.py (the generated checks.c: seed and the bounds only for the modes that
+ * draw and for a bank drawn from the bounds, as the core), then the bank. */
+static int configure(Instance *c, Sup *m)
+{
+    const double *r = c->real;
+    const int *in = c->integer;
+    Fixed *f = &m->f;
+    const char *bank_file = c->string[VR_bank_file] ? c->string[VR_bank_file] : "";
+    double lo[N_PAR], hi[N_PAR];
+    if (!model_check_parameters(c, r, in, c->string))
+        return 0;
+    int need_bounds = r[VR_refine_period] > 0 || in[VR_continuous] || bank_file[0] == '\0';
+    for (int p = 0; p < N_PAR; p++) {
+        lo[p] = need_bounds ? r[BOUND_VR[p][0]] : 0.0;
+        hi[p] = need_bounds ? r[BOUND_VR[p][1]] : 0.0;
+    }
+    store_configuration(c, f, lo, hi, need_bounds);
+    m->have_filter = 0;
+    return make_bank(c, m, bank_file, lo, hi);
 }
 
 /* Supervisor._reset_state */
@@ -1714,7 +807,8 @@ fmi2Status model_do_step(Instance *c, double h)
     /* the step would commit a non-finite state: refuse it (the core's check of its outputs) */
     for (int vr = VR_Tx; vr <= VR_e_fict_selected; vr++)
         if (MODEL_VARS[vr].type == VAR_REAL && !isfinite(c->real[vr])) {
-            fmu_log(c, fmi2Discard, "UnfalsifiedSupervisor: non-finite %s at t = %.17g; the step "
+            fmu_log(c, fmi2Discard,
+                    "UnfalsifiedSupervisor: non-finite %s at t = %.17g; the step "
                     "would commit a non-finite state (step rejected, state kept at t = %.17g)",
                     MODEL_VARS[vr].name, c->time, c->time);
             return fmi2Discard;
@@ -1770,8 +864,8 @@ fmi2Status model_do_step(Instance *c, double h)
 static size_t state_size(const Fixed *f)
 {
     size_t n = f->configured ? (size_t)f->n : 0;
-    return sizeof(Fixed) + (n * N_PAR + (f->configured ? 2 * integral_size(f) : 0))
-                           * sizeof(double);
+    return sizeof(Fixed)
+           + (n * N_PAR + (f->configured ? 2 * integral_size(f) : 0)) * sizeof(double);
 }
 
 size_t model_state_size(const Instance *c)
@@ -1801,20 +895,25 @@ fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
     Fixed f;
     size_t n, ni;
     if (size < sizeof(Fixed)) {
-        fmu_log(c, fmi2Error, "UnfalsifiedSupervisor: FMU state of %llu bytes rejected (too "
-                "short)", (unsigned long long)size);
+        fmu_log(c, fmi2Error,
+                "UnfalsifiedSupervisor: FMU state of %llu bytes rejected (too "
+                "short)",
+                (unsigned long long)size);
         return fmi2Error;
     }
     memcpy(&f, buf, sizeof f);
-    if (f.configured && (f.n < 1 || f.n > MAX_CANDIDATES || (f.selection & ~1)
-                         || (f.cost_form & ~1))) {
-        fmu_log(c, fmi2Error, "UnfalsifiedSupervisor: FMU state rejected (not a state of this "
+    if (f.configured
+        && (f.n < 1 || f.n > MAX_CANDIDATES || (f.selection & ~1) || (f.cost_form & ~1))) {
+        fmu_log(c, fmi2Error,
+                "UnfalsifiedSupervisor: FMU state rejected (not a state of this "
                 "model)");
         return fmi2Error;
     }
     if (size != state_size(&f)) {
-        fmu_log(c, fmi2Error, "UnfalsifiedSupervisor: FMU state of %llu bytes rejected "
-                "(expected %llu)", (unsigned long long)size, (unsigned long long)state_size(&f));
+        fmu_log(c, fmi2Error,
+                "UnfalsifiedSupervisor: FMU state of %llu bytes rejected "
+                "(expected %llu)",
+                (unsigned long long)size, (unsigned long long)state_size(&f));
         return fmi2Error;
     }
     n = f.configured ? (size_t)f.n : 0;

@@ -120,9 +120,13 @@ of its fictitious error.
 
 from __future__ import annotations
 
+import array
 import csv
 import io
 import math
+import os
+import re
+import stat
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -142,17 +146,10 @@ from .costs import (
     quadratic_forms,
     ratio_matrices,
 )
-from .parameters import (
-    D_COLUMNS,
-    M_COLUMNS,
-    PARAMETER_ORDER,
-    ParameterError,
-    check_bounds,
-    check_finite,
-    check_positive,
-    check_whole,
-)
+from .errors import ParameterError
+from .parameters import D_COLUMNS, M_COLUMNS, PARAMETER_ORDER
 from .refine import refine
+from .rules import MAX_CANDIDATES, check_bounds
 from .variables import SUPERVISOR
 
 __all__ = [
@@ -166,12 +163,9 @@ __all__ = [
     "Modes",
     "PendingUpdate",
     "Supervisor",
+    "MAX_CANDIDATES",
+    "MAX_BANK_BYTES",
 ]
-
-
-
-#: Largest bank drawn from the bounds (about 0.5 GB of working arrays).
-MAX_CANDIDATES = 1_000_000
 
 
 def draw_bank(bounds: dict[str, tuple[float, float]], n: int, seed: int) -> np.ndarray:
@@ -188,40 +182,87 @@ def draw_bank(bounds: dict[str, tuple[float, float]], n: int, seed: int) -> np.n
 MAX_BANK_BYTES = 256 * 2**20
 
 
+def _read_bank_bytes(path: Path) -> bytearray:
+    """The bytes of the bank file ``path``, opened once: refused unless a regular file (the
+    open descriptor's ``fstat``; opened non-blocking, so a FIFO without a writer never blocks),
+    read with the cap :data:`MAX_BANK_BYTES` whatever its size claims."""
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0)
+    try:
+        fd = os.open(path, flags)
+    except OSError as exc:
+        raise ParameterError(f"bank_file {path}: cannot read ({exc.strerror})") from None
+    try:
+        st = os.fstat(fd)
+        if stat.S_ISDIR(st.st_mode):
+            raise ParameterError(f"bank_file {path}: is a folder, not a CSV file")
+        if not stat.S_ISREG(st.st_mode):
+            raise ParameterError(f"bank_file {path}: not a regular file (a device, FIFO or "
+                                 "socket)")
+        if st.st_size > MAX_BANK_BYTES:
+            raise ParameterError(f"bank_file {path}: {st.st_size} bytes, more than the limit of "
+                                 f"{MAX_BANK_BYTES}")
+        data = bytearray(st.st_size + 1)  # a file grown since the fstat: read on, up to the cap
+        n = 0
+        with io.FileIO(fd, "rb", closefd=False) as f:
+            while True:
+                if n == len(data):
+                    if n > MAX_BANK_BYTES:
+                        raise ParameterError(f"bank_file {path}: {n} bytes, more than the "
+                                             f"limit of {MAX_BANK_BYTES}")
+                    data.extend(bytes(min(len(data), MAX_BANK_BYTES + 1 - n)))
+                got = f.readinto(memoryview(data)[n:])
+                if not got:
+                    del data[n:]
+                    return data
+                n += got
+    except OSError as exc:
+        raise ParameterError(f"bank_file {path}: cannot read ({exc.strerror})") from None
+    finally:
+        os.close(fd)
+
+
+#: One line with its ending (\r\n, \r or \n), as ``io.StringIO(newline="")`` splits them; lines
+#: are taken one at a time (a StringIO would hold the text again, four bytes a character).
+_LINE = re.compile(r"[^\r\n]*(?:\r\n|\r|\n|$)")
+
+
 def load_bank(path: str | Path) -> np.ndarray:
     """Read a bank CSV (header ``M11,D11,M22,D22,M33,D33,M44,D44``); errors name file and line.
 
-    The file is UTF-8 text, with or without a byte-order mark, of at most
-    :data:`MAX_BANK_BYTES` bytes and :data:`MAX_CANDIDATES` candidate rows.
+    The file is a regular file of UTF-8 text, with or without a byte-order mark, of at most
+    :data:`MAX_BANK_BYTES` bytes and :data:`MAX_CANDIDATES` candidate rows. The rows are
+    checked as they are read (blank ones skipped; a line number counts the rows before it that
+    are not blank), so a file of too many rows is refused at the first row over the limit and
+    memory stays within a small multiple of the file's size. ``fmu_src/c/bank.c`` is the C
+    twin, message for message.
     """
     path = Path(path)
+    raw = _read_bank_bytes(path)
     try:
-        if path.is_dir():
-            raise ParameterError(f"bank_file {path}: is a folder, not a CSV file")
-        size = path.stat().st_size
-        if size > MAX_BANK_BYTES:
-            raise ParameterError(f"bank_file {path}: {size} bytes, more than the limit of "
-                                 f"{MAX_BANK_BYTES}")
-        text = path.read_bytes().decode("utf-8-sig")
-    except OSError as exc:
-        raise ParameterError(f"bank_file {path}: cannot read ({exc.strerror})") from None
+        text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise ParameterError(f"bank_file {path}: not UTF-8 text (byte {exc.start})") from None
-    rows = list(csv.reader(io.StringIO(text, newline="")))
-    rows = [r for r in rows if r and any(c.strip() for c in r)]
-    if len(rows) - 1 > MAX_CANDIDATES:
-        raise ParameterError(f"bank_file {path}: {len(rows) - 1} candidate rows, more than the "
-                             f"limit of {MAX_CANDIDATES} (n_candidates)")
-    if not rows:
+    nul = raw.find(b"\0")
+    if nul >= 0:
+        bom = 3 if raw.startswith(b"\xef\xbb\xbf") else 0
+        raise ParameterError(f"bank_file {path}: not a CSV file (a NUL byte at {nul - bom})")
+    del raw
+    lines = (m.group() for m in _LINE.finditer(text) if m.group())  # as StringIO(newline="")
+    rows = (r for r in csv.reader(lines) if any(c.strip() for c in r))
+    first = next(rows, None)
+    if first is None:
         raise ParameterError(f"bank_file {path}: empty")
-    header = [c.strip() for c in rows[0]]
+    header = [c.strip() for c in first]
     if sorted(header) != sorted(PARAMETER_ORDER):
         raise ParameterError(
             f"bank_file {path}: header must be {','.join(PARAMETER_ORDER)}, got {','.join(header)}"
         )
     cols = [header.index(p) for p in PARAMETER_ORDER]
-    bank = []
-    for lineno, row in enumerate(rows[1:], start=2):
+    bank = array.array("d")
+    for lineno, row in enumerate(rows, start=2):
+        if lineno - 1 > MAX_CANDIDATES:
+            raise ParameterError(f"bank_file {path}: more than {MAX_CANDIDATES} candidate rows "
+                                 "(the limit of n_candidates)")
         if len(row) != len(header):
             raise ParameterError(f"bank_file {path}, line {lineno}: expected {len(header)} values")
         try:
@@ -231,10 +272,11 @@ def load_bank(path: str | Path) -> np.ndarray:
         for p, v in zip(PARAMETER_ORDER, values, strict=True):
             if not (math.isfinite(v) and v > 0):
                 raise ParameterError(f"bank_file {path}, line {lineno}: {p} = {v} must be > 0")
-        bank.append(values)
+        bank.extend(values)
     if not bank:
         raise ParameterError(f"bank_file {path}: no candidate rows")
-    return np.array(bank)
+    out: np.ndarray = np.frombuffer(bank, dtype=float).reshape(-1, len(PARAMETER_ORDER)).copy()
+    return out
 
 
 def write_bank(path: str | Path, bank: np.ndarray) -> None:
@@ -425,10 +467,6 @@ class PendingUpdate:
         return row
 
 
-def _flag(name: str, value: object) -> int:
-    return check_whole(name, value, 0, 1)
-
-
 #: The rounding floor of a Gram-form comparison, in ``eps sqrt(k + 1) sum |terms|`` (the
 #: measured rounding of a true candidate's ``int e^2`` stays below 0.35 of that unit).
 ROUNDING = 8.0
@@ -469,58 +507,36 @@ class Supervisor(Core):
     )
 
     def _configure(self, p: dict[str, Any]) -> None:
-        self.lambda1 = check_positive("Lambda1", p["Lambda1"])
-        self.lambda2 = check_positive("Lambda2", p["Lambda2"])
-        self.alpha = check_finite("alpha", p["alpha"])
-        if self.alpha < 0:
-            raise ParameterError(f"parameter alpha must be >= 0, got {self.alpha}")
-        self.rho = check_positive("rho", p["rho"])
-        self.hysteresis = check_finite("hysteresis", p["hysteresis"])
-        if self.hysteresis < 0:
-            raise ParameterError(f"parameter hysteresis must be >= 0, got {self.hysteresis}")
-        if p["measured_force"] not in (0, 1):
-            raise ParameterError(f"parameter measured_force must be 0 or 1, got "
-                                 f"{p['measured_force']!r}")
+        self.lambda1: float = p["Lambda1"]
+        self.lambda2: float = p["Lambda2"]
+        self.alpha: float = p["alpha"]
+        self.rho: float = p["rho"]
+        self.hysteresis: float = p["hysteresis"]
         self.measured_force = bool(p["measured_force"])
         self._configure_modes(p)
-        bank_file = str(p["bank_file"] or "")
-        if bank_file:
-            bank = load_bank(bank_file)
+        if p["bank_file"]:
+            bank = load_bank(p["bank_file"])
         else:
-            n = check_whole("n_candidates", p["n_candidates"], 1, MAX_CANDIDATES)
-            seed = check_whole("seed", p["seed"], 0)
             bounds = {q: (p[f"{q}_min"], p[f"{q}_max"]) for q in PARAMETER_ORDER}
-            bank = draw_bank(bounds, n, seed)
+            bank = draw_bank(bounds, p["n_candidates"], p["seed"])
         self._initial = BankArrays.of(bank, gram=bool(self.cost_form))
         self._set_arrays(self._initial)
         self._filters: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         self._fadings: dict[float, tuple[float, float]] = {}
 
     def _configure_modes(self, p: dict[str, Any]) -> None:
-        """The parameters beyond the paper (module docstring), checked."""
-        self.selection = _flag("selection", p["selection"])
-        self.cost_form = _flag("cost_form", p["cost_form"])
-        self.continuous = _flag("continuous", p["continuous"])
-        self.forgetting = check_finite("forgetting", p["forgetting"])
-        self.refine_period = check_finite("refine_period", p["refine_period"])
-        self.refine_fraction = check_finite("refine_fraction", p["refine_fraction"])
-        for name in ("forgetting", "refine_period"):
-            if getattr(self, name) < 0:
-                raise ParameterError(f"parameter {name} must be >= 0, got {getattr(self, name)}")
-        if not 0.0 <= self.refine_fraction < 1.0:
-            raise ParameterError("parameter refine_fraction must be in [0, 1), got "
-                                 f"{self.refine_fraction}")
-        for name, on in (("refine_period", self.refine_period > 0),
-                         ("continuous", self.continuous)):
-            if on and not self.cost_form:
-                raise ParameterError(f"parameter {name}: needs cost_form = 1 (the costs of "
-                                     "candidates without a history come from the Gram matrices)")
+        """The parameters beyond the paper (module docstring)."""
+        self.selection: int = p["selection"]
+        self.cost_form: int = p["cost_form"]
+        self.continuous: int = p["continuous"]
+        self.forgetting: float = p["forgetting"]
+        self.refine_period: float = p["refine_period"]
+        self.refine_fraction: float = p["refine_fraction"]
         self._paper = not (self.selection or self.cost_form)
         if self.refine_period > 0 or self.continuous:
-            self.seed = check_whole("seed", p["seed"], 0)
-            bounds = check_bounds({q: (p[f"{q}_min"], p[f"{q}_max"]) for q in PARAMETER_ORDER})
-            self._lo = np.array([bounds[q][0] for q in PARAMETER_ORDER])
-            self._hi = np.array([bounds[q][1] for q in PARAMETER_ORDER])
+            self.seed = p["seed"]
+            self._lo = np.array([p[f"{q}_min"] for q in PARAMETER_ORDER])
+            self._hi = np.array([p[f"{q}_max"] for q in PARAMETER_ORDER])
             # per DOF ((M_min, D_min), (M_max, D_max))
             self._box = tuple([(float(x[m]), float(x[d])) for m, d in
                                zip(M_COLUMNS, D_COLUMNS, strict=True)]
