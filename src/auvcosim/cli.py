@@ -186,7 +186,7 @@ def cmd_simulate(args) -> int:
                            parameter_sets=_parameter_sets(args.parameter_set),
                            variant=args.variant, interfaces=args.interface,
                            me_solver=args.me_solver, me_rtol=args.me_rtol,
-                           me_h_int=args.me_h_int)
+                           me_h_int=args.me_h_int, runner=args.runner)
         _not_inputs({"--output-file": out, "--summary": summary_path}, input_files(prepared))
         _fits_on_disk(out, prepared)
         return _run_and_write(args, prepared, out, summary_path, timeouts)
@@ -250,6 +250,7 @@ def _run_and_write(args, prepared, out: Path | None, summary_path: Path | None,
         written = _finish_output(writer, failure, bar is not None)
         summ = acc.result(result.wall_time_s if result is not None else None)
         summ.update(engine=args.engine, algorithm=args.algorithm, steps=prepared.steps,
+                    runner=(result.extra.get("runner") if result is not None else None),
                     interfaces=dict(prepared.interfaces),
                     variant=prepared.spec.variant, roles=prepared.spec.roles(),
                     complete=failure is None, failure=failure)
@@ -479,6 +480,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="base step of the master (default: the SSD's baseStepSize)")
     p.add_argument("--step", action="append", default=[], metavar="COMPONENT=H",
                    help="communication step of one component, a multiple of the base step")
+    p.add_argument("--runner", choices=("python", "c", "auto"), default="auto",
+                   help="who steps the points: the Python loop (the reference), the compiled "
+                        "plan runner (the same rows, bit for bit), or auto: C when every unit "
+                        "can run in it (default)")
     _add_interface_options(p)
     _add_system_options(p)
     p.add_argument("--output-file", help="results .csv or .mat")

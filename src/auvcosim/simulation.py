@@ -307,6 +307,7 @@ def simulate(
     me_solver: str = "rk4",
     me_rtol: float | None = None,
     me_h_int: float | None = None,
+    runner: str = "auto",
 ) -> CosimResult:
     """Run the system and return its result (raises :class:`auvcosim.errors.RunFailure` with
     the partial result if a unit fails mid-run, :class:`auvcosim.errors.InputError` on bad
@@ -329,12 +330,16 @@ def simulate(
     runs as such); Model Exchange units are integrated by our master inside each step
     (:mod:`auvcosim.cosim.me`) with ``me_solver`` ``rk4`` (step ``me_h_int``, default the
     FMU's ``h_int`` parameter, else the communication step) or ``cvode`` (``me_rtol``).
+
+    ``runner`` steps the points in the Python loop (``python``, the reference), in the
+    compiled plan runner (``c``: the same rows bit for bit; :mod:`auvcosim.cosim.runner`), or
+    in C when every unit can run there (``auto``).
     """
     kwargs: dict[str, Any] = dict(engine=engine, algorithm=algorithm, stop_time=stop_time,
                                   base_step=base_step, steps=steps, settings=settings,
                                   parameter_sets=parameter_sets, variant=variant,
                                   interfaces=interfaces, me_solver=me_solver, me_rtol=me_rtol,
-                                  me_h_int=me_h_int)
+                                  me_h_int=me_h_int, runner=runner)
     if not contained:
         if timeout is not None or step_timeout is not None:
             raise SettingError("timeout and step_timeout need contained=True")
@@ -363,6 +368,15 @@ def run_prepared(prepared: Prepared, engine: str, *,
     """
     recorder = Recorder() if consumer is None else None
     rows: RowConsumer = recorder if recorder is not None else consumer  # type: ignore[assignment]
+    runner = "python" if engine != "fmi" and prepared.runner == "auto" else prepared.runner
+    if runner != "python":  # built (once) and loaded here, before a contained child forks
+        from .cosim.runner import library
+
+        try:
+            library()
+        except OSError as exc:
+            if runner == "c":
+                raise SettingError(f"--runner c: {exc}") from None
 
     def job(sink: Any, beacon: Beacon | None) -> CosimResult:
         units = make_units(prepared.spec, prepared.settings, engine, beacon,
@@ -370,7 +384,7 @@ def run_prepared(prepared: Prepared, engine: str, *,
         return master.run(units, prepared.spec.connections, algorithm=prepared.algorithm,
                           observer=observer, progress=progress, start=prepared.start,
                           stop=prepared.stop, base_step=prepared.base_step,
-                          steps=prepared.steps, sink=sink, beacon=beacon)
+                          steps=prepared.steps, sink=sink, beacon=beacon, runner=runner)
 
     def with_data(result: CosimResult) -> CosimResult:
         result.data = recorder.data() if recorder is not None else np.zeros(0, [("time", float)])
@@ -439,6 +453,8 @@ class Prepared:
     #: Component -> ``cs`` or ``me`` as asked (the others: Co-Simulation if offered).
     interfaces: dict[str, str] = dataclasses.field(default_factory=dict)
     me: MeOptions = dataclasses.field(default_factory=MeOptions)
+    #: ``python``, ``c`` or ``auto`` (:func:`auvcosim.cosim.algorithm.run`).
+    runner: str = "auto"
 
 
 def parse_interfaces(spec: SystemSpec, interfaces: Iterable[str] | Mapping[str, str] | None,
@@ -490,7 +506,7 @@ def prepare(system: str | Path | SystemSpec, *, engine: str = "fmi",
             variant: str | None = None, source: str = "--set",
             interfaces: Iterable[str] | Mapping[str, str] | None = None,
             me_solver: str = "rk4", me_rtol: float | None = None,
-            me_h_int: float | None = None) -> Prepared:
+            me_h_int: float | None = None, runner: str = "auto") -> Prepared:
     """Everything :func:`simulate` checks before a unit is made (``variant``: one of the
     archive's SSDs; ``source`` names where the settings came from in messages, see
     :func:`split_settings`; ``interfaces`` and the Model Exchange options: see
@@ -500,6 +516,12 @@ def prepare(system: str | Path | SystemSpec, *, engine: str = "fmi",
     if algorithm not in master.ALGORITHMS:
         raise SettingError(f"unknown algorithm {algorithm!r} (choose "
                            f"{', '.join(master.ALGORITHMS)})")
+    from .cosim.runner import check_runner
+
+    check_runner(runner)
+    if runner == "c" and engine != "fmi":
+        raise SettingError(f"--runner c: the {engine} engine runs the cores in Python; the "
+                           "compiled runner replays FMUs (use --engine fmi)")
     if isinstance(system, SystemSpec):
         if variant not in (None, system.variant):
             raise SettingError(f"--variant {variant}: the system given is already loaded as "
@@ -535,7 +557,7 @@ def prepare(system: str | Path | SystemSpec, *, engine: str = "fmi",
     _check_work(spec, typed, all_steps, overrides)
     return Prepared(spec=spec, settings=typed, overrides=overrides, algorithm=algorithm,
                     start=spec.start_time, stop=stop, base_step=base, steps=all_steps,
-                    interfaces=kinds, me=me)
+                    interfaces=kinds, me=me, runner=runner)
 
 
 def _check_work(spec: SystemSpec, typed: dict[str, dict[str, object]],

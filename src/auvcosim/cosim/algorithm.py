@@ -38,7 +38,7 @@ from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
-from ..errors import InputError, RunFailure, RunInterrupted
+from ..errors import InputError, RunFailure, RunInterrupted, SettingError
 from .sink import Beacon, BufferedSink, Recorder, Sink
 
 __all__ = ["Unit", "RunFailure", "CosimResult", "check_steps", "dependency_order", "run",
@@ -245,6 +245,21 @@ class ExchangePlanner:
         return tuple(k % m == 0 for m in self.multiples.values()) + tuple(
             k % w.period == 0 for ws in self.wiring.values() for w in ws)
 
+    def phase_groups(self, ks: np.ndarray) -> tuple[list[Any], np.ndarray, np.ndarray]:
+        """The points ``ks`` grouped by phase (points of one phase have the same
+        :meth:`plan` and :meth:`steps`): ``(key of each group, group of each point, first
+        point of each group)``; a key is what :meth:`_phase` gives."""
+        ks = np.asarray(ks, dtype=np.int64)
+        if self.cycle <= _MAX_CYCLE:
+            _, first, inverse = np.unique(ks % self.cycle, return_index=True,
+                                          return_inverse=True)
+            return [int(k) % self.cycle for k in ks[first]], inverse.reshape(-1), ks[first]
+        bits = np.stack([ks % m == 0 for m in self.multiples.values()] + [
+            ks % w.period == 0 for ws in self.wiring.values() for w in ws], axis=1)
+        rows, first, inverse = np.unique(bits, axis=0, return_index=True, return_inverse=True)
+        return ([tuple(bool(b) for b in row) for row in rows], inverse.reshape(-1),
+                ks[first])
+
     def _set(self, name: str, jacobi_k: int | None) -> list[Operation]:
         wires = [w for w in self.wiring[name] if jacobi_k is None or jacobi_k % w.period == 0]
         if not wires:
@@ -326,6 +341,7 @@ def run(
     progress: Callable[[int, int], None] | None = None,
     sink: Sink | None = None,
     beacon: Beacon | None = None,
+    runner: str = "auto",
 ) -> CosimResult:
     """Co-simulate ``units`` from ``start`` to ``stop``; see the module docstring.
 
@@ -339,9 +355,28 @@ def run(
     :class:`~auvcosim.errors.RunFailure` with the rows computed so far (handed to the sink);
     an :class:`~auvcosim.errors.InputError` in initialization (an FMU that refuses its
     parameters) is raised as it is: bad input, not a failed run.
+
+    ``runner``: ``python`` steps the points in this loop (the reference), ``c`` replays the
+    plan in the compiled runner (:mod:`auvcosim.cosim.runner`; the same rows bit for bit),
+    ``auto`` replays it there when every unit can run in it (else here). Initialization is
+    always done here. ``result.extra["runner"]`` says which one ran.
     """
     if algorithm not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {algorithm!r} (choose {', '.join(ALGORITHMS)})")
+    from . import runner as _runner
+
+    _runner.check_runner(runner)
+    if runner == "c":
+        why = _runner.reasons(units, observer)
+        try:
+            _runner.library()
+        except OSError as exc:
+            why.append(str(exc))
+        if why:
+            _terminate(units)
+            raise SettingError(f"--runner c: {'; '.join(why)} (use --runner python or auto)")
+    if observer is not None:
+        runner = "python"
     steps = {name: steps.get(name, base_step) for name in units}
     multiples, n_points = check_steps(steps, base_step, start, stop)
     planner = ExchangePlanner(units, connections, algorithm, multiples, base_step)
@@ -361,17 +396,27 @@ def run(
         data = recorder.data() if recorder is not None else np.zeros(0, dtype)
         return CosimResult(data=data, algorithm=algorithm, steps=steps, base_step=base_step,
                            wall_time_s=wall, complete=complete, failure=failure,
-                           extra={"rows": cursor.k + 1})
+                           extra={"rows": cursor.k + 1, "runner": ran[0]})
 
     t_wall = _time.perf_counter()
     cursor = _Cursor(start)
     slots = (beacon or Beacon()).slots
+    ran = ["python"]
     try:
         _initialize(planner, chunk.buffer[0], start, stop, cursor)
         slots[Beacon.POINT] = 0
         if observer is not None:
             observer(0, start, units)
-        _step_points(planner, chunk, start, n_points, cursor, observer, progress, slots)
+        try:
+            native = _runner.native_replay(planner, runner, slots, start)
+        except InputError:  # --runner c, and a unit announced what C cannot replay
+            cursor.k = -1
+            raise
+        if native is not None:
+            ran[0] = "c"
+            native.step_points(chunk, n_points, cursor, progress)
+        else:
+            _step_points(planner, chunk, start, n_points, cursor, observer, progress, slots)
     except KeyboardInterrupt:  # Ctrl-C in process: the rows so far, and not a unit's failure
         wall = _time.perf_counter() - t_wall
         msg = f"interrupted by SIGINT at t = {start + max(cursor.k, 0) * base_step:g} s"

@@ -19,6 +19,7 @@ import tempfile
 import weakref
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -31,7 +32,7 @@ from ..model.variables import Interface, coerce
 from . import fmilog
 from .sink import Beacon
 
-__all__ = ["FmuUnit"]
+__all__ = ["FmuUnit", "NativeCalls"]
 
 _OK_OR_WARNING = 1
 _ERROR = 3
@@ -98,6 +99,30 @@ def feedthrough(md: Any, inputs: Sequence[Any], interface: Interface | None) -> 
     return True  # FMI 2.0: no dependencies declared means "depends on everything"
 
 
+def address(fn: Any) -> int:
+    """The address of a ctypes function (what a compiled runner calls)."""
+    value = ctypes.cast(fn, ctypes.c_void_p).value
+    if not value:
+        raise FmuCallError("an FMI function has no address")
+    return int(value)
+
+
+@dataclass
+class NativeCalls:
+    """What the compiled runner (:mod:`auvcosim.cosim.runner`) needs to call a unit: the
+    instance, the addresses of the FMI functions fmpy loaded, the unit's beacon code, its
+    outputs as ``(call, value references, positions)`` per FMI type (in the order the unit
+    reads them), and the value reference of each input (None: not Real). ``me`` holds the
+    Model Exchange state (:meth:`auvcosim.cosim.me.MeUnit.native_calls`)."""
+
+    component: int
+    functions: dict[str, int]
+    code: int
+    outputs: list[tuple[str, list[int], list[int]]]
+    input_vrs: list[int | None]
+    me: dict[str, Any] = field(default_factory=dict)
+
+
 class _Outputs:
     """Reads every output of an FMU into one float array, one call per variable type."""
 
@@ -127,6 +152,14 @@ class _Outputs:
         self._other: list[tuple[Any, ...]] = [
             (functions[call], call, *buffers(idx, fmi2Integer))
             for idx, call in ((ints, "fmi2GetInteger"), (bools, "fmi2GetBoolean")) if idx]
+
+    def layout(self) -> list[tuple[str, list[int], list[int]]]:
+        """``(call, value references, positions)`` of each call :meth:`read` makes."""
+        vr, n, _, _, pos = self._real
+        out = [("fmi2GetReal", list(vr), [int(i) for i in pos])] if n.value else []
+        for _, call, vr, _, _, _, pos in self._other:
+            out.append((call, list(vr), [int(i) for i in pos]))
+        return out
 
     def read(self) -> np.ndarray:
         self._slots[1] = self._code  # Beacon.CODE: this unit, reading its outputs
@@ -311,6 +344,25 @@ class FmuUnit:
         slot = (index, vr, ctypes.c_size_t(len(idx)), buf, np.ctypeslib.as_array(buf))
         self._slots[id(index)] = slot
         return slot
+
+    # -- the compiled runner --------------------------------------------------------------
+    def native_calls(self, h: float) -> NativeCalls | str:
+        """What the compiled runner needs to replay this unit with steps of ``h``, or why it
+        cannot (a sentence)."""
+        if self._state != "running":
+            return f"{self.name} is not initialised"
+        functions = {name: address(fn) for name, fn in self._functions.items()}
+        step = getattr(self, "_do_step", None)  # (a Model Exchange unit has none)
+        functions["fmi2DoStep"] = address(step) if step is not None else 0
+        return NativeCalls(
+            component=int(self._c), functions=functions, code=self._code,
+            outputs=self._outputs.layout(),
+            input_vrs=[v.valueReference if v.type == "Real" else None for v in self._inputs])
+
+    def native_done(self, time: float, state: Mapping[str, Any]) -> None:
+        """The compiled runner has stepped this unit to ``time`` (``state``: see
+        :meth:`native_calls`)."""
+        self.time = time
 
     # -- failures -------------------------------------------------------------------------
     def _fail(self, call: str, status: int) -> None:

@@ -50,7 +50,7 @@ import numpy as np
 
 from ..errors import FmuCallError, FmuError
 from ..model.variables import Interface
-from .fmi import FmuUnit, _log_tail
+from .fmi import FmuUnit, NativeCalls, _log_tail, address
 from .sink import Beacon
 
 __all__ = ["MeUnit", "ME_SOLVERS", "DEFAULT_RTOL", "MAX_SUBSTEPS", "EVENT_ITERATIONS",
@@ -292,6 +292,38 @@ class MeUnit(FmuUnit):
         if self._held[0] != end or self._held[1] is not self._xs:
             self._put(end, self._xs)  # the outputs at the new time and states, inputs held
         self.time = end
+        self._inputs_changed = False
+
+    # -- the compiled runner --------------------------------------------------------------
+    def native_calls(self, h: float) -> NativeCalls | str:
+        """As :meth:`FmuUnit.native_calls`; the compiled runner integrates RK4 steps without
+        events (no event indicators, no time event announced, no
+        fmi2CompletedIntegratorStep needed), as :meth:`_integrate_rk4` does then."""
+        why = (f"{self.name} integrates with CVode" if self.solver != "rk4" else
+               f"{self.name} has event indicators" if self.nz else
+               f"{self.name} needs fmi2CompletedIntegratorStep" if self.needs_completed_step
+               else f"{self.name} announces a time event" if self._next_event is not None
+               else f"{self.name} has no continuous states" if not self.nx else None)
+        if why is not None:
+            return why
+        try:
+            n_sub = self._substeps(h)
+        except FmuCallError as exc:
+            return str(exc)
+        calls = super().native_calls(h)
+        if isinstance(calls, str):
+            return calls
+        calls.functions.update(fmi2SetTime=address(self._set_time),
+                               fmi2SetContinuousStates=address(self._set_x),
+                               fmi2GetDerivatives=address(self._get_dx))
+        calls.me = {"nx": self.nx, "n_sub": n_sub, "xs": self._xs.copy(),
+                    "held_t": self._held[0], "held_xs": self._held[1] is self._xs}
+        return calls
+
+    def native_done(self, time: float, state: Mapping[str, Any]) -> None:
+        self.time = time
+        self._xs = np.array(state["xs"], dtype=float)
+        self._held = (float(state["held_t"]), self._xs if state["held_xs"] else None)
         self._inputs_changed = False
 
     # -- RK4 ------------------------------------------------------------------------------
