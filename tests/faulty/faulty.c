@@ -4,7 +4,8 @@
  * fault (2, Integer parameter; its start value, 1 in an FMU whose guid names "Segfault", 2
  * "Abort", 3 "Loop", else 0). The first doStep that ends after fault_time does what `fault`
  * says: 0 nothing, 1 write through a null pointer (SIGSEGV), 2 abort() (SIGABRT), 3 loop for
- * ever. Written for this project from the FMI 2.0 standard's function signatures. */
+ * ever, 4 return fmi2Error; with 5, fmi2GetReal returns fmi2Discard once the time is past
+ * fault_time. Written for this project from the FMI 2.0 standard's function signatures. */
 #include <stdlib.h>
 #include <string.h>
 
@@ -70,6 +71,7 @@ EXPORT fmi2Status fmi2Reset(fmi2Component c) { return fmi2OK; }
 EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                               fmi2Real value[]) {
     Instance *x = c;
+    if (x->fault == 5 && x->time > x->fault_time + 1e-12) return fmi2Discard;
     for (size_t i = 0; i < n; i++) {
         if (vr[i] == 0) value[i] = x->time;
         else if (vr[i] == 1) value[i] = x->fault_time;
@@ -155,6 +157,7 @@ EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolea
             while (forever) {
             }
         }
+        if (x->fault == 4) return fmi2Error;
     }
     x->time = t + h;
     return fmi2OK;

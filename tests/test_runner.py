@@ -1,0 +1,194 @@
+"""The compiled plan runner (``--runner c``) against the Python loop (``--runner python``, the
+reference): the same rows bit for bit, and the same failures.
+
+Every case runs the same system twice in this process, once per runner, and compares the rows
+byte for byte: the all-C paper loop under Gauss-Seidel and Jacobi, multi-rate steps (a short
+cycle, and a cycle longer than the plan cache's limit), the plant as Model Exchange (RK4 in C),
+the pythonfmu loop; and the faults of ``tests/faulty/faulty.c`` (a status above Warning in
+fmi2DoStep and in fmi2GetReal, a crash, a hang), whose messages and partial rows must be the
+same under both runners.
+"""
+
+# ruff: noqa: F811 (the fixtures of test_faults, imported, are parameters here)
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import REPO
+from test_faults import (  # noqa: F401 (fixtures)
+    _cli,
+    _faulty_system,
+    _marked,
+    _one_line,
+    _only,
+    faulty_binary,
+    tmpdir_for_runs,
+)
+
+from auvcosim.cli import main
+from auvcosim.cosim.algorithm import _MAX_CYCLE
+from auvcosim.errors import RunFailure, SettingError
+from auvcosim.simulation import simulate
+
+LOOP = ("AuvPlant", "UnfalsifiedSupervisor", "ReferenceTrajectory")
+
+
+@pytest.fixture(scope="module")
+def c_system(c_fmus, tmp_path_factory) -> Path:
+    """A copy of ``ssp/`` with the C FMUs in ``resources/``."""
+    folder = tmp_path_factory.mktemp("c_system")
+    shutil.copytree(REPO / "ssp", folder, dirs_exist_ok=True)
+    for model in LOOP:
+        shutil.copy(c_fmus[model], folder / "resources" / c_fmus[model].name)
+    return folder
+
+
+def _both(system, **kw):
+    """The run under each runner: ``(python result, c result)``."""
+    py = simulate(system, runner="python", **kw)
+    c = simulate(system, runner="c", **kw)
+    assert py.extra["runner"] == "python" and c.extra["runner"] == "c"
+    return py, c
+
+
+def _identical(a, b) -> None:
+    assert a.names == b.names
+    assert len(a.data) == len(b.data) > 1
+    assert a.data.tobytes() == b.data.tobytes(), [
+        n for n in a.names if a[n].tobytes() != b[n].tobytes()]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_the_c_loop_gives_the_python_loops_rows(c_system, algorithm):
+    py, c = _both(c_system, algorithm=algorithm, stop_time=4.0)
+    _identical(py, c)
+    # and they are a closed loop that did something: the supervisor settled the error
+    err = np.hypot(c["trajectory.x_des"] - c["plant.x"], c["trajectory.y_des"] - c["plant.y"])
+    assert err[0] > 0.5 and np.max(err[c["time"] > 2.0]) < 0.05
+
+
+@pytest.mark.parametrize(("steps", "stop", "algorithm"), [
+    ({"supervisor": 0.01}, 1.0, "gauss-seidel"),
+    ({"supervisor": 0.003, "trajectory": 0.002}, 0.6, "jacobi"),
+    ({"supervisor": 0.003, "trajectory": 0.002}, 0.6, "gauss-seidel"),
+])
+def test_multi_rate_steps_give_the_same_rows(c_system, steps, stop, algorithm):
+    py, c = _both(c_system, steps=steps, stop_time=stop, algorithm=algorithm)
+    _identical(py, c)
+    held = c["supervisor.Tx"][1:10]  # the force is held between the supervisor's points
+    assert np.all(held == c["supervisor.Tx"][0]) if steps["supervisor"] == 0.01 else True
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_a_cycle_over_the_plan_caches_limit(c_system, algorithm):
+    steps = {"supervisor": 0.097, "trajectory": 0.089}  # cycle 97 * 89 base steps
+    assert 97 * 89 > _MAX_CYCLE
+    py, c = _both(c_system, steps=steps, stop_time=8.633, algorithm=algorithm)
+    _identical(py, c)
+
+
+def test_the_plant_as_model_exchange_rk4_in_c(c_system):
+    py, c = _both(c_system, stop_time=2.0, interfaces={"plant": "me"})
+    _identical(py, c)
+    cs = simulate(c_system, stop_time=2.0, runner="python")
+    _identical(cs, c)  # the ME plant with RK4 at h_int is the CS plant, bit for bit
+
+
+def test_a_plant_with_a_time_event_runs_as_me_in_python_only(c_system):
+    kw = dict(stop_time=0.5, interfaces={"plant": "me"}, settings=["plant.change_time=0.25",
+                                                                     "plant.M11_after=400"])
+    auto = simulate(c_system, **kw)
+    assert auto.extra["runner"] == "python"
+    with pytest.raises(SettingError, match="--runner c: plant announces a time event"):
+        simulate(c_system, runner="c", **kw)
+
+
+def test_pythonfmu_loops_run_in_c_too(system_with_fmus):
+    for algorithm in ("gauss-seidel", "jacobi"):
+        py, c = _both(system_with_fmus, stop_time=0.3, algorithm=algorithm,
+                      steps={"supervisor": 0.002})
+        _identical(py, c)
+
+
+def test_auto_picks_c_for_fmus_and_python_for_cores(c_system):
+    assert simulate(c_system, stop_time=0.01).extra["runner"] == "c"
+    assert simulate(c_system, stop_time=0.01, engine="native").extra["runner"] == "python"
+    seen = []
+    res = simulate(c_system, stop_time=0.01, observer=lambda k, t, u: seen.append(k))
+    assert res.extra["runner"] == "python" and seen == list(range(11))
+
+
+@pytest.mark.parametrize(("kw", "match"), [
+    ({"engine": "native"}, "the native engine runs the cores in Python"),
+    ({"observer": lambda k, t, u: None}, "an observer is called at every point"),
+    ({"interfaces": {"plant": "me"}, "me_solver": "cvode"}, "plant integrates with CVode"),
+    ({"runner": "fortran"}, "--runner fortran: choose auto, c, python"),
+])
+def test_what_the_c_runner_cannot_run_is_refused(c_system, kw, match):
+    kw = {"runner": "c", **kw}
+    with pytest.raises(SettingError, match=match):
+        simulate(c_system, stop_time=0.01, **kw)
+
+
+def test_the_cli_refuses_runner_c_with_the_native_engine_in_one_line(c_system, capsys):
+    rc = main(["simulate", str(c_system), "--engine", "native", "--runner", "c",
+               "--stop-time", "0.01", "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "--runner c" in err[0]
+
+
+# ------------------------------------------------------------------------ failures
+
+
+@pytest.mark.parametrize(("fault", "call"), [(4, "fmi2DoStep(t = 0.05 s, h = 0.001 s) returned "
+                                                  "error"),
+                                             (5, "fmi2GetReal returned discard")])
+def test_a_status_above_warning_gives_the_same_error_and_rows(fault, call, faulty_binary,
+                                                              tmp_path):
+    system = _faulty_system(tmp_path / "sys", "Segfault", faulty_binary)  # fault set below
+    got = {}
+    for runner in ("python", "c"):
+        with pytest.raises(RunFailure) as info:
+            simulate(system, runner=runner, settings=[f"faulty.fault={fault}"])
+        got[runner] = info.value
+    py, c = got["python"], got["c"]
+    assert str(py) == str(c) and call in str(c)
+    assert py.unit == c.unit == "faulty" and py.time == c.time
+    assert c.result.extra["runner"] == "c"
+    np.testing.assert_array_equal(py.result.data["time"], c.result.data["time"])
+    assert py.result.data.tobytes() == c.result.data.tobytes()
+    # the rows end at the last complete point: y = t up to the fault
+    np.testing.assert_allclose(c.result["faulty.y"], c.result["time"], rtol=0, atol=1e-12)
+    assert c.result["time"][-1] == pytest.approx(0.05)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("runner", ["python", "c"])
+def test_a_crash_and_a_hang_are_named_under_both_runners(runner, faulty_binary, tmp_path,
+                                                         capsys):
+    for kind, options, says in (
+            ("Segfault", [], ("faulty", "crashed", "SIGSEGV", "fmi2DoStep", "t = 0.05 s")),
+            ("Loop", ["--step-timeout", "1"], ("faulty made no progress for 1 s",
+                                               "fmi2DoStep", "t = 0.05 s"))):
+        system = _faulty_system(tmp_path / kind, kind, faulty_binary)
+        out = tmp_path / f"{kind}-{runner}.csv"
+        rc, err = _cli(["simulate", str(system), "--runner", runner, "--output-file", str(out),
+                        "--quiet", *options], capsys)
+        assert rc == 1
+        _one_line(err, *says)
+        data = _marked(out, "faulty", "t = 0.05 s")
+        assert data["time"][-1] == pytest.approx(0.05)
+        np.testing.assert_allclose(data["faulty.y"], data["time"], rtol=0, atol=1e-12)
+
+
+def test_the_api_contains_a_crash_in_the_c_runner(faulty_binary, tmp_path, tmpdir_for_runs):
+    system = _faulty_system(tmp_path / "sys", "Segfault", faulty_binary)
+    with pytest.raises(RunFailure, match="SIGSEGV") as info:
+        simulate(system, contained=True, timeout=60, runner="c")
+    assert info.value.unit == "faulty" and info.value.time == pytest.approx(0.05)
+    assert info.value.result["time"][-1] == pytest.approx(0.05)
+    _only(tmpdir_for_runs)
