@@ -340,12 +340,13 @@ class NativeReplay:
                     prev.ctypes.data, step_ids.ctypes.data, exchange_ids.ctypes.data,
                     ctypes.byref(self.outcome))
                 cursor.k = int(done)
+                if progress is not None:  # after each point, as the Python loop
+                    for k in range(k1, cursor.k + 1):
+                        progress(k, n_points)
                 if self.outcome.failed:
                     self._raise(cursor, base_step)
                 cursor.time = self.start + cursor.k * base_step
                 k1 = last + 1
-                if progress is not None:
-                    progress(cursor.k, n_points)
         finally:
             self._done()
 
