@@ -192,3 +192,40 @@ def test_the_api_contains_a_crash_in_the_c_runner(faulty_binary, tmp_path, tmpdi
     assert info.value.unit == "faulty" and info.value.time == pytest.approx(0.05)
     assert info.value.result["time"][-1] == pytest.approx(0.05)
     _only(tmpdir_for_runs)
+
+
+# ------------------------------------------------------------------------ result text
+
+
+def _specials() -> np.ndarray:
+    tiny = np.nextafter(0.0, 1.0)
+    values = [0.0, -0.0, 1.0, -1.5, 0.1, 1 / 3, 2.5e-4, 1e-4, 9.999e-5, 1e15, 1e16,
+              9999999999999998.0, 1e16 - 2, 123456789012345678.0, 5e-324, tiny,
+              np.finfo(float).max, np.finfo(float).tiny, np.nan, np.inf, -np.inf, 2.0**52,
+              2.0**53 + 2, 0.3, 1e22, 1e23, 4.35, 0.5e-6]
+    return np.array(values)
+
+
+def test_the_csv_text_is_pythons_repr_of_every_value(tmp_path):
+    from auvcosim.analysis.output import CsvWriter
+    from auvcosim.cosim.runner import csv_formatter
+
+    fmt = csv_formatter()
+    assert fmt is not None
+    rng = np.random.default_rng(23)
+    bits = rng.integers(0, 2**63, size=(2000, 25), dtype=np.uint64)  # every exponent
+    block = np.concatenate([bits.view(np.float64).reshape(-1, 25),
+                            np.resize(_specials(), 50).reshape(2, 25)])
+    block = np.concatenate([block, (rng.standard_normal((500, 25)) * 10.0 ** rng.integers(
+        -20, 20, (500, 25)))])
+    expected = "".join(",".join(repr(float(x)) for x in row) + "\r\n" for row in block)
+    assert fmt(block) == expected.encode()
+    # and the writer writes the same bytes with and without it
+    texts = []
+    for bulk in (True, False):
+        w = CsvWriter(tmp_path / f"r{bulk}.csv", bulk=bulk)
+        w.begin([f"c{i}" for i in range(25)], len(block))
+        w.rows(block)
+        w.finish()
+        texts.append((tmp_path / f"r{bulk}.csv").read_bytes())
+    assert texts[0] == texts[1] and texts[0].endswith(expected.encode())

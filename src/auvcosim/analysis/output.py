@@ -146,8 +146,17 @@ class CsvWriter(_Writer):
     :mod:`csv`, rows ending in ``\\r\\n``, the marker line ending in ``\\n``.
     """
 
+    def __init__(self, target: Path, bulk: bool = True):
+        super().__init__(target)
+        self._format: Callable[[np.ndarray], bytes] | None = None
+        self._bulk = bulk
+
     def begin(self, columns: Sequence[str], n_rows: int) -> None:
         sweep(self.target)
+        if self._bulk:  # the same text, formatted in C (auvcosim.cosim.runner.csv_formatter)
+            from ..cosim.runner import csv_formatter
+
+            self._format = csv_formatter()
         self._file = _TempFile(self.target)
         header = io.StringIO(newline="")
         csv.writer(header).writerow(columns)
@@ -157,8 +166,12 @@ class CsvWriter(_Writer):
         assert self._file is not None
         if not len(block):
             return
+        fmt = self._format
         for i in range(0, len(block), _TEXT_ROWS):  # the text of a few rows at a time
             part = block[i:i + _TEXT_ROWS]
+            if fmt is not None:
+                self._file.block(fmt(part))
+                continue
             text = "".join([",".join(map(repr, r)) + "\r\n" for r in part.tolist()])
             self._file.block(text.encode())
         self._count(block)

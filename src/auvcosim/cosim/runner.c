@@ -270,3 +270,39 @@ int64_t auvcosim_replay(const Plan *p, int64_t k_first, int64_t k_last, double *
     }
     return k_last;
 }
+
+/* ------------------------------------------------------------------ result text */
+
+/* Python's own float formatter (PyOS_double_to_string) and PyMem_Free, given by the caller */
+typedef char *(*DoubleToStringFn)(double, char, int, int, int *);
+typedef void (*MemFreeFn)(void *);
+#define PY_DTSF_ADD_DOT_0 0x02
+#define CSV_CELL_MAX 32
+
+/* The CSV text of n_rows x n_cols doubles into out (capacity cap): each value as Python's
+ * repr writes it (the same function: PyOS_double_to_string(x, 'r', 0, Py_DTSF_ADD_DOT_0)),
+ * separated by commas, each row ending in \r\n.  Returns the number of bytes, or -1 if a
+ * value did not fit (-2: the formatter failed).  Called with the GIL held (the formatter
+ * allocates with PyMem_Malloc). */
+int64_t auvcosim_format_csv(const double *rows, int64_t n_rows, int32_t n_cols, char *out,
+                            int64_t cap, DoubleToStringFn to_string, MemFreeFn mem_free) {
+    int64_t n = 0;
+    for (int64_t r = 0; r < n_rows; r++) {
+        const double *row = rows + r * n_cols;
+        for (int32_t c = 0; c < n_cols; c++) {
+            char *text = to_string(row[c], 'r', 0, PY_DTSF_ADD_DOT_0, NULL);
+            if (text == NULL) return -2;
+            size_t len = strlen(text);
+            if (n + (int64_t)len + 3 > cap) {
+                mem_free(text);
+                return -1;
+            }
+            memcpy(out + n, text, len);
+            mem_free(text);
+            n += (int64_t)len;
+            out[n++] = c + 1 < n_cols ? ',' : '\r';
+        }
+        out[n++] = '\n';
+    }
+    return n;
+}

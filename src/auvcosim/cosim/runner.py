@@ -37,7 +37,8 @@ import numpy as np
 
 from ..errors import FmuCallError, SettingError
 
-__all__ = ["RUNNERS", "library", "check_runner", "reasons", "NativeReplay", "cache_dir"]
+__all__ = ["RUNNERS", "library", "check_runner", "reasons", "NativeReplay", "cache_dir",
+           "csv_formatter"]
 
 RUNNERS = ("auto", "c", "python")
 SOURCE = Path(__file__).with_name("runner.c")
@@ -133,6 +134,35 @@ def library() -> ctypes.CDLL:
                    ctypes.POINTER(_Outcome)]
     _LIBRARY.append(lib)
     return lib
+
+
+def csv_formatter() -> Callable[[np.ndarray], bytes] | None:
+    """A function that gives the CSV text of a block of rows (each value as ``repr`` writes
+    it, commas, ``\r\n`` after each row) formatted in C by Python's own formatter
+    (``PyOS_double_to_string``, which ``repr`` of a float calls), or None where the compiled
+    library is not available."""
+    try:
+        lib = library()
+    except OSError:
+        return None
+    fn = ctypes.PYFUNCTYPE(ctypes.c_int64, _p, ctypes.c_int64, ctypes.c_int32, _p,
+                           ctypes.c_int64, _p, _p)(("auvcosim_format_csv", lib))
+    api = ctypes.pythonapi
+    to_string = ctypes.cast(api.PyOS_double_to_string, _p).value
+    mem_free = ctypes.cast(api.PyMem_Free, _p).value
+
+    def text(block: np.ndarray) -> bytes:
+        block = np.ascontiguousarray(block, dtype=np.float64)
+        n_rows, n_cols = block.shape
+        if not n_cols:
+            return b"\r\n" * n_rows
+        out = ctypes.create_string_buffer(n_rows * (n_cols * 26 + 2) + 8)
+        n = fn(block.ctypes.data, n_rows, n_cols, out, len(out), to_string, mem_free)
+        if n < 0:  # (a repr is at most 24 characters: not reached)
+            raise ValueError("a value's text did not fit the buffer")
+        return out.raw[:n]
+
+    return text
 
 
 def check_runner(runner: str) -> str:
