@@ -28,7 +28,7 @@ import os
 import shutil
 import tempfile
 import zipfile
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from contextvars import ContextVar
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
@@ -205,14 +205,18 @@ def _open_zip(path: Path, label: object) -> zipfile.ZipFile:
         raise SystemDescriptionError(f"{label}: cannot read ({exc.strerror})") from None
 
 
-def extract_archive(path: Path, dest: Path, label: object = None) -> Path:
+def extract_archive(path: Path, dest: Path, label: object = None,
+                    only: Callable[[str], bool] | None = None) -> Path:
     """Extract the archive ``path`` into the folder ``dest`` within the limits (every entry
-    checked first, nothing written outside ``dest``); returns ``dest``."""
+    checked first, nothing written outside ``dest``); returns ``dest``. ``only``: extract
+    just the entries whose name (``/``-separated) it accepts (all are still checked)."""
     label = path if label is None else label
     dest = Path(dest)
     root = dest.resolve()
     with _open_zip(Path(path), label) as z:
         for info in check_archive(z, label):
+            if only is not None and not only(info.filename.replace("\\", "/")):
+                continue
             target = (dest / info.filename.replace("\\", "/")).resolve()
             if target != root and root not in target.parents:
                 raise SystemDescriptionError(f"{label}: entry {info.filename!r} leaves the "

@@ -39,8 +39,12 @@ import gc
 import math
 import mmap
 import os
+import pickle
+import select
 import shutil
 import signal
+import socket
+import struct
 import sys
 import tempfile
 import threading
@@ -135,6 +139,53 @@ def _scratch_folder() -> list[Path]:
     if current and Path(current).name.startswith(f"{SCRATCH_PREFIX}{os.getpid()}-"):
         return [Path(current)]
     return []
+
+
+# ------------------------------------------------------------------------ the pipe
+
+
+class _Connection:
+    """One end of a pipe of pickled messages, as :func:`multiprocessing.Pipe` gives (``send``,
+    ``recv``, ``poll``, ``close``; :class:`EOFError` once the other end is closed), over a
+    socket pair: a contained run then does not import :mod:`multiprocessing`."""
+
+    _HEADER = struct.Struct("!Q")
+
+    def __init__(self, sock: socket.socket):
+        self._sock = sock
+
+    def send(self, obj: object) -> None:
+        data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+        self._sock.sendall(self._HEADER.pack(len(data)) + data)
+
+    def _read(self, n: int) -> bytes:
+        buf = bytearray(n)
+        view, got = memoryview(buf), 0
+        while got < n:
+            k = self._sock.recv_into(view[got:])
+            if not k:
+                raise EOFError("the other end of the pipe is closed")
+            got += k
+        return bytes(buf)
+
+    def recv(self) -> Any:
+        (n,) = self._HEADER.unpack(self._read(self._HEADER.size))
+        return pickle.loads(self._read(n))
+
+    def poll(self, timeout: float = 0.0) -> bool:
+        """True if a message (or the end of the pipe) is waiting, within ``timeout`` s."""
+        if self._sock.fileno() < 0:
+            raise OSError("the pipe is closed")
+        readable, _, _ = select.select([self._sock], [], [], timeout)
+        return bool(readable)
+
+    def close(self) -> None:
+        self._sock.close()
+
+
+def _pipe() -> tuple[_Connection, _Connection]:
+    a, b = socket.socketpair()
+    return _Connection(a), _Connection(b)
 
 
 # ------------------------------------------------------------------------ the child
@@ -447,11 +498,9 @@ def run_contained(job: Callable[[Any, Beacon], CosimResult], consumer: RowConsum
         as its :data:`tempfile.tempdir`, so what it extracts is removed with that folder while
         this process's own temporary files stay where they are (a Dask worker's threads).
     """
-    import multiprocessing
-
     beacon = Beacon(shared=True)
     memory = mmap.mmap(-1, 2 * BUFFER_BYTES)
-    parent_conn, child_conn = multiprocessing.Pipe()
+    parent_conn, child_conn = _pipe()
     sup = _Supervisor(consumer, names, clock, beacon, memory, parent_conn, progress)
     folders = [Path(tmp_dir)] if tmp_dir is not None else _scratch_folder()
     with signals_recorded() as caught:

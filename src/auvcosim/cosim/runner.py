@@ -22,13 +22,13 @@ engine's cores and CVode. ``runner="auto"`` replays in C when every unit can run
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import math
 import os
 import platform
 import subprocess
 import sys
 import tempfile
+import zlib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -118,9 +118,10 @@ def library() -> ctypes.CDLL:
             raise OSError(_LIBRARY[0])
         return _LIBRARY[0]
     source = SOURCE.read_bytes()
-    key = hashlib.sha256(source + " ".join(FLAGS).encode() + sys.platform.encode()
-                         + platform.machine().encode())
-    path = cache_dir() / f"runner-{key.hexdigest()[:16]}{_suffix()}"
+    tag = (" ".join(FLAGS) + sys.platform + platform.machine()).encode()
+    # a cache key, not a check of the file: crc32 (zlib is loaded already; hashlib is not)
+    key = f"{zlib.crc32(source):08x}{zlib.crc32(tag):08x}{len(source):x}"
+    path = cache_dir() / f"runner-{key}{_suffix()}"
     try:
         if not path.is_file():
             _compile(path)

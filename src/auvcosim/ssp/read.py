@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import functools
 import importlib.util
+import posixpath
 import re
 import shutil
 import tempfile
@@ -201,6 +202,15 @@ def _pick(root: Path, variant: str | None, label: Path) -> Path:
     return found[key]
 
 
+def _is_fmu(name: str) -> bool:
+    return name.lower().endswith(".fmu")
+
+
+def _member(source: str) -> str:
+    """The archive entry a component's ``source`` names (relative to the root)."""
+    return posixpath.normpath(source.replace("\\", "/"))
+
+
 def _resolve(system: str | Path, variant: str | None = None) -> tuple[Path, object]:
     p = Path(system)
     if not p.exists():
@@ -209,10 +219,10 @@ def _resolve(system: str | Path, variant: str | None = None) -> tuple[Path, obje
         if variant is None and not (p / DEFAULT_FILE).exists():
             raise SystemDescriptionError(f"{p}: folder has no {DEFAULT_FILE}")
         return _pick(p, variant, p), None
-    if p.suffix == ".ssp":
+    if p.suffix == ".ssp":  # all but the FMUs: load_system extracts those the SSD uses
         tmp = _Extracted(prefix="auvcosim-ssp-")
         try:
-            extract_archive(p, Path(tmp.name), p)
+            extract_archive(p, Path(tmp.name), p, only=lambda n: not _is_fmu(n))
         except SystemDescriptionError:
             tmp.cleanup()
             raise
@@ -255,6 +265,10 @@ def load_system(system: str | Path, variant: str | None = None) -> SystemSpec:
         components[comp.name] = comp
     if not components:
         raise SystemDescriptionError(f"{label}: the system has no components")
+    if tmp is not None:  # the FMUs this SSD uses, and only those
+        wanted = {_member(c.source) for c in components.values()}
+        extract_archive(Path(system), ssd.parent, Path(system),
+                        only=lambda n: _is_fmu(n) and posixpath.normpath(n) in wanted)
     spec = SystemSpec(path=ssd, components=components,
                       connections=_connections(sys_el, components, label), _tmp=tmp,
                       origin=Path(system),
