@@ -70,6 +70,17 @@ def _log_tail(log: deque[str], before: str = "; log: ", after: str = "", n: int 
     return f"{before}{text}{after}"
 
 
+def _needed_to_run(name: str) -> bool:
+    """An FMU's entry that loading it on this platform needs: not its sources, not its
+    documentation, not the binaries of other platforms (fmpy loads ``binaries/<platform>``)."""
+    from fmpy import platform, platform_tuple
+
+    top, _, rest = name.partition("/")
+    if top in ("sources", "documentation"):
+        return False
+    return top != "binaries" or rest.split("/", 1)[0] in (platform, platform_tuple, "")
+
+
 def _cleanup(fmu: Any, folder: str, state: dict[str, bool], env: int | None = None) -> None:
     """Free the instance and remove the extracted FMU (also run if a unit is garbage collected)."""
     if not state.get("freed"):
@@ -261,7 +272,8 @@ class FmuUnit:
         """Extract, load and instantiate the FMU; bind the FMI functions the unit calls."""
         folder = tempfile.mkdtemp(prefix="auvcosim-fmu-")
         try:
-            extract_archive(self.path, Path(folder), f"component {self.name}: {self.path}")
+            extract_archive(self.path, Path(folder), f"component {self.name}: {self.path}",
+                            only=_needed_to_run)
         except SystemDescriptionError as exc:
             shutil.rmtree(folder, ignore_errors=True)
             raise FmuError(str(exc)) from None
