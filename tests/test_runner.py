@@ -216,8 +216,19 @@ def test_the_csv_text_is_pythons_repr_of_every_value(tmp_path):
     bits = rng.integers(0, 2**63, size=(2000, 25), dtype=np.uint64)  # every exponent
     block = np.concatenate([bits.view(np.float64).reshape(-1, 25),
                             np.resize(_specials(), 50).reshape(2, 25)])
-    block = np.concatenate([block, (rng.standard_normal((500, 25)) * 10.0 ** rng.integers(
-        -20, 20, (500, 25)))])
+    n = 2500  # and the values where shortest digits are hard: short decimals, integers, ties
+    x = rng.standard_normal(n) * 10.0 ** rng.integers(-10, 20, n)
+    places = rng.integers(0, 12, n)
+    hard = [np.array([round(x[i], int(places[i])) for i in range(n)]),
+            rng.integers(-2**63, 2**63, n).astype(float),
+            np.ldexp(rng.integers(1, 2**20, n).astype(float), rng.integers(-1074, 900, n)),
+            rng.integers(1, 2**53, n).astype(float) * 10.0 ** rng.integers(-30, 30, n),
+            np.arange(1, n + 1) * 1e-3,
+            np.nextafter(10.0 ** rng.integers(-300, 300, n), np.inf),
+            np.nextafter(10.0 ** rng.integers(-300, 300, n), -np.inf),
+            np.array([float(f"{m}e{e}") for m, e in np.stack(
+                [rng.integers(1, 10**6, n), rng.integers(-320, 300, n)], axis=1)])]
+    block = np.concatenate([block, *(h.reshape(-1, 25) for h in hard)])
     expected = "".join(",".join(repr(float(x)) for x in row) + "\r\n" for row in block)
     assert fmt(block) == expected.encode()
     # and the writer writes the same bytes with and without it

@@ -271,35 +271,230 @@ int64_t auvcosim_replay(const Plan *p, int64_t k_first, int64_t k_last, double *
     return k_last;
 }
 
-/* ------------------------------------------------------------------ result text */
+/* ------------------------------------------------------------------ shortest digits (Ryu) */
 
-/* Python's own float formatter (PyOS_double_to_string) and PyMem_Free, given by the caller */
-typedef char *(*DoubleToStringFn)(double, char, int, int, int *);
-typedef void (*MemFreeFn)(void *);
-#define PY_DTSF_ADD_DOT_0 0x02
-#define CSV_CELL_MAX 32
+/* The shortest decimal that reads back as the same double, the closest of them (Ulf Adams,
+ * "Ryu: fast float-to-string conversion", PLDI 2018; written here from the paper's d2d): the
+ * digits Python's repr prints (dtoa mode 0).  The tables of 5^i (125 bits, in two uint64) are
+ * computed by the caller with exact integers (runner.py: ryu_tables). */
+#define RYU_POW5_INV_BITCOUNT 125
+#define RYU_POW5_BITCOUNT 125
+
+typedef unsigned __int128 u128;
+
+static const uint64_t *ryu_pow5_inv; /* 342 x 2 */
+static const uint64_t *ryu_pow5;     /* 326 x 2 */
+
+void auvcosim_ryu_tables(const uint64_t *pow5_inv, const uint64_t *pow5) {
+    ryu_pow5_inv = pow5_inv;
+    ryu_pow5 = pow5;
+}
+
+static int32_t pow5bits(int32_t e) { return (int32_t)(((uint32_t)e * 1217359u) >> 19) + 1; }
+static uint32_t log10_pow2(int32_t e) { return ((uint32_t)e * 78913u) >> 18; }
+static uint32_t log10_pow5(int32_t e) { return ((uint32_t)e * 732923u) >> 20; }
+
+static uint32_t pow5_factor(uint64_t v) {
+    uint32_t count = 0;
+    while (v % 5 == 0) {
+        v /= 5;
+        count++;
+    }
+    return count;
+}
+
+static int multiple_of_pow5(uint64_t v, uint32_t p) { return pow5_factor(v) >= p; }
+static int multiple_of_pow2(uint64_t v, uint32_t p) { return (v & ((1ull << p) - 1)) == 0; }
+
+static uint64_t mul_shift(uint64_t m, const uint64_t *mul, int32_t j) {
+    u128 b0 = (u128)m * mul[0];
+    u128 b2 = (u128)m * mul[1];
+    return (uint64_t)(((b0 >> 64) + b2) >> (j - 64));
+}
+
+/* digits (no trailing zeros) and exponent: value = digits * 10^exponent */
+static void ryu_d2d(uint64_t mantissa, uint32_t exponent, uint64_t *digits, int32_t *exp10) {
+    int32_t e2;
+    uint64_t m2;
+    if (exponent == 0) {
+        e2 = 1 - 1023 - 52 - 2;
+        m2 = mantissa;
+    } else {
+        e2 = (int32_t)exponent - 1023 - 52 - 2;
+        m2 = (1ull << 52) | mantissa;
+    }
+    const int even = (m2 & 1) == 0, accept = even;
+    const uint64_t mv = 4 * m2;
+    const uint32_t mm_shift = mantissa != 0 || exponent <= 1;
+    uint64_t vr, vp, vm;
+    int32_t e10;
+    int vm_tz = 0, vr_tz = 0;
+    if (e2 >= 0) {
+        const uint32_t q = log10_pow2(e2) - (e2 > 3);
+        e10 = (int32_t)q;
+        const int32_t k = RYU_POW5_INV_BITCOUNT + pow5bits((int32_t)q) - 1;
+        const int32_t i = -e2 + (int32_t)q + k;
+        const uint64_t *mul = ryu_pow5_inv + 2 * q;
+        vr = mul_shift(4 * m2, mul, i);
+        vp = mul_shift(4 * m2 + 2, mul, i);
+        vm = mul_shift(4 * m2 - 1 - mm_shift, mul, i);
+        if (q <= 21) {
+            if (mv % 5 == 0) vr_tz = multiple_of_pow5(mv, q);
+            else if (accept) vm_tz = multiple_of_pow5(mv - 1 - mm_shift, q);
+            else vp -= (uint64_t)multiple_of_pow5(mv + 2, q);
+        }
+    } else {
+        const uint32_t q = log10_pow5(-e2) - (-e2 > 1);
+        e10 = (int32_t)q + e2;
+        const int32_t i = -e2 - (int32_t)q;
+        const int32_t k = pow5bits(i) - RYU_POW5_BITCOUNT;
+        const int32_t j = (int32_t)q - k;
+        const uint64_t *mul = ryu_pow5 + 2 * i;
+        vr = mul_shift(4 * m2, mul, j);
+        vp = mul_shift(4 * m2 + 2, mul, j);
+        vm = mul_shift(4 * m2 - 1 - mm_shift, mul, j);
+        if (q <= 1) {
+            vr_tz = 1;
+            if (accept) vm_tz = mm_shift == 1;
+            else --vp;
+        } else if (q < 63) {
+            vr_tz = multiple_of_pow2(mv, q);
+        }
+    }
+    int32_t removed = 0;
+    uint8_t last = 0;
+    uint64_t output;
+    if (vm_tz || vr_tz) {
+        while (vp / 10 > vm / 10) {
+            vm_tz &= vm % 10 == 0;
+            vr_tz &= last == 0;
+            last = (uint8_t)(vr % 10);
+            vr /= 10;
+            vp /= 10;
+            vm /= 10;
+            removed++;
+        }
+        if (vm_tz) {
+            while (vm % 10 == 0) {
+                vr_tz &= last == 0;
+                last = (uint8_t)(vr % 10);
+                vr /= 10;
+                vp /= 10;
+                vm /= 10;
+                removed++;
+            }
+        }
+        if (vr_tz && last == 5 && vr % 2 == 0) last = 4; /* an exact tie: to even */
+        output = vr + ((vr == vm && (!accept || !vm_tz)) || last >= 5);
+    } else {
+        int round_up = 0;
+        if (vp / 100 > vm / 100) {
+            round_up = vr % 100 >= 50;
+            vr /= 100;
+            vp /= 100;
+            vm /= 100;
+            removed += 2;
+        }
+        while (vp / 10 > vm / 10) {
+            round_up = vr % 10 >= 5;
+            vr /= 10;
+            vp /= 10;
+            vm /= 10;
+            removed++;
+        }
+        output = vr + (vr == vm || round_up);
+    }
+    int32_t exp = e10 + removed;
+    while (output >= 10 && output % 10 == 0) {
+        output /= 10;
+        exp++;
+    }
+    *digits = output;
+    *exp10 = exp;
+}
+
+/* x as Python's repr writes it, into out (at least 25 bytes); returns the length */
+static int repr_double(double x, char *out) {
+    uint64_t bits;
+    memcpy(&bits, &x, sizeof bits);
+    const int sign = (int)(bits >> 63);
+    const uint64_t mantissa = bits & ((1ull << 52) - 1);
+    const uint32_t exponent = (uint32_t)((bits >> 52) & 0x7ff);
+    char *p = out;
+    if (exponent == 0x7ff) {
+        if (mantissa) { /* repr never signs a nan */
+            memcpy(out, "nan", 3);
+            return 3;
+        }
+        if (sign) *p++ = '-';
+        memcpy(p, "inf", 3);
+        return (int)(p - out) + 3;
+    }
+    if (sign) *p++ = '-';
+    if (exponent == 0 && mantissa == 0) {
+        memcpy(p, "0.0", 3);
+        return (int)(p - out) + 3;
+    }
+    uint64_t digits;
+    int32_t e10;
+    ryu_d2d(mantissa, exponent, &digits, &e10);
+    char d[24];
+    int n = 0;
+    for (uint64_t v = digits; v; v /= 10) d[n++] = (char)('0' + v % 10);
+    for (int i = 0; i < n / 2; i++) { /* most significant first */
+        char t = d[i];
+        d[i] = d[n - 1 - i];
+        d[n - 1 - i] = t;
+    }
+    const int decpt = n + e10;
+    if (decpt <= -4 || decpt > 16) { /* d.ddde+XX */
+        *p++ = d[0];
+        if (n > 1) {
+            *p++ = '.';
+            memcpy(p, d + 1, (size_t)(n - 1));
+            p += n - 1;
+        }
+        int e = decpt - 1;
+        *p++ = 'e';
+        *p++ = e < 0 ? '-' : '+';
+        if (e < 0) e = -e;
+        if (e >= 100) *p++ = (char)('0' + e / 100);
+        *p++ = (char)('0' + e / 10 % 10);
+        *p++ = (char)('0' + e % 10);
+    } else if (decpt <= 0) { /* 0.000ddd */
+        *p++ = '0';
+        *p++ = '.';
+        for (int i = 0; i < -decpt; i++) *p++ = '0';
+        memcpy(p, d, (size_t)n);
+        p += n;
+    } else if (decpt >= n) { /* ddd000.0 */
+        memcpy(p, d, (size_t)n);
+        p += n;
+        for (int i = n; i < decpt; i++) *p++ = '0';
+        *p++ = '.';
+        *p++ = '0';
+    } else { /* ddd.ddd */
+        memcpy(p, d, (size_t)decpt);
+        p += decpt;
+        *p++ = '.';
+        memcpy(p, d + decpt, (size_t)(n - decpt));
+        p += n - decpt;
+    }
+    return (int)(p - out);
+}
 
 /* The CSV text of n_rows x n_cols doubles into out (capacity cap): each value as Python's
- * repr writes it (the same function: PyOS_double_to_string(x, 'r', 0, Py_DTSF_ADD_DOT_0)),
- * separated by commas, each row ending in \r\n.  Returns the number of bytes, or -1 if a
- * value did not fit (-2: the formatter failed).  Called with the GIL held (the formatter
- * allocates with PyMem_Malloc). */
+ * repr writes it, separated by commas, each row ending in \r\n.  Returns the number of bytes,
+ * or -1 if out is too small (-2: the tables are not set). */
 int64_t auvcosim_format_csv(const double *rows, int64_t n_rows, int32_t n_cols, char *out,
-                            int64_t cap, DoubleToStringFn to_string, MemFreeFn mem_free) {
+                                 int64_t cap) {
     int64_t n = 0;
+    if (ryu_pow5 == NULL) return -2;
     for (int64_t r = 0; r < n_rows; r++) {
         const double *row = rows + r * n_cols;
+        if (n + (int64_t)n_cols * 26 + 2 > cap) return -1;
         for (int32_t c = 0; c < n_cols; c++) {
-            char *text = to_string(row[c], 'r', 0, PY_DTSF_ADD_DOT_0, NULL);
-            if (text == NULL) return -2;
-            size_t len = strlen(text);
-            if (n + (int64_t)len + 3 > cap) {
-                mem_free(text);
-                return -1;
-            }
-            memcpy(out + n, text, len);
-            mem_free(text);
-            n += (int64_t)len;
+            n += repr_double(row[c], out + n);
             out[n++] = c + 1 < n_cols ? ',' : '\r';
         }
         out[n++] = '\n';

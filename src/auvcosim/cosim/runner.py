@@ -137,20 +137,42 @@ def library() -> ctypes.CDLL:
     return lib
 
 
+def ryu_tables() -> tuple[np.ndarray, np.ndarray]:
+    """The tables of ``runner.c``'s shortest-digits algorithm (Ryu), from exact integers:
+    ``floor(2^(bits(5^i) - 1 + 125) / 5^i) + 1`` for i < 342 and the top 125 bits of ``5^i``
+    for i < 326, each as (low, high) uint64."""
+    mask = (1 << 64) - 1
+    inv, pos = [], []
+    for i in range(342):
+        p5 = 5**i
+        v = (1 << (p5.bit_length() - 1 + 125)) // p5 + 1
+        inv += [v & mask, v >> 64]
+    for i in range(326):
+        p5 = 5**i
+        shift = p5.bit_length() - 125
+        v = p5 >> shift if shift >= 0 else p5 << -shift
+        pos += [v & mask, v >> 64]
+    return np.array(inv, dtype=np.uint64), np.array(pos, dtype=np.uint64)
+
+
+_TABLES: list[Any] = []
+
+
 def csv_formatter() -> Callable[[np.ndarray], bytes] | None:
     """A function that gives the CSV text of a block of rows (each value as ``repr`` writes
-    it, commas, ``\r\n`` after each row) formatted in C by Python's own formatter
-    (``PyOS_double_to_string``, which ``repr`` of a float calls), or None where the compiled
-    library is not available."""
+    it, commas, ``\\r\\n`` after each row), formatted in C (``runner.c``: the shortest
+    digits that read back as the same double, Ryu, laid out as ``repr`` lays them out), or
+    None where the compiled library is not available."""
     try:
         lib = library()
     except OSError:
         return None
-    fn = ctypes.PYFUNCTYPE(ctypes.c_int64, _p, ctypes.c_int64, ctypes.c_int32, _p,
-                           ctypes.c_int64, _p, _p)(("auvcosim_format_csv", lib))
-    api = ctypes.pythonapi
-    to_string = ctypes.cast(api.PyOS_double_to_string, _p).value
-    mem_free = ctypes.cast(api.PyMem_Free, _p).value
+    if not _TABLES:
+        _TABLES.extend(ryu_tables())
+        lib.auvcosim_ryu_tables(_TABLES[0].ctypes.data_as(_p), _TABLES[1].ctypes.data_as(_p))
+    fn = lib.auvcosim_format_csv
+    fn.restype = ctypes.c_int64
+    fn.argtypes = [_p, ctypes.c_int64, ctypes.c_int32, _p, ctypes.c_int64]
 
     def text(block: np.ndarray) -> bytes:
         block = np.ascontiguousarray(block, dtype=np.float64)
@@ -158,9 +180,9 @@ def csv_formatter() -> Callable[[np.ndarray], bytes] | None:
         if not n_cols:
             return b"\r\n" * n_rows
         out = ctypes.create_string_buffer(n_rows * (n_cols * 26 + 2) + 8)
-        n = fn(block.ctypes.data, n_rows, n_cols, out, len(out), to_string, mem_free)
-        if n < 0:  # (a repr is at most 24 characters: not reached)
-            raise ValueError("a value's text did not fit the buffer")
+        n = fn(block.ctypes.data, n_rows, n_cols, out, len(out))
+        if n < 0:  # (the buffer holds the longest text; not reached)
+            raise ValueError("the text of a block did not fit its buffer")
         return out.raw[:n]
 
     return text
