@@ -398,8 +398,22 @@ def run_prepared(prepared: Prepared, engine: str, *,
         except RunFailure as exc:
             with_data(exc.result)
             raise
+    _preload(engine)
     return with_data(_contained(prepared, job, rows, with_data, progress, timeout,
                                 step_timeout, cleanup, tmp_dir))
+
+
+def _preload(engine: str) -> None:
+    """Import here what the child of a contained run makes its units with, so that it
+    inherits the modules instead of importing them after the fork (in a campaign worker:
+    once per process, not once per run)."""
+    import importlib
+
+    names = ["auvcosim.cosim.native"]
+    if engine == "fmi":
+        names += ["auvcosim.cosim.fmi", "auvcosim.cosim.me", "auvcosim.fmu", "fmpy.fmi2"]
+    for name in names:
+        importlib.import_module(name)
 
 
 def _contained(prepared: Prepared, job: Callable[..., CosimResult], rows: RowConsumer,
