@@ -34,6 +34,8 @@ test: $(STAMP)
 	$(PY) -m pytest
 
 bench: $(STAMP)
+	$(PY) -m pip install --quiet -e '.[test,bench]'
+	$(PY) benchmarks/peers.py --json build/bench_peers.json --markdown build/bench_peers.md
 	$(PY) benchmarks/run.py --json build/bench.json
 	$(PY) benchmarks/campaign.py --json build/bench_campaign.json
 	$(PY) benchmarks/c_fmus.py --json build/bench_c.json

@@ -38,6 +38,7 @@ import tempfile
 import time
 import zipfile
 from pathlib import Path
+from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
 STEP = 1e-3
@@ -180,17 +181,45 @@ def _api(ssp: Path, stop: float, contained: bool, **kw) -> tuple[float, float]:
     return time.perf_counter() - t0, result.wall_time_s
 
 
-def _import_times() -> dict[str, float]:
-    """Seconds to import the command line, and numpy alone (median of 5 fresh processes)."""
-    out = {}
-    for what, code in (("numpy", "import numpy"), ("auvcosim.cli", "import auvcosim.cli"),
-                       ("python", "pass")):
+def _env(scratch: Path) -> dict[str, str]:
+    """This checkout first on the path; byte code cached (in ``scratch``, not in the tree),
+    as an installed package has it, even where ``PYTHONDONTWRITEBYTECODE`` is set."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO / "src"), *filter(
+        None, [os.environ.get("PYTHONPATH")])])
+    env["PYTHONPYCACHEPREFIX"] = str(scratch / "pycache")
+    return env
+
+
+#: What ``auvcosim simulate`` imports, module by module (``python -X importtime``).
+_SIMULATE_IMPORTS = ("import auvcosim.cli, auvcosim.simulation, auvcosim.cosim.contained, "
+                     "auvcosim.analysis.output, auvcosim.analysis.results, "
+                     "auvcosim.cosim.runner, auvcosim.cosim.fmi, auvcosim.cosim.me, "
+                     "auvcosim.cosim.native, fmpy.fmi2")
+
+
+def _import_times(env: dict[str, str]) -> dict[str, float]:
+    """Seconds to import numpy alone, the command line, and what a simulate run imports, in
+    a fresh process (median of 5), and the ten largest by ``-X importtime``."""
+    out: dict[str, Any] = {}
+    for what, code in (("python", "pass"), ("numpy", "import numpy"),
+                       ("auvcosim.cli", "import auvcosim.cli"),
+                       ("simulate", _SIMULATE_IMPORTS)):
         walls = []
         for _ in range(5):
             t0 = time.perf_counter()
-            subprocess.run([sys.executable, "-c", code], check=True)
+            subprocess.run([sys.executable, "-c", code], check=True, env=env)
             walls.append(time.perf_counter() - t0)
         out[what] = statistics.median(walls)
+    proc = subprocess.run([sys.executable, "-X", "importtime", "-c", _SIMULATE_IMPORTS],
+                          capture_output=True, text=True, env=env, check=True)
+    rows = []
+    for line in proc.stderr.splitlines():
+        parts = line.split("|")
+        if len(parts) == 3 and parts[1].strip().isdigit():
+            rows.append((int(parts[1]), parts[2].rstrip()))
+    top = [(name.strip(), us / 1e6) for us, name in rows if not name.startswith("  ")]
+    out["top_level"] = sorted(top, key=lambda x: -x[1])[:10]
     return out
 
 
@@ -209,8 +238,7 @@ def measure(stop: float, repeat: int, scratch: Path) -> dict:
                   REPO / "ssp")
     work = scratch / "work"
     work.mkdir()
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO / "src"), *filter(
-        None, [os.environ.get("PYTHONPATH")])])}
+    env = _env(scratch)
     cli = [sys.executable, "-c", "import sys; from auvcosim.cli import console_main; "
            "sys.argv[0] = 'auvcosim'; console_main()", "simulate", str(ssp), "--quiet",
            "--stop-time", repr(stop), "--summary", str(work / "s.json")]
@@ -220,7 +248,7 @@ def measure(stop: float, repeat: int, scratch: Path) -> dict:
                                     env),
         "cli_me": lambda: _process([*cli, "--interface", "plant=me"], work, env),
         "libcosim": lambda: _process([sys.executable, "-c", _LIBCOSIM, str(ssp), repr(stop)],
-                                     work),
+                                     work, env),
     }
     absent = {}
     host = _host(scratch)
@@ -274,7 +302,7 @@ def measure(stop: float, repeat: int, scratch: Path) -> dict:
     report = {
         "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         "machine": _machine(), "stop_time": stop, "step": STEP, "repeat": repeat,
-        "seconds": medians, "runs": walls, "absent": absent, "imports": _import_times(),
+        "seconds": medians, "runs": walls, "absent": absent, "imports": _import_times(env),
         "ratios": [],
     }
     for name, num, den, limit in TARGETS:
@@ -339,9 +367,12 @@ def markdown(report: dict) -> str:
         met = "n/a" if r["met"] is None else ("yes" if r["met"] else "**no**")
         lines.append(f"| {r['what']} | {measured} | <= {r['target']:g} | {met} |")
     imp = report["imports"]
-    lines += ["", f"Import time (fresh process, median of 5): `import auvcosim.cli` "
-              f"{imp['auvcosim.cli']:.3f} s, of which numpy {imp['numpy']:.3f} s "
-              f"(an empty Python: {imp['python']:.3f} s)."]
+    lines += ["", f"Import time (a fresh process, median of 5): an empty Python "
+              f"{imp['python']:.3f} s; `import numpy` {imp['numpy']:.3f} s; "
+              f"`import auvcosim.cli` {imp['auvcosim.cli']:.3f} s; everything `auvcosim "
+              f"simulate` imports {imp['simulate']:.3f} s. Largest top-level imports of "
+              "the latter (`-X importtime`, cumulative): "
+              + ", ".join(f"{n} {t:.3f} s" for n, t in imp["top_level"]) + "."]
     return "\n".join(lines)
 
 

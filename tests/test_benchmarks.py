@@ -131,3 +131,26 @@ def test_campaign_benchmark_quick_run(tmp_path):
         assert math.isfinite(report[key]), key
     assert report["tables_equal"] is True and report["tables_equal_contained_or_not"] is True
     assert "Campaign benchmark" in proc.stdout and "targets" in proc.stdout
+
+
+@pytest.mark.slow
+def test_peers_benchmark_smoke_run(tmp_path):
+    """``benchmarks/peers.py`` at a tiny size: every contestant runs (or is reported absent
+    with its reason), every ratio is a positive number or says why it is missing."""
+    out, md = tmp_path / "peers.json", tmp_path / "peers.md"
+    proc = subprocess.run(
+        [sys.executable, str(REPO / "benchmarks" / "peers.py"), "--repeat", "1",
+         "--stop-time", "0.2", "--json", str(out), "--markdown", str(md)],
+        cwd=tmp_path, capture_output=True, text=True, timeout=900, check=False)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    report = json.loads(out.read_text())
+    expected = {"cli", "cli_csv", "cli_me", "libcosim", "api", "api_contained",
+                "api_stepping", "me_stepping", "pythonfmu_python", "pythonfmu_c"}
+    assert expected <= set(report["seconds"])
+    assert all(_positive(v) for v in report["seconds"].values())
+    for key in ("c_floor", "ecos"):
+        assert key in report["seconds"] or report["absent"][key]
+    for r in report["ratios"]:
+        assert (_positive(r["ratio"]) and isinstance(r["met"], bool)) or r["why"], r
+    assert _positive(report["imports"]["simulate"]) and report["imports"]["top_level"]
+    assert "| ratio | measured | target | met |" in md.read_text()
