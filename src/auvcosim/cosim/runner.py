@@ -319,14 +319,12 @@ class NativeReplay:
                 for n, _, h in self.planner.steps(k)]
 
     def _flatten_exchange(self, k: int) -> list[tuple[int, int, int, int]]:
-        from .algorithm import Hold, Read
-
         out = []
-        for op in self.planner.plan(k):
-            if isinstance(op, Hold):
-                out.append((_OP["hold"], self.index[op.unit], op.start, op.stop))
-            elif isinstance(op, Read):
+        for op in self.planner.plan(k):  # Read, Set or Hold of the algorithm (told apart by
+            if hasattr(op, "get_outputs"):  # their fields: this module does not import it)
                 out.append((_OP["read"], self.index[op.unit], op.start, 0))
+            elif not hasattr(op, "set_inputs"):
+                out.append((_OP["hold"], self.index[op.unit], op.start, op.stop))
             else:
                 key = (op.unit, tuple(int(i) for i in op.inputs),
                        tuple(int(c) for c in op.columns))
