@@ -316,7 +316,7 @@ def test_a_value_the_fmi_type_cannot_carry_is_refused_on_every_engine(kind, sett
 @pytest.mark.parametrize("model", sorted(RULES))
 def test_generated_checks_log_each_message_once_in_functions_of_at_most_80_lines(model):
     """checks.c holds each check's message as one format literal (the walk above runs them),
-    in functions no longer than the C sources' own (tests/test_c_style.py)."""
+    in functions no longer than the C sources' own (tests/c/test_c_style.py)."""
     text = checks_c(INTERFACES[model])
     n_checks = sum(len(rule.checks()) for rule, _ in walk(RULES[model]))
     assert text.count("fmu_log(c, fmi2Error,") == n_checks

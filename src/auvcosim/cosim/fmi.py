@@ -19,6 +19,7 @@ import tempfile
 import weakref
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -31,7 +32,7 @@ from ..model.variables import Interface, coerce
 from . import fmilog
 from .sink import Beacon
 
-__all__ = ["FmuUnit"]
+__all__ = ["FmuUnit", "NativeCalls"]
 
 _OK_OR_WARNING = 1
 _ERROR = 3
@@ -69,6 +70,17 @@ def _log_tail(log: deque[str], before: str = "; log: ", after: str = "", n: int 
     return f"{before}{text}{after}"
 
 
+def _needed_to_run(name: str) -> bool:
+    """An FMU's entry that loading it on this platform needs: not its sources, not its
+    documentation, not the binaries of other platforms (fmpy loads ``binaries/<platform>``)."""
+    from fmpy import platform, platform_tuple
+
+    top, _, rest = name.partition("/")
+    if top in ("sources", "documentation"):
+        return False
+    return top != "binaries" or rest.split("/", 1)[0] in (platform, platform_tuple, "")
+
+
 def _cleanup(fmu: Any, folder: str, state: dict[str, bool], env: int | None = None) -> None:
     """Free the instance and remove the extracted FMU (also run if a unit is garbage collected)."""
     if not state.get("freed"):
@@ -96,6 +108,30 @@ def feedthrough(md: Any, inputs: Sequence[Any], interface: Interface | None) -> 
         input_ids = {id(v) for v in inputs}
         return any(id(d) in input_ids for u in unknowns for d in u.dependencies)
     return True  # FMI 2.0: no dependencies declared means "depends on everything"
+
+
+def address(fn: Any) -> int:
+    """The address of a ctypes function (what a compiled runner calls)."""
+    value = ctypes.cast(fn, ctypes.c_void_p).value
+    if not value:
+        raise FmuCallError("an FMI function has no address")
+    return int(value)
+
+
+@dataclass
+class NativeCalls:
+    """What the compiled runner (:mod:`auvcosim.cosim.runner`) needs to call a unit: the
+    instance, the addresses of the FMI functions fmpy loaded, the unit's beacon code, its
+    outputs as ``(call, value references, positions)`` per FMI type (in the order the unit
+    reads them), and the value reference of each input (None: not Real). ``me`` holds the
+    Model Exchange state (:meth:`auvcosim.cosim.me.MeUnit.native_calls`)."""
+
+    component: int
+    functions: dict[str, int]
+    code: int
+    outputs: list[tuple[str, list[int], list[int]]]
+    input_vrs: list[int | None]
+    me: dict[str, Any] = field(default_factory=dict)
 
 
 class _Outputs:
@@ -127,6 +163,14 @@ class _Outputs:
         self._other: list[tuple[Any, ...]] = [
             (functions[call], call, *buffers(idx, fmi2Integer))
             for idx, call in ((ints, "fmi2GetInteger"), (bools, "fmi2GetBoolean")) if idx]
+
+    def layout(self) -> list[tuple[str, list[int], list[int]]]:
+        """``(call, value references, positions)`` of each call :meth:`read` makes."""
+        vr, n, _, _, pos = self._real
+        out = [("fmi2GetReal", list(vr), [int(i) for i in pos])] if n.value else []
+        for _, call, vr, _, _, _, pos in self._other:
+            out.append((call, list(vr), [int(i) for i in pos]))
+        return out
 
     def read(self) -> np.ndarray:
         self._slots[1] = self._code  # Beacon.CODE: this unit, reading its outputs
@@ -227,7 +271,8 @@ class FmuUnit:
         """Extract, load and instantiate the FMU; bind the FMI functions the unit calls."""
         folder = tempfile.mkdtemp(prefix="auvcosim-fmu-")
         try:
-            extract_archive(self.path, Path(folder), f"component {self.name}: {self.path}")
+            extract_archive(self.path, Path(folder), f"component {self.name}: {self.path}",
+                            only=_needed_to_run)
         except SystemDescriptionError as exc:
             shutil.rmtree(folder, ignore_errors=True)
             raise FmuError(str(exc)) from None
@@ -322,6 +367,25 @@ class FmuUnit:
         slot = (index, vr, ctypes.c_size_t(len(idx)), buf, np.ctypeslib.as_array(buf))
         self._slots[id(index)] = slot
         return slot
+
+    # -- the compiled runner --------------------------------------------------------------
+    def native_calls(self, h: float) -> NativeCalls | str:
+        """What the compiled runner needs to replay this unit with steps of ``h``, or why it
+        cannot (a sentence)."""
+        if self._state != "running":
+            return f"{self.name} is not initialised"
+        functions = {name: address(fn) for name, fn in self._functions.items()}
+        step = getattr(self, "_do_step", None)  # (a Model Exchange unit has none)
+        functions["fmi2DoStep"] = address(step) if step is not None else 0
+        return NativeCalls(
+            component=int(self._c), functions=functions, code=self._code,
+            outputs=self._outputs.layout(),
+            input_vrs=[v.valueReference if v.type == "Real" else None for v in self._inputs])
+
+    def native_done(self, time: float, state: Mapping[str, Any]) -> None:
+        """The compiled runner has stepped this unit to ``time`` (``state``: see
+        :meth:`native_calls`)."""
+        self.time = time
 
     # -- failures -------------------------------------------------------------------------
     def _fail(self, call: str, status: int) -> None:

@@ -219,6 +219,10 @@ class Fmu3Unit(FmuUnit):
         raise FmuCallError(f"{self.path.name}: {call} returned {fmilog.status_label(status)}"
                            f"{_log_tail(self.log)}")
 
+    def native_calls(self, h: float) -> Any:
+        """Why the compiled runner does not replay this unit: it makes FMI 2.0 calls."""
+        return f"{self.name} is an FMI 3.0 FMU (the compiled runner replays FMI 2.0 calls)"
+
     # -- the unit interface ---------------------------------------------------------------
     def enter_initialization(self, t0: float, stop: float | None = None) -> None:
         self.time = t0
