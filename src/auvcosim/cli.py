@@ -29,6 +29,11 @@ DEFAULT_SYSTEM = "ssp"
 BANK_STUDY = "ssp/campaigns/bank_study.toml"
 #: Seconds one FMI call may take before ``simulate`` stops the run (``--step-timeout``).
 DEFAULT_STEP_TIMEOUT = 60.0
+#: ``campaign --max-runs`` and ``study``: the most runs, counted before any is made (the value
+#: of :data:`auvcosim.campaign.spec.DEFAULT_MAX_RUNS`, kept here so ``--help`` imports nothing).
+DEFAULT_MAX_RUNS = 100_000
+#: ``--workers`` at most this many per core (:data:`auvcosim.campaign.runner.MAX_WORKERS_PER_CORE`).
+MAX_WORKERS_PER_CORE = 4
 
 
 def _steps(items: list[str]) -> dict[str, float]:
@@ -359,7 +364,8 @@ def cmd_campaign(args) -> int:
                      keep_traces=args.keep_traces,
                      progress=not args.quiet and sys.stderr.isatty(),
                      timeout=_seconds(args.timeout, "--timeout"),
-                     step_timeout=_seconds(args.step_timeout, "--step-timeout"))
+                     step_timeout=_seconds(args.step_timeout, "--step-timeout"),
+                     max_runs=args.max_runs)
     except RunInterrupted as exc:
         print(f"auvcosim campaign: {_one_line(str(exc))}; the runs done so far are in the table "
               "(--resume runs the rest)", file=sys.stderr)
@@ -393,7 +399,8 @@ def cmd_study(args) -> int:
 
 def _add_cluster_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=None,
-                   help="local worker processes (default: one per core; 1: in this process)")
+                   help="local worker processes (default: one per core; 1: in this process; "
+                        f"at most {MAX_WORKERS_PER_CORE} per core)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run on an existing Dask cluster, e.g. tcp://host:8786")
 
@@ -420,6 +427,9 @@ def _add_campaign_parser(sub) -> None:
                         "(default build/campaign/<spec name>)")
     _add_cluster_options(p)
     p.add_argument("--resume", action="store_true", help="run only what DIR is missing")
+    p.add_argument("--max-runs", type=int, default=DEFAULT_MAX_RUNS, metavar="N",
+                   help="refuse a spec of more runs, before any is made "
+                        f"(default {DEFAULT_MAX_RUNS})")
     p.add_argument("--keep-traces", action="store_true",
                    help="also write each run's result CSV to DIR/runs/<id>/results.csv")
     _add_watchdog_options(p, "of each run")

@@ -78,7 +78,7 @@ def apply_parameter_sets(spec: SystemSpec, parameter_sets: Mapping[str, str | Pa
     return dataclasses.replace(spec, components=components)
 
 
-def _resolve_bank_file(spec: SystemSpec, value: str) -> str:
+def resolve_bank_file(spec: SystemSpec, value: str) -> str:
     """A relative ``bank_file`` is looked up next to the SSD first, then in the working
     directory, so an archive or a system folder can carry its own bank."""
     if not value or Path(value).is_absolute():
@@ -138,7 +138,7 @@ def split_settings(spec: SystemSpec, overrides: Mapping[str, Mapping[str, object
                 except ValueError as exc:
                     raise SettingError(f"{where}: {exc}") from None
                 if var_name == "bank_file":
-                    value = _resolve_bank_file(spec, str(value))
+                    value = resolve_bank_file(spec, str(value))
                 merged[var_name] = value
         settings[name] = merged
     return settings
@@ -224,6 +224,33 @@ def _fmi_units(spec: SystemSpec, settings: dict[str, dict[str, object]],
     from .cosim.fmi import FmuUnit
     from .cosim.me import MeUnit
     from .cosim.native import CORES, build_core
+
+    paths, descriptions, kinds = check_fmus(spec, settings, interfaces)
+    for comp in spec.components.values():
+        if comp.model in CORES:
+            _core(build_core, comp, settings.get(comp.name, {}))
+    me = me or MeOptions()
+    units: dict[str, Unit] = {}
+    try:
+        for uid, (name, comp) in enumerate(spec.components.items()):
+            args = (name, paths[name], descriptions[name], settings.get(name, {}),
+                    INTERFACES.get(comp.model), 20, beacon, uid)
+            units[name] = FmuUnit(*args) if kinds[name] == "cs" else MeUnit(
+                *args, solver=me.solver, rtol=me.rtol, h_int=me.h_int)
+    except BaseException:
+        for unit in units.values():
+            unit.terminate()
+        raise
+    return units
+
+
+def check_fmus(spec: SystemSpec, settings: Mapping[str, Mapping[str, object]],
+               interfaces: Mapping[str, str] | None = None
+               ) -> tuple[dict[str, Path], dict[str, Any], dict[str, str]]:
+    """Every component's FMU located and its model description read and checked against the
+    system (the interface asked for, connectors, parameter-set types) without loading it:
+    ``(paths, descriptions, interfaces)`` by component. What the FMI engine checks before a
+    run, and what a campaign's spec check runs once for all its runs."""
     from .fmu import check_connectors, pick_interface, read_model_description
 
     paths = {name: locate_fmu(spec, name) for name in spec.components}
@@ -240,21 +267,7 @@ def _fmi_units(spec: SystemSpec, settings: dict[str, dict[str, object]],
                 check_value_type(f"parameter set {origin}: {name}.{var}".replace("  ", " "),
                                  var, given, variables[var].type)
         descriptions[name] = md
-        if comp.model in CORES:
-            _core(build_core, comp, settings.get(name, {}))
-    me = me or MeOptions()
-    units: dict[str, Unit] = {}
-    try:
-        for uid, (name, comp) in enumerate(spec.components.items()):
-            args = (name, paths[name], descriptions[name], settings.get(name, {}),
-                    INTERFACES.get(comp.model), 20, beacon, uid)
-            units[name] = FmuUnit(*args) if kinds[name] == "cs" else MeUnit(
-                *args, solver=me.solver, rtol=me.rtol, h_int=me.h_int)
-    except BaseException:
-        for unit in units.values():
-            unit.terminate()
-        raise
-    return units
+    return paths, descriptions, kinds
 
 
 def make_units(spec: SystemSpec, settings: dict[str, dict[str, object]],

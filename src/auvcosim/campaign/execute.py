@@ -152,10 +152,14 @@ def run_task(task: RunTask) -> Outcome:
                 system = payload_.local_system(task.digest)
             psets = {c: payload_.local_file(task.digest, n)
                      for c, n in task.parameter_sets.items()}
+            settings = {c: dict(v) for c, v in task.settings.items()}
+            for comp, name in task.bank_files.items():  # the bank the spec check read
+                settings.setdefault(comp, {})["bank_file"] = str(
+                    payload_.local_file(task.digest, name))
             prepared = prepare(system, parameter_sets=psets, engine=task.engine,
                                algorithm=task.algorithm, stop_time=task.stop_time,
                                base_step=task.base_step, steps=task.steps,
-                               settings=task.settings, **task.model_exchange)
+                               settings=settings, **task.model_exchange)
             partial, data, failure = _run(task, prepared)
             row["final_time"] = partial.get("final_time")
             if failure is None:

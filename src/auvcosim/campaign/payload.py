@@ -35,7 +35,8 @@ _SYSTEMS: dict[str, SystemSpec] = {}
 
 @dataclass(frozen=True)
 class Payload:
-    """Files by name (``system.ssp``, ``ssv/<digest>/<name>.ssv``) and their joint digest."""
+    """Files by name (``system.ssp``, ``ssv/<digest>/<name>.ssv``, ``bank/<digest>/<name>``)
+    and their joint digest."""
 
     digest: str
     files: dict[str, bytes]
@@ -65,15 +66,18 @@ def _archive(system: SystemSpec, engine: str) -> bytes:
 
 
 def system_payload(system: SystemSpec, path: Path, engine: str,
-                   ssv_files: dict[str, Path]) -> Payload:
+                   ssv_files: dict[str, Path], banks: dict[str, bytes] | None = None
+                   ) -> Payload:
     """The payload of a campaign on ``system`` (loaded from ``path``) with these parameter
-    sets (payload name -> file)."""
+    sets (payload name -> file) and bank files the archive does not carry (payload name ->
+    the bytes the spec check read)."""
     try:
         archive = (path.read_bytes() if path.is_file() and path.suffix == ".ssp"
                    else _archive(system, engine))
     except OSError as exc:
         raise SettingError(f"system {path}: cannot read it ({exc})") from None
-    files = {SYSTEM_MEMBER: archive, **{n: p.read_bytes() for n, p in sorted(ssv_files.items())}}
+    files = {SYSTEM_MEMBER: archive, **{n: p.read_bytes() for n, p in sorted(ssv_files.items())},
+             **dict(sorted((banks or {}).items()))}
     h = hashlib.sha256()
     for name in sorted(files):
         h.update(name.encode() + b"\0" + hashlib.sha256(files[name]).digest())

@@ -16,6 +16,7 @@ runs. Without ``resume`` the previous campaign in ``output_dir`` is replaced.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import shutil
@@ -29,11 +30,12 @@ from ..errors import SettingError
 from ..files import current_limits
 from ..results.summary import write_json
 from .execute import Outcome, run_in_process
-from .spec import CampaignSpec, load_spec
+from .lock import LOCK_NAME, check_free, hold
+from .spec import DEFAULT_MAX_RUNS, CampaignSpec, load_spec
 from .table import Journal, columns, write_tables
 
 __all__ = ["CampaignResult", "run", "DEFAULT_OUTPUT", "DEFAULT_STEP_TIMEOUT", "OUTPUT_FILES",
-           "check_outputs"]
+           "check_outputs", "check_cluster", "check_max_runs", "MAX_WORKERS_PER_CORE"]
 
 DEFAULT_OUTPUT = Path("build/campaign")
 #: Seconds one FMI call of a run may take before the run is stopped (as ``simulate``'s).
@@ -103,13 +105,13 @@ def _bar(enabled: bool, total: int, initial: int) -> Any:
 
 
 def _start(spec: CampaignSpec, out: Path, resume: bool) -> dict[str, dict[str, Any]]:
-    """Prepare ``out``; returns the rows already done (resume) by run id."""
+    """Prepare ``out`` (its lock held); returns the rows already done (resume) by run id."""
     journal = Journal(out / "runs.jsonl")
     manifest = out / "campaign.json"
     done: dict[str, dict[str, Any]] = {}
     if resume:
+        done = journal.read()  # read again under the lock
         journal.repair()
-        done = journal.read()
     else:
         if manifest.exists() and (out / "runs").is_dir():
             shutil.rmtree(out / "runs")
@@ -124,20 +126,53 @@ def _rows(spec: CampaignSpec, out: Path) -> list[dict[str, Any]]:
     return [by_id[r.run_id] for r in spec.runs if r.run_id in by_id]
 
 
+#: ``--workers`` is at most this many times the machine's cores (a local cluster of more
+#: processes only thrashes); an external ``--scheduler`` brings its own workers.
+MAX_WORKERS_PER_CORE = 4
+
+
+def check_cluster(workers: int | None, scheduler: str | None, client: Any = None) -> None:
+    """``workers`` and ``scheduler`` checked by arithmetic (nothing started): at least 1 and
+    at most :data:`MAX_WORKERS_PER_CORE` per core, and not both."""
+    if workers is not None and workers < 1:
+        raise SettingError(f"--workers {workers}: expected at least 1")
+    if scheduler and (client is not None or workers is not None):
+        raise SettingError("--scheduler: give either a scheduler or a number of workers")
+    limit = MAX_WORKERS_PER_CORE * _cores()
+    if workers is not None and workers > limit:
+        raise SettingError(f"--workers {workers}: more than {limit} ({MAX_WORKERS_PER_CORE} "
+                           f"per core on this machine's {_cores()}); for more workers start a "
+                           "cluster and give --scheduler")
+
+
+def check_max_runs(max_runs: int) -> None:
+    if isinstance(max_runs, bool) or not isinstance(max_runs, int) or max_runs < 1:
+        raise SettingError(f"--max-runs {max_runs}: expected an integer >= 1")
+
+
 def run(spec: str | Path | CampaignSpec, client: Any = None, *,
         output_dir: str | Path | None = None, workers: int | None = None,
         scheduler: str | None = None, resume: bool = False, keep_traces: bool = False,
         progress: bool = False, retries: int = 2,
         report: Callable[..., Any] | None = None, timeout: float | None = None,
-        step_timeout: float | None = DEFAULT_STEP_TIMEOUT) -> CampaignResult:
+        step_timeout: float | None = DEFAULT_STEP_TIMEOUT,
+        max_runs: int = DEFAULT_MAX_RUNS) -> CampaignResult:
     """Run a campaign (a TOML spec file, or a :class:`CampaignSpec`).
+
+    Nothing in ``output_dir`` is touched before every check has passed: the options (by
+    arithmetic), the spec against the system (:func:`~auvcosim.campaign.spec.load_spec`), the
+    output folder against every input (:func:`check_outputs`), its lock, the journal (with
+    ``resume``), and the cluster (the scheduler is reached, or the local cluster started).
+    Then the folder's lock (:mod:`auvcosim.campaign.lock`) is held until the table and the
+    report are written: a second campaign on the same folder is refused.
 
     Parameters
     ----------
     client : distributed.Client, optional
         Run on this client's cluster. Without one: ``scheduler`` (an address such as
         ``tcp://host:8786``), else a ``LocalCluster`` of ``workers`` processes (default one per
-        core), or, with ``workers=1``, every run in this process with no cluster.
+        core, at most :data:`MAX_WORKERS_PER_CORE` per core), or, with ``workers=1``, every
+        run in this process with no cluster.
     output_dir : path, optional
         Where the table, the runs and the report go (default ``build/campaign/<spec name>``).
     resume : bool
@@ -150,6 +185,9 @@ def run(spec: str | Path | CampaignSpec, client: Any = None, *,
         Watchdogs of each run, in seconds (None: none): the whole run, and one FMI call. Every
         run is contained (:mod:`auvcosim.campaign.execute`): an FMU that crashes or hangs
         fails its run (a row with the message), not the worker or the campaign.
+    max_runs : int
+        A spec that expands to more runs is refused before any is made
+        (:data:`~auvcosim.campaign.spec.DEFAULT_MAX_RUNS` by default).
 
     Returns
     -------
@@ -159,19 +197,38 @@ def run(spec: str | Path | CampaignSpec, client: Any = None, *,
         in-process run, propagates after the table and report of the runs done so far are
         written).
     """
-    if not isinstance(spec, CampaignSpec):
-        spec = load_spec(spec)
-    if workers is not None and workers < 1:
-        raise SettingError(f"--workers {workers}: expected at least 1")
-    if scheduler and (client is not None or workers is not None):
-        raise SettingError("--scheduler: give either a scheduler or a number of workers")
+    check_cluster(workers, scheduler, client)
+    check_max_runs(max_runs)
     for flag, value in (("timeout", timeout), ("step_timeout", step_timeout)):
         if value is not None and not (math.isfinite(value) and value > 0):
             raise SettingError(f"--{flag.replace('_', '-')} {value}: must be a number of "
                                "seconds > 0")
+    if not isinstance(spec, CampaignSpec):
+        spec = load_spec(spec, max_runs)
+    elif len(spec.runs) > max_runs:
+        raise SettingError(f"{spec.path}: {len(spec.runs)} runs, more than --max-runs "
+                           f"{max_runs}")
     out = Path(output_dir) if output_dir is not None else DEFAULT_OUTPUT / spec.path.stem
     check_outputs(spec, out)
-    out.mkdir(parents=True, exist_ok=True)
+    check_free(out)
+    if resume:
+        Journal(out / "runs.jsonl").read()  # a corrupt journal is refused before anything
+    in_process = workers == 1 or (not scheduler and workers is None and _cores() == 1)
+    with contextlib.ExitStack() as stack:
+        if client is None and not in_process:
+            from .cluster import connect
+
+            client = stack.enter_context(connect(workers=workers, scheduler=scheduler))
+        stack.enter_context(hold(out))
+        return _run(spec, out, client, resume=resume, keep_traces=keep_traces,
+                    progress=progress, retries=retries, report=report, timeout=timeout,
+                    step_timeout=step_timeout)
+
+
+def _run(spec: CampaignSpec, out: Path, client: Any, *, resume: bool, keep_traces: bool,
+         progress: bool, retries: int, report: Callable[..., Any] | None,
+         timeout: float | None, step_timeout: float | None) -> CampaignResult:
+    """The campaign in ``out`` (checked, its lock held): on ``client``, or in this process."""
     done = _start(spec, out, resume)
     limits = current_limits()
     pending = [replace(t, keep_traces=keep_traces, timeout=timeout, step_timeout=step_timeout,
@@ -188,13 +245,8 @@ def run(spec: str | Path | CampaignSpec, client: Any = None, *,
             from .cluster import run_on_dask
 
             run_on_dask(client, pending, spec.payload, record, retries=retries)
-        elif workers == 1 or (not scheduler and workers is None and _cores() == 1):
-            run_in_process(pending, spec.payload, record)
         else:
-            from .cluster import connect, run_on_dask
-
-            with connect(workers=workers, scheduler=scheduler) as own:
-                run_on_dask(own, pending, spec.payload, record, retries=retries)
+            run_in_process(pending, spec.payload, record)
     finally:
         if bar is not None:
             bar.close()
@@ -207,12 +259,14 @@ def run(spec: str | Path | CampaignSpec, client: Any = None, *,
 
 
 #: The files a campaign writes in its output folder (and ``runs/``, which it replaces).
-OUTPUT_FILES = ("campaign.json", "runs.jsonl", "runs.csv", "runs.parquet", "index.html")
+OUTPUT_FILES = ("campaign.json", "runs.jsonl", "runs.csv", "runs.parquet", "index.html",
+                LOCK_NAME)
 
 
 def check_outputs(spec: CampaignSpec, out: Path) -> None:
     """Refuse an output folder whose files, or whose ``runs/`` (removed unless resuming), would
-    be one of the campaign's inputs (:attr:`CampaignSpec.inputs`), or hold one."""
+    be one of the campaign's inputs (:attr:`CampaignSpec.inputs`: the spec, the system, its
+    FMUs, parameter sets and bank files), or hold one; and one that is not a folder."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise SettingError(f"--output-dir {out}: is not a folder")

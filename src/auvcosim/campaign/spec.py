@@ -70,7 +70,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError, SettingError
+from ..errors import InputError, SettingError, one_line
 from ..model.variables import INTERFACES
 from ..simulation import ENGINES, prepare
 from ..ssp.read import load_system
@@ -82,13 +82,20 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-__all__ = ["CampaignSpec", "RunTask", "load_spec", "parse_spec", "DISTRIBUTIONS", "TOP_KEYS"]
+__all__ = ["CampaignSpec", "RunTask", "load_spec", "parse_spec", "DISTRIBUTIONS", "TOP_KEYS",
+           "DEFAULT_MAX_RUNS", "INT32"]
 
 #: Keys allowed at the top of a spec.
 TOP_KEYS = ("title", "system", "engine", "algorithm", "base_step", "stop_time", "steps", "set",
             "grid", "random", "analyses", "interfaces", "me_solver", "me_rtol")
 DISTRIBUTIONS = ("uniform", "loguniform", "normal", "integers", "choice")
 _SCALAR = (bool, int, float, str)
+#: FMI 2.0's Integer (and Enumeration): a 32-bit signed integer.
+INT32 = (-2**31, 2**31 - 1)
+#: The most runs a spec may expand to unless ``max_runs`` (``--max-runs``) says otherwise.
+DEFAULT_MAX_RUNS = 100_000
+#: The largest spec file read (a spec is a page of TOML; a grid of 10^5 values fits).
+MAX_SPEC_BYTES = 16 * 2**20
 
 
 @dataclass(frozen=True)
@@ -122,6 +129,9 @@ class RunTask:
     archive_limits: tuple[int | None, float | None] = (None, None)
     #: ``interfaces``, ``me_solver`` and ``me_rtol`` of the spec (Model Exchange components).
     model_exchange: dict[str, Any] = field(default_factory=dict)
+    #: component -> payload name of the bank file it reads, where the system archive does
+    #: not carry it (a bank beside the SSD, or in the working folder).
+    bank_files: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass
@@ -144,10 +154,15 @@ class CampaignSpec:
     inputs: list[Path] = field(default_factory=list)
 
 
-def load_spec(path: str | Path) -> CampaignSpec:
-    """Read and check the TOML spec at ``path`` (see the module docstring)."""
+def load_spec(path: str | Path, max_runs: int = DEFAULT_MAX_RUNS) -> CampaignSpec:
+    """Read and check the TOML spec at ``path`` (see the module docstring); a spec of more
+    than ``max_runs`` runs is refused before any is made."""
     p = Path(path)
     try:
+        if p.exists() and not p.is_file():
+            raise SettingError(f"{p}: the campaign spec is not a regular file")
+        if p.stat().st_size > MAX_SPEC_BYTES:
+            raise SettingError(f"{p}: the campaign spec is over {MAX_SPEC_BYTES} bytes")
         text = p.read_bytes().decode("utf-8")
     except OSError as exc:
         raise SettingError(f"{p}: cannot read the campaign spec ({exc.strerror})") from None
@@ -155,9 +170,9 @@ def load_spec(path: str | Path) -> CampaignSpec:
         raise SettingError(f"{p}: the campaign spec is not UTF-8 text") from None
     try:
         raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SettingError(f"{p}: not valid TOML ({exc})") from None
-    return parse_spec(raw, p)
+    except ValueError as exc:  # TOMLDecodeError, or an integer of over 4300 digits
+        raise SettingError(f"{p}: not valid TOML ({one_line(str(exc))})") from None
+    return parse_spec(raw, p, max_runs)
 
 
 # ----------------------------------------------------------------------------- reading
@@ -177,11 +192,25 @@ def _flatten(table: Mapping[str, Any], where: str, leaf: Any = None) -> dict[str
 
 
 def _number(where: str, value: Any, positive: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) \
-            or not math.isfinite(value) or (positive and value <= 0):
+    try:
+        ok = (not isinstance(value, bool) and isinstance(value, (int, float))
+              and math.isfinite(value) and not (positive and value <= 0))
+    except OverflowError:  # an integer too large for a float (TOML integers are unbounded)
+        ok = False
+    if not ok:
         raise SettingError(f"{where}: expected a finite number{' > 0' if positive else ''}, "
-                           f"got {value!r}")
+                           f"got {_short(value)}")
     return float(value)
+
+
+def _short(value: Any, limit: int = 40) -> str:
+    """``repr(value)``, cut to ``limit`` characters (a 400-digit integer stays one short
+    line); Python refuses ``repr`` of integers of more than 4300 digits, hence the count."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 128:
+        digits = str(len(str(abs(value)))) if value.bit_length() < 14000 else "over 4000"
+        return f"an integer of {digits} digits"
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
 def _choice(where: str, value: Any, choices: tuple[str, ...]) -> str:
@@ -275,6 +304,11 @@ class _Checker:
     def __init__(self, label: str, spec_dir: Path, system: SystemSpec, top: dict[str, Any]):
         self.label, self.spec_dir, self.system, self.top = label, spec_dir, system, top
         self.ssv_files: dict[str, Path] = {}  # payload name -> file
+        self.bank_files: dict[str, tuple[Path, bytes]] = {}  # payload name -> (file, bytes)
+        self.read: set[Path] = set()  # every file a checked run reads
+        self._ssv_names: dict[Path, str] = {}
+        self._pset_cache: dict[str, dict[str, Any]] = {}
+        self._bank_names: dict[str, str | None] = {}
 
     def kind(self, where: str, key: str) -> tuple[str, str, str]:
         """``(kind, component, name)`` of a key: kind is ``set``, ``steps`` or
@@ -294,7 +328,8 @@ class _Checker:
         return "set", head, rest
 
     def value(self, where: str, key: str, value: Any) -> Any:
-        """``value`` checked for the TOML type the key takes; returns it as given."""
+        """``value`` checked for the TOML type the key takes (a Real finite, an Integer within
+        FMI's 32 bits); returns it as given."""
         kind, comp, name = self.kind(where, key)
         if not isinstance(value, _SCALAR):
             raise SettingError(f"{where}: expected a number, boolean or string, got "
@@ -307,8 +342,7 @@ class _Checker:
             if value:
                 self.ssv(where, value)
             return value
-        itf = INTERFACES.get(self.system.components[comp].model)
-        var = next((v for v in itf.variables if v.name == name), None) if itf else None
+        var = self.variable(comp, name)
         if var is None:
             return value  # an unknown name: prepare() names it; a foreign model's: passed on
         expected = {"Real": (int, float), "Integer": (int,), "Enumeration": (int,),
@@ -316,17 +350,31 @@ class _Checker:
         if isinstance(value, bool) is not (var.type == "Boolean") \
                 or not isinstance(value, expected):
             raise SettingError(f"{where}: {comp}.{name} is {var.type}, got "
-                               f"{type(value).__name__} {value!r}")
+                               f"{type(value).__name__} {_short(value)}")
+        if var.type == "Real":
+            _number(where, value)
+        elif var.type in ("Integer", "Enumeration") and not INT32[0] <= int(value) <= INT32[1]:
+            raise SettingError(f"{where}: {comp}.{name} is a 32-bit {var.type} (FMI 2.0: "
+                               f"{INT32[0]} to {INT32[1]}), got {_short(value)}")
         return value
 
+    def variable(self, comp: str, name: str) -> Any:
+        """The variable ``name`` of our model ``comp`` runs (None: not ours, or no such
+        name)."""
+        itf = INTERFACES.get(self.system.components[comp].model)
+        return next((v for v in itf.variables if v.name == name), None) if itf else None
+
     def ssv(self, where: str, value: str) -> str:
-        """The payload name of a parameter-set file (relative to the spec file)."""
+        """The payload name of a parameter-set file (relative to the spec file), read once."""
         path = Path(value) if Path(value).is_absolute() else self.spec_dir / value
+        if path in self._ssv_names:
+            return self._ssv_names[path]
         if not path.is_file():
             raise SettingError(f"{where}: parameter set {value} not found (looked at {path})")
         digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
         name = f"ssv/{digest}/{path.name}"
         self.ssv_files[name] = path
+        self._ssv_names[path] = name
         return name
 
     def task_args(self, where: str, values: Mapping[str, Any]) -> dict[str, Any]:
@@ -346,8 +394,11 @@ class _Checker:
         return {"settings": settings, "steps": steps, "parameter_sets": psets}
 
     def check_run(self, where: str, args: Mapping[str, Any]) -> None:
-        """``prepare`` the run (names, types, steps) and build our models' cores (values)."""
+        """``prepare`` the run (names, types, steps, interfaces), check its FMUs as the FMI
+        engine does (:func:`auvcosim.simulation.check_fmus`), and build our models' cores
+        (values, bank files): what a run checks before its first step."""
         from ..cosim.native import CORES, build_core
+        from ..simulation import check_fmus, input_files
 
         top = self.top
         try:
@@ -357,12 +408,65 @@ class _Checker:
                                parameter_sets={c: self.ssv_files[n] for c, n in
                                                args["parameter_sets"].items()},
                                source=where, **{k: top[k] for k in ME_KEYS if k in top})
+            if top["engine"] == "fmi":
+                check_fmus(prepared.spec, prepared.settings, prepared.interfaces)
             for name, comp in prepared.spec.components.items():
                 if comp.model in CORES:
                     build_core(comp.model, name, prepared.settings.get(name, {}))
         except InputError as exc:
             msg = str(exc)
             raise SettingError(msg if msg.startswith(where) else f"{where}: {msg}") from None
+        if not self.read:  # the system's own files, once (banks: see _bank_name)
+            self.read.update(input_files(prepared))
+
+    def banks(self, args: Mapping[str, Any]) -> dict[str, str]:
+        """Component -> payload name of each bank file a run reads that the system archive
+        does not carry (a bank beside the SSD or in the working folder): the payload ships
+        it, so a worker reads the file the check read."""
+        out: dict[str, str] = {}
+        for comp in self.bank_components:
+            raw = args["settings"].get(comp, {}).get("bank_file")
+            if raw is None and comp in args["parameter_sets"]:
+                raw = self._pset_values(args["parameter_sets"][comp]).get("bank_file")
+            if raw is None:
+                raw = self.system.components[comp].parameters.get("bank_file")
+            name = self._bank_name(str(raw)) if raw else None
+            if name is not None:
+                out[comp] = name
+        return out
+
+    @property
+    def bank_components(self) -> list[str]:
+        return [n for n, c in self.system.components.items()
+                if c.model in INTERFACES and self.variable(n, "bank_file") is not None]
+
+    def _pset_values(self, name: str) -> dict[str, Any]:
+        if name not in self._pset_cache:
+            from ..ssp.read import read_ssv_typed
+
+            self._pset_cache[name] = {k: v for k, (_, v) in
+                                      read_ssv_typed(self.ssv_files[name]).items()}
+        return self._pset_cache[name]
+
+    def _bank_name(self, raw: str) -> str | None:
+        if raw in self._bank_names:
+            return self._bank_names[raw]
+        from ..model.supervisor import MAX_BANK_BYTES
+        from ..simulation import resolve_bank_file
+
+        path = Path(resolve_bank_file(self.system, raw)).absolute()
+        root = self.system.root.absolute()
+        carried = root if self.system.is_archive else root / "resources"
+        name = None
+        if path.exists():
+            self.read.add(path)
+        if path.is_file() and carried not in path.parents:
+            with path.open("rb") as f:  # checked by the core already; bounded all the same
+                data = f.read(MAX_BANK_BYTES + 1)
+            name = f"bank/{hashlib.sha256(data).hexdigest()[:16]}/{path.name}"
+            self.bank_files[name] = (path, data)
+        self._bank_names[raw] = name
+        return name
 
 
 # ----------------------------------------------------------------------------- expansion
@@ -380,18 +484,24 @@ def _grid(label: str, checker: _Checker, raw: Mapping[str, Any]) -> dict[str, li
     return grid
 
 
+def _integer_args(where: str, args: list[Any]) -> tuple[int, int]:
+    if not all(isinstance(v, int) and not isinstance(v, bool) for v in args) \
+            or not -2**63 <= args[0] <= args[1] <= 2**63 - 1:
+        raise SettingError(f"{where}: integers takes [lo, hi], 64-bit integers with lo <= hi")
+    return int(args[0]), int(args[1])
+
+
 def _draw(where: str, dist: str, args: Any, n: int, rng: np.random.Generator) -> list[Any]:
     if not isinstance(args, list) or not args:
-        raise SettingError(f"{where}: {dist} takes a list of values, got {args!r}")
+        raise SettingError(f"{where}: {dist} takes a list of values, got {_short(args)}")
     if dist == "choice":
         return [args[int(i)] for i in rng.integers(0, len(args), size=n)]
     if len(args) != 2:
-        raise SettingError(f"{where}: {dist} takes [a, b], got {args!r}")
-    a, b = (_number(where, v) for v in args)
+        raise SettingError(f"{where}: {dist} takes [a, b], got {_short(args)}")
     if dist == "integers":
-        if not all(isinstance(v, int) and not isinstance(v, bool) for v in args) or a > b:
-            raise SettingError(f"{where}: integers takes [lo, hi], integers with lo <= hi")
-        return [int(v) for v in rng.integers(int(a), int(b), size=n, endpoint=True)]
+        lo, hi = _integer_args(where, args)
+        return [int(v) for v in rng.integers(lo, hi, size=n, endpoint=True)]
+    a, b = (_number(where, v) for v in args)
     if dist == "normal":
         if b < 0:
             raise SettingError(f"{where}: normal takes [mean, std] with std >= 0")
@@ -404,42 +514,99 @@ def _draw(where: str, dist: str, args: Any, n: int, rng: np.random.Generator) ->
     return [float(v) for v in rng.uniform(a, b, size=n)]
 
 
-def _random(label: str, checker: _Checker, raw: Mapping[str, Any]) -> list[dict[str, Any]]:
-    """The ``n`` samples of ``[random]`` (key -> value each), or ``[{}]`` without it."""
+def _random_size(label: str, raw: Mapping[str, Any]) -> int:
+    """``n`` of ``[random]`` (1 without it), checked."""
+    table = _table(raw, "random", label)
+    if not table:
+        return 1
+    n = table.get("n")
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise SettingError(f"{label}: [random] n: expected the number of samples (an integer "
+                           f">= 1), got {_short(n)}")
+    return n
+
+
+def _random(label: str, checker: _Checker, raw: Mapping[str, Any]
+            ) -> tuple[list[dict[str, Any]], dict[str, list[Any]]]:
+    """The ``n`` samples of ``[random]`` (key -> value each), or ``[{}]`` without it, and
+    the values of each key that the spec check runs: a numeric distribution's smallest and
+    largest sample (a parameter's own rules are ranges, so those two stand for every sample
+    between them), every value of ``choice``."""
     table = dict(_table(raw, "random", label))
     if not table:
-        return [{}]
-    n, seed = table.pop("n", None), table.pop("seed", 0)
+        return [{}], {}
+    n = _random_size(label, raw)
+    table.pop("n")
+    seed = table.pop("seed", 0)
     where = f"{label}: [random]"
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise SettingError(f"{where} n: expected the number of samples (an integer >= 1), "
-                           f"got {n!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise SettingError(f"{where} seed: expected an integer >= 0, got {seed!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**128:
+        raise SettingError(f"{where} seed: expected an integer >= 0 (and < 2^128), got "
+                           f"{_short(seed)}")
     keys = _flatten(table, "random", _is_leaf)
     if not keys:
         raise SettingError(f"{where}: no key to sample (give component.name = "
                            "{ uniform = [lo, hi] })")
     samples: list[dict[str, Any]] = [{} for _ in range(n)]
+    checks: dict[str, list[Any]] = {}
     for key, spec in keys.items():
         kwhere = f"{where} {key}"
         if not isinstance(spec, Mapping) or not _is_distribution(spec):
             raise SettingError(f"{kwhere}: expected a distribution, one of "
                                f"{{ {' | '.join(f'{d} = [...]' for d in DISTRIBUTIONS)} }}")
         dist, args = next(iter(spec.items()))
+        if dist == "integers" and isinstance(args, list) and len(args) == 2:
+            for v in _integer_args(kwhere, args):  # the range itself, before any draw
+                checker.value(kwhere, key, v)
         rng = np.random.default_rng(np.random.SeedSequence([seed, zlib.crc32(key.encode())]))
-        for sample, v in zip(samples, _draw(kwhere, dist, args, n, rng), strict=True):
+        drawn = _draw(kwhere, dist, args, n, rng)
+        for sample, v in zip(samples, drawn, strict=True):
             sample[key] = checker.value(kwhere, key, v)
-    return samples
+        checks[key] = (list(_distinct(drawn).values()) if dist == "choice"
+                       else [min(drawn), max(drawn)])
+    return samples, checks
+
+
+def _distinct(values: list[Any]) -> dict[str, Any]:
+    """repr -> value, first occurrence kept, in order (``1`` and ``1.0`` stay apart)."""
+    out: dict[str, Any] = {}
+    for v in values:
+        out.setdefault(f"{type(v).__name__}:{v!r}", v)
+    return out
 
 
 def _digest(obj: Any) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()
 
 
-def parse_spec(raw: Mapping[str, Any], path: str | Path) -> CampaignSpec:
+def _count(label: str, raw: Mapping[str, Any], grid: Mapping[str, list[Any]],
+           max_runs: int) -> int:
+    """The number of runs, by arithmetic (nothing drawn or built); refused beyond
+    ``max_runs``."""
+    n = _random_size(label, raw)
+    count = math.prod(len(v) for v in grid.values()) * n
+    if count > max_runs:
+        shape = " x ".join([*(str(len(v)) for v in grid.values()),
+                            *([f"[random] n = {_short(n)}"] if "random" in raw else [])])
+        raise SettingError(f"{label}: {_short(count)} runs ({shape}), more than --max-runs "
+                           f"{max_runs}; split the campaign or raise --max-runs")
+    return count
+
+
+def _desc(values: Mapping[str, Any]) -> str:
+    return ", ".join(f"{k} = {_short(v)}" for k, v in values.items())
+
+
+def parse_spec(raw: Mapping[str, Any], path: str | Path,
+               max_runs: int = DEFAULT_MAX_RUNS) -> CampaignSpec:
     """Check a spec already read from TOML (``path`` names it in messages and anchors
-    relative paths) and expand it into runs."""
+    relative paths) and expand it into runs (at most ``max_runs``, counted before any is
+    made).
+
+    The check runs what the runs run (:meth:`_Checker.check_run`) on the fixed settings, on
+    each distinct value of each factor alone (for a numeric ``[random]`` key its extremes),
+    and on the first and the last run whole; so its cost grows with the number of distinct
+    values, not of runs. A rule between two factors (e.g. ``M11_min < M11_max`` with both
+    varied) that only some combinations break fails those runs (a row with the message)."""
     path = Path(path)
     label = str(path)
     top = _top(raw, label)
@@ -451,6 +618,15 @@ def parse_spec(raw: Mapping[str, Any], path: str | Path) -> CampaignSpec:
         system = load_system(system_path)
     except InputError as exc:
         raise SettingError(f"{label}: system: {exc}") from None
+    try:
+        return _expand(raw, path, label, top, analyses, system, system_path, max_runs)
+    finally:
+        system.close()
+
+
+def _expand(raw: Mapping[str, Any], path: Path, label: str, top: dict[str, Any],
+            analyses: tuple[str, ...], system: SystemSpec, system_path: Path,
+            max_runs: int) -> CampaignSpec:
     checker = _Checker(label, path.parent, system, top)
     fixed = dict(_flatten(_table(raw, "set", label), "set"))
     steps_table = _table(raw, "steps", label)
@@ -458,39 +634,47 @@ def parse_spec(raw: Mapping[str, Any], path: str | Path) -> CampaignSpec:
     for key, value in fixed.items():
         fixed[key] = checker.value(f"{label}: [set] {key}", key, value)
     grid = _grid(label, checker, raw)
-    samples = _random(label, checker, raw)
+    _count(label, raw, grid, max_runs)
+    samples, random_checks = _random(label, checker, raw)
     factors = list(grid) + [k for k in samples[0] if k not in grid]
     clash = [k for k in factors if k in fixed]
     if clash:
         raise SettingError(f"{label}: {clash[0]} is both fixed ([set]) and a factor")
     checker.check_run(f"{label}: [set]", checker.task_args(f"{label}: [set]", fixed))
-    combos = [dict(zip(grid, c, strict=True)) for c in itertools.product(*grid.values())]
-    expanded = [{**g, **s} for g in combos for s in samples]
-    for key in grid:  # each value alone first, so a bad value names its key
-        for v in dict.fromkeys(map(repr, grid[key])):
-            value = next(x for x in grid[key] if repr(x) == v)
-            where = f"{label}: [grid] {key} = {value!r}"
+    checks = [("grid", k, list(_distinct(v).values())) for k, v in grid.items()]
+    checks += [("random", k, v) for k, v in random_checks.items()]
+    for table, key, distinct in checks:  # each value alone first, so a bad value names its key
+        for value in distinct:
+            where = f"{label}: [{table}] {key} = {_short(value)}"
             checker.check_run(where, checker.task_args(where, {**fixed, key: value}))
-    payload = system_payload(system, system_path, top["engine"], checker.ssv_files)
+    combos = itertools.product(*grid.values())
+    expanded = ({**dict(zip(grid, c, strict=True)), **s} for c in combos for s in samples)
+    made = []
+    for i, values in enumerate(expanded):
+        where = f"{label}: run {i} ({_desc(values)})"
+        args = checker.task_args(where, {**fixed, **values})
+        made.append((values, args, checker.banks(args)))
+    for i in sorted({0, len(made) - 1}):  # two whole runs: rules between factors
+        values, args, _ = made[i]
+        checker.check_run(f"{label}: run {i} ({_desc(values)})", args)
+    payload = system_payload(system, system_path, top["engine"], checker.ssv_files,
+                             {n: data for n, (_, data) in checker.bank_files.items()})
     base = {"system": payload.digest, **top, "title": None, "fixed": fixed,
             **({"analyses": list(analyses)} if analyses else {})}
     fingerprint = _digest(base)
-    runs = []
-    for i, values in enumerate(expanded):
-        where = f"{label}: run {i} (" + ", ".join(f"{k} = {v!r}" for k, v in values.items()) + ")"
-        args = checker.task_args(where, {**fixed, **values})
-        checker.check_run(where, args)
-        run_id = _digest({**base, "factors": values})[:12]
-        runs.append(RunTask(run_id=run_id, index=i, digest=payload.digest,
-                            engine=top["engine"], algorithm=top["algorithm"],
-                            stop_time=top["stop_time"], base_step=top["base_step"], **args,
-                            factors=values, analyses=analyses,
-                            model_exchange={k: top[k] for k in ME_KEYS if k in top}))
-    system.close()
+    model_exchange = {k: top[k] for k in ME_KEYS if k in top}
+    runs = [RunTask(run_id=_digest({**base, "factors": values})[:12], index=i,
+                    digest=payload.digest, engine=top["engine"], algorithm=top["algorithm"],
+                    stop_time=top["stop_time"], base_step=top["base_step"], **args,
+                    factors=values, analyses=analyses, model_exchange=model_exchange,
+                    bank_files=banks)
+            for i, (values, args, banks) in enumerate(made)]
     if len({r.run_id for r in runs}) != len(runs):
         raise SettingError(f"{label}: two runs are the same (a factor repeats a value)")
+    inputs = [path, system_path, *checker.ssv_files.values(),
+              *(p for p, _ in checker.bank_files.values()), *checker.read]
     return CampaignSpec(path=path, title=top["title"] or path.stem, engine=top["engine"],
                         algorithm=top["algorithm"], stop_time=top["stop_time"],
                         base_step=top["base_step"], factors=factors, runs=runs,
                         payload=payload, fingerprint=fingerprint, raw=dict(raw),
-                        inputs=[path, system_path, *checker.ssv_files.values()])
+                        inputs=list(dict.fromkeys(inputs)))

@@ -15,9 +15,10 @@ own parameters, each difference divided by the width of the supervisor's bounds,
 
 The journal (``runs.jsonl``) is appended one line per run as results arrive and flushed to
 disk, so a client killed mid-campaign loses only the runs in flight; a torn last line is
-ignored. The tables are written from it at the end, atomically, in the spec's order, so the
-same spec gives the same table however the runs were scheduled (``wall_time_s`` and
-``worker`` aside).
+ignored, and any other line that is not a row is refused with its line number
+(:meth:`Journal.read`). The tables are written from it at the end, atomically, in the spec's
+order, so the same spec gives the same table however the runs were scheduled (``wall_time_s``
+and ``worker`` aside).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from ..errors import SettingError, one_line
 from ..files import write_atomic
 from ..model.parameters import PARAMETER_ORDER
 from ..model.variables import DOF
@@ -91,19 +93,38 @@ class Journal:
         self.path = Path(path)
 
     def read(self) -> dict[str, dict[str, Any]]:
-        """run id -> its row (the last line wins; a torn or foreign line is skipped)."""
+        """run id -> its row (the last line wins). A torn last line (no newline: a writer
+        killed mid-line) is ignored; any other line that is not a row (not UTF-8, not JSON,
+        not an object with a ``run_id``) is refused, :class:`~auvcosim.errors.SettingError`
+        naming the file and the line's number, rather than skipped (its run would silently
+        run again, or a hand-edited journal would be half read)."""
         rows: dict[str, dict[str, Any]] = {}
         if not self.path.exists():
             return rows
-        with self.path.open(encoding="utf-8") as f:
-            for line in f:
-                try:
-                    row = json.loads(line)
-                except ValueError:
-                    continue
-                if isinstance(row, dict) and isinstance(row.get("run_id"), str):
-                    rows[row["run_id"]] = row
+        if not self.path.is_file():
+            raise SettingError(f"{self.path}: the journal is not a regular file")
+        lines = self.path.read_bytes().split(b"\n")
+        for number, raw in enumerate(lines[:-1], start=1):  # lines[-1]: torn, or b""
+            row = self._row(number, raw)
+            rows[row["run_id"]] = row
         return rows
+
+    def _row(self, number: int, raw: bytes) -> dict[str, Any]:
+        where = f"{self.path} line {number}"
+        fix = "; remove the line, or run without --resume (every run again)"
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise SettingError(f"{where}: not UTF-8 text (byte {exc.start}){fix}") from None
+        try:
+            row = json.loads(text, parse_constant=_no_constant)
+        except ValueError as exc:
+            raise SettingError(f"{where}: not a JSON row ({one_line(str(exc))}){fix}") \
+                from None
+        if not isinstance(row, dict) or not isinstance(row.get("run_id"), str):
+            raise SettingError(f"{where}: not a row of a campaign (an object with a run_id)"
+                               f"{fix}")
+        return row
 
     def repair(self) -> None:
         """Cut a torn last line (a client killed mid-write), so the next row starts a line."""
@@ -123,6 +144,11 @@ class Journal:
             f.write(line)
             f.flush()
             os.fsync(f.fileno())
+
+
+def _no_constant(name: str) -> Any:
+    """``NaN`` and ``Infinity`` are not JSON; the journal never holds them (``jsonable``)."""
+    raise ValueError(f"{name} is not JSON")
 
 
 def _csv_cell(value: Any) -> str:

@@ -9,30 +9,40 @@ Output in ``output_dir`` (default ``build/study``)::
     system/                  the study's system: the variants, the controllers' parameter sets
     campaigns/<variant>.toml and campaigns/<variant>/   each campaign's spec and its output
 
-Every spec is checked before any run starts (bad input: :class:`~auvcosim.errors.SettingError`,
-exit 2). All campaigns share one Dask client (a ``LocalCluster`` of ``workers`` processes, an
-existing ``scheduler``, or with ``workers=1`` every run in this process). A run that fails is a
+Nothing in ``output_dir`` is touched before every check has passed: the options by arithmetic
+(the number of runs at most :data:`~auvcosim.campaign.spec.DEFAULT_MAX_RUNS`, the workers), then
+the system and every spec, staged and checked in a temporary folder, the folder's lock
+(:mod:`auvcosim.campaign.lock`) and the cluster; only then are ``system/`` and the specs moved
+in (bad input: :class:`~auvcosim.errors.SettingError`, exit 2, nothing written). All campaigns
+share one Dask client (a ``LocalCluster`` of ``workers`` processes, an existing ``scheduler``,
+or with ``workers=1`` every run in this process). A run that fails is a
 row with its message (the study goes on; :attr:`StudyResult.failed` lists them, exit 1).
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import math
+import shutil
 import sys
+import tempfile
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ..campaign.lock import check_free, hold
+from ..campaign.spec import DEFAULT_MAX_RUNS
 from ..errors import SettingError
 from ..results.summary import write_json
 from .aggregate import assemble
-from .design import CONTROLLERS, SPEC_DIR, SYSTEM_DIR, Controller, Run, stage, write_specs
+from .design import CONTROLLERS, SPEC_DIR, SYSTEM_DIR, Controller, Run, seed_key, stage, write_specs
 
-__all__ = ["DEFAULT_OUTPUT", "FULL", "QUICK", "StudyResult", "run_study", "collect"]
+__all__ = ["DEFAULT_OUTPUT", "FULL", "QUICK", "StudyResult", "run_study", "collect",
+           "count_runs", "max_seeds"]
 
 DEFAULT_OUTPUT = Path("build/study")
 #: ``(stop time [s], seeds per seeded scenario)`` of the full study and of ``--quick``.
@@ -52,15 +62,20 @@ class StudyResult:
         return [r for r in self.study["runs"] if r["status"] != "ok"]
 
 
-def _check(stop_time: float, seeds: int, workers: int | None, scheduler: str | None) -> None:
+def _check(stop_time: float, seeds: int, workers: int | None, scheduler: str | None,
+           controllers: Sequence[Controller], client: Any = None) -> None:
+    """The options, by arithmetic: nothing is written or started."""
+    from ..campaign.runner import check_cluster
+
     if not (isinstance(stop_time, (int, float)) and math.isfinite(stop_time) and stop_time > 0):
         raise SettingError(f"--stop-time {stop_time}: expected a finite number > 0")
     if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
         raise SettingError(f"--seeds {seeds}: expected an integer >= 1")
-    if workers is not None and workers < 1:
-        raise SettingError(f"--workers {workers}: expected at least 1")
-    if scheduler and workers is not None:
-        raise SettingError("--scheduler: give either a scheduler or a number of workers")
+    check_cluster(workers, scheduler, client)
+    n = count_runs(seeds, controllers)
+    if n > DEFAULT_MAX_RUNS:
+        raise SettingError(f"--seeds {seeds}: {n} runs, more than the limit of "
+                           f"{DEFAULT_MAX_RUNS} (at most {max_seeds(controllers)} seeds)")
 
 
 @contextlib.contextmanager
@@ -135,21 +150,79 @@ def run_study(output_dir: str | Path = DEFAULT_OUTPUT, *, stop_time: float | Non
     stop, n_seeds = QUICK if quick else FULL
     stop = stop if stop_time is None else stop_time
     n_seeds = n_seeds if seeds is None else seeds
-    _check(stop, n_seeds, workers, scheduler)
+    _check(stop, n_seeds, workers, scheduler, controllers, client)
     out = Path(output_dir)
-    stage(out / SYSTEM_DIR, controllers)
-    runs = write_specs(out, stop, n_seeds, engine, controllers)
-    specs = [load_spec(r.spec) for r in runs]
-    t0 = time.perf_counter()
-    with _client(client, workers, scheduler) as c:
-        results = _execute(specs, runs, out, c, progress)
-    wall = time.perf_counter() - t0
-    setup = {"stop_time": stop, "seeds": n_seeds, "engine": engine, "quick": quick,
-             "runs": sum(len(s.runs) for s in specs), "wall_time_s": wall,
-             "workers": workers, "scheduler": scheduler}
-    study = assemble(collect(runs, results), controllers, setup)
-    write_json(study, out / "study.json")
-    from .report import write_report
+    if out.exists() and not out.is_dir():
+        raise SettingError(f"--output-dir {out}: is not a folder")
+    check_free(out)
+    with tempfile.TemporaryDirectory(prefix="auvcosim-study-") as tmp:
+        staged = Path(tmp)  # the system and specs, checked here before out is touched
+        stage(staged / SYSTEM_DIR, controllers)
+        runs = write_specs(staged, stop, n_seeds, engine, controllers)
+        specs = [load_spec(r.spec) for r in runs]
+        with contextlib.ExitStack() as stack:
+            c = stack.enter_context(_client(client, workers, scheduler))
+            stack.enter_context(hold(out))
+            specs, runs = _move(staged, out, specs, runs)
+            t0 = time.perf_counter()
+            results = _execute(specs, runs, out, c, progress)
+            wall = time.perf_counter() - t0
+            setup = {"stop_time": stop, "seeds": n_seeds, "engine": engine, "quick": quick,
+                     "runs": sum(len(s.runs) for s in specs), "wall_time_s": wall,
+                     "workers": workers, "scheduler": scheduler}
+            study = assemble(collect(runs, results), controllers, setup)
+            write_json(study, out / "study.json")
+            from .report import write_report
 
-    write_report(study, out)
+            write_report(study, out)
     return StudyResult(out, study)
+
+
+def _move(staged: Path, out: Path, specs: Sequence[Any], runs: Sequence[Run]
+          ) -> tuple[list[Any], list[Run]]:
+    """The checked system and specs moved from ``staged`` into ``out`` (replacing a previous
+    study's); the specs and runs point at their new places."""
+    for name in (SYSTEM_DIR, SPEC_DIR):
+        target = out / name
+        if name == SPEC_DIR and target.is_dir():  # the campaigns' outputs stay until rerun
+            for toml in (staged / name).glob("*.toml"):
+                shutil.copyfile(toml, target / toml.name)
+            continue
+        if target.is_dir():
+            shutil.rmtree(target)
+        shutil.copytree(staged / name, target)
+    moved = [dataclasses.replace(r, spec=out / r.spec.relative_to(staged)) for r in runs]
+    where = {Path(r.spec): m.spec for r, m in zip(runs, moved, strict=True)}
+    specs = [dataclasses.replace(s, path=where[Path(s.path)],
+                                 inputs=[_moved(p, staged, out) for p in s.inputs])
+             for s in specs]
+    return specs, moved
+
+
+def _moved(path: Path, staged: Path, out: Path) -> Path:
+    try:
+        return out / Path(path).relative_to(staged)
+    except ValueError:
+        return Path(path)
+
+
+def count_runs(seeds: int, controllers: Sequence[Controller] = CONTROLLERS) -> int:
+    """The study's number of runs with ``seeds`` per seeded scenario, by arithmetic (what
+    :func:`~auvcosim.study.design.write_specs` expands to)."""
+    per_seed, fixed = _shape(controllers)
+    return per_seed * seeds + fixed
+
+
+def max_seeds(controllers: Sequence[Controller] = CONTROLLERS) -> int:
+    """The most seeds within :data:`~auvcosim.campaign.spec.DEFAULT_MAX_RUNS` runs."""
+    per_seed, fixed = _shape(controllers)
+    return max(0, (DEFAULT_MAX_RUNS - fixed) // max(per_seed, 1))
+
+
+def _shape(controllers: Sequence[Controller]) -> tuple[int, int]:
+    """(runs per seed over the seeded scenarios, runs of the unseeded ones)."""
+    from ..scenarios.catalogue import SCENARIOS
+
+    n = len(controllers)
+    seeded = sum(1 for sc in SCENARIOS if seed_key(sc))
+    return seeded * n, (len(SCENARIOS) - seeded) * n
