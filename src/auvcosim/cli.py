@@ -305,10 +305,8 @@ def _finish_output(writer, failure: str | None, show: bool) -> bool:
     try:
         if show and marker is None and hasattr(writer, "blocks"):
             bar = _progress_bar(True, "writing .mat", "column")
-            writer.finish(None, progress=bar)
-        else:
-            writer.finish(marker)
-        return True
+            return bool(writer.finish(None, progress=bar))
+        return bool(writer.finish(marker))  # False: no row, the target left as it was
     except OSError as exc:
         return writer.salvage(f"{failure or 'cannot write'}; then {exc.strerror or exc}")
 
@@ -495,6 +493,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--summary", help="summary .json")
     _add_watchdog_options(p)
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--verbose", action="store_true",
+                   help="print the FMUs' log messages and the Model Exchange solver's on "
+                        "stderr as they arrive (one line each, named by component)")
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("variants", help="list the variants of a system (its SSDs)")
@@ -542,6 +543,9 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse: 2 on bad usage, 0 on --help
         return int(exc.code or 0)
+    from .cosim import fmilog
+
+    fmilog.set_echo(getattr(args, "verbose", False))
     try:
         with _limits(args):
             return args.func(args)
@@ -555,6 +559,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"auvcosim {args.command}: interrupted by SIGINT", file=sys.stderr)
         return 130
+    finally:
+        fmilog.set_echo(False)
 
 
 def _limits(args):

@@ -101,7 +101,8 @@ def _partials(folder: Path) -> list[Path]:
 
 # ------------------------------------------------------------------------ the faulty FMUs
 
-_FAULTS = {"Segfault": 1, "Abort": 2, "Loop": 3}
+_FAULTS = {"Segfault": 1, "Abort": 2, "Loop": 3, "CrashInInstantiate": 4, "CrashInEnter": 5,
+           "CrashInExit": 6, "HangInExit": 7}
 
 
 def _compile(source: Path, out: Path) -> None:
@@ -226,6 +227,31 @@ def test_a_looping_fmu_is_stopped_by_a_watchdog(options, says, marker, faulty_bi
     assert rc == 1 and time.monotonic() - t0 < 30
     _one_line(err, says, "fmi2DoStep", "t = 0.05 s")
     _marked(out, "faulty", marker, "t = 0.05 s")
+    _only(tmpdir_for_runs)
+
+
+@pytest.mark.parametrize(("kind", "call", "says"), [
+    ("CrashInInstantiate", "fmi2Instantiate", "SIGSEGV"),
+    ("CrashInEnter", "fmi2EnterInitializationMode", "SIGSEGV"),
+    ("CrashInExit", "fmi2ExitInitializationMode", "SIGSEGV"),
+    ("HangInExit", "fmi2ExitInitializationMode", "made no progress for 5 s"),
+])
+@pytest.mark.parametrize("suffix", [".csv", ".mat"])
+def test_a_run_that_fails_before_its_first_row_keeps_the_previous_target(
+        kind, call, says, suffix, faulty_binary, tmp_path, tmpdir_for_runs, capsys):
+    """Before: a crash or hang in fmi2ExitInitializationMode replaced the previous result
+    with a header and a marker. Now no row means the target is left as it was, and the one
+    line says so."""
+    system = _faulty_system(tmp_path / "sys", kind, faulty_binary)
+    out = tmp_path / "out" / f"r{suffix}"
+    out.parent.mkdir()
+    out.write_bytes(b"previous\n")
+    rc, err = _cli(["simulate", str(system), "--output-file", str(out), "--step-timeout", "5",
+                    "--quiet"], capsys)
+    assert rc == 1
+    _one_line(err, "faulty", call, says, f"{out} was not changed")
+    assert out.read_bytes() == b"previous\n"
+    _only(out.parent, out.name)
     _only(tmpdir_for_runs)
 
 
@@ -1229,3 +1255,57 @@ def test_kill_9_of_the_parent_while_an_fmu_loops_leaves_no_orphan(faulty_binary,
               "the temporary files to go")
     assert out.read_text() == "previous\n"
     proc.communicate(timeout=20)
+
+
+# ------------------------------------------------------------------------ Model Exchange solver
+
+
+@pytest.fixture(scope="module")
+def me_plant_system(c_fmus, system_with_fmus, tmp_path_factory) -> Path:
+    """ssp/ with the C plant (it offers Model Exchange) and the pythonfmu supervisor and
+    trajectory."""
+    folder = tmp_path_factory.mktemp("me_plant")
+    shutil.copytree(system_with_fmus, folder, dirs_exist_ok=True)
+    shutil.copy(c_fmus["AuvPlant"], folder / "resources" / "AuvPlant.fmu")
+    return folder
+
+
+def _cvode_run(system: Path, out: Path, *args: str) -> subprocess.CompletedProcess:
+    """``simulate --interface plant=me --me-solver cvode`` in a process of its own (SUNDIALS
+    writes to the file descriptors, which only a separate process can capture whole)."""
+    return subprocess.run([PY, "-c", "import sys; from auvcosim.cli import main; "
+                           "sys.exit(main(sys.argv[1:]))", "simulate", str(system),
+                           "--interface", "plant=me", "--me-solver", "cvode",
+                           "--output-file", str(out), *args],
+                          capture_output=True, text=True, timeout=600, env=_env(out.parent))
+
+
+def test_a_cvode_failure_is_one_line_naming_component_time_and_reason(me_plant_system,
+                                                                      tmp_path):
+    """Before: ``plant.TEx=1e300`` with CVode printed SUNDIALS' errors and a Python traceback
+    per failed callback (132 stderr lines, 10 tracebacks). Now: one line, with the step, CVode's
+    reason, the call that failed inside it and the FMU's own message."""
+    out = tmp_path / "r.csv"
+    r = _cvode_run(me_plant_system, out, "--set", "plant.TEx=1e300", "--stop-time", "0.05",
+                   "--quiet")
+    assert r.returncode == 1 and r.stdout == ""
+    _one_line(r.stderr.strip().splitlines(), "plant failed at t = 0 s", "CVode failed in the "
+              "step from t = 0 s to 0.001 s", "SUNDIALS error", "fmi2SetContinuousStates",
+              "not finite")
+    assert "Traceback" not in r.stderr
+
+
+def test_solver_warnings_go_to_the_log_not_to_stdout(me_plant_system, tmp_path):
+    """Before: a stiff plant printed CVode's warnings on stdout despite ``--quiet`` (4,926 of
+    them). Now they are the plant's solver log: silent under ``--quiet``, printed on stderr one
+    line each, named by component, with ``--verbose``."""
+    out = tmp_path / "r.csv"
+    stiff = ["--me-rtol", "1e-13", "--set", "plant.TEx=1e9", "--stop-time", "0.07"]
+    quiet = _cvode_run(me_plant_system, out, *stiff, "--quiet")
+    assert quiet.returncode == 0, quiet.stderr
+    assert quiet.stdout == "" and quiet.stderr == ""
+    loud = _cvode_run(me_plant_system, out, *stiff, "--quiet", "--verbose")
+    assert loud.returncode == 0 and loud.stdout == ""
+    lines = loud.stderr.splitlines()
+    assert lines and all(ln.startswith("plant: [warning] CVode (CVode): ") for ln in lines)
+    assert any("t + h = t on the next step" in ln for ln in lines)

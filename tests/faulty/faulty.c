@@ -2,9 +2,13 @@
  *
  * Variables (value references): y (0, Real output) = the time, fault_time (1, Real parameter),
  * fault (2, Integer parameter; its start value, 1 in an FMU whose guid names "Segfault", 2
- * "Abort", 3 "Loop", else 0). The first doStep that ends after fault_time does what `fault`
- * says: 0 nothing, 1 write through a null pointer (SIGSEGV), 2 abort() (SIGABRT), 3 loop for
- * ever. Written for this project from the FMI 2.0 standard's function signatures. */
+ * "Abort", 3 "Loop", 4 "CrashInInstantiate", 5 "CrashInEnter", 6 "CrashInExit", 7 "HangInExit",
+ * else 0). The first doStep that ends after fault_time does what `fault` says: 0 nothing,
+ * 1 write through a null pointer (SIGSEGV), 2 abort() (SIGABRT), 3 loop for ever. Faults 4 to 7
+ * strike before the first step: 4 a SIGSEGV in fmi2Instantiate, 5 in
+ * fmi2EnterInitializationMode, 6 in fmi2ExitInitializationMode, 7 a loop for ever in
+ * fmi2ExitInitializationMode. Written for this project from the FMI 2.0 standard's function
+ * signatures. */
 #include <stdlib.h>
 #include <string.h>
 
@@ -51,6 +55,10 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
     if (guid && strstr(guid, "Segfault")) c->fault = 1;
     if (guid && strstr(guid, "Abort")) c->fault = 2;
     if (guid && strstr(guid, "Loop")) c->fault = 3;
+    if (guid && strstr(guid, "CrashInInstantiate")) *(volatile int *)0 = 4;
+    if (guid && strstr(guid, "CrashInEnter")) c->fault = 5;
+    if (guid && strstr(guid, "CrashInExit")) c->fault = 6;
+    if (guid && strstr(guid, "HangInExit")) c->fault = 7;
     return c;
 }
 EXPORT void fmi2FreeInstance(fmi2Component c) { free(c); }
@@ -62,8 +70,19 @@ EXPORT fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tol_defined, 
     ((Instance *)c)->time = start;
     return fmi2OK;
 }
-EXPORT fmi2Status fmi2EnterInitializationMode(fmi2Component c) { return fmi2OK; }
-EXPORT fmi2Status fmi2ExitInitializationMode(fmi2Component c) { return fmi2OK; }
+EXPORT fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
+    if (((Instance *)c)->fault == 5) *(volatile int *)0 = 5;
+    return fmi2OK;
+}
+EXPORT fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
+    if (((Instance *)c)->fault == 6) *(volatile int *)0 = 6;
+    if (((Instance *)c)->fault == 7) {
+        volatile int forever = 1;
+        while (forever) {
+        }
+    }
+    return fmi2OK;
+}
 EXPORT fmi2Status fmi2Terminate(fmi2Component c) { return fmi2OK; }
 EXPORT fmi2Status fmi2Reset(fmi2Component c) { return fmi2OK; }
 

@@ -351,8 +351,8 @@ class _Checker:
                 or not isinstance(value, expected):
             raise SettingError(f"{where}: {comp}.{name} is {var.type}, got "
                                f"{type(value).__name__} {_short(value)}")
-        if var.type == "Real":
-            _number(where, value)
+        if var.type == "Real" and isinstance(value, int) and abs(value) >= 2**1024:
+            _number(where, value)  # beyond any float (NaN and Inf: prepare() says so)
         elif var.type in ("Integer", "Enumeration") and not INT32[0] <= int(value) <= INT32[1]:
             raise SettingError(f"{where}: {comp}.{name} is a 32-bit {var.type} (FMI 2.0: "
                                f"{INT32[0]} to {INT32[1]}), got {_short(value)}")

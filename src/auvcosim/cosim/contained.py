@@ -55,7 +55,7 @@ import numpy as np
 from ..errors import InputError, SettingError
 from ..files import process_alive
 from .algorithm import CosimResult
-from .sink import CHUNK_ROWS, Beacon, RowConsumer
+from .sink import BEFORE_FIRST_ROW, CHUNK_ROWS, Beacon, RowConsumer
 
 __all__ = ["Outcome", "run_contained", "scratch", "signals_recorded", "BUFFER_BYTES",
            "SCRATCH_PREFIX"]
@@ -341,7 +341,7 @@ class _Supervisor:
         name = self.names[unit] if unit < len(self.names) else f"unit {unit}"
         if call == "fmi2DoStep" and math.isfinite(t_step):
             return name, call, t_step
-        if call in ("loading", "initialization") or point < 0:
+        if call in BEFORE_FIRST_ROW or point < 0:
             return name, call, start
         if call == "terminate":  # after the last point
             return name, call, start + point * h

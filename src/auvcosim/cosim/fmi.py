@@ -29,7 +29,7 @@ from ..files import extract_archive
 from ..fmu import read_model_description
 from ..model.variables import Interface, coerce
 from . import fmilog
-from .sink import Beacon
+from .sink import CODES_PER_UNIT, Beacon
 
 __all__ = ["FmuUnit"]
 
@@ -180,7 +180,7 @@ class FmuUnit:
                  beacon: Beacon | None = None, uid: int = 0):
         self.name = name
         self._beacon_slots = (beacon or Beacon()).slots
-        self._code = 8 * uid
+        self._code = CODES_PER_UNIT * uid
         self._beacon_slots[Beacon.CODE] = self._code  # loading
         self.path = Path(path)
         md = read_model_description(self.path, name) if md is None else md
@@ -238,11 +238,13 @@ class FmuUnit:
         except Exception as exc:  # noqa: BLE001 - fmpy raises bare Exception
             shutil.rmtree(folder, ignore_errors=True)
             raise FmuError(f"component {self.name}: cannot load {self.path}: {exc}") from None
-        cb, env = fmilog.callbacks(self.log)
+        cb, env = fmilog.callbacks(self.log, self.name)
         self._callbacks = cb
         self._finalizer = weakref.finalize(self, _cleanup, self.fmu, folder, state, env)
+        self._beacon_slots[Beacon.CODE] = self._code + 6  # fmi2Instantiate
         try:
             self.fmu.instantiate(callbacks=cb, loggingOn=True)
+            self._beacon_slots[Beacon.CODE] = self._code  # loading: the parameters next
         except Exception:  # noqa: BLE001 - fmpy: "Failed to instantiate model"
             self.terminate()
             raise FmuError(f"component {self.name}: {self.path} could not be instantiated"
@@ -333,6 +335,7 @@ class FmuUnit:
         self._beacon_slots[Beacon.CODE] = self._code + 1
         self._call("setupExperiment", lambda: self.fmu.fmi2SetupExperiment(
             self._c, 0, 0.0, t0, int(stop is not None), 0.0 if stop is None else stop))
+        self._beacon_slots[Beacon.CODE] = self._code + 7  # fmi2EnterInitializationMode
         self._call("enterInitializationMode", lambda: self.fmu.fmi2EnterInitializationMode(
             self._c))
         self._state = "initialization"
@@ -343,7 +346,7 @@ class FmuUnit:
         :class:`~auvcosim.errors.FmuError` naming the component, with the FMU's messages."""
         from fmpy.fmi1 import FMICallException
 
-        self._beacon_slots[Beacon.CODE] = self._code + 1
+        self._beacon_slots[Beacon.CODE] = self._code + 8  # fmi2ExitInitializationMode
         try:
             self.fmu.fmi2ExitInitializationMode(self._c)
         except FMICallException as exc:

@@ -15,8 +15,8 @@ import os
 from collections import deque
 from typing import Any
 
-__all__ = ["STATUS", "status_label", "callbacks", "forget", "release_pythonfmu",
-           "release_pythonfmu_states"]
+__all__ = ["STATUS", "status_label", "callbacks", "forget", "set_echo", "note",
+           "release_pythonfmu", "release_pythonfmu_states"]
 
 STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 
@@ -31,27 +31,45 @@ def forget(env: int | None) -> None:
     _LOGS.pop(env or 0, None)
 
 
-_LOGS: dict[int, deque[str]] = {}
+_LOGS: dict[int, tuple[deque[str], str]] = {}
 _ENVIRONMENTS = itertools.count(1)
 _DISPATCHER: Any = None
+_ECHO: list[bool] = [False]
+
+
+def set_echo(on: bool) -> None:
+    """Also print every log message on stderr as it arrives (``simulate --verbose``), as
+    ``<component>: [<status>] <message>``; a contained run's child inherits the setting."""
+    _ECHO[0] = bool(on)
+
+
+def note(log: deque[str], component: str, line: str) -> None:
+    """Add ``line`` to a unit's log (and print it with :func:`set_echo`): the messages that
+    are not the FMU's own, e.g. the Model Exchange solver's."""
+    log.append(line)
+    if _ECHO[0]:
+        import sys
+
+        print(f"{component}: {line}".replace("\n", "\\n"), file=sys.stderr, flush=True)
 
 
 def _dispatch(env: int | None, instance: Any, status: int, category: bytes | None,
               message: bytes | None) -> None:
     try:
-        log = _LOGS.get(env or 0)
-        if log is None:
+        entry = _LOGS.get(env or 0)
+        if entry is None:
             return
         text = message.decode("utf-8", "replace") if message else ""
         cat = category.decode("utf-8", "replace") if category else ""
         cat = "" if cat.startswith("logStatus") else cat  # the status says it already
-        log.append(f"[{status_label(status)}] {cat + ': ' if cat else ''}{text}")
+        note(entry[0], entry[1], f"[{status_label(status)}] {cat + ': ' if cat else ''}{text}")
     except Exception:  # noqa: BLE001 - an exception must not cross the C boundary
         pass
 
 
-def callbacks(log: deque[str]) -> tuple[Any, int]:
-    """fmi2CallbackFunctions whose log messages end up in ``log``; returns (struct, env id)."""
+def callbacks(log: deque[str], component: str = "") -> tuple[Any, int]:
+    """fmi2CallbackFunctions whose log messages end up in ``log`` (of ``component``, which
+    :func:`set_echo` names); returns (struct, env id)."""
     global _DISPATCHER
     from fmpy import calloc, free
     from fmpy.fmi2 import (
@@ -65,7 +83,7 @@ def callbacks(log: deque[str]) -> tuple[Any, int]:
     if _DISPATCHER is None:
         _DISPATCHER = fmi2CallbackLoggerTYPE(_dispatch)
     env = next(_ENVIRONMENTS)
-    _LOGS[env] = log
+    _LOGS[env] = (log, component)
     cb = fmi2CallbackFunctions()
     cb.logger = _DISPATCHER
     cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)

@@ -13,7 +13,13 @@ co-simulation step by our master.
     same ``h_int`` gives the co-simulation plant's numbers). ``h_int`` defaults to the FMU's
     own ``h_int`` parameter if it has one, else the communication step;
   - ``cvode``: fmpy's CVode (BDF, relative tolerance ``rtol``, absolute ``rtol`` times each
-    state's nominal), restarted whenever the inputs changed or an event happened;
+    state's nominal), restarted whenever the inputs changed or an event happened. SUNDIALS
+    prints its errors on stderr and its warnings on stdout; here they go to two files of the
+    unit's, read into its solver log after every step (:attr:`MeUnit.solver_log`, printed as
+    they arrive with ``simulate --verbose``). An FMU call that fails inside CVode's callbacks
+    ends the integration (the callback returns "unrecoverable" instead of raising through
+    ctypes), and the failure is one :class:`~auvcosim.errors.FmuCallError` naming the
+    component, the step and CVode's reason (and the FMU's own last messages);
 
 * **time events** (``nextEventTimeDefined``): the integration stops at the event time, the
   event is handled and the integration goes on; an event within ``1e-9 h`` of the step's end
@@ -41,15 +47,21 @@ co-simulation step by our master.
 from __future__ import annotations
 
 import ctypes
+import functools
 import math
+import re
+import shutil
+import tempfile
+from collections import deque
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..errors import FmuCallError, FmuError
+from ..errors import FmuCallError, FmuError, one_line
 from ..model.variables import Interface
+from . import fmilog
 from .fmi import FmuUnit, _log_tail
 from .sink import Beacon
 
@@ -67,6 +79,101 @@ EVENT_ITERATIONS = 1000
 EVENTS_PER_STEP = 10_000
 _BISECTIONS = 200
 _OK_OR_WARNING = 1
+
+
+@functools.cache
+def _cvode_class() -> Any:
+    """fmpy's ``CVodeSolver`` whose callbacks never raise through ctypes: an exception in
+    the right-hand side or the event indicators (an FMU call that fails) is kept as
+    ``failure`` and the callback returns -1, which CVode takes as an unrecoverable failure
+    and reports (instead of a Python traceback per call, printed by ctypes, while CVode goes
+    on with garbage)."""
+    from fmpy.sundials import CVodeSolver
+
+    class Solver(CVodeSolver):
+        failure: str | None = None
+
+        def _failed(self, what: str, t: float, exc: BaseException) -> int:
+            if self.failure is None:
+                text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+                self.failure = f"{what} at t = {t:.17g} s: {text}"
+            return -1
+
+        def f(self, t: float, y: Any, ydot: Any, user_data: Any) -> int:
+            try:
+                return int(super().f(t, y, ydot, user_data))
+            except Exception as exc:  # noqa: BLE001 - must not cross the C boundary
+                return self._failed("the derivatives", t, exc)
+
+        def g(self, t: float, y: Any, gout: Any, user_data: Any) -> int:
+            try:
+                return int(super().g(t, y, gout, user_data))
+            except Exception as exc:  # noqa: BLE001 - must not cross the C boundary
+                return self._failed("the event indicators", t, exc)
+
+    return Solver
+
+
+class _SolverLog:
+    """The SUNDIALS logger of one CVode context, pointed at two files in ``folder`` (its
+    errors and its warnings, which SUNDIALS prints on stderr and stdout by default) and read
+    after every step: each message becomes one line, ``[warning] CVode (<function>): <text>``.
+    At most :attr:`MAX_BYTES` are read; beyond that the files are dropped (and that noted)."""
+
+    MAX_BYTES = 16 * 2**20
+    _LINE = re.compile(r"^\[(\w+)\](?:\[rank \d+\])?(?:\[[^\]]*\])?\[([^\]]*)\] ?(.*)$")
+
+    def __init__(self, sunctx: Any, folder: Path):
+        from fmpy.sundials.libraries import sundials_core as lib
+
+        self._lib = lib
+        lib.SUNContext_GetLogger.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_void_p)]
+        lib.SUNLogger_SetErrorFilename.argtypes = [ctypes.c_void_p, ctypes.c_char_p]
+        lib.SUNLogger_SetWarningFilename.argtypes = [ctypes.c_void_p, ctypes.c_char_p]
+        lib.SUNLogger_Flush.argtypes = [ctypes.c_void_p, ctypes.c_int]
+        self.logger = ctypes.c_void_p()
+        self.paths = [folder / "errors.log", folder / "warnings.log"]
+        self.offsets = [0, 0]
+        self.read_bytes = 0
+        self.ok = lib.SUNContext_GetLogger(sunctx, ctypes.byref(self.logger)) == 0 \
+            and bool(self.logger.value)
+        if self.ok:
+            lib.SUNLogger_SetErrorFilename(self.logger, str(self.paths[0]).encode())
+            lib.SUNLogger_SetWarningFilename(self.logger, str(self.paths[1]).encode())
+
+    def lines(self) -> list[str]:
+        """The messages written since the last call."""
+        if not self.ok:
+            return []
+        self._lib.SUNLogger_Flush(self.logger, -1)  # SUN_LOGLEVEL_ALL
+        out: list[str] = []
+        for i, path in enumerate(self.paths):
+            try:
+                with path.open("rb") as f:
+                    f.seek(self.offsets[i])
+                    data = f.read(max(0, self.MAX_BYTES - self.read_bytes))
+            except OSError:
+                continue
+            whole = data[:data.rfind(b"\n") + 1]
+            self.offsets[i] += len(whole)
+            self.read_bytes += len(whole)
+            out += [self._format(ln) for ln in whole.decode("utf-8", "replace").splitlines()
+                    if ln.strip()]
+        if self.read_bytes >= self.MAX_BYTES:
+            for name in ("SUNLogger_SetErrorFilename", "SUNLogger_SetWarningFilename"):
+                getattr(self._lib, name)(self.logger, b"/dev/null")
+            self.ok = False
+            out.append(f"[warning] CVode: more than {self.MAX_BYTES} bytes of messages; "
+                       "the rest are dropped")
+        return out
+
+    @classmethod
+    def _format(cls, line: str) -> str:
+        m = cls._LINE.match(line.strip())
+        if m is None:
+            return f"[info] CVode: {one_line(line.strip())}"
+        level, function, text = m.groups()
+        return f"[{level.lower()}] CVode ({function}): {one_line(text)}"
 
 
 class _HeldInputs:
@@ -124,6 +231,10 @@ class MeUnit(FmuUnit):
         self.needs_completed_step = bool(md.modelExchange.needsCompletedIntegratorStep)
         self.events = 0  # event iterations after initialization (time, state, step events)
         self._cvode: Any = None
+        self._solver_log: _SolverLog | None = None
+        self._solver_dir: Path | None = None
+        #: The Model Exchange solver's messages (CVode's warnings and errors), newest last.
+        self.solver_log: deque[str] = deque(maxlen=log_size)
         self._next_event: float | None = None
         self._step_events = 0
         self._handled = math.nan  # the time of the last event iteration
@@ -264,15 +375,43 @@ class MeUnit(FmuUnit):
         self._inputs_changed = True
 
     def _start_cvode(self, t: float) -> None:
-        from fmpy.sundials import CVodeSolver
-
         fmu = self.fmu
-        self._cvode = CVodeSolver(
+        self._cvode = _cvode_class()(
             nx=self.nx, nz=self.nz, get_x=fmu.getContinuousStates,
             set_x=fmu.setContinuousStates, get_dx=fmu.getDerivatives,
             get_z=fmu.getEventIndicators, get_nominals=fmu.getNominalsOfContinuousStates,
             set_time=fmu.setTime, input=_HeldInputs(), startTime=t,
             relativeTolerance=self.rtol, maxNumSteps=100_000)
+        self._solver_dir = Path(tempfile.mkdtemp(prefix="auvcosim-cvode-"))
+        self._solver_log = _SolverLog(self._cvode.sunctx, self._solver_dir)
+
+    def _read_solver_log(self) -> None:
+        if self._solver_log is not None:
+            for line in self._solver_log.lines():
+                fmilog.note(self.solver_log, self.name, line)
+
+    def _cvode_failure(self, tc: float, stop: float, exc: BaseException) -> str:
+        """One line: the step, CVode's reason, what failed inside it, the FMU's messages."""
+        self._read_solver_log()
+        solver = self._cvode
+        info = getattr(solver, "error_info", None)
+        if info is not None:
+            reason = f"{info[3]} (SUNDIALS error {info[0]} in {info[1]})"
+        else:
+            reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        if getattr(solver, "failure", None):
+            reason += f"; {solver.failure}"
+        return one_line(f"{self.path.name}: CVode failed in the step from t = {tc:g} s to "
+                        f"{stop:g} s: {reason}{_log_tail(self.log)}")
+
+    def terminate(self) -> None:
+        try:
+            self._read_solver_log()
+        finally:
+            super().terminate()
+            if self._solver_dir is not None:
+                shutil.rmtree(self._solver_dir, ignore_errors=True)
+                self._solver_dir = None
 
     def do_step(self, t: float, h: float) -> None:
         slots = self._beacon_slots
@@ -421,10 +560,11 @@ class MeUnit(FmuUnit):
             stop = self._stop(tc, end, eps)
             try:
                 root, _, t_ret = solver.step(tc, stop)
+                if solver.failure is not None:  # a callback failed, CVode recovered anyway
+                    raise RuntimeError("a callback failed")
             except Exception as exc:  # noqa: BLE001 - fmpy raises RuntimeError/Exception
-                raise FmuCallError(f"{self.path.name}: CVode failed between t = {tc:g} s and "
-                                   f"{stop:g} s ({str(exc).splitlines()[0]})"
-                                   f"{_log_tail(self.log)}") from None
+                raise FmuCallError(self._cvode_failure(tc, stop, exc)) from None
+            self._read_solver_log()
             self._xs = self._states(t_ret) if self.nx else self._xs
             self._put(t_ret, self._xs)
             enter = self._completed_step(t_ret)

@@ -31,7 +31,7 @@ import numpy as np
 from ..errors import SettingError
 
 __all__ = ["CHUNK_ROWS", "Sink", "RowConsumer", "BufferedSink", "Recorder", "Tee", "Beacon",
-           "CALLS", "available_memory"]
+           "CALLS", "CODES_PER_UNIT", "BEFORE_FIRST_ROW", "available_memory"]
 
 #: Rows per chunk (about 1.6 MB for the paper's 49 columns).
 CHUNK_ROWS = 4096
@@ -148,16 +148,25 @@ class Recorder:
         return np.asarray(self._rows[:self.n].view(dtype).reshape(-1))
 
 
-#: What a unit is doing, as written to the beacon (``code = 8 * unit index + call``).
+#: What a unit is doing, as written to the beacon (``code = CODES_PER_UNIT * unit index +
+#: call``): ``loading`` is extracting the FMU and setting its parameters, ``initialization``
+#: fmi2SetupExperiment and a Model Exchange unit's first event iteration.
 CALLS = ("loading", "initialization", "fmi2SetReal", "fmi2GetReal/Integer", "fmi2DoStep",
-         "terminate")
+         "terminate", "fmi2Instantiate", "fmi2EnterInitializationMode",
+         "fmi2ExitInitializationMode")
+#: Codes per unit on the beacon (room for every call of :data:`CALLS`).
+CODES_PER_UNIT = 16
+#: The calls before a unit's first communication point (a failure there has no row).
+BEFORE_FIRST_ROW = ("loading", "initialization", "fmi2Instantiate",
+                    "fmi2EnterInitializationMode", "fmi2ExitInitializationMode")
 
 
 class Beacon:
     """Where the run is, in four float64 slots of (optionally shared) memory.
 
     ``POINT`` is the last committed point ``k`` (-1 before the first), ``CODE`` the unit and
-    call under way (``8 * unit index + index in`` :data:`CALLS`; -1 for none), ``TIME`` the
+    call under way (``CODES_PER_UNIT * unit index + index in`` :data:`CALLS`; -1 for none),
+    ``TIME`` the
     start time of the last ``fmi2DoStep``. Writes are single stores, cheap enough for every
     FMI call. ``shared=True`` maps anonymous shared memory, which a forked child inherits.
     """
@@ -172,7 +181,7 @@ class Beacon:
         self.slots[self.TIME] = math.nan
 
     def mark(self, unit: int, call: int) -> None:
-        self.slots[self.CODE] = 8 * unit + call
+        self.slots[self.CODE] = CODES_PER_UNIT * unit + call
 
     def snapshot(self) -> tuple[float, float, float]:
         """``(point, code, time)`` as now."""
@@ -188,5 +197,5 @@ class Beacon:
         """``(unit index, call name)`` of a ``CODE`` value, or None."""
         if not code >= 0:
             return None
-        unit, call = divmod(int(code), 8)
+        unit, call = divmod(int(code), CODES_PER_UNIT)
         return unit, CALLS[call] if call < len(CALLS) else f"call {call}"

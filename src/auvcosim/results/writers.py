@@ -9,7 +9,9 @@ of rows is written to it at once, and :meth:`finish` renames it over the target.
   removed by the next run to the same target (:func:`sweep`);
 * two runs writing one target each rename a complete file (the last rename wins);
 * a failed or interrupted run calls ``finish(failure)``: the rows so far, then the line
-  ``# INCOMPLETE: <failure>``, renamed into place the same way;
+  ``# INCOMPLETE: <failure>``, renamed into place the same way; a run that failed before its
+  first row (a crash or hang in ``fmi2Instantiate`` or in initialization) has nothing to show,
+  and the previous target is left as it was (``finish`` returns False);
 * when the disk is full (or a file size limit is hit) the writer cuts the temporary file back
   to the last whole block and tries to add the marker there (:meth:`salvage`); if even that
   does not fit, the previous file is left as it was.
@@ -138,6 +140,14 @@ class _Writer:
         if self._file is not None:
             self._file.discard()
 
+    def _no_row(self, failure: str | None) -> bool:
+        """A failed run without a single row (it failed in fmi2Instantiate or in
+        initialization) has nothing to show: discard, so the previous target stays."""
+        if failure and not self.rows_written:
+            self.discard()
+            return True
+        return False
+
 
 class CsvWriter(_Writer):
     """``time`` first, then ``component.variable``; ``repr`` of every float (round trip).
@@ -163,18 +173,22 @@ class CsvWriter(_Writer):
             self._file.block(text.encode())
         self._count(block)
 
-    def finish(self, failure: str | None = None) -> None:
-        """Add the ``# INCOMPLETE`` marker if the run failed, and rename into place."""
+    def finish(self, failure: str | None = None) -> bool:
+        """Add the ``# INCOMPLETE`` marker if the run failed, and rename into place; a run
+        that failed before its first row leaves the target as it was (False)."""
         assert self._file is not None
+        if self._no_row(failure):
+            return False
         if failure:
             self._file.write(f"# INCOMPLETE: {_one_line(failure)}\n".encode())
         self._file.commit()
+        return True
 
     def salvage(self, failure: str) -> bool:
         """After a write error: the whole blocks written so far and the marker, in place if
         they fit (cutting back block by block); False (and the previous file kept) if not."""
         f = self._file
-        if f is None:
+        if f is None or self._no_row(failure):
             return False
         marker = f"# INCOMPLETE: {_one_line(failure)}\n".encode()
         for mark in reversed(f.marks):
@@ -256,10 +270,13 @@ class MatWriter(_Writer):
         return raw[:128], raw[128:]
 
     def finish(self, failure: str | None = None,
-               progress: Callable[[int, int], None] | None = None) -> None:
-        """Write the MAT file beside the target from the spill file and rename it."""
+               progress: Callable[[int, int], None] | None = None) -> bool:
+        """Write the MAT file beside the target from the spill file and rename it; a run that
+        failed before its first row leaves the target as it was (False)."""
         spill = self._file
         assert spill is not None
+        if self._no_row(failure):
+            return False
         header, small = self._small_variables(failure)
         out = _TempFile(self.target)
         try:
@@ -272,6 +289,7 @@ class MatWriter(_Writer):
                         progress(j + 1, len(self.columns))
             out.write(small)
             out.commit()
+            return True
         except BaseException:
             out.discard()
             raise
