@@ -47,9 +47,15 @@ Each key draws its ``n`` samples from its own generator,
 leaves the other keys' samples unchanged.
 
 Every name is checked against the system before any run starts (through
-:func:`auvcosim.simulation.prepare`, and by building our models' cores, which check values):
-a bad spec raises :class:`~auvcosim.errors.SettingError` naming the spec file, its table and
-the key. Each run gets a stable id: a hash of everything that determines its result (the
+:func:`auvcosim.simulation.prepare`, the FMUs' model descriptions as the FMI engine reads them,
+and by building our models' cores, which check values and read bank files): a bad spec raises
+:class:`~auvcosim.errors.SettingError` naming the spec file, its table and the key. The
+number of runs is counted by arithmetic first (at most ``max_runs``,
+:data:`DEFAULT_MAX_RUNS`); each distinct value is checked once (see :func:`parse_spec`), so
+the check's cost does not grow with the number of runs. Integers of ``Integer`` and
+``Enumeration`` variables must fit FMI 2.0's 32 bits (:data:`INT32`). A bank file that the
+system archive does not carry (one beside the SSD) travels in the payload, so the runs read
+the bytes the check read. Each run gets a stable id: a hash of everything that determines its result (the
 system archive's bytes, engine, algorithm, steps, stop time, every setting and the parameter
 sets' bytes), so the same spec gives the same ids on any machine and a resumed campaign knows
 which runs it already has.
