@@ -55,9 +55,9 @@ number of runs is counted by arithmetic first (at most ``max_runs``,
 the check's cost does not grow with the number of runs. Integers of ``Integer`` and
 ``Enumeration`` variables must fit FMI 2.0's 32 bits (:data:`INT32`). A bank file that the
 system archive does not carry (one beside the SSD) travels in the payload, so the runs read
-the bytes the check read. Each run gets a stable id: a hash of everything that determines its result (the
-system archive's bytes, engine, algorithm, steps, stop time, every setting and the parameter
-sets' bytes), so the same spec gives the same ids on any machine and a resumed campaign knows
+the bytes the check read. Each run gets a stable id: a hash of everything that determines its
+result (the system archive's bytes, engine, algorithm, steps, stop time, every setting, the
+parameter sets' and shipped banks' bytes), so the same spec gives the same ids on any machine and a resumed campaign knows
 which runs it already has.
 """
 
