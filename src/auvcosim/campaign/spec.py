@@ -57,8 +57,8 @@ the check's cost does not grow with the number of runs. Integers of ``Integer`` 
 system archive does not carry (one beside the SSD) travels in the payload, so the runs read
 the bytes the check read. Each run gets a stable id: a hash of everything that determines its
 result (the system archive's bytes, engine, algorithm, steps, stop time, every setting, the
-parameter sets' and shipped banks' bytes), so the same spec gives the same ids on any machine and a resumed campaign knows
-which runs it already has.
+parameter sets' and shipped banks' bytes), so the same spec gives the same ids on any machine
+and a resumed campaign knows which runs it already has.
 """
 
 from __future__ import annotations
