@@ -29,6 +29,11 @@ DEFAULT_SYSTEM = "ssp"
 BANK_STUDY = "ssp/campaigns/bank_study.toml"
 #: Seconds one FMI call may take before ``simulate`` stops the run (``--step-timeout``).
 DEFAULT_STEP_TIMEOUT = 60.0
+#: ``campaign --max-runs`` and ``study``: the most runs, counted before any is made (the value
+#: of :data:`auvcosim.campaign.spec.DEFAULT_MAX_RUNS`, kept here so ``--help`` imports nothing).
+DEFAULT_MAX_RUNS = 100_000
+#: ``--workers`` at most this many per core (:data:`auvcosim.campaign.runner.MAX_WORKERS_PER_CORE`).
+MAX_WORKERS_PER_CORE = 4
 
 
 def _steps(items: list[str]) -> dict[str, float]:
@@ -301,10 +306,8 @@ def _finish_output(writer, failure: str | None, show: bool) -> bool:
     try:
         if show and marker is None and hasattr(writer, "blocks"):
             bar = _progress_bar(True, "writing .mat", "column")
-            writer.finish(None, progress=bar)
-        else:
-            writer.finish(marker)
-        return True
+            return bool(writer.finish(None, progress=bar))
+        return bool(writer.finish(marker))  # False: no row, the target left as it was
     except OSError as exc:
         return writer.salvage(f"{failure or 'cannot write'}; then {exc.strerror or exc}")
 
@@ -360,7 +363,8 @@ def cmd_campaign(args) -> int:
                      keep_traces=args.keep_traces,
                      progress=not args.quiet and sys.stderr.isatty(),
                      timeout=_seconds(args.timeout, "--timeout"),
-                     step_timeout=_seconds(args.step_timeout, "--step-timeout"))
+                     step_timeout=_seconds(args.step_timeout, "--step-timeout"),
+                     max_runs=args.max_runs)
     except RunInterrupted as exc:
         print(f"auvcosim campaign: {_one_line(str(exc))}; the runs done so far are in the table "
               "(--resume runs the rest)", file=sys.stderr)
@@ -394,7 +398,8 @@ def cmd_study(args) -> int:
 
 def _add_cluster_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=None,
-                   help="local worker processes (default: one per core; 1: in this process)")
+                   help="local worker processes (default: one per core; 1: in this process; "
+                        f"at most {MAX_WORKERS_PER_CORE} per core)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run on an existing Dask cluster, e.g. tcp://host:8786")
 
@@ -421,6 +426,9 @@ def _add_campaign_parser(sub) -> None:
                         "(default build/campaign/<spec name>)")
     _add_cluster_options(p)
     p.add_argument("--resume", action="store_true", help="run only what DIR is missing")
+    p.add_argument("--max-runs", type=int, default=DEFAULT_MAX_RUNS, metavar="N",
+                   help="refuse a spec of more runs, before any is made "
+                        f"(default {DEFAULT_MAX_RUNS})")
     p.add_argument("--keep-traces", action="store_true",
                    help="also write each run's result CSV to DIR/runs/<id>/results.csv")
     _add_watchdog_options(p, "of each run")
@@ -490,6 +498,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--summary", help="summary .json")
     _add_watchdog_options(p)
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--verbose", action="store_true",
+                   help="print the FMUs' log messages and the Model Exchange solver's on "
+                        "stderr as they arrive (one line each, named by component)")
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("variants", help="list the variants of a system (its SSDs)")
@@ -537,6 +548,9 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse: 2 on bad usage, 0 on --help
         return int(exc.code or 0)
+    from .cosim import fmilog
+
+    fmilog.set_echo(getattr(args, "verbose", False))
     try:
         with _limits(args):
             return args.func(args)
@@ -550,6 +564,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"auvcosim {args.command}: interrupted by SIGINT", file=sys.stderr)
         return 130
+    finally:
+        fmilog.set_echo(False)
 
 
 def _limits(args):

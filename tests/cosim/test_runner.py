@@ -144,9 +144,9 @@ def test_the_cli_refuses_runner_c_with_the_native_engine_in_one_line(c_system, c
 # ------------------------------------------------------------------------ failures
 
 
-@pytest.mark.parametrize(("fault", "call"), [(4, "fmi2DoStep(t = 0.05 s, h = 0.001 s) returned "
+@pytest.mark.parametrize(("fault", "call"), [(8, "fmi2DoStep(t = 0.05 s, h = 0.001 s) returned "
                                                   "error"),
-                                             (5, "fmi2GetReal returned discard")])
+                                             (9, "fmi2GetReal returned discard")])
 def test_a_status_above_warning_gives_the_same_error_and_rows(fault, call, faulty_binary,
                                                               tmp_path):
     system = _faulty_system(tmp_path / "sys", "Segfault", faulty_binary)  # fault set below
