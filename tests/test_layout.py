@@ -156,3 +156,24 @@ def test_one_error_root():
                     and obj.__module__ == name and not issubclass(obj, AuvcosimError):
                 strays.append(f"{name}.{obj.__name__}")
     assert not strays, strays
+
+
+def test_every_module_imports_first_in_a_fresh_process():
+    """Each module imports on its own, before any other of the package (an import cycle
+    between packages shows only in the order that reaches it first): one process, the
+    package's modules forgotten before each import."""
+    import subprocess
+
+    names = sorted(n for n in MODULES if not n.endswith("__main__"))
+    code = ("import importlib, sys\n"
+            f"for name in {names!r}:\n"
+            "    for m in [m for m in sys.modules if m.split('.')[0] == 'auvcosim']:\n"
+            "        del sys.modules[m]\n"
+            "    try:\n"
+            "        importlib.import_module(name)\n"
+            "    except Exception as exc:\n"
+            "        print(name, type(exc).__name__, exc)\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=300, env={**__import__("os").environ,
+                                            "PYTHONPATH": str(SRC.parent)})
+    assert proc.returncode == 0 and not proc.stdout, proc.stdout + proc.stderr[-2000:]
