@@ -325,7 +325,8 @@ def cmd_verify(args) -> int:
     return verify(args.system, settings=args.settings,
                   parameter_sets=_parameter_sets(args.parameter_set),
                   output_dir=_output_dir(args.output_dir), q_diag=args.q_diag, q_scale=args.q_scale,
-                  stop_time=args.stop_time, tail_start=args.tail_start)
+                  stop_time=args.stop_time, tail_start=args.tail_start,
+                  te_bound=args.te_bound, current_bound=args.current_bound)
 
 
 def cmd_reproduce(args) -> int:
@@ -503,6 +504,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stop-time", type=float, default=None)
     p.add_argument("--tail-start", type=float, default=None,
                    help="start of the tail on which ultimate bounds are checked")
+    p.add_argument("--te-bound", default=None, metavar="B[,B,B,B]",
+                   help="bound on the disturbance |T_E - T_E0| per DOF (N, N m) for the certified "
+                        "bound; default: from the Environment's parameters (waves), else 0")
+    p.add_argument("--current-bound", default=None, metavar="C[,C,C]",
+                   help="bound on the current's deviation from its mean (m/s) for the certified "
+                        "bound; default: 4 standard deviations of the Environment's current")
     p.set_defaults(func=cmd_verify)
 
     p = sub.add_parser("reproduce", help="the paper's tables, figures and claims")

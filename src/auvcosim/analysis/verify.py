@@ -49,14 +49,16 @@ from .. import __version__
 from ..errors import RunFailure, SettingError, SystemDescriptionError
 from ..files import write_atomic
 from ..model.parameters import PARAMETER_ORDER, check_finite
-from ..model.variables import DOF, PLANT, SUPERVISOR, TRAJECTORY
+from ..model.variables import DOF, ENVIRONMENT, PLANT, SUPERVISOR, TRAJECTORY
 from ..simulation import apply_parameter_sets, parse_assignments, simulate, split_settings
 from ..ssp.read import load_system
 from ..ssp.system import SystemSpec
 from . import stability as stab
 from .bank import BankRecorder
+from .certified import Reference
 from .claims import PAPER_CONVERGENCE_TIME
 from .results import write_json
+from .verify_certified import certified_section, disturbance_from
 from .verify_claims import (
     Costs,
     Linearization,
@@ -135,9 +137,26 @@ def _check_time(name: str, value: Any) -> float | None:
     return v
 
 
+def _bound_vector(name: str, value: Any, n: int) -> np.ndarray | None:
+    """``--te-bound`` / ``--current-bound``: one value (every DOF) or ``n``, each finite >= 0."""
+    if value is None:
+        return None
+    parts = value if isinstance(value, (list, tuple, np.ndarray)) else str(value).split(",")
+    try:
+        out = np.array([float(x) for x in parts], dtype=float)
+    except (TypeError, ValueError):
+        raise SettingError(f"{name} {value!r}: not a number or comma-separated numbers") from None
+    if out.size == 1:
+        out = np.full(n, out[0])
+    if out.size != n or not np.all(np.isfinite(out)) or np.any(out < 0):
+        raise SettingError(f"{name} {value!r}: give 1 or {n} finite values >= 0")
+    return out
+
+
 def _setup(spec: SystemSpec, settings: Iterable[str] | Mapping[str, Mapping[str, object]],
            q_diag: Any, q_scale: float, stop_time: float | None,
-           tail_start: float | None) -> Setup:
+           tail_start: float | None, te_bound: Any = None,
+           current_bound: Any = None) -> Setup:
     """The gains, the true plant, ``T_E``, ``Q`` and the times, checked (``InputError``)."""
     overrides = settings if isinstance(settings, Mapping) else parse_assignments(settings)
     typed = split_settings(spec, overrides)
@@ -164,8 +183,24 @@ def _setup(spec: SystemSpec, settings: Iterable[str] | Mapping[str, Mapping[str,
     if tail is not None and tail >= run_end:
         raise SettingError(f"tail start {tail:g}: must be before the end of the run "
                            f"({run_end:g} s)")
+    traj_defaults = TRAJECTORY.defaults()
+    traj = {**traj_defaults, **{k: v for k, v in typed[names.trajectory].items()
+                                if k in traj_defaults}}
+    env_names = [n for n, c in spec.components.items() if c.model == ENVIRONMENT.model]
+    env = None
+    if env_names:
+        env_defaults = ENVIRONMENT.defaults()
+        env = {**env_defaults, **{k: v for k, v in typed[env_names[0]].items()
+                                  if k in env_defaults}}
+    connected = {(c.dst, c.dst_var) for c in spec.connections}
+    te_conn = any((names.plant, f"TE{d}") in connected for d in DOF)
+    vc_conn = any((names.plant, f"vc_{d}") in connected for d in ("x", "y", "z"))
     return Setup(components=names, overrides=overrides, plant=plant, t_e=t_e, lambda1=l1,
-                 lambda2=l2, Q=Q, supervisor=sup, stop_time=stop, tail_start=tail)
+                 lambda2=l2, Q=Q, supervisor=sup, stop_time=stop, tail_start=tail,
+                 plant_inputs={**plant_all, **dict(plant_set)}, trajectory=traj,
+                 environment=env, te_bound=_bound_vector("--te-bound", te_bound, 4),
+                 current_bound=_bound_vector("--current-bound", current_bound, 3),
+                 te_connected=te_conn, current_connected=vc_conn)
 
 
 def _header(spec: SystemSpec, system: str | Path, setup: Setup,
@@ -217,6 +252,9 @@ def _analyse(setup: Setup, ac: ErrorDynamics, ly: Lyapunov, sim: Simulation) -> 
         run = run_columns(sim.result.data, setup.components, sim.recorder)
         signals = error_signals(run, setup)
         tail = tail_section(run.t, run.switch_times(), ac.decay_rate, setup.tail_start)
+        cert = _certified(setup, run, signals, tail, sim)
+        parts["certified"] = cert.report
+        failures += cert.failures
         chi = chi_section(run, setup, signals, tail)
         parts["chi"] = chi.to_json()
         gain = gain_section(ac)
@@ -239,6 +277,23 @@ def _analyse(setup: Setup, ac: ErrorDynamics, ly: Lyapunov, sim: Simulation) -> 
         return _Analysis(parts=kept, failures=failures, arrays={}, error=exc)
     return _Analysis(parts=parts, failures=failures,
                      arrays=_arrays(run, signals, chi, gain, bounds.envelope, lin, costs))
+
+
+def _certified(setup: Setup, run: RunColumns, signals: Signals, tail: Any,
+               sim: Simulation) -> Any:
+    """The certified section (:mod:`auvcosim.analysis.verify_certified`)."""
+    r = sim.result
+    tr = setup.trajectory
+    ref = Reference(radius=float(tr["radius"]), omega=float(tr["omega"]),
+                    x_center=float(tr["x_center"]), y_center=float(tr["y_center"]),
+                    depth=float(tr["depth"]), heading=float(tr["heading"]))
+    dist = disturbance_from(setup, setup.environment, setup.te_bound, setup.current_bound,
+                            setup.te_connected, setup.current_connected)
+    steps = {k: float(v) for k, v in r.steps.items()}
+    h = float(steps.get(setup.components.supervisor, r.base_step))
+    sat = any(float(setup.plant_inputs.get(f"T_max_{d}", 0.0)) > 0 for d in DOF)
+    return certified_section(setup, run, signals, tail, h=h, algorithm=r.algorithm,
+                             steps=steps, reference=ref, dist=dist, saturates=sat)
 
 
 def _arrays(run: RunColumns, signals: Signals, chi: Chi, gain: Gain, envelope: Envelope,
@@ -271,6 +326,8 @@ def run_verification(
     q_scale: float = 1.0,
     stop_time: float | None = None,
     tail_start: float | None = None,
+    te_bound: Any = None,
+    current_bound: Any = None,
 ) -> Verification:
     """Analyse and simulate; return a :class:`Verification` (nothing is written).
 
@@ -290,6 +347,11 @@ def run_verification(
     tail_start : float, optional
         Start of the tail on which ultimate bounds are tested (default: see
         :func:`auvcosim.analysis.verify_sections.tail_section`).
+    te_bound, current_bound : float, str or sequence, optional
+        Bounds for the certified section: ``|T_E - T_E0| <= te_bound`` per DOF (N; 1 or 4
+        values) and ``|v_c - mean| <= current_bound`` (m/s; 1 or 3 values). By default they are
+        read from the Environment's parameters (waves: the sum of the components' amplitudes;
+        current: :data:`~auvcosim.analysis.verify_certified.N_SIGMA` standard deviations).
 
     Raises
     ------
@@ -299,7 +361,7 @@ def run_verification(
     spec = load_system(system)
     try:
         return _run(spec, system, settings, parameter_sets, q_diag, q_scale, stop_time,
-                    tail_start)
+                    tail_start, te_bound, current_bound)
     finally:
         tmp = getattr(spec, "_tmp", None)  # an extracted .ssp archive
         if tmp is not None:
@@ -309,10 +371,12 @@ def run_verification(
 def _run(spec: SystemSpec, system: str | Path,
          settings: Iterable[str] | Mapping[str, Mapping[str, object]],
          parameter_sets: Mapping[str, str | Path] | None, q_diag: Any, q_scale: float,
-         stop_time: float | None, tail_start: float | None) -> Verification:
+         stop_time: float | None, tail_start: float | None, te_bound: Any = None,
+         current_bound: Any = None) -> Verification:
     """A_C and Lyapunov first; simulate only a Hurwitz A_C; then the data sections."""
     spec = apply_parameter_sets(spec, parameter_sets)
-    setup = _setup(spec, settings, q_diag, q_scale, stop_time, tail_start)
+    setup = _setup(spec, settings, q_diag, q_scale, stop_time, tail_start, te_bound,
+                   current_bound)
     ac = error_dynamics_section(setup.lambda1, setup.lambda2)
     ly = lyapunov_section(ac.A, setup.Q, setup.lambda1, setup.lambda2)
     report = {**_header(spec, system, setup, parameter_sets), "error_dynamics": ac.to_json(),
@@ -360,6 +424,8 @@ def verify(
     q_scale: float = 1.0,
     stop_time: float | None = None,
     tail_start: float | None = None,
+    te_bound: Any = None,
+    current_bound: Any = None,
     quiet: bool = False,
 ) -> int:
     """Run :func:`run_verification`, write the report and return the exit code (0 or 1).
@@ -370,7 +436,8 @@ def verify(
     """
     v = run_verification("ssp" if system is None else system, settings=settings,
                          parameter_sets=parameter_sets, q_diag=q_diag, q_scale=q_scale,
-                         stop_time=stop_time, tail_start=tail_start)
+                         stop_time=stop_time, tail_start=tail_start, te_bound=te_bound,
+                         current_bound=current_bound)
     j, h = write_report(v, output_dir)
     if v.failures:
         print(f"auvcosim verify: verification failed: {v.failures[0]}"

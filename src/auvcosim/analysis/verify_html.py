@@ -127,6 +127,52 @@ def _html_chi(r: Report, figs: Figures) -> Section:
     return "chi and its bound (eq. 23, 29)", body + figs.get("chi", "")
 
 
+def _html_certified(r: Report, figs: Figures) -> Section:
+    c = r["certified"]
+    title = "Certified bounds (a priori, the loop as simulated)"
+    body = rp.paragraph(c["definition"])
+    if c["status"] == "not covered":
+        body += rp.paragraph("Not covered by the certified statement: " + "; ".join(
+            c["reasons"]) + ".")
+        return title, body + _assumptions(c)
+    tg = c["targets_met"]
+    body += rp.table([[t["target"], t["limit"], t["measured"], rp.badge(t["met"], "met",
+                                                                         "not met")]
+                      for t in tg], header=["target", "limit", "measured", ""],
+                     caption="Targets (measured by this report)")
+    for st in c["statements"]:
+        body += f"<h3>{html.escape('Statement ' + st['name'])}</h3>"
+        if st["status"] != "certified":
+            body += ("<p>" + rp.badge(False, no="no certified bound") + " "
+                     + html.escape("; ".join(st["reasons"])) + "</p>")
+            continue
+        rows = [[e["quantity"], e["value"], e["ultimate"], e["simulated"], e["ratio"],
+                 rp.badge(e["held"], "held", "violated")] for e in st["entries"]]
+        cmp_ = st.get("compared_with") or "-"
+        body += rp.table(rows, header=["quantity", "bound on the tail", "ultimate (t -> inf)",
+                                       "simulated max", "bound / simulated", "on the tail"],
+                         caption=f"compared with {cmp_}; computed in {st['seconds']:.3g} s")
+        if st.get("grid"):
+            body += rp.paragraph(st["grid"]["note"] + ".")
+    x = c["cross_check"]
+    body += "<h3>Closed-form cross-check</h3>" + rp.paragraph(x["formula"] + ".")
+    body += rp.table([[d["dof"], d["e"], d["e_dot"]] for d in x["dofs"]]
+                     + [["||zeta||", x["zeta_norm"], ""]],
+                     header=["DOF", "|e| bound", "|e_dot| bound"],
+                     caption=f"simulated tail max ||zeta|| {rp.fmt(x['simulated'])}, ratio "
+                             f"{rp.fmt(x['ratio'])}")
+    body += rp.paragraph(
+        f"Bounds computed in {c['seconds']:.3g} s; the corners simulated in "
+        f"{c['corner_seconds']:.3g} s. Disturbance: {c['disturbance']['source']}.")
+    body += rp.paragraph(c["before_the_statement"])
+    return title, body + _assumptions(c)
+
+
+def _assumptions(c: Report) -> str:
+    return ("<p>Assumptions of every certified statement:</p><ul>"
+            + "".join(f"<li>{html.escape(a)}</li>" for a in c["assumptions"]) + "</ul>")
+
+
 def _html_bounds(r: Report, figs: Figures) -> Section:
     b = r["bounds"]
     tl = b["tail"]
@@ -154,7 +200,7 @@ def _html_bounds(r: Report, figs: Figures) -> Section:
     body += ("<p>" + rp.badge(ft["held"], "held", "violated") + " " + html.escape(
         f"{ft['statement']}: max ||zeta|| / envelope = {ft['max_ratio']:.4g} from "
         f"t1 = {ft['t1']:.4g} s.") + "</p>")
-    return ("Ultimate bounds vs the simulated ||zeta|| (eq. 28-30)",
+    return ("The paper's bounds: ultimate bounds vs the simulated ||zeta|| (eq. 28-30)",
             body + figs.get("zeta", ""))
 
 
@@ -216,6 +262,7 @@ def _html_scope(r: Report, figs: Figures) -> Section:
 
 #: The page's sections in order, each with the report key it needs (``None``: always shown).
 SECTIONS: tuple[tuple[str | None, Callable[[Report, Figures], Section]], ...] = (
+    ("certified", _html_certified),
     (None, _html_setup),
     (None, _html_error_dynamics),
     (None, _html_lyapunov),

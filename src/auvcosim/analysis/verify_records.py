@@ -81,6 +81,13 @@ class Setup:
         The supervisor's parameters (defaults with the settings applied).
     stop_time, tail_start : float or None
         As given (``None``: the SSD's stop time; the default tail rule).
+    plant_inputs, trajectory, environment : dict
+        The plant's parameters and unconnected inputs (``h_int``, ``vc_*``), the trajectory's
+        and the Environment's parameters (``None``: no Environment).
+    te_bound, current_bound : ndarray or None
+        ``--te-bound`` (4,) and ``--current-bound`` (3,), as given.
+    te_connected, current_connected : bool
+        Whether the plant's ``TE*`` / ``vc_*`` inputs are driven by another component.
     """
 
     components: Components
@@ -93,6 +100,13 @@ class Setup:
     supervisor: dict[str, Any]
     stop_time: float | None = None
     tail_start: float | None = None
+    plant_inputs: dict[str, Any] = field(default_factory=dict)
+    trajectory: dict[str, Any] = field(default_factory=dict)
+    environment: dict[str, Any] | None = None
+    te_bound: np.ndarray | None = None
+    current_bound: np.ndarray | None = None
+    te_connected: bool = False
+    current_connected: bool = False
 
     @property
     def phi(self) -> np.ndarray:
