@@ -920,25 +920,27 @@ def _windowed(out: DofBound, loop: DofLoop, g: Gains, P: Periodic,
         f = math.exp(-g.sigma * max(t, 0.0))
         return (Hamp[0] * f, Hamp[1] * f, Hamp[2] * f)
 
-    def history(which: str, j: int, lag0: float) -> float:
+    q = math.exp(-g.sigma * T)
+    S = 0.0  # S_j = sum_{i=1}^{j} q^(i-1) Z_{j-i}  (S_{j+1} = Z_j + q S_j)
+
+    def history(j: int, lag0: float) -> tuple[float, float, float]:
         # sum_{i >= 1} tail(lag0 + (i - 1) T) Z_{j-i}, Z_{<0} = W0 (a geometric series)
-        i = np.arange(1, j + 1)
-        decay = np.exp(-g.sigma * (lag0 + (i - 1) * T)) / g.sigma
-        zr = np.array(Zs[j - 1::-1]) if j >= 1 else np.zeros(0)
-        old = math.exp(-g.sigma * (lag0 + j * T)) / g.sigma * W0 * geo
-        return float(amps[which] * (decay @ zr + old))
+        base = math.exp(-g.sigma * lag0) / g.sigma * (S + q ** j * W0 * geo)
+        return (amps["e"] * base, amps["d"] * base, amps["dd"] * base)
 
     for j in range(levels):
         H = env((j + 1) * T - h)
-        eps = (history("e", j, T - h), history("d", j, T - h), history("dd", j, T - h))
+        eps = history(j, T - h)
         Z = Zs[-1]
         Zs.append(min([Z] + [_remainder_poly(loop, g, P, H, eps, split=s)(Z)
                              for s in SPLITS]))
+        S = Z + q * S
     Z = Zs[-1]
     r = t_span - levels * T
     H = env(t_span)
-    e_t = H[0] + P.Q[0] + g.G_e * Z + history("e", levels, r)
-    ed_t = H[1] + P.Q[1] + g.G_d * Z + history("d", levels, r)
+    hist = history(levels, r)
+    e_t = H[0] + P.Q[0] + g.G_e * Z + hist[0]
+    ed_t = H[1] + P.Q[1] + g.G_d * Z + hist[1]
     tail = (P.sup[0] + e_t, P.sup[1] + ed_t)
     return replace(out, tail=tail, remainder_e=(e_t, ed_t), refinement_levels=levels)
 
@@ -1018,15 +1020,19 @@ def dof_loops(M: np.ndarray, D: np.ndarray, Mh: np.ndarray, Dh: np.ndarray, lamb
 Start = tuple[np.ndarray, float, float]  # (z = [e (4), e_d (4)], theta = omega t_s, t_tail - t_s)
 
 
-def _certify_starts(lp: DofLoop, dof: str, i: int, starts: Sequence[Start]) -> DofBound:
+def _certify_starts(lp: DofLoop, dof: str, i: int, starts: Sequence[Start],
+                    latest_only: bool = False) -> DofBound:
     """One DOF from several starts of the statement: each start whose trapping condition holds
     gives a valid bound for ``t >= t_tail``, so their elementwise minimum is one (the periodic
-    part is computed once). Without starts: the ultimate bound only."""
+    part is computed once). Without starts: the ultimate bound only. ``latest_only``: the
+    latest start whose trapping condition holds (faster, for the box's grid)."""
     if not starts:
         return certify_dof(lp, dof, None, 0.0, None)
     first = None
-    results = []
-    for z, theta, span in starts:
+    results: list[DofBound] = []
+    for z, theta, span in (reversed(starts) if latest_only else starts):
+        if latest_only and results:
+            break
         b = certify_dof(lp, dof, (float(z[i]), float(z[4 + i])), theta, span,
                         periodic=None if first is None else first.periodic_data)
         if first is None and b.periodic_data is not None:
@@ -1075,7 +1081,7 @@ def box_statement(name: str, loops: Sequence[DofLoop], which: str,
             for dd in (dlo, dhi):
                 trial = replace(lp, Mh=float(m), Dh=float(dd)) if which == "candidate" \
                     else replace(lp, M=float(m), D=float(dd))
-                b = _certify_starts(trial, d, i, starts)
+                b = _certify_starts(trial, d, i, starts, latest_only=True)
                 if not b.certified:
                     best = b
                     break
@@ -1120,14 +1126,20 @@ def box_statement(name: str, loops: Sequence[DofLoop], which: str,
 
 def cross_check(loop: DofLoop, n_theta: int = 4096) -> tuple[float, float]:
     """The closed-form peak-to-peak check of one DOF: ``e = h_e * u_ref`` and
-    ``e_d = h_e * d/dt u_ref`` (continuous time), with the hold's effect on the held part
-    (``h sup|d/dt u_held|``) and on the feedback (``1/(1 - kappa)``) added, the remainder's
-    linear part ``2 |delta| V |e_d|`` and the disturbance bounds on top.
+    ``e_d = h_e * d/dt u_ref`` (continuous time, ``G_e`` the L1 norm of ``h_e``), then the
+    hold: the held part ``u_h`` differs from its continuous value within a step by
+    ``-u_h'(t_k) tau + O(tau^2)``: a held mean ``-u_h' h/2`` (through ``G_e``, and its rate
+    ``h/2 sup|u_h''|`` for ``e_d``) plus a zero-mean sawtooth whose integral is at most
+    ``h^2/8 sup|u_h'|`` (through ``G_d`` for ``e``, ``G_dd`` for ``e_d``); the held feedback
+    by small gain on the slow response (:func:`rate_gains`); the linear remainder
+    ``2 |delta| V |e_d|`` and the disturbance bounds on top.
 
     Returns ``(|e| bound, |e_d| bound)``; easy to audit by hand (sups of explicit trigonometric
     expressions on a grid of ``n_theta`` phases, with their Lipschitz margins)."""
     g = l1_gains(loop.a, loop.b)
     gam = _sampled_gains(g, loop.h)
+    rd, _ = rate_gains(g, loop.h)
+    fb = gam[0] / g.G_e  # 1 / (1 - kappa)
     th = np.arange(n_theta) * _TWO_PI / n_theta
     w = loop.omega
     A, B = loop.A, loop.B
@@ -1146,12 +1158,18 @@ def cross_check(loop: DofLoop, n_theta: int = 4096) -> tuple[float, float]:
     dth = _TWO_PI / n_theta
     su = float(np.max(np.abs(u))) + 0.5 * dth * Lu
     sud = float(np.max(np.abs(udot))) + 0.5 * dth * Lud
-    held_rate = k * abs(w) ** 3 * V + 2 * DhM * V * w * w * V  # sup |d/dt u_held|
-    hold = loop.h * held_rate
+    # the held part u_h = -k a_des - (Dh/M) f(v): sup of its first and second derivatives
+    U1 = k * w * w * V + 2 * DhM * V * aw * V
+    U2 = k * aw ** 3 * V + 4 * DhM * w * w * V * V
+    h = loop.h
+    hold_e = gam[0] * (0.5 * h * U1 + 0.5 * h * h * U2) + fb * g.G_d * h * h / 8 * U1
+    hold_d = rd * 0.5 * h * U2 + gam[1] * h * h * U2 + fb * g.G_dd * h * h / 8 * U1
     dist = 2 * DM * (V + abs(m)) * loop.current_bound + loop.te_bound / loop.M
-    kappa = 1.0 - g.G_e / gam[0]  # the feedback's hold: 1/(1 - kappa) on every term
-    e_b = (g.G_e * su) / (1 - kappa) + gam[0] * (hold + dist)
-    ed_b = (g.G_e * sud) / (1 - kappa) + gam[1] * (hold + dist)
+    # the held feedback on the slow response: c_h <= h (a sup|e_dd| + b sup|e_d|), solved with
+    # e_d = g_e * u_dot and e_dd = g_d * u_dot (rate_gains)
+    c_fb = loop.h * (g.a * g.G_d + g.b * g.G_e) * fb * sud
+    e_b = g.G_e * (su + c_fb) + hold_e + gam[0] * dist
+    ed_b = rd * sud + hold_d + gam[1] * dist
     lin = 2 * abs(loop.Dh - loop.D) / loop.M * V * ed_b
     return e_b + gam[0] * lin, ed_b + gam[1] * lin
 

@@ -447,7 +447,14 @@ def verify(
         held = [e for e in v.report["bounds"]["entries"] if e["valid"]]
         max_re = v.report["error_dynamics"]["max_real_part"]
         cond = v.report["lyapunov"]["condition_number"]
+        cert = v.report.get("certified", {})
+        s1 = (cert.get("statements") or [{}])[0]
+        note = ""
+        if s1.get("status") == "certified":
+            note = f"certified tail bound on ||zeta|| {s1['zeta_norm_tail']:.4g}; "
+        elif s1:
+            note = "no certified bound for the candidate in the loop; "
         print(f"auvcosim verify: A_C Hurwitz (max Re {max_re:.4g}), P > 0 (cond {cond:.4g}), "
-              f"{sum(bool(e['held']) for e in held)}/{len(held)} proven bounds held; wrote {h} "
-              f"and {j}")
+              f"{sum(bool(e['held']) for e in held)}/{len(held)} proven bounds held; {note}"
+              f"wrote {h} and {j}")
     return v.exit_code
