@@ -131,7 +131,8 @@ def test_periodic_response_matches_solve_ivp_to_its_stated_error(i, h):
     assert P.sup[0] <= 1.01 * np.abs(over[:, 0]).max()
 
 
-def test_simulate_fixed_agrees_with_the_native_engine(tmp_path):
+@pytest.mark.parametrize("current", [None, (0.5, 0.3, 0.1)])
+def test_simulate_fixed_agrees_with_the_native_engine(tmp_path, current):
     from auvcosim.simulation import simulate
 
     Mh = np.array([102.0, 113.0, 121.0, 25.0])
@@ -140,12 +141,16 @@ def test_simulate_fixed_agrees_with_the_native_engine(tmp_path):
     bank.write_text("M11,D11,M22,D22,M33,D33,M44,D44\n"
                     + ",".join(repr(float(v)) for pair in zip(Mh, Dh, strict=True) for v in pair)
                     + "\n")
+    extra = [] if current is None else [f"plant.vc_{d}={v}" for d, v in zip("xyz", current,
+                                                                          strict=True)]
     res = simulate(ROOT / "ssp", engine="native", stop_time=1.0,
-                   settings=[f"supervisor.bank_file={bank}", "supervisor.n_candidates=1"])
+                   settings=[f"supervisor.bank_file={bank}", "supervisor.n_candidates=1",
+                             *extra])
     d = res.data
     eta0 = np.array([1.0, 1.0, 0.5, 0.1])
     t, e, ed = cb.simulate_fixed(PLANT_M, PLANT_D, Mh, Dh, 25.0, 625.0, 1e-3, 1.0, REF, eta0,
-                                 np.zeros(4))
+                                 np.zeros(4), current=None if current is None
+                                 else np.array([*current, 0.0]))
     e_native = np.column_stack([d[f"trajectory.{x}_des"] - d[f"plant.{x}"]
                                 for x in ("x", "y", "z", "psi")])
     assert len(t) == len(d)

@@ -162,17 +162,22 @@ class Reference:
 @dataclass(frozen=True)
 class Disturbance:
     """Per DOF: the known constant ``T_E0``, the bound ``T_b`` on the rest, the known mean
-    current ``m`` and the bound ``c`` on its deviation (each (4,); 0 for yaw's current)."""
+    current ``m``, the bound ``c`` on its deviation and a Hoelder constant ``rho`` of the
+    deviation, ``|c~(t) - c~(s)| <= rho sqrt(|t - s|)`` (``inf``: none known) (each (4,); 0 for
+    yaw's current)."""
 
     te0: np.ndarray = field(default_factory=lambda: np.zeros(4))
     te_bound: np.ndarray = field(default_factory=lambda: np.zeros(4))
     current_mean: np.ndarray = field(default_factory=lambda: np.zeros(4))
     current_bound: np.ndarray = field(default_factory=lambda: np.zeros(4))
+    current_rate: np.ndarray = field(default_factory=lambda: np.full(4, math.inf))
     source: str = "none"
 
     def to_json(self) -> dict[str, Any]:
         return {"T_E0": self.te0, "T_E_bound": self.te_bound, "current_mean": self.current_mean,
-                "current_bound": self.current_bound, "source": self.source}
+                "current_bound": self.current_bound,
+                "current_holder": [None if not math.isfinite(x) else x
+                                   for x in self.current_rate], "source": self.source}
 
 
 @dataclass(frozen=True)
@@ -195,6 +200,7 @@ class DofLoop:
     te_bound: float = 0.0
     current_mean: float = 0.0
     current_bound: float = 0.0
+    current_rate: float = math.inf
 
     @property
     def k(self) -> float:
@@ -637,6 +643,46 @@ def _speed_grids(A: float, B: float, omega: float, m: float, n_theta: int, h: fl
     return vk, vt
 
 
+def _current_response(loop: DofLoop, g: Gains) -> tuple[float, float, float, float]:
+    """Bounds on the steady response ``(e, e_d, e_dd)`` to the current's deviation term
+    ``u_c = -(D/M) 2 |v_des - m| c~`` when ``c~`` is Hoelder (``rho``), and ``sup|u_c|``.
+
+    ``e`` by the L1 gain. For ``e_d = g_d * u_c`` (``int g_d = 0``) the deviation is frozen
+    at ``t``: ``c~(t)`` times the response to the Lipschitz shape ``-(D/M) 2 |v_des - m|``
+    (rate ``2 (D/M) |w| V``, through :func:`rate_gains`), plus ``int |g_d(r)| 2 (D/M) (V + m)
+    rho sqrt(r) dr <= amp_d Gamma(3/2) / sigma^(3/2) ...``; for ``e_dd`` (``int g_dd = 0``)
+    ``int |g_s(r)| |u_c(t - r) - u_c(t)| dr`` with the smooth kernel ``g_s`` of ``s^2/(.)``.
+    The hold's factor ``1/(1 - kappa)`` on the rough parts. ``(0, 0, 0, 0)`` without a current
+    deviation, ``None``-like ``inf`` without a Hoelder constant (then the caller bounds the
+    term in the remainder instead)."""
+    c, rho = loop.current_bound, loop.current_rate
+    DM, V, m, w = loop.D / loop.M, loop.speed, abs(loop.current_mean), abs(loop.omega)
+    sup_u = 2.0 * DM * (V + m) * c
+    if c == 0.0:
+        return 0.0, 0.0, 0.0, 0.0
+    if not math.isfinite(rho):
+        return math.inf, math.inf, math.inf, sup_u
+    ge, gd, gdd = _sampled_gains(g, loop.h)
+    fb = ge / g.G_e
+    rd, rdd = rate_gains(g, loop.h)
+    shape_rate = 2.0 * DM * w * V
+    rough = 2.0 * DM * (V + m) * rho * math.gamma(1.5) / g.sigma ** 1.5
+    drift = 2.0 * DM * w * V * c / g.sigma ** 2  # |v_des| changing under a bounded c~
+    e = ge * sup_u
+    ed = c * rd * shape_rate + fb * g.amp_d * rough
+    edd = c * rdd * shape_rate + fb * g.amp_dd * (rough + drift)
+    return e, min(ed, gd * sup_u), min(edd, gdd * sup_u), sup_u
+
+
+def _known(loop: DofLoop, g: Gains, P: Periodic) -> tuple[float, float, float]:
+    """The known parts' response bounds: ``q_P`` (``P.Q``) plus the current's deviation when it
+    is handled apart (:func:`_current_response`, finite)."""
+    C = _current_response(loop, g)
+    if not math.isfinite(C[0]):
+        return P.Q
+    return (P.Q[0] + C[0], P.Q[1] + C[1], P.Q[2] + C[2])
+
+
 def _known_linear_part(loop: DofLoop, grid: np.ndarray, thetas: np.ndarray, taus: np.ndarray,
                        sup: np.ndarray, L_theta: np.ndarray, d_theta: float,
                        d_tau: float) -> tuple[float, float, float]:
@@ -701,10 +747,13 @@ def _remainder_poly(loop: DofLoop, g: Gains, P: Periodic, H: tuple[float, float,
                   + DM * (abs(loop.omega) * V * loop.h + m))
     gamma = 2.0 * DM * (V + m)
     # e~ = e~_q (the response to q_P, bounded by P.Q) + the response to the rest of w
-    u0, u1 = H[1] + eps[1] + P.Q[1], g.G_d  # e~_d
-    v0, v1 = H[2] + eps[2] + P.Q[2], g.G_dd  # e~_dd
+    K = _known(loop, g, P)
+    u0, u1 = H[1] + eps[1] + K[1], g.G_d  # e~_d
+    v0, v1 = H[2] + eps[2] + K[2], g.G_dd  # e~_dd
     Pd, Pdd = P.sup[1], P.sup[2]
-    const = 2.0 * DM * (V + m) * c + loop.te_bound / loop.M
+    # the current's deviation term: apart (in K) when it is Hoelder, else bounded here
+    apart = c > 0 and math.isfinite(loop.current_rate)
+    const = (0.0 if apart else 2.0 * DM * (V + m) * c) + loop.te_bound / loop.M
     # linear terms: beta e~_d + gamma h e~_dd + h (a e~_dd + b e~_d)
     lin0 = beta * u0 + gamma * loop.h * v0 + loop.h * (g.a * v0 + g.b * u0)
     lin1 = beta * u1 + gamma * loop.h * v1 + loop.h * (g.a * v1 + g.b * u1)
@@ -758,7 +807,7 @@ def _smallest_root(F: _Poly) -> tuple[float, float] | None:
         if nxt <= W * (1.0 + 1e-15):
             break
         W = nxt
-    W = max(W, root) * (1.0 + 1e-12) + 1e-300
+    W = max(W, root) * (1.0 + 1e-12)
     if not F(W) <= W or not W < big:
         return None
     return W, big
@@ -839,14 +888,15 @@ def certify_dof(loop: DofLoop, dof: str, z_start: tuple[float, float] | None,
             raise NoBound("no small-gain fixed point (F(W) = W has no real root even without "
                           "a transient)")
         W_ult = ult[0]
+        K = _known(loop, g, P)
         out = DofBound(dof=dof, status="certified", gains=g, periodic_data=P,
-                       ultimate=(P.sup[0] + P.Q[0] + g.G_e * W_ult,
-                                 P.sup[1] + P.Q[1] + g.G_d * W_ult),
+                       ultimate=(P.sup[0] + K[0] + g.G_e * W_ult,
+                                 P.sup[1] + K[1] + g.G_d * W_ult),
                        periodic=(float(P.sup[0]), float(P.sup[1]), float(P.sup[2])),
                        W_ultimate=W_ult)
         if z_start is None:
             return replace(out, tail=out.ultimate,
-                           remainder_e=(P.Q[0] + g.G_e * W_ult, P.Q[1] + g.G_d * W_ult))
+                           remainder_e=(K[0] + g.G_e * W_ult, K[1] + g.G_d * W_ult))
         # the transient: z~(t_s) = z(t_s) - z_P(t_s)
         zp = P.value_at(theta_start)
         h0 = homogeneous_amplitudes(g, z_start[0] - zp[0], z_start[1] - zp[1])
@@ -856,8 +906,9 @@ def certify_dof(loop: DofLoop, dof: str, z_start: tuple[float, float] | None,
         # the response to q_P switched on at t_s: the boundary term of e_d = g_e * d/dt q_P
         # (and of e_dd = g_d * d/dt q_P), through the hold's factor
         kap = 1.0 - g.G_e / _sampled_gains(g, loop.h)[0]
-        Hamp = (Hamp[0], Hamp[1] + g.amp_e * P.q_sup / (1 - kap),
-                Hamp[2] + g.amp_d * P.q_sup / (1 - kap))
+        su_c = _current_response(loop, g)[3] if math.isfinite(loop.current_rate) else 0.0
+        Hamp = (Hamp[0], Hamp[1] + g.amp_e * (P.q_sup + su_c) / (1 - kap),
+                Hamp[2] + g.amp_d * (P.q_sup + su_c) / (1 - kap))
         trap = _fixed_point(loop, g, P, Hamp)
         if trap is None:
             raise NoBound("the trapping condition fails from the state at the start of the "
@@ -867,7 +918,7 @@ def certify_dof(loop: DofLoop, dof: str, z_start: tuple[float, float] | None,
         out = replace(out, W_trapped=W0, W_large_root=big)
         if t_span is None:
             return replace(out, tail=out.ultimate,
-                           remainder_e=(P.Q[0] + g.G_e * W_ult, P.Q[1] + g.G_d * W_ult))
+                           remainder_e=(K[0] + g.G_e * W_ult, K[1] + g.G_d * W_ult))
         return _tail_refinement(out, loop, g, P, Hamp, W0, t_span)
     except NoBound as exc:
         return DofBound(dof=dof, status="no certified bound", reason=str(exc))
@@ -939,8 +990,9 @@ def _windowed(out: DofBound, loop: DofLoop, g: Gains, P: Periodic,
     r = t_span - levels * T
     H = env(t_span)
     hist = history(levels, r)
-    e_t = H[0] + P.Q[0] + g.G_e * Z + hist[0]
-    ed_t = H[1] + P.Q[1] + g.G_d * Z + hist[1]
+    K = _known(loop, g, P)
+    e_t = H[0] + K[0] + g.G_e * Z + hist[0]
+    ed_t = H[1] + K[1] + g.G_d * Z + hist[1]
     tail = (P.sup[0] + e_t, P.sup[1] + ed_t)
     return replace(out, tail=tail, remainder_e=(e_t, ed_t), refinement_levels=levels)
 
@@ -1014,7 +1066,8 @@ def dof_loops(M: np.ndarray, D: np.ndarray, Mh: np.ndarray, Dh: np.ndarray, lamb
                     lambda1=lambda1, lambda2=lambda2, h=h, A=float(AB[i, 0]),
                     B=float(AB[i, 1]), omega=ref.omega, te0=float(dist.te0[i]),
                     te_bound=float(dist.te_bound[i]), current_mean=float(dist.current_mean[i]),
-                    current_bound=float(dist.current_bound[i])) for i in range(4)]
+                    current_bound=float(dist.current_bound[i]),
+                    current_rate=float(dist.current_rate[i])) for i in range(4)]
 
 
 Start = tuple[np.ndarray, float, float]  # (z = [e (4), e_d (4)], theta = omega t_s, t_tail - t_s)
@@ -1180,19 +1233,23 @@ def cross_check(loop: DofLoop, n_theta: int = 4096) -> tuple[float, float]:
 def simulate_fixed(M: np.ndarray, D: np.ndarray, Mh: np.ndarray, Dh: np.ndarray,
                    lambda1: float, lambda2: float, h: float, stop_time: float, ref: Reference,
                    eta0: np.ndarray, eta_d0: np.ndarray, n_int: int = 1,
-                   te: np.ndarray | None = None, record_from: float = 0.0, start: int = 0
+                   te: np.ndarray | None = None, record_from: float = 0.0, start: int = 0,
+                   current: np.ndarray | None = None
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The loop with one fixed candidate per row, for a batch of rows (``M, D, Mh, Dh`` of
     shape (B, 4)): the computed torque at each ``t_k = k h`` held over the step, the plant
     integrated with ``n_int`` RK4 steps per communication step (the plant core's scheme).
 
-    The run starts at ``t = start h`` from ``(eta0, eta_d0)``. Returns ``(t, e, e_d)`` for
+    The run starts at ``t = start h`` from ``(eta0, eta_d0)``; ``te`` (4,) is a constant
+    disturbance, ``current`` (4,) a constant current (the damping acts on ``eta_d - current``,
+    the plant core's ``|v - c| (v - c)``). Returns ``(t, e, e_d)`` for
     ``t >= record_from`` (``e``, ``e_d`` of shape (N, B, 4))."""
     M, D, Mh, Dh = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (M, D, Mh, Dh))
     nb = M.shape[0]
     eta = np.broadcast_to(np.asarray(eta0, dtype=float), (nb, 4)).copy()
     vel = np.broadcast_to(np.asarray(eta_d0, dtype=float), (nb, 4)).copy()
     te_ = np.zeros(4) if te is None else np.asarray(te, dtype=float)
+    vc = np.zeros(4) if current is None else np.asarray(current, dtype=float)
     n_steps = int(round(stop_time / h))
     k0 = int(math.ceil(record_from / h - 1e-9))
     ts, es, eds = [], [], []
@@ -1218,13 +1275,17 @@ def simulate_fixed(M: np.ndarray, D: np.ndarray, Mh: np.ndarray, Dh: np.ndarray,
         fm = (T + te_) / M
         p, v = eta, vel
         for _ in range(n_int):
-            a1 = fm - dm * np.abs(v) * v
+            r1 = v - vc
+            a1 = fm - dm * np.abs(r1) * r1
             v2 = v + h2 * a1
-            a2 = fm - dm * np.abs(v2) * v2
+            r2 = v2 - vc
+            a2 = fm - dm * np.abs(r2) * r2
             v3 = v + h2 * a2
-            a3 = fm - dm * np.abs(v3) * v3
+            r3 = v3 - vc
+            a3 = fm - dm * np.abs(r3) * r3
             v4 = v + hi * a3
-            a4 = fm - dm * np.abs(v4) * v4
+            r4 = v4 - vc
+            a4 = fm - dm * np.abs(r4) * r4
             p = p + h6 * (v + 2.0 * (v2 + v3) + v4)
             v = v + h6 * (a1 + 2.0 * (a2 + a3) + a4)
         eta, vel = p, v

@@ -292,8 +292,16 @@ def _certified(setup: Setup, run: RunColumns, signals: Signals, tail: Any,
     steps = {k: float(v) for k, v in r.steps.items()}
     h = float(steps.get(setup.components.supervisor, r.base_step))
     sat = any(float(setup.plant_inputs.get(f"T_max_{d}", 0.0)) > 0 for d in DOF)
+    env = [n for n in r.data.dtype.names if n.endswith(".vc_x") and not n.startswith(
+        setup.components.plant + ".")]
+    current = None
+    if env and setup.current_connected:
+        comp = env[0].rsplit(".", 1)[0]
+        current = np.column_stack([np.asarray(r.data[f"{comp}.vc_{d}"], dtype=float)
+                                   for d in ("x", "y", "z")])
     return certified_section(setup, run, signals, tail, h=h, algorithm=r.algorithm,
-                             steps=steps, reference=ref, dist=dist, saturates=sat)
+                             steps=steps, reference=ref, dist=dist, saturates=sat,
+                             current=current)
 
 
 def _arrays(run: RunColumns, signals: Signals, chi: Chi, gain: Gain, envelope: Envelope,

@@ -24,13 +24,23 @@ from . import certified as cb
 from .verify_records import RunColumns, Setup
 from .verify_sections import Signals, Tail
 
-__all__ = ["TARGETS", "Certified", "certified_section", "N_SIGMA", "disturbance_from"]
+__all__ = ["TARGETS", "Certified", "certified_section", "N_SIGMA", "N_HOLDER",
+           "disturbance_from", "current_check"]
 
 #: The current's deviation bound, in standard deviations of the Gauss-Markov current.
 N_SIGMA = 4.0
+#: The current's Hoelder constant ``rho = N_HOLDER sigma sqrt(2 / tau)``: increments over a lag
+#: ``d`` have the standard deviation ``sigma sqrt(2 d / tau)`` (for ``d << tau``), and the
+#: largest ratio over a 20 s run sampled at 1 ms stays near ``sqrt(2 ln(T/h))`` = 4.5 (Levy's
+#: modulus of continuity): 6 leaves a margin. The report checks both on the run's current.
+N_HOLDER = 6.0
 #: The targets the report measures itself against (issue: certified bounds that are tight).
 TARGETS = {"statement_1_zeta": 1.1, "statement_1_dof_xy": 1.3, "statements_2_3_zeta": 1.1,
            "cross_check_zeta": 2.0, "seconds": 2.0}
+#: The simulations' floor [m, m/s]: a position of 10 m moves by ``h e_d`` per step, which rounds
+#: away below ulp(10) / 2, so a simulated error below this is rounding, not dynamics (a bound
+#: below it is compared with the floor and no ratio is given).
+FLOOR = 1e-11
 #: Starts of the statement tried after the last switch [s after it; the first is the sample
 #: after the switch's, where the new candidate's force acts for sure] (each one whose trapping
 #: condition holds gives a valid bound; the report keeps their minimum).
@@ -48,12 +58,17 @@ def disturbance_from(setup: Setup, environment: dict[str, Any] | None,
     teb = np.zeros(4)
     mean = np.zeros(4)
     cbnd = np.zeros(4)
+    rate = np.full(4, math.inf)
     src = []
     plant_vc = setup.plant_inputs
     if environment is not None and current_connected:
         mean[:3] = [float(environment[f"vc_{d}_mean"]) for d in ("x", "y", "z")]
-        cbnd[:3] = N_SIGMA * float(environment["current_sigma"])
-        src.append(f"current: mean from the Environment, deviation <= {N_SIGMA:g} sigma")
+        sigma, tau = float(environment["current_sigma"]), float(environment["current_tau"])
+        cbnd[:3] = N_SIGMA * sigma
+        if sigma > 0:
+            rate[:3] = N_HOLDER * sigma * math.sqrt(2.0 / tau)
+        src.append(f"current: mean from the Environment, deviation <= {N_SIGMA:g} sigma, "
+                   f"|c(t) - c(s)| <= {N_HOLDER:g} sigma sqrt(2 |t - s| / tau)")
     elif not current_connected:
         mean[:3] = [float(plant_vc.get(f"vc_{d}", 0.0)) for d in ("x", "y", "z")]
     if environment is not None and te_connected and float(environment["Hs"]) > 0:
@@ -75,7 +90,27 @@ def disturbance_from(setup: Setup, environment: dict[str, Any] | None,
         cbnd[:3] = np.maximum(cbnd[:3], current_bound)
         src.append("current: --current-bound")
     return cb.Disturbance(te0=te0, te_bound=teb, current_mean=mean, current_bound=cbnd,
-                          source="; ".join(src) or "none (calm water)")
+                          current_rate=rate, source="; ".join(src) or "none (calm water)")
+
+
+def current_check(vc: np.ndarray, h: float, dist: cb.Disturbance) -> dict[str, Any]:
+    """The run's current against the assumptions (an a-posteriori check of an assumption, not an
+    input of the bound): its largest deviation from the mean, and its largest
+    ``|c(t + d) - c(t)| / sqrt(d)`` over lags ``d = 2^j h`` up to about 1 s."""
+    dev = vc - dist.current_mean[:3]
+    out: dict[str, Any] = {"max_deviation": np.abs(dev).max(axis=0),
+                           "bound": dist.current_bound[:3]}
+    ratios = np.zeros(3)
+    lag = 1
+    while lag < len(vc) and lag * h <= 1.0:
+        d = np.abs(vc[lag:] - vc[:-lag]).max(axis=0) / math.sqrt(lag * h)
+        ratios = np.maximum(ratios, d)
+        lag *= 2
+    out["max_holder_ratio"] = ratios
+    out["holder"] = dist.current_rate[:3]
+    out["held"] = bool(np.all(out["max_deviation"] <= out["bound"] + 1e-15)
+                       and np.all(ratios <= dist.current_rate[:3]))
+    return out
 
 
 @dataclass(frozen=True)
@@ -103,7 +138,8 @@ def _entries(st: cb.Statement, sim_e: np.ndarray | None, sim_ed: np.ndarray | No
         ratio: float | None = None
         held: bool | None = None
         if val is not None and sim is not None:
-            ratio, held = _ratio(val, sim), bool(sim <= val * (1 + tol) + tol)
+            held = bool(sim <= val * (1 + tol) + FLOOR)
+            ratio = _ratio(val, sim) if sim > FLOOR else None
         return {"quantity": quantity, "dof": dof, "value": val, "ultimate": ult,
                 "simulated": sim, "ratio": ratio, "held": held}
 
@@ -148,7 +184,8 @@ def _starts(run: RunColumns, signals: Signals, tail: Tail, omega: float,
 def certified_section(setup: Setup, run: RunColumns, signals: Signals, tail: Tail, *,
                       h: float, algorithm: str, steps: dict[str, float],
                       reference: cb.Reference, dist: cb.Disturbance,
-                      saturates: bool, corners: bool = True) -> Certified:
+                      saturates: bool, corners: bool = True,
+                      current: np.ndarray | None = None) -> Certified:
     """Certify statements 1-3 and the cross-check; compare with the run and the corners."""
     M, D = vector(setup.plant, "M"), vector(setup.plant, "D")
     phi = run.phi_hat[-1]
@@ -170,7 +207,9 @@ def certified_section(setup: Setup, run: RunColumns, signals: Signals, tail: Tai
             "the paper's bounds section, and the error then is the transient from the initial "
             "state under the candidates in turn."),
         "assumptions": list(cb.ASSUMPTIONS),
-        "disturbance": dist.to_json(),
+        "disturbance": {**dist.to_json(), **(
+            {"run_current_check": current_check(current, h, dist)}
+            if current is not None and len(current) > 1 else {})},
         "h": h, "algorithm": algorithm, "steps": steps,
         "candidate": {p: float(v) for p, v in zip(PARAMETER_ORDER, phi, strict=True)},
         "targets": TARGETS,
@@ -221,8 +260,10 @@ def certified_section(setup: Setup, run: RunColumns, signals: Signals, tail: Tai
                                      reference, dist)
             corner_seconds += time.perf_counter() - tc
             ent = _entries(st, *_tail_max(ce, ced), tol)
+            mean = (" with the mean current (not its deviation)"
+                    if np.any(dist.current_mean) else "")
             js.update({"compared_with": f"the box's corners simulated from the run's state at "
-                                        f"t = {run.t[k]:.4g} s", "corners": rows,
+                                        f"t = {run.t[k]:.4g} s{mean}", "corners": rows,
                        "entries": ent})
         else:
             js.update({"compared_with": None, "entries": []})
@@ -276,7 +317,8 @@ def _corners(setup: Setup, M: np.ndarray, D: np.ndarray, Mh: np.ndarray, Dh: np.
     te = dist.te0
     _, e, ed = cb.simulate_fixed(*args, setup.lambda1, setup.lambda2, h, t_end, reference,
                                  run.eta[k], run.eta_d[k], n_int=n_int, te=te,
-                                 record_from=tail.t_tail, start=k)
+                                 record_from=tail.t_tail, start=k,
+                                 current=dist.current_mean)
     for j, r in enumerate(rows):
         r["zeta_norm"] = float(np.sqrt(np.sum(e[:, j] ** 2 + ed[:, j] ** 2, axis=1)).max())
     return e, ed, rows

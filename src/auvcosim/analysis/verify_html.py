@@ -164,6 +164,16 @@ def _html_certified(r: Report, figs: Figures) -> Section:
     body += rp.paragraph(
         f"Bounds computed in {c['seconds']:.3g} s; the corners simulated in "
         f"{c['corner_seconds']:.3g} s. Disturbance: {c['disturbance']['source']}.")
+    chk = c["disturbance"].get("run_current_check")
+    if chk:
+        body += "<p>" + rp.badge(chk["held"], "assumption held on the run",
+                                 "assumption violated on the run") + " " + html.escape(
+            "The run's current (a check of the assumption, not an input of the bound): largest "
+            "deviation from the mean " + ", ".join(rp.fmt(x) for x in chk["max_deviation"])
+            + " m/s (bound " + ", ".join(rp.fmt(x) for x in chk["bound"]) + "); largest "
+            "|c(t + d) - c(t)| / sqrt(d) over lags d = 2^j h up to 1 s "
+            + ", ".join(rp.fmt(x) for x in chk["max_holder_ratio"]) + " (Hoelder constant "
+            + ", ".join(rp.fmt(x) for x in chk["holder"]) + ").") + "</p>"
     body += rp.paragraph(c["before_the_statement"])
     return title, body + _assumptions(c)
 
