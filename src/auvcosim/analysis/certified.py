@@ -119,7 +119,9 @@ ASSUMPTIONS = (
     "switch): the statement says nothing about the switching phase before it.",
     "The disturbance is T_E = T_E0 + T_E~ with T_E0 known and constant and |T_E~_i| <= T_b,i for "
     "all t; the current is v_c = m + c~ with the mean m known and constant and |c~_i| <= c_i for "
-    "all t (for the Gauss-Markov current c = n_sigma * sigma: a probabilistic assumption).",
+    "all t, and, when known, |c~_i(t) - c~_i(s)| <= rho_i sqrt(|t - s|) (for the Gauss-Markov "
+    "current c = 4 sigma and rho = 6 sigma sqrt(2 / tau): probabilistic assumptions, which the "
+    "report checks on the run's current).",
     "The error dynamics s^2 + k L1 s + k L2 are underdamped (k L1^2 < 4 L2) and the sampled loop "
     "Phi(h) is Schur stable.",
 )
