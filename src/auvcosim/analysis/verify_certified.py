@@ -279,8 +279,10 @@ def certified_section(setup: Setup, run: RunColumns, signals: Signals, tail: Tai
     cross: dict[str, Any] = {"formula": (
         "continuous time: |e| <= G_e sup|u_ref|, |e_d| <= G_e sup|d/dt u_ref| (e = h_e * u_ref, "
         "e_d = h_e * d/dt u_ref), with u_ref = (1 - k) a_des - (Dh/M) f(v_des) + (D/M) "
-        "f(v_des - m) - T_E0/M; plus the hold (h sup|d/dt u_held| and the factor 1/(1 - "
-        "kappa)), the linear remainder 2 |delta| V |e_d| and the disturbance bounds"),
+        "f(v_des - m) - T_E0/M; plus the hold of u_held (a held mean h/2 sup|d/dt u_held| and a "
+        "zero-mean sawtooth), the held feedback by small gain, the linear remainder "
+        "2 |delta| V |e_d| and the disturbance bounds; not a certificate of the sampled loop's "
+        "nonlinear remainder"),
         "dofs": xrows, "zeta_norm": xz, "simulated": sz,
         "ratio": None if sz is None else _ratio(xz, sz),
         "held": None if sz is None else bool(sz <= xz * (1 + tol))}

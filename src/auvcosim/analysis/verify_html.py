@@ -144,10 +144,11 @@ def _html_certified(r: Report, figs: Figures) -> Section:
         body += f"<h3>{html.escape('Statement ' + st['name'])}</h3>"
         if st["status"] != "certified":
             body += ("<p>" + rp.badge(False, no="no certified bound") + " "
-                     + html.escape("; ".join(st["reasons"])) + "</p>")
-            continue
-        rows = [[e["quantity"], e["value"], e["ultimate"], e["simulated"], e["ratio"],
-                 rp.badge(e["held"], "held", "violated")] for e in st["entries"]]
+                     + html.escape("; ".join(st["reasons"]) + " (the DOFs that are certified "
+                                   "are in the table; ||zeta|| is not)") + "</p>")
+        rows = [[e["quantity"], "no certified bound" if e["value"] is None else e["value"],
+                 e["ultimate"], e["simulated"], e["ratio"],
+                 rp.badge(e["held"], "held", "violated", unknown="-")] for e in st["entries"]]
         cmp_ = st.get("compared_with") or "-"
         body += rp.table(rows, header=["quantity", "bound on the tail", "ultimate (t -> inf)",
                                        "simulated max", "bound / simulated", "on the tail"],
