@@ -75,6 +75,7 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import AuvcosimError
 from ..model.variables import DOF
 
 __all__ = [
@@ -129,8 +130,9 @@ ASSUMPTIONS = (
 _TWO_PI = 2.0 * math.pi
 
 
-class NoBound(Exception):
-    """The statement cannot be certified (the reason is the message)."""
+class NoBound(AuvcosimError, ValueError):
+    """The statement cannot be certified (the reason is the message; caught inside this module
+    and reported as "no certified bound")."""
 
 
 # ----------------------------------------------------------------------------- inputs
