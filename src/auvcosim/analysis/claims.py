@@ -23,6 +23,11 @@ def verdict(ok: bool | None) -> str:
     return "not evaluated" if ok is None else ("holds" if ok else "does not hold")
 
 
+def _mm(dof: str, v: float) -> str:
+    """An rms error in mm (mrad for yaw), to three significant figures."""
+    return f"{1e3 * v:.3g} {'mrad' if dof == 'psi' else 'mm'}"
+
+
 def convergence(t: np.ndarray, e: np.ndarray, tail_mask: np.ndarray) -> dict:
     """Absolute convergence in 7 s: the tracking error ``e`` (n, 4) stays below 1 mm from some
     t <= 7 s on. Settle times to 0.1 m and 1 cm and the tail RMS are reported beside it."""
@@ -35,13 +40,16 @@ def convergence(t: np.ndarray, e: np.ndarray, tail_mask: np.ndarray) -> dict:
     def s(v):
         return "never (within the run)" if v is None else f"{v:.3g} s"
 
+    tt = np.asarray(t)[np.asarray(tail_mask)]
+    window = f"[{tt[0]:.3g}, {tt[-1]:.3g}] s" if tt.size else "an empty window"
     return {
         "key": "convergence_time",
         "claim": "absolute convergence of the tracking error in 7 s (section 5)",
         "paper": f"{PAPER_CONVERGENCE_TIME:g} s",
         "measured": (f"||eta_des - eta|| stays below 0.1 m from {s(st[0.1])}, below 1 cm from "
-                     f"{s(st[0.01])}, below 1 mm from {s(one_mm)}; tail RMS per DOF "
-                     + ", ".join(f"{d} {v:.3g}" for d, v in zip(DOF, rms, strict=True))),
+                     f"{s(st[0.01])}, below 1 mm from {s(one_mm)}; rms error over "
+                     f"{window} per DOF "
+                     + ", ".join(f"{d} {_mm(d, v)}" for d, v in zip(DOF, rms, strict=True))),
         "criterion": "holds if the error stays below 1 mm from some t <= 7 s on",
         "settle_time_0_1m": st[0.1], "settle_time_1cm": st[0.01], "settle_time_1mm": one_mm,
         "tail_rms": rms,

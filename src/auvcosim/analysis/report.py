@@ -31,6 +31,7 @@ import numpy as np
 from ..files import write_atomic
 
 __all__ = [
+    "PALETTE",
     "new_figure",
     "figure_to_data_uri",
     "figure",
@@ -41,16 +42,43 @@ __all__ = [
     "paragraph",
     "pre",
     "badge",
+    "summary_box",
+    "scroll",
     "html_page",
 ]
+
+#: Okabe and Ito's colour-blind-safe palette (black first; the default colour cycle of every
+#: report figure): black, orange, sky blue, bluish green, yellow, blue, vermillion, purple.
+PALETTE: tuple[str, ...] = ("#000000", "#E69F00", "#56B4E9", "#009E73", "#F0E442", "#0072B2",
+                            "#D55E00", "#CC79A7")
+_FIGURE_CLASS = None
+
+
+def _figure_class():
+    """A ``Figure`` whose axes use :data:`PALETTE` (skipping black, kept for references) and
+    readable ticks, whichever way they are made (``add_subplot``, ``subplots``)."""
+    global _FIGURE_CLASS
+    if _FIGURE_CLASS is None:
+        from matplotlib.figure import Figure
+
+        class ReportFigure(Figure):
+            def add_subplot(self, *args, **kwargs):
+                ax = super().add_subplot(*args, **kwargs)
+                ax.set_prop_cycle(color=PALETTE[1:] + PALETTE[:1])
+                ax.tick_params(labelsize=9)
+                ax.grid(True, color="0.9", lw=0.6)
+                ax.set_axisbelow(True)
+                return ax
+
+        _FIGURE_CLASS = ReportFigure
+    return _FIGURE_CLASS
 
 
 def new_figure(width: float = 8.0, height: float = 4.5):
     """A ``matplotlib.figure.Figure`` on the Agg canvas (no pyplot, no GUI backend)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(width, height), layout="constrained")
+    fig = _figure_class()(figsize=(width, height), layout="constrained")
     FigureCanvasAgg(fig)
     return fig
 
@@ -78,8 +106,28 @@ def figure(fig, caption: str = "", alt: str | None = None, dpi: int = 100, save_
     return f'<figure><img src="{uri}" alt="{alt}">{cap}</figure>\n'
 
 
-def fmt(value, digits: int = 4) -> str:
-    """A cell value as text: floats to ``digits`` significant digits, complex as ``a+bj``."""
+def _is_number(value) -> bool:
+    return (isinstance(value, (int, float, np.integer, np.floating))
+            and not isinstance(value, (bool, np.bool_)))
+
+
+def _fixed(v: float, digits: int) -> str:
+    """``digits`` significant figures in fixed notation (integers above that are rounded to a
+    whole number, never written with an exponent)."""
+    exponent = math.floor(math.log10(abs(v)))
+    decimals = max(digits - 1 - exponent, 0)
+    text = f"{v:.{decimals}f}"
+    if float(text) != 0 and math.floor(math.log10(abs(float(text)))) > exponent and decimals:
+        text = f"{v:.{decimals - 1}f}"  # 9.9996 rounds up to 10.00: keep four figures
+    return text
+
+
+def fmt(value, digits: int = 4, style: str | None = None) -> str:
+    """A cell value as text: floats to ``digits`` significant figures, complex as ``a+bj``.
+
+    ``style`` is ``"fixed"`` or ``"sci"`` to force one notation (a table column uses one
+    for all its cells); by default fixed for magnitudes in [1e-3, 1e6), scientific outside.
+    """
     if value is None:
         return "-"
     if isinstance(value, (bool, np.bool_)):
@@ -89,7 +137,7 @@ def fmt(value, digits: int = 4) -> str:
     if isinstance(value, (complex, np.complexfloating)):
         z = complex(value)
         sign = "+" if z.imag >= 0 else "-"
-        return f"{fmt(z.real, digits)} {sign} {fmt(abs(z.imag), digits)}j"
+        return f"{fmt(z.real, digits, style)} {sign} {fmt(abs(z.imag), digits, style)}j"
     if isinstance(value, (float, np.floating)):
         v = float(value)
         if math.isnan(v):
@@ -98,16 +146,28 @@ def fmt(value, digits: int = 4) -> str:
             return "inf" if v > 0 else "-inf"
         if v == 0:
             return "0"
-        if 1e-3 <= abs(v) < 1e5:
-            return f"{v:.{digits}g}"
+        if style is None:
+            style = "fixed" if 1e-3 <= abs(v) < 1e6 else "sci"
+        if style == "fixed":
+            return _fixed(v, digits)
         return f"{v:.{max(digits - 1, 1)}e}"
     return str(value)
 
 
-def _cell(value, digits: int) -> str:
+def column_style(values: Iterable) -> str | None:
+    """The notation of a column of numbers: ``"sci"`` if any magnitude lies outside
+    [1e-3, 1e6), else ``"fixed"``; None for a column with no float."""
+    floats = [abs(float(v)) for v in values if isinstance(v, (float, np.floating))
+              and math.isfinite(float(v)) and v != 0]
+    if not floats:
+        return None
+    return "fixed" if all(1e-3 <= v < 1e6 for v in floats) else "sci"
+
+
+def _cell(value, digits: int, style: str | None = None) -> str:
     if isinstance(value, Raw):
         return str(value)
-    return html.escape(fmt(value, digits))
+    return html.escape(fmt(value, digits, style))
 
 
 class Raw(str):
@@ -115,20 +175,51 @@ class Raw(str):
 
 
 def table(rows: Iterable[Sequence], header: Sequence[str] | None = None,
-          caption: str | None = None, digits: int = 4) -> str:
+          caption: str | None = None, digits: int = 4, uniform: bool = False,
+          row_header: bool = False) -> str:
     """An HTML table; cells are formatted with :func:`fmt` and escaped (wrap in ``Raw`` to
-    insert HTML)."""
-    out = ["<table>"]
+    insert HTML).
+
+    Each column of numbers gets one notation (:func:`column_style`; ``uniform``: one for the
+    whole table) and is right-aligned; text is left-aligned. ``row_header``: the first cell
+    of each row is its label (a ``<th>``). The table scrolls inside its own box, so a wide one
+    never widens the page.
+    """
+    rows = [list(r) for r in rows]
+    width = max((len(r) for r in rows), default=0)
+    columns = [[r[j] for r in rows if j < len(r)] for j in range(width)]
+    styles = [column_style(c) for c in columns]
+    if uniform:
+        style = column_style(v for c in columns for v in c)
+        styles = [style] * width
+    numeric = [bool(c) and all(_is_number(v) or v is None for v in c)
+               and any(_is_number(v) for v in c) for c in columns]
+    out = ['<div class="scroll"><table>']
     if caption:
         out.append(f"<caption>{html.escape(caption)}</caption>")
-    if header:
-        out.append("<thead><tr>" + "".join(f"<th>{html.escape(str(h))}</th>" for h in header)
-                   + "</tr></thead>")
+    if header and any(str(h) for h in header):
+        num = ' class="num"'
+        out.append("<thead><tr>" + "".join(
+            f"<th{num if j < width and numeric[j] else ''}>{html.escape(str(h))}</th>"
+            for j, h in enumerate(header)) + "</tr></thead>")
     out.append("<tbody>")
     for row in rows:
-        out.append("<tr>" + "".join(f"<td>{_cell(c, digits)}</td>" for c in row) + "</tr>")
-    out.append("</tbody></table>\n")
+        cells = []
+        for j, c in enumerate(row):
+            text = _cell(c, digits, styles[j])
+            if row_header and j == 0:
+                cells.append(f'<th scope="row">{text}</th>')
+            else:
+                cells.append(f'<td class="num">{text}</td>' if numeric[j] or _is_number(c)
+                             else f"<td>{text}</td>")
+        out.append("<tr>" + "".join(cells) + "</tr>")
+    out.append("</tbody></table></div>\n")
     return "".join(out)
+
+
+def facts(items: Iterable[tuple[str, object]], digits: int = 4) -> str:
+    """A two-column table of labelled facts (label, value): no header row."""
+    return table([[k, v] for k, v in items], digits=digits, row_header=True)
 
 
 def matrix(a, row_labels: Sequence[str] | None = None, col_labels: Sequence[str] | None = None,
@@ -144,7 +235,8 @@ def matrix(a, row_labels: Sequence[str] | None = None, col_labels: Sequence[str]
         if row_labels is not None:
             cells = [row_labels[i], *cells]
         rows.append(cells)
-    return table(rows, header=header, caption=caption, digits=digits)
+    return table(rows, header=header, caption=caption, digits=digits, uniform=True,
+                 row_header=row_labels is not None)
 
 
 def paragraph(text: str) -> str:
@@ -166,15 +258,45 @@ def badge(ok: bool | None, yes: str = "holds", no: str = "does not hold",
     return Raw(f'<span class="badge {cls}">{html.escape(text)}</span>')
 
 
+def summary_box(numbers: Iterable[tuple[str, str]], verdicts: Iterable[tuple[str, object]] = (),
+                note: str = "") -> str:
+    """The box a report opens with: the verdicts (label, True/False/None or a ``badge``) and
+    the few numbers a reader came for (label with its unit, value as text)."""
+    parts = ['<section class="summary"><h2 class="summary-title">Result</h2>']
+    verdicts = list(verdicts)
+    if verdicts:
+        parts.append("<ul class=\"verdicts\">")
+        for label, ok in verdicts:
+            mark = ok if isinstance(ok, Raw) else badge(ok if ok is None else bool(ok), "yes",
+                                                         "no")
+            parts.append(f"<li>{mark} {html.escape(label)}</li>")
+        parts.append("</ul>")
+    parts.append('<dl class="numbers">')
+    for label, value in numbers:
+        parts.append(f"<div><dt>{html.escape(label)}</dt><dd>{html.escape(str(value))}</dd>"
+                     "</div>")
+    parts.append("</dl>")
+    if note:
+        parts.append(f'<p class="small">{html.escape(note)}</p>')
+    parts.append("</section>\n")
+    return "".join(parts)
+
+
+def scroll(body: str) -> str:
+    """Wrap HTML (a wide table) so that it scrolls inside its own box."""
+    return f'<div class="scroll">{body}</div>'
+
+
 _CSS = """
 body { font-family: system-ui, -apple-system, Segoe UI, Roboto, sans-serif; margin: 2em auto;
        max-width: 72em; padding: 0 1em; color: #222; line-height: 1.45; }
 h1 { font-size: 1.6em; } h2 { border-bottom: 1px solid #ccc; padding-bottom: .2em;
        margin-top: 2em; }
-table { border-collapse: collapse; margin: .8em 0; font-size: .9em; }
-th, td { border: 1px solid #ccc; padding: .25em .6em; text-align: right;
-         vertical-align: top; }
-th { background: #f2f2f2; } td:first-child, th:first-child { text-align: left; }
+.scroll { overflow-x: auto; max-width: 100%; margin: .8em 0; }
+table { border-collapse: collapse; font-size: .9em; }
+th, td { border: 1px solid #ccc; padding: .25em .6em; text-align: left; vertical-align: top; }
+thead th { background: #f2f2f2; } th[scope=row] { background: #fafafa; font-weight: 600; }
+td.num, th.num { text-align: right; white-space: nowrap; font-variant-numeric: tabular-nums; }
 caption { caption-side: top; text-align: left; font-weight: 600; padding-bottom: .3em; }
 pre { background: #f7f7f7; border: 1px solid #e3e3e3; padding: .6em; overflow-x: auto; }
 figure { margin: 1em 0; } img { max-width: 100%; height: auto; }
@@ -183,6 +305,15 @@ figcaption { font-size: .9em; color: #555; }
 .badge.ok { background: #d8f0d8; color: #155215; }
 .badge.bad { background: #f6d5d5; color: #7a1515; }
 .badge.na { background: #e8e8e8; color: #444; }
+.summary { border: 2px solid #0072B2; border-radius: .5em; padding: .4em 1.2em 1em;
+           background: #f3f8fc; margin: 1em 0 1.5em; }
+.summary h2.summary-title { border: 0; margin: .4em 0; font-size: 1.2em; }
+.summary ul.verdicts { list-style: none; padding: 0; margin: .3em 0 .8em; }
+.summary ul.verdicts li { margin: .25em 0; }
+.summary dl.numbers { display: flex; flex-wrap: wrap; gap: .6em 2.2em; margin: 0; }
+.summary dl.numbers dt { font-size: .85em; color: #444; }
+.summary dl.numbers dd { margin: 0; font-size: 1.35em; font-weight: 600;
+                         font-variant-numeric: tabular-nums; }
 nav ol { columns: 2; } .small { font-size: .85em; color: #555; }
 """
 
@@ -192,7 +323,7 @@ def _anchor(title: str) -> str:
 
 
 def html_page(title: str, sections: Iterable[tuple[str, str]], intro: str = "",
-              footer: str | None = None) -> str:
+              footer: str | None = None, summary: str = "") -> str:
     """A complete HTML document (inline CSS, no external resources).
 
     Parameters
@@ -203,6 +334,8 @@ def html_page(title: str, sections: Iterable[tuple[str, str]], intro: str = "",
         Each becomes an ``<h2>`` with an anchor and an entry in the table of contents.
     intro : str
         HTML placed before the table of contents.
+    summary : str
+        The result box (:func:`summary_box`), first on the page, under the title.
     footer : str, optional
         Text at the bottom (default: the generation time).
     """
@@ -214,6 +347,6 @@ def html_page(title: str, sections: Iterable[tuple[str, str]], intro: str = "",
     return (
         "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
         f"<title>{html.escape(title)}</title>\n<style>{_CSS}</style>\n</head>\n<body>\n"
-        f"<h1>{html.escape(title)}</h1>\n{intro}\n<nav><ol>{toc}</ol></nav>\n{body}\n"
+        f"<h1>{html.escape(title)}</h1>\n{summary}{intro}\n<nav><ol>{toc}</ol></nav>\n{body}\n"
         f'<hr><p class="small">{html.escape(footer)}</p>\n</body>\n</html>\n'
     )

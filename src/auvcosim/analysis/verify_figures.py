@@ -22,9 +22,9 @@ from .claims import PAPER_CONVERGENCE_TIME
 
 __all__ = ["figures"]
 
-_COLORS = {"paper_eq30_literal": "tab:gray", "paper_eq30_chi": "tab:orange",
-           "lyapunov_correct": "tab:red", "lyapunov_PB": "tab:purple",
-           "peak_to_peak": "tab:green"}
+_COLORS = {"paper_eq30_literal": rp.PALETTE[7], "paper_eq30_chi": rp.PALETTE[1],
+           "lyapunov_correct": rp.PALETTE[6], "lyapunov_PB": rp.PALETTE[5],
+           "peak_to_peak": rp.PALETTE[3]}
 _STYLES = {"box": "--", "selected": "-.", "measured": ":", None: "-"}
 
 
@@ -42,68 +42,78 @@ def _figure_poles(ac: Mapping[str, Any], a: Mapping[str, Any]) -> str:
     if a:
         ax, ax2 = fig.subplots(1, 2, width_ratios=[3, 2])
         eig = a["lin"]["candidates"]["eigenvalues"]
-        ax.scatter(eig.real.ravel(), eig.imag.ravel(), s=8, alpha=0.35, color="tab:blue",
+        ax.scatter(eig.real.ravel(), eig.imag.ravel(), s=8, alpha=0.35, color=rp.PALETTE[2],
                    label="candidates' frozen-time closed loops (all points)")
         pe = np.concatenate([p["eigenvalues"] for p in a["lin"]["plant"]])
-        ax2.scatter(pe.real, pe.imag, marker="s", s=14, color="tab:gray")
+        ax2.scatter(pe.real, pe.imag, marker="s", s=14, color=rp.PALETTE[5])
         ax2.set_xscale("symlog", linthresh=1.0)
         ax2.axvline(0, color="k", lw=0.8)
-        ax2.set_xlabel("Re (symlog)")
+        ax2.set_xlabel("Re [1/s] (symlog)")
         ax2.set_title("open-loop plant, linearized at the points")
     else:
         ax = fig.add_subplot()
     ax.scatter(ac["eigenvalues"].real, ac["eigenvalues"].imag, marker="x", s=80,
-               color="tab:red", label="A_C (eq. 19)", zorder=3)
+               color=rp.PALETTE[6], label="A_C (eq. 19)", zorder=3)
     ax.axvline(0, color="k", lw=0.8)
-    ax.set_xlabel("Re")
-    ax.set_ylabel("Im")
+    ax.set_xlabel("Re [1/s]")
+    ax.set_ylabel("Im [rad/s]")
     ax.set_title("error dynamics and closed loops")
     ax.legend(fontsize=8)
     return rp.figure(fig, "Eigenvalues of A_C, of the linearized plant and of every "
                           "candidate's frozen-time closed loop.")
 
 
+_CHI_SOURCES = {"box": "chi bounded over the candidate box (proven)",
+                "selected": "chi bounded for the candidate in the loop",
+                "measured": "chi as measured along the run"}
+
+
 def _figure_zeta(b: Mapping[str, Any], a: Mapping[str, Any]) -> str:
+    """One panel per source of chi (small multiples: each legend holds a few entries)."""
     tail = b["tail"]
-    fig = rp.new_figure(9, 7.5)
-    ax = fig.add_subplot()
+    sources = list(dict.fromkeys(e_["chi_source"] or "box" for e_ in b["entries"])) or ["box"]
+    fig = rp.new_figure(4.4 * len(sources), 5.2)
+    axes = np.atleast_1d(fig.subplots(1, len(sources), sharey=True))
     tb, zb = _bins_max(a["t"], a["zeta_norm"])
-    ax.semilogy(tb, zb, color="k", lw=1.2, label="simulated ||zeta(t)||")
     te, ee = _bins_max(a["envelope_t"], a["envelope"])
-    ax.semilogy(te, ee, color="tab:green", lw=0.8, alpha=0.6,
-                label="finite-time peak-to-peak envelope (measured chi)")
-    if not tail["empty"]:
-        ax.axvspan(tail["t_tail"], tail["t_end"], color="tab:blue", alpha=0.07, label="tail")
-        for e_ in b["entries"]:
-            lab = e_["name"] + (f" [{e_['chi_source']} chi]" if e_["chi_source"] else "")
-            ax.hlines(e_["value"], tail["t_tail"], tail["t_end"],
-                      color=_COLORS.get(e_["key"], "tab:brown"),
-                      linestyles=_STYLES[e_["chi_source"]], lw=1.4, label=lab)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("||zeta|| [m, m/s, rad, rad/s mixed]")
-    ax.set_title("||zeta(t)|| and the ultimate bounds (over the tail)")
-    fig.legend(*ax.get_legend_handles_labels(), fontsize=7, loc="outside lower center", ncol=2)
-    return rp.figure(fig, "Simulated ||zeta(t)|| (bin maxima) with every bound drawn "
-                          "over the tail window on which it is tested. Line style: "
-                          "dashed = box chi, dash-dot = selected-candidate bound, "
-                          "dotted = measured chi.")
+    for ax, source in zip(axes, sources, strict=True):
+        ax.semilogy(tb, zb, color="k", lw=1.2, label="simulated ||zeta(t)||")
+        if source == "measured":
+            ax.semilogy(te, ee, color=rp.PALETTE[3], lw=0.9, ls="--",
+                        label="finite-time envelope")
+        if not tail["empty"]:
+            ax.axvspan(tail["t_tail"], tail["t_end"], color=rp.PALETTE[2], alpha=0.12,
+                       label="tail (where bounds are tested)")
+            for e_ in b["entries"]:
+                if (e_["chi_source"] or "box") != source:
+                    continue
+                ax.hlines(e_["value"], tail["t_tail"], tail["t_end"],
+                          color=_COLORS.get(e_["key"], rp.PALETTE[7]),
+                          linestyles="-" if e_["valid"] else ":", lw=1.8,
+                          label=e_["name"] + ("" if e_["valid"] else " (not a bound)"))
+        ax.set_xlabel("time [s]")
+        ax.set_title(_CHI_SOURCES.get(source, source), fontsize=9)
+        ax.legend(fontsize=7, loc="upper right")
+    axes[0].set_ylabel("||zeta|| (m, rad, m/s, rad/s mixed)")
+    return rp.figure(fig, "Simulated ||zeta(t)|| (bin maxima) and each bound, drawn over the "
+                          "tail on which it is tested; one panel per way of bounding chi. "
+                          "Dotted: not a valid bound.")
 
 
 def _figure_chi(tail: Mapping[str, Any], a: Mapping[str, Any]) -> str:
     t = a["t"]
     fig = rp.new_figure(9, 4.5)
     ax = fig.add_subplot()
-    for y, lab, c in ((a["bound_box"], "box bound Gamma(max ||Y e_phi|| + T_Emax)", "tab:red"),
-                      (a["bound_sel"], "selected bound ||Mh^-1||(||Y e_phi|| + T_Emax)",
-                       "tab:orange"),
+    for y, lab, c in ((a["bound_box"], "bound over the candidate box", rp.PALETTE[6]),
+                      (a["bound_sel"], "bound for the candidate in the loop", rp.PALETTE[1]),
                       (a["w_norm"], "measured ||chi|| = ||e_dd + L1 e_d + L2 e||", "k")):
         tb, yb = _bins_max(t, np.maximum(y, 1e-16))
         ax.semilogy(tb, yb, color=c, lw=1, label=lab)
     if not tail["empty"]:
-        ax.axvspan(tail["t_forcing"], tail["t_end"], color="tab:blue", alpha=0.07,
+        ax.axvspan(tail["t_forcing"], tail["t_end"], color=rp.PALETTE[2], alpha=0.12,
                    label="forcing window")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("||chi|| [m/s2 mixed]")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("||chi|| [m/s2, rad/s2]")
     ax.legend(fontsize=8)
     return rp.figure(fig, "The paper's chi bound (eq. 29) for the candidate in the loop "
                           "and over the candidate box, against the measured forcing.")
@@ -121,11 +131,11 @@ def _figure_costs(a: Mapping[str, Any]) -> str:
     sel = a["selected"]
     ax1.semilogy(t[1:], np.maximum(J[np.arange(len(t)), sel][1:], 1e-300), color="k", lw=1.6,
                  label="candidate in the loop")
-    ax1.set_ylabel("J_i(t) (eq. 31)")
+    ax1.set_ylabel("cost J_i(t), eq. 31 [1]")
     ax1.legend(fontsize=8)
     ax2.step(t, sel, where="post", color="k")
-    ax2.set_ylabel("selected")
-    ax2.set_xlabel("t [s]")
+    ax2.set_ylabel("candidate in the loop")
+    ax2.set_xlabel("time [s]")
     return rp.figure(fig, "Every candidate's cost J_i(t) and the selected candidate. "
                           "Cost detectability (Lemma 4) needs each J_i monotone.")
 
@@ -135,13 +145,13 @@ def _figure_errors(a: Mapping[str, Any]) -> str:
     ax = fig.add_subplot()
     for i, d in enumerate(DOF):
         tb, yb = _bins_max(a["t"], np.maximum(np.abs(a["e"][:, i]), 1e-16))
-        ax.semilogy(tb, yb, lw=0.9, label=f"|e_{d}|")
+        ax.semilogy(tb, yb, lw=0.9, label=f"error in {d}")
     for thr in (0.1, 0.01, 0.001):
         ax.axhline(thr, color="gray", lw=0.6, ls=":")
-    ax.axvline(PAPER_CONVERGENCE_TIME, color="tab:red", lw=0.8, ls="--",
+    ax.axvline(PAPER_CONVERGENCE_TIME, color=rp.PALETTE[6], lw=0.8, ls="--",
                label="paper: converged at 7 s")
     ax.set_ylim(bottom=1e-9)
-    ax.set_xlabel("t [s]")
+    ax.set_xlabel("time [s]")
     ax.set_ylabel("|eta_des - eta| [m, rad]")
     ax.legend(fontsize=8, ncol=3)
     return rp.figure(fig, "Tracking error per DOF (bin maxima), with 0.1 m, 1 cm, "

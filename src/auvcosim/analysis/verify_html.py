@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from .. import __version__
-from ..model.parameters import PARAMETER_ORDER
+from ..model.parameters import PARAMETER_ORDER, UNITS
 from ..model.variables import DOF
 from . import report as rp
 from .verify_sections import STATES
@@ -35,7 +35,7 @@ def _cplx_rows(eig: np.ndarray, wn: np.ndarray, zeta: np.ndarray) -> list[list[A
 
 def _html_intro(r: Report, failures: Sequence[str]) -> str:
     ok = not failures
-    intro = (f"<p>{rp.badge(ok, 'verified (exit 0)', 'verification failed (exit 1)')} "
+    intro = (f"<p>{'Verified' if ok else 'Verification failed'}: "
              f"system <code>{html.escape(r['system'])}</code>, settings "
              f"<code>{html.escape(' '.join(r['settings']) or '(none)')}</code>.</p>")
     if failures:
@@ -47,20 +47,67 @@ def _html_intro(r: Report, failures: Sequence[str]) -> str:
         "and do not change the exit code.")
 
 
+def _steps_text(steps: Mapping[str, float]) -> str:
+    return ", ".join(f"{name} {rp.fmt(1e3 * h)} ms" for name, h in steps.items())
+
+
 def _html_setup(r: Report, figs: Figures) -> Section:
     par = r["parameters"]
-    rows = [["Lambda1", par["Lambda1"]], ["Lambda2", par["Lambda2"]],
-            ["T_E", ", ".join(rp.fmt(x) for x in par["T_E"])],
+    rows = [["Lambda1 [1/s]", par["Lambda1"]], ["Lambda2 [1/s2]", par["Lambda2"]],
+            ["T_E [N, N, N, N.m]", ", ".join(rp.fmt(x) for x in par["T_E"])],
             ["Q diagonal", ", ".join(rp.fmt(x) for x in np.diag(par["Q"]))]]
-    rows += [[f"plant {k}", val] for k, val in par["plant"].items()]
-    rows += [[f"bounds {k}", f"[{rp.fmt(lo)}, {rp.fmt(hi)}]"]
+    rows += [[f"plant {k} [{UNITS[k]}]", rp.fmt(val)] for k, val in par["plant"].items()]
+    rows += [[f"bounds {k} [{UNITS[k]}]", f"{rp.fmt(lo)} to {rp.fmt(hi)}"]
              for k, (lo, hi) in par["bounds"].items()]
-    rows += [[f"supervisor {k}", str(val)] for k, val in par["supervisor"].items()]
+    rows += [[f"supervisor {k}", rp.fmt(val) if isinstance(val, float) else str(val)]
+             for k, val in par["supervisor"].items()]
     sim = r["simulation"]
     if sim.get("simulated"):
-        rows += [["engine", "native (in-process cores)"], ["steps", str(sim["steps"])],
-                 ["final time", sim["final_time"]]]
-    return "Set-up", rp.table(rows, header=["parameter", "value"])
+        rows += [["engine", "native (in-process cores)"],
+                 ["communication steps", _steps_text(sim["steps"])],
+                 ["final time [s]", rp.fmt(sim["final_time"])]]
+    return "Set-up", rp.facts(rows)
+
+
+def _summary(r: Report, failures: Sequence[str]) -> str:
+    """The result box: the verdicts and the numbers a reader came for."""
+    ac, ly = r["error_dynamics"], r["lyapunov"]
+    verdicts: list[tuple[str, object]] = [
+        ("verified (exit 0)" if not failures else "verification failed (exit 1)",
+         not failures),
+        ("A_C of eq. 19 is Hurwitz", ac["hurwitz"]),
+        ("P > 0 solves P A_C + A_C^T P = -Q", ly.get("positive_definite")
+         if ly.get("solvable") else False)]
+    eig = complex(ac["eigenvalues"][0])
+    numbers = [("eigenvalues of A_C [1/s]",
+                f"{rp.fmt(eig.real)} ± {rp.fmt(abs(eig.imag))}j"),
+               ("damping ratio, natural frequency",
+                f"{rp.fmt(float(ac['damping_ratio'][0]))}, "
+                f"{rp.fmt(float(ac['natural_frequency'][0]))} rad/s")]
+    if ly.get("solvable"):
+        numbers.append(("||P||_2, Lyapunov residual",
+                        f"{rp.fmt(ly['norm'])}, {rp.fmt(ly['residual'])}"))
+    b = r.get("bounds")
+    if b and not b["tail"]["empty"]:
+        proven = [e for e in b["entries"] if e["valid"] and e["chi_source"] == "box"]
+        held = all(e["held"] for e in b["entries"] if e["valid"])
+        verdicts.append(("every proven bound held on the tail", held))
+        tl = b["tail"]
+        numbers.append((f"max ||zeta|| on the tail [{rp.fmt(tl['t_tail'])}, "
+                        f"{rp.fmt(tl['t_end'])}] s", rp.fmt(b["zeta_norm_max_tail"])))
+        if proven:
+            best = min(proven, key=lambda e: e["value"])
+            numbers.append((f"tightest proven bound ({best['name']})",
+                            f"{rp.fmt(best['value'])} ({rp.fmt(best['ratio'])}x the tail "
+                            "maximum)"))
+    held_claims = [c for c in r.get("claims", ())]
+    if held_claims:
+        n_ok = sum(bool(c["holds"]) for c in held_claims)
+        verdicts.append((f"{n_ok} of {len(held_claims)} of the paper's claims hold",
+                         rp.badge(None, unknown=f"{n_ok}/{len(held_claims)}")))
+    return rp.summary_box(numbers, verdicts, note=(
+        "zeta = [e; e_d] mixes units (m, rad, m/s, rad/s), as in the paper. Details below; "
+        "the set-up is the last section."))
 
 
 def _html_error_dynamics(r: Report, figs: Figures) -> Section:
@@ -143,10 +190,12 @@ def _html_bounds(r: Report, figs: Figures) -> Section:
         f"{r['peak_to_peak_gain']['quadrature_error_estimate']:.2g}).")
     rows = [[e_["name"], e_["formula"], e_["chi_source"] or "-", e_["chi_max"], e_["value"],
              rp.badge(e_["valid"], "proven", "not a bound"), e_["zeta_tail_max"],
-             rp.badge(e_["held"], "held", "violated"), e_["ratio"]]
+             rp.badge(e_["held"], "held", "violated") if e_["valid"] else
+             rp.badge(None, unknown="not tested (no bound)"), e_["ratio"]]
             for e_ in b["entries"]]
-    body += rp.table(rows, header=["bound", "formula", "chi", "chi_max", "value", "status",
-                                   "max ||zeta|| tail", "on the tail", "value / max"])
+    body += rp.table(rows, header=["bound", "formula", "chi from", "chi_max [m/s2]",
+                                   "value", "status", "max ||zeta|| on the tail",
+                                   "on the tail", "value / max"])
     body += "<ul>" + "".join(
         f"<li><b>{html.escape(e_['name'])}</b>: {html.escape(e_['assumptions'])}</li>"
         for e_ in b["entries"] if e_["chi_source"] in (None, "box")) + "</ul>"
@@ -216,7 +265,6 @@ def _html_scope(r: Report, figs: Figures) -> Section:
 
 #: The page's sections in order, each with the report key it needs (``None``: always shown).
 SECTIONS: tuple[tuple[str | None, Callable[[Report, Figures], Section]], ...] = (
-    (None, _html_setup),
     (None, _html_error_dynamics),
     (None, _html_lyapunov),
     ("chi", _html_chi),
@@ -224,6 +272,7 @@ SECTIONS: tuple[tuple[str | None, Callable[[Report, Figures], Section]], ...] = 
     ("linearization", _html_linearization),
     ("claims", _html_claims),
     (None, _html_scope),
+    (None, _html_setup),
 )
 
 
@@ -233,5 +282,6 @@ def page(report: Report, failures: Sequence[str], figs: Figures) -> str:
     sections = [fn(report, figs) for key, fn in SECTIONS if key is None or key in report]
     return rp.html_page("auvcosim stability verification", sections,
                         intro=_html_intro(report, failures),
+                        summary=_summary(report, failures),
                         footer=f"auvcosim {__version__}; python-control analysis of section 4.4 "
                                "of Rasul and Mukherjee (JEMS 2024)")
