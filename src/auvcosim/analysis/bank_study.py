@@ -35,7 +35,7 @@ QUANTITIES: dict[str, tuple[str, float]] = {
     "steady_rms_x": ("steady rms x [mm]", 1e3),
     "steady_rms_y": ("steady rms y [mm]", 1e3),
     "settle_time_0_1m": ("settle time 0.1 m [s]", 1.0),
-    "estimate_distance": ("distance of the estimates to nominal", 1.0),
+    "estimate_distance": ("distance of the estimates to nominal [1]", 1.0),
 }
 
 
@@ -108,7 +108,7 @@ def _figure(rows: Sequence[Mapping[str, Any]], sizes: Sequence[int], out: Path) 
                 for n in sizes]
         ax.boxplot(data, tick_labels=[str(n) for n in sizes])
         for i, d in enumerate(data):
-            ax.plot(np.full(len(d), i + 1.0), d, ".", color="tab:blue", alpha=0.5)
+            ax.plot(np.full(len(d), i + 1.0), d, ".", color=report.PALETTE[5], alpha=0.6)
         ax.set_xlabel("candidates in the bank")
         ax.set_ylabel(label)
         if col == "steady_xyz":
@@ -137,6 +137,26 @@ def _answer(agg: Sequence[Mapping[str, Any]]) -> str:
     return "Measured over the seeds: " + "; ".join(parts) + "."
 
 
+def _table(agg: Sequence[Mapping[str, Any]]) -> str:
+    """One row per bank size: each quantity as ``median [p10, p90]`` in its unit."""
+    n0 = agg[0]["n_candidates"]
+
+    def spread(e: Mapping[str, Any], col: str) -> str:
+        if e[f"{col}_median"] is None:
+            return "-"
+        return (f"{report.fmt(e[f'{col}_median'])} [{report.fmt(e[f'{col}_p10'])}, "
+                f"{report.fmt(e[f'{col}_p90'])}]")
+
+    header = ["candidates", "runs", *(QUANTITIES[c][0] for c in QUANTITIES),
+              "never settled", f"lower error than {n0} [seeds]",
+              f"closer to nominal than {n0} [seeds]"]
+    rows = [[e["n_candidates"], e["runs"], *(spread(e, c) for c in QUANTITIES),
+             e["never_settled"], e[f"better_steady_xyz_than_{n0}"],
+             e[f"better_estimate_distance_than_{n0}"]] for e in agg]
+    return report.table(rows, header=header, caption="Median [10th, 90th percentile] over "
+                                                      "the seeds")
+
+
 def section(folder: Path, out: Path) -> tuple[str, str]:
     """The reproduce report's section (heading, HTML) from the campaign in ``folder``; also
     writes ``bank_study.csv`` and ``bank_study.png`` to ``out``."""
@@ -153,6 +173,6 @@ def section(folder: Path, out: Path) -> tuple[str, str]:
         "its bound width. Medians with the 10th and 90th percentiles over the seeds.")
     body += report.paragraph(_answer(agg))
     if agg:
-        body += report.table([list(e.values()) for e in agg], header=list(agg[0]), digits=4)
+        body += _table(agg)
         body += _figure(rows, sizes, Path(out))
     return "How many candidates does the bank need?", body

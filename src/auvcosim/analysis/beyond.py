@@ -1,6 +1,7 @@
 """``auvcosim reproduce``, section "Beyond the paper": the supervisor's modes, measured.
 
-Two studies, on the native engine (it agrees with the FMUs, see tests/model/test_supervisor_modes.py):
+Two studies, on the native engine (it agrees with the FMUs, see
+tests/model/test_supervisor_modes.py):
 
 * **The paper's scenario** (20 candidates, seed 1, 20 s, 1 ms): the paper's supervisor against
   each mode of :mod:`auvcosim.model.supervisor` (per-DOF selection, refinement, continuous
@@ -251,48 +252,85 @@ def change_study(system: Any, forgetting_rates: Sequence[float] = FORGETTING_RAT
 # ------------------------------------------------------------------------- report
 
 
+_WORDS = {"ideal": "ideal (true parameters)", **{m.key: m.label for m in MODES}}
+_WORDS["paper"] = "the paper's supervisor"
+_LINESTYLES = ("-", "--", "-.", ":")
+
+
+def legend_label(key: str) -> str:
+    """A curve's key (``per_dof_continuous alpha=0 forgetting=0.3``) in words
+    (``continuous + per-DOF, alpha 0, forgetting 0.3 /s``)."""
+    mode, *rest = key.split(" ")
+    values = dict(part.split("=", 1) for part in rest if "=" in part)
+    words = [_WORDS.get(mode, mode.replace("_", " "))]
+    if "alpha" in values:
+        words.append(f"alpha {values['alpha']}")
+    if "forgetting" in values:
+        words.append(f"forgetting {values['forgetting']} /s")
+    return ", ".join(words)
+
+
 def _error_figure(curves: dict[str, np.ndarray], title: str, keys: Sequence[str],
                   t_change: float | None = None):
-    fig = report.new_figure(8, 4.5)
+    fig = report.new_figure(8, 4.8)
     ax = fig.add_subplot()
     t = curves["time"]
-    for k in keys:
-        ax.semilogy(t, curves[k] + 1e-12, lw=1, label=k)
-    ax.axhline(0.1, color="gray", ls="--", lw=1)
-    ax.axhline(RECOVERY_THRESHOLD, color="gray", ls=":", lw=1)
+    for i, k in enumerate(keys):
+        ax.semilogy(t, curves[k] + 1e-12, lw=1.2, ls=_LINESTYLES[i % len(_LINESTYLES)],
+                    label=legend_label(k))
+    ax.axhline(0.1, color="0.5", ls="--", lw=0.8)
+    ax.axhline(RECOVERY_THRESHOLD, color="0.5", ls=":", lw=0.8)
     if t_change is not None:
-        ax.axvline(t_change, color="tab:red", ls=":", lw=1)
+        ax.axvline(t_change, color=report.PALETTE[6], ls=":", lw=1, label="the plant changes")
     ax.set_ylim(1e-7, 10)
     ax.set_xlabel("time [s]")
-    ax.set_ylabel("||eta_des - eta|| [m]")
-    ax.legend(fontsize=6, ncol=2)
-    ax.set_title(title)
+    ax.set_ylabel("tracking error ||eta_des - eta|| [m]")
+    fig.legend(*ax.get_legend_handles_labels(), fontsize=7, ncol=3, loc="outside lower center")
+    ax.set_title(title, fontsize=10)
     return fig
 
 
 def _recovery_figure(rows: Sequence[dict[str, Any]], stop: float):
-    fig = report.new_figure(6, 3.8)
+    fig = report.new_figure(6.5, 4.2)
     ax = fig.add_subplot()
-    for alpha, marker in ((0.0, "o-"), (ALPHAS[0], "s--")):
+    never_at = 1.06 * stop
+    for i, (alpha, marker) in enumerate(((0.0, "o-"), (ALPHAS[0], "s--"))):
         pts = [(r["forgetting"], r["recovery_below_1mm_s"]) for r in rows
                if r["mode"] == "per_dof_continuous" and r["alpha"] == alpha]
         lam = [p[0] for p in pts]
         rec = [p[1] if p[1] is not None else np.nan for p in pts]
-        line = ax.plot(lam, rec, marker, label=f"continuous + per-DOF, alpha = {alpha:g}")[0]
+        line = ax.plot(lam, rec, marker, color=report.PALETTE[3 + 2 * i],
+                       label=f"continuous + per-DOF, alpha {alpha:g}")[0]
         never = [x for x, y in pts if y is None]
-        ax.plot(never, [stop] * len(never), "x", color=line.get_color(), ms=9, clip_on=False)
-    ax.plot([], [], "kx", label="never (above 1 mm at the end)")
-    ax.axhline(2.0, color="gray", ls=":", lw=1, label="goal: 2 s")
-    ax.set_xlabel("forgetting [1/s]")
+        ax.plot(never, [never_at] * len(never), "x", color=line.get_color(), ms=9)
+    ax.plot([], [], "kx", label="never (still above 1 mm at the end)")
+    ax.axhline(2.0, color="0.5", ls=":", lw=1, label="goal: 2 s")
+    ax.axhline(stop, color="0.8", lw=0.8)
+    ax.set_xlabel("forgetting rate [1/s]")
     ax.set_ylabel("time to stay below 1 mm after the change [s]")
-    ax.set_ylim(0, stop)
+    ax.set_ylim(0, 1.12 * stop)
     ax.legend(fontsize=7)
-    ax.set_title("Recovery after +30 % mass against the forgetting rate")
+    ax.set_title("Recovery after +30 % mass against the forgetting rate", fontsize=10)
     return fig
 
 
+#: Column -> header in words, with its unit.
+HEADERS = {
+    "label": "mode", "alpha": "alpha", "in_loop": "in the loop at the end",
+    "n_switches": "switches", "settle_time_0_1m": "settle to 0.1 m [s]",
+    "steady_rms_x_mm": "steady rms x [mm]", "steady_rms_y_mm": "steady rms y [mm]",
+    "distance_to_true": "distance to the plant", "step_cost_us": "cost per step [us]",
+    "forgetting": "forgetting [1/s]", "recovery_below_1mm_s": "below 1 mm after [s]",
+    "rms_before_change_mm": "rms before the change [mm]",
+    "max_from_2s_after_mm": "max from 2 s after [mm]", "rms_last_5s_mm": "rms last 5 s [mm]",
+    "M11_hat": "M11 estimate [kg]", "M22_hat": "M22 estimate [kg]",
+    "M33_hat": "M33 estimate [kg]", "distance_to_plant_after": "distance to the new plant",
+}
+
+
 def _table(rows: Sequence[dict[str, Any]], columns: Sequence[str]) -> str:
-    return report.table([[r[c] for c in columns] for r in rows], header=list(columns), digits=4)
+    return report.table([[r[c] for c in columns] for r in rows],
+                        header=[HEADERS.get(c, c) for c in columns], digits=4)
 
 
 def beyond(system: Any, out: Path, stop_time: float | None = None,
@@ -344,8 +382,8 @@ def _html(modes: Sequence[dict[str, Any]], change: Sequence[dict[str, Any]],
     text += _table(modes, cols)
     text += report.paragraph(
         "A changing plant: +30 % in M11, M22 and M33 at t = 10 s, the bounds widened to M11 <= "
-        "140, M22 <= 150, M33 <= 170. recovery_below_1mm_s: time after the change from which "
-        "||eta_des - eta|| stays below 1 mm to the end (empty: never).")
+        "140, M22 <= 150, M33 <= 170. Below 1 mm after: the time after the change from which "
+        "||eta_des - eta|| stays below 1 mm to the end (-: never).")
     cols = ["label", "alpha", "forgetting", "recovery_below_1mm_s", "rms_before_change_mm",
             "max_from_2s_after_mm", "rms_last_5s_mm", "n_switches", "M11_hat", "M22_hat",
             "M33_hat", "distance_to_plant_after"]

@@ -23,6 +23,7 @@ import datetime as _dt
 import html
 import io
 import math
+import re
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
@@ -111,6 +112,17 @@ def _is_number(value) -> bool:
             and not isinstance(value, (bool, np.bool_)))
 
 
+_NUMERIC_TEXT = re.compile(r"[-+\d.eE\s\[\],/x()%:]*(never)?[-+\d.eE\s\[\],/x()%:]*")
+
+
+def _numeric_text(value) -> bool:
+    """Text that is a number with decorations (``13.1 [2.4, 26.4]``, ``3/10 (x0.25)``,
+    ``never``): aligned and kept on one line like a number."""
+    return (isinstance(value, str) and not isinstance(value, Raw) and bool(value.strip())
+            and _NUMERIC_TEXT.fullmatch(value) is not None
+            and (any(ch.isdigit() for ch in value) or "never" in value))
+
+
 def _fixed(v: float, digits: int) -> str:
     """``digits`` significant figures in fixed notation (integers above that are rounded to a
     whole number, never written with an exponent)."""
@@ -192,8 +204,8 @@ def table(rows: Iterable[Sequence], header: Sequence[str] | None = None,
     if uniform:
         style = column_style(v for c in columns for v in c)
         styles = [style] * width
-    numeric = [bool(c) and all(_is_number(v) or v is None for v in c)
-               and any(_is_number(v) for v in c) for c in columns]
+    numeric = [bool(c) and all(_is_number(v) or _numeric_text(v) or v is None for v in c)
+               and any(_is_number(v) or _numeric_text(v) for v in c) for c in columns]
     out = ['<div class="scroll"><table>']
     if caption:
         out.append(f"<caption>{html.escape(caption)}</caption>")
@@ -210,16 +222,16 @@ def table(rows: Iterable[Sequence], header: Sequence[str] | None = None,
             if row_header and j == 0:
                 cells.append(f'<th scope="row">{text}</th>')
             else:
-                cells.append(f'<td class="num">{text}</td>' if numeric[j] or _is_number(c)
+                cells.append(f'<td class="num">{text}</td>' if numeric[j]
                              else f"<td>{text}</td>")
         out.append("<tr>" + "".join(cells) + "</tr>")
     out.append("</tbody></table></div>\n")
     return "".join(out)
 
 
-def facts(items: Iterable[tuple[str, object]], digits: int = 4) -> str:
+def facts(items: Iterable[Sequence], digits: int = 4) -> str:
     """A two-column table of labelled facts (label, value): no header row."""
-    return table([[k, v] for k, v in items], digits=digits, row_header=True)
+    return table([list(item) for item in items], digits=digits, row_header=True)
 
 
 def matrix(a, row_labels: Sequence[str] | None = None, col_labels: Sequence[str] | None = None,

@@ -117,9 +117,11 @@ def _figures(res, t_J, out: Path) -> list[str]:
         axes = fig.subplots(4, 1, sharex=True)
         for ax, i in zip(axes, range(1, 5), strict=True):
             p = f"{prefix}{i}{i}"
-            ax.plot(t, d[f"supervisor.{p}_hat"], label=f"{p} estimate")
-            ax.axhline(NOMINAL[p], color="k", ls="--", lw=1, label="nominal")
-            ax.axhline(PAPER_ESTIMATES[p], color="tab:red", ls=":", lw=1, label="paper's estimate")
+            ax.plot(t, d[f"supervisor.{p}_hat"], color=report.PALETTE[5], lw=1.6,
+                    label="estimate in the loop")
+            ax.axhline(NOMINAL[p], color="k", ls="--", lw=1.2, label="the plant (nominal)")
+            ax.axhline(PAPER_ESTIMATES[p], color=report.PALETTE[6], ls=":", lw=1.4,
+                       label="the paper's estimate")
             ax.set_ylabel(f"{p} [{UNITS[p]}]")
             ax.set_ylim(*BOUNDS[p])
         axes[0].legend(fontsize=7, loc="upper right")
@@ -133,8 +135,9 @@ def _figures(res, t_J, out: Path) -> list[str]:
     fig = report.new_figure(7, 7)
     axes = fig.subplots(4, 1, sharex=True)
     for ax, dof in zip(axes, DOF, strict=True):
-        ax.plot(t, d[f"trajectory.{dof}_des"], "k--", lw=1, label="desired")
-        ax.plot(t, d[f"plant.{dof}"], label="AUV")
+        ax.plot(t, d[f"plant.{dof}"], color=report.PALETTE[1], lw=2.4, label="vehicle")
+        ax.plot(t, d[f"trajectory.{dof}_des"], color="k", ls=(0, (4, 3)), lw=1.1,
+                label="desired", zorder=3)
         ax.set_ylabel(dof + (" [rad]" if dof == "psi" else " [m]"))
     axes[0].legend(fontsize=7)
     axes[-1].set_xlabel("time [s]")
@@ -143,8 +146,11 @@ def _figures(res, t_J, out: Path) -> list[str]:
 
     fig = report.new_figure(5.5, 5.5)
     ax = fig.add_subplot()
-    ax.plot(d["trajectory.x_des"], d["trajectory.y_des"], "k--", lw=1, label="desired")
-    ax.plot(d["plant.x"], d["plant.y"], label="AUV")
+    ax.plot(d["plant.x"], d["plant.y"], color=report.PALETTE[1], lw=2.4, label="vehicle")
+    ax.plot(d["trajectory.x_des"], d["trajectory.y_des"], color="k", ls=(0, (4, 3)), lw=1.1,
+            label="desired", zorder=3)
+    ax.plot(d["plant.x"][:1], d["plant.y"][:1], "o", color=report.PALETTE[6],
+            label="start of the vehicle")
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
@@ -156,14 +162,16 @@ def _figures(res, t_J, out: Path) -> list[str]:
     fig = report.new_figure(7, 4)
     ax = fig.add_subplot()
     for i, dof in enumerate(DOF):
-        ax.semilogy(t, np.abs(err[:, i]) + 1e-12, lw=1, label=f"|e_{dof}|")
-    ax.semilogy(t, np.linalg.norm(err, axis=1) + 1e-12, "k", lw=1.5, label="||eta_des - eta||")
-    ax.axhline(0.1, color="gray", ls="--", lw=1)
-    ax.axhline(0.01, color="gray", ls=":", lw=1)
-    ax.axvline(PAPER_CONVERGENCE_TIME, color="tab:red", ls=":", lw=1, label="paper: 7 s")
+        ax.semilogy(t, np.abs(err[:, i]) + 1e-12, lw=1,
+                    label=f"error in {dof}" + (" [rad]" if dof == "psi" else " [m]"))
+    ax.semilogy(t, np.linalg.norm(err, axis=1) + 1e-12, "k", lw=1.5, label="norm of the error")
+    ax.axhline(0.1, color="0.5", ls="--", lw=0.8)
+    ax.axhline(0.01, color="0.5", ls=":", lw=0.8)
+    ax.axvline(PAPER_CONVERGENCE_TIME, color=report.PALETTE[6], ls=":", lw=1.2,
+               label="the paper's 7 s")
     ax.set_ylim(1e-8, 10)
     ax.set_xlabel("time [s]")
-    ax.set_ylabel("tracking error")
+    ax.set_ylabel("tracking error |eta_des - eta| [m, rad]")
     ax.legend(fontsize=7, ncol=3)
     ax.set_title("Figure 7: error convergence")
     save(fig, "fig7_error.png", "Figure 7: tracking error (log scale), 0.1 m and 1 cm lines")
@@ -172,10 +180,12 @@ def _figures(res, t_J, out: Path) -> list[str]:
         tj, J = t_J
         fig = report.new_figure(7, 4)
         ax = fig.add_subplot()
-        ax.semilogy(tj[1:], J[1:] + 1e-300, lw=0.8)
-        ax.semilogy(t[1:], d["supervisor.J_selected"][1:] + 1e-300, "k", lw=2, label="in the loop")
+        ax.semilogy(tj[1:], J[1:] + 1e-300, lw=0.8, color=report.PALETTE[2], alpha=0.8)
+        ax.plot([], [], color=report.PALETTE[2], label="every candidate")
+        ax.semilogy(t[1:], d["supervisor.J_selected"][1:] + 1e-300, "k", lw=2,
+                    label="the candidate in the loop")
         ax.set_xlabel("time [s]")
-        ax.set_ylabel("J_i(t), eq. 31")
+        ax.set_ylabel("cost J_i(t), eq. 31 [1]")
         ax.set_title(f"Costs of all {J.shape[1]} candidates "
                      f"(final: {int(d['supervisor.selected'][-1])})")
         ax.legend()
@@ -260,10 +270,26 @@ def _claims(data, summ: dict, paper_summ: dict | None, near: dict, n: int, sprea
     return claims
 
 
+#: Column -> header in words, with its unit.
+HEADERS = {
+    "claim": "claim (paper)", "measured": "measured", "criterion": "criterion",
+    "verdict": "verdict", "parameter": "parameter", "unit": "unit", "nominal": "nominal",
+    "min": "lower bound", "max": "upper bound", "estimate": "estimate at 20 s",
+    "abs_error": "|estimate - nominal|", "paper_estimate": "the paper's estimate",
+    "paper_abs_error": "the paper's |error|", "seed": "bank seed",
+    "supervisor_step_ms": "supervisor step [ms]", "selected": "selected",
+    "n_switches": "switches", "settle_time_0_1m": "settle to 0.1 m [s]",
+    "settle_time_1cm": "settle to 1 cm [s]", "steady_rms_x_mm": "steady rms x [mm]",
+    "steady_rms_y_mm": "steady rms y [mm]", "matches_1ms": "matches 1 ms",
+}
+
+
 def _table(rows: list[dict]) -> str:
     if not rows:
         return report.paragraph("(none)")
-    return report.table([list(r.values()) for r in rows], header=list(rows[0]), digits=6)
+    cells = [[report.badge(v == "holds", "holds", "does not hold") if k == "verdict"
+              and v in ("holds", "does not hold") else v for k, v in r.items()] for r in rows]
+    return report.table(cells, header=[HEADERS.get(k, k) for k in rows[0]], digits=4)
 
 
 def reproduce(output_dir: Path, system="ssp", paper_cost: bool = False, study: bool = True,
@@ -305,26 +331,51 @@ def reproduce(output_dir: Path, system="ssp", paper_cost: bool = False, study: b
     return 0
 
 
+def _summary(summ: dict, claims: list[dict]) -> str:
+    """The result box: what the supervisor chose, how well it tracked, and the claims."""
+    rms = summ["steady_error_rms"]
+    settle = summ["settle_time_0_1m"]
+    numbers = [
+        ("candidate in the loop at 20 s", f"{summ['selected']} (after {summ['n_switches']} "
+                                          "switches)"),
+        ("settle to 0.1 m", "never" if settle is None else f"{report.fmt(settle)} s"),
+        ("settle to 1 cm", "never" if summ["settle_time_1cm"] is None
+         else f"{report.fmt(summ['settle_time_1cm'])} s"),
+        ("steady rms error x, y (last 5 s)",
+         f"{report.fmt(1e3 * rms['x'])} mm, {report.fmt(1e3 * rms['y'])} mm"),
+    ]
+    verdicts = [(c["claim"], None if c["verdict"] == "not evaluated" else
+                 c["verdict"] == "holds") for c in claims]
+    return report.summary_box(numbers, verdicts, note=(
+        "The paper's scenario, 20 candidates (seed 1), 20 s, working cost alpha = 1e-14, all "
+        "steps 1 ms, native engine (equal to the FMUs to 1e-9). Each claim's time window is in "
+        "its row below."))
+
+
 def _write_html(path, summ, table, claims, study_rows, paper, figures, extra=()) -> None:
+    switches = ", ".join(report.fmt(float(x)) for x in summ["switch_times"]) or "none"
     intro = report.paragraph(
         "Scenario: 20 candidates uniform in the bounds of Tables 1 and 2 (seed 1), 20 s, "
         "L1 = 25, L2 = 625, eta(0) = [1, 1, 0.5, 0.1], psi_des = pi/3 (garbled in the paper's "
         "eq. 37), working cost alpha = 1e-14, rho = 1, hysteresis 0.05, all steps 1 ms, native "
         f"engine. Final candidate: {summ['selected']}, {summ['n_switches']} switches at "
-        f"{summ['switch_times']} s.")
+        f"{switches} s.")
     sections = [("Claims against measurements", _table(claims)),
                 ("Tables 1 and 2: estimates", _table(table))]
     if paper:
         sections.append(("The paper's cost weighting", report.paragraph(
             f"With alpha = 1e-8 the supervisor ends on candidate {paper['selected']} (estimates "
-            + ", ".join(f"{k} {v:.4g}" for k, v in paper["estimates"].items())
-            + f"); settle to 0.1 m: {paper['settle_time_0_1m']} s.")))
+            + ", ".join(f"{k} {report.fmt(v)}" for k, v in paper["estimates"].items())
+            + "); settle to 0.1 m: "
+            + ("never" if paper["settle_time_0_1m"] is None
+               else f"{report.fmt(paper['settle_time_0_1m'])} s") + ".")))
     if study_rows:
         sections.append(("Supervisor step", report.paragraph(
             "Selection, settle time and steady error against the supervisor's communication "
-            "step (plant 1 ms). matches_1ms: same candidate, settle time within 20 ms, steady "
+            "step (plant 1 ms). Matches 1 ms: same candidate, settle time within 20 ms, steady "
             "error within 25 %.") + _table(study_rows)))
     sections.append(("Figures", "".join(figures)))
     sections.extend(extra)
     write_atomic(path, report.html_page("auvcosim: the paper's experiment reproduced",
-                                        sections, intro=intro))
+                                        sections, intro=intro,
+                                        summary=_summary(summ, claims)))

@@ -1,10 +1,12 @@
 """``index.html`` of a campaign: one self-contained page (figures embedded, no network).
 
-Sections: the set-up (spec, counts, time), the distribution of each key metric over the runs
-that completed, each key metric against each factor (a point per run, the median per value
-of the factor as a line), a heatmap of the median of key metrics over two factors (the first
-two with 2 to 40 distinct values), the failed runs with their messages, and the runs
-themselves (the first 200; all are in ``runs.csv``). Figures use matplotlib's Agg canvas
+It opens with a summary box (runs completed, and the medians of the key metrics with their
+units). Sections: the set-up (spec, counts, time), the distribution of each key metric over
+the runs that completed, each key metric against each factor (box plots per value of a factor
+with few values, else a point per run; a seed is a replicate and is drawn as points only), a
+heatmap of the median of key metrics over two factors (the first two, seeds excluded, with 2
+to 40 distinct values), the failed runs with their messages, and the runs themselves (the
+first 200; all are in ``runs.csv``). Figures use matplotlib's Agg canvas
 through :mod:`auvcosim.analysis.report`, never pyplot; each is also saved as a PNG in
 ``figures/`` beside the page.
 """
@@ -34,6 +36,30 @@ KEY_METRICS: dict[str, tuple[str, bool]] = {
     "peak_force_x": ("peak force x [N]", True),
 }
 _MAX_ROWS = 200
+#: A factor with at most this many values is drawn as box plots, one per value.
+_BOX_VALUES = 12
+
+
+def _is_seed(factor: str) -> bool:
+    """A seed is a replicate, not a factor whose effect a curve or a heatmap could show."""
+    return factor.rsplit(".", 1)[-1].endswith("seed")
+
+
+def _factor_label(factor: str) -> str:
+    """``supervisor.n_candidates`` -> ``n_candidates of supervisor`` (with the unit of the
+    variable when the component has a shipped model)."""
+    from ..model.variables import COMPONENT_MODELS, INTERFACES
+
+    component, _, name = factor.rpartition(".")
+    model = COMPONENT_MODELS.get(component)
+    unit = ""
+    if model is not None:
+        try:
+            unit = INTERFACES[model][name].unit
+        except KeyError:
+            unit = ""
+    text = f"{name} of {component}" if component else factor
+    return text + (f" [{unit}]" if unit else "")
 
 
 def _slug(name: str) -> str:
@@ -62,15 +88,37 @@ def _distributions(ok: Sequence[dict[str, Any]], save: Path) -> str:
             ax.set_title(f"{label}: no value", fontsize=9)
             continue
         bins: Any = 20
-        if _log_ok(v, log) and max(v) > min(v):
+        if _log_ok(v, log) and max(v) >= 10 * min(v):  # a log axis needs a decade
             bins = np.geomspace(min(v), max(v), 21)
             ax.set_xscale("log")
-        ax.hist(v, bins=bins, color="tab:blue", alpha=0.8)
+        ax.hist(v, bins=bins, color=html.PALETTE[5], alpha=0.85)
+        _readable_ticks(ax)
         ax.set_xlabel(label, fontsize=9)
         ax.set_ylabel("runs", fontsize=9)
     fig.suptitle(f"Distribution over {len(ok)} completed runs")
     return html.figure(fig, "Distribution of each key metric over the runs that completed",
                        save_to=save / "distributions.png")
+
+
+def _readable_ticks(ax: Any) -> None:
+    """At most about five labelled ticks on x, none on the minor ticks of a log axis."""
+    from matplotlib.ticker import LogLocator, MaxNLocator, NullFormatter
+
+    ax.yaxis.set_major_locator(MaxNLocator(nbins=5, integer=True))
+    if ax.get_xscale() == "log":
+        ax.xaxis.set_major_locator(LogLocator(numticks=5))
+        ax.xaxis.set_minor_formatter(NullFormatter())
+    else:
+        ax.xaxis.set_major_locator(MaxNLocator(nbins=5))
+    ax.tick_params(axis="x", labelsize=8)
+
+
+def _readable_x(ax: Any) -> None:
+    from matplotlib.ticker import MaxNLocator
+
+    if ax.get_xscale() != "log":
+        ax.xaxis.set_major_locator(MaxNLocator(nbins=6))
+    ax.tick_params(axis="x", labelsize=8)
 
 
 def _positions(values: Sequence[Any]) -> tuple[list[float], list[Any] | None]:
@@ -84,39 +132,51 @@ def _positions(values: Sequence[Any]) -> tuple[list[float], list[Any] | None]:
 def _against(ok: Sequence[dict[str, Any]], factor: str, save: Path) -> str:
     fig = html.new_figure(10, 5.5)
     axes = fig.subplots(2, 3).ravel()
-    xs_all = [r[factor] for r in ok]
+    values = list(dict.fromkeys(r[factor] for r in ok))
+    boxes = not _is_seed(factor) and len(values) <= _BOX_VALUES
+    if boxes and _numeric(values):
+        values.sort()
     for ax, (col, (label, log)) in zip(axes, KEY_METRICS.items(), strict=True):
-        pts = [(r[factor], float(r[col])) for r in ok if isinstance(r.get(col), (int, float))]
+        pts = [(r[factor], float(r[col])) for r in ok if isinstance(r.get(col), (int, float))
+               and math.isfinite(float(r[col]))]
         if not pts:
+            ax.set_title(f"{label}: no value", fontsize=9)
             continue
-        x, cats = _positions([p[0] for p in pts])
         y = [p[1] for p in pts]
-        ax.plot(x, y, ".", alpha=0.6)
-        groups: dict[float, list[float]] = {}
-        for xi, yi in zip(x, y, strict=True):
-            groups.setdefault(xi, []).append(yi)
-        if len(groups) <= 40:
-            gx = sorted(groups)
-            ax.plot(gx, [statistics.median(groups[g]) for g in gx], "k-", lw=1.2,
-                    label="median")
-        if cats is not None:
-            ax.set_xticks(range(len(cats)), [c or "(none)" for c in cats], fontsize=7,
-                          rotation=15)
-        elif _numeric(xs_all) and min(xs_all) > 0 and max(xs_all) / min(xs_all) >= 50:
-            ax.set_xscale("log")
+        if boxes:
+            groups = [[yi for xi, yi in pts if xi == v] for v in values]
+            ax.boxplot(groups, positions=range(len(values)), widths=0.5,
+                       medianprops={"color": "k"}, showfliers=False)
+            for i, g in enumerate(groups):
+                ax.plot(np.full(len(g), float(i)), g, ".", color=html.PALETTE[5], alpha=0.6)
+            ax.set_xticks(range(len(values)), [html.fmt(v) if not isinstance(v, str) else
+                                                (v or "(none)") for v in values],
+                          fontsize=8, rotation=15 if not _numeric(values) else 0)
+        else:
+            x, cats = _positions([p[0] for p in pts])
+            ax.plot(x, y, ".", color=html.PALETTE[5], alpha=0.6)
+            if cats is not None:
+                ax.set_xticks(range(len(cats)), [c or "(none)" for c in cats], fontsize=7,
+                              rotation=15)
+            else:
+                _readable_x(ax)
         if _log_ok(y, log):
             ax.set_yscale("log")
-        ax.set_xlabel(factor, fontsize=9)
+        ax.set_xlabel(_factor_label(factor), fontsize=9)
         ax.set_ylabel(label, fontsize=9)
-    fig.suptitle(f"Key metrics against {factor} (dots: runs; line: median per value)")
-    return html.figure(fig, f"Each key metric against {factor}",
+    how = "box plots: quartiles and range; dots: runs" if boxes else "one dot per run"
+    fig.suptitle(f"Key metrics against {_factor_label(factor)} ({how})")
+    return html.figure(fig, f"Each key metric against {_factor_label(factor)}",
                        save_to=save / f"against_{_slug(factor)}.png")
 
 
 def heatmap_factors(factors: Sequence[str], rows: Sequence[dict[str, Any]]) -> list[str]:
-    """The first two factors with 2 to 40 distinct values (or fewer, if there are none)."""
+    """The first two factors with 2 to 40 distinct values (or fewer, if there are none);
+    seeds are replicates, not factors, and are left out."""
     picked = []
     for f in factors:
+        if _is_seed(f):
+            continue
         n = len({repr(r.get(f)) for r in rows})
         if 2 <= n <= 40:
             picked.append(f)
@@ -140,8 +200,8 @@ def _heatmap(ok: Sequence[dict[str, Any]], fx: str, fy: str, save: Path) -> str:
         fig.colorbar(im, ax=ax, shrink=0.9)
         ax.set_xticks(range(len(xv)), [html.fmt(v, 3) for v in xv], fontsize=7, rotation=30)
         ax.set_yticks(range(len(yv)), [html.fmt(v, 3) for v in yv], fontsize=7)
-        ax.set_xlabel(fx, fontsize=9)
-        ax.set_ylabel(fy, fontsize=9)
+        ax.set_xlabel(_factor_label(fx), fontsize=9)
+        ax.set_ylabel(_factor_label(fy), fontsize=9)
         ax.set_title(f"median {KEY_METRICS[col][0]}", fontsize=9)
     return html.figure(fig, f"Median of key metrics over {fx} and {fy} (blank: no completed "
                             "run)", save_to=save / "heatmap.png")
@@ -159,11 +219,30 @@ def _setup(result: Any) -> str:
         ["runs", f"{len(spec.runs)} in the spec; {len(rows)} done ({n_ok} ok, "
                  f"{len(rows) - n_ok} failed); {result.missing} missing"],
         ["this invocation", f"{result.executed} run, {result.skipped} already done"],
-        ["run wall time [s]", f"total {sum(walls):.3g}, median "
-                              f"{statistics.median(walls):.3g}" if walls else "-"],
+        ["run wall time [s]", f"total {html.fmt(float(sum(walls)))}, median "
+                              f"{html.fmt(float(statistics.median(walls)))}" if walls else "-"],
         ["workers", len(workers)],
     ]
-    return html.table(facts, header=["", ""])
+    return html.facts(facts)
+
+
+def _summary(result: Any, ok: Sequence[dict[str, Any]]) -> str:
+    rows = result.rows
+    numbers = [("runs completed", f"{len(ok)} of {len(result.spec.runs)}")]
+    scales = {"steady_rms_x": (1e3, "mm"), "steady_rms_y": (1e3, "mm")}
+    for col in ("settle_time_0_1m", "steady_rms_x", "steady_rms_y", "estimate_distance"):
+        v = _values(ok, col)
+        if v:
+            label = KEY_METRICS[col][0]
+            scale, unit = scales.get(col, (1.0, ""))
+            if unit:
+                label = label.replace("[m]", f"[{unit}]")
+            numbers.append((f"median {label}", html.fmt(scale * float(statistics.median(v)))))
+    failed = len(rows) - len(ok)
+    verdicts = [("every run completed", failed == 0 and result.missing == 0)]
+    return html.summary_box(numbers, verdicts, note=(
+        f"Medians over the {len(ok)} completed runs; the distributions and each metric against "
+        "each factor are below, every run in runs.csv."))
 
 
 def _rows_table(result: Any, rows: Sequence[dict[str, Any]], extra: Sequence[str]) -> str:
@@ -191,13 +270,15 @@ def write_report(result: Any) -> None:
         pair = heatmap_factors(varied, ok)
         sections.append(("Heatmap over two factors",
                          _heatmap(ok, pair[0], pair[1], save) if len(pair) == 2 else
-                         html.paragraph("Needs two factors with 2 to 40 values each.")))
+                         html.paragraph("Needs two factors with 2 to 40 values each (seeds "
+                                        "are replicates, not factors).")))
     sections.append(("Failed runs", _rows_table(result, failed, ["message"]) if failed
                      else html.paragraph("None.")))
     sections.append(("Runs", _rows_table(result, rows, [
         "selected", "n_switches", "settle_time_0_1m", "steady_rms_x", "steady_rms_y",
         "estimate_distance", "wall_time_s"])))
-    page = html.html_page(f"auvcosim campaign: {spec.title}", sections, intro=html.paragraph(
+    page = html.html_page(f"auvcosim campaign: {spec.title}", sections,
+                          summary=_summary(result, ok), intro=html.paragraph(
         f"{len(rows)} of {len(spec.runs)} runs of {spec.path.name}; the table is runs.csv / "
         "runs.parquet beside this page, each run's summary in runs/<id>/summary.json."))
     write_atomic(result.output_dir / "index.html", page)

@@ -21,8 +21,18 @@ from ..files import write_atomic
 
 __all__ = ["write_report", "cell_text"]
 
-_COLOURS = {"paper": "tab:red", "best": "tab:green", "baseline": "tab:blue",
-            "ideal": "black", "worst": "tab:gray"}
+#: Okabe-Ito colours, one per controller, distinct from each other (html.PALETTE).
+_COLOURS = {"paper": "#D55E00", "best": "#009E73", "baseline": "#0072B2", "ideal": "#000000",
+            "worst": "#999999", "baseline_true": "#E69F00"}
+#: Legend names in words (the keys are the study's and study.json's).
+_NAMES = {"paper": "paper's supervisor", "best": "best supervisor mode",
+          "baseline": "adaptive baseline", "ideal": "computed torque, true plant",
+          "worst": "worst bank candidate", "baseline_true": "baseline law, true plant"}
+_PEAK_NOTE = (
+    "The peak forces (several MN for a vehicle of about 100 kg) come from the first 0.3 s: "
+    "the initial error is 13 m, and the transient reaches velocities near 100 m/s against the "
+    "quadratic damping D22 = 400 N s2/m2 (400 x 100^2 = 4 MN). The model has no thruster "
+    "limit; only the saturation scenario makes the forces realistic.")
 _BARS = ("steady_rms", "settle_time_1cm", "settle_time_1mm", "estimate_distance_xy",
          "control_energy", "peak_force")
 _LOG = ("steady_rms", "estimate_distance_xy", "control_energy")
@@ -32,7 +42,11 @@ _TABLE = ("settle_time_0_1m", "settle_time_1cm", "settle_time_1mm", "steady_rms"
 
 
 def _colour(key: str, i: int) -> str:
-    return _COLOURS.get(key, f"C{i % 10}")
+    return _COLOURS.get(key, html.PALETTE[(i + 2) % len(html.PALETTE)])
+
+
+def _name(key: str) -> str:
+    return _NAMES.get(key, key)
 
 
 def _scaled(v: float | None, scale: float) -> float | None:
@@ -44,7 +58,7 @@ def cell_text(stat: Mapping[str, Any], scale: float, spread: bool) -> str:
     never reached)."""
     def one(v: float | None) -> str:
         s = _scaled(v, scale)
-        return "never" if s is None else html.fmt(s, 3)
+        return "never" if s is None else html.fmt(s, 4)
 
     if stat["median"] is None and not stat.get("never"):
         return "-"
@@ -93,12 +107,12 @@ def _error_figure(study: Mapping[str, Any], out: Path) -> str:
             tr = study["traces"].get(f"{c['key']}/{s}")
             if tr:
                 ax.step(tr["t"], np.maximum(tr["max"], 1e-9), where="post", lw=0.9,
-                        color=_colour(c["key"], i), label=c["key"])
+                        color=_colour(c["key"], i), label=_name(c["key"]))
         for level in (1e-2, 1e-3):
             ax.axhline(level, color="0.6", lw=0.6, ls="--")
         ax.set_yscale("log")
         ax.set_title(s)
-        ax.set_xlabel("t [s]")
+        ax.set_xlabel("time [s]")
     axes[0].set_ylabel("||eta_des - eta|| [m]")
     axes[3].set_ylabel("||eta_des - eta|| [m]")
     _legend_below(fig, axes[0])
@@ -124,6 +138,8 @@ def _bar_values(stats: Sequence[Mapping[str, Any]], scale: float, cap: float
 
 
 def _bars_figure(study: Mapping[str, Any], out: Path) -> str:
+    """Each metric per scenario: a point per controller at the median over the seeds, a line
+    from the smallest to the largest; open markers: never settled (drawn at the stop time)."""
     cells, scen, metrics = _cells(study), list(_seeded(study)), study["metrics"]
     ctrls = study["setup"]["controllers"]
     stop = float(study["setup"]["stop_time"])
@@ -136,21 +152,23 @@ def _bars_figure(study: Mapping[str, Any], out: Path) -> str:
         for i, c in enumerate(ctrls):
             stats = [cells[(c["key"], s)][m] for s in scen]
             y, err, never = _bar_values(stats, scale, stop if settle else math.nan)
-            bars = ax.bar(x + (i - (len(ctrls) - 1) / 2) * width, y, width, yerr=err,
-                          color=_colour(c["key"], i), label=c["key"], capsize=2,
-                          error_kw={"lw": 0.7})
-            for b, nv in zip(bars, never, strict=True):
-                if nv and settle:
-                    b.set_hatch("//")
-                    b.set_alpha(0.35)
+            xi = x + (i - (len(ctrls) - 1) / 2) * width
+            colour = _colour(c["key"], i)
+            ax.errorbar(xi, y, yerr=err, fmt="o", ms=5, color=colour, label=_name(c["key"]),
+                        elinewidth=1.0, capsize=2)
+            gone = [j for j, nv in enumerate(never) if nv and settle]
+            if gone:
+                ax.plot(xi[gone], y[gone], "o", ms=7, mfc="white", color=colour)
         ax.set_xticks(x, scen, rotation=30, fontsize=8)
         unit = metrics[m]["unit"]
         ax.set_ylabel(metrics[m]["label"] + (f" [{unit}]" if unit else ""))
         if m in _LOG:
             ax.set_yscale("log")
+        if settle:
+            ax.axhline(stop, color="0.6", lw=0.6, ls=":")
     _legend_below(fig, axes[0])
-    fig.suptitle("Metrics per scenario and controller: median over the seeds, bars from the "
-                 "smallest to the largest; hatched: never settled (drawn at the stop time)")
+    fig.suptitle("Metrics per scenario and controller: median over the seeds (point) and "
+                 "smallest to largest (line); open: never settled, drawn at the stop time")
     return html.figure(fig, "Metrics per scenario and controller", dpi=100,
                        save_to=out / "metrics.png")
 
@@ -172,8 +190,11 @@ def _seeds_figure(study: Mapping[str, Any], out: Path) -> str:
                      and r["status"] == "ok" and r["metrics"][m] is not None]
                 ax.plot(np.full(len(v), float(i)), v, "o", ms=4, alpha=0.7,
                         color=_colour(c["key"], i))
-            ax.set_xticks(range(len(ctrls)), [c["key"] for c in ctrls], fontsize=8,
-                          rotation=30)
+            ax.set_xticks(range(len(ctrls)), [_name(c["key"]) for c in ctrls], fontsize=7,
+                          rotation=30, ha="right")
+            unit = study["metrics"][m]["unit"]
+            ax.set_ylabel(study["metrics"][m]["label"] + (f" [{unit}]" if unit else ""),
+                          fontsize=8)
             ax.set_yscale("log")
             ax.set_title(f"{s}: {study['metrics'][m]['label']}", fontsize=9)
     fig.suptitle("Variation with the noise seed: one dot per seed (an estimate error of 0, "
@@ -228,9 +249,14 @@ def _comparison_section(study: Mapping[str, Any]) -> str:
 
 def _setup_section(study: Mapping[str, Any], out: Path) -> str:
     st = study["setup"]
-    rows = [[c["key"], c["label"], "yes" if c["baseline"] else "no",
-             ", ".join(f"{k} = {v}" for k, v in c["settings"].items())
-             + ("; bank " + ", ".join(f"{x:.4g}" for x in c["bank"][0]) if c["bank"] else ""),
+    def settings(c: Mapping[str, Any]) -> str:
+        parts = [", ".join(f"{k} = {html.fmt(v) if isinstance(v, float) else v}"
+                           for k, v in c["settings"].items())]
+        if c["bank"]:
+            parts.append("bank row " + ", ".join(html.fmt(float(x)) for x in c["bank"][0]))
+        return "; ".join(p for p in parts if p) or "(none)"
+
+    rows = [[c["key"], c["label"], "yes" if c["baseline"] else "no", settings(c),
              c["parameter_set"] or "(the variant's own)"] for c in st["controllers"]]
     body = html.paragraph(
         f"{st['runs']} runs: every controller in every scenario, {st['stop_time']:g} s, "
@@ -249,6 +275,33 @@ def _setup_section(study: Mapping[str, Any], out: Path) -> str:
     return body
 
 
+def _summary(study: Mapping[str, Any]) -> str:
+    """The verdict on "7 s against 10 s" and, in the paper's scenario, the numbers behind it."""
+    v, cells, metrics = study["verdict"], _cells(study), study["metrics"]
+    st = study["setup"]
+
+    def t(x: float | None) -> str:
+        return "never" if x is None else f"{html.fmt(x)} s"
+
+    numbers = [(f"settle to 1 mm, {_name(c)} (nominal)", t(v["measured"][c]["1mm"]))
+               for c in ("paper", "best", "baseline") if c in v["measured"]]
+    rms = metrics["steady_rms"]
+    for c in ("paper", "best", "baseline"):
+        cell = cells.get((c, "nominal"))
+        if cell and cell["steady_rms"]["median"] is not None:
+            numbers.append((f"steady rms error, {_name(c)} [{rms['unit']}]",
+                            html.fmt(cell["steady_rms"]["median"] * rms["scale"])))
+    n_ok = sum(r["status"] == "ok" for r in study["runs"])
+    numbers.append(("runs completed", f"{n_ok} of {len(study['runs'])}"))
+    verdicts = [(f"the paper's claim: {v['claim']}", v["holds"]),
+                ("the paper's supervisor converges to 1 mm by 7 s", v["supervisor_within_7s"]),
+                ("the classical adaptive controller converges by 10 s",
+                 v["baseline_within_10s"])]
+    return html.summary_box(numbers, verdicts, note=(
+        f"{st['stop_time']:g} s runs; settle: ||eta_des - eta|| stays below the threshold to "
+        "the end; steady rms over the last 5 s, all four DOFs; medians over the seeds."))
+
+
 def write_report(study: Mapping[str, Any], out: Path) -> Path:
     """Write ``out/index.html`` (and ``out/figures/*.png``)."""
     out = Path(out)
@@ -261,9 +314,10 @@ def write_report(study: Mapping[str, Any], out: Path) -> Path:
         ("Every controller in every scenario", html.paragraph(
             "Median over the seeds, [smallest, largest] where the scenario is seeded. Steady "
             "rms: last 5 s, all four DOFs; estimate error: normalised distance to the plant at "
-            "the end; energy: int |T|^2 dt of the applied force.") + _table(study)),
+            "the end; energy: int |T|^2 dt of the applied force.") + _table(study)
+         + html.paragraph(_PEAK_NOTE)),
         ("Tracking error", _error_figure(study, figs)),
-        ("Metrics", _bars_figure(study, figs)),
+        ("Metrics", _bars_figure(study, figs) + html.paragraph(_PEAK_NOTE)),
         ("Variation with the noise seed", _seeds_figure(study, figs)),
         ("Against the baseline, seed by seed", _comparison_section(study)),
         ("Failed runs", html.table([[r["controller"], r["scenario"], r["seed"], r["message"]]
@@ -271,5 +325,6 @@ def write_report(study: Mapping[str, Any], out: Path) -> Path:
                                                               "message"])
          if failed else html.paragraph("None.")),
     ]
-    page = html.html_page("auvcosim study: controllers x scenarios", sections)
+    page = html.html_page("auvcosim study: controllers x scenarios", sections,
+                          summary=_summary(study))
     return write_atomic(out / "index.html", page)
