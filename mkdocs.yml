@@ -6,6 +6,7 @@ site_dir: build/site
 strict: true
 exclude_docs: |
   hooks.py
+  images/tracking.py
 validation:
   omitted_files: warn
   absolute_links: warn
@@ -44,6 +45,9 @@ markdown_extensions:
   - pymdownx.highlight
   - pymdownx.superfences
   - pymdownx.details
+  - pymdownx.snippets:
+      base_path: ["."]
+      check_paths: true
 nav:
   - Home: index.md
   - Getting started: getting-started.md
