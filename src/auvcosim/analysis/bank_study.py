@@ -111,8 +111,9 @@ def _figure(rows: Sequence[Mapping[str, Any]], sizes: Sequence[int], out: Path) 
             ax.plot(np.full(len(d), i + 1.0), d, ".", color=report.PALETTE[5], alpha=0.6)
         ax.set_xlabel("candidates in the bank")
         ax.set_ylabel(label)
-        if col == "steady_xyz":
-            ax.set_yscale("log")
+        values = [v for d in data for v in d if v > 0]
+        if col == "steady_xyz" and values and max(values) >= 10 * min(values):
+            ax.set_yscale("log")  # only over a decade or more: else its ticks are unreadable
     fig.suptitle("Bank size against steady error, settle time and distance to nominal "
                  "(one dot per seed)")
     return report.figure(fig, "Bank size study: each dot one seed's bank", dpi=110,

@@ -285,7 +285,7 @@ def _error_figure(curves: dict[str, np.ndarray], title: str, keys: Sequence[str]
     ax.set_ylim(1e-7, 10)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("tracking error ||eta_des - eta|| [m]")
-    fig.legend(*ax.get_legend_handles_labels(), fontsize=7, ncol=3, loc="outside lower center")
+    fig.legend(*ax.get_legend_handles_labels(), fontsize=7, ncol=2, loc="outside lower center")
     ax.set_title(title, fontsize=10)
     return fig
 

@@ -353,7 +353,7 @@ def _summary(summ: dict, claims: list[dict]) -> str:
 
 
 def _write_html(path, summ, table, claims, study_rows, paper, figures, extra=()) -> None:
-    switches = ", ".join(report.fmt(float(x)) for x in summ["switch_times"]) or "none"
+    switches = ", ".join(f"{float(x):.4g}" for x in summ["switch_times"]) or "none"
     intro = report.paragraph(
         "Scenario: 20 candidates uniform in the bounds of Tables 1 and 2 (seed 1), 20 s, "
         "L1 = 25, L2 = 625, eta(0) = [1, 1, 0.5, 0.1], psi_des = pi/3 (garbled in the paper's "

@@ -76,7 +76,9 @@ def _values(rows: Sequence[dict[str, Any]], col: str) -> list[float]:
 
 
 def _log_ok(values: Sequence[float], log: bool) -> bool:
-    return log and len(values) > 0 and min(values) > 0
+    """A log axis for a positive metric that spans a decade or more (over less, a log axis
+    has no labelled major tick)."""
+    return log and len(values) > 0 and min(values) > 0 and max(values) >= 10 * min(values)
 
 
 def _distributions(ok: Sequence[dict[str, Any]], save: Path) -> str:
@@ -88,7 +90,7 @@ def _distributions(ok: Sequence[dict[str, Any]], save: Path) -> str:
             ax.set_title(f"{label}: no value", fontsize=9)
             continue
         bins: Any = 20
-        if _log_ok(v, log) and max(v) >= 10 * min(v):  # a log axis needs a decade
+        if _log_ok(v, log):
             bins = np.geomspace(min(v), max(v), 21)
             ax.set_xscale("log")
         ax.hist(v, bins=bins, color=html.PALETTE[5], alpha=0.85)
