@@ -160,8 +160,9 @@ def _html_chi(r: Report, figs: Figures) -> Section:
         "parameters, and each row is largest at a corner).")
     rows = [[lv["name"], lv["formula"], lv["sup_run"], lv["sup_window"], lv["sup_tail"]]
             for lv in c["levels"].values()]
-    body += rp.table(rows, header=["chi level", "formula", "sup over the run",
-                                   "sup over the forcing window", "sup over the tail"])
+    body += rp.table(rows, header=["chi level", "formula", "sup over the run [m/s2]",
+                                   "sup over the forcing window [m/s2]",
+                                   "sup over the tail [m/s2]"])
     pw = c["pointwise"]
     le_sel = all(s["chi_le_selected_bound"] for s in pw.values())
     le_box = all(s["selected_bound_le_box_bound"] for s in pw.values())

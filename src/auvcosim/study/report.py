@@ -250,7 +250,7 @@ def _comparison_section(study: Mapping[str, Any]) -> str:
 def _setup_section(study: Mapping[str, Any], out: Path) -> str:
     st = study["setup"]
     def settings(c: Mapping[str, Any]) -> str:
-        parts = [", ".join(f"{k} = {html.fmt(v) if isinstance(v, float) else v}"
+        parts = [", ".join(f"{k} = {f'{v:.4g}' if isinstance(v, float) else v}"
                            for k, v in c["settings"].items())]
         if c["bank"]:
             parts.append("bank row " + ", ".join(html.fmt(float(x)) for x in c["bank"][0]))
