@@ -1,6 +1,5 @@
 site_name: auvcosim
 site_description: FMI/SSP co-simulation of the adaptive unfalsified AUV controller
-repo_url: https://github.com/auvcosim/auvcosim
 docs_dir: docs
 site_dir: build/site
 strict: true

@@ -100,7 +100,7 @@ def cli_reference() -> str:
     """Every subcommand of ``auvcosim``: its usage, description and options."""
     from auvcosim.cli import build_parser
 
-    os.environ["COLUMNS"] = "100"
+    os.environ["COLUMNS"] = "80"
     parser = build_parser()
     out = ["```text", parser.format_usage().strip(), "```", ""]
     for name, sub in _subparsers(parser).items():
