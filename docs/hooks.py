@@ -55,7 +55,7 @@ def variables_table(model: str) -> str:
                 + " depend on inputs at the same instant (declared in `ModelStructure`).")
     else:
         feed = "No direct feedthrough: no output depends on an input at the same instant."
-    lines = [f"*{_cell(itf.description)}* {feed}", "",
+    lines = [f"`{itf.model}`: {_cell(itf.description)}. {feed}", "",
              "| name | causality | type | start | unit | description |",
              "|---|---|---|---|---|---|"]
     for group in (itf.inputs, itf.outputs, itf.parameters):
