@@ -209,19 +209,10 @@ def test_the_payload_variant_changes_the_plant_at_ten_seconds():
     assert np.all(runs[1]["plant.x_ddot"][after][:1] != runs[0]["plant.x_ddot"][after][:1])
 
 
-def test_the_readme_names_every_variable_of_every_fmu():
-    """The README's tables of every FMU (the plant's current, thruster limits and change, the
-    supervisor's modes and per-DOF outputs included) list every variable by name (in code
-    spans): the tables cannot silently fall behind."""
-    import re
-
-    text = re.sub(r"```.*?```", "", (REPO / "README.md").read_text(), flags=re.S)
-    tokens = {t for span in re.findall(r"`([^`]+)`", text) for t in re.split(r"[\s,:()=]+", span)}
-    names = {v.name for itf in INTERFACES.values() for v in itf.variables}
-    assert {"change_time", "M44_after", "selection", "continuous", "selected_psi",
-            "T_max_psi", "vc_z"} <= names
-    names -= {"x_des_dot", "y_des_dot", "z_des_dot", "x_des_ddot", "y_des_ddot", "z_des_ddot",
-              "y_des", "z_des", "psi_des_dot", "M22_min", "M22_max", "M33_min", "M33_max",
-              "M44_min", "M44_max", "D11_min", "D11_max", "D22_min", "D22_max", "D33_min",
-              "D33_max", "D44_max", "M11_max", "D44_min"}  # written as ranges: x_des ... psi_des
-    assert names <= tokens, sorted(names - tokens)
+def test_the_docs_have_a_generated_table_of_every_fmu():
+    """The variable tables of the documentation are generated from the variable tables (a
+    mkdocs hook, docs/hooks.py); the FMU page asks for one of every FMU, so none can be left
+    out. tests/cli/test_docs.py checks that the built page names every variable."""
+    page = (REPO / "docs" / "fmus.md").read_text()
+    for model in INTERFACES:
+        assert f"<!-- generated: variables {model} -->" in page, model
