@@ -924,13 +924,25 @@ def test_bank_files_bom_non_utf8_oversized_and_too_many_rows(tmp_path, tmpdir_fo
              "limit of n_candidates")
 
 
-@pytest.mark.parametrize("version", ["1.0", "3.0"])
-def test_fmi_1_and_3_are_named(version, faulty_binary, tmp_path, tmpdir_for_runs, capsys):
+@pytest.mark.parametrize("version", ["1.0", "4.0"])
+def test_fmi_versions_other_than_2_and_3_are_named(version, faulty_binary, tmp_path,
+                                                   tmpdir_for_runs, capsys):
     folder = tmp_path / "sys"
     _faulty_system(folder, "Segfault", faulty_binary)
     _fmu(folder / "resources" / "Segfault.fmu", "Segfault", 0, faulty_binary, version=version)
     _refused([str(folder)], capsys, tmp_path, tmpdir_for_runs, "faulty", "Segfault.fmu",
              f"FMI {version} is not supported by this engine")
+
+
+def test_an_fmi3_fmu_with_an_fmi2_description_is_named(faulty_binary, tmp_path,
+                                                       tmpdir_for_runs, capsys):
+    """fmiVersion 3.0 over FMI 2.0's ScalarVariable elements: one line, the component, the
+    file and what could not be read (FMI 3.0 itself runs: tests/cosim/test_fmi3.py)."""
+    folder = tmp_path / "sys"
+    _faulty_system(folder, "Segfault", faulty_binary)
+    _fmu(folder / "resources" / "Segfault.fmu", "Segfault", 0, faulty_binary, version="3.0")
+    _refused([str(folder)], capsys, tmp_path, tmpdir_for_runs, "faulty", "Segfault.fmu",
+             "unreadable model description")
 
 
 @pytest.mark.parametrize("name", [":evil", "/binaries/evil"])
