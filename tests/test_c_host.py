@@ -154,13 +154,13 @@ _SANITIZER_ENV = ["ASAN_OPTIONS=detect_leaks=1:halt_on_error=1:abort_on_error=0"
 
 @pytest.fixture(scope="module")
 def sanitized(tmp_path_factory) -> tuple[Path, dict[str, Path]]:
-    """The host and the three C FMUs compiled with -fsanitize=address,undefined."""
-    from auvcosim.build.c import build_c_fmus
+    """The host and the three C FMUs compiled with the builder's sanitizers (SANITIZE_FLAGS:
+    -fsanitize=address,undefined,float-cast-overflow)."""
+    from auvcosim.build.c import SANITIZE_FLAGS, build_c_fmus
 
     where = tmp_path_factory.mktemp("asan")
     exe = where / "host"
-    subprocess.run(["gcc", "-O1", "-g", "-fno-omit-frame-pointer",
-                    "-fsanitize=address,undefined", f"-I{_fmi_headers()}", "-o", str(exe),
+    subprocess.run(["gcc", "-O1", *SANITIZE_FLAGS, f"-I{_fmi_headers()}", "-o", str(exe),
                     str(REPO / "tests" / "c_host" / "host.c")], check=True)
     fmus = build_c_fmus(where / "fmus", models=LOOP, platforms=("linux64",), sanitize=True)
     return exe, fmus

@@ -35,7 +35,7 @@ from fmpy.fmi2 import FMU2Slave
 from test_c_host import _run_sanitized  # the sanitized C host's runner and its checks
 
 from auvcosim.build import MODELS as ALL_MODELS
-from auvcosim.build.c import build_c_fmus
+from auvcosim.build.c import SANITIZE_FLAGS, build_c_fmus
 from auvcosim.model.adaptive import AdaptiveController
 from auvcosim.model.environment import Environment
 from auvcosim.model.errors import ParameterError
@@ -536,13 +536,12 @@ def test_all_c_loop_equals_the_pythonfmu_loop(archives, variant, scenario, exact
 @pytest.fixture(scope="module")
 def sanitized(tmp_path_factory):
     """tests/c_host/host.c (a C host with no Python, plan format in its header) and the C FMUs
-    of the baseline loops, compiled with -fsanitize=address,undefined."""
+    of the baseline loops, compiled with the builder's sanitizers (SANITIZE_FLAGS)."""
     if shutil.which("gcc") is None:
         pytest.skip("needs gcc")
     where = tmp_path_factory.mktemp("asan")
     exe = where / "host"
-    subprocess.run(["gcc", "-O1", "-g", "-fno-omit-frame-pointer",
-                    "-fsanitize=address,undefined", f"-I{Path(fmpy.__file__).parent / 'c-code'}",
+    subprocess.run(["gcc", "-O1", *SANITIZE_FLAGS, f"-I{Path(fmpy.__file__).parent / 'c-code'}",
                     "-o", str(exe), str(REPO / "tests" / "c_host" / "host.c")], check=True)
     models = [m for m in ALL_MODELS if m != "UnfalsifiedSupervisor"]
     return exe, build_c_fmus(where / "fmus", models=models, platforms=("linux64",),

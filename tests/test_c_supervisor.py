@@ -484,10 +484,12 @@ int main(int argc, char **argv) {
     for (int i = 0; i < 6; i++) iout[i] = (fmi2ValueReference)(46 + i);
     SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0);
     EnterInitializationMode(c);
-    for (int k = 6; k < argc; k++) {   /* r:VR=value, i:VR=value, s:VR=text */
+    double h = 0.001;
+    for (int k = 6; k < argc; k++) {   /* r:VR=value, i:VR=value, s:VR=text, h:=step */
         fmi2ValueReference vr = (fmi2ValueReference)atoi(argv[k] + 2);
         const char *v = strchr(argv[k], '=') + 1;
-        if (argv[k][0] == 'r') { fmi2Real x = atof(v); SetReal(c, &vr, 1, &x); }
+        if (argv[k][0] == 'h') h = atof(v);
+        else if (argv[k][0] == 'r') { fmi2Real x = atof(v); SetReal(c, &vr, 1, &x); }
         else if (argv[k][0] == 'i') { fmi2Integer x = atoi(v); SetInteger(c, &vr, 1, &x); }
         else { fmi2String x = v; SetString(c, &vr, 1, &x); }
     }
@@ -512,7 +514,13 @@ int main(int argc, char **argv) {
             SetReal(c, in, 31, u + r * 31);
             GetReal(c, out, 17, y);
             GetInteger(c, iout, 6, yi);
-            if (DoStep(c, r * 0.001, 0.001, fmi2True) > fmi2Warning) return 3;
+            if (DoStep(c, r * h, h, fmi2True) > fmi2Warning) {
+                Terminate(c);
+                FreeInstance(c);
+                free(blob);
+                free(u);
+                return 3;
+            }
         }
         if (!pass) {
             DeSerializeFMUstate(c, blob, size, &state);
@@ -535,20 +543,21 @@ _SANITIZER_REPORT = ("ERROR: AddressSanitizer", "ERROR: LeakSanitizer", "runtime
 
 @pytest.fixture(scope="module")
 def sanitized(recorded, tmp_path_factory):
-    """The driver and the supervisor compiled with -fsanitize=address,undefined, the first
-    800 recorded rows as the driver's input."""
+    """The driver and the supervisor compiled with the builder's sanitizers (SANITIZE_FLAGS:
+    -fsanitize=address,undefined,float-cast-overflow), the first 800 recorded rows as the
+    driver's input."""
     import shutil
     import subprocess
     import zipfile
 
-    from auvcosim.build.c import fmi2_header_dir
+    from auvcosim.build.c import SANITIZE_FLAGS, fmi2_header_dir
 
     if shutil.which("gcc") is None:
         pytest.skip("no gcc")
     where = tmp_path_factory.mktemp("asan_sup")
     (where / "driver.c").write_text(DRIVER)
     exe = where / "driver"
-    subprocess.run(["gcc", "-O1", "-g", "-fno-omit-frame-pointer", "-fsanitize=address,undefined",
+    subprocess.run(["gcc", "-O1", *SANITIZE_FLAGS,
                     f"-I{fmi2_header_dir()}", "-o", str(exe), str(where / "driver.c"), "-ldl"],
                    check=True)
     fmu = build_c_fmus(where / "fmu", models=(MODEL,), platforms=("linux64",),
@@ -563,10 +572,10 @@ def sanitized(recorded, tmp_path_factory):
             str(where / "u.bin"), str(len(rows))]
 
 
-def _sanitized_run(sanitized, params: dict):
+def _sanitized_run(sanitized, params: dict, h: float | None = None):
     import subprocess
 
-    args = []
+    args = [] if h is None else [f"h:={h!r}"]
     for k, v in params.items():
         kind = {"Integer": "i", "String": "s", "Real": "r"}[SUPERVISOR[k].type]
         args.append(f"{kind}:{SUPERVISOR.variables.index(SUPERVISOR[k])}={v}")
@@ -605,6 +614,68 @@ def test_sanitized_runs_of_every_mode_and_bank_file_report_nothing(sanitized, tm
     for path in ("/dev/zero", str(tmp_path / "fifo")):
         proc = _sanitized_run(sanitized, {"bank_file": path})
         assert proc.returncode == 1 and "not a regular file" in proc.stderr, proc.stderr[-2000:]
+
+
+def test_an_overflowing_filter_is_refused_like_the_core_without_undefined_behaviour(sanitized,
+                                                                                  c_fmus,
+                                                                                  tmp_path):
+    """Lambda2 = 1.7e308 passes the parameter checks; over a step h = 2, Lambda2 h overflows
+    to inf and expm's scaling exponent ceil(log2(inf)) would be cast to int (undefined: gcc's
+    UBSan reports it with float-cast-overflow only, which the sanitizer build enables). Both
+    kinds refuse the step with the same message; the sanitized C reports nothing."""
+    from auvcosim.model.errors import StepError
+
+    params = {"Lambda2": 1.7e308}
+    core = Supervisor(params)
+    with pytest.raises(StepError) as ref:
+        core.do_step(0.0, 2.0)
+    want = ("UnfalsifiedSupervisor: the error filter over a step h = 2.0 is not finite "
+            "(Lambda1 = 25.0, Lambda2 = 1.7e+308)")
+    assert str(ref.value) == want
+    proc = _sanitized_run(sanitized, params, h=2.0)
+    assert proc.returncode == 3 and f"[2] {want}" in proc.stderr, proc.stderr[-2000:]
+    messages: list[tuple[int, str]] = []
+    slave = Slave(c_fmus[MODEL], str(tmp_path), params, messages)
+    with pytest.raises(FMICallException):
+        slave.fmu.doStep(0.0, 2.0)
+    assert messages == [(2, want)]  # fmi2Discard: the state kept
+    slave.close()
+
+
+@pytest.mark.parametrize("swap", [("y", "z"), ("Tz_applied", "vc_x"), ("M22_hat", "D22_hat")])
+def test_a_reordered_block_of_value_references_does_not_compile(c_fmus, tmp_path, swap):
+    """variables.h asserts at compile time that every block the C code indexes by offset is
+    consecutive (C_BLOCKS): a table with two of its variables swapped (the others compile
+    as before) stops the build with the block named."""
+    import dataclasses
+    import shutil
+    import subprocess
+    import zipfile
+
+    from auvcosim.build.c import C_BLOCKS, variables_h
+
+    if shutil.which("gcc") is None:
+        pytest.skip("no gcc")
+    assert any(swap[0] in block for block in C_BLOCKS[MODEL])
+    with zipfile.ZipFile(c_fmus[MODEL]) as z:
+        z.extractall(tmp_path)
+    src = tmp_path / "sources"
+    names = [v.name for v in SUPERVISOR.variables]
+    i, j = names.index(swap[0]), names.index(swap[1])
+    variables = list(SUPERVISOR.variables)
+    variables[i], variables[j] = variables[j], variables[i]
+
+    def compiles(itf) -> subprocess.CompletedProcess[str]:
+        (src / "variables.h").write_text(variables_h(itf, "{guid}"))
+        return subprocess.run(["gcc", "-std=c99", "-pedantic", "-Wall", "-Werror", "-fsyntax-only",
+                               f"-I{src}", str(src / "supervisor.c")], capture_output=True,
+                              text=True)
+
+    assert compiles(SUPERVISOR).returncode == 0
+    proc = compiles(dataclasses.replace(SUPERVISOR, variables=tuple(variables)))
+    quoted = [ln for ln in proc.stderr.splitlines() if "a block the C code indexes" in ln]
+    assert proc.returncode != 0 and quoted, proc.stderr
+    assert all(f"VR_{swap[0]}" in ln or f"{swap[0]} " in ln for ln in quoted), quoted
 
 
 def test_the_sources_compile_without_a_warning(c_fmus, tmp_path):

@@ -40,6 +40,112 @@ typedef struct {
 
 /* ------------------------------------------------------------------ services for the model */
 
+/* s (one number printf wrote) with the locale's decimal point, of one or more bytes, written
+ * as '.': printf's digits, signs, exponent, inf and nan are ASCII letters, digits, '+', '-'
+ * and spaces, whatever LC_NUMERIC says. */
+static void c_point(char *s)
+{
+    char *w = s;
+    while (*s) {
+        unsigned char ch = (unsigned char)*s;
+        if ((ch >= '0' && ch <= '9') || (ch >= 'a' && ch <= 'z') || (ch >= 'A' && ch <= 'Z')
+            || ch == '+' || ch == '-' || ch == ' ') {
+            *w++ = *s++;
+            continue;
+        }
+        *w++ = '.';
+        while (*s && !((*s >= '0' && *s <= '9') || *s == 'e' || *s == 'E' || *s == ' '))
+            s++;
+    }
+    *w = '\0';
+}
+
+/* One conversion (spec: "%" flags width precision length conv, conv its last character) of
+ * the next argument of *ap into out; floating-point ones in the C locale's form. */
+static void format_one(char *out, size_t room, const char *spec, const char *length, char conv,
+                       va_list *ap)
+{
+    int ll = strcmp(length, "ll") == 0, l = strcmp(length, "l") == 0;
+    int z = strcmp(length, "z") == 0;
+    switch (conv) {
+    case 'd':
+    case 'i':
+        if (ll)
+            snprintf(out, room, spec, va_arg(*ap, long long));
+        else if (l)
+            snprintf(out, room, spec, va_arg(*ap, long));
+        else if (z)
+            snprintf(out, room, spec, va_arg(*ap, size_t));
+        else
+            snprintf(out, room, spec, va_arg(*ap, int));
+        break;
+    case 'u':
+    case 'x':
+    case 'X':
+    case 'o':
+        if (ll)
+            snprintf(out, room, spec, va_arg(*ap, unsigned long long));
+        else if (l)
+            snprintf(out, room, spec, va_arg(*ap, unsigned long));
+        else if (z)
+            snprintf(out, room, spec, va_arg(*ap, size_t));
+        else
+            snprintf(out, room, spec, va_arg(*ap, unsigned));
+        break;
+    case 'c':
+        snprintf(out, room, spec, va_arg(*ap, int));
+        break;
+    case 's':
+        snprintf(out, room, spec, va_arg(*ap, const char *));
+        break;
+    case 'p':
+        snprintf(out, room, spec, va_arg(*ap, void *));
+        break;
+    default: /* f F e E g G a A */
+        snprintf(out, room, spec, va_arg(*ap, double));
+        c_point(out);
+    }
+}
+
+/* vsnprintf(buf, size, fmt, *ap) for the conversions the models use (d i u x X o c s p and
+ * the floating-point ones, with flags, width, precision, '*' and the lengths l ll z), every
+ * number written as in the C locale: the same message under any LC_NUMERIC. */
+static void format_message(char *buf, size_t size, const char *fmt, va_list *ap)
+{
+    size_t at = 0;
+    while (*fmt && at + 1 < size) {
+        char spec[48], length[3] = "";
+        size_t k = 0, n = 0;
+        if (*fmt != '%' || fmt[1] == '%') {
+            buf[at++] = *fmt;
+            fmt += *fmt == '%' ? 2 : 1;
+            continue;
+        }
+        spec[k++] = *fmt++;
+        while (*fmt && strchr("-+ #0123456789.*", *fmt) && k < 20) {
+            if (*fmt == '*') { /* a width or precision argument, written into the spec */
+                int w = snprintf(spec + k, sizeof spec - 4 - k, "%d", va_arg(*ap, int));
+                k += w > 0 ? (size_t)w : 0;
+                fmt++;
+            } else {
+                spec[k++] = *fmt++;
+            }
+        }
+        while (*fmt && strchr("hlzjtL", *fmt) && n < 2) {
+            length[n++] = *fmt;
+            spec[k++] = *fmt++;
+        }
+        length[n] = '\0';
+        if (*fmt == '\0')
+            break;
+        spec[k++] = *fmt;
+        spec[k] = '\0';
+        format_one(buf + at, size - at, spec, length, *fmt++, ap);
+        at += strlen(buf + at);
+    }
+    buf[at] = '\0';
+}
+
 void fmu_log(Instance *c, fmi2Status status, const char *fmt, ...)
 {
     Layer *l = (Layer *)c;
@@ -52,7 +158,7 @@ void fmu_log(Instance *c, fmi2Status status, const char *fmt, ...)
     char buf[1024], escaped[2 * sizeof buf];
     va_list ap;
     va_start(ap, fmt);
-    vsnprintf(buf, sizeof buf, fmt, ap);
+    format_message(buf, sizeof buf, fmt, &ap);
     va_end(ap);
     /* FMI 2.0 loggers are printf-like (fmpy's formats the message with its varargs): every '%'
      * of the finished message (a file name, say) is doubled so that it reaches the log as is */
@@ -103,8 +209,8 @@ const char *fmu_repr(char *buf, double v)
     }
     snprintf(e, sizeof e, "%.*e", p - 1, v); /* [-]d.ddde[+-]xx */
     const char *s = e + (e[0] == '-');
-    for (; *s != 'e'; s++)
-        if (*s != '.')
+    for (; *s != 'e'; s++) /* the digits, whatever decimal point the locale writes */
+        if (*s >= '0' && *s <= '9')
             digits[nd++] = *s;
     int x = atoi(s + 1);
     char *o = buf;

@@ -41,6 +41,7 @@
  * sqrt(J_best / J_q), where J_best, the Gram form of a near-true candidate, is a difference of
  * large terms: there the new candidates, and then the force, agree to about 1e-10.
  */
+#include <float.h>
 #include <math.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -166,7 +167,13 @@ static void expm3(const double a[3][3], double out[3][3])
         if (row > norm || i == 0)
             norm = row;
     }
-    if (norm > 0.25) {
+    if (!(norm <= DBL_MAX)) { /* an overflowed matrix: no finite exponential (as expm) */
+        for (int i = 0; i < 3; i++)
+            for (int j = 0; j < 3; j++)
+                out[i][j] = NAN;
+        return;
+    }
+    if (norm > 0.25) { /* here log2(norm / 0.25) < 1027: s is a defined int */
         double l = ceil(log2(norm / 0.25));
         s = l > 0 ? (int)l : 0;
     }
@@ -890,12 +897,29 @@ fmi2Status model_exit_initialization(Instance *c)
     return fmi2OK;
 }
 
+/* 1 if the error filter over a step h is finite; else 0, logged (Supervisor.check_step). */
+static int finite_filter(Instance *c, Sup *m, double h)
+{
+    char b[3][40];
+    filter(m, h);
+    if (isfinite(m->Ad[0][0]) && isfinite(m->Ad[0][1]) && isfinite(m->Ad[1][0])
+        && isfinite(m->Ad[1][1]) && isfinite(m->Bd[0]) && isfinite(m->Bd[1]))
+        return 1;
+    fmu_log(c, fmi2Discard,
+            "UnfalsifiedSupervisor: the error filter over a step h = %s is not finite (Lambda1 = "
+            "%s, Lambda2 = %s)",
+            fmu_repr(b[0], h), fmu_repr(b[1], m->f.lambda1), fmu_repr(b[2], m->f.lambda2));
+    return 0;
+}
+
 fmi2Status model_do_step(Instance *c, double h)
 {
     Sup *m = c->model;
     Fixed *f = &m->f;
     Pending p;
     double *swap;
+    if (!finite_filter(c, m, h))
+        return fmi2Discard;
     if (!m->pend_valid)
         pending(c, m, &m->pend);
     p = m->pend;

@@ -13,7 +13,8 @@ Each FMU is a *source FMU* (``sources/`` and ``<SourceFiles>``) with binaries fo
 zig toolchain of the ``ziglang`` package (``python -m ziglang cc``) for an explicit target, with
 ``-O2 -ffp-contract=off`` (IEEE evaluation, no FMA contraction: bit-identical with the numpy
 cores). ``sanitize=True`` builds ``linux64`` only, with gcc and
-``-fsanitize=address,undefined`` (for the memory-safety tests).
+``-fsanitize=address,undefined,float-cast-overflow`` (for the memory-safety tests; gcc's
+``undefined`` leaves out the float-to-int conversions that overflow).
 
 The plant and the trajectory are Co-Simulation *and* Model Exchange FMUs. Builds are
 reproducible: the same sources give byte-identical ``.fmu`` files.
@@ -32,11 +33,12 @@ from pathlib import Path
 from ..errors import BuildError
 from ..files import write_zip
 from ..model import __version__
+from ..model.parameters import PARAMETER_ORDER
 from ..model.plant import MAX_SUBSTEPS
 from ..model.variables import DOF, INTERFACES, Interface
 from .model_description import complete, content_guid
 
-__all__ = ["C_SOURCES", "COMMON_SOURCES", "ME_MODELS", "PLATFORMS", "DEFAULT_C_SOURCE_DIR",
+__all__ = ["C_SOURCES", "C_BLOCKS", "COMMON_SOURCES", "ME_MODELS", "PLATFORMS", "DEFAULT_C_SOURCE_DIR",
            "state_names", "variables_h", "model_description", "build_c_fmu", "build_c_fmus",
            "compile_binary", "fmi2_header_dir"]
 
@@ -53,6 +55,25 @@ C_SOURCES: dict[str, tuple[str, ...]] = {
     "Sensor": ("sensor.c", "random.c"),
     "AdaptiveController": ("adaptive.c",),
 }
+def _through(names: Sequence[str], last: str) -> tuple[str, ...]:
+    return tuple(names[:list(names).index(last) + 1])
+
+
+#: Model -> the blocks of variables its C code indexes by offset from the first one's value
+#: reference (``c->real[VR_x + d]``, ``c->real + VR_x``, a loop ``VR_Tx .. VR_e_fict_selected``):
+#: :func:`variables_h` writes a compile-time assertion that each block's value references are
+#: consecutive, so a reordered variable table cannot mis-wire the C code silently.
+C_BLOCKS: dict[str, tuple[tuple[str, ...], ...]] = {
+    "UnfalsifiedSupervisor": (
+        tuple(DOF), tuple(f"{d}_dot" for d in DOF), tuple(f"{d}_ddot" for d in DOF),
+        tuple(f"{d}_des" for d in DOF), tuple(f"{d}_des_dot" for d in DOF),
+        tuple(f"{d}_des_ddot" for d in DOF), tuple(f"T{d}_applied" for d in DOF),
+        tuple(f"T{d}" for d in DOF), tuple(f"{p}_hat" for p in PARAMETER_ORDER),
+        tuple(f"selected_{d}" for d in DOF),
+        _through(INTERFACES["UnfalsifiedSupervisor"].output_names, "e_fict_selected"),
+    ),
+}
+
 #: What every C FMU gets besides its model files.
 COMMON_SOURCES: tuple[str, ...] = ("fmi2.c", "fmu.h", "random.h")
 #: The FMI 2.0 headers, copied from fmpy's ``c-code`` folder.
@@ -68,7 +89,8 @@ PLATFORMS: dict[str, tuple[str, str]] = {
 }
 FLAGS: tuple[str, ...] = ("-std=c99", "-O2", "-ffp-contract=off", "-fvisibility=hidden",
                           "-Wall", "-Wextra", "-shared")
-SANITIZE_FLAGS: tuple[str, ...] = ("-fsanitize=address,undefined", "-fno-omit-frame-pointer",
+SANITIZE_FLAGS: tuple[str, ...] = ("-fsanitize=address,undefined,float-cast-overflow",
+                                   "-fno-omit-frame-pointer",
                                    "-g")
 
 _PLACEHOLDER_GUID = "{00000000-0000-0000-0000-000000000000}"
@@ -126,6 +148,24 @@ def _c_real(x: float) -> str:
     return r
 
 
+def _block_asserts(itf: Interface) -> list[str]:
+    """The compile-time checks of :data:`C_BLOCKS` for ``itf`` (``__extension__``: C11's
+    ``_Static_assert`` in the C99 the FMUs are compiled as, without a pedantic warning)."""
+    blocks = C_BLOCKS.get(itf.model, ())
+    if not blocks:
+        return []
+    lines = ["", "/* blocks of value references the C code indexes by offset (C_BLOCKS) */"]
+    for block in blocks:
+        first = block[0]
+        cond = " && ".join(f"VR_{n} == VR_{first} + {k}" for k, n in enumerate(block) if k)
+        what = " ".join(block)
+        # one line: a compiler quotes the failing line (glibc's pre-C11 _Static_assert drops
+        # the message)
+        lines.append(f'__extension__ _Static_assert({cond}, "value references {what}: a block '
+                     'the C code indexes, not consecutive");')
+    return lines
+
+
 def variables_h(itf: Interface, guid: str) -> str:
     """The text of ``variables.h`` for ``itf`` (see ``fmu_src/c/fmu.h``)."""
     model = itf.model
@@ -155,6 +195,7 @@ def variables_h(itf: Interface, guid: str) -> str:
     lines.append("")
     for vr, v in enumerate(itf.variables):
         lines.append(f"#define VR_{v.name} {vr}")
+    lines += _block_asserts(itf)
     lines += ["", '#include "fmu.h"', "",
               "static const VarInfo MODEL_VARS[N_VARS] = {"]
     for v in itf.variables:

@@ -146,6 +146,7 @@ from .costs import (
     quadratic_forms,
     ratio_matrices,
 )
+from .errors import StepError
 from .parameters import (
     D_COLUMNS,
     M_COLUMNS,
@@ -301,6 +302,8 @@ def expm(a: np.ndarray) -> np.ndarray:
     """Matrix exponential by scaling and squaring of a Taylor series (numpy only)."""
     a = np.asarray(a, dtype=float)
     norm = np.max(np.sum(np.abs(a), axis=1))
+    if not math.isfinite(norm):  # an overflowed matrix: no finite exponential (C: expm3)
+        return np.full(a.shape, math.nan)
     s = max(0, math.ceil(math.log2(norm / 0.25))) if norm > 0.25 else 0
     x = a / 2.0**s
     result = np.eye(len(a))
@@ -318,7 +321,8 @@ def filter_matrices(lambda1: float, lambda2: float, h: float) -> tuple[np.ndarra
     aug = np.zeros((3, 3))
     aug[0, 1] = 1.0
     aug[1, 0], aug[1, 1], aug[1, 2] = -lambda2, -lambda1, 1.0
-    phi = expm(aug * h)
+    with np.errstate(over="ignore"):  # an overflow gives a non-finite filter: check_step's
+        phi = expm(aug * h)
     return phi[:2, :2], phi[:2, 2]
 
 
@@ -511,6 +515,9 @@ class Supervisor(Core):
     module docstring :meth:`_pending_modes`.
     """
 
+    #: the filter last found finite by :meth:`check_step` (a cache entry of ``_filter``)
+    _checked_filter: tuple[np.ndarray, np.ndarray] | None = None
+
     interface = SUPERVISOR
     pending: PendingUpdate | None
     _state_fields = (
@@ -618,6 +625,18 @@ class Supervisor(Core):
     def set_state(self, state: dict[str, Any]) -> None:
         super().set_state(state)
         self._set_arrays(BankArrays.of(self.bank, gram=bool(self.cost_form)))
+
+    def check_step(self, t: float, h: float) -> None:
+        """:meth:`Core.check_step`, and a step whose error filter is not finite (``Lambda2 h``
+        or ``Lambda1 h`` overflowing) is refused, as the C supervisor refuses it."""
+        super().check_step(t, h)
+        f = self._filter(h)
+        if f is self._checked_filter:
+            return
+        if not (np.isfinite(f[0]).all() and np.isfinite(f[1]).all()):
+            raise StepError(f"UnfalsifiedSupervisor: the error filter over a step h = {h} is not "
+                            f"finite (Lambda1 = {self.lambda1}, Lambda2 = {self.lambda2})")
+        self._checked_filter = f
 
     def _filter(self, h: float) -> tuple[np.ndarray, np.ndarray]:
         f = self._filters.get(h)
