@@ -1347,3 +1347,71 @@ def test_a_huge_bank_of_short_rows_is_refused_by_the_row_limit_in_bounded_memory
         assert message == (f"bank_file {huge}: more than {limit} candidate rows (the limit of "
                            "n_candidates)") and ok == "ok", (kind, message, ok)
         assert peak - base <= 3 * size, (kind, peak, base, size)
+
+
+# ------------------------------------------------ crafted FMU states of the C models (class 8)
+
+#: Model -> parameter sets whose states are fuzzed (the supervisor's paper mode and its modes
+#: beyond the paper with their extra arrays; a sensor with a ring; an environment with waves).
+FUZZED = {
+    "UnfalsifiedSupervisor": [{}, {"cost_form": 1, "selection": 1, "refine_period": 0.02,
+                                   "continuous": 1}],
+    "Sensor": [{"delay_position": 2, "delay_velocity": 1, "sigma_x": 0.1, "dropout_velocity": 0.2}],
+    "Environment": [{"Hs": 1.0, "n_waves": 8, "current_sigma": 0.1}],
+    "AdaptiveController": [{}],
+    "AuvPlant": [{}],
+    "ReferenceTrajectory": [{}],
+}
+
+
+@pytest.fixture(scope="module")
+def fuzz_driver(tmp_path_factory):
+    """tests/c_host/fuzz_state.c and the six C FMUs, compiled with the builder's sanitizers."""
+    from auvcosim.build.c import SANITIZE_FLAGS, build_c_fmus, fmi2_header_dir
+
+    if shutil.which("gcc") is None:
+        pytest.skip("needs gcc")
+    where = tmp_path_factory.mktemp("fuzz")
+    exe = where / "fuzz_state"
+    subprocess.run(["gcc", "-O1", *SANITIZE_FLAGS, f"-I{fmi2_header_dir()}", "-o", str(exe),
+                    str(REPO / "tests" / "c_host" / "fuzz_state.c"), "-ldl", "-lm"], check=True)
+    return exe, build_c_fmus(where / "fmus", models=tuple(FUZZED), platforms=("linux64",),
+                             sanitize=True)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model,index", [(m, i) for m, sets in FUZZED.items()
+                                         for i in range(len(sets))])
+def test_a_crafted_fmu_state_is_refused_or_harmless(fuzz_driver, model, index, tmp_path):
+    """A state of each C model in each phase (instantiated, initialization, stepping), every
+    aligned field of its model part replaced in turn by 0, -1, INT32_MAX, INT64_MAX, NaN, +-Inf
+    and 1e308, deserialized, set and stepped, under AddressSanitizer and UBSan: no report, no
+    crash, the good state set again after each; an unconfigured state patched to the step
+    phase is refused (a Sensor delay index of -1 wrote out of bounds, a supervisor row out of
+    the bank crashed hysteresis_switch, an unconfigured state stepped dereferenced NULL)."""
+    from fmpy import extract, read_model_description
+
+    from auvcosim.model.variables import INTERFACES
+
+    exe, fmus = fuzz_driver
+    itf = INTERFACES[model]
+    md = read_model_description(str(fmus[model]))
+    folder = Path(extract(str(fmus[model]), unzipdir=str(tmp_path / "x")))
+    lib = folder / "binaries" / "linux64" / f"{model}.so"
+    args = []
+    for name, value in FUZZED[model][index].items():
+        vr = [v.name for v in itf.variables].index(name)
+        args.append(f"{'i' if itf[name].type == 'Integer' else 'r'}:{vr}={value}")
+    n_strings = sum(v.type == "String" for v in itf.variables)
+    proc = subprocess.run(["env", "-i", "ASAN_OPTIONS=detect_leaks=1:halt_on_error=1",
+                           "UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1", str(exe),
+                           str(lib), md.guid, (folder / "resources").as_uri(), str(n_strings),
+                           *args], capture_output=True, text=True, timeout=600)
+    for report in ("ERROR: AddressSanitizer", "ERROR: LeakSanitizer", "runtime error:"):
+        assert report not in proc.stderr, proc.stderr[-3000:]
+    assert proc.returncode == 0, (proc.returncode, proc.stderr[-3000:])
+    trials, refused, accepted = map(int, proc.stdout.split())
+    assert trials > 100 and (refused > 0 or model == "ReferenceTrajectory"), (trials, refused)
+    # a never-configured state set as stepping: refused by every model with a configuration
+    # (the trajectory's six shape parameters of zero are a harmless, finite state)
+    assert accepted == (2 if model == "ReferenceTrajectory" else 0), accepted

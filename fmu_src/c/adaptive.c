@@ -211,7 +211,7 @@ void model_state_save(const Instance *c, unsigned char *buf)
     memcpy(buf, &m->s, sizeof(AdaptiveState));
 }
 
-fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
+fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size, int stepping)
 {
     Adaptive *m = c->model;
     AdaptiveState s;
@@ -224,6 +224,13 @@ fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
         return fmi2Error;
     }
     memcpy(&s, buf, sizeof s);
+    if ((s.configured & ~1) || (stepping && !s.configured)) {
+        fmu_log(c, fmi2Error,
+                "AdaptiveController: FMU state rejected (configured = %d in a "
+                "state %s initialization)",
+                s.configured, stepping ? "after" : "before");
+        return fmi2Error;
+    }
     /* the gains and bounds from the parameters of the state (the layer restores the variable
      * values, outputs included, after this call) */
     if (s.configured && !configure(c, m, s.par_real, theta0))

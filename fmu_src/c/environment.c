@@ -372,7 +372,7 @@ void model_state_save(const Instance *c, unsigned char *buf)
     memcpy(buf, &m->s, sizeof(EnvState));
 }
 
-fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
+fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size, int stepping)
 {
     Env *m = c->model;
     EnvState s;
@@ -382,6 +382,13 @@ fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
         return fmi2Error;
     }
     memcpy(&s, buf, sizeof s);
+    if ((s.configured & ~1) || (stepping && !s.configured) || (s.rng.has_uint32 & ~1)) {
+        fmu_log(c, fmi2Error,
+                "Environment: FMU state rejected (configured = %d in a state %s "
+                "initialization)",
+                s.configured, stepping ? "after" : "before");
+        return fmi2Error;
+    }
     /* the waves follow from the parameters of the state (the layer restores the variable
      * values, outputs included, after this call) */
     if (s.configured && !configure(c, m, s.par_real, s.par_int))

@@ -1001,7 +1001,8 @@ static fmi2Status load_state(Instance *c, const unsigned char *data, size_t size
     }
     size_t model_at = r.at;
     /* the model first (it may refuse), then the layer's values */
-    fmi2Status s = model_state_load(c, data + model_at, (size_t)n64);
+    int stepping = phase == PHASE_STEP || phase == PHASE_CONTINUOUS || phase == PHASE_TERMINATED;
+    fmi2Status s = model_state_load(c, data + model_at, (size_t)n64, stepping);
     if (s > fmi2Warning) {
         fmu_log(c, fmi2Error, "%s: %s: the model refused the state", MODEL_IDENTIFIER_STRING, fn);
         return fmi2Error;

@@ -101,10 +101,14 @@ fmi2Status model_do_step(Instance *c, double h);
  * CS feedthrough models: after an input changed between steps). */
 void model_outputs(Instance *c);
 /* FMU state: a flat copy of the model's state (any pointers it holds are re-created on load).
- * The layer saves time, phase and the variable values itself. */
+ * The layer saves time, phase and the variable values itself.  model_state_load checks the
+ * model part before it changes anything: every flag, index, count and size in range and
+ * consistent with the state's configuration (stepping: the state's phase is one after
+ * fmi2ExitInitializationMode, so the model must be configured); otherwise fmi2Error with a
+ * message naming the model, the instance unchanged. */
 size_t model_state_size(const Instance *c);
 void model_state_save(const Instance *c, unsigned char *buf);
-fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size);
+fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size, int stepping);
 
 #if N_STATES > 0 || defined(MODEL_EXCHANGE)
 /* Model Exchange: continuous states x (and their derivatives), in a fixed order that

@@ -318,14 +318,38 @@ void model_state_save(const Instance *c, unsigned char *buf)
     memcpy(buf, c->model, sizeof(Plant));
 }
 
-fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
+/* a state's flags are 0 or 1; stepping: the configuration is one that configure accepts
+ * (h_int, M, D > 0 and finite; T_max >= 0) */
+static int plant_state_ok(const Plant *p, int stepping)
+{
+    if ((p->saturates & ~1) || (p->changed & ~1))
+        return 0;
+    if (!stepping)
+        return 1;
+    if (!(isfinite(p->h_int) && p->h_int > 0) || isnan(p->change_time))
+        return 0;
+    for (int i = 0; i < NDOF; i++)
+        if (!(isfinite(p->M[i]) && p->M[i] > 0 && isfinite(p->D[i]) && p->D[i] > 0
+              && isfinite(p->M_after[i]) && p->M_after[i] > 0 && isfinite(p->D_after[i])
+              && p->D_after[i] > 0 && p->T_max[i] >= 0))
+            return 0;
+    return 1;
+}
+
+fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size, int stepping)
 {
     if (size != sizeof(Plant)) {
         fmu_log(c, fmi2Error, "AuvPlant: FMU state of %zu bytes, expected %zu", size,
                 sizeof(Plant));
         return fmi2Error;
     }
-    memcpy(c->model, buf, sizeof(Plant));
+    Plant p;
+    memcpy(&p, buf, sizeof p);
+    if (!plant_state_ok(&p, stepping)) {
+        fmu_log(c, fmi2Error, "AuvPlant: FMU state rejected (a flag, h_int, M or D out of range)");
+        return fmi2Error;
+    }
+    memcpy(c->model, &p, sizeof(Plant));
     return fmi2OK;
 }
 

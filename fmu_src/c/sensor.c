@@ -284,7 +284,7 @@ void model_state_save(const Instance *c, unsigned char *buf)
         memcpy(buf + sizeof(SensorState), m->ring, (size_t)m->s.depth * N_OUT * sizeof(double));
 }
 
-fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
+fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size, int stepping)
 {
     SensorModel *m = c->model;
     SensorState s;
@@ -293,6 +293,14 @@ fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
         return fmi2Error;
     }
     memcpy(&s, buf, sizeof s);
+    if ((s.configured & ~1) || (stepping && !s.configured) || (s.rng.has_uint32 & ~1)
+        || (s.configured && (s.depth < 1 || s.k < 0 || s.k == INT64_MAX))) {
+        fmu_log(c, fmi2Error,
+                "Sensor: FMU state rejected (configured = %d, ring of %d rows, "
+                "sample %lld)",
+                s.configured, s.depth, (long long)s.k);
+        return fmi2Error;
+    }
     size_t rows = s.configured ? (size_t)s.depth : 0;
     if (size != sizeof(SensorState) + rows * N_OUT * sizeof(double)) {
         fmu_log(c, fmi2Error, "Sensor: FMU state of %zu bytes rejected (expected %zu)", size,

@@ -42,6 +42,7 @@
  * large terms: there the new candidates, and then the force, agree to about 1e-10.
  */
 #include <float.h>
+#include <limits.h>
 #include <math.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -1010,7 +1011,47 @@ void model_state_save(const Instance *c, unsigned char *buf)
     memcpy(buf, m->q, ni * sizeof(double));
 }
 
-fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
+static int pos_finite(double v) { return isfinite(v) && v > 0; }
+static int non_negative_finite(double v) { return isfinite(v) && v >= 0; }
+
+/* The flags, counts, indices and configuration of a state's Fixed part in range and
+ * consistent (the arrays its modes need exist; every row it names is in the bank). */
+static int fixed_ok(const Fixed *f, int stepping)
+{
+    int row_lo;
+    if ((f->configured & ~1) || (stepping && !f->configured))
+        return 0;
+    if (!f->configured)
+        return 1;
+    if (f->n < 1 || f->n > MAX_CANDIDATES || (f->selection & ~1) || (f->cost_form & ~1)
+        || (f->continuous & ~1) || (f->measured_force & ~1) || (f->started & ~1))
+        return 0;
+    if (!(pos_finite(f->lambda1) && pos_finite(f->lambda2) && pos_finite(f->rho)
+          && non_negative_finite(f->alpha) && non_negative_finite(f->hysteresis)
+          && non_negative_finite(f->forgetting) && non_negative_finite(f->refine_period)
+          && f->refine_fraction >= 0 && f->refine_fraction < 1 && non_negative_finite(f->h_last)
+          && isfinite(f->t_start)))
+        return 0;
+    if ((f->refine_period > 0 || f->continuous) && !f->cost_form)
+        return 0;
+    for (int p = 0; p < N_PAR && (f->refine_period > 0 || f->continuous); p++)
+        if (!(pos_finite(f->lo[p]) && pos_finite(f->hi[p]) && f->lo[p] <= f->hi[p]))
+            return 0;
+    if (f->n_switches < 0 || f->n_switches == INT_MAX || f->n_points < 0 || f->n_points == INT_MAX
+        || f->n_refinements < 0 || f->n_refinements == INT_MAX)
+        return 0;
+    /* a continuous candidate in the loop is row -1; else the row is in the bank */
+    row_lo = f->continuous ? -1 : 0;
+    if (f->selected < (f->selection || f->continuous ? -1 : 0) || f->selected >= f->n)
+        return 0;
+    for (int d = 0; d < 4; d++)
+        if (f->loop_rows[d] < row_lo || f->loop_rows[d] >= f->n || !pos_finite(f->loop_M[d])
+            || !pos_finite(f->loop_D[d]))
+            return 0;
+    return 1;
+}
+
+fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size, int stepping)
 {
     Sup *m = c->model;
     Fixed f;
@@ -1023,8 +1064,7 @@ fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
         return fmi2Error;
     }
     memcpy(&f, buf, sizeof f);
-    if (f.configured
-        && (f.n < 1 || f.n > MAX_CANDIDATES || (f.selection & ~1) || (f.cost_form & ~1))) {
+    if (!fixed_ok(&f, stepping)) {
         fmu_log(c, fmi2Error,
                 "UnfalsifiedSupervisor: FMU state rejected (not a state of this "
                 "model)");

@@ -90,8 +90,9 @@ void model_state_save(const Instance *c, unsigned char *buf)
     memcpy(buf, c->model, sizeof(Trajectory));
 }
 
-fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
+fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size, int stepping)
 {
+    (void)stepping; /* six doubles: any values are harmless (no index, no count) */
     if (size != sizeof(Trajectory)) {
         fmu_log(c, fmi2Error, "ReferenceTrajectory: FMU state of %zu bytes, expected %zu", size,
                 sizeof(Trajectory));
