@@ -41,6 +41,8 @@
  * sqrt(J_best / J_q), where J_best, the Gram form of a near-true candidate, is a difference of
  * large terms: there the new candidates, and then the force, agree to about 1e-10.
  */
+#include <float.h>
+#include <limits.h>
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
@@ -149,7 +151,13 @@ static void expm3(const double a[3][3], double out[3][3])
         if (row > norm || i == 0)
             norm = row;
     }
-    if (norm > 0.25) {
+    if (!(norm <= DBL_MAX)) { /* an overflowed matrix: no finite exponential (as expm) */
+        for (int i = 0; i < 3; i++)
+            for (int j = 0; j < 3; j++)
+                out[i][j] = NAN;
+        return;
+    }
+    if (norm > 0.25) { /* here log2(norm / 0.25) < 1027: s is a defined int */
         double l = ceil(log2(norm / 0.25));
         s = l > 0 ? (int)l : 0;
     }
@@ -793,12 +801,29 @@ fmi2Status model_exit_initialization(Instance *c)
     return fmi2OK;
 }
 
+/* 1 if the error filter over a step h is finite; else 0, logged (Supervisor.check_step). */
+static int finite_filter(Instance *c, Sup *m, double h)
+{
+    char b[3][40];
+    filter(m, h);
+    if (isfinite(m->Ad[0][0]) && isfinite(m->Ad[0][1]) && isfinite(m->Ad[1][0])
+        && isfinite(m->Ad[1][1]) && isfinite(m->Bd[0]) && isfinite(m->Bd[1]))
+        return 1;
+    fmu_log(c, fmi2Discard,
+            "UnfalsifiedSupervisor: the error filter over a step h = %s is not finite (Lambda1 = "
+            "%s, Lambda2 = %s)",
+            fmu_repr(b[0], h), fmu_repr(b[1], m->f.lambda1), fmu_repr(b[2], m->f.lambda2));
+    return 0;
+}
+
 fmi2Status model_do_step(Instance *c, double h)
 {
     Sup *m = c->model;
     Fixed *f = &m->f;
     Pending p;
     double *swap;
+    if (!finite_filter(c, m, h))
+        return fmi2Discard;
     if (!m->pend_valid)
         pending(c, m, &m->pend);
     p = m->pend;
@@ -889,7 +914,47 @@ void model_state_save(const Instance *c, unsigned char *buf)
     memcpy(buf, m->q, ni * sizeof(double));
 }
 
-fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
+static int pos_finite(double v) { return isfinite(v) && v > 0; }
+static int non_negative_finite(double v) { return isfinite(v) && v >= 0; }
+
+/* The flags, counts, indices and configuration of a state's Fixed part in range and
+ * consistent (the arrays its modes need exist; every row it names is in the bank). */
+static int fixed_ok(const Fixed *f, int stepping)
+{
+    int row_lo;
+    if ((f->configured & ~1) || (stepping && !f->configured))
+        return 0;
+    if (!f->configured)
+        return 1;
+    if (f->n < 1 || f->n > MAX_CANDIDATES || (f->selection & ~1) || (f->cost_form & ~1)
+        || (f->continuous & ~1) || (f->measured_force & ~1) || (f->started & ~1))
+        return 0;
+    if (!(pos_finite(f->lambda1) && pos_finite(f->lambda2) && pos_finite(f->rho)
+          && non_negative_finite(f->alpha) && non_negative_finite(f->hysteresis)
+          && non_negative_finite(f->forgetting) && non_negative_finite(f->refine_period)
+          && f->refine_fraction >= 0 && f->refine_fraction < 1 && non_negative_finite(f->h_last)
+          && isfinite(f->t_start)))
+        return 0;
+    if ((f->refine_period > 0 || f->continuous) && !f->cost_form)
+        return 0;
+    for (int p = 0; p < N_PAR && (f->refine_period > 0 || f->continuous); p++)
+        if (!(pos_finite(f->lo[p]) && pos_finite(f->hi[p]) && f->lo[p] <= f->hi[p]))
+            return 0;
+    if (f->n_switches < 0 || f->n_switches == INT_MAX || f->n_points < 0 || f->n_points == INT_MAX
+        || f->n_refinements < 0 || f->n_refinements == INT_MAX)
+        return 0;
+    /* a continuous candidate in the loop is row -1; else the row is in the bank */
+    row_lo = f->continuous ? -1 : 0;
+    if (f->selected < (f->selection || f->continuous ? -1 : 0) || f->selected >= f->n)
+        return 0;
+    for (int d = 0; d < 4; d++)
+        if (f->loop_rows[d] < row_lo || f->loop_rows[d] >= f->n || !pos_finite(f->loop_M[d])
+            || !pos_finite(f->loop_D[d]))
+            return 0;
+    return 1;
+}
+
+fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size, int stepping)
 {
     Sup *m = c->model;
     Fixed f;
@@ -902,8 +967,7 @@ fmi2Status model_state_load(Instance *c, const unsigned char *buf, size_t size)
         return fmi2Error;
     }
     memcpy(&f, buf, sizeof f);
-    if (f.configured
-        && (f.n < 1 || f.n > MAX_CANDIDATES || (f.selection & ~1) || (f.cost_form & ~1))) {
+    if (!fixed_ok(&f, stepping)) {
         fmu_log(c, fmi2Error,
                 "UnfalsifiedSupervisor: FMU state rejected (not a state of this "
                 "model)");
