@@ -40,7 +40,7 @@ import run as common  # noqa: E402  (benchmarks/run.py: the shared drivers)
 
 from auvcosim.export import MODELS, build_fmus  # noqa: E402
 from auvcosim.export.c import build_c_fmus  # noqa: E402
-from auvcosim.simulation import simulate, split_settings  # noqa: E402
+from auvcosim.simulation import RunOptions, simulate, split_settings  # noqa: E402
 from auvcosim.ssp import load_system  # noqa: E402
 from auvcosim.ssp.pack import pack  # noqa: E402
 
@@ -85,7 +85,7 @@ def bench_scenario(ssps: dict[str, Path], stop: float, repeat: int, skip: set) -
 
 
 def bench_fmu_step(ssps: dict[str, Path], steps: int) -> dict:
-    reference = simulate(ssps["c"], engine="native", stop_time=steps * 1e-3 + 0.01).data
+    reference = simulate(ssps["c"], RunOptions(engine="native", stop_time=steps * 1e-3 + 0.01)).data
     out: dict = {"steps": steps}
     for kind in KINDS:
         spec = load_system(ssps[kind])
@@ -110,7 +110,7 @@ def bench_fmu_step(ssps: dict[str, Path], steps: int) -> dict:
 def bench_profile(ssp: Path, stop: float) -> list[dict]:
     prof = cProfile.Profile()
     prof.enable()
-    simulate(ssp, engine="fmi", stop_time=stop)
+    simulate(ssp, RunOptions(engine="fmi", stop_time=stop))
     prof.disable()
     stream = io.StringIO()
     stats = pstats.Stats(prof, stream=stream)

@@ -7,7 +7,8 @@ Side by side in one process and one invocation (the machine's load affects all a
 
 * ``loop``: ``simulate`` + ``summary`` for each seed, one after the other, in this process (what
   a user would write by hand);
-* ``campaign_1``: ``auvcosim.campaign.run(spec, workers=1)``: the same runs in this process,
+* ``campaign_1``: ``auvcosim.campaign.run(spec, CampaignOptions(workers=1))``: the same runs
+  in this process,
   through the campaign (spec checks, payload, journal, tables, report included), each run
   contained (a forked child, as every campaign run is);
 * ``campaign_1_uncontained``: the same with the runs in this process itself
@@ -38,11 +39,11 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO / "src") not in sys.path:  # run from a checkout without installing
     sys.path.insert(0, str(REPO / "src"))
 
-from auvcosim.campaign import execute, load_spec, run  # noqa: E402
+from auvcosim.campaign import CampaignOptions, execute, load_spec, run  # noqa: E402
 from auvcosim.campaign.report import write_report  # noqa: E402
 from auvcosim.export import build_fmus  # noqa: E402
 from auvcosim.results.summary import summary  # noqa: E402
-from auvcosim.simulation import simulate  # noqa: E402
+from auvcosim.simulation import RunOptions, simulate  # noqa: E402
 from auvcosim.ssp.pack import pack  # noqa: E402
 
 
@@ -57,17 +58,20 @@ def _spec(folder: Path, ssp: Path, n: int, stop: float, engine: str) -> Path:
 def _loop(ssp: Path, n: int, stop: float, engine: str) -> float:
     t0 = time.perf_counter()
     for seed in range(1, n + 1):
-        res = simulate(ssp, engine=engine, stop_time=stop, settings=[f"supervisor.seed={seed}"])
+        res = simulate(ssp, RunOptions(engine=engine, stop_time=stop,
+                                       settings=[f"supervisor.seed={seed}"]))
         summary(res.data, res.wall_time_s)
     return time.perf_counter() - t0
 
 
-def _campaign(spec: Path, out: Path, **kwargs) -> tuple[float, list, object]:
+def _campaign(spec: Path, out: Path, client: object = None,
+              **options) -> tuple[float, list, object]:
     """Wall time of a campaign without its report (timed apart: a fixed cost per campaign,
-    not per task)."""
+    not per task); ``options`` are :class:`CampaignOptions` fields."""
     kept = []
     t0 = time.perf_counter()
-    result = run(spec, output_dir=out, report=kept.append, **kwargs)
+    result = run(spec, CampaignOptions(**options), client=client, output_dir=out,
+                 report=kept.append)
     wall = time.perf_counter() - t0
     if result.failed or not result.complete:
         raise SystemExit(f"campaign in {out}: {len(result.failed)} runs failed")

@@ -70,7 +70,7 @@ def main(argv=None) -> int:
         print("ecos not found (pip install ecospy; it needs Debian's libtbb12): nothing run")
         return 0
     from auvcosim.export.c import build_c_fmus
-    from auvcosim.simulation import simulate
+    from auvcosim.simulation import RunOptions, simulate
     from auvcosim.ssp.pack import pack
 
     report: dict = {"ecos": str(ecos), "stop_time": args.stop_time, "step": STEP}
@@ -97,7 +97,8 @@ def main(argv=None) -> int:
         report["rows"] = len(got["time"])
         for algorithm in ("jacobi", "gauss-seidel"):
             t0 = time.perf_counter()
-            ours = simulate(ssp, algorithm=algorithm, stop_time=args.stop_time, base_step=STEP)
+            ours = simulate(ssp, RunOptions(algorithm=algorithm, stop_time=args.stop_time,
+                                            base_step=STEP))
             wall = time.perf_counter() - t0
             n = min(len(ours.data), len(got["time"]))
             diffs = {}

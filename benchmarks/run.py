@@ -56,7 +56,7 @@ from auvcosim.cosim import native  # noqa: E402
 from auvcosim.export import build_fmus  # noqa: E402
 from auvcosim.model.supervisor import Supervisor  # noqa: E402
 from auvcosim.model.variables import INTERFACES  # noqa: E402
-from auvcosim.simulation import make_units, simulate, split_settings  # noqa: E402
+from auvcosim.simulation import RunOptions, make_units, simulate, split_settings  # noqa: E402
 from auvcosim.ssp import load_system  # noqa: E402
 from auvcosim.ssp.pack import pack  # noqa: E402
 
@@ -139,7 +139,7 @@ def _progress(msg: str) -> None:
 def _ours(ssp: Path, engine: str, algorithm: str, stop: float):
     def run():
         t = time.perf_counter()
-        res = simulate(ssp, engine=engine, algorithm=algorithm, stop_time=stop)
+        res = simulate(ssp, RunOptions(engine=engine, algorithm=algorithm, stop_time=stop))
         return {"wall_s": time.perf_counter() - t, "loop_s": res.wall_time_s, "result": res}
     return run
 
@@ -478,7 +478,7 @@ def _bench_modes(params: dict, index, values, n: int, h: float, repeat: int) -> 
 _PEAK_SCRIPT = """
 import json, sys
 import fmpy.fmi2, auvcosim.cosim.fmi, auvcosim.cosim.native  # imported before the first reading
-from auvcosim.simulation import simulate
+from auvcosim.simulation import RunOptions, simulate
 
 def status(key):  # kB; VmHWM is the peak of this process image (getrusage keeps the parent's
     with open("/proc/self/status") as f:  # peak across fork and exec)
@@ -525,7 +525,7 @@ def bench_memory(ssp: Path, cfg: dict, scratch: Path) -> dict:
     rss_before = _rss_mib()
     tracemalloc.start()
     tracemalloc.reset_peak()
-    res = simulate(ssp, engine="fmi", stop_time=cfg["stop"])
+    res = simulate(ssp, RunOptions(engine="fmi", stop_time=cfg["stop"]))
     current, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     out["run"] = {"engine": "fmi-gauss-seidel", "stop_time": cfg["stop"],
@@ -548,7 +548,7 @@ def bench_memory(ssp: Path, cfg: dict, scratch: Path) -> dict:
     t0 = time.perf_counter()
     try:
         for i in range(1, runs + 1):
-            simulate(ssp, engine="fmi", stop_time=stop)
+            simulate(ssp, RunOptions(engine="fmi", stop_time=stop))
             if i % every == 0:
                 gc.collect()
                 samples.append((i, _rss_mib()))
@@ -582,7 +582,7 @@ def _contained_pair(ssp: Path, engine: str, stop: float, out: Path, to_file: boo
 
     def inline():
         t = time.perf_counter()
-        res = simulate(ssp, engine=engine, stop_time=stop)
+        res = simulate(ssp, RunOptions(engine=engine, stop_time=stop))
         if to_file:
             write_csv(res.data, out)
         return time.perf_counter() - t
@@ -590,7 +590,7 @@ def _contained_pair(ssp: Path, engine: str, stop: float, out: Path, to_file: boo
     def contained():
         t = time.perf_counter()
         writer = CsvWriter(out) if to_file else None
-        simulate(ssp, engine=engine, stop_time=stop, contained=True, consumer=writer)
+        simulate(ssp, RunOptions(engine=engine, stop_time=stop, contained=True), consumer=writer)
         if writer is not None:
             writer.finish()
         return time.perf_counter() - t
@@ -788,7 +788,7 @@ def main(argv=None) -> int:
         only = set(args.only or SECTIONS)
         if "scenario" in only:
             report["scenario"] = bench_scenario(ssp, cfg, set(args.skip))
-        reference = simulate(ssp, engine="native", stop_time=cfg["stop"]).data
+        reference = simulate(ssp, RunOptions(engine="native", stop_time=cfg["stop"])).data
         if "fmu_step" in only:
             report["fmu_step"] = bench_fmu_step(ssp, reference, cfg)
         if "supervisor_scaling" in only:

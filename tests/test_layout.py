@@ -18,7 +18,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "auvcosim"
 #: Layer of each top-level module or subpackage (lower is more basic).
 LAYERS = {
     "model": 0,
-    "errors": 1, "files": 1, "fmu": 1,
+    "errors": 1, "files": 1, "fmu": 1, "progress": 1, "interrupt": 1,
     # the file format and the scenario catalogue it writes share a layer: the catalogue's
     # records use ssp.system's Connection, and ssp.write writes the catalogue's variants
     "ssp": 2, "scenarios": 2, "cosim": 2, "export": 2,
@@ -27,9 +27,14 @@ LAYERS = {
     "analysis": 5,
     "campaign": 6,
     "study": 7,
-    "cli": 8,
+    "cli": 8, "__main__": 8,
 }
 MAX_LINES = 120
+#: Parameters a function may take before it should take an options object instead, and how
+#: many functions may still take more (the master's run, a unit's constructor, the
+#: computed-torque law in the paper's symbols).
+MAX_PARAMETERS = 8
+MAX_WIDE_FUNCTIONS = 3
 
 
 def _modules() -> dict[str, Path]:
@@ -138,6 +143,24 @@ def _units():
 def test_no_function_is_longer_than_the_limit():
     long = {k: n for k, n in _units() if n > MAX_LINES}
     assert not long, f"functions over {MAX_LINES} lines: {long}"
+
+
+def _parameters(node: ast.FunctionDef | ast.AsyncFunctionDef) -> int:
+    a = node.args
+    names = [*a.posonlyargs, *a.args, *a.kwonlyargs]
+    n = len(names) + (a.vararg is not None) + (a.kwarg is not None)
+    return n - (1 if names and names[0].arg in ("self", "cls") else 0)
+
+
+def test_at_most_three_functions_take_more_than_eight_parameters():
+    """Keyword walls become option objects (``RunOptions``, ``CampaignOptions``)."""
+    wide = {}
+    for name, path in MODULES.items():
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                if _parameters(node) > MAX_PARAMETERS:
+                    wide[f"{name}.{node.name} (line {node.lineno})"] = _parameters(node)
+    assert len(wide) <= MAX_WIDE_FUNCTIONS, f"functions over {MAX_PARAMETERS} parameters: {wide}"
 
 
 def test_one_error_root():

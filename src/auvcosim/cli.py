@@ -1,4 +1,5 @@
-"""Command line: ``auvcosim pack | simulate | variants | verify | reproduce | campaign | study``.
+"""Command line: ``auvcosim pack | simulate | plot | variants | verify | reproduce | campaign |
+study``.
 
 Exit codes: 0 ok, 1 the run failed (results so far are written and marked) or, for ``verify``,
 the verification failed (e.g. A_C not Hurwitz; the report is still written), 2 bad input,
@@ -23,7 +24,26 @@ from typing import Any
 from .errors import InputError as BadInput
 from .errors import one_line as _one_line
 
-__all__ = ["main", "console_main", "BadInput"]
+__all__ = ["main", "console_main", "BadInput", "build_parser", "run_options"]
+
+#: The top-level help (plain text: no docstring markup).
+DESCRIPTION = """\
+FMI co-simulation of an AUV with an adaptive unfalsified controller: pack the SSP system,
+simulate it (FMUs or the native cores), plot results, verify stability, reproduce the
+paper, run campaigns and the controllers x scenarios study.
+
+exit codes: 0 ok, 1 the run or verification failed (results so far are written and
+marked), 2 bad input (nothing changed), 130 / 143 interrupted by SIGINT / SIGTERM
+(partial outputs kept and marked)."""
+
+EPILOG = """\
+examples:
+  auvcosim pack --out build/AUVUnfalsified.ssp
+  auvcosim simulate build/AUVUnfalsified.ssp --output-file results.csv
+  auvcosim plot results.csv 'plant.*' --out results.png
+  auvcosim verify --output-dir build/verify
+
+'auvcosim COMMAND --help' describes each command, with examples."""
 
 DEFAULT_SYSTEM = "ssp"
 BANK_STUDY = "ssp/campaigns/bank_study.toml"
@@ -171,25 +191,34 @@ def _seconds(value: float | None, flag: str) -> float | None:
     return value
 
 
+def run_options(args: argparse.Namespace) -> Any:
+    """The :class:`~auvcosim.simulation.RunOptions` of ``simulate``'s arguments, one field per
+    option (the CLI's runs are always contained)."""
+    from .simulation import MeOptions, RunOptions
+
+    return RunOptions(
+        engine=args.engine, algorithm=args.algorithm, stop_time=args.stop_time,
+        base_step=args.base_step, steps=_steps(args.step), settings=args.settings,
+        parameter_sets=_parameter_sets(args.parameter_set), variant=args.variant,
+        interfaces=args.interface, me=MeOptions(args.me_solver, args.me_rtol, args.me_h_int),
+        contained=True, timeout=_seconds(args.timeout, "--timeout"),
+        step_timeout=_seconds(args.step_timeout, "--step-timeout"),
+        output_interval=args.output_interval, output_variables=tuple(args.output_variables))
+
+
 def cmd_simulate(args) -> int:
     from .cosim.contained import scratch
     from .simulation import input_files, prepare
 
     out = _writable(args.output_file, "--output-file", (".csv", ".mat"))
     summary_path = _writable(args.summary, "--summary", (".json",))
-    timeouts = (_seconds(args.timeout, "--timeout"), _seconds(args.step_timeout,
-                                                              "--step-timeout"))
+    options = run_options(args)
+    args.on_interrupt = f"{out} is marked incomplete" if out else ""
     with scratch():
-        prepared = prepare(args.system, engine=args.engine, algorithm=args.algorithm,
-                           stop_time=args.stop_time, base_step=args.base_step,
-                           steps=_steps(args.step), settings=args.settings,
-                           parameter_sets=_parameter_sets(args.parameter_set),
-                           variant=args.variant, interfaces=args.interface,
-                           me_solver=args.me_solver, me_rtol=args.me_rtol,
-                           me_h_int=args.me_h_int)
+        prepared = prepare(args.system, options)
         _not_inputs({"--output-file": out, "--summary": summary_path}, input_files(prepared))
         _fits_on_disk(out, prepared)
-        return _run_and_write(args, prepared, out, summary_path, timeouts)
+        return _run_and_write(args, prepared, out, summary_path)
 
 
 #: Bytes per value in a result file, roughly (a CSV ``repr``; a ``.mat`` and its spill file).
@@ -201,12 +230,13 @@ def _fits_on_disk(out: Path | None, prepared) -> None:
     import shutil
 
     from .model.variables import INTERFACES
+    from .simulation import output_every
 
     if out is None:
         return
     models = [c.model for c in prepared.spec.components.values()]
     columns = 1 + sum(len(INTERFACES[m].output_names) if m in INTERFACES else 1 for m in models)
-    rows = (prepared.stop - prepared.start) / prepared.base_step + 1
+    rows = (prepared.stop - prepared.start) / prepared.base_step / output_every(prepared) + 1
     need = rows * columns * _BYTES_PER_VALUE[out.suffix]
     free = shutil.disk_usage(out.parent if out.parent.exists() else _nearest_folder(out)).free
     if need > free:
@@ -215,24 +245,25 @@ def _fits_on_disk(out: Path | None, prepared) -> None:
                        f"{free / 1e9:.3g} GB free for {out}")
 
 
-def _run_and_write(args, prepared, out: Path | None, summary_path: Path | None,
-                   timeouts: tuple[float | None, float | None]) -> int:
-    """The contained run, its rows streamed to ``out`` and the summary; the exit code."""
+def _run_and_write(args, prepared, out: Path | None, summary_path: Path | None) -> int:
+    """The contained run, its rows streamed to ``out`` (the rows and columns that
+    ``--output-interval`` and ``--output-variables`` select; Integer and Boolean outputs as
+    integers) and the summary (from every row); the exit code."""
     from .cosim.contained import signals_recorded
     from .cosim.sink import Tee
     from .errors import OutputWriteError, RunFailure, RunInterrupted
     from .results.summary import Summary, write_summary
     from .results.writers import partial_pattern, writer_for
-    from .simulation import run_prepared
+    from .simulation import column_types, output_selection, run_prepared
 
     acc = Summary(prepared.spec.roles())
-    writer = writer_for(out) if out else None
+    writer = writer_for(out, column_types(prepared)) if out else None
+    consumer = Tee(acc, output_selection(prepared, writer)) if writer else acc
     bar = _progress_bar(not args.quiet and sys.stderr.isatty())
     failure, code, result = None, 0, None
     try:
-        result = run_prepared(prepared, args.engine, consumer=Tee(acc, writer) if writer else acc,
-                              contained=True, timeout=timeouts[0], step_timeout=timeouts[1],
-                              progress=bar, cleanup=[partial_pattern(out)] if out else [])
+        result = run_prepared(prepared, consumer=consumer, progress=bar,
+                              cleanup=[partial_pattern(out)] if out else [])
     except RunInterrupted as exc:
         result, failure, code = exc.result, str(exc), 128 + exc.signal
     except RunFailure as exc:
@@ -273,6 +304,9 @@ def _run_and_write(args, prepared, out: Path | None, summary_path: Path | None,
             if summ.get("selected") is not None else f"{controller or 'no controller'}: no bank"
         print(f"{args.engine}/{args.algorithm}: {summ.get('final_time', 0):g} s simulated in "
               f"{wall:.2f} s; {bank}, settle(0.1 m) {summ.get('settle_time_0_1m')} s")
+        files = [str(p) for p in (out, summary_path) if p is not None]
+        print(f"wrote {' and '.join(files)}" if files else
+              "wrote no file (--output-file and --summary write the results)")
     return 0
 
 
@@ -322,9 +356,11 @@ def cmd_pack(args) -> int:
 def cmd_verify(args) -> int:
     from .analysis.verify import verify
 
+    out = _output_dir(args.output_dir)
+    args.on_interrupt = f"no report written ({out} is as it was)"
     return verify(args.system, settings=args.settings,
                   parameter_sets=_parameter_sets(args.parameter_set),
-                  output_dir=_output_dir(args.output_dir), q_diag=args.q_diag, q_scale=args.q_scale,
+                  output_dir=out, q_diag=args.q_diag, q_scale=args.q_scale,
                   stop_time=args.stop_time, tail_start=args.tail_start)
 
 
@@ -332,13 +368,17 @@ def cmd_reproduce(args) -> int:
     from .analysis.reproduce import reproduce
 
     out = _output_dir(args.output_dir)
+    args.on_interrupt = f"{out / 'index.html'} is marked partial"
     bank_dir, failed = None, 0
     if args.bank_study:
-        from .campaign import run
+        from .campaign import CampaignOptions, run
 
         bank_dir = out / "bank_study"
-        result = run(args.bank_study, output_dir=bank_dir, workers=args.workers,
-                     progress=sys.stderr.isatty())
+        args.on_interrupt = (f"the bank-study runs done so far are in "
+                             f"{bank_dir / 'runs.csv'}")
+        result = run(args.bank_study, CampaignOptions(workers=args.workers, progress=True),
+                     output_dir=bank_dir)
+        args.on_interrupt = f"{out / 'index.html'} is marked partial"
         failed = len(result.failed)
         if failed:
             print(f"auvcosim reproduce: {failed} bank-study runs failed (see "
@@ -349,21 +389,27 @@ def cmd_reproduce(args) -> int:
     return code or (1 if failed else 0)
 
 
+def campaign_options(args: argparse.Namespace) -> Any:
+    """The :class:`~auvcosim.campaign.runner.CampaignOptions` of ``campaign``'s arguments."""
+    from .campaign import CampaignOptions
+
+    return CampaignOptions(workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                           keep_traces=args.keep_traces, progress=not args.quiet,
+                           timeout=_seconds(args.timeout, "--timeout"),
+                           step_timeout=_seconds(args.step_timeout, "--step-timeout"))
+
+
 def cmd_campaign(args) -> int:
     from .campaign import run
-    from .errors import RunInterrupted
+    from .campaign.runner import DEFAULT_OUTPUT
+    from .campaign.spec import load_spec
 
-    try:
-        result = run(args.spec, output_dir=args.output_dir and _output_dir(args.output_dir),
-                     workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                     keep_traces=args.keep_traces,
-                     progress=not args.quiet and sys.stderr.isatty(),
-                     timeout=_seconds(args.timeout, "--timeout"),
-                     step_timeout=_seconds(args.step_timeout, "--step-timeout"))
-    except RunInterrupted as exc:
-        print(f"auvcosim campaign: {_one_line(str(exc))}; the runs done so far are in the table "
-              "(--resume runs the rest)", file=sys.stderr)
-        return 128 + exc.signal
+    options = campaign_options(args)
+    spec = load_spec(args.spec)
+    out = _output_dir(args.output_dir) if args.output_dir else DEFAULT_OUTPUT / spec.path.stem
+    args.on_interrupt = (f"the runs done so far are in {out / 'runs.csv'} and "
+                         f"{out / 'index.html'} (--resume runs the rest)")
+    result = run(spec, options, output_dir=out)
     failed = len(result.failed)
     if not args.quiet:
         print(f"campaign {result.spec.title}: {len(result.rows)} of {len(result.spec.runs)} runs "
@@ -376,11 +422,15 @@ def cmd_campaign(args) -> int:
 
 
 def cmd_study(args) -> int:
+    from .campaign import CampaignOptions
     from .study import run_study
 
-    result = run_study(_output_dir(args.output_dir), stop_time=args.stop_time, seeds=args.seeds,
-                       quick=args.quick, workers=args.workers, scheduler=args.scheduler,
-                       progress=not args.quiet)
+    out = _output_dir(args.output_dir)
+    args.on_interrupt = (f"{out / 'study.json'} holds the runs done so far and "
+                         f"{out / 'index.html'} is marked partial")
+    result = run_study(out, stop_time=args.stop_time, seeds=args.seeds, quick=args.quick,
+                       options=CampaignOptions(workers=args.workers, scheduler=args.scheduler,
+                                               progress=not args.quiet))
     failed = len(result.failed)
     if not args.quiet:
         print(f"study: {len(result.study['runs'])} runs, {failed} failed; wrote "
@@ -391,6 +441,16 @@ def cmd_study(args) -> int:
     return 1 if failed else 0
 
 
+def cmd_plot(args) -> int:
+    from .results.plot import plot_result
+
+    out = _writable(args.out, "--out", (".png", ".pdf", ".svg")) if args.out else None
+    path = plot_result(Path(args.result), args.variables, out)
+    if not args.quiet:
+        print(f"wrote {path}")
+    return 0
+
+
 def _add_cluster_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=None,
                    help="local worker processes (default: one per core; 1: in this process)")
@@ -398,9 +458,32 @@ def _add_cluster_options(p: argparse.ArgumentParser) -> None:
                    help="run on an existing Dask cluster, e.g. tcp://host:8786")
 
 
+def _add_quiet(p: argparse.ArgumentParser, what: str = "progress and the summary line") -> None:
+    p.add_argument("--quiet", action="store_true", help=f"print no {what} (errors still go "
+                                                        "to stderr)")
+
+
+def _command(sub, name: str, summary: str, description: str, examples: list[str]
+             ) -> argparse.ArgumentParser:
+    """A subcommand with its one-line ``summary`` (the top-level list), a ``description`` and
+    ``examples`` (its ``--help``)."""
+    epilog = "examples:\n" + "\n".join(f"  {e}" for e in examples)
+    return sub.add_parser(name, help=summary, description=description, epilog=epilog,
+                          formatter_class=argparse.RawDescriptionHelpFormatter)
+
+
 def _add_study_parser(sub) -> None:
-    p = sub.add_parser("study", help="controllers x scenarios: index.html and study.json")
-    p.add_argument("--output-dir", default="build/study")
+    p = _command(sub, "study", "controllers x scenarios: index.html and study.json", """\
+Run every controller (the paper's supervisor, its modes, fixed-gain baselines) in every
+scenario (nominal, current, waves, sensor noise, a changing plant), seeded scenarios with
+several seeds, as campaigns on Dask; write study.json and the report index.html.
+Progress: one line (or a bar on a terminal) per run. Interrupted, study.json holds the
+runs done and index.html says the study is partial.""", [
+        "auvcosim study --quick --output-dir build/study-quick",
+        "auvcosim study --seeds 5 --workers 2",
+        "auvcosim study --scheduler tcp://host:8786"])
+    p.add_argument("--output-dir", default="build/study",
+                   help="where study.json, index.html and the campaigns go (default %(default)s)")
     p.add_argument("--stop-time", type=float, default=None,
                    help="simulated time of every run (default 20 s; --quick: 2 s)")
     p.add_argument("--seeds", type=int, default=None,
@@ -408,23 +491,32 @@ def _add_study_parser(sub) -> None:
                         "--quick: 2)")
     _add_cluster_options(p)
     p.add_argument("--quick", action="store_true", help="a smoke-size study (2 s, 2 seeds)")
-    p.add_argument("--quiet", action="store_true")
+    _add_quiet(p)
     p.set_defaults(func=cmd_study)
 
 
 def _add_campaign_parser(sub) -> None:
-    p = sub.add_parser("campaign", help="many runs of a TOML spec, on Dask")
+    p = _command(sub, "campaign", "many runs of a TOML spec, on Dask", """\
+Run every run of a campaign spec (a system, fixed settings, a grid or random samples of
+factors) on a Dask LocalCluster, an existing scheduler, or in this process (--workers 1).
+Each run is contained: a crashing or hanging FMU fails its run, not the campaign. Writes
+runs.csv, runs.parquet, each run's summary and index.html. Progress: one line (or a bar on
+a terminal) per run. Interrupted, the table holds the runs done (--resume runs the rest).""", [
+        "auvcosim campaign ssp/campaigns/bank_study.toml --output-dir build/bank_study",
+        "auvcosim campaign spec.toml --workers 1 --keep-traces",
+        "auvcosim campaign spec.toml --scheduler tcp://host:8786 --resume"])
     p.add_argument("spec", help="campaign spec (.toml)")
     p.add_argument("--output-dir", default=None,
                    help="where the table, the runs and index.html go "
                         "(default build/campaign/<spec name>)")
     _add_cluster_options(p)
-    p.add_argument("--resume", action="store_true", help="run only what DIR is missing")
+    p.add_argument("--resume", action="store_true",
+                   help="keep what the output folder holds and run only what it is missing")
     p.add_argument("--keep-traces", action="store_true",
                    help="also write each run's result CSV to DIR/runs/<id>/results.csv")
     _add_watchdog_options(p, "of each run")
     _add_archive_options(p)
-    p.add_argument("--quiet", action="store_true")
+    _add_quiet(p)
     p.set_defaults(func=cmd_campaign)
 
 
@@ -453,61 +545,114 @@ def _add_interface_options(p: argparse.ArgumentParser) -> None:
                         "h_int parameter if it has one, else the communication step)")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="auvcosim", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
+def _add_output_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--output-file", metavar="FILE",
+                   help="results .csv (time, then component.variable; Integer and Boolean "
+                        "outputs as integers) or .mat (one N x 1 column per variable)")
+    p.add_argument("--output-interval", type=float, default=None, metavar="SECONDS",
+                   help="write a row every SECONDS (a multiple of the base step; default: "
+                        "every step)")
+    p.add_argument("--output-variables", nargs="+", default=[], metavar="PATTERN",
+                   help="write only the variables matching these shell patterns on "
+                        "component.variable, e.g. 'plant.*' supervisor.selected (time is "
+                        "always written; the summary uses every variable)")
+    p.add_argument("--summary", metavar="FILE.json",
+                   help="summary .json: selected candidate, estimates, settle times, "
+                        "steady errors, peak forces")
 
-    p = sub.add_parser("pack", help="pack the SSP archive with the built FMUs")
-    p.add_argument("--out", default="build/AUVUnfalsified.ssp")
-    p.add_argument("--fmu-dir", default="build/fmus",
-                   help="where build_fmus.py put the FMUs (build/fmus-c: the C FMUs)")
-    p.add_argument("--fmu", action="append", default=[], metavar="COMPONENT=FILE.fmu",
-                   help="this FMU for a component instead of --fmu-dir's, e.g. "
-                        "plant=build/fmus-c/AuvPlant.fmu (a mixed loop)")
-    p.add_argument("--system", default=DEFAULT_SYSTEM, help="folder with SystemStructure.ssd")
-    p.set_defaults(func=cmd_pack)
 
-    p = sub.add_parser("simulate", help="co-simulate a system")
+def _add_simulate_parser(sub) -> None:
+    p = _command(sub, "simulate", "co-simulate a system", """\
+Co-simulate a system (an .ssp archive, an .ssd file or the ssp/ folder) with its FMUs
+(--engine fmi) or the numpy cores they wrap (--engine native, bit for bit the same as
+Gauss-Seidel FMI). The run is contained in a child process: a crashing or hanging FMU
+ends it with a one-line message naming the component and the time, and the rows so far
+are written to the output file, marked incomplete.""", [
+        "auvcosim simulate build/AUVUnfalsified.ssp --output-file results.csv",
+        "auvcosim simulate ssp --engine native --stop-time 5 --set plant.TEx=50",
+        "auvcosim simulate build/AUVUnfalsified.ssp --variant waves --summary s.json",
+        "auvcosim simulate build/AUVUnfalsified-c.ssp --interface plant=me",
+        "auvcosim simulate ssp --engine native --output-file r.mat --output-interval 0.01 "
+        "--output-variables 'plant.*' supervisor.selected"])
     p.add_argument("system", help=".ssp archive, .ssd file or the ssp/ folder")
     p.add_argument("--variant", default=None, metavar="NAME",
                    help="one of the system's variants, <NAME>.ssd beside SystemStructure.ssd "
-                        "(`auvcosim variants SYSTEM` lists them; default nominal)")
-    p.add_argument("--engine", choices=("fmi", "native"), default="fmi")
-    p.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default="gauss-seidel")
-    p.add_argument("--stop-time", type=float, default=None)
-    p.add_argument("--base-step", type=float, default=None,
+                        "('auvcosim variants SYSTEM' lists them; default nominal)")
+    p.add_argument("--engine", choices=("fmi", "native"), default="fmi",
+                   help="fmi: run the FMUs; native: the numpy cores in process "
+                        "(default %(default)s)")
+    p.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default="gauss-seidel",
+                   help="master algorithm (default %(default)s)")
+    p.add_argument("--stop-time", type=float, default=None, metavar="SECONDS",
+                   help="stop time (default: the SSD's)")
+    p.add_argument("--base-step", type=float, default=None, metavar="SECONDS",
                    help="base step of the master (default: the SSD's baseStepSize)")
     p.add_argument("--step", action="append", default=[], metavar="COMPONENT=H",
                    help="communication step of one component, a multiple of the base step")
     _add_interface_options(p)
     _add_system_options(p)
-    p.add_argument("--output-file", help="results .csv or .mat")
-    p.add_argument("--summary", help="summary .json")
+    _add_output_options(p)
     _add_watchdog_options(p)
-    p.add_argument("--quiet", action="store_true")
+    _add_quiet(p, "progress, summary line or names of the files written")
     p.set_defaults(func=cmd_simulate)
 
-    p = sub.add_parser("variants", help="list the variants of a system (its SSDs)")
-    p.add_argument("system", nargs="?", default=DEFAULT_SYSTEM)
-    _add_archive_options(p)
-    p.set_defaults(func=cmd_variants)
 
-    p = sub.add_parser("verify", help="stability verification report (python-control)")
-    p.add_argument("system", nargs="?", default=DEFAULT_SYSTEM)
+def _add_plot_parser(sub) -> None:
+    p = _command(sub, "plot", "plot variables of a result file", """\
+Plot variables of a result file (.csv or .mat, as simulate writes them) against time, one
+panel per variable, into a PNG (or .pdf, .svg). VARIABLE is a name or a shell pattern on
+component.variable; without one, the positions (*.x *.y *.z *.psi) are plotted.""", [
+        "auvcosim plot results.csv",
+        "auvcosim plot results.csv plant.x trajectory.x_des --out x.png",
+        "auvcosim plot results.mat 'supervisor.T*' --out forces.png"])
+    p.add_argument("result", help="result file (.csv or .mat)")
+    p.add_argument("variables", nargs="*", metavar="VARIABLE",
+                   help="variables or shell patterns (default: the positions)")
+    p.add_argument("--out", default=None, metavar="FILE.png",
+                   help="the figure (default: RESULT with the extension .png)")
+    _add_quiet(p, "name of the file written")
+    p.set_defaults(func=cmd_plot)
+
+
+def _add_verify_parser(sub) -> None:
+    p = _command(sub, "verify", "stability verification report (python-control)", """\
+Check the error dynamics A_C (Hurwitz), solve the Lyapunov equation, compute the ultimate
+bounds and check them against a simulation of the system; write verification.json and
+index.html. Exit 1 when the verification fails (the report says why).""", [
+        "auvcosim verify",
+        "auvcosim verify build/AUVUnfalsified.ssp --output-dir build/verify",
+        "auvcosim verify --set supervisor.Lambda1=10 --q-diag 1,2"])
+    p.add_argument("system", nargs="?", default=DEFAULT_SYSTEM,
+                   help=".ssp archive, .ssd file or folder (default %(default)s)")
     _add_system_options(p)
-    p.add_argument("--output-dir", default="build/verify")
+    p.add_argument("--output-dir", default="build/verify",
+                   help="where verification.json and index.html go (default %(default)s)")
     p.add_argument("--q-diag", default=None, metavar="Q[,Q...]",
                    help="diagonal of the Lyapunov weight Q for zeta = [e; e_d]: 1 value (q I), "
                         "2 (q_e,q_ed) or 8; default identity")
-    p.add_argument("--q-scale", type=float, default=1.0, help="factor on Q")
-    p.add_argument("--stop-time", type=float, default=None)
-    p.add_argument("--tail-start", type=float, default=None,
+    p.add_argument("--q-scale", type=float, default=1.0, help="factor on Q (default 1)")
+    p.add_argument("--stop-time", type=float, default=None, metavar="SECONDS",
+                   help="stop time of the simulation checked (default: the SSD's)")
+    p.add_argument("--tail-start", type=float, default=None, metavar="SECONDS",
                    help="start of the tail on which ultimate bounds are checked")
     p.set_defaults(func=cmd_verify)
 
-    p = sub.add_parser("reproduce", help="the paper's tables, figures and claims")
-    p.add_argument("--output-dir", default="build/reproduce")
-    p.add_argument("--system", default=DEFAULT_SYSTEM)
+
+def _add_reproduce_parser(sub) -> None:
+    p = _command(sub, "reproduce", "the paper's tables, figures and claims", """\
+Run the paper's experiment (20 candidates, 20 s, the working cost), optionally with the
+paper's own cost weighting, the study of the supervisor's step and the section "Beyond
+the paper"; write index.html with the tables, figures and claims against measurements.
+Progress: one line (or a bar on a terminal) per section. Interrupted, index.html lists
+the sections done and says it is partial.""", [
+        "auvcosim reproduce --output-dir build/reproduce",
+        "auvcosim reproduce --paper-cost --no-beyond",
+        "auvcosim reproduce --bank-study --workers 2"])
+    p.add_argument("--output-dir", default="build/reproduce",
+                   help="where index.html, the figures and the numbers go "
+                        "(default %(default)s)")
+    p.add_argument("--system", default=DEFAULT_SYSTEM,
+                   help="the system (default %(default)s)")
     p.add_argument("--paper-cost", action="store_true",
                    help="also run with the paper's cost weighting alpha = 1e-8")
     p.add_argument("--no-study", action="store_true",
@@ -520,31 +665,111 @@ def build_parser() -> argparse.ArgumentParser:
                         f"{BANK_STUDY}: 60 runs) and add its section")
     p.add_argument("--workers", type=int, default=None,
                    help="worker processes for --bank-study (default: one per core)")
+    _add_quiet(p, "progress")
     p.set_defaults(func=cmd_reproduce)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    parser = argparse.ArgumentParser(prog="auvcosim", description=DESCRIPTION, epilog=EPILOG,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"auvcosim {__version__}",
+                        help="print the version and exit")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = _command(sub, "pack", "pack the SSP archive with the built FMUs", """\
+Pack the system (SystemStructure.ssd, its variants, parameter sets and resources) with the
+built FMUs into one .ssp archive that the master and third-party tools load.""", [
+        "auvcosim pack --out build/AUVUnfalsified.ssp",
+        "auvcosim pack --fmu-dir build/fmus-c --out build/AUVUnfalsified-c.ssp",
+        "auvcosim pack --fmu plant=build/fmus-c/AuvPlant.fmu --out build/mixed.ssp"])
+    p.add_argument("--out", default="build/AUVUnfalsified.ssp",
+                   help="the archive to write (default %(default)s)")
+    p.add_argument("--fmu-dir", default="build/fmus",
+                   help="where build_fmus.py put the FMUs (build/fmus-c: the C FMUs; "
+                        "default %(default)s)")
+    p.add_argument("--fmu", action="append", default=[], metavar="COMPONENT=FILE.fmu",
+                   help="this FMU for a component instead of --fmu-dir's, e.g. "
+                        "plant=build/fmus-c/AuvPlant.fmu (a mixed loop)")
+    p.add_argument("--system", default=DEFAULT_SYSTEM,
+                   help="folder with SystemStructure.ssd (default %(default)s)")
+    p.set_defaults(func=cmd_pack)
+
+    _add_simulate_parser(sub)
+    _add_plot_parser(sub)
+
+    p = _command(sub, "variants", "list the variants of a system (its SSDs)", """\
+List the variants of a system (the SSDs beside SystemStructure.ssd): name, description and
+the components with their models.""", ["auvcosim variants",
+                                        "auvcosim variants build/AUVUnfalsified.ssp"])
+    p.add_argument("system", nargs="?", default=DEFAULT_SYSTEM,
+                   help=".ssp archive or folder (default %(default)s)")
+    _add_archive_options(p)
+    p.set_defaults(func=cmd_variants)
+
+    _add_verify_parser(sub)
+    _add_reproduce_parser(sub)
     _add_campaign_parser(sub)
     _add_study_parser(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one command; its exit code (see the module docstring). SIGINT and SIGTERM end any
+    command with one line on stderr, its partial outputs kept (what they are is the command's
+    ``args.on_interrupt``), and no process of it left behind (:mod:`auvcosim.interrupt`)."""
+    from . import interrupt, progress
+    from .errors import RunInterrupted
+
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse: 2 on bad usage, 0 on --help
         return int(exc.code or 0)
+    progress.set_quiet(getattr(args, "quiet", False))
+    args.on_interrupt = ""
+    with interrupt.handled() as got:
+        try:
+            try:
+                with _limits(args):
+                    return int(args.func(args))
+            except RunInterrupted as exc:
+                signum = got.first or exc.signal
+            except KeyboardInterrupt:
+                signum = got.first or signal_number("SIGINT")
+            finally:
+                progress.set_quiet(False)
+        except BadInput as exc:
+            msg = _one_line(str(exc)) if str(exc) else type(exc).__name__
+            print(f"auvcosim {args.command}: error: {msg}", file=sys.stderr)
+            return 2
+        except OSError as exc:  # a file that could not be written or read after the checks
+            print(f"auvcosim {args.command}: error: {_one_line(str(exc))}", file=sys.stderr)
+            return 1
+        interrupt.hold()  # the clean-up below runs to its end
+        interrupt.quiet_dask()
+        interrupt.stop_descendants()
+        name = signal_name(signum)
+        note = f"; {args.on_interrupt}" if args.on_interrupt else ""
+        print(f"auvcosim {args.command}: interrupted by {name}{note}", file=sys.stderr,
+              flush=True)
+        return 128 + signum
+
+
+def signal_number(name: str) -> int:
+    import signal
+
+    return int(signal.Signals[name])
+
+
+def signal_name(signum: int) -> str:
+    import signal
+
     try:
-        with _limits(args):
-            return args.func(args)
-    except BadInput as exc:
-        msg = _one_line(str(exc)) if str(exc) else type(exc).__name__
-        print(f"auvcosim {args.command}: error: {msg}", file=sys.stderr)
-        return 2
-    except OSError as exc:  # a file that could not be written or read after the checks
-        print(f"auvcosim {args.command}: error: {_one_line(str(exc))}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print(f"auvcosim {args.command}: interrupted by SIGINT", file=sys.stderr)
-        return 130
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
 
 
 def _limits(args):

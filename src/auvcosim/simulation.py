@@ -26,7 +26,8 @@ from .ssp.system import SystemSpec
 
 __all__ = ["SettingError", "parse_pairs", "parse_assignments", "apply_parameter_sets",
            "split_settings", "make_units", "prepare", "run_prepared", "simulate", "ENGINES",
-           "input_files", "Prepared", "MeOptions", "parse_interfaces", "me_options"]
+           "input_files", "Prepared", "MeOptions", "parse_interfaces", "me_options",
+           "RunOptions", "output_selection", "column_types", "known_columns"]
 
 ENGINES = ("fmi", "native")
 
@@ -286,83 +287,95 @@ def input_files(prepared: Prepared) -> list[Path]:
     return [p for p in dict.fromkeys(found) if p.exists()]
 
 
-def simulate(
-    system: str | Path | SystemSpec,
-    *,
-    engine: str = "fmi",
-    algorithm: str = "gauss-seidel",
-    stop_time: float | None = None,
-    base_step: float | None = None,
-    steps: Mapping[str, float] | None = None,
-    settings: Iterable[str] | Mapping[str, Mapping[str, object]] = (),
-    parameter_sets: Mapping[str, str | Path] | None = None,
-    observer: Callable[[int, float, dict[str, Unit]], None] | None = None,
-    progress: Callable[[int, int], None] | None = None,
-    consumer: RowConsumer | None = None,
-    contained: bool = False,
-    timeout: float | None = None,
-    step_timeout: float | None = None,
-    variant: str | None = None,
-    interfaces: Iterable[str] | Mapping[str, str] | None = None,
-    me_solver: str = "rk4",
-    me_rtol: float | None = None,
-    me_h_int: float | None = None,
-) -> CosimResult:
-    """Run the system and return its result (raises :class:`auvcosim.errors.RunFailure` with
-    the partial result if a unit fails mid-run, :class:`auvcosim.errors.InputError` on bad
-    input). ``variant`` picks one of the archive's or folder's SSDs
-    (:mod:`auvcosim.scenarios.catalogue`; default ``SystemStructure.ssd``). ``result.extra`` holds
-    the ``engine``, the ``variant`` and the components' ``models``.
+@dataclasses.dataclass(frozen=True)
+class RunOptions:
+    """How to run a system: what :func:`prepare` checks and :func:`simulate` runs with.
+
+    One field per option of ``auvcosim simulate`` (``--engine``, ``--algorithm``,
+    ``--stop-time``, ``--base-step``, ``--step`` as ``steps``, ``--set`` as ``settings``,
+    ``--parameter-set``, ``--variant``, ``--interface`` as ``interfaces``, ``--me-solver``,
+    ``--me-rtol`` and ``--me-h-int`` as ``me``, ``--timeout``, ``--step-timeout``,
+    ``--output-interval``, ``--output-variables``); ``contained`` is what the CLI always does.
+
+    ``settings`` are ``["plant.TEx=50"]`` or ``{"plant": {"TEx": 50}}``; ``steps``
+    ``{"supervisor": 0.01}``; ``interfaces`` ``{"plant": "me"}`` or ``["plant=me"]`` (the FMI
+    interface of components whose FMU offers both; default Co-Simulation), Model Exchange units
+    integrated as ``me`` says (:class:`MeOptions`). ``contained=True`` runs the units in a
+    supervised child process (:mod:`auvcosim.cosim.contained`) with the watchdogs
+    ``timeout`` (the run) and ``step_timeout`` (one FMI call), in seconds. ``output_interval``
+    (seconds, a multiple of the base step) and ``output_variables`` (shell patterns on
+    ``component.variable``, as fmpy's ``output``) select the rows and columns of the result
+    (:func:`auvcosim.results.select.OutputSelection`); the run itself is the same.
+    """
+
+    engine: str = "fmi"
+    algorithm: str = "gauss-seidel"
+    stop_time: float | None = None
+    base_step: float | None = None
+    steps: Mapping[str, float] | None = None
+    settings: Iterable[str] | Mapping[str, Mapping[str, object]] = ()
+    parameter_sets: Mapping[str, str | Path] | None = None
+    variant: str | None = None
+    interfaces: Iterable[str] | Mapping[str, str] | None = None
+    me: MeOptions = MeOptions()
+    contained: bool = False
+    timeout: float | None = None
+    step_timeout: float | None = None
+    output_interval: float | None = None
+    output_variables: tuple[str, ...] = ()
+
+
+def simulate(system: str | Path | SystemSpec, options: RunOptions | None = None, *,
+             observer: Callable[[int, float, dict[str, Unit]], None] | None = None,
+             progress: Callable[[int, int], None] | None = None,
+             consumer: RowConsumer | None = None) -> CosimResult:
+    """Run the system as ``options`` say (:class:`RunOptions`; default: the FMI engine,
+    Gauss-Seidel, the SSD's times) and return its result (raises
+    :class:`auvcosim.errors.RunFailure` with the partial result if a unit fails mid-run,
+    :class:`auvcosim.errors.InputError` on bad input). ``options.variant`` picks one of the
+    archive's or folder's SSDs (:mod:`auvcosim.scenarios.catalogue`; default
+    ``SystemStructure.ssd``). ``result.extra`` holds the ``engine``, the ``variant`` and the
+    components' ``models``.
 
     ``consumer`` (a :class:`~auvcosim.cosim.sink.RowConsumer`, e.g. a file writer of
-    :mod:`auvcosim.results.writers`) gets the rows in bounded chunks as the run goes, and the
-    result's ``data`` is then empty; by default every row is kept in memory and returned.
-    ``contained=True`` runs the units in a supervised child process
-    (:mod:`auvcosim.cosim.contained`): an FMU that crashes or hangs (``timeout`` for the run,
-    ``step_timeout`` for one FMI call, in seconds) ends the run with a ``RunFailure`` that
-    names the component, the time and the signal, with the rows up to the last complete point;
-    SIGINT and SIGTERM raise :class:`~auvcosim.errors.RunInterrupted`. ``observer`` needs the
-    units in this process (``contained=False``).
-
-    ``interfaces`` (``{"plant": "me"}`` or ``["plant=me"]``) picks the FMI interface of
-    components whose FMU offers both (default Co-Simulation; an FMU with Model Exchange only
-    runs as such); Model Exchange units are integrated by our master inside each step
-    (:mod:`auvcosim.cosim.me`) with ``me_solver`` ``rk4`` (step ``me_h_int``, default the
-    FMU's ``h_int`` parameter, else the communication step) or ``cvode`` (``me_rtol``).
+    :mod:`auvcosim.results.writers`) gets every row in bounded chunks as the run goes, and the
+    result's ``data`` is then empty; by default the rows are kept in memory and returned
+    (those that ``output_interval`` and ``output_variables`` select). A contained run that
+    fails (an FMU that crashes or hangs) ends with a ``RunFailure`` that names the component,
+    the time and the signal, with the rows up to the last complete point; SIGINT and SIGTERM
+    raise :class:`~auvcosim.errors.RunInterrupted`. ``observer`` needs the units in this
+    process (``contained=False``).
     """
-    kwargs: dict[str, Any] = dict(engine=engine, algorithm=algorithm, stop_time=stop_time,
-                                  base_step=base_step, steps=steps, settings=settings,
-                                  parameter_sets=parameter_sets, variant=variant,
-                                  interfaces=interfaces, me_solver=me_solver, me_rtol=me_rtol,
-                                  me_h_int=me_h_int)
-    if not contained:
-        if timeout is not None or step_timeout is not None:
+    options = options or RunOptions()
+    if not options.contained:
+        if options.timeout is not None or options.step_timeout is not None:
             raise SettingError("timeout and step_timeout need contained=True")
-        return run_prepared(prepare(system, **kwargs), engine, observer=observer,
-                            progress=progress, consumer=consumer)
+        return run_prepared(prepare(system, options), observer=observer, progress=progress,
+                            consumer=consumer)
     if observer is not None:
         raise SettingError("an observer needs the units in this process: contained=False")
     from .cosim.contained import scratch
 
     with scratch():
-        return run_prepared(prepare(system, **kwargs), engine, progress=progress,
-                            consumer=consumer, contained=True, timeout=timeout,
-                            step_timeout=step_timeout)
+        return run_prepared(prepare(system, options), progress=progress, consumer=consumer)
 
 
-def run_prepared(prepared: Prepared, engine: str, *,
+def run_prepared(prepared: Prepared, *,
                  observer: Callable[[int, float, dict[str, Unit]], None] | None = None,
                  progress: Callable[[int, int], None] | None = None,
-                 consumer: RowConsumer | None = None, contained: bool = False,
-                 timeout: float | None = None, step_timeout: float | None = None,
-                 cleanup: Iterable[Path] = (), tmp_dir: Path | None = None) -> CosimResult:
-    """Make the units of a :func:`prepare`-d run and run them (see :func:`simulate`; a
-    contained run belongs inside :func:`auvcosim.cosim.contained.scratch`, which holds what
-    it extracts, or gets such a folder as ``tmp_dir``, for the child alone). ``cleanup``
-    lists files the child removes if this process dies first.
+                 consumer: RowConsumer | None = None, cleanup: Iterable[Path] = (),
+                 tmp_dir: Path | None = None) -> CosimResult:
+    """Make the units of a :func:`prepare`-d run and run them with its options (see
+    :func:`simulate`; a contained run belongs inside
+    :func:`auvcosim.cosim.contained.scratch`, which holds what it extracts, or gets such a
+    folder as ``tmp_dir``, for the child alone). ``cleanup`` lists files the child removes if
+    this process dies first.
     """
+    engine = prepared.options.engine
     recorder = Recorder() if consumer is None else None
     rows: RowConsumer = recorder if recorder is not None else consumer  # type: ignore[assignment]
+    if recorder is not None:
+        rows = output_selection(prepared, recorder)
 
     def job(sink: Any, beacon: Beacon | None) -> CosimResult:
         units = make_units(prepared.spec, prepared.settings, engine, beacon,
@@ -378,31 +391,33 @@ def run_prepared(prepared: Prepared, engine: str, *,
                             models={n: c.model for n, c in prepared.spec.components.items()})
         return result
 
-    if not contained:
+    if not prepared.options.contained:
         try:
             return with_data(job(BufferedSink(rows), None))
         except RunFailure as exc:
             with_data(exc.result)
             raise
-    return with_data(_contained(prepared, job, rows, with_data, progress, timeout,
-                                step_timeout, cleanup, tmp_dir))
+    return with_data(_contained(prepared, (job, rows, with_data), progress, cleanup, tmp_dir))
 
 
-def _contained(prepared: Prepared, job: Callable[..., CosimResult], rows: RowConsumer,
-               with_data: Callable[[CosimResult], CosimResult],
-               progress: Callable[[int, int], None] | None, timeout: float | None,
-               step_timeout: float | None, cleanup: Iterable[Path],
+def _contained(prepared: Prepared,
+               parts: tuple[Callable[..., CosimResult], RowConsumer,
+                            Callable[[CosimResult], CosimResult]],
+               progress: Callable[[int, int], None] | None, cleanup: Iterable[Path],
                tmp_dir: Path | None = None) -> CosimResult:
-    """:func:`run_prepared` in a supervised child; the outcome as a result or an error."""
+    """:func:`run_prepared` in a supervised child (``parts``: the job, where its rows go, and
+    what completes a result); the outcome as a result or an error."""
     from .cosim.contained import run_contained
 
+    job, rows, with_data = parts
+    timeout, step_timeout = prepared.options.timeout, prepared.options.step_timeout
     for name, value in (("timeout", timeout), ("step_timeout", step_timeout)):
         if value is not None and not (math.isfinite(value) and value > 0):
             raise SettingError(f"{name} {value}: must be a finite number of seconds > 0")
     out = run_contained(job, rows, names=list(prepared.spec.components),
-                        clock=(prepared.start, prepared.base_step), timeout=timeout,
-                        step_timeout=step_timeout, cleanup=list(cleanup), progress=progress,
-                        tmp_dir=tmp_dir)
+                        clock=(prepared.start, prepared.base_step),
+                        limits=(timeout, step_timeout), cleanup=list(cleanup),
+                        progress=progress, tmp_dir=tmp_dir)
     if out.input_error is not None:
         raise out.input_error
     result = out.result or CosimResult(
@@ -439,6 +454,8 @@ class Prepared:
     #: Component -> ``cs`` or ``me`` as asked (the others: Co-Simulation if offered).
     interfaces: dict[str, str] = dataclasses.field(default_factory=dict)
     me: MeOptions = dataclasses.field(default_factory=MeOptions)
+    #: The options it was prepared with (engine, containment, output selection).
+    options: RunOptions = dataclasses.field(default_factory=RunOptions)
 
 
 def parse_interfaces(spec: SystemSpec, interfaces: Iterable[str] | Mapping[str, str] | None,
@@ -482,19 +499,12 @@ def me_options(solver: str = "rk4", rtol: float | None = None,
                      None if h_int is None else float(h_int))
 
 
-def prepare(system: str | Path | SystemSpec, *, engine: str = "fmi",
-            algorithm: str = "gauss-seidel", stop_time: float | None = None,
-            base_step: float | None = None, steps: Mapping[str, float] | None = None,
-            settings: Iterable[str] | Mapping[str, Mapping[str, object]] = (),
-            parameter_sets: Mapping[str, str | Path] | None = None,
-            variant: str | None = None, source: str = "--set",
-            interfaces: Iterable[str] | Mapping[str, str] | None = None,
-            me_solver: str = "rk4", me_rtol: float | None = None,
-            me_h_int: float | None = None) -> Prepared:
-    """Everything :func:`simulate` checks before a unit is made (``variant``: one of the
-    archive's SSDs; ``source`` names where the settings came from in messages, see
-    :func:`split_settings`; ``interfaces`` and the Model Exchange options: see
-    :func:`simulate`)."""
+def prepare(system: str | Path | SystemSpec, options: RunOptions | None = None, *,
+            source: str = "--set") -> Prepared:
+    """Everything :func:`simulate` checks before a unit is made (:class:`RunOptions`;
+    ``source`` names where the settings came from in messages, see :func:`split_settings`)."""
+    o = options or RunOptions()
+    engine, algorithm, variant = o.engine, o.algorithm, o.variant
     if engine not in ENGINES:
         raise SettingError(f"unknown engine {engine!r} (choose {', '.join(ENGINES)})")
     if algorithm not in master.ALGORITHMS:
@@ -507,22 +517,22 @@ def prepare(system: str | Path | SystemSpec, *, engine: str = "fmi",
         spec = system
     else:
         spec = load_system(system, variant)
-    spec = apply_parameter_sets(spec, parameter_sets)
+    spec = apply_parameter_sets(spec, o.parameter_sets)
     _check_connector_types(spec)
     _check_feedthrough_loops(spec)
-    overrides = settings if isinstance(settings, Mapping) else parse_assignments(settings)
+    overrides = o.settings if isinstance(o.settings, Mapping) else parse_assignments(o.settings)
     typed = split_settings(spec, overrides, engine, source)
-    kinds = parse_interfaces(spec, interfaces, engine,
+    kinds = parse_interfaces(spec, o.interfaces, engine,
                              "--interface" if source == "--set" else "interfaces:")
-    me = me_options(me_solver, me_rtol, me_h_int)
-    base = spec.base_step if base_step is None else float(base_step)
+    me = me_options(o.me.solver, o.me.rtol, o.me.h_int)
+    base = spec.base_step if o.base_step is None else float(o.base_step)
     all_steps = {n: (c.step if c.step is not None else base) for n, c in spec.components.items()}
-    for comp, h in (steps or {}).items():
+    for comp, h in (o.steps or {}).items():
         if comp not in spec.components:
             raise SettingError(f"--step {comp}: unknown component (have "
                                f"{', '.join(spec.components)})")
         all_steps[comp] = float(h)
-    stop = spec.stop_time if stop_time is None else float(stop_time)
+    stop = spec.stop_time if o.stop_time is None else float(o.stop_time)
     try:
         master.check_steps(all_steps, base, spec.start_time, stop)
     except ValueError as exc:
@@ -533,9 +543,85 @@ def prepare(system: str | Path | SystemSpec, *, engine: str = "fmi",
             raise SettingError(f"--stop-time {stop:g}: not a whole number of {comp}'s steps "
                                f"({h:g} s); a step would run past the stop time")
     _check_work(spec, typed, all_steps, overrides)
-    return Prepared(spec=spec, settings=typed, overrides=overrides, algorithm=algorithm,
-                    start=spec.start_time, stop=stop, base_step=base, steps=all_steps,
-                    interfaces=kinds, me=me)
+    prepared = Prepared(spec=spec, settings=typed, overrides=overrides, algorithm=algorithm,
+                        start=spec.start_time, stop=stop, base_step=base, steps=all_steps,
+                        interfaces=kinds, me=me, options=o)
+    check_output_selection(prepared)
+    return prepared
+
+
+def output_every(prepared: Prepared) -> int:
+    """Rows of the run per row of the result: ``output_interval`` over the base step
+    (1 without an interval)."""
+    interval = prepared.options.output_interval
+    if interval is None:
+        return 1
+    return max(1, round(float(interval) / prepared.base_step))
+
+
+def known_columns(prepared: Prepared) -> list[str] | None:
+    """The result's columns before the run (``time``, then every output), if every component
+    is one of our models (None otherwise: an FMU's outputs are known once it is loaded)."""
+    cols = ["time"]
+    for name, comp in prepared.spec.components.items():
+        itf = INTERFACES.get(comp.model)
+        if itf is None:
+            return None
+        cols += [f"{name}.{v}" for v in itf.output_names]
+    return cols
+
+
+def check_output_selection(prepared: Prepared) -> None:
+    """``output_interval`` a whole multiple of the base step, within the run; every pattern of
+    ``output_variables`` matching an output (when the outputs are known before the run)."""
+    from .results.select import unmatched
+
+    o = prepared.options
+    interval = o.output_interval
+    if interval is not None:
+        n = float(interval) / prepared.base_step if math.isfinite(interval) else math.nan
+        if not (interval > 0 and abs(n - round(n)) <= 1e-9 * max(1.0, n)):
+            raise SettingError(f"--output-interval {interval:g}: must be a whole multiple "
+                               f"> 0 of the base step ({prepared.base_step:g} s)")
+    if isinstance(o.output_variables, str):
+        raise SettingError("output_variables: a list of patterns, not one string")
+    cols = known_columns(prepared)
+    missing = unmatched(cols, o.output_variables) if cols is not None else []
+    if missing:
+        raise SettingError(f"--output-variables {missing[0]}: matches no output of the system "
+                           "(component.variable, e.g. plant.x or 'supervisor.*')")
+
+
+def output_selection(prepared: Prepared, consumer: RowConsumer) -> RowConsumer:
+    """``consumer`` behind the rows and columns the options select (itself if all)."""
+    from .results.select import OutputSelection
+
+    o = prepared.options
+    every = output_every(prepared)
+    if every == 1 and not o.output_variables:
+        return consumer
+    return OutputSelection(consumer, o.output_variables, every)
+
+
+def column_types(prepared: Prepared) -> dict[str, str]:
+    """``component.variable`` -> FMI type of the outputs that are not Real (Integer,
+    Enumeration, Boolean): from the variable table for our models, else from the FMU's model
+    description (the FMI engine)."""
+    out: dict[str, str] = {}
+    for name, comp in prepared.spec.components.items():
+        itf = INTERFACES.get(comp.model)
+        if itf is not None:
+            out.update({f"{name}.{v}": itf[v].type for v in itf.output_names
+                        if itf[v].type != "Real"})
+            continue
+        if prepared.options.engine != "fmi":
+            continue
+        from .fmu import read_model_description
+
+        md = read_model_description(locate_fmu(prepared.spec, name), name)
+        out.update({f"{name}.{v.name}": v.type for v in md.modelVariables
+                    if v.causality == "output" and v.type != "Real"})
+    return out
 
 
 def _check_work(spec: SystemSpec, typed: dict[str, dict[str, object]],

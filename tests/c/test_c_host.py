@@ -20,7 +20,7 @@ from conftest import REPO
 from fmpy import read_model_description
 
 from auvcosim.cosim.algorithm import dependency_order
-from auvcosim.simulation import simulate
+from auvcosim.simulation import RunOptions, simulate
 from auvcosim.ssp.read import load_system
 
 LOOP = ("AuvPlant", "UnfalsifiedSupervisor", "ReferenceTrajectory")
@@ -135,8 +135,8 @@ def test_host_without_python_equals_our_master(host, c_fmus, c_system, tmp_path)
     header = out.read_text().split("\n", 1)[0].split(",")
     table = np.loadtxt(out, delimiter=",", skiprows=1)
     got = {name: table[:, i] for i, name in enumerate(header)}
-    ours = simulate(c_system, engine="fmi", algorithm="gauss-seidel", stop_time=STOP,
-                    base_step=STEP)
+    ours = simulate(c_system, RunOptions(engine="fmi", algorithm="gauss-seidel", stop_time=STOP,
+                                         base_step=STEP))
     assert len(table) == len(ours.data) == round(STOP / STEP) + 1
     np.testing.assert_array_equal(got["time"], ours["time"])
     for col in columns:

@@ -511,10 +511,10 @@ def test_all_c_loop_equals_the_pythonfmu_loop(archives, variant, scenario, exact
     """2 s of the closed loop at 1 ms: every plant output of the all-C loop within 1e-9 of the
     all-pythonfmu loop (relative to the signal's size; bit for bit where no wave sum is in the
     loop), and the scenario FMU really acts."""
-    from auvcosim.simulation import simulate
+    from auvcosim.simulation import RunOptions, simulate
 
-    c = simulate(archives["c"], engine="fmi", stop_time=2.0, variant=variant)
-    py = simulate(archives["py"], engine="fmi", stop_time=2.0, variant=variant)
+    c = simulate(archives["c"], RunOptions(engine="fmi", stop_time=2.0, variant=variant))
+    py = simulate(archives["py"], RunOptions(engine="fmi", stop_time=2.0, variant=variant))
     models = set(c.extra["models"].values())
     assert all(_is_c_fmu(archives["c"], m) and not _is_c_fmu(archives["py"], m) for m in models)
     assert c.names == py.names and len(c.data) == len(py.data) == 2001

@@ -39,7 +39,7 @@ from auvcosim.model.supervisor import (
     write_bank,
 )
 from auvcosim.model.variables import PLANT, SUPERVISOR
-from auvcosim.simulation import simulate
+from auvcosim.simulation import RunOptions, simulate
 from auvcosim.ssp.pack import pack
 from auvcosim.ssp.read import load_system
 
@@ -117,7 +117,7 @@ def recorded(built_fmus, tmp_path_factory) -> np.ndarray:
     is exercised too."""
     folder = tmp_path_factory.mktemp("rec")
     ssp = pack(folder / "py.ssp", fmu_dir=built_fmus[MODEL].parent, system=PAPER_SSD)
-    res = simulate(ssp, stop_time=3.0)
+    res = simulate(ssp, RunOptions(stop_time=3.0))
     spec = load_system(REPO / "ssp")
     source = {c.dst_var: f"{c.src}.{c.src_var}" for c in spec.connections if c.dst == "supervisor"}
     t = res["time"]
@@ -388,8 +388,10 @@ def _switch_times(res) -> np.ndarray:
 
 
 def _loop_agrees(archives, stop, algorithm, settings=(), kind="c"):
-    c = simulate(archives[kind], stop_time=stop, algorithm=algorithm, settings=list(settings))
-    py = simulate(archives["py"], stop_time=stop, algorithm=algorithm, settings=list(settings))
+    c = simulate(archives[kind], RunOptions(stop_time=stop, algorithm=algorithm,
+                                            settings=list(settings)))
+    py = simulate(archives["py"], RunOptions(stop_time=stop, algorithm=algorithm,
+                                             settings=list(settings)))
     assert c.extra["models"] == py.extra["models"]
     np.testing.assert_array_equal(c["supervisor.selected"], py["supervisor.selected"])
     np.testing.assert_array_equal(c["supervisor.n_switches"], py["supervisor.n_switches"])

@@ -24,10 +24,10 @@ import numpy as np
 import pytest
 from conftest import REPO, assert_bad_input
 
-from auvcosim.campaign import TIMING, load_spec, run
+from auvcosim.campaign import TIMING, CampaignOptions, load_spec, run
 from auvcosim.cli import main
 from auvcosim.model.parameters import BOUNDS, NOMINAL, PARAMETER_ORDER
-from auvcosim.simulation import simulate
+from auvcosim.simulation import RunOptions, simulate
 
 CLI = [sys.executable, "-c", "from auvcosim.cli import console_main; console_main()"]
 HEAD = f'system = "{REPO / "ssp"}"\nengine = "native"\n'
@@ -202,11 +202,11 @@ def test_a_baseline_variant_with_the_study_analysis(tmp_path):
     path = tmp_path / "b.toml"
     path.write_text(f'system = "{REPO / "ssp" / "nominal_baseline.ssd"}"\nengine = "native"\n'
                     'stop_time = 0.5\nanalyses = ["study"]\n[grid]\n"controller.Lambda" = [20.0]\n')
-    result = run(path, workers=1, output_dir=tmp_path / "out")
+    result = run(path, CampaignOptions(workers=1), output_dir=tmp_path / "out")
     (row,) = result.rows
     assert row["status"] == "ok", row["message"]
-    res = simulate(REPO / "ssp", engine="native", variant="nominal_baseline", stop_time=0.5,
-                   settings=["controller.Lambda=20"])
+    res = simulate(REPO / "ssp", RunOptions(engine="native", variant="nominal_baseline",
+                                            stop_time=0.5, settings=["controller.Lambda=20"]))
     hats = {p: float(res[f"controller.{p}_hat"][-1]) for p in PARAMETER_ORDER}
     assert {p: row[f"est_{p}"] for p in PARAMETER_ORDER} == hats
     dist = math.sqrt(sum(((hats[p] - NOMINAL[p]) / (BOUNDS[p][1] - BOUNDS[p][0])) ** 2
@@ -260,7 +260,7 @@ def test_fmi_runs_contained_with_the_preloaded_model_equal_simulate(system_with_
     (:func:`auvcosim.export.embed.preload`); each run's trace equals, bit for bit, the same run
     of ``simulate`` in this process through the FMUs' own copy. No folder is left behind."""
     from auvcosim.results.summary import read_csv
-    from auvcosim.simulation import simulate
+    from auvcosim.simulation import RunOptions, simulate
 
     spec = tmp_path / "fmi.toml"
     spec.write_text(f'system = "{system_with_fmus}"\nstop_time = 0.5\n'
@@ -275,8 +275,8 @@ def test_fmi_runs_contained_with_the_preloaded_model_equal_simulate(system_with_
     assert proc.returncode == 0, proc.stderr
     for row in table(out):
         trace = read_csv(out / "runs" / row["run_id"] / "results.csv")
-        ref = simulate(system_with_fmus, engine="fmi", stop_time=0.5,
-                       settings=[f"supervisor.seed={row['supervisor.seed']}"])
+        ref = simulate(system_with_fmus, RunOptions(engine="fmi", stop_time=0.5,
+                                                    settings=[f"supervisor.seed={row['supervisor.seed']}"]))
         assert trace.dtype.names == ref.data.dtype.names
         for name in ref.names:
             np.testing.assert_array_equal(trace[name], ref[name], err_msg=name)
@@ -305,7 +305,7 @@ def test_parquet_holds_the_csv_table_and_traces_are_kept(tmp_path):
     import pyarrow.parquet as pq
 
     path = spec_file(tmp_path, GRID_2X2)
-    result = run(path, workers=1, output_dir=tmp_path / "out", keep_traces=True)
+    result = run(path, CampaignOptions(workers=1, keep_traces=True), output_dir=tmp_path / "out")
     assert result.complete and not result.failed and result.executed == 4
     pa_rows = pq.read_table(tmp_path / "out" / "runs.parquet").to_pylist()
     assert [r["run_id"] for r in pa_rows] == [r["run_id"] for r in result.rows]
@@ -481,7 +481,7 @@ def test_bank_study_section_aggregates_the_campaign_table(tmp_path):
 
     path = spec_file(tmp_path, '[grid]\n"supervisor.n_candidates" = [20, 40]\n'
                                '"supervisor.seed" = [1, 2, 3]\n')
-    result = run(path, workers=1, output_dir=tmp_path / "camp")
+    result = run(path, CampaignOptions(workers=1), output_dir=tmp_path / "camp")
     heading, body = bank_study.section(tmp_path / "camp", tmp_path)
     assert "candidates" in heading and "bank_study.png" not in body
     with (tmp_path / "bank_study.csv").open(newline="") as f:

@@ -231,11 +231,11 @@ def test_a_looping_fmu_is_stopped_by_a_watchdog(options, says, marker, faulty_bi
 
 def test_the_api_contains_a_crash_too(faulty_binary, tmp_path, tmpdir_for_runs):
     from auvcosim.errors import RunFailure
-    from auvcosim.simulation import simulate
+    from auvcosim.simulation import RunOptions, simulate
 
     system = _faulty_system(tmp_path / "sys", "Segfault", faulty_binary)
     with pytest.raises(RunFailure, match="SIGSEGV") as info:
-        simulate(system, contained=True, timeout=60)
+        simulate(system, RunOptions(contained=True, timeout=60))
     assert info.value.unit == "faulty" and info.value.time == pytest.approx(0.05)
     assert info.value.result["time"][-1] == pytest.approx(0.05)
     _only(tmpdir_for_runs)
@@ -383,7 +383,7 @@ def test_sigint_and_sigterm_write_a_marked_partial(sig, code, engine, tmp_path,
 
 @pytest.mark.slow
 def test_two_concurrent_writers_each_leave_a_complete_file(tmp_path):
-    from auvcosim.simulation import simulate
+    from auvcosim.simulation import RunOptions, simulate
 
     tmp, out = tmp_path / "tmp", tmp_path / "r.csv"
     tmp.mkdir()
@@ -394,7 +394,8 @@ def test_two_concurrent_writers_each_leave_a_complete_file(tmp_path):
         assert err.strip() == ""
     data = read_csv(out)
     assert "# INCOMPLETE" not in out.read_text()
-    runs = [simulate(REPO / "ssp", engine="native", stop_time=3.0, settings=[f"plant.TEx={te}"])
+    runs = [simulate(REPO / "ssp", RunOptions(engine="native", stop_time=3.0,
+                                              settings=[f"plant.TEx={te}"]))
             for te in (0, 500)]
     same = [all(np.array_equal(data[n], r[n]) for n in r.names) for r in runs]
     assert sorted(same) == [False, True]  # exactly one of the two, whole
@@ -1001,12 +1002,12 @@ def test_the_packed_ssp_is_0644(built_fmus, tmp_path, capsys):
 
 def test_a_huge_stop_time_is_refused_or_bounded(tmp_path, tmpdir_for_runs, capsys):
     from auvcosim.errors import SettingError
-    from auvcosim.simulation import simulate
+    from auvcosim.simulation import RunOptions, simulate
 
     _refused([str(REPO / "ssp"), "--engine", "native", "--stop-time", "1e12"], capsys,
              tmp_path, tmpdir_for_runs, "--stop-time", "GB of results")
     with pytest.raises(SettingError, match="in memory"):
-        simulate(REPO / "ssp", engine="native", stop_time=1e12)
+        simulate(REPO / "ssp", RunOptions(engine="native", stop_time=1e12))
     rc, err = _cli(["simulate", str(REPO / "ssp"), "--engine", "native", "--stop-time", "1e12",
                     "--timeout", "1.5", "--quiet"], capsys)  # no file: runs, bounded
     assert rc == 1
@@ -1051,10 +1052,10 @@ def test_chunked_rows_equal_one_buffer():
     """The run is the same bits whatever the chunk size (a chunk boundary changes nothing)."""
     from auvcosim.cosim import algorithm
     from auvcosim.cosim.sink import BufferedSink, Recorder
-    from auvcosim.simulation import make_units, prepare
+    from auvcosim.simulation import RunOptions, make_units, prepare
 
-    prepared = prepare(REPO / "ssp", engine="native", stop_time=0.5,
-                       steps={"supervisor": 0.002})
+    prepared = prepare(REPO / "ssp", RunOptions(engine="native", stop_time=0.5,
+                                                steps={"supervisor": 0.002}))
     results = []
     for chunk in (1, 7, 4096):
         rec = Recorder()
@@ -1071,9 +1072,9 @@ def test_streamed_mat_is_what_savemat_writes(tmp_path):
     from scipy.io import loadmat, savemat
 
     from auvcosim.results.summary import write_mat
-    from auvcosim.simulation import simulate
+    from auvcosim.simulation import RunOptions, simulate
 
-    res = simulate(REPO / "ssp", engine="native", stop_time=0.2)
+    res = simulate(REPO / "ssp", RunOptions(engine="native", stop_time=0.2))
     ours, ref = tmp_path / "ours.mat", tmp_path / "ref.mat"
     write_mat(res.data, ours, failure="INCOMPLETE: test")
     savemat(ref, {**{n.replace(".", "_"): np.asarray(res[n]) for n in res.names},
@@ -1087,14 +1088,14 @@ def test_streamed_mat_is_what_savemat_writes(tmp_path):
 
 def test_ctrl_c_in_process_keeps_the_rows_and_blames_no_unit():
     from auvcosim.errors import RunInterrupted
-    from auvcosim.simulation import simulate
+    from auvcosim.simulation import RunOptions, simulate
 
     def observer(k, t, units):
         if k == 100:
             raise KeyboardInterrupt
 
     with pytest.raises(RunInterrupted, match="interrupted by SIGINT at t = 0.099 s") as info:
-        simulate(REPO / "ssp", engine="native", stop_time=1.0, observer=observer)
+        simulate(REPO / "ssp", RunOptions(engine="native", stop_time=1.0), observer=observer)
     assert info.value.signal == signal.SIGINT and info.value.unit == "interrupted"
     np.testing.assert_array_equal(info.value.result["time"], np.arange(100) * 1e-3)
 
@@ -1102,13 +1103,13 @@ def test_ctrl_c_in_process_keeps_the_rows_and_blames_no_unit():
 def test_mat_output_streamed_complete_and_partial(tmp_path, tmpdir_for_runs, capsys):
     from scipy.io import loadmat
 
-    from auvcosim.simulation import simulate
+    from auvcosim.simulation import RunOptions, simulate
 
     out = tmp_path / "r.mat"
     rc, err = _cli(["simulate", str(REPO / "ssp"), "--engine", "native", "--stop-time", "0.3",
                     "--output-file", str(out), "--quiet"], capsys)
     assert rc == 0 and err == []
-    ref = simulate(REPO / "ssp", engine="native", stop_time=0.3)
+    ref = simulate(REPO / "ssp", RunOptions(engine="native", stop_time=0.3))
     m = loadmat(out)
     for n in ref.names:
         np.testing.assert_array_equal(m[n.replace(".", "_")].ravel(), ref[n], err_msg=n)
@@ -1174,10 +1175,10 @@ def test_the_summary_streamed_in_blocks_equals_a_whole_array_summary(block, mode
     """Settle times, switches (of the joint row, the per-DOF rows and, continuous, the
     parameters) and the 5 s window across block boundaries (6 s run)."""
     from auvcosim.results.summary import Summary, summary
-    from auvcosim.simulation import simulate
+    from auvcosim.simulation import RunOptions, simulate
 
-    res = simulate(REPO / "ssp", engine="native", stop_time=6.0,
-                   settings=["supervisor.seed=4", *mode])
+    res = simulate(REPO / "ssp", RunOptions(engine="native", stop_time=6.0,
+                                            settings=["supervisor.seed=4", *mode]))
     whole = _whole_array_summary(res.data)
     assert whole["n_switches"] >= 1 and whole["settle_time_0_1m"] is not None
     rows = np.column_stack([res[n] for n in res.names])

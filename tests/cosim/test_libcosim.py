@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from auvcosim.model.variables import PLANT
-from auvcosim.simulation import simulate
+from auvcosim.simulation import RunOptions, simulate
 from auvcosim.ssp import write_ssd
 from auvcosim.ssp.pack import pack
 
@@ -37,7 +37,7 @@ def test_libcosim_runs_the_packed_archive_and_agrees_with_jacobi(archive):
     rounding, the same candidate at every step."""
     columns = PLANT_OUTPUTS + FORCES + ["supervisor.selected", "trajectory.x_des"]
     lc = run_libcosim(archive, 20.0, columns)
-    ours = simulate(archive, engine="fmi", algorithm="jacobi")
+    ours = simulate(archive, RunOptions(engine="fmi", algorithm="jacobi"))
     steps, times, _ = lc["plant.x"]
     np.testing.assert_array_equal(steps, np.arange(20001))  # initial values and every step
     np.testing.assert_allclose(times, ours["time"], rtol=0, atol=1e-12)
@@ -49,7 +49,7 @@ def test_libcosim_runs_the_packed_archive_and_agrees_with_jacobi(archive):
                                    err_msg=col)
     np.testing.assert_array_equal(ours["supervisor.selected"], lc["supervisor.selected"][2])
     # the comparison has teeth: Gauss-Seidel (no lag of the feedthrough) is not libcosim
-    gs = simulate(archive, engine="fmi", stop_time=1.0)
+    gs = simulate(archive, RunOptions(engine="fmi", stop_time=1.0))
     assert np.max(np.abs(gs["plant.x"] - lc["plant.x"][2][:1001])) > 1e-6
 
 
@@ -76,7 +76,7 @@ def test_libcosim_honours_step_size_hints_and_parameter_bindings(steps, built_fm
     stop = 1.2
     columns = PLANT_OUTPUTS + FORCES + ["supervisor.selected"]
     lc = run_libcosim(archive, stop, columns)
-    ours = simulate(archive, engine="fmi", algorithm="jacobi", stop_time=stop)
+    ours = simulate(archive, RunOptions(engine="fmi", algorithm="jacobi", stop_time=stop))
     assert ours.steps == steps
     for comp, h in steps.items():
         col = next(c for c in columns + ["trajectory.x_des"] if c.startswith(comp + "."))

@@ -12,7 +12,7 @@ from auvcosim.cosim.fmi import FmuUnit
 from auvcosim.errors import FmuError
 from auvcosim.model.variables import PLANT, SUPERVISOR
 from auvcosim.results.summary import read_csv
-from auvcosim.simulation import simulate
+from auvcosim.simulation import RunOptions, simulate
 from auvcosim.ssp import load_system
 from auvcosim.ssp.pack import pack
 from auvcosim.ssp.read import locate_fmu
@@ -46,8 +46,8 @@ def test_gauss_seidel_fmi_agrees_with_native_over_the_paper_scenario(system):
     """Same algorithm, same cores, values carried by FMI: every plant output agrees to 1e-9
     over the whole 20 s scenario (default steps), and the supervisor picks the same
     candidates at the same times."""
-    native = simulate(system, engine="native")
-    fmi = simulate(system, engine="fmi")
+    native = simulate(system, RunOptions(engine="native"))
+    fmi = simulate(system, RunOptions(engine="fmi"))
     assert fmi.complete and fmi.extra["engine"] == "fmi"
     assert fmi.names == native.names
     np.testing.assert_array_equal(fmi["time"], native["time"])
@@ -59,8 +59,8 @@ def test_gauss_seidel_fmi_agrees_with_native_over_the_paper_scenario(system):
 
 
 def test_jacobi_fmi_agrees_with_native(system):
-    native = simulate(system, engine="native", algorithm="jacobi", stop_time=1.0)
-    fmi = simulate(system, engine="fmi", algorithm="jacobi", stop_time=1.0)
+    native = simulate(system, RunOptions(engine="native", algorithm="jacobi", stop_time=1.0))
+    fmi = simulate(system, RunOptions(engine="fmi", algorithm="jacobi", stop_time=1.0))
     for col in PLANT_OUTPUTS + ["supervisor.Tx", "supervisor.Tpsi"]:
         np.testing.assert_allclose(fmi[col], native[col], rtol=1e-12, atol=1e-9, err_msg=col)
 
@@ -68,8 +68,8 @@ def test_jacobi_fmi_agrees_with_native(system):
 def test_jacobi_lags_the_feedthrough_by_one_step(system):
     """Jacobi: the force recorded at t_k was computed from eta(t_{k-1}); Gauss-Seidel: from
     eta(t_k). So the two algorithms differ, by a one-step lag of the feedthrough."""
-    gs = simulate(system, engine="fmi", stop_time=0.05)
-    ja = simulate(system, engine="fmi", algorithm="jacobi", stop_time=0.05)
+    gs = simulate(system, RunOptions(engine="fmi", stop_time=0.05))
+    ja = simulate(system, RunOptions(engine="fmi", algorithm="jacobi", stop_time=0.05))
     assert gs["supervisor.Tx"][0] == ja["supervisor.Tx"][0]  # initialization propagates both
     assert np.max(np.abs(gs["plant.x"] - ja["plant.x"])) > 1e-9
 
@@ -79,8 +79,8 @@ def test_plant_communication_step_of_10ms_with_1ms_internal_step_changes_nothing
     either in ten 1 ms communication steps or in one 10 ms step: the same arithmetic, so the
     same result to rounding (compared at the 10 ms points, where both are defined)."""
     common = dict(engine="fmi", stop_time=2.0, settings=["plant.h_int=0.001"])
-    fine = simulate(system, steps={"supervisor": 0.01, "plant": 0.001}, **common)
-    coarse = simulate(system, steps={"supervisor": 0.01, "plant": 0.01}, **common)
+    fine = simulate(system, RunOptions(steps={"supervisor": 0.01, "plant": 0.001}, **common))
+    coarse = simulate(system, RunOptions(steps={"supervisor": 0.01, "plant": 0.01}, **common))
     assert coarse.steps["plant"] == 0.01 and fine.steps["plant"] == 0.001
     for col in PLANT_OUTPUTS + ["supervisor.Tx", "supervisor.Ty", "supervisor.selected"]:
         np.testing.assert_allclose(coarse[col][::10], fine[col][::10], rtol=1e-12, atol=1e-9,
@@ -88,19 +88,19 @@ def test_plant_communication_step_of_10ms_with_1ms_internal_step_changes_nothing
     # in between, the coarse plant's outputs are held (zero-order hold of the master)
     np.testing.assert_array_equal(coarse["plant.x"][1:10], coarse["plant.x"][0])
     # and the multi-rate FMI run is the native engine's multi-rate run
-    native = simulate(system, steps={"supervisor": 0.01, "plant": 0.01},
-                      **{**common, "engine": "native"})
+    native = simulate(system, RunOptions(steps={"supervisor": 0.01, "plant": 0.01},
+                                         **{**common, "engine": "native"}))
     np.testing.assert_allclose(coarse["plant.x"], native["plant.x"], rtol=0, atol=1e-9)
 
 
 def test_time_is_drift_free(system):
-    res = simulate(system, engine="fmi", stop_time=0.3, steps={"supervisor": 0.003})
+    res = simulate(system, RunOptions(engine="fmi", stop_time=0.3, steps={"supervisor": 0.003}))
     np.testing.assert_array_equal(res["time"], np.arange(301) * 1e-3)
 
 
 def test_integer_outputs_are_read_as_integers(system):
-    res = simulate(system, engine="fmi", stop_time=0.5)
-    native = simulate(system, engine="native", stop_time=0.5)
+    res = simulate(system, RunOptions(engine="fmi", stop_time=0.5))
+    native = simulate(system, RunOptions(engine="native", stop_time=0.5))
     sel = res["supervisor.selected"]
     assert np.all(sel == np.round(sel)) and 0 <= sel.min() and sel.max() < 20
     np.testing.assert_array_equal(sel, native["supervisor.selected"])
@@ -108,8 +108,8 @@ def test_integer_outputs_are_read_as_integers(system):
 
 def test_archive_and_folder_run_the_same(system, tmp_path):
     ssp = pack(tmp_path / "AUV.ssp", fmu_dir=tmp_path / "none", system=system)
-    a = simulate(ssp, engine="fmi", stop_time=0.2)
-    b = simulate(system, engine="fmi", stop_time=0.2)
+    a = simulate(ssp, RunOptions(engine="fmi", stop_time=0.2))
+    b = simulate(system, RunOptions(engine="fmi", stop_time=0.2))
     for col in a.names:
         np.testing.assert_array_equal(a[col], b[col], err_msg=col)
 
@@ -118,18 +118,19 @@ def test_parameter_overrides_reach_the_fmus(system):
     """``--set`` on a parameter and on an unconnected input's start value: the FMI run equals
     the native run with the same settings (and differs from the nominal run)."""
     settings = ["plant.M11=150", "plant.x0=2.5", "plant.TEy=40", "supervisor.seed=7"]
-    fmi = simulate(system, engine="fmi", stop_time=0.3, settings=settings)
-    native = simulate(system, engine="native", stop_time=0.3, settings=settings)
+    fmi = simulate(system, RunOptions(engine="fmi", stop_time=0.3, settings=settings))
+    native = simulate(system, RunOptions(engine="native", stop_time=0.3, settings=settings))
     assert fmi["plant.x"][0] == 2.5
     for col in PLANT_OUTPUTS:
         np.testing.assert_allclose(fmi[col], native[col], rtol=0, atol=1e-9, err_msg=col)
-    nominal = simulate(system, engine="fmi", stop_time=0.3)
+    nominal = simulate(system, RunOptions(engine="fmi", stop_time=0.3))
     assert np.max(np.abs(nominal["plant.y"] - fmi["plant.y"])) > 1e-6
 
 
 def test_progress_is_reported_to_the_end(system):
     calls = []
-    simulate(system, engine="fmi", stop_time=0.1, progress=lambda k, n: calls.append((k, n)))
+    simulate(system, RunOptions(engine="fmi", stop_time=0.1),
+             progress=lambda k, n: calls.append((k, n)))
     assert calls[0] == (1, 100) and calls[-1] == (100, 100) and len(calls) == 100
 
 
@@ -162,7 +163,7 @@ def test_fmus_not_next_to_the_ssd_are_found_in_build_fmus(built_fmus, tmp_path, 
     shutil.copy(built_fmus["AuvPlant"], other / "build" / "fmus" / "AuvPlant.fmu")
     monkeypatch.chdir(other)
     assert locate_fmu(spec, "plant").resolve() == (other / "build/fmus/AuvPlant.fmu").resolve()
-    res = simulate(repo / "ssp", engine="fmi", stop_time=0.01)
+    res = simulate(repo / "ssp", RunOptions(engine="fmi", stop_time=0.01))
     assert res.complete
 
 
@@ -241,7 +242,7 @@ def test_run_failure_keeps_the_partial_result(system):
     from auvcosim.errors import RunFailure
 
     with pytest.raises(RunFailure) as info:
-        simulate(system, engine="fmi", settings=["plant.TEx=5e9"], stop_time=1.0)
+        simulate(system, RunOptions(engine="fmi", settings=["plant.TEx=5e9"], stop_time=1.0))
     failure = info.value
     assert failure.unit == "plant" and 0 < failure.time < 1
     assert not failure.result.complete and failure.result["time"][-1] == failure.time

@@ -287,20 +287,20 @@ def _me_system(folder: Path, fmu: Path) -> Path:
 def test_an_me_only_fmu_runs_as_me_in_process_and_contained(me_fmus, tmp_path):
     """No --interface needed for an FMU that offers ME only; a contained run (forked child)
     gives the same rows bit for bit; asking for cs names the component."""
-    from auvcosim.simulation import simulate
+    from auvcosim.simulation import MeOptions, RunOptions, simulate
 
     system = _me_system(tmp_path / "sys", me_fmus["Ball"])
-    res = simulate(system, stop_time=1.0, base_step=0.01)
+    res = simulate(system, RunOptions(stop_time=1.0, base_step=0.01))
     exact = np.array([ball_height(t)[0] for t in res["time"]])
     np.testing.assert_allclose(res["ball.h"], exact, rtol=0, atol=1e-11)
-    contained = simulate(system, stop_time=1.0, base_step=0.01, contained=True)
+    contained = simulate(system, RunOptions(stop_time=1.0, base_step=0.01, contained=True))
     np.testing.assert_array_equal(contained["ball.h"], res["ball.h"])
-    cvode = simulate(system, stop_time=1.0, base_step=0.01, interfaces={"ball": "me"},
-                     me_solver="cvode", me_rtol=1e-10, contained=True)
+    cvode = simulate(system, RunOptions(stop_time=1.0, base_step=0.01, interfaces={"ball": "me"},
+                                        contained=True, me=MeOptions(solver="cvode", rtol=1e-10)))
     np.testing.assert_allclose(cvode["ball.h"], exact, rtol=0, atol=1e-7)
     with pytest.raises(FmuError, match="--interface ball=cs: component ball: .* no "
                                        "Co-Simulation interface"):
-        simulate(system, stop_time=0.1, interfaces=["ball=cs"])
+        simulate(system, RunOptions(stop_time=0.1, interfaces=["ball=cs"]))
 
 
 @pytest.mark.parametrize(("args", "match"), [
@@ -321,12 +321,12 @@ def test_interface_errors_exit_2_naming_the_component(system_with_fmus, capsys, 
 
 
 def test_interface_cs_is_the_default(system_with_fmus):
-    from auvcosim.simulation import prepare, simulate
+    from auvcosim.simulation import RunOptions, prepare, simulate
 
     with pytest.raises(SettingError, match="unknown component"):
-        prepare(system_with_fmus, interfaces={"x": "me"})
-    a = simulate(system_with_fmus, stop_time=0.05, interfaces=["plant=cs"])
-    b = simulate(system_with_fmus, stop_time=0.05)
+        prepare(system_with_fmus, RunOptions(interfaces={"x": "me"}))
+    a = simulate(system_with_fmus, RunOptions(stop_time=0.05, interfaces=["plant=cs"]))
+    b = simulate(system_with_fmus, RunOptions(stop_time=0.05))
     np.testing.assert_array_equal(a.data, b.data)
 
 
@@ -381,17 +381,17 @@ def test_c_plant_as_me_with_rk4_equals_the_cs_loop(mixed_system, algorithm):
     is the CS loop bit for bit (our RK4 over the ME derivatives does the CS step's operations
     in its order), so the supervisor selects the same candidates at the same times. A plant
     change inside a step and at a point (its time event) included."""
-    from auvcosim.simulation import simulate
+    from auvcosim.simulation import RunOptions, simulate
 
     for change in ("-1", "0.3005", "0.3", "0"):
         kw = dict(stop_time=0.6, algorithm=algorithm, settings=[f"plant.change_time={change}",
                                                                 "plant.M22_after=400",
                                                                 "plant.y_dot0=1.5"])
-        cs = simulate(mixed_system, **kw)
-        me = simulate(mixed_system, interfaces={"plant": "me"}, **kw)
+        cs = simulate(mixed_system, RunOptions(**kw))
+        me = simulate(mixed_system, RunOptions(interfaces={"plant": "me"}, **kw))
         for column in _plant_columns(cs) + ["supervisor.selected", "supervisor.Tx"]:
             np.testing.assert_array_equal(me[column], cs[column], err_msg=f"{change} {column}")
-    unchanged = simulate(mixed_system, stop_time=0.6, algorithm=algorithm)
+    unchanged = simulate(mixed_system, RunOptions(stop_time=0.6, algorithm=algorithm))
     assert _relative_difference(unchanged, cs, ["plant.y_ddot"]) > 1e-3  # the change counts
 
 
@@ -401,12 +401,12 @@ def test_c_plant_as_me_with_cvode_matches_the_converged_cs_loop(mixed_system):
     ~1e-12): positions to 1e-6 m, velocities to 1e-5 (measured 1.5e-7 and 3e-6 over 2 s).
     At the default h_int = 1 ms the CS loop itself is 4.5e-3 m off in y (the transient's
     large forces), which is why the reference is the converged loop."""
-    from auvcosim.simulation import simulate
+    from auvcosim.simulation import MeOptions, RunOptions, simulate
 
-    ref = simulate(mixed_system, stop_time=0.5, settings=["plant.h_int=1e-5"])
-    coarse = simulate(mixed_system, stop_time=0.5)
-    cv = simulate(mixed_system, stop_time=0.5, interfaces={"plant": "me"}, me_solver="cvode",
-                  me_rtol=1e-10)
+    ref = simulate(mixed_system, RunOptions(stop_time=0.5, settings=["plant.h_int=1e-5"]))
+    coarse = simulate(mixed_system, RunOptions(stop_time=0.5))
+    cv = simulate(mixed_system, RunOptions(stop_time=0.5, interfaces={"plant": "me"},
+                                           me=MeOptions(solver="cvode", rtol=1e-10)))
     eta = [f"plant.{d}" for d in ("x", "y", "z", "psi")]
     eta_d = [f"plant.{d}_dot" for d in ("x", "y", "z", "psi")]
     assert max(np.max(np.abs(cv[c] - ref[c])) for c in eta) < 1e-6
@@ -422,7 +422,7 @@ def test_contained_me_run_from_the_cli_and_the_api(mixed_system, tmp_path, capsy
     import json
 
     from auvcosim.results.summary import read_csv
-    from auvcosim.simulation import simulate
+    from auvcosim.simulation import RunOptions, simulate
 
     out, summary = tmp_path / "me.csv", tmp_path / "me.json"
     rc = main(["simulate", str(mixed_system), "--interface", "plant=me", "--stop-time", "0.2",
@@ -430,10 +430,11 @@ def test_contained_me_run_from_the_cli_and_the_api(mixed_system, tmp_path, capsy
     assert rc == 0, capsys.readouterr().err
     assert json.loads(summary.read_text())["interfaces"] == {"plant": "me"}
     rows = read_csv(out)
-    res = simulate(mixed_system, stop_time=0.2, interfaces=["plant=me"])
+    res = simulate(mixed_system, RunOptions(stop_time=0.2, interfaces=["plant=me"]))
     for name in res.names:
         np.testing.assert_array_equal(rows[name], res[name])
-    contained = simulate(mixed_system, stop_time=0.2, interfaces=["plant=me"], contained=True)
+    contained = simulate(mixed_system, RunOptions(stop_time=0.2, interfaces=["plant=me"],
+                                                  contained=True))
     np.testing.assert_array_equal(contained.data, res.data)
 
 
@@ -441,7 +442,7 @@ def test_contained_me_run_from_the_cli_and_the_api(mixed_system, tmp_path, capsy
 def test_pack_a_mixed_loop_and_run_it_as_me(c_plant, built_fmus, tmp_path):
     """`pack --fmu plant=<C plant>` puts the C plant beside the pythonfmu FMUs of --fmu-dir;
     the archive runs with the plant as ME and equals the folder's run."""
-    from auvcosim.simulation import simulate
+    from auvcosim.simulation import RunOptions, simulate
 
     fmu_dir = next(iter(built_fmus.values())).parent
     out = tmp_path / "mixed.ssp"
@@ -451,7 +452,7 @@ def test_pack_a_mixed_loop_and_run_it_as_me(c_plant, built_fmus, tmp_path):
         assert z.read("resources/AuvPlant.fmu") == c_plant.read_bytes()
         assert z.read("resources/UnfalsifiedSupervisor.fmu") == \
             built_fmus["UnfalsifiedSupervisor"].read_bytes()
-    res = simulate(out, stop_time=0.1, interfaces={"plant": "me"})
+    res = simulate(out, RunOptions(stop_time=0.1, interfaces={"plant": "me"}))
     assert res.complete and np.all(np.isfinite(res["plant.x"]))
 
 
@@ -472,22 +473,22 @@ def test_pack_fmu_option_errors(built_fmus, tmp_path, capsys):
 def test_a_campaign_runs_the_plant_as_me(mixed_system, tmp_path):
     """`interfaces = { plant = "me" }` in a campaign spec: each run's trace is the API's ME
     run, and the runs' ids differ from the same spec without it; a bad value names the key."""
-    from auvcosim.campaign import run
+    from auvcosim.campaign import CampaignOptions, run
     from auvcosim.campaign.spec import load_spec
     from auvcosim.results.summary import read_csv
-    from auvcosim.simulation import simulate
+    from auvcosim.simulation import RunOptions, simulate
 
     body = f'system = "{mixed_system}"\nstop_time = 0.1\n[grid]\n"supervisor.seed" = [1, 2]\n'
     spec = tmp_path / "me.toml"
     spec.write_text('interfaces = { plant = "me" }\n' + body)
     plain = tmp_path / "cs.toml"
     plain.write_text(body)
-    result = run(spec, workers=1, output_dir=tmp_path / "out", keep_traces=True)
+    result = run(spec, CampaignOptions(workers=1, keep_traces=True), output_dir=tmp_path / "out")
     assert not result.failed and len(result.rows) == 2
     for row in result.rows:
         trace = read_csv(tmp_path / "out" / "runs" / row["run_id"] / "results.csv")
-        ref = simulate(mixed_system, stop_time=0.1, interfaces={"plant": "me"},
-                       settings=[f"supervisor.seed={row['supervisor.seed']}"])
+        ref = simulate(mixed_system, RunOptions(stop_time=0.1, interfaces={"plant": "me"},
+                                                settings=[f"supervisor.seed={row['supervisor.seed']}"]))
         for name in ref.names:
             np.testing.assert_array_equal(trace[name], ref[name], err_msg=name)
     assert {r.run_id for r in load_spec(spec).runs}.isdisjoint(
@@ -505,7 +506,7 @@ def test_the_c_loop_packs_and_runs_with_its_plant_as_me(c_fmus, tmp_path):
     event of the ME plant), a current from the environment, and a plant step of 2 ms split
     into three RK4 steps."""
     from auvcosim.export.c import C_SOURCES
-    from auvcosim.simulation import simulate
+    from auvcosim.simulation import RunOptions, simulate
 
     if set(c_fmus) != set(C_SOURCES):
         pytest.skip(f"C FMUs of {sorted(set(C_SOURCES) - set(c_fmus))} not written yet")
@@ -520,27 +521,27 @@ def test_the_c_loop_packs_and_runs_with_its_plant_as_me(c_fmus, tmp_path):
             ("current", [], {}),
             ("nominal", ["plant.h_int=7e-4"], {"plant": 0.002})):  # 3 RK4 steps per 2 ms
         kw = dict(variant=variant, stop_time=1.0, settings=settings, steps=steps)
-        cs = simulate(out, **kw)
-        me = simulate(out, interfaces={"plant": "me"}, **kw)
+        cs = simulate(out, RunOptions(**kw))
+        me = simulate(out, RunOptions(interfaces={"plant": "me"}, **kw))
         assert _relative_difference(me, cs, _plant_columns(cs)) < 1e-11, variant
         np.testing.assert_array_equal(me["supervisor.selected"], cs["supervisor.selected"])
     # the trajectory is a closed form with no continuous states: as ME it is the CS one
-    both = simulate(out, stop_time=1.0, interfaces={"plant": "me", "trajectory": "me"})
-    plant_only = simulate(out, stop_time=1.0, interfaces={"plant": "me"})
+    both = simulate(out, RunOptions(stop_time=1.0, interfaces={"plant": "me", "trajectory": "me"}))
+    plant_only = simulate(out, RunOptions(stop_time=1.0, interfaces={"plant": "me"}))
     np.testing.assert_array_equal(both.data, plant_only.data)
 
 
 def test_an_fmu_that_refuses_its_parameters_is_bad_input(me_fmus, tmp_path, capsys):
     """fmi2Error from fmi2ExitInitializationMode (the FMU checks its parameters there): exit 2
     with one line naming the component and the FMU's own message, in process and contained."""
-    from auvcosim.simulation import simulate
+    from auvcosim.simulation import RunOptions, simulate
 
     system = _me_system(tmp_path / "sys", me_fmus["Ball"])
     for contained in (False, True):
         with pytest.raises(FmuError, match="component ball: Ball.fmu refused its parameters "
                                            r"\(fmi2ExitInitializationMode returned error\); "
                                            "log: .*g must be > 0"):
-            simulate(system, stop_time=0.1, settings=["ball.g=-1"], contained=contained)
+            simulate(system, RunOptions(stop_time=0.1, settings=["ball.g=-1"], contained=contained))
     rc = main(["simulate", str(system), "--set", "ball.g=-1", "--output-file",
                str(tmp_path / "r.csv"), "--quiet"])
     assert_bad_input(rc, capsys, "g must be > 0")

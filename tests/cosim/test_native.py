@@ -8,7 +8,7 @@ import pytest
 
 from auvcosim.cli import main
 from auvcosim.results.summary import read_csv, settle_time, summary
-from auvcosim.simulation import simulate
+from auvcosim.simulation import RunOptions, simulate
 from auvcosim.ssp import load_system, write_system_folder
 
 REPO = Path(__file__).resolve().parents[2]
@@ -34,7 +34,7 @@ def test_system_loads_with_its_bindings():
 
 
 def test_time_is_drift_free_and_rows_cover_the_run():
-    res = simulate(REPO / "ssp", engine="native", stop_time=0.5)
+    res = simulate(REPO / "ssp", RunOptions(engine="native", stop_time=0.5))
     k = np.arange(len(res.data))
     np.testing.assert_array_equal(res["time"], k * 1e-3)
     assert res["time"][-1] == 0.5
@@ -44,8 +44,8 @@ def test_plant_step_of_10ms_with_1ms_internal_step_changes_nothing():
     """Inputs are held over the supervisor's 10 ms step, so stepping the plant 10 x 1 ms or
     1 x 10 ms (with 1 ms internal RK4 steps) is the same arithmetic up to rounding."""
     common = dict(engine="native", stop_time=2.0)
-    a = simulate(REPO / "ssp", steps={"supervisor": 0.01, "plant": 0.001}, **common)
-    b = simulate(REPO / "ssp", steps={"supervisor": 0.01, "plant": 0.01}, **common)
+    a = simulate(REPO / "ssp", RunOptions(steps={"supervisor": 0.01, "plant": 0.001}, **common))
+    b = simulate(REPO / "ssp", RunOptions(steps={"supervisor": 0.01, "plant": 0.01}, **common))
     np.testing.assert_array_equal(a["time"], b["time"])
     for d in ("x", "y", "z", "psi", "x_dot", "psi_dot", "x_ddot"):
         # compare at the plant's 10 ms communication points (held in between in b)
@@ -54,8 +54,9 @@ def test_plant_step_of_10ms_with_1ms_internal_step_changes_nothing():
 
 
 def test_disturbance_start_value_reaches_the_plant():
-    free = simulate(REPO / "ssp", engine="native", stop_time=0.2)
-    pushed = simulate(REPO / "ssp", engine="native", stop_time=0.2, settings=["plant.TEx=5000"])
+    free = simulate(REPO / "ssp", RunOptions(engine="native", stop_time=0.2))
+    pushed = simulate(REPO / "ssp", RunOptions(engine="native", stop_time=0.2,
+                                               settings=["plant.TEx=5000"]))
     assert pushed["plant.x"][-1] > free["plant.x"][-1]
 
 
@@ -68,7 +69,7 @@ def test_settle_time_definition():
 
 
 def test_summary_matches_the_result_columns():
-    res = simulate(REPO / "ssp", engine="native", stop_time=2.0)
+    res = simulate(REPO / "ssp", RunOptions(engine="native", stop_time=2.0))
     s = summary(res.data, res.wall_time_s, window=1.0)
     sel = res["supervisor.selected"]
     assert s["selected"] == int(sel[-1])
@@ -163,8 +164,8 @@ def test_relative_bank_file_is_found_beside_the_ssd(tmp_path):
     sys_ = _edited_system(tmp_path, "x", "x")
     bank = draw_bank(BOUNDS, 3, seed=5)
     write_bank(sys_ / "resources" / "bank.csv", bank)
-    res = simulate(sys_, engine="native", stop_time=0.05,
-                   settings=["supervisor.bank_file=resources/bank.csv"])
+    res = simulate(sys_, RunOptions(engine="native", stop_time=0.05,
+                                    settings=["supervisor.bank_file=resources/bank.csv"]))
     assert res["supervisor.M11_hat"][0] in bank[:, 0]
 
 
@@ -187,7 +188,7 @@ def test_force_is_the_computed_torque_of_this_or_the_previous_point(algorithm, l
     plant receives at t_k was computed from the values exchanged at t_{k-1}."""
     from auvcosim.model.controller import computed_torque
 
-    res = simulate(REPO / "ssp", engine="native", algorithm=algorithm, stop_time=0.5)
+    res = simulate(REPO / "ssp", RunOptions(engine="native", algorithm=algorithm, stop_time=0.5))
     d = res.data
     k = np.arange(1 + lag, len(d))
 

@@ -37,7 +37,7 @@ from auvcosim.model.variables import (
     SUPERVISOR,
     TRAJECTORY,
 )
-from auvcosim.simulation import simulate, split_settings
+from auvcosim.simulation import RunOptions, simulate, split_settings
 from auvcosim.ssp import load_system
 
 REPO = Path(__file__).resolve().parents[2]
@@ -351,7 +351,7 @@ def test_supervisor_fed_the_native_history_outputs_the_native_forces_and_selecti
     spec = load_system(REPO / "ssp")
     h, stop = spec.base_step, 0.3
     assert spec.components["supervisor"].step in (None, h)
-    native = simulate(spec, engine="native", stop_time=stop)
+    native = simulate(spec, RunOptions(engine="native", stop_time=stop))
     params = split_settings(spec, {})["supervisor"]
     feeds = [c for c in spec.connections if c.dst == "supervisor"]
     unfed = set(SUPERVISOR.input_names) - {c.dst_var for c in feeds}

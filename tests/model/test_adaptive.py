@@ -18,7 +18,7 @@ from auvcosim.model.adaptive import AdaptiveController
 from auvcosim.model.parameters import BOUNDS, NOMINAL, PARAMETER_ORDER, ParameterError
 from auvcosim.model.trajectory import circle
 from auvcosim.model.variables import DOF
-from auvcosim.simulation import simulate
+from auvcosim.simulation import RunOptions, simulate
 
 REPO = Path(__file__).resolve().parents[2]
 H = 1e-4  # a fine sampled-data loop, close to continuous time
@@ -28,8 +28,9 @@ ETA0, LAM = np.array([1.0, 1.0, 0.5, 0.1]), 25.0
 
 def _baseline(settings, stop, h=H):
     steps = {"plant": h, "controller": h, "trajectory": h}
-    return simulate(REPO / "ssp", engine="native", variant="nominal_baseline", stop_time=stop,
-                    base_step=h, steps=steps, settings=[f"plant.h_int={h}", *settings])
+    return simulate(REPO / "ssp", RunOptions(engine="native", variant="nominal_baseline",
+                                             stop_time=stop, base_step=h, steps=steps,
+                                             settings=[f"plant.h_int={h}", *settings]))
 
 
 def test_on_the_true_parameters_without_adaptation_s_decays_as_exp_minus_kd_over_m():
@@ -86,8 +87,9 @@ def test_the_estimates_converge_where_the_reference_excites_them_and_stay_in_bou
     the transient: from the wrong corner of the bounds the x and y estimates converge to the
     plant's; every estimate stays in its bounds (the projection)."""
     start = {"M11": 90.0, "D11": 20.0, "M22": 120.0, "D22": 390.0}
-    res = simulate(REPO / "ssp", engine="native", variant="nominal_baseline", stop_time=20.0,
-                   settings=[f"controller.{p}_hat0={v}" for p, v in start.items()])
+    res = simulate(REPO / "ssp", RunOptions(
+        engine="native", variant="nominal_baseline", stop_time=20.0,
+        settings=[f"controller.{p}_hat0={v}" for p, v in start.items()]))
     for p in start:
         error = np.abs(res[f"controller.{p}_hat"] - NOMINAL[p])
         assert error[-1] < 0.1 * error[0], p

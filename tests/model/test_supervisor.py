@@ -25,7 +25,7 @@ from auvcosim.model.supervisor import (
     load_bank,
     write_bank,
 )
-from auvcosim.simulation import simulate
+from auvcosim.simulation import RunOptions, simulate
 
 REPO = Path(__file__).resolve().parents[2]
 TRUE = np.array([NOMINAL[p] for p in PARAMETER_ORDER])
@@ -144,9 +144,10 @@ def test_true_candidate_has_zero_fictitious_error_and_is_selected(tmp_path, supe
         if sup.pending is not None:
             worst.append(float(np.max(np.abs(sup.pending.E[7]))))
 
-    res = simulate(REPO / "ssp", engine="native", stop_time=10.0,
-                   steps={"supervisor": supervisor_step, "trajectory": supervisor_step},
-                   settings=[f"supervisor.bank_file={path}"], observer=observe)
+    res = simulate(REPO / "ssp", RunOptions(
+        engine="native", stop_time=10.0,
+        steps={"supervisor": supervisor_step, "trajectory": supervisor_step},
+        settings=[f"supervisor.bank_file={path}"]), observer=observe)
     assert len(worst) > 100
     assert max(worst) < 1e-6
     assert res["supervisor.selected"][-1] == 7
@@ -156,7 +157,7 @@ def test_true_candidate_has_zero_fictitious_error_and_is_selected(tmp_path, supe
 
 def test_candidates_are_independent_of_the_rest_of_the_bank(tmp_path):
     """Vectorised update: a candidate's fictitious error does not depend on its neighbours."""
-    res = simulate(REPO / "ssp", engine="native", stop_time=1.0)
+    res = simulate(REPO / "ssp", RunOptions(engine="native", stop_time=1.0))
     big = Supervisor({"n_candidates": 50, "seed": 9})
     single = Supervisor({"bank_file": str(_write(tmp_path, big.bank[[13]]))})
     names = [n for n in big.interface.input_names if not n.startswith("vc_")]  # no current
@@ -248,8 +249,9 @@ def test_measured_force_keeps_the_premise_under_jacobi(tmp_path, algorithm, meas
         if p is not None:
             worst.append(float(np.max(np.abs(p.E[7]))))
 
-    res = simulate(REPO / "ssp", engine="native", algorithm=algorithm, stop_time=3.0,
-                   observer=observe, settings=[f"supervisor.bank_file={path}",
-                             f"supervisor.measured_force={measured_force}"])
+    res = simulate(REPO / "ssp", RunOptions(engine="native", algorithm=algorithm, stop_time=3.0,
+                                            settings=[f"supervisor.bank_file={path}",
+                             f"supervisor.measured_force={measured_force}"]),
+                   observer=observe)
     assert (max(worst) < 1e-6) == premise_holds
     assert (res["supervisor.selected"][-1] == 7) == premise_holds

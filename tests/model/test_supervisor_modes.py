@@ -32,7 +32,7 @@ from auvcosim.model.supervisor import Supervisor, draw_bank, write_bank
 from auvcosim.model.variables import DOF
 from auvcosim.results.summary import write_csv
 from auvcosim.scenarios.catalogue import SATURATION
-from auvcosim.simulation import simulate
+from auvcosim.simulation import RunOptions, simulate
 
 REPO = Path(__file__).resolve().parents[2]
 TRUE = np.array([NOMINAL[p] for p in PARAMETER_ORDER])
@@ -67,7 +67,7 @@ def _old_columns_sha(path: Path) -> str:
 def test_defaults_equal_the_previous_main_bit_for_bit(algorithm, tmp_path):
     """The paper's supervisor (every new parameter at its default) writes the same CSV text as
     before, column for column; the new columns only add the per-DOF rows (all = selected)."""
-    res = simulate(REPO / "ssp", engine="native", algorithm=algorithm)
+    res = simulate(REPO / "ssp", RunOptions(engine="native", algorithm=algorithm))
     write_csv(res.data, tmp_path / "r.csv")
     assert _old_columns_sha(tmp_path / "r.csv") == PREVIOUS_MAIN[algorithm]
     for col in NEW_COLUMNS:
@@ -81,7 +81,7 @@ def test_defaults_equal_the_previous_main_bit_for_bit(algorithm, tmp_path):
 def recorded():
     """(t, inputs) of the supervisor over 3 s of the paper's closed loop (the measured force
     included, so any supervisor driven by these inputs sees the same data)."""
-    res = simulate(REPO / "ssp", engine="native", stop_time=3.0)
+    res = simulate(REPO / "ssp", RunOptions(engine="native", stop_time=3.0))
     return np.asarray(res["time"]), supervisor_inputs(res.data)
 
 
@@ -207,9 +207,10 @@ def test_a_true_candidate_is_selected_in_every_mode(mode, tmp_path):
     (forces of 4e4 N against D22 |v| v), so per DOF a y candidate near the truth and the truth
     differ by less than the 5 % hysteresis and the early choice stays (README, "Beyond the
     paper"); the paper's joint selection at its defaults is tested in test_supervisor.py."""
-    res = simulate(REPO / "ssp", engine="native", stop_time=3.0,
-                   settings=[f"supervisor.bank_file={_truth_bank(tmp_path)}", *MODES[mode],
-                             "supervisor.alpha=0"])
+    res = simulate(REPO / "ssp", RunOptions(
+        engine="native", stop_time=3.0,
+        settings=[f"supervisor.bank_file={_truth_bank(tmp_path)}", *MODES[mode],
+                  "supervisor.alpha=0"]))
     for d in DOF:
         assert res[f"supervisor.selected_{d}"][-1] == 7, d
     for i, p in enumerate(PARAMETER_ORDER):
@@ -222,9 +223,10 @@ def test_a_true_candidate_is_selected_in_every_mode(mode, tmp_path):
 def test_continuous_lands_on_a_true_bank_candidate(selection, tmp_path):
     """With the truth in the box the continuous challenger is the truth (to rounding), joint
     or per DOF (alpha = 0: see the test above)."""
-    res = simulate(REPO / "ssp", engine="native", stop_time=2.0,
-                   settings=[f"supervisor.bank_file={_truth_bank(tmp_path)}", GRAM, CONTINUOUS,
-                             f"supervisor.selection={selection}", "supervisor.alpha=0"])
+    res = simulate(REPO / "ssp", RunOptions(
+        engine="native", stop_time=2.0,
+        settings=[f"supervisor.bank_file={_truth_bank(tmp_path)}", GRAM, CONTINUOUS,
+                  f"supervisor.selection={selection}", "supervisor.alpha=0"]))
     est = np.array([res[f"supervisor.{p}_hat"][-1] for p in PARAMETER_ORDER])
     np.testing.assert_allclose(est, TRUE, rtol=1e-6)
 
@@ -265,10 +267,10 @@ def test_the_true_candidate_stays_exact_in_every_mode_under_a_known_current_and_
             integrals.append(float(p.I[0][7]))
 
     limits = [f"plant.{k}={v}" for k, v in SATURATION.items()]
-    res = simulate(known_current_system(tmp_path), engine="native", variant="current",
-                   stop_time=3.0, observer=observe,
-                   settings=[f"supervisor.bank_file={_truth_bank(tmp_path)}", *ALL_MODES[mode],
-                             "supervisor.alpha=0", *limits])
+    res = simulate(known_current_system(tmp_path), RunOptions(
+        engine="native", variant="current", stop_time=3.0,
+        settings=[f"supervisor.bank_file={_truth_bank(tmp_path)}", *ALL_MODES[mode],
+                  "supervisor.alpha=0", *limits]), observer=observe)
     assert np.ptp(res["environment.vc_x"]) > 0.01  # the current varies
     # the limits are hit: the force commanded at t_k-1 is clipped in the one applied up to t_k
     assert np.mean(np.abs(res["supervisor.Tx"][:-1]) > np.abs(res["plant.Tx_applied"][1:])
@@ -439,9 +441,9 @@ def test_continuous_identifies_a_plant_in_no_bank():
     plant inside the box that none of the 20 candidates is, within 1 % (with alpha = 0: the
     alpha int |T|^2 term is the same for every candidate and, under the relative hysteresis,
     would let the loop keep an estimate whose cost excess is below 5 % of it)."""
-    res = simulate(REPO / "ssp", engine="native", stop_time=3.0,
-                   settings=[f"plant.{p}={v}" for p, v in OTHER_PLANT.items()]
-                   + [GRAM, CONTINUOUS, PER_DOF, "supervisor.alpha=0"])
+    res = simulate(REPO / "ssp", RunOptions(
+        engine="native", stop_time=3.0, settings=[f"plant.{p}={v}" for p, v in OTHER_PLANT.items()]
+                  + [GRAM, CONTINUOUS, PER_DOF, "supervisor.alpha=0"]))
     bank = draw_bank(BOUNDS, 20, 1)
     true = np.array([OTHER_PLANT[p] for p in PARAMETER_ORDER])
     assert np.min(np.max(np.abs(bank - true) / true, axis=1)) > 0.05  # in no bank
@@ -514,9 +516,11 @@ def test_refinement_stays_in_the_bounds_and_repeats_from_its_seed(selection):
         def observer(k, t, units):
             out.append(units["supervisor"].core.bank.copy())
 
-        simulate(REPO / "ssp", engine="native", stop_time=1.0, observer=observer,
-                 settings=[GRAM, f"supervisor.selection={selection}", f"supervisor.seed={seed}",
-                           "supervisor.refine_period=0.1", "supervisor.refine_fraction=0.5"])
+        simulate(REPO / "ssp", RunOptions(
+            engine="native", stop_time=1.0,
+            settings=[GRAM, f"supervisor.selection={selection}", f"supervisor.seed={seed}",
+                      "supervisor.refine_period=0.1", "supervisor.refine_fraction=0.5"]),
+            observer=observer)
         return np.array(out)
 
     first = banks(1)
@@ -569,8 +573,9 @@ def test_fmi_engine_agrees_with_native_in_the_new_modes(system_with_fmus):
     settings = [GRAM, PER_DOF, CONTINUOUS, "supervisor.forgetting=3",
                 "supervisor.refine_period=0.1", "plant.change_time=0.25",
                 "plant.M11_after=104", "supervisor.alpha=0"]
-    native = simulate(system_with_fmus, engine="native", stop_time=0.5, settings=settings)
-    fmi = simulate(system_with_fmus, engine="fmi", stop_time=0.5, settings=settings)
+    native = simulate(system_with_fmus, RunOptions(engine="native", stop_time=0.5,
+                                                   settings=settings))
+    fmi = simulate(system_with_fmus, RunOptions(engine="fmi", stop_time=0.5, settings=settings))
     for col in [f"plant.{d}" for d in DOF] + [f"supervisor.{p}_hat" for p in PARAMETER_ORDER]:
         np.testing.assert_allclose(fmi[col], native[col], rtol=1e-12, atol=1e-9, err_msg=col)
     for col in NEW_COLUMNS + ("supervisor.n_switches",):

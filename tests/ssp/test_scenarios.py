@@ -21,7 +21,7 @@ from conftest import known_current_system
 
 from auvcosim.model.parameters import BOUNDS, NOMINAL, PARAMETER_ORDER, vector
 from auvcosim.model.supervisor import draw_bank, write_bank
-from auvcosim.simulation import simulate
+from auvcosim.simulation import RunOptions, simulate
 
 REPO = Path(__file__).resolve().parents[2]
 TRUE = np.array([NOMINAL[p] for p in PARAMETER_ORDER])
@@ -45,8 +45,9 @@ def _run(system, variant, tmp_path, stop=4.0, settings=()):
         if p is not None:
             errors.append(p.E[ROW].copy())
 
-    res = simulate(system, engine="native", variant=variant, stop_time=stop, observer=observe,
-                   settings=[f"supervisor.bank_file={_bank(tmp_path)}", *settings])
+    res = simulate(system, RunOptions(
+        engine="native", variant=variant, stop_time=stop,
+        settings=[f"supervisor.bank_file={_bank(tmp_path)}", *settings]), observer=observe)
     return res, np.array(errors)
 
 

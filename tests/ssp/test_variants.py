@@ -15,7 +15,7 @@ from auvcosim.cli import main
 from auvcosim.model.parameters import BOUNDS, NOMINAL, PARAMETER_ORDER
 from auvcosim.model.variables import INTERFACES, PLANT
 from auvcosim.scenarios.catalogue import PAYLOAD, VARIANTS, available
-from auvcosim.simulation import simulate
+from auvcosim.simulation import RunOptions, simulate
 from auvcosim.ssp import load_system, variants
 from auvcosim.ssp.pack import pack
 
@@ -98,8 +98,8 @@ def test_every_variant_agrees_in_our_master_on_both_engines_and_in_libcosim(
     from auvcosim.cosim.libcosim import run_columns
 
     settings = _settings(variant)
-    jacobi = simulate(archive, engine="fmi", algorithm="jacobi", stop_time=STOP, variant=variant,
-                      settings=settings)
+    jacobi = simulate(archive, RunOptions(engine="fmi", algorithm="jacobi", stop_time=STOP,
+                                          variant=variant, settings=settings))
     spec = load_system(unpacked, variant)
     columns = _columns(spec)
     lc = run_columns(unpacked / VARIANTS[variant].file, STOP, columns)
@@ -108,16 +108,18 @@ def test_every_variant_agrees_in_our_master_on_both_engines_and_in_libcosim(
         np.testing.assert_array_equal(steps, np.arange(len(jacobi.data)))
         scale = 1e-9 * max(1.0, float(np.max(np.abs(values))))
         np.testing.assert_allclose(jacobi[col], values, rtol=0, atol=scale, err_msg=col)
-    native = simulate(archive, engine="native", stop_time=STOP, variant=variant,
-                      settings=settings)
-    fmi = simulate(archive, engine="fmi", stop_time=STOP, variant=variant, settings=settings)
+    native = simulate(archive, RunOptions(engine="native", stop_time=STOP, variant=variant,
+                                          settings=settings))
+    fmi = simulate(archive, RunOptions(engine="fmi", stop_time=STOP, variant=variant,
+                                       settings=settings))
     assert native.names == fmi.names
     for col in columns:
         scale = 1e-9 * max(1.0, float(np.max(np.abs(native[col]))))
         np.testing.assert_allclose(fmi[col], native[col], rtol=0, atol=scale, err_msg=col)
     if not variant.startswith("nominal"):  # not the nominal loop under another name
-        base = simulate(archive, engine="native", stop_time=STOP,
-                        variant="nominal_baseline" if "baseline" in variant else "nominal")
+        base = simulate(archive, RunOptions(
+            engine="native", stop_time=STOP,
+            variant="nominal_baseline" if "baseline" in variant else "nominal"))
         assert any(np.max(np.abs(native[c] - base[c])) > 1e-9
                    for c in [f"plant.{n}" for n in PLANT.output_names])
 
@@ -200,7 +202,7 @@ def test_the_payload_variant_changes_the_plant_at_ten_seconds():
     """Until 10 s the payload run is the nominal run bit for bit; from the step ending after
     10 s on the plant moves differently (its acceleration is the heavier plant's)."""
     stop = 10.1
-    runs = [simulate(REPO / "ssp", engine="native", stop_time=stop, variant=v)
+    runs = [simulate(REPO / "ssp", RunOptions(engine="native", stop_time=stop, variant=v))
             for v in ("nominal", "payload")]
     t = runs[0]["time"]
     before, after = t <= 10.0 + 1e-12, t > 10.0 + 1e-12

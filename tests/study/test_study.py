@@ -27,7 +27,7 @@ from auvcosim.model.parameters import BOUNDS, NOMINAL, PARAMETER_ORDER
 from auvcosim.model.supervisor import Supervisor, load_bank, write_bank
 from auvcosim.model.variables import DOF
 from auvcosim.scenarios.catalogue import PAYLOAD, SATURATION, SCENARIOS
-from auvcosim.simulation import simulate
+from auvcosim.simulation import RunOptions, simulate
 from auvcosim.ssp.read import read_ssv
 from auvcosim.study import CONTROLLERS
 from auvcosim.study.design import BEST_MODE
@@ -104,8 +104,8 @@ def _direct(controller: str, scenario: str, seed: int | None, tmp_path: Path):
         settings += [f"controller.Gamma_{p}=0" for p in PARAMETER_ORDER]
         settings += [f"controller.{p}_hat0={NOMINAL[p]}" for p in PARAMETER_ORDER]
     variant = f"{scenario}_baseline" if comp == "controller" else scenario
-    return simulate(REPO / "ssp", engine="native", variant=variant, stop_time=STOP,
-                    settings=settings), comp
+    return simulate(REPO / "ssp", RunOptions(engine="native", variant=variant, stop_time=STOP,
+                                             settings=settings)), comp
 
 
 def _farthest_row(bank: np.ndarray) -> np.ndarray:
@@ -185,9 +185,10 @@ def _closed_form_residual(bank: Path, h: float, stop: float = 1.0) -> np.ndarray
     by the closed form's largest value."""
     errors = []
     for step in (h, h / 2):
-        res = simulate(REPO / "ssp", engine="native", stop_time=stop, base_step=step,
-                       steps={c: step for c in ("plant", "supervisor", "trajectory")},
-                       settings=[f"supervisor.bank_file={bank}", f"plant.h_int={step}"])
+        res = simulate(REPO / "ssp", RunOptions(
+            engine="native", stop_time=stop, base_step=step,
+            steps={c: step for c in ("plant", "supervisor", "trajectory")},
+            settings=[f"supervisor.bank_file={bank}", f"plant.h_int={step}"]))
         d = res.data
         errors.append((np.asarray(d["time"]), np.column_stack(
             [d[f"trajectory.{q}_des"] - d[f"plant.{q}"] for q in DOF]), np.column_stack(
@@ -233,8 +234,9 @@ def test_worst_candidate_is_the_bank_row_farthest_from_nominal(tmp_path):
 
 
 def test_run_metrics_against_independent_sums():
-    res = simulate(REPO / "ssp", engine="native", variant="payload", stop_time=0.3,
-                   settings=["plant.change_time=0.1505", "plant.T_max_y=20000"])
+    res = simulate(REPO / "ssp", RunOptions(
+        engine="native", variant="payload", stop_time=0.3,
+        settings=["plant.change_time=0.1505", "plant.T_max_y=20000"]))
     d = res.data
     t = np.asarray(d["time"])
     energy = control_energy(d)

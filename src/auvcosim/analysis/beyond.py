@@ -1,6 +1,7 @@
 """``auvcosim reproduce``, section "Beyond the paper": the supervisor's modes, measured.
 
-Two studies, on the native engine (it agrees with the FMUs, see tests/model/test_supervisor_modes.py):
+Two studies, on the native engine (it agrees with the FMUs, see
+tests/model/test_supervisor_modes.py):
 
 * **The paper's scenario** (20 candidates, seed 1, 20 s, 1 ms): the paper's supervisor against
   each mode of :mod:`auvcosim.model.supervisor` (per-DOF selection, refinement, continuous

@@ -11,9 +11,11 @@ section "Beyond the paper" (the supervisor's modes, a changing plant) is
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from ..errors import RunInterrupted
 from ..files import write_atomic
 from ..model.parameters import (
     BOUNDS,
@@ -25,6 +27,7 @@ from ..model.parameters import (
     UNITS,
 )
 from ..model.variables import DOF
+from ..progress import Stages
 from ..results.summary import (
     summary,
     tracking_error,
@@ -270,9 +273,41 @@ def reproduce(output_dir: Path, system="ssp", paper_cost: bool = False, study: b
               beyond: bool = True, bank_study: Path | None = None) -> int:
     """Run everything and write the report; returns the exit code. ``beyond``: also the section
     "Beyond the paper" (about 30 runs). ``bank_study`` is the folder of a finished bank-size
-    campaign (:mod:`auvcosim.analysis.bank_study`) whose section the report adds."""
+    campaign (:mod:`auvcosim.analysis.bank_study`) whose section the report adds.
+
+    Progress on stderr, one stage per section (:mod:`auvcosim.progress`). Interrupted
+    (``KeyboardInterrupt``, :class:`~auvcosim.errors.RunInterrupted`), it writes an
+    ``index.html`` marked partial that lists the sections done and their files, and re-raises.
+    """
     out = Path(output_dir)
+    names = ["the paper's scenario"] + (["the paper's cost weighting"] if paper_cost else []) \
+        + (["the supervisor step study (16 runs)"] if study else []) + ["figures"] \
+        + (["beyond the paper (about 30 runs)"] if beyond else [])
+    stages = Stages("reproduce", len(names), unit="section", announce=True)
+    try:
+        with stages:
+            return _reproduce(out, system, (paper_cost, study, beyond), bank_study, stages)
+    except (KeyboardInterrupt, RunInterrupted):
+        if out.is_dir():
+            _write_partial(out, names[:stages.count], len(names))
+        raise
+
+
+def _write_partial(out: Path, done: list[str], total: int) -> None:
+    files = sorted(p.name for p in out.iterdir() if p.is_file() and p.name != "index.html")
+    text = (f"PARTIAL: reproduce was interrupted after {len(done)} of {total} sections"
+            + (f" ({', '.join(done)})" if done else "") + ". Files written: "
+            + (", ".join(files) if files else "none") + ". Run it again for the report.")
+    write_atomic(out / "index.html", report.html_page(
+        "auvcosim: the paper's experiment (partial)", [("Interrupted", report.paragraph(text))]))
+
+
+def _reproduce(out: Path, system: Any, parts: tuple[bool, bool, bool], bank_study: Path | None,
+               stages: Stages) -> int:
+    paper_cost, study, beyond = parts
+    stages.start("the paper's scenario")
     res, summ, t_J, bank = run_scenario(system, record_costs=True)
+    stages.done("the paper's scenario")
     out.mkdir(parents=True, exist_ok=True)  # after the first run has checked the input
     spec = load_system(system)
     hysteresis = float(spec.components[spec.roles()["controller"]].parameters.get(
@@ -282,20 +317,31 @@ def reproduce(output_dir: Path, system="ssp", paper_cost: bool = False, study: b
     write_summary(summ, out / "summary.json")
     paper, spreads = None, {"working": cost_spread(t_J)}
     if paper_cost:
+        stages.start("the paper's cost weighting")
         _, paper, paper_J, _ = run_scenario(system, record_costs=True,
                                             settings=[f"supervisor.{k}={v}" for k, v in
                                                       PAPER_COST.items()])
         spreads["paper"] = cost_spread(paper_J)
         write_summary(paper, out / "summary_paper_cost.json")
+        stages.done("the paper's cost weighting")
     table = _parameter_table(summ)
     write_rows(out / "tables_1_2.csv", table)
     near = _nearness(bank, summ["selected"])
     claims = _claims(res.data, summ, paper, near, len(bank), spreads, hysteresis)
-    study_rows = step_study(system) if study else []
-    if study_rows:
+    study_rows = []
+    if study:
+        stages.start("the supervisor step study (16 runs)")
+        study_rows = step_study(system)
         write_rows(out / "step_study.csv", study_rows)
+        stages.done("the supervisor step study (16 runs)")
+    stages.start("figures")
     figures = _figures(res, t_J, out)
-    extra = [beyond_section(system, out)] if beyond else []
+    stages.done("figures")
+    extra = []
+    if beyond:
+        stages.start("beyond the paper (about 30 runs)")
+        extra.append(beyond_section(system, out))
+        stages.done("beyond the paper (about 30 runs)")
     write_json({"claims": claims, "nearness": near, "summary": summ,
                 "paper_cost_summary": paper, "step_study": study_rows}, out / "claims.json")
     if bank_study is not None:

@@ -16,7 +16,7 @@ from typing import Any
 from ..errors import SystemDescriptionError
 from ..model.variables import ROLE_MODELS, SUPERVISOR
 from ..results.summary import with_role_names
-from ..simulation import simulate
+from ..simulation import RunOptions, simulate
 from ..ssp.read import load_system
 from ..ssp.system import SystemSpec
 
@@ -57,13 +57,16 @@ def _renamed(key: str, names: Mapping[str, str]) -> str:
 
 def simulate_by_role(system: Any, settings: Iterable[str] = (),
                      steps: Mapping[str, float] | None = None,
-                     names: Mapping[str, str] | None = None, **kwargs: Any) -> Any:
+                     names: Mapping[str, str] | None = None, stop_time: float | None = None,
+                     observer: Any = None) -> Any:
     """:func:`auvcosim.simulation.simulate` on the native engine with ``settings`` and
     ``steps`` in shipped names (``supervisor.seed=2``); the result's columns are named the
     shipped way too. ``names`` is :func:`loop_names` of the system (looked up if None);
-    ``kwargs`` go to ``simulate`` (an observer sees the system's own unit names)."""
+    ``observer`` sees the system's own unit names."""
     names = dict(names) if names is not None else loop_names(system)
-    res = simulate(system, engine="native", settings=[_renamed(s, names) for s in settings],
-                   steps={_renamed(k, names): v for k, v in (steps or {}).items()}, **kwargs)
+    options = RunOptions(engine="native", settings=[_renamed(s, names) for s in settings],
+                         steps={_renamed(k, names): v for k, v in (steps or {}).items()},
+                         stop_time=stop_time)
+    res = simulate(system, options, observer=observer)
     res.data = with_role_names(res.data, {shipped: comp for shipped, comp in names.items()})
     return res

@@ -46,12 +46,18 @@ from typing import Any
 import numpy as np
 
 from .. import __version__
-from ..errors import RunFailure, SettingError, SystemDescriptionError
+from ..errors import RunFailure, RunInterrupted, SettingError, SystemDescriptionError
 from ..files import write_atomic
 from ..model.parameters import PARAMETER_ORDER, check_finite
 from ..model.variables import DOF, PLANT, SUPERVISOR, TRAJECTORY
 from ..results.summary import write_json
-from ..simulation import apply_parameter_sets, parse_assignments, simulate, split_settings
+from ..simulation import (
+    RunOptions,
+    apply_parameter_sets,
+    parse_assignments,
+    simulate,
+    split_settings,
+)
 from ..ssp.read import load_system
 from ..ssp.system import SystemSpec
 from . import stability as stab
@@ -190,8 +196,10 @@ def _simulate(spec: SystemSpec, setup: Setup) -> Simulation:
     run keeps its partial result)."""
     rec = BankRecorder(setup.components.supervisor)
     try:
-        result = simulate(spec, engine="native", settings=setup.overrides,
-                          stop_time=setup.stop_time, observer=rec)
+        result = simulate(spec, RunOptions(engine="native", settings=setup.overrides,
+                                           stop_time=setup.stop_time), observer=rec)
+    except RunInterrupted:
+        raise  # SIGINT or SIGTERM: no verdict, no report (the command exits 130 or 143)
     except RunFailure as exc:
         return Simulation(result=exc.result, recorder=rec, failure=str(exc))
     return Simulation(result=result, recorder=rec)
@@ -360,13 +368,11 @@ def verify(
     q_scale: float = 1.0,
     stop_time: float | None = None,
     tail_start: float | None = None,
-    quiet: bool = False,
 ) -> int:
     """Run :func:`run_verification`, write the report and return the exit code (0 or 1).
 
     Bad input raises :class:`auvcosim.errors.InputError` (the CLI's exit code 2). On a failed
-    verification a one-line reason is printed to stderr; otherwise (unless ``quiet``) one
-    summary line to stdout.
+    verification a one-line reason is printed to stderr; otherwise one summary line to stdout.
     """
     v = run_verification("ssp" if system is None else system, settings=settings,
                          parameter_sets=parameter_sets, q_diag=q_diag, q_scale=q_scale,
@@ -376,7 +382,7 @@ def verify(
         print(f"auvcosim verify: verification failed: {v.failures[0]}"
               + (f" (+{len(v.failures) - 1} more)" if len(v.failures) > 1 else "")
               + f"; report in {h}", file=sys.stderr)
-    elif not quiet:
+    else:
         held = [e for e in v.report["bounds"]["entries"] if e["valid"]]
         max_re = v.report["error_dynamics"]["max_real_part"]
         cond = v.report["lyapunov"]["condition_number"]

@@ -15,9 +15,9 @@ reports them (:mod:`.report`); :func:`run` ties it together (:mod:`.runner`).
 
 from __future__ import annotations
 
-from .runner import CampaignResult, run
+from .runner import CampaignOptions, CampaignResult, run
 from .spec import CampaignSpec, RunTask, load_spec, parse_spec
 from .table import METRICS, TIMING, columns
 
-__all__ = ["run", "CampaignResult", "CampaignSpec", "RunTask", "load_spec", "parse_spec",
-           "METRICS", "TIMING", "columns"]
+__all__ = ["run", "CampaignOptions", "CampaignResult", "CampaignSpec", "RunTask", "load_spec",
+           "parse_spec", "METRICS", "TIMING", "columns"]

@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
@@ -22,6 +23,7 @@ from typing import Any
 
 from distributed import Client, LocalCluster, WorkerPlugin, as_completed
 
+from .. import interrupt
 from ..errors import SettingError
 from . import payload as payload_
 from .execute import Outcome, error_outcome, run_task
@@ -86,10 +88,20 @@ def connect(workers: int | None = None, scheduler: str | None = None,
             client.close()
         return
     n = workers or os.cpu_count() or 1
+    # a worker killed with its process group (a signal to the whole group) makes its nanny's
+    # restart fail in this process's event loop: asyncio logs that, not the user's business
+    logging.getLogger("asyncio").setLevel(logging.CRITICAL + 1)
+    # the workers' and scheduler's own log lines (a cancelled task, a closed comm at shutdown)
+    # are not the user's business: a lost run is a row with its message
     with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                      dashboard_address=":0") as cluster, Client(cluster) as client:
-        client.wait_for_workers(n, timeout=120)
-        yield client
+                      dashboard_address=":0", silence_logs=logging.CRITICAL) as cluster, \
+            Client(cluster) as client:
+        try:
+            client.wait_for_workers(n, timeout=120)
+            yield client
+        except KeyboardInterrupt:  # SIGINT or SIGTERM: no shutdown noise from the client side
+            interrupt.quiet_dask()
+            raise
 
 
 def run_on_dask(client: Client, tasks: Sequence[RunTask], payload: Payload,
@@ -111,6 +123,9 @@ def run_on_dask(client: Client, tasks: Sequence[RunTask], payload: Payload,
                 outcome = error_outcome(task, f"{type(exc).__name__}: {exc}".splitlines()[0])
             future.release()
             on_outcome(outcome)
+    except KeyboardInterrupt:
+        futures = {}  # the workers are being stopped: nothing to cancel
+        raise
     finally:
         if futures:
             client.cancel(list(futures))

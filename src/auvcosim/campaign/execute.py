@@ -41,7 +41,7 @@ from ..files import archive_limits
 from ..model.parameters import PARAMETER_ORDER
 from ..model.variables import INTERFACES
 from ..results.summary import CONTROLLER_MODELS, Summary, write_results
-from ..simulation import prepare, run_prepared
+from ..simulation import MeOptions, RunOptions, prepare, run_prepared
 from ..ssp.read import locate_fmu
 from . import payload as payload_
 from .payload import Payload
@@ -129,14 +129,23 @@ def _run(task: RunTask, prepared: Any) -> tuple[dict[str, Any], Any, str | None]
     failure = None
     with scratch(redirect=False) as folder:  # what the child extracts; gone with it
         try:
-            run_prepared(prepared, task.engine, consumer=Tee(acc, recorder) if recorder else acc,
-                         contained=CONTAINED, timeout=task.timeout,
-                         step_timeout=task.step_timeout, tmp_dir=folder)
+            run_prepared(prepared, consumer=Tee(acc, recorder) if recorder else acc,
+                         tmp_dir=folder)
         except RunInterrupted:
             raise  # SIGINT/SIGTERM of an in-process campaign: not this run's failure
         except RunFailure as exc:
             failure = str(exc)
     return acc.result(), recorder.data() if recorder is not None else None, failure
+
+
+def model_exchange(keys: dict[str, Any]) -> dict[str, Any]:
+    """A spec's ``interfaces``, ``me_solver`` and ``me_rtol`` as :class:`RunOptions` fields."""
+    out: dict[str, Any] = {}
+    if "interfaces" in keys:
+        out["interfaces"] = keys["interfaces"]
+    if "me_solver" in keys or "me_rtol" in keys:
+        out["me"] = MeOptions(solver=keys.get("me_solver", "rk4"), rtol=keys.get("me_rtol"))
+    return out
 
 
 def run_task(task: RunTask) -> Outcome:
@@ -152,10 +161,11 @@ def run_task(task: RunTask) -> Outcome:
                 system = payload_.local_system(task.digest)
             psets = {c: payload_.local_file(task.digest, n)
                      for c, n in task.parameter_sets.items()}
-            prepared = prepare(system, parameter_sets=psets, engine=task.engine,
-                               algorithm=task.algorithm, stop_time=task.stop_time,
-                               base_step=task.base_step, steps=task.steps,
-                               settings=task.settings, **task.model_exchange)
+            prepared = prepare(system, RunOptions(
+                parameter_sets=psets, engine=task.engine, algorithm=task.algorithm,
+                stop_time=task.stop_time, base_step=task.base_step, steps=task.steps,
+                settings=task.settings, contained=CONTAINED, timeout=task.timeout,
+                step_timeout=task.step_timeout, **model_exchange(task.model_exchange)))
             partial, data, failure = _run(task, prepared)
             row["final_time"] = partial.get("final_time")
             if failure is None:

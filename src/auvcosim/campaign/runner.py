@@ -19,7 +19,6 @@ from __future__ import annotations
 import json
 import math
 import shutil
-import sys
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -27,17 +26,43 @@ from typing import Any
 
 from ..errors import SettingError
 from ..files import current_limits
+from ..progress import Stages
 from ..results.summary import write_json
 from .execute import Outcome, run_in_process
 from .spec import CampaignSpec, load_spec
 from .table import Journal, columns, write_tables
 
-__all__ = ["CampaignResult", "run", "DEFAULT_OUTPUT", "DEFAULT_STEP_TIMEOUT", "OUTPUT_FILES",
-           "check_outputs"]
+__all__ = ["CampaignResult", "CampaignOptions", "run", "recorded", "DEFAULT_OUTPUT",
+           "DEFAULT_STEP_TIMEOUT", "OUTPUT_FILES", "check_outputs"]
 
 DEFAULT_OUTPUT = Path("build/campaign")
 #: Seconds one FMI call of a run may take before the run is stopped (as ``simulate``'s).
 DEFAULT_STEP_TIMEOUT = 60.0
+
+
+@dataclass(frozen=True)
+class CampaignOptions:
+    """How a campaign runs, one field per option of ``auvcosim campaign``.
+
+    ``workers``: local worker processes (None: one per core; 1: every run in this process, no
+    cluster); ``scheduler``: the address of an existing Dask cluster (``tcp://host:8786``);
+    ``resume``: keep what the output folder holds and run only what is missing;
+    ``keep_traces``: also write each run's result CSV to ``runs/<id>/results.csv``;
+    ``progress``: show progress on stderr (a bar on a terminal, a line per run otherwise; a
+    :class:`~auvcosim.progress.Stages` to count the runs in, e.g. a study's);
+    ``retries``: re-runs of a task whose function raised on a worker; ``timeout`` and
+    ``step_timeout``: the watchdogs of each run in seconds (None: none), the whole run and one
+    FMI call.
+    """
+
+    workers: int | None = None
+    scheduler: str | None = None
+    resume: bool = False
+    keep_traces: bool = False
+    progress: bool | Stages = False
+    retries: int = 2
+    timeout: float | None = None
+    step_timeout: float | None = DEFAULT_STEP_TIMEOUT
 
 
 @dataclass
@@ -89,17 +114,18 @@ class _Recorder:
         self.count += 1
         self.failures += row["status"] != "ok"
         if self.bar is not None:
-            self.bar.set_postfix_str(f"failed {self.failures}", refresh=False)
-            self.bar.update(1)
+            status = row["status"] if row["status"] == "ok" else \
+                f"{row['status']}: {row['message']}"[:80]
+            self.bar.done(f"run {row['run_id']} {status}, {self.failures} failed")
 
 
-def _bar(enabled: bool, total: int, initial: int) -> Any:
-    if not enabled:
+def _bar(progress: bool | Stages, total: int, initial: int) -> Stages | None:
+    """The progress of the runs: a study's shared :class:`Stages`, or the campaign's own."""
+    if isinstance(progress, Stages):
+        return progress
+    if not progress:
         return None
-    from tqdm import tqdm
-
-    return tqdm(total=total, initial=initial, unit="run", desc="campaign", file=sys.stderr,
-                mininterval=0.5, dynamic_ncols=True)
+    return Stages("campaign", total, unit="run", initial=initial)
 
 
 def _start(spec: CampaignSpec, out: Path, resume: bool) -> dict[str, dict[str, Any]]:
@@ -124,32 +150,32 @@ def _rows(spec: CampaignSpec, out: Path) -> list[dict[str, Any]]:
     return [by_id[r.run_id] for r in spec.runs if r.run_id in by_id]
 
 
-def run(spec: str | Path | CampaignSpec, client: Any = None, *,
-        output_dir: str | Path | None = None, workers: int | None = None,
-        scheduler: str | None = None, resume: bool = False, keep_traces: bool = False,
-        progress: bool = False, retries: int = 2,
-        report: Callable[..., Any] | None = None, timeout: float | None = None,
-        step_timeout: float | None = DEFAULT_STEP_TIMEOUT) -> CampaignResult:
+def recorded(spec: CampaignSpec, output_dir: str | Path) -> CampaignResult:
+    """What ``output_dir``'s journal holds of ``spec``'s runs (an interrupted campaign's)."""
+    out = Path(output_dir)
+    rows = _rows(spec, out) if (out / "runs.jsonl").exists() else []
+    return CampaignResult(spec=spec, output_dir=out, rows=rows, executed=len(rows), skipped=0)
+
+
+def run(spec: str | Path | CampaignSpec, options: CampaignOptions | None = None, *,
+        client: Any = None, output_dir: str | Path | None = None,
+        report: Callable[..., Any] | None = None) -> CampaignResult:
     """Run a campaign (a TOML spec file, or a :class:`CampaignSpec`).
 
     Parameters
     ----------
+    options : CampaignOptions, optional
+        Workers or scheduler, resume, traces, progress, retries and the watchdogs. Every run
+        is contained (:mod:`auvcosim.campaign.execute`): an FMU that crashes or hangs fails its
+        run (a row with the message), not the worker or the campaign.
     client : distributed.Client, optional
-        Run on this client's cluster. Without one: ``scheduler`` (an address such as
-        ``tcp://host:8786``), else a ``LocalCluster`` of ``workers`` processes (default one per
-        core), or, with ``workers=1``, every run in this process with no cluster.
+        Run on this client's cluster. Without one: ``options.scheduler``, else a
+        ``LocalCluster`` of ``options.workers`` processes (default one per core), or, with
+        ``workers=1``, every run in this process with no cluster.
     output_dir : path, optional
         Where the table, the runs and the report go (default ``build/campaign/<spec name>``).
-    resume : bool
-        Keep what ``output_dir`` already holds and run only what is missing.
-    keep_traces : bool
-        Also write each run's result CSV to ``runs/<id>/results.csv``.
-    progress : bool
-        A progress bar on stderr: finished runs, failures, time left.
-    timeout, step_timeout : float, optional
-        Watchdogs of each run, in seconds (None: none): the whole run, and one FMI call. Every
-        run is contained (:mod:`auvcosim.campaign.execute`): an FMU that crashes or hangs
-        fails its run (a row with the message), not the worker or the campaign.
+    report : callable, optional
+        Writes the report of a :class:`CampaignResult` (default ``index.html``).
 
     Returns
     -------
@@ -159,27 +185,30 @@ def run(spec: str | Path | CampaignSpec, client: Any = None, *,
         in-process run, propagates after the table and report of the runs done so far are
         written).
     """
+    o = options or CampaignOptions()
+    workers, scheduler = o.workers, o.scheduler
     if not isinstance(spec, CampaignSpec):
         spec = load_spec(spec)
     if workers is not None and workers < 1:
         raise SettingError(f"--workers {workers}: expected at least 1")
     if scheduler and (client is not None or workers is not None):
         raise SettingError("--scheduler: give either a scheduler or a number of workers")
-    for flag, value in (("timeout", timeout), ("step_timeout", step_timeout)):
+    for flag, value in (("timeout", o.timeout), ("step_timeout", o.step_timeout)):
         if value is not None and not (math.isfinite(value) and value > 0):
             raise SettingError(f"--{flag.replace('_', '-')} {value}: must be a number of "
                                "seconds > 0")
     out = Path(output_dir) if output_dir is not None else DEFAULT_OUTPUT / spec.path.stem
     check_outputs(spec, out)
     out.mkdir(parents=True, exist_ok=True)
-    done = _start(spec, out, resume)
+    done = _start(spec, out, o.resume)
     limits = current_limits()
-    pending = [replace(t, keep_traces=keep_traces, timeout=timeout, step_timeout=step_timeout,
+    pending = [replace(t, keep_traces=o.keep_traces, timeout=o.timeout,
+                       step_timeout=o.step_timeout,
                        archive_limits=(limits.max_total, limits.max_ratio))
                for t in spec.runs
                if t.run_id not in done or done[t.run_id].get("status") == "error"]
     journal = Journal(out / "runs.jsonl")
-    bar = _bar(progress, len(spec.runs), len(spec.runs) - len(pending))
+    bar = _bar(o.progress, len(spec.runs), len(spec.runs) - len(pending))
     record = _Recorder(out, journal, bar)
     try:
         if not pending:
@@ -187,16 +216,16 @@ def run(spec: str | Path | CampaignSpec, client: Any = None, *,
         elif client is not None:
             from .cluster import run_on_dask
 
-            run_on_dask(client, pending, spec.payload, record, retries=retries)
+            run_on_dask(client, pending, spec.payload, record, retries=o.retries)
         elif workers == 1 or (not scheduler and workers is None and _cores() == 1):
             run_in_process(pending, spec.payload, record)
         else:
             from .cluster import connect, run_on_dask
 
             with connect(workers=workers, scheduler=scheduler) as own:
-                run_on_dask(own, pending, spec.payload, record, retries=retries)
+                run_on_dask(own, pending, spec.payload, record, retries=o.retries)
     finally:
-        if bar is not None:
+        if bar is not None and bar is not o.progress:
             bar.close()
         rows = _rows(spec, out)
         write_tables(rows, columns(spec.factors), out)

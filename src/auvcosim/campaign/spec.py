@@ -72,7 +72,7 @@ import numpy as np
 
 from ..errors import InputError, SettingError
 from ..model.variables import INTERFACES
-from ..simulation import ENGINES, prepare
+from ..simulation import ENGINES, MeOptions, RunOptions, prepare
 from ..ssp.read import load_system
 from ..ssp.system import SystemSpec
 from .payload import Payload, system_payload
@@ -351,12 +351,14 @@ class _Checker:
 
         top = self.top
         try:
-            prepared = prepare(self.system, engine=top["engine"], algorithm=top["algorithm"],
-                               stop_time=top["stop_time"], base_step=top["base_step"],
-                               steps=args["steps"], settings=args["settings"],
-                               parameter_sets={c: self.ssv_files[n] for c, n in
-                                               args["parameter_sets"].items()},
-                               source=where, **{k: top[k] for k in ME_KEYS if k in top})
+            me = {"interfaces": top["interfaces"]} if "interfaces" in top else {}
+            if "me_solver" in top or "me_rtol" in top:
+                me["me"] = MeOptions(top.get("me_solver", "rk4"), top.get("me_rtol"))
+            prepared = prepare(self.system, RunOptions(
+                engine=top["engine"], algorithm=top["algorithm"], stop_time=top["stop_time"],
+                base_step=top["base_step"], steps=args["steps"], settings=args["settings"],
+                parameter_sets={c: self.ssv_files[n] for c, n in args["parameter_sets"].items()},
+                **me), source=where)
             for name, comp in prepared.spec.components.items():
                 if comp.model in CORES:
                     build_core(comp.model, name, prepared.settings.get(name, {}))

@@ -420,7 +420,7 @@ class _Child:
 
 def run_contained(job: Callable[[Any, Beacon], CosimResult], consumer: RowConsumer, *,
                   names: Sequence[str], clock: tuple[float, float],
-                  timeout: float | None = None, step_timeout: float | None = None,
+                  limits: tuple[float | None, float | None] = (None, None),
                   cleanup: Sequence[Path] = (),
                   progress: Callable[[int, int], None] | None = None,
                   tmp_dir: Path | None = None) -> Outcome:
@@ -435,8 +435,9 @@ def run_contained(job: Callable[[Any, Beacon], CosimResult], consumer: RowConsum
         Gets ``begin`` when the child has made its units, then every block of rows.
     names, clock
         The components in unit order, and ``(start, base_step)``: what a failure names.
-    timeout, step_timeout
-        Wall-clock limits in seconds for the run and for one FMI call (None: none).
+    limits
+        ``(timeout, step_timeout)``: wall-clock limits in seconds for the run and for one FMI
+        call (None: none).
     cleanup
         Files, folders and globs (a ``*`` in the name) the child removes if the parent dies
         first; the scratch folder (:data:`tempfile.tempdir` inside :func:`scratch`) is one.
@@ -449,6 +450,7 @@ def run_contained(job: Callable[[Any, Beacon], CosimResult], consumer: RowConsum
     """
     import multiprocessing
 
+    timeout, step_timeout = limits
     beacon = Beacon(shared=True)
     memory = mmap.mmap(-1, 2 * BUFFER_BYTES)
     parent_conn, child_conn = multiprocessing.Pipe()

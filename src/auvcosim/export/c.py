@@ -34,6 +34,7 @@ from ..files import write_zip
 from ..model import __version__
 from ..model.plant import MAX_SUBSTEPS
 from ..model.variables import DOF, INTERFACES, Interface
+from ..progress import Stages
 from .model_description import complete, content_guid
 
 __all__ = ["C_SOURCES", "COMMON_SOURCES", "ME_MODELS", "PLATFORMS", "DEFAULT_C_SOURCE_DIR",
@@ -328,8 +329,10 @@ def compile_binary(model: str, sources_dir: Path, c_files: Sequence[str], platfo
 
 
 def build_c_fmu(model: str, out_dir: Path, platforms: Sequence[str] = tuple(PLATFORMS),
-                sanitize: bool = False, source_dir: Path = DEFAULT_C_SOURCE_DIR) -> Path:
-    """Build the C FMU of ``model`` into ``out_dir/<model>.fmu`` (see the module docstring)."""
+                sanitize: bool = False, source_dir: Path = DEFAULT_C_SOURCE_DIR,
+                progress: Stages | None = None) -> Path:
+    """Build the C FMU of ``model`` into ``out_dir/<model>.fmu`` (see the module docstring);
+    ``progress`` gets one stage per platform's binary."""
     itf = INTERFACES.get(model)
     if itf is None or model not in C_SOURCES:
         raise BuildError(f"{model}: not one of the models {', '.join(C_SOURCES)}")
@@ -368,7 +371,11 @@ def build_c_fmu(model: str, out_dir: Path, platforms: Sequence[str] = tuple(PLAT
         for platform in ("linux64",) if sanitize else platforms:
             _, suffix = PLATFORMS[platform]
             binary = Path(tmp_name) / f"{model}{suffix}"
+            if progress is not None:
+                progress.start(f"{model} {platform}")
             compile_binary(model, src, c_files, platform, binary, sanitize=sanitize)
+            if progress is not None:
+                progress.done(f"{model} {platform}")
             members[f"binaries/{platform}/{model}{suffix}"] = binary.read_bytes()
             binary.unlink()
     target = out_dir / f"{model}.fmu"
@@ -381,10 +388,14 @@ def build_c_fmu(model: str, out_dir: Path, platforms: Sequence[str] = tuple(PLAT
 def build_c_fmus(out_dir: Path, models: Sequence[str] = tuple(C_SOURCES),
                  platforms: Sequence[str] = tuple(PLATFORMS), sanitize: bool = False,
                  source_dir: Path = DEFAULT_C_SOURCE_DIR) -> dict[str, Path]:
-    """Build the C FMUs of ``models``; returns model name -> FMU path."""
+    """Build the C FMUs of ``models``; returns model name -> FMU path. Progress on stderr, one
+    stage per FMU and platform (:mod:`auvcosim.progress`: a bar on a terminal, else a line)."""
     unknown = [p for p in platforms if p not in PLATFORMS]
     if unknown:
         raise BuildError(f"unknown platform {unknown[0]!r} (known: {', '.join(PLATFORMS)})")
     if sanitize and shutil.which("gcc") is None:
         raise BuildError("sanitize builds need gcc on PATH")
-    return {m: build_c_fmu(m, out_dir, platforms, sanitize, source_dir) for m in models}
+    n = len(models) * (1 if sanitize else len(platforms))
+    with Stages("C build", n, unit="binary", announce=True) as stages:
+        return {m: build_c_fmu(m, out_dir, platforms, sanitize, source_dir, stages)
+                for m in models}

@@ -17,8 +17,14 @@ of rows is written to it at once, and :meth:`finish` renames it over the target.
 Memory is one block. ``.mat`` (:class:`MatWriter`): scipy's ``savemat`` needs every array in
 memory, so the blocks are spilled to a temporary file beside the target, column by column
 within each block; :meth:`MatWriter.finish` then writes a MAT 5 file whose variables are
-those ``savemat`` writes (one ``1 x n`` double per column, dots as underscores, ``names`` and
-``failure``), copying each column from the spill file one block at a time.
+those ``savemat`` writes for column vectors (one ``n x 1`` array per column, dots as
+underscores, ``names`` and ``failure``), copying each column from the spill file one block at a
+time.
+
+Column types: the rows are float64, but a column named in ``types`` as ``Integer`` (or
+``Enumeration``) or ``Boolean`` holds whole numbers; the CSV writes them as integers (``3``,
+not ``3.0``) and the ``.mat`` as ``int32`` and ``logical``. Real columns are written as before,
+byte for byte.
 """
 
 from __future__ import annotations
@@ -28,7 +34,7 @@ import io
 import os
 import struct
 import tempfile
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +42,8 @@ import numpy as np
 from ..errors import OutputWriteError
 from ..files import process_alive
 
-__all__ = ["CsvWriter", "MatWriter", "writer_for", "sweep", "partial_pattern", "OUTPUT_SUFFIXES"]
+__all__ = ["CsvWriter", "MatWriter", "writer_for", "sweep", "partial_pattern", "OUTPUT_SUFFIXES",
+           "INTEGER_TYPES"]
 
 OUTPUT_SUFFIXES = (".csv", ".mat")
 #: Rows formatted as text at once (the writer's memory is this many rows of text).
@@ -116,11 +123,18 @@ class _TempFile:
         self.path.unlink(missing_ok=True)
 
 
-class _Writer:
-    """What both writers share: the target, the temporary file once begun, the rows so far."""
+#: FMI types written as whole numbers (the rest as float64).
+INTEGER_TYPES = ("Integer", "Enumeration")
 
-    def __init__(self, target: Path):
+
+class _Writer:
+    """What both writers share: the target, the temporary file once begun, the rows so far,
+    and ``types`` (column -> FMI type, for columns that are not Real)."""
+
+    def __init__(self, target: Path, types: Mapping[str, str] | None = None):
         self.target = Path(target)
+        self.types = dict(types or {})
+        self._whole: list[int] = []  # the columns written as whole numbers
         self._file: _TempFile | None = None
         self.rows_written = 0
         self.last_time: float | None = None
@@ -148,6 +162,8 @@ class CsvWriter(_Writer):
 
     def begin(self, columns: Sequence[str], n_rows: int) -> None:
         sweep(self.target)
+        self._whole = [j for j, c in enumerate(columns)
+                       if self.types.get(c) in (*INTEGER_TYPES, "Boolean")]
         self._file = _TempFile(self.target)
         header = io.StringIO(newline="")
         csv.writer(header).writerow(columns)
@@ -158,8 +174,11 @@ class CsvWriter(_Writer):
         if not len(block):
             return
         for i in range(0, len(block), _TEXT_ROWS):  # the text of a few rows at a time
-            part = block[i:i + _TEXT_ROWS]
-            text = "".join([",".join(map(repr, r)) + "\r\n" for r in part.tolist()])
+            part = block[i:i + _TEXT_ROWS].tolist()
+            for r in part if self._whole else ():
+                for j in self._whole:
+                    r[j] = int(r[j]) if r[j] == r[j] else r[j]  # NaN stays as it is
+            text = "".join([",".join(map(repr, r)) + "\r\n" for r in part])
             self._file.block(text.encode())
         self._count(block)
 
@@ -196,8 +215,14 @@ def _one_line(text: str) -> str:
 
 # ------------------------------------------------------------------------------ MAT 5
 
-_MI_INT8, _MI_INT32, _MI_UINT32, _MI_DOUBLE, _MI_MATRIX = 1, 5, 6, 9, 14
-_MX_DOUBLE = 6
+_MI_INT8, _MI_UINT8, _MI_INT32, _MI_UINT32, _MI_DOUBLE, _MI_MATRIX = 1, 2, 5, 6, 9, 14
+_MX_DOUBLE, _MX_UINT8, _MX_INT32 = 6, 9, 12
+_LOGICAL = 0x200
+#: MAT 5 (data type, array class, flags, numpy dtype) of a column, by its FMI type.
+_MAT_TYPES = {"Real": (_MI_DOUBLE, _MX_DOUBLE, 0, "<f8"),
+              "Integer": (_MI_INT32, _MX_INT32, 0, "<i4"),
+              "Enumeration": (_MI_INT32, _MX_INT32, 0, "<i4"),
+              "Boolean": (_MI_UINT8, _MX_UINT8, _LOGICAL, "u1")}
 #: Largest MAT 5 variable (its size is a 32-bit field).
 _MAX_ELEMENT = 2**32 - 64
 
@@ -206,22 +231,25 @@ def _pad8(n: int) -> int:
     return (n + 7) // 8 * 8
 
 
-def _double_row_header(name: str, n: int) -> bytes:
-    """The MAT 5 element header of a real ``1 x n`` double named ``name`` (data follows)."""
+def _column_header(name: str, n: int, fmi_type: str = "Real") -> bytes:
+    """The MAT 5 element header of a real ``n x 1`` column named ``name`` of ``fmi_type``
+    (its data, padded to 8 bytes, follows)."""
+    data_type, cls, flags, dtype = _MAT_TYPES[fmi_type]
+    size = np.dtype(dtype).itemsize * n
     raw = name.encode("ascii")
-    body = (struct.pack("<IIII", _MI_UINT32, 8, _MX_DOUBLE, 0)
-            + struct.pack("<IIii", _MI_INT32, 8, 1, n)
+    body = (struct.pack("<IIII", _MI_UINT32, 8, cls | flags, 0)
+            + struct.pack("<IIii", _MI_INT32, 8, n, 1)
             + struct.pack("<II", _MI_INT8, len(raw)) + raw + b"\0" * (_pad8(len(raw)) - len(raw))
-            + struct.pack("<II", _MI_DOUBLE, 8 * n))
-    return struct.pack("<II", _MI_MATRIX, len(body) + 8 * n) + body
+            + struct.pack("<II", data_type, size))
+    return struct.pack("<II", _MI_MATRIX, len(body) + _pad8(size)) + body
 
 
 class MatWriter(_Writer):
     """A ``.mat`` (MAT 5) file with what :func:`auvcosim.results.summary.write_mat` writes,
     streamed through a spill file (``_file``; see the module docstring)."""
 
-    def __init__(self, target: Path):
-        super().__init__(target)
+    def __init__(self, target: Path, types: Mapping[str, str] | None = None):
+        super().__init__(target, types)
         self.columns: tuple[str, ...] = ()
         self.blocks: list[int] = []  # rows of each spilled block
 
@@ -266,8 +294,10 @@ class MatWriter(_Writer):
             out.write(header)
             with open(spill.path, "rb") as f:
                 for j, name in enumerate(self.columns):
-                    out.write(_double_row_header(name.replace(".", "_"), self.rows_written))
-                    self._copy_column(f, out, j)
+                    kind = self.types.get(name, "Real")
+                    kind = kind if kind in _MAT_TYPES else "Real"
+                    out.write(_column_header(name.replace(".", "_"), self.rows_written, kind))
+                    self._copy_column(f, out, j, _MAT_TYPES[kind][3])
                     if progress is not None:
                         progress(j + 1, len(self.columns))
             out.write(small)
@@ -278,12 +308,18 @@ class MatWriter(_Writer):
         finally:
             spill.discard()
 
-    def _copy_column(self, spill: io.BufferedReader, out: _TempFile, j: int) -> None:
-        offset, ncols = 0, len(self.columns)
+    def _copy_column(self, spill: io.BufferedReader, out: _TempFile, j: int,
+                     dtype: str = "<f8") -> None:
+        offset, ncols, size = 0, len(self.columns), 0
         for n in self.blocks:
             spill.seek(offset + 8 * n * j)
-            out.write(spill.read(8 * n))
+            raw = spill.read(8 * n)
+            if dtype != "<f8":
+                raw = np.frombuffer(raw, "<f8").astype(dtype).tobytes()
+            out.write(raw)
+            size += len(raw)
             offset += 8 * n * ncols
+        out.write(b"\0" * (_pad8(size) - size))
 
     def salvage(self, failure: str) -> bool:
         """A full disk: no partial ``.mat`` (it would need the space again); the previous
@@ -292,11 +328,13 @@ class MatWriter(_Writer):
         return False
 
 
-def writer_for(target: Path) -> CsvWriter | MatWriter:
-    """The writer for ``target``'s extension (``.csv`` or ``.mat``)."""
+def writer_for(target: Path, types: Mapping[str, str] | None = None
+               ) -> CsvWriter | MatWriter:
+    """The writer for ``target``'s extension (``.csv`` or ``.mat``); ``types``: column ->
+    FMI type of the columns that are not Real (see the module docstring)."""
     target = Path(target)
     if target.suffix == ".mat":
-        return MatWriter(target)
+        return MatWriter(target, types)
     if target.suffix == ".csv":
-        return CsvWriter(target)
+        return CsvWriter(target, types)
     raise ValueError(f"output file {target}: extension must be .csv or .mat")

@@ -20,14 +20,13 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-import sys
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..errors import SettingError
+from ..errors import RunInterrupted, SettingError
 from ..results.summary import write_json
 from .aggregate import assemble
 from .design import CONTROLLERS, SPEC_DIR, SYSTEM_DIR, Controller, Run, stage, write_specs
@@ -101,36 +100,65 @@ def _execute(specs: Sequence[Any], runs: Sequence[Run], out: Path, client: Any,
              progress: bool) -> list[Any]:
     """Every campaign, in this process one after the other (``client`` None), or all at once
     on the client (one thread each submits its runs, so no worker idles while a campaign
-    waits for its last run)."""
+    waits for its last run). ``progress``: one stage per run (:mod:`auvcosim.progress`)."""
     from concurrent.futures import ThreadPoolExecutor
 
+    from ..campaign import CampaignOptions
     from ..campaign import run as run_campaign
+    from ..progress import Stages
 
-    t0 = time.perf_counter()
+    stages = Stages("study", sum(len(s.runs) for s in specs), unit="run", enabled=progress)
 
     def one(spec: Any, r: Run) -> Any:
-        result = run_campaign(spec, client=client, workers=1 if client is None else None,
-                              output_dir=out / SPEC_DIR / r.variant, report=lambda _r: None)
-        if progress:
-            print(f"study: {r.variant}: {len(spec.runs)} runs done at "
-                  f"{time.perf_counter() - t0:.1f} s", file=sys.stderr)
-        return result
+        return run_campaign(spec, CampaignOptions(workers=1 if client is None else None,
+                                                  progress=stages),
+                            client=client, output_dir=out / SPEC_DIR / r.variant,
+                            report=lambda _r: None)
 
-    if client is None:
-        return [one(spec, r) for spec, r in zip(specs, runs, strict=True)]
-    with ThreadPoolExecutor(max_workers=len(specs)) as pool:
-        futures = [pool.submit(one, spec, r) for spec, r in zip(specs, runs, strict=True)]
-        return [f.result() for f in futures]
+    with stages:
+        if client is None:
+            return [one(spec, r) for spec, r in zip(specs, runs, strict=True)]
+        with ThreadPoolExecutor(max_workers=len(specs)) as pool:
+            futures = [pool.submit(one, spec, r) for spec, r in zip(specs, runs, strict=True)]
+            try:
+                return [f.result() for f in futures]
+            except BaseException:
+                for f in futures:
+                    f.cancel()
+                raise
+
+
+def _write_partial(out: Path, specs: Sequence[Any], runs: Sequence[Run],
+                   setup: dict[str, Any]) -> None:
+    """An interrupted study: ``study.json`` (``"partial": true``) with the runs done so far,
+    and an ``index.html`` that says it is partial (no aggregates over missing cells)."""
+    from ..analysis import report as html
+    from ..campaign.runner import recorded
+    from ..files import write_atomic
+
+    records = collect(runs, [recorded(s, out / SPEC_DIR / r.variant)
+                             for s, r in zip(specs, runs, strict=True)])
+    total = sum(len(s.runs) for s in specs)
+    write_json({"partial": True, "setup": {**setup, "runs": total}, "runs": records},
+               out / "study.json")
+    text = (f"PARTIAL: the study was interrupted after {len(records)} of {total} runs. "
+            "study.json holds the runs done; run the study again for the report.")
+    write_atomic(out / "index.html", html.html_page(
+        "auvcosim study (partial)", [("Interrupted", html.paragraph(text))]))
 
 
 def run_study(output_dir: str | Path = DEFAULT_OUTPUT, *, stop_time: float | None = None,
-              seeds: int | None = None, quick: bool = False, workers: int | None = None,
-              scheduler: str | None = None, client: Any = None, progress: bool = False,
-              controllers: Sequence[Controller] = CONTROLLERS, engine: str = "native"
-              ) -> StudyResult:
+              seeds: int | None = None, quick: bool = False, options: Any = None,
+              client: Any = None, controllers: Sequence[Controller] = CONTROLLERS,
+              engine: str = "native") -> StudyResult:
     """Run the study (module docstring). ``stop_time`` and ``seeds`` default to :data:`FULL`,
-    or :data:`QUICK` with ``quick``; ``client`` is any ``distributed.Client``."""
-    from ..campaign import load_spec
+    or :data:`QUICK` with ``quick``; ``options`` (a
+    :class:`~auvcosim.campaign.runner.CampaignOptions`) gives the ``workers`` or the
+    ``scheduler`` and ``progress``; ``client`` is any ``distributed.Client``."""
+    from ..campaign import CampaignOptions, load_spec
+
+    o = options or CampaignOptions()
+    workers, scheduler, progress = o.workers, o.scheduler, o.progress
 
     stop, n_seeds = QUICK if quick else FULL
     stop = stop if stop_time is None else stop_time
@@ -141,8 +169,13 @@ def run_study(output_dir: str | Path = DEFAULT_OUTPUT, *, stop_time: float | Non
     runs = write_specs(out, stop, n_seeds, engine, controllers)
     specs = [load_spec(r.spec) for r in runs]
     t0 = time.perf_counter()
-    with _client(client, workers, scheduler) as c:
-        results = _execute(specs, runs, out, c, progress)
+    try:
+        with _client(client, workers, scheduler) as c:
+            results = _execute(specs, runs, out, c, progress)
+    except (KeyboardInterrupt, RunInterrupted):
+        _write_partial(out, specs, runs, {"stop_time": stop, "seeds": n_seeds, "engine": engine,
+                                          "quick": quick})
+        raise
     wall = time.perf_counter() - t0
     setup = {"stop_time": stop, "seeds": n_seeds, "engine": engine, "quick": quick,
              "runs": sum(len(s.runs) for s in specs), "wall_time_s": wall,
