@@ -130,11 +130,18 @@ def scheduler(tmp_path_factory):
                                    "--nthreads", "1", "--nworkers", "1", "--no-dashboard"],
                                   env=env, cwd=folder, stdout=subprocess.DEVNULL,
                                   stderr=subprocess.DEVNULL))
+    from distributed import Client
+
+    with Client(address, timeout=60) as client:
+        client.wait_for_workers(1, timeout=120)
     yield address
-    for p in procs:
+    for p in reversed(procs):
         p.terminate()
-    for p in procs:
-        p.wait(timeout=30)
+        try:
+            p.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
 
 
 CASES = [
@@ -173,6 +180,8 @@ def test_a_signal_ends_the_command_cleanly(command, signum, group, tmp_path, req
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
+        proc.stdout.close()
+        proc.stderr.close()
     name = signal.Signals(signum).name
     lines = err.splitlines()
     assert proc.returncode == 128 + signum, err

@@ -17,6 +17,8 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import signal
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -98,10 +100,41 @@ def connect(workers: int | None = None, scheduler: str | None = None,
             Client(cluster) as client:
         try:
             client.wait_for_workers(n, timeout=120)
+            client.run(_leave_sigint)
             yield client
         except KeyboardInterrupt:  # SIGINT or SIGTERM: no shutdown noise from the client side
             interrupt.quiet_dask()
             raise
+
+
+#: Set by :func:`abort`: every :func:`run_on_dask` of this process stops waiting (a study's
+#: campaigns wait in threads, which a signal to the main thread does not reach).
+_ABORT = threading.Event()
+
+
+def abort() -> None:
+    """Make every :func:`run_on_dask` of this process raise ``KeyboardInterrupt`` within
+    0.1 s (the tables of the runs done are still written by their campaigns)."""
+    _ABORT.set()
+
+
+def _completed(futures: list[Any]) -> Iterator[Any]:
+    """The futures as they finish (``as_completed``), polled so that :func:`abort` is seen."""
+    pending = as_completed(futures)
+    while not pending.is_empty():
+        if _ABORT.is_set():
+            raise KeyboardInterrupt
+        batch = pending.next_batch(block=False)
+        if not batch:
+            _ABORT.wait(0.1)
+        yield from batch
+
+
+def _leave_sigint() -> None:
+    """On a local worker: SIGINT (a Ctrl-C to the whole process group) is the client's to
+    handle; the client stops its workers."""
+    with contextlib.suppress(ValueError):  # not the worker's main thread
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def run_on_dask(client: Client, tasks: Sequence[RunTask], payload: Payload,
@@ -115,7 +148,7 @@ def run_on_dask(client: Client, tasks: Sequence[RunTask], payload: Payload,
     try:
         futures = {client.submit(run_task, t, key=f"auvcosim-run-{t.run_id}", pure=False,
                                  retries=retries): t for t in tasks}
-        for future in as_completed(list(futures)):
+        for future in _completed(list(futures)):
             task = futures.pop(future)
             try:
                 outcome = future.result()

@@ -123,6 +123,9 @@ def _execute(specs: Sequence[Any], runs: Sequence[Run], out: Path, client: Any,
             try:
                 return [f.result() for f in futures]
             except BaseException:
+                from ..campaign.cluster import abort
+
+                abort()  # the campaigns' threads stop waiting, write their tables and end
                 for f in futures:
                     f.cancel()
                 raise
