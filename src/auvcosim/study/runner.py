@@ -174,7 +174,7 @@ def run_study(output_dir: str | Path = DEFAULT_OUTPUT, *, stop_time: float | Non
     t0 = time.perf_counter()
     try:
         with _client(client, workers, scheduler) as c:
-            results = _execute(specs, runs, out, c, progress)
+            results = _execute(specs, runs, out, c, bool(progress))
     except (KeyboardInterrupt, RunInterrupted):
         _write_partial(out, specs, runs, {"stop_time": stop, "seeds": n_seeds, "engine": engine,
                                           "quick": quick})
