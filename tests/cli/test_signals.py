@@ -70,7 +70,7 @@ def _case(name: str, tmp_path: Path, scheduler: str | None):
         def check() -> None:
             rows = (out / "runs.csv").read_text().splitlines()
             assert 1 < len(rows) < 13  # the header and the runs done, not all of them
-            assert (out / "index.html").is_file()
+            assert "PARTIAL: " in (out / "index.html").read_text()
         return argv, lambda: _journal_lines(out) >= 1, check
     if name.startswith("study"):
         workers = "1" if name == "study-in-process" else "2"

@@ -1078,7 +1078,8 @@ def test_streamed_mat_is_what_savemat_writes(tmp_path):
     ours, ref = tmp_path / "ours.mat", tmp_path / "ref.mat"
     write_mat(res.data, ours, failure="INCOMPLETE: test")
     savemat(ref, {**{n.replace(".", "_"): np.asarray(res[n]) for n in res.names},
-                  "names": np.array(res.names, dtype=object), "failure": "INCOMPLETE: test"})
+                  "names": np.array(res.names, dtype=object), "failure": "INCOMPLETE: test"},
+            oned_as="column")  # N x 1 columns, as MATLAB users expect
     a, b = loadmat(ours), loadmat(ref)
     assert [k for k in a if not k.startswith("__")] == [k for k in b if not k.startswith("__")]
     for k in b:

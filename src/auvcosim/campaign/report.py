@@ -197,7 +197,11 @@ def write_report(result: Any) -> None:
     sections.append(("Runs", _rows_table(result, rows, [
         "selected", "n_switches", "settle_time_0_1m", "steady_rms_x", "steady_rms_y",
         "estimate_distance", "wall_time_s"])))
+    partial = "" if result.complete else (
+        f"PARTIAL: {result.missing} of {len(spec.runs)} runs are missing (interrupted); "
+        "--resume runs them. ")
     page = html.html_page(f"auvcosim campaign: {spec.title}", sections, intro=html.paragraph(
-        f"{len(rows)} of {len(spec.runs)} runs of {spec.path.name}; the table is runs.csv / "
-        "runs.parquet beside this page, each run's summary in runs/<id>/summary.json."))
+        f"{partial}{len(rows)} of {len(spec.runs)} runs of {spec.path.name}; the table is "
+        "runs.csv / runs.parquet beside this page, each run's summary in "
+        "runs/<id>/summary.json."))
     write_atomic(result.output_dir / "index.html", page)

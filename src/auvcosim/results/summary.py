@@ -87,8 +87,9 @@ def read_csv(path: Path) -> np.ndarray:
 
 
 def write_mat(data: np.ndarray, path: Path, failure: str | None = None) -> None:
-    """MATLAB file: one variable per column (dots become underscores) plus ``names`` (and
-    ``failure``), as scipy's ``savemat`` writes them; atomically, through
+    """MATLAB file: one ``N x 1`` variable per column (dots become underscores) plus ``names``
+    (and ``failure``), as scipy's ``savemat(..., oned_as="column")`` writes them; atomically,
+    through
     :class:`~auvcosim.results.writers.MatWriter`."""
     writer = MatWriter(Path(path))
     writer.begin(_names(data), len(data))

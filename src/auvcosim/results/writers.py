@@ -279,7 +279,7 @@ class MatWriter(_Writer):
         if failure:
             out["failure"] = failure
         buf = io.BytesIO()
-        savemat(buf, out)
+        savemat(buf, out, oned_as="column")
         raw = buf.getvalue()
         return raw[:128], raw[128:]
 
