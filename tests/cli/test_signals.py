@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 
 psutil = pytest.importorskip("psutil")
+pytestmark = pytest.mark.slow  # 13 commands run to mid-run, each a few seconds
 
 REPO = Path(__file__).resolve().parents[2]
 SSP = REPO / "ssp"
