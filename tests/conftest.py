@@ -24,6 +24,7 @@ where pytest was started: name files through ``REPO`` (the checkout) or ``tmp_pa
 
 from __future__ import annotations
 
+import re
 import shutil
 from pathlib import Path
 
@@ -32,12 +33,18 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 
 
+#: A progress line off a terminal (auvcosim.progress): ``auvcosim: C build: 3/18 ...``.
+PROGRESS_LINE = re.compile(r"auvcosim: [^:]+: \d+(/\d+)? ")
+
+
 def assert_bad_input(rc: int, capsys, match: str) -> str:
-    """The CLI's answer to bad input: exit 2 and one line on stderr containing ``match``."""
+    """The CLI's answer to bad input: exit 2 and one line on stderr containing ``match`` (the
+    progress lines of the work done before it aside)."""
     err = capsys.readouterr().err.strip()
     assert rc == 2, err
-    assert len(err.splitlines()) == 1 and match in err, err
-    return err
+    lines = [ln for ln in err.splitlines() if not PROGRESS_LINE.match(ln)]
+    assert len(lines) == 1 and match in lines[0], err
+    return lines[0]
 
 
 def known_current_system(tmp_path: Path) -> Path:
