@@ -485,7 +485,7 @@ def status(key):  # kB; VmHWM is the peak of this process image (getrusage keeps
         return next(int(line.split()[1]) for line in f if line.startswith(key + ":"))
 
 before = status("VmRSS")
-simulate(sys.argv[1], engine=sys.argv[2], stop_time=float(sys.argv[3]))
+simulate(sys.argv[1], RunOptions(engine=sys.argv[2], stop_time=float(sys.argv[3])))
 print(json.dumps({"before": before, "peak": status("VmHWM")}))
 """
 

@@ -1,7 +1,7 @@
 """Scripted runs: load a system, apply settings, pick an engine, co-simulate.
 
->>> from auvcosim.simulation import simulate
->>> res = simulate("ssp", engine="native", stop_time=1.0, settings=["plant.TEx=50"])
+>>> from auvcosim.simulation import RunOptions, simulate
+>>> res = simulate("ssp", RunOptions(engine="native", stop_time=1.0, settings=["plant.TEx=50"]))
 >>> res["plant.x"][-1]  # doctest: +SKIP
 """
 

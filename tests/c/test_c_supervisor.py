@@ -310,7 +310,8 @@ def test_a_bank_file_named_with_percent_signs_is_named_as_it_is(c_fmus, tmp_path
     folder.mkdir()
     path = folder / "b%d.csv"
     path.write_text("M11\n")
-    code = (f"import sys; sys.path.insert(0, {str(REPO / 'tests')!r}); "
+    paths = [str(REPO / "tests" / "c"), str(REPO / "tests")]  # the module and its conftest
+    code = (f"import sys; sys.path[:0] = {paths!r}; "
             "import test_c_supervisor as t; from pathlib import Path; m = []\n"
             f"try: t.Slave(Path({str(c_fmus[MODEL])!r}), {str(tmp_path / 'x')!r}, "
             f"{{'bank_file': {str(path)!r}}}, m)\n"
