@@ -40,7 +40,7 @@ from auvcosim.model.supervisor import (
     write_bank,
 )
 from auvcosim.model.variables import PLANT, SUPERVISOR
-from auvcosim.simulation import simulate
+from auvcosim.simulation import RunOptions, simulate
 from auvcosim.ssp.pack import pack
 from auvcosim.ssp.read import load_system
 
@@ -113,7 +113,7 @@ def recorded(built_fmus, tmp_path_factory) -> np.ndarray:
     is exercised too."""
     folder = tmp_path_factory.mktemp("rec")
     ssp = pack(folder / "py.ssp", fmu_dir=built_fmus[MODEL].parent, system=PAPER_SSD)
-    res = simulate(ssp, stop_time=3.0)
+    res = simulate(ssp, RunOptions(stop_time=3.0))
     spec = load_system(REPO / "ssp")
     source = {c.dst_var: f"{c.src}.{c.src_var}" for c in spec.connections if c.dst == "supervisor"}
     t = res["time"]
@@ -306,7 +306,8 @@ def test_a_bank_file_named_with_percent_signs_is_named_as_it_is(c_fmus, tmp_path
     folder.mkdir()
     path = folder / "b%d.csv"
     path.write_text("M11\n")
-    code = (f"import sys; sys.path[:0] = [{str(REPO / 'tests')!r}, {str(REPO / 'tests' / 'c')!r}]; "
+    paths = [str(REPO / "tests" / "c"), str(REPO / "tests")]  # the module and its conftest
+    code = (f"import sys; sys.path[:0] = {paths!r}; "
             "import test_c_supervisor as t; from pathlib import Path; m = []\n"
             f"try: t.Slave(Path({str(c_fmus[MODEL])!r}), {str(tmp_path / 'x')!r}, "
             f"{{'bank_file': {str(path)!r}}}, m)\n"
@@ -384,8 +385,10 @@ def _switch_times(res) -> np.ndarray:
 
 
 def _loop_agrees(archives, stop, algorithm, settings=(), kind="c"):
-    c = simulate(archives[kind], stop_time=stop, algorithm=algorithm, settings=list(settings))
-    py = simulate(archives["py"], stop_time=stop, algorithm=algorithm, settings=list(settings))
+    c = simulate(archives[kind], RunOptions(stop_time=stop, algorithm=algorithm,
+                                            settings=list(settings)))
+    py = simulate(archives["py"], RunOptions(stop_time=stop, algorithm=algorithm,
+                                             settings=list(settings)))
     assert c.extra["models"] == py.extra["models"]
     np.testing.assert_array_equal(c["supervisor.selected"], py["supervisor.selected"])
     np.testing.assert_array_equal(c["supervisor.n_switches"], py["supervisor.n_switches"])

@@ -17,12 +17,15 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import signal
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 from distributed import Client, LocalCluster, WorkerPlugin, as_completed
 
+from .. import interrupt
 from ..errors import SettingError
 from . import payload as payload_
 from .execute import Outcome, error_outcome, run_task
@@ -87,13 +90,51 @@ def connect(workers: int | None = None, scheduler: str | None = None,
             client.close()
         return
     n = workers or os.cpu_count() or 1
-    # silence_logs: the cluster's own warnings (e.g. a worker slow to stop on a loaded machine)
-    # are not the campaign's messages, which are one line each
+    # a worker killed with its process group (a signal to the whole group) makes its nanny's
+    # restart fail in this process's event loop: asyncio logs that, not the user's business
+    logging.getLogger("asyncio").setLevel(logging.CRITICAL + 1)
+    # the workers' and scheduler's own log lines (a cancelled task, a closed comm at shutdown)
+    # are not the user's business: a lost run is a row with its message
     with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                      dashboard_address=":0", silence_logs=logging.ERROR) as cluster, \
+                      dashboard_address=":0", silence_logs=logging.CRITICAL) as cluster, \
             Client(cluster) as client:
-        client.wait_for_workers(n, timeout=120)
-        yield client
+        try:
+            client.wait_for_workers(n, timeout=120)
+            client.run(_leave_sigint)
+            yield client
+        except KeyboardInterrupt:  # SIGINT or SIGTERM: no shutdown noise from the client side
+            interrupt.quiet_dask()
+            raise
+
+
+#: Set by :func:`abort`: every :func:`run_on_dask` of this process stops waiting (a study's
+#: campaigns wait in threads, which a signal to the main thread does not reach).
+_ABORT = threading.Event()
+
+
+def abort() -> None:
+    """Make every :func:`run_on_dask` of this process raise ``KeyboardInterrupt`` within
+    0.1 s (the tables of the runs done are still written by their campaigns)."""
+    _ABORT.set()
+
+
+def _completed(futures: list[Any]) -> Iterator[Any]:
+    """The futures as they finish (``as_completed``), polled so that :func:`abort` is seen."""
+    pending = as_completed(futures)
+    while not pending.is_empty():
+        if _ABORT.is_set():
+            raise KeyboardInterrupt
+        batch = pending.next_batch(block=False)
+        if not batch:
+            _ABORT.wait(0.1)
+        yield from batch
+
+
+def _leave_sigint() -> None:
+    """On a local worker: SIGINT (a Ctrl-C to the whole process group) is the client's to
+    handle; the client stops its workers."""
+    with contextlib.suppress(ValueError):  # not the worker's main thread
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def run_on_dask(client: Client, tasks: Sequence[RunTask], payload: Payload,
@@ -107,7 +148,7 @@ def run_on_dask(client: Client, tasks: Sequence[RunTask], payload: Payload,
     try:
         futures = {client.submit(run_task, t, key=f"auvcosim-run-{t.run_id}", pure=False,
                                  retries=retries): t for t in tasks}
-        for future in as_completed(list(futures)):
+        for future in _completed(list(futures)):
             task = futures.pop(future)
             try:
                 outcome = future.result()
@@ -115,6 +156,9 @@ def run_on_dask(client: Client, tasks: Sequence[RunTask], payload: Payload,
                 outcome = error_outcome(task, f"{type(exc).__name__}: {exc}".splitlines()[0])
             future.release()
             on_outcome(outcome)
+    except KeyboardInterrupt:
+        futures = {}  # the workers are being stopped: nothing to cancel
+        raise
     finally:
         if futures:
             client.cancel(list(futures))

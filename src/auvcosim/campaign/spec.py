@@ -78,7 +78,7 @@ import numpy as np
 
 from ..errors import InputError, SettingError, one_line
 from ..model.variables import INTERFACES
-from ..simulation import ENGINES, prepare
+from ..simulation import ENGINES, MeOptions, RunOptions, prepare
 from ..ssp.read import load_system
 from ..ssp.system import SystemSpec
 from .payload import Payload, system_payload
@@ -408,12 +408,14 @@ class _Checker:
 
         top = self.top
         try:
-            prepared = prepare(self.system, engine=top["engine"], algorithm=top["algorithm"],
-                               stop_time=top["stop_time"], base_step=top["base_step"],
-                               steps=args["steps"], settings=args["settings"],
-                               parameter_sets={c: self.ssv_files[n] for c, n in
-                                               args["parameter_sets"].items()},
-                               source=where, **{k: top[k] for k in ME_KEYS if k in top})
+            me = {"interfaces": top["interfaces"]} if "interfaces" in top else {}
+            if "me_solver" in top or "me_rtol" in top:
+                me["me"] = MeOptions(top.get("me_solver", "rk4"), top.get("me_rtol"))
+            prepared = prepare(self.system, RunOptions(
+                engine=top["engine"], algorithm=top["algorithm"], stop_time=top["stop_time"],
+                base_step=top["base_step"], steps=args["steps"], settings=args["settings"],
+                parameter_sets={c: self.ssv_files[n] for c, n in args["parameter_sets"].items()},
+                **me), source=where)
             if top["engine"] == "fmi":
                 check_fmus(prepared.spec, prepared.settings, prepared.interfaces)
             for name, comp in prepared.spec.components.items():

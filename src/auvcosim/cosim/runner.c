@@ -483,18 +483,36 @@ static int repr_double(double x, char *out) {
     return (int)(p - out);
 }
 
+/* v as Python's repr(int(v)) writes it (v finite, |v| < 2^63): truncated toward zero. */
+static int repr_integer(double v, char *out) {
+    const long long i = (long long)v;
+    unsigned long long u = i < 0 ? 0ULL - (unsigned long long)i : (unsigned long long)i;
+    char d[24];
+    int n = 0, k = 0;
+    do {
+        d[n++] = (char)('0' + u % 10);
+        u /= 10;
+    } while (u);
+    if (i < 0) out[k++] = '-';
+    while (n) out[k++] = d[--n];
+    return k;
+}
+
 /* The CSV text of n_rows x n_cols doubles into out (capacity cap): each value as Python's
- * repr writes it, separated by commas, each row ending in \r\n.  Returns the number of bytes,
- * or -1 if out is too small (-2: the tables are not set). */
-int64_t auvcosim_format_csv(const double *rows, int64_t n_rows, int32_t n_cols, char *out,
-                                 int64_t cap) {
+ * repr writes it, separated by commas, each row ending in \r\n; a column whose whole[c] is
+ * set (an Integer or Boolean output) as repr(int(value)), a NaN there as nan.  Returns the
+ * number of bytes, or -1 if out is too small (-2: the tables are not set). */
+int64_t auvcosim_format_csv(const double *rows, int64_t n_rows, int32_t n_cols,
+                            const unsigned char *whole, char *out, int64_t cap) {
     int64_t n = 0;
     if (ryu_pow5 == NULL) return -2;
     for (int64_t r = 0; r < n_rows; r++) {
         const double *row = rows + r * n_cols;
         if (n + (int64_t)n_cols * 26 + 2 > cap) return -1;
         for (int32_t c = 0; c < n_cols; c++) {
-            n += repr_double(row[c], out + n);
+            const double v = row[c];
+            const int integer = whole[c] && v == v && v > -9.2e18 && v < 9.2e18;
+            n += integer ? repr_integer(v, out + n) : repr_double(v, out + n);
             out[n++] = c + 1 < n_cols ? ',' : '\r';
         }
         out[n++] = '\n';

@@ -29,7 +29,7 @@ import subprocess
 import sys
 import tempfile
 import zlib
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -158,11 +158,12 @@ def ryu_tables() -> tuple[np.ndarray, np.ndarray]:
 _TABLES: list[Any] = []
 
 
-def csv_formatter() -> Callable[[np.ndarray], bytes] | None:
+def csv_formatter(whole: Sequence[int] = ()) -> Callable[[np.ndarray], bytes] | None:
     """A function that gives the CSV text of a block of rows (each value as ``repr`` writes
     it, commas, ``\\r\\n`` after each row), formatted in C (``runner.c``: the shortest
     digits that read back as the same double, Ryu, laid out as ``repr`` lays them out), or
-    None where the compiled library is not available."""
+    None where the compiled library is not available. The columns ``whole`` (Integer and
+    Boolean outputs) are written as ``repr(int(value))`` writes them (a NaN as ``nan``)."""
     try:
         lib = library()
     except OSError:
@@ -172,15 +173,20 @@ def csv_formatter() -> Callable[[np.ndarray], bytes] | None:
         lib.auvcosim_ryu_tables(_TABLES[0].ctypes.data_as(_p), _TABLES[1].ctypes.data_as(_p))
     fn = lib.auvcosim_format_csv
     fn.restype = ctypes.c_int64
-    fn.argtypes = [_p, ctypes.c_int64, ctypes.c_int32, _p, ctypes.c_int64]
+    fn.argtypes = [_p, ctypes.c_int64, ctypes.c_int32, _p, _p, ctypes.c_int64]
+    masks: dict[int, np.ndarray] = {}
 
     def text(block: np.ndarray) -> bytes:
         block = np.ascontiguousarray(block, dtype=np.float64)
         n_rows, n_cols = block.shape
         if not n_cols:
             return b"\r\n" * n_rows
+        mask = masks.get(n_cols)
+        if mask is None:
+            mask = masks[n_cols] = np.zeros(n_cols, dtype=np.uint8)
+            mask[[j for j in whole if j < n_cols]] = 1
         out = ctypes.create_string_buffer(n_rows * (n_cols * 26 + 2) + 8)
-        n = fn(block.ctypes.data, n_rows, n_cols, out, len(out))
+        n = fn(block.ctypes.data, n_rows, n_cols, mask.ctypes.data, out, len(out))
         if n < 0:  # (the buffer holds the longest text; not reached)
             raise ValueError("the text of a block did not fit its buffer")
         return out.raw[:n]
