@@ -18,7 +18,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "auvcosim"
 #: Layer of each top-level module or subpackage (lower is more basic).
 LAYERS = {
     "model": 0,
-    "errors": 1, "files": 1, "fmu": 1,
+    "errors": 1, "files": 1, "fmu": 1, "packaged": 1,
     # the file format and the scenario catalogue it writes share a layer: the catalogue's
     # records use ssp.system's Connection, and ssp.write writes the catalogue's variants
     "ssp": 2, "scenarios": 2, "cosim": 2, "export": 2,

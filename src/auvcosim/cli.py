@@ -1,4 +1,5 @@
-"""Command line: ``auvcosim pack | simulate | variants | verify | reproduce | campaign | study``.
+"""Command line: ``auvcosim build-fmus | pack | simulate | variants | verify | reproduce |
+campaign | study``.
 
 Exit codes: 0 ok, 1 the run failed (results so far are written and marked) or, for ``verify``,
 the verification failed (e.g. A_C not Hurwitz; the report is still written), 2 bad input,
@@ -6,6 +7,8 @@ the verification failed (e.g. A_C not Hurwitz; the report is still written), 2 b
 runs the co-simulation in a supervised child process (:mod:`auvcosim.cosim.contained`) and
 streams its rows to the output file (:mod:`auvcosim.results.writers`); every message is one
 line.
+A command that takes a SYSTEM uses the packaged one (:func:`auvcosim.packaged.system`) when
+none is given, never the current folder.
 Each command imports what it needs only when it runs.
 """
 
@@ -25,10 +28,15 @@ from .errors import one_line as _one_line
 
 __all__ = ["main", "console_main", "BadInput"]
 
-DEFAULT_SYSTEM = "ssp"
-BANK_STUDY = "ssp/campaigns/bank_study.toml"
 #: Seconds one FMI call may take before ``simulate`` stops the run (``--step-timeout``).
 DEFAULT_STEP_TIMEOUT = 60.0
+
+
+def _system(value: str | None) -> str | Path:
+    """SYSTEM as given, else the packaged system."""
+    from .packaged import system
+
+    return system() if value is None else value
 
 
 def _steps(items: list[str]) -> dict[str, float]:
@@ -180,7 +188,7 @@ def cmd_simulate(args) -> int:
     timeouts = (_seconds(args.timeout, "--timeout"), _seconds(args.step_timeout,
                                                               "--step-timeout"))
     with scratch():
-        prepared = prepare(args.system, engine=args.engine, algorithm=args.algorithm,
+        prepared = prepare(_system(args.system), engine=args.engine, algorithm=args.algorithm,
                            stop_time=args.stop_time, base_step=args.base_step,
                            steps=_steps(args.step), settings=args.settings,
                            parameter_sets=_parameter_sets(args.parameter_set),
@@ -279,9 +287,10 @@ def _run_and_write(args, prepared, out: Path | None, summary_path: Path | None,
 def cmd_variants(args) -> int:
     from .ssp.read import load_system, variants
 
+    system = _system(args.system)
     lines = []  # every variant read (safely, within the limits) before any line is printed
-    for name in variants(args.system):
-        spec = load_system(args.system, name)
+    for name in variants(system):
+        spec = load_system(system, name)
         try:
             models = ", ".join(f"{n} ({c.model})" for n, c in spec.components.items())
             lines.append(_one_line(f"{name}: {spec.description}; {models}"))
@@ -314,7 +323,8 @@ def cmd_pack(args) -> int:
 
     _writable(args.out, "--out")
     fmus = parse_pairs(args.fmu, "--fmu", "COMPONENT=FILE.fmu")
-    out = pack(Path(args.out), fmu_dir=Path(args.fmu_dir), system=Path(args.system), fmus=fmus)
+    out = pack(Path(args.out), fmu_dir=Path(args.fmu_dir), system=Path(_system(args.system)),
+               fmus=fmus)
     print(f"wrote {out}")
     return 0
 
@@ -322,7 +332,7 @@ def cmd_pack(args) -> int:
 def cmd_verify(args) -> int:
     from .analysis.verify import verify
 
-    return verify(args.system, settings=args.settings,
+    return verify(_system(args.system), settings=args.settings,
                   parameter_sets=_parameter_sets(args.parameter_set),
                   output_dir=_output_dir(args.output_dir), q_diag=args.q_diag, q_scale=args.q_scale,
                   stop_time=args.stop_time, tail_start=args.tail_start)
@@ -333,20 +343,30 @@ def cmd_reproduce(args) -> int:
 
     out = _output_dir(args.output_dir)
     bank_dir, failed = None, 0
-    if args.bank_study:
+    if args.bank_study is not None:
         from .campaign import run
+        from .packaged import bank_study_spec
 
         bank_dir = out / "bank_study"
-        result = run(args.bank_study, output_dir=bank_dir, workers=args.workers,
-                     progress=sys.stderr.isatty())
+        result = run(args.bank_study or bank_study_spec(), output_dir=bank_dir,
+                     workers=args.workers, progress=sys.stderr.isatty())
         failed = len(result.failed)
         if failed:
             print(f"auvcosim reproduce: {failed} bank-study runs failed (see "
                   f"{bank_dir / 'runs.csv'})", file=sys.stderr)
-    code = reproduce(out, system=args.system, paper_cost=args.paper_cost,
+    code = reproduce(out, system=_system(args.system), paper_cost=args.paper_cost,
                      study=not args.no_study, beyond=not args.no_beyond,
                      bank_study=bank_dir)
     return code or (1 if failed else 0)
+
+
+def cmd_build_fmus(args) -> int:
+    from .export import build
+
+    for path in build(args.kind, args.out and Path(args.out), args.platform,
+                      args.source_dir and Path(args.source_dir)).values():
+        print(path)
+    return 0
 
 
 def cmd_campaign(args) -> int:
@@ -457,18 +477,34 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="auvcosim", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
+    p = sub.add_parser("build-fmus", help="build the FMUs from the packaged sources")
+    p.add_argument("--kind", choices=("python", "c", "all"), default="all",
+                   help="python: the pythonfmu FMUs into DIR (default build/fmus); c: the C "
+                        "FMUs into DIR (default build/fmus-c; needs the 'c' extra); all "
+                        "(default): the pythonfmu FMUs into DIR and the C FMUs into DIR-c")
+    p.add_argument("--platform", nargs="+", choices=("linux64", "win64", "darwin64"),
+                   default=None, help="binaries of the C FMUs (default all three)")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="output folder (default build/fmus, or build/fmus-c for --kind c)")
+    p.add_argument("--source-dir", default=None, metavar="DIR",
+                   help="FMU sources: <Model>.py and c/ (default: the packaged fmu_src/)")
+    p.set_defaults(func=cmd_build_fmus)
+
     p = sub.add_parser("pack", help="pack the SSP archive with the built FMUs")
     p.add_argument("--out", default="build/AUVUnfalsified.ssp")
     p.add_argument("--fmu-dir", default="build/fmus",
-                   help="where build_fmus.py put the FMUs (build/fmus-c: the C FMUs)")
+                   help="where build-fmus put the FMUs (build/fmus-c: the C FMUs)")
     p.add_argument("--fmu", action="append", default=[], metavar="COMPONENT=FILE.fmu",
                    help="this FMU for a component instead of --fmu-dir's, e.g. "
                         "plant=build/fmus-c/AuvPlant.fmu (a mixed loop)")
-    p.add_argument("--system", default=DEFAULT_SYSTEM, help="folder with SystemStructure.ssd")
+    p.add_argument("--system", default=None,
+                   help="folder with SystemStructure.ssd (default: the packaged system)")
     p.set_defaults(func=cmd_pack)
 
     p = sub.add_parser("simulate", help="co-simulate a system")
-    p.add_argument("system", help=".ssp archive, .ssd file or the ssp/ folder")
+    p.add_argument("system", nargs="?", default=None,
+                   help=".ssp archive, .ssd file or the ssp/ folder (default: the packaged "
+                        "system, run natively or from FMUs in build/fmus)")
     p.add_argument("--variant", default=None, metavar="NAME",
                    help="one of the system's variants, <NAME>.ssd beside SystemStructure.ssd "
                         "(`auvcosim variants SYSTEM` lists them; default nominal)")
@@ -488,12 +524,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("variants", help="list the variants of a system (its SSDs)")
-    p.add_argument("system", nargs="?", default=DEFAULT_SYSTEM)
+    p.add_argument("system", nargs="?", default=None,
+                   help=".ssp archive, .ssd file or the ssp/ folder (default: the packaged "
+                        "system)")
     _add_archive_options(p)
     p.set_defaults(func=cmd_variants)
 
     p = sub.add_parser("verify", help="stability verification report (python-control)")
-    p.add_argument("system", nargs="?", default=DEFAULT_SYSTEM)
+    p.add_argument("system", nargs="?", default=None,
+                   help=".ssp archive, .ssd file or the ssp/ folder (default: the packaged "
+                        "system)")
     _add_system_options(p)
     p.add_argument("--output-dir", default="build/verify")
     p.add_argument("--q-diag", default=None, metavar="Q[,Q...]",
@@ -507,7 +547,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("reproduce", help="the paper's tables, figures and claims")
     p.add_argument("--output-dir", default="build/reproduce")
-    p.add_argument("--system", default=DEFAULT_SYSTEM)
+    p.add_argument("--system", default=None, help="the system (default: the packaged one)")
     p.add_argument("--paper-cost", action="store_true",
                    help="also run with the paper's cost weighting alpha = 1e-8")
     p.add_argument("--no-study", action="store_true",
@@ -515,9 +555,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-beyond", action="store_true",
                    help="skip the section 'Beyond the paper' (the supervisor's modes and a "
                         "changing plant, about 30 runs)")
-    p.add_argument("--bank-study", nargs="?", const=BANK_STUDY, default=None, metavar="SPEC",
-                   help="also run the bank-size campaign (default spec "
-                        f"{BANK_STUDY}: 60 runs) and add its section")
+    p.add_argument("--bank-study", nargs="?", const="", default=None, metavar="SPEC",
+                   help="also run the bank-size campaign (default: the packaged spec "
+                        "ssp/campaigns/bank_study.toml, 60 runs) and add its section")
     p.add_argument("--workers", type=int, default=None,
                    help="worker processes for --bank-study (default: one per core)")
     p.set_defaults(func=cmd_reproduce)

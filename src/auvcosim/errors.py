@@ -12,6 +12,7 @@
     |   +-- BuildError                  an FMU source that cannot be built
     |   +-- PackError                   an archive that cannot be written as asked
     |   +-- WeightError                 a Lyapunov weight Q that is not positive definite
+    |   +-- MissingExtraError           a command needs an optional extra that is not installed
     +-- StepError (RuntimeError)        a core refuses a communication step
     +-- FmuCallError (RuntimeError)     an FMI call failed while running
     +-- RunFailure (RuntimeError)       a run failed midway; ``.result`` keeps what it computed
@@ -42,6 +43,7 @@ __all__ = [
     "BuildError",
     "PackError",
     "WeightError",
+    "MissingExtraError",
     "FmuCallError",
     "RunFailure",
     "RunInterrupted",
@@ -78,6 +80,11 @@ class PackError(InputError):
 
 class WeightError(InputError):
     """A Lyapunov weight ``Q`` that is not a finite, symmetric, positive definite matrix."""
+
+
+class MissingExtraError(InputError):
+    """A command needs an optional part of the package (``pip install 'auvcosim[EXTRA]'``)
+    whose modules are not installed; the message names the extra."""
 
 
 class FmuCallError(AuvcosimError, RuntimeError):

@@ -618,14 +618,16 @@ def test_a_sanitize_build_is_linux64_only_and_links_the_sanitizers(tmp_path):
 def test_build_fmus_kind_folders_and_a_broken_c_source_exits_2(tmp_path, capsys):
     from conftest import assert_bad_input
 
-    from auvcosim.export import c_out_dir, main
+    from auvcosim.cli import main
+    from auvcosim.export import c_out_dir
 
     assert c_out_dir(Path("build/fmus"), "all") == Path("build/fmus-c")
     assert c_out_dir(Path("out"), "c") == Path("out")
     src = tmp_path / "fmu_src"
     shutil.copytree(REPO / "fmu_src", src)
     (src / "c" / "trajectory.c").write_text("int broken(void) { return nope; }\n")
-    rc = main(["--kind", "c", "--out", str(tmp_path / "out")], source_dir=src)
+    rc = main(["build-fmus", "--kind", "c", "--platform", "linux64", "--out",
+               str(tmp_path / "out"), "--source-dir", str(src)])
     assert_bad_input(rc, capsys, "ReferenceTrajectory")
 
 

@@ -172,7 +172,7 @@ def test_cli_missing_fmu_is_bad_input(tmp_path, monkeypatch, capsys):
     rc = main(["simulate", str(tmp_path / "ssp"), "--quiet"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1
-    assert "FMU not found: resources/AuvPlant.fmu" in err and "build_fmus.py" in err
+    assert "FMU not found: resources/AuvPlant.fmu" in err and "auvcosim build-fmus" in err
 
 
 def test_fmu_that_is_not_the_one_the_ssd_describes(system, built_fmus, tmp_path, capsys):

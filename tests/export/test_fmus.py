@@ -24,8 +24,9 @@ from fmpy.simulation import instantiate_fmu
 from fmpy.validation import validate_fmu
 from scipy.integrate import solve_ivp
 
+from auvcosim.cli import main
 from auvcosim.errors import BuildError
-from auvcosim.export import embed, main
+from auvcosim.export import embed
 from auvcosim.export.model_description import base_unit
 from auvcosim.model.slave import state_from_bytes, state_to_bytes
 from auvcosim.model.variables import (
@@ -797,7 +798,8 @@ def test_broken_source_gives_one_line_error_and_exit_2(built_fmus, tmp_path, cap
     out.mkdir()
     shutil.copy(built_fmus["AuvPlant"], out / "AuvPlant.fmu")
     before = (out / "AuvPlant.fmu").read_bytes()
-    assert main(["--out", str(out)], source_dir=src) == 2
+    assert main(["build-fmus", "--kind", "python", "--out", str(out), "--source-dir",
+                 str(src)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1, err
     assert str(src / "AuvPlant.py") in err and re.search(match, err), err

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import packaged
 from ..files import write_atomic
 from ..model.parameters import (
     BOUNDS,
@@ -266,11 +267,14 @@ def _table(rows: list[dict]) -> str:
     return report.table([list(r.values()) for r in rows], header=list(rows[0]), digits=6)
 
 
-def reproduce(output_dir: Path, system="ssp", paper_cost: bool = False, study: bool = True,
+def reproduce(output_dir: Path, system=None, paper_cost: bool = False, study: bool = True,
               beyond: bool = True, bank_study: Path | None = None) -> int:
     """Run everything and write the report; returns the exit code. ``beyond``: also the section
     "Beyond the paper" (about 30 runs). ``bank_study`` is the folder of a finished bank-size
-    campaign (:mod:`auvcosim.analysis.bank_study`) whose section the report adds."""
+    campaign (:mod:`auvcosim.analysis.bank_study`) whose section the report adds. ``system``
+    defaults to the packaged one (:func:`auvcosim.packaged.system`)."""
+    if system is None:
+        system = packaged.system()
     out = Path(output_dir)
     res, summ, t_J, bank = run_scenario(system, record_costs=True)
     out.mkdir(parents=True, exist_ok=True)  # after the first run has checked the input

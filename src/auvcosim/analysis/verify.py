@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from .. import __version__
+from .. import __version__, packaged
 from ..errors import RunFailure, SettingError, SystemDescriptionError
 from ..files import write_atomic
 from ..model.parameters import PARAMETER_ORDER, check_finite
@@ -263,7 +263,7 @@ def _finalize(report: Mapping[str, Any], failures: list[str], *, result: object 
 
 
 def run_verification(
-    system: str | Path = "ssp",
+    system: str | Path | None = None,
     *,
     settings: Iterable[str] | Mapping[str, Mapping[str, object]] = (),
     parameter_sets: Mapping[str, str | Path] | None = None,
@@ -276,8 +276,9 @@ def run_verification(
 
     Parameters
     ----------
-    system : str or Path
-        ``.ssp`` archive, ``.ssd`` file or a folder with ``SystemStructure.ssd``.
+    system : str or Path, optional
+        ``.ssp`` archive, ``.ssd`` file or a folder with ``SystemStructure.ssd`` (default: the
+        packaged system, :func:`auvcosim.packaged.system`).
     settings : iterable of str or mapping
         ``COMPONENT.NAME=VALUE`` overrides (as ``--set``).
     parameter_sets : mapping, optional
@@ -296,6 +297,8 @@ def run_verification(
     auvcosim.errors.InputError
         Bad input (exit code 2 in the CLI).
     """
+    if system is None:
+        system = packaged.system()
     spec = load_system(system)
     try:
         return _run(spec, system, settings, parameter_sets, q_diag, q_scale, stop_time,
@@ -351,7 +354,7 @@ def write_report(v: Verification, output_dir: Path) -> tuple[Path, Path]:
 
 
 def verify(
-    system: str | Path | None = "ssp",
+    system: str | Path | None = None,
     *,
     settings: Iterable[str] = (),
     parameter_sets: Mapping[str, str | Path] | None = None,
@@ -368,7 +371,7 @@ def verify(
     verification a one-line reason is printed to stderr; otherwise (unless ``quiet``) one
     summary line to stdout.
     """
-    v = run_verification("ssp" if system is None else system, settings=settings,
+    v = run_verification(system, settings=settings,
                          parameter_sets=parameter_sets, q_diag=q_diag, q_scale=q_scale,
                          stop_time=stop_time, tail_start=tail_start)
     j, h = write_report(v, output_dir)

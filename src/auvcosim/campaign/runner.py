@@ -27,6 +27,7 @@ from typing import Any
 
 from ..errors import SettingError
 from ..files import current_limits
+from ..packaged import require
 from ..results.summary import write_json
 from .execute import Outcome, run_in_process
 from .spec import CampaignSpec, load_spec
@@ -159,6 +160,7 @@ def run(spec: str | Path | CampaignSpec, client: Any = None, *,
         in-process run, propagates after the table and report of the runs done so far are
         written).
     """
+    require("campaign", "a campaign")
     if not isinstance(spec, CampaignSpec):
         spec = load_spec(spec)
     if workers is not None and workers < 1:

@@ -1,4 +1,5 @@
-"""FMU builds: ``python build_fmus.py [--kind python|c|all] [--out DIR]``.
+"""FMU builds: ``auvcosim build-fmus [--kind python|c|all] [--platform ...] [--out DIR]``
+(:func:`build`; ``python build_fmus.py`` at the top of the repository is a thin wrapper of it).
 
 * :mod:`~auvcosim.export.pythonfmu`: the pythonfmu FMUs (the reference kind), from ``fmu_src/``;
 * :mod:`~auvcosim.export.c`: the C FMUs (any FMI host, Co-Simulation and, for the plant and the
@@ -13,34 +14,32 @@ Builds are reproducible: the same sources give byte-identical ``.fmu`` files.
 
 from __future__ import annotations
 
-import argparse
-import sys
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 from ..errors import BuildError
+from ..packaged import fmu_sources, require
 from . import embed
+from .c import PLATFORMS, build_c_fmus
 from .pythonfmu import build_fmu
 
-__all__ = ["MODELS", "KINDS", "DEFAULT_OUT", "c_out_dir", "DEFAULT_SOURCE_DIR", "build_fmus",
-           "main"]
+__all__ = ["MODELS", "KINDS", "DEFAULT_OUT", "c_out_dir", "build_fmus", "build"]
 
 #: The FMUs, by model name (= script stem in ``fmu_src/`` = class name = model identifier).
 MODELS: tuple[str, ...] = ("AuvPlant", "UnfalsifiedSupervisor", "ReferenceTrajectory",
                            "Environment", "Sensor", "AdaptiveController")
 
 DEFAULT_OUT = Path("build") / "fmus"
-#: Kinds of FMU ``build_fmus.py --kind`` builds.
+#: Kinds of FMU ``auvcosim build-fmus --kind`` builds.
 KINDS: tuple[str, ...] = ("python", "c", "all")
-#: ``fmu_src/`` of a source checkout (``build_fmus.py`` passes its own).
-DEFAULT_SOURCE_DIR = Path(__file__).resolve().parents[3] / "fmu_src"
 
 
-def build_fmus(out_dir: Path = DEFAULT_OUT, source_dir: Path = DEFAULT_SOURCE_DIR,
+def build_fmus(out_dir: Path = DEFAULT_OUT, source_dir: Path | None = None,
                models: Sequence[str] = MODELS) -> dict[str, Path]:
-    """Build ``models`` from ``source_dir/<Model>.py``; returns model name -> FMU path."""
-    source_dir = Path(source_dir)
+    """Build the pythonfmu FMUs of ``models`` from ``source_dir/<Model>.py`` (default: the
+    packaged ``fmu_src/``); returns model name -> FMU path."""
+    source_dir = fmu_sources() if source_dir is None else Path(source_dir)
     with tempfile.TemporaryDirectory(prefix="auvcosim_model_") as tmp:
         embed.stage(Path(tmp))
         return {m: build_fmu(source_dir / f"{m}.py", out_dir, Path(tmp)) for m in models}
@@ -53,37 +52,37 @@ def c_out_dir(out: Path, kind: str) -> Path:
     return out if kind == "c" else out.with_name(out.name + "-c")
 
 
-def main(argv: Sequence[str] | None = None, source_dir: Path = DEFAULT_SOURCE_DIR) -> int:
-    """``build_fmus.py [--kind python|c|all] [--out DIR]``: 0 on success, 2 on a broken source
-    (one-line message)."""
-    parser = argparse.ArgumentParser(
-        prog="build_fmus.py",
-        description=f"Build the FMUs {', '.join(MODELS)}: the pythonfmu kind (needs Python and "
-                    "numpy in the host) and/or the C kind (any FMI host; linux64, win64, "
-                    "darwin64 binaries and sources).")
-    parser.add_argument("--kind", choices=KINDS, default="all",
-                        help="python: the pythonfmu FMUs into DIR (default build/fmus); c: the "
-                             "C FMUs into DIR (default build/fmus-c); all (default): the "
-                             "pythonfmu FMUs into DIR and the C FMUs into DIR-c (default "
-                             "build/fmus and build/fmus-c)")
-    parser.add_argument("--out", type=Path, default=None,
-                        help=f"output folder (default {DEFAULT_OUT}, or {DEFAULT_OUT}-c for "
-                             "--kind c)")
-    args = parser.parse_args(argv)
-    out = args.out if args.out is not None else (
-        c_out_dir(DEFAULT_OUT, "all") if args.kind == "c" else DEFAULT_OUT)
-    try:
-        built = {}
-        if args.kind in ("python", "all"):
-            built.update({("python", m): p for m, p in build_fmus(out, source_dir).items()})
-        if args.kind in ("c", "all"):
-            from .c import build_c_fmus
+def build(kind: str = "all", out: Path | None = None, platforms: Sequence[str] | None = None,
+          source_dir: Path | None = None) -> dict[tuple[str, str], Path]:
+    """``auvcosim build-fmus``: build the FMUs of ``kind`` from ``source_dir`` (default: the
+    packaged ``fmu_src/``); returns (kind, model) -> FMU path.
 
-            built.update({("c", m): p for m, p in build_c_fmus(
-                c_out_dir(out, args.kind), source_dir=Path(source_dir) / "c").items()})
-    except BuildError as exc:
-        print(f"build_fmus.py: error: {exc}", file=sys.stderr)
-        return 2
-    for path in built.values():
-        print(path)
-    return 0
+    ``python`` puts the pythonfmu FMUs into ``out`` (default ``build/fmus``); ``c`` the C FMUs,
+    with binaries for ``platforms`` (default all of :data:`~auvcosim.export.c.PLATFORMS`), into
+    ``out`` (default ``build/fmus-c``); ``all`` both, the C FMUs into the sibling ``<out>-c``.
+    A missing ``c`` extra or an unknown kind, platform or source folder is refused before
+    anything is written; a source that does not build is refused naming its file (both
+    :class:`~auvcosim.errors.InputError`).
+    """
+    if kind not in KINDS:
+        raise BuildError(f"--kind {kind}: expected one of {', '.join(KINDS)}")
+    if platforms and kind == "python":
+        raise BuildError("--platform: applies to the C FMUs only (--kind c or all)")
+    unknown = [p for p in platforms or () if p not in PLATFORMS]
+    if unknown:
+        raise BuildError(f"--platform {unknown[0]}: expected one of {', '.join(PLATFORMS)}")
+    if kind != "python":
+        require("c", "building the C FMUs")
+    source = fmu_sources() if source_dir is None else Path(source_dir)
+    if not source.is_dir():
+        raise BuildError(f"--source-dir {source}: no such folder")
+    out = Path(out) if out is not None else (c_out_dir(DEFAULT_OUT, "all") if kind == "c"
+                                             else DEFAULT_OUT)
+    built: dict[tuple[str, str], Path] = {}
+    if kind in ("python", "all"):
+        built.update({("python", m): p for m, p in build_fmus(out, source).items()})
+    if kind in ("c", "all"):
+        built.update({("c", m): p for m, p in build_c_fmus(
+            c_out_dir(out, kind), platforms=tuple(platforms or PLATFORMS),
+            source_dir=source / "c").items()})
+    return built

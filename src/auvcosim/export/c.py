@@ -34,14 +34,12 @@ from ..files import write_zip
 from ..model import __version__
 from ..model.plant import MAX_SUBSTEPS
 from ..model.variables import DOF, INTERFACES, Interface
+from ..packaged import c_sources, require
 from .model_description import complete, content_guid
 
-__all__ = ["C_SOURCES", "COMMON_SOURCES", "ME_MODELS", "PLATFORMS", "DEFAULT_C_SOURCE_DIR",
+__all__ = ["C_SOURCES", "COMMON_SOURCES", "ME_MODELS", "PLATFORMS",
            "state_names", "variables_h", "model_description", "build_c_fmu", "build_c_fmus",
            "compile_binary", "fmi2_header_dir"]
-
-#: ``fmu_src/c/`` of a source checkout.
-DEFAULT_C_SOURCE_DIR = Path(__file__).resolve().parents[3] / "fmu_src" / "c"
 
 #: Model -> its own C files (besides the layer).
 C_SOURCES: dict[str, tuple[str, ...]] = {
@@ -328,12 +326,13 @@ def compile_binary(model: str, sources_dir: Path, c_files: Sequence[str], platfo
 
 
 def build_c_fmu(model: str, out_dir: Path, platforms: Sequence[str] = tuple(PLATFORMS),
-                sanitize: bool = False, source_dir: Path = DEFAULT_C_SOURCE_DIR) -> Path:
-    """Build the C FMU of ``model`` into ``out_dir/<model>.fmu`` (see the module docstring)."""
+                sanitize: bool = False, source_dir: Path | None = None) -> Path:
+    """Build the C FMU of ``model`` into ``out_dir/<model>.fmu`` (see the module docstring)
+    from ``source_dir`` (default: the packaged ``fmu_src/c``)."""
     itf = INTERFACES.get(model)
     if itf is None or model not in C_SOURCES:
         raise BuildError(f"{model}: not one of the models {', '.join(C_SOURCES)}")
-    source_dir = Path(source_dir)
+    source_dir = c_sources() if source_dir is None else Path(source_dir)
     names = COMMON_SOURCES + C_SOURCES[model]
     missing = [n for n in names if not (source_dir / n).is_file()]
     if missing:
@@ -380,11 +379,15 @@ def build_c_fmu(model: str, out_dir: Path, platforms: Sequence[str] = tuple(PLAT
 
 def build_c_fmus(out_dir: Path, models: Sequence[str] = tuple(C_SOURCES),
                  platforms: Sequence[str] = tuple(PLATFORMS), sanitize: bool = False,
-                 source_dir: Path = DEFAULT_C_SOURCE_DIR) -> dict[str, Path]:
-    """Build the C FMUs of ``models``; returns model name -> FMU path."""
+                 source_dir: Path | None = None) -> dict[str, Path]:
+    """Build the C FMUs of ``models`` from ``source_dir`` (default: the packaged
+    ``fmu_src/c``); returns model name -> FMU path. Needs the ``c`` extra (zig), or gcc for
+    ``sanitize``."""
     unknown = [p for p in platforms if p not in PLATFORMS]
     if unknown:
         raise BuildError(f"unknown platform {unknown[0]!r} (known: {', '.join(PLATFORMS)})")
     if sanitize and shutil.which("gcc") is None:
         raise BuildError("sanitize builds need gcc on PATH")
+    if not sanitize:
+        require("c", "building the C FMUs")
     return {m: build_c_fmu(m, out_dir, platforms, sanitize, source_dir) for m in models}

@@ -52,7 +52,7 @@ def pack(out: Path, fmu_dir: Path, system: Path,
         The archive to write (parent folders are created; written atomically and
         reproducibly: the same inputs give the same bytes).
     fmu_dir
-        Where ``build_fmus.py`` put the FMUs; a component's FMU is found by
+        Where ``auvcosim build-fmus`` put the FMUs; a component's FMU is found by
         :func:`auvcosim.ssp.read.locate_fmu` (``fmu_dir`` first).
     system
         A folder holding ``SystemStructure.ssd`` (``ssp/``), whose every root-level ``.ssd``

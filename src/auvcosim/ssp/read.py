@@ -47,7 +47,7 @@ __all__ = [
     "locate_fmu",
 ]
 
-#: Where ``build_fmus.py`` puts the FMUs; searched when the SSD's folder does not hold them.
+#: Where ``auvcosim build-fmus`` puts the FMUs; searched when the SSD's folder lacks them.
 FMU_FALLBACK_DIR = Path("build") / "fmus"
 
 
@@ -397,5 +397,5 @@ def locate_fmu(spec: SystemSpec, component: str, fmu_dir: str | Path | None = No
     else:
         build_dir = fmu_dir if fmu_dir is not None else FMU_FALLBACK_DIR
         where = (f"looked in {', '.join(str(p) for p in looked)}; build them with "
-                 f"`python build_fmus.py --out {build_dir}`")
+                 f"`auvcosim build-fmus --out {build_dir}`")
     raise FmuNotFoundError(f"FMU not found: {source} (component {component}; {where})")

@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import SettingError
+from ..packaged import require
 from ..results.summary import write_json
 from .aggregate import assemble
 from .design import CONTROLLERS, SPEC_DIR, SYSTEM_DIR, Controller, Run, stage, write_specs
@@ -132,6 +133,7 @@ def run_study(output_dir: str | Path = DEFAULT_OUTPUT, *, stop_time: float | Non
     or :data:`QUICK` with ``quick``; ``client`` is any ``distributed.Client``."""
     from ..campaign import load_spec
 
+    require("campaign", "the study")
     stop, n_seeds = QUICK if quick else FULL
     stop = stop if stop_time is None else stop_time
     n_seeds = n_seeds if seeds is None else seeds
