@@ -1,32 +1,46 @@
-# The two set-up commands: `make demo` (the main job) and `make test`.
-# Each creates .venv and installs what it needs; nothing else is assumed.
+# The set-up commands. Each creates .venv and installs what it needs ('.[all,test]': the core,
+# the C toolchain, the campaign extra and the test tools); nothing else is assumed.
+#   make demo    the first run, a few minutes: FMUs (linux64), SSP, the paper's scenario in
+#                every kind, verification, the reproduction report, the quick study
+#   make study   the long runs: the full study (--seeds 5) and the reproduction report with
+#                the bank-size campaign (reproduce --bank-study)
+#   make test    ruff, mypy, pytest
+#   make bench   the benchmarks (ratios measured side by side)
+#   make clean   remove build/ and .venv
 PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
+AUV    := $(VENV)/bin/auvcosim
 STAMP  := $(VENV)/.installed
+RES    := build/results
 
-.PHONY: demo test lint bench clean
+.PHONY: demo study test bench clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml setup.py
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -m pip install --quiet -e '.[all,test]'
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(PY) build_fmus.py --kind all --out build/fmus
-	$(VENV)/bin/auvcosim pack --out build/AUVUnfalsified.ssp
-	$(VENV)/bin/auvcosim pack --fmu-dir build/fmus-c --out build/AUVUnfalsified-c.ssp
-	$(VENV)/bin/auvcosim simulate build/AUVUnfalsified.ssp --output-file build/results/paper.csv --summary build/results/summary.json
-	$(VENV)/bin/auvcosim simulate build/AUVUnfalsified-c.ssp --output-file build/results/paper_c.csv --summary build/results/summary_c.json
-	$(VENV)/bin/auvcosim simulate build/AUVUnfalsified-c.ssp --interface plant=me --output-file build/results/paper_c_me.csv --summary build/results/summary_c_me.json
-	$(VENV)/bin/auvcosim variants build/AUVUnfalsified.ssp
-	$(VENV)/bin/auvcosim simulate build/AUVUnfalsified.ssp --variant waves --output-file build/results/waves.csv --summary build/results/waves_summary.json
-	$(VENV)/bin/auvcosim simulate build/AUVUnfalsified.ssp --variant waves_baseline --output-file build/results/waves_baseline.csv --summary build/results/waves_baseline_summary.json
-	$(VENV)/bin/auvcosim reproduce --output-dir build/reproduce --paper-cost --bank-study
-	$(VENV)/bin/auvcosim verify build/AUVUnfalsified.ssp --output-dir build/verify
-	$(VENV)/bin/auvcosim study --seeds 5 --output-dir build/study
-	@echo "Reports: build/reproduce/index.html (bank study: build/reproduce/bank_study/index.html), build/verify/index.html and build/study/index.html"
+	$(AUV) build-fmus --kind all --platform linux64 --out build/fmus
+	$(AUV) pack --out build/AUVUnfalsified.ssp
+	$(AUV) pack --fmu-dir build/fmus-c --out build/AUVUnfalsified-c.ssp
+	$(AUV) simulate build/AUVUnfalsified.ssp --output-file $(RES)/paper.csv --summary $(RES)/summary.json
+	$(AUV) simulate build/AUVUnfalsified-c.ssp --output-file $(RES)/paper_c.csv --summary $(RES)/summary_c.json
+	$(AUV) simulate build/AUVUnfalsified-c.ssp --interface plant=me --output-file $(RES)/paper_c_me.csv --summary $(RES)/summary_c_me.json
+	$(AUV) variants build/AUVUnfalsified.ssp
+	$(AUV) simulate build/AUVUnfalsified.ssp --variant waves --output-file $(RES)/waves.csv --summary $(RES)/waves_summary.json
+	$(AUV) simulate build/AUVUnfalsified.ssp --variant waves_baseline --output-file $(RES)/waves_baseline.csv --summary $(RES)/waves_baseline_summary.json
+	$(AUV) verify build/AUVUnfalsified.ssp --output-dir build/verify
+	$(AUV) reproduce --output-dir build/reproduce --paper-cost
+	$(AUV) study --quick --output-dir build/study-quick
+	@echo "Reports: build/verify/index.html, build/reproduce/index.html, build/study-quick/index.html (make study: the full study and the bank-size campaign)"
+
+study: $(STAMP)
+	$(AUV) reproduce --output-dir build/reproduce --paper-cost --bank-study
+	$(AUV) study --seeds 5 --output-dir build/study
+	@echo "Reports: build/reproduce/index.html (bank study: build/reproduce/bank_study/index.html) and build/study/index.html"
 
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
