@@ -477,13 +477,19 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="auvcosim", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("build-fmus", help="build the FMUs from the packaged sources")
+    p = sub.add_parser("build-fmus", help="build the FMUs from the packaged sources",
+                       description="Build the FMUs of the plant, the supervisor, the trajectory "
+                                   "and the scenario models from the sources shipped with the "
+                                   "package: the pythonfmu kind (needs Python and numpy in the "
+                                   "host) and/or the C kind (any FMI host; Model Exchange too).")
     p.add_argument("--kind", choices=("python", "c", "all"), default="all",
                    help="python: the pythonfmu FMUs into DIR (default build/fmus); c: the C "
                         "FMUs into DIR (default build/fmus-c; needs the 'c' extra); all "
                         "(default): the pythonfmu FMUs into DIR and the C FMUs into DIR-c")
     p.add_argument("--platform", nargs="+", choices=("linux64", "win64", "darwin64"),
-                   default=None, help="binaries of the C FMUs (default all three)")
+                   default=None, metavar="PLATFORM",
+                   help="binaries of the C FMUs: linux64, win64 and/or darwin64 (default all "
+                        "three)")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="output folder (default build/fmus, or build/fmus-c for --kind c)")
     p.add_argument("--source-dir", default=None, metavar="DIR",
