@@ -1,9 +1,10 @@
 # The set-up commands. Each creates .venv and installs what it needs ('.[all,test]': the core,
 # the C toolchain, the campaign extra and the test tools); nothing else is assumed.
 #   make demo    the first run, a few minutes: FMUs (linux64), SSP, the paper's scenario in
-#                every kind, verification, the reproduction report, the quick study
-#   make study   the long runs: the full study (--seeds 5) and the reproduction report with
-#                the bank-size campaign (reproduce --bank-study)
+#                every kind, verification, the reproduction report (without its section
+#                "Beyond the paper"), the quick study
+#   make study   the long runs: the whole reproduction report with the bank-size campaign
+#                (reproduce --bank-study) and the full study (--seeds 5)
 #   make test    ruff, mypy, pytest
 #   make bench   the benchmarks (ratios measured side by side)
 #   make clean   remove build/ and .venv
@@ -33,7 +34,7 @@ demo: $(STAMP)
 	$(AUV) simulate build/AUVUnfalsified.ssp --variant waves --output-file $(RES)/waves.csv --summary $(RES)/waves_summary.json
 	$(AUV) simulate build/AUVUnfalsified.ssp --variant waves_baseline --output-file $(RES)/waves_baseline.csv --summary $(RES)/waves_baseline_summary.json
 	$(AUV) verify build/AUVUnfalsified.ssp --output-dir build/verify
-	$(AUV) reproduce --output-dir build/reproduce --paper-cost
+	$(AUV) reproduce --output-dir build/reproduce --paper-cost --no-beyond
 	$(AUV) study --quick --output-dir build/study-quick
 	@echo "Reports: build/verify/index.html, build/reproduce/index.html, build/study-quick/index.html (make study: the full study and the bank-size campaign)"
 
