@@ -1,5 +1,5 @@
-"""Command line: ``auvcosim pack | simulate | plot | variants | verify | reproduce | campaign |
-study``.
+"""Command line: ``auvcosim build-fmus | pack | simulate | plot | variants | verify | reproduce |
+campaign | study``.
 
 Exit codes: 0 ok, 1 the run failed (results so far are written and marked) or, for ``verify``,
 the verification failed (e.g. A_C not Hurwitz; the report is still written), 2 bad input,
@@ -7,6 +7,8 @@ the verification failed (e.g. A_C not Hurwitz; the report is still written), 2 b
 runs the co-simulation in a supervised child process (:mod:`auvcosim.cosim.contained`) and
 streams its rows to the output file (:mod:`auvcosim.results.writers`); every message is one
 line.
+A command that takes a SYSTEM uses the packaged one (:func:`auvcosim.packaged.system`) when
+none is given, never the current folder.
 Each command imports what it needs only when it runs.
 """
 
@@ -45,8 +47,6 @@ examples:
 
 'auvcosim COMMAND --help' describes each command, with examples."""
 
-DEFAULT_SYSTEM = "ssp"
-BANK_STUDY = "ssp/campaigns/bank_study.toml"
 #: Seconds one FMI call may take before ``simulate`` stops the run (``--step-timeout``).
 DEFAULT_STEP_TIMEOUT = 60.0
 #: ``campaign --max-runs`` and ``study``: the most runs, counted before any is made (the value
@@ -54,6 +54,13 @@ DEFAULT_STEP_TIMEOUT = 60.0
 DEFAULT_MAX_RUNS = 100_000
 #: ``--workers`` at most this many per core (:data:`auvcosim.campaign.runner.MAX_WORKERS_PER_CORE`).
 MAX_WORKERS_PER_CORE = 4
+
+
+def _system(value: str | None) -> str | Path:
+    """SYSTEM as given, else the packaged system."""
+    from .packaged import system
+
+    return system() if value is None else value
 
 
 def _steps(items: list[str]) -> dict[str, float]:
@@ -221,7 +228,7 @@ def cmd_simulate(args) -> int:
     options = run_options(args)
     args.on_interrupt = f"{out} is marked incomplete" if out else ""
     with scratch():
-        prepared = prepare(args.system, options)
+        prepared = prepare(_system(args.system), options)
         _not_inputs({"--output-file": out, "--summary": summary_path}, input_files(prepared))
         _fits_on_disk(out, prepared)
         return _run_and_write(args, prepared, out, summary_path)
@@ -320,9 +327,10 @@ def _run_and_write(args, prepared, out: Path | None, summary_path: Path | None) 
 def cmd_variants(args) -> int:
     from .ssp.read import load_system, variants
 
+    system = _system(args.system)
     lines = []  # every variant read (safely, within the limits) before any line is printed
-    for name in variants(args.system):
-        spec = load_system(args.system, name)
+    for name in variants(system):
+        spec = load_system(system, name)
         try:
             models = ", ".join(f"{n} ({c.model})" for n, c in spec.components.items())
             lines.append(_one_line(f"{name}: {spec.description}; {models}"))
@@ -353,7 +361,8 @@ def cmd_pack(args) -> int:
 
     _writable(args.out, "--out")
     fmus = parse_pairs(args.fmu, "--fmu", "COMPONENT=FILE.fmu")
-    out = pack(Path(args.out), fmu_dir=Path(args.fmu_dir), system=Path(args.system), fmus=fmus)
+    out = pack(Path(args.out), fmu_dir=Path(args.fmu_dir), system=Path(_system(args.system)),
+               fmus=fmus)
     print(f"wrote {out}")
     return 0
 
@@ -363,7 +372,7 @@ def cmd_verify(args) -> int:
 
     out = _output_dir(args.output_dir)
     args.on_interrupt = f"no report written ({out} is as it was)"
-    return verify(args.system, settings=args.settings,
+    return verify(_system(args.system), settings=args.settings,
                   parameter_sets=_parameter_sets(args.parameter_set),
                   output_dir=out, q_diag=args.q_diag, q_scale=args.q_scale,
                   stop_time=args.stop_time, tail_start=args.tail_start,
@@ -376,20 +385,21 @@ def cmd_reproduce(args) -> int:
     out = _output_dir(args.output_dir)
     args.on_interrupt = f"{out / 'index.html'} is marked partial"
     bank_dir, failed = None, 0
-    if args.bank_study:
+    if args.bank_study is not None:
         from .campaign import CampaignOptions, run
+        from .packaged import bank_study_spec
 
         bank_dir = out / "bank_study"
         args.on_interrupt = (f"the bank-study runs done so far are in "
                              f"{bank_dir / 'runs.csv'}")
-        result = run(args.bank_study, CampaignOptions(workers=args.workers, progress=True),
-                     output_dir=bank_dir)
+        result = run(args.bank_study or bank_study_spec(),
+                     CampaignOptions(workers=args.workers, progress=True), output_dir=bank_dir)
         args.on_interrupt = f"{out / 'index.html'} is marked partial"
         failed = len(result.failed)
         if failed:
             print(f"auvcosim reproduce: {failed} bank-study runs failed (see "
                   f"{bank_dir / 'runs.csv'})", file=sys.stderr)
-    code = reproduce(out, system=args.system, paper_cost=args.paper_cost,
+    code = reproduce(out, system=_system(args.system), paper_cost=args.paper_cost,
                      study=not args.no_study, beyond=not args.no_beyond,
                      bank_study=bank_dir)
     return code or (1 if failed else 0)
@@ -404,6 +414,16 @@ def campaign_options(args: argparse.Namespace) -> Any:
                            timeout=_seconds(args.timeout, "--timeout"),
                            step_timeout=_seconds(args.step_timeout, "--step-timeout"),
                            max_runs=args.max_runs)
+
+
+def cmd_build_fmus(args) -> int:
+    from .export import build
+
+    for path in build(args.kind, args.out and Path(args.out), args.platform,
+                      args.source_dir and Path(args.source_dir)).values():
+        if not args.quiet:
+            print(path)
+    return 0
 
 
 def cmd_campaign(args) -> int:
@@ -478,6 +498,33 @@ def _command(sub, name: str, summary: str, description: str, examples: list[str]
     epilog = "examples:\n" + "\n".join(f"  {e}" for e in examples)
     return sub.add_parser(name, help=summary, description=description, epilog=epilog,
                           formatter_class=argparse.RawDescriptionHelpFormatter)
+
+
+def _add_build_fmus_parser(sub) -> None:
+    from .export.c import PLATFORMS
+
+    p = _command(sub, "build-fmus", "build the FMUs from the packaged sources", """\
+Build the FMUs of the plant, the supervisor, the trajectory and the scenario models from
+the sources shipped with the package: the pythonfmu kind (needs Python and numpy in the
+host) and/or the C kind (any FMI host; Co-Simulation, and Model Exchange for the plant and
+the trajectory; needs the 'c' extra). Prints the path of each FMU it wrote.""", [
+        "auvcosim build-fmus",
+        "auvcosim build-fmus --kind c --platform linux64 --out build/fmus-c",
+        "auvcosim build-fmus --kind c --platform aarch64-linux win64"])
+    p.add_argument("--kind", choices=("python", "c", "all"), default="all",
+                   help="python: the pythonfmu FMUs into DIR (default build/fmus); c: the C "
+                        "FMUs into DIR (default build/fmus-c); all (default): the pythonfmu "
+                        "FMUs into DIR and the C FMUs into DIR-c")
+    p.add_argument("--platform", nargs="+", choices=tuple(PLATFORMS), default=None,
+                   metavar="PLATFORM",
+                   help=f"binaries of the C FMUs, of {', '.join(PLATFORMS)} (default "
+                        "linux64 win64 darwin64; aarch64-linux is outside FMI 2.0's list)")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="output folder (default build/fmus, or build/fmus-c for --kind c)")
+    p.add_argument("--source-dir", default=None, metavar="DIR",
+                   help="FMU sources: <Model>.py and c/ (default: the packaged fmu_src/)")
+    _add_quiet(p, "progress and the paths of the FMUs written")
+    p.set_defaults(func=cmd_build_fmus)
 
 
 def _add_study_parser(sub) -> None:
@@ -585,7 +632,9 @@ are written to the output file, marked incomplete.""", [
         "auvcosim simulate build/AUVUnfalsified-c.ssp --interface plant=me",
         "auvcosim simulate ssp --engine native --output-file r.mat --output-interval 0.01 "
         "--output-variables 'plant.*' supervisor.selected"])
-    p.add_argument("system", help=".ssp archive, .ssd file or the ssp/ folder")
+    p.add_argument("system", nargs="?", default=None,
+                   help=".ssp archive, .ssd file or the ssp/ folder (default: the packaged "
+                        "system, run natively or from FMUs in build/fmus)")
     p.add_argument("--variant", default=None, metavar="NAME",
                    help="one of the system's variants, <NAME>.ssd beside SystemStructure.ssd "
                         "('auvcosim variants SYSTEM' lists them; default nominal)")
@@ -640,8 +689,9 @@ index.html. Exit 1 when the verification fails (the report says why).""", [
         "auvcosim verify",
         "auvcosim verify build/AUVUnfalsified.ssp --output-dir build/verify",
         "auvcosim verify --set supervisor.Lambda1=10 --q-diag 1,2"])
-    p.add_argument("system", nargs="?", default=DEFAULT_SYSTEM,
-                   help=".ssp archive, .ssd file or folder (default %(default)s)")
+    p.add_argument("system", nargs="?", default=None,
+                   help=".ssp archive, .ssd file or the ssp/ folder (default: the packaged "
+                        "system)")
     _add_system_options(p)
     p.add_argument("--output-dir", default="build/verify",
                    help="where verification.json and index.html go (default %(default)s)")
@@ -675,8 +725,7 @@ the sections done and says it is partial.""", [
     p.add_argument("--output-dir", default="build/reproduce",
                    help="where index.html, the figures and the numbers go "
                         "(default %(default)s)")
-    p.add_argument("--system", default=DEFAULT_SYSTEM,
-                   help="the system (default %(default)s)")
+    p.add_argument("--system", default=None, help="the system (default: the packaged one)")
     p.add_argument("--paper-cost", action="store_true",
                    help="also run with the paper's cost weighting alpha = 1e-8")
     p.add_argument("--no-study", action="store_true",
@@ -684,9 +733,9 @@ the sections done and says it is partial.""", [
     p.add_argument("--no-beyond", action="store_true",
                    help="skip the section 'Beyond the paper' (the supervisor's modes and a "
                         "changing plant, about 30 runs)")
-    p.add_argument("--bank-study", nargs="?", const=BANK_STUDY, default=None, metavar="SPEC",
-                   help="also run the bank-size campaign (default spec "
-                        f"{BANK_STUDY}: 60 runs) and add its section")
+    p.add_argument("--bank-study", nargs="?", const="", default=None, metavar="SPEC",
+                   help="also run the bank-size campaign (default: the packaged spec "
+                        "ssp/campaigns/bank_study.toml, 60 runs) and add its section")
     p.add_argument("--workers", type=int, default=None,
                    help="worker processes for --bank-study (default: one per core)")
     _add_quiet(p, "progress")
@@ -702,6 +751,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="print the version and exit")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
+    _add_build_fmus_parser(sub)
     p = _command(sub, "pack", "pack the SSP archive with the built FMUs", """\
 Pack the system (SystemStructure.ssd, its variants, parameter sets and resources) with the
 built FMUs into one .ssp archive that the master and third-party tools load.""", [
@@ -711,13 +761,13 @@ built FMUs into one .ssp archive that the master and third-party tools load.""",
     p.add_argument("--out", default="build/AUVUnfalsified.ssp",
                    help="the archive to write (default %(default)s)")
     p.add_argument("--fmu-dir", default="build/fmus",
-                   help="where build_fmus.py put the FMUs (build/fmus-c: the C FMUs; "
+                   help="where build-fmus put the FMUs (build/fmus-c: the C FMUs; "
                         "default %(default)s)")
     p.add_argument("--fmu", action="append", default=[], metavar="COMPONENT=FILE.fmu",
                    help="this FMU for a component instead of --fmu-dir's, e.g. "
                         "plant=build/fmus-c/AuvPlant.fmu (a mixed loop)")
-    p.add_argument("--system", default=DEFAULT_SYSTEM,
-                   help="folder with SystemStructure.ssd (default %(default)s)")
+    p.add_argument("--system", default=None,
+                   help="folder with SystemStructure.ssd (default: the packaged system)")
     p.set_defaults(func=cmd_pack)
 
     _add_simulate_parser(sub)
@@ -727,8 +777,9 @@ built FMUs into one .ssp archive that the master and third-party tools load.""",
 List the variants of a system (the SSDs beside SystemStructure.ssd): name, description and
 the components with their models.""", ["auvcosim variants",
                                         "auvcosim variants build/AUVUnfalsified.ssp"])
-    p.add_argument("system", nargs="?", default=DEFAULT_SYSTEM,
-                   help=".ssp archive or folder (default %(default)s)")
+    p.add_argument("system", nargs="?", default=None,
+                   help=".ssp archive, .ssd file or the ssp/ folder (default: the packaged "
+                        "system)")
     _add_archive_options(p)
     p.set_defaults(func=cmd_variants)
 

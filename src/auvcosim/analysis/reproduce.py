@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import packaged
 from ..errors import RunInterrupted
 from ..files import write_atomic
 from ..model.parameters import (
@@ -295,7 +296,7 @@ def _table(rows: list[dict]) -> str:
     return report.table(cells, header=[HEADERS.get(k, k) for k in rows[0]], digits=4)
 
 
-def reproduce(output_dir: Path, system="ssp", paper_cost: bool = False, study: bool = True,
+def reproduce(output_dir: Path, system=None, paper_cost: bool = False, study: bool = True,
               beyond: bool = True, bank_study: Path | None = None) -> int:
     """Run everything and write the report; returns the exit code. ``beyond``: also the section
     "Beyond the paper" (about 30 runs). ``bank_study`` is the folder of a finished bank-size
@@ -304,7 +305,9 @@ def reproduce(output_dir: Path, system="ssp", paper_cost: bool = False, study: b
     Progress on stderr, one stage per section (:mod:`auvcosim.progress`). Interrupted
     (``KeyboardInterrupt``, :class:`~auvcosim.errors.RunInterrupted`), it writes an
     ``index.html`` marked partial that lists the sections done and their files, and re-raises.
-    """
+    ``system`` defaults to the packaged one (:func:`auvcosim.packaged.system`)."""
+    if system is None:
+        system = packaged.system()
     out = Path(output_dir)
     names = ["the paper's scenario"] + (["the paper's cost weighting"] if paper_cost else []) \
         + (["the supervisor step study (16 runs)"] if study else []) + ["figures"] \

@@ -27,6 +27,7 @@ from typing import Any
 
 from ..errors import SettingError
 from ..files import current_limits
+from ..packaged import require
 from ..progress import Stages
 from ..results.summary import write_json
 from .execute import Outcome, run_in_process
@@ -222,6 +223,7 @@ def run(spec: str | Path | CampaignSpec, options: CampaignOptions | None = None,
         in-process run, propagates after the table and report of the runs done so far are
         written).
     """
+    require("campaign", "a campaign")
     o = options or CampaignOptions()
     workers, scheduler, max_runs = o.workers, o.scheduler, o.max_runs
     check_cluster(workers, scheduler, client)

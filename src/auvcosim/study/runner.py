@@ -36,6 +36,7 @@ from typing import Any
 from ..campaign.lock import check_free, hold
 from ..campaign.spec import DEFAULT_MAX_RUNS
 from ..errors import RunInterrupted, SettingError
+from ..packaged import require
 from ..results.summary import write_json
 from .aggregate import assemble
 from .design import CONTROLLERS, SPEC_DIR, SYSTEM_DIR, Controller, Run, seed_key, stage, write_specs
@@ -178,6 +179,7 @@ def run_study(output_dir: str | Path = DEFAULT_OUTPUT, *, stop_time: float | Non
     o = options or CampaignOptions()
     workers, scheduler, progress = o.workers, o.scheduler, o.progress
 
+    require("campaign", "the study")
     stop, n_seeds = QUICK if quick else FULL
     stop = stop if stop_time is None else stop_time
     n_seeds = n_seeds if seeds is None else seeds
