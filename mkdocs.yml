@@ -49,6 +49,7 @@ markdown_extensions:
       check_paths: true
 nav:
   - Home: index.md
+  - Installing: install.md
   - Getting started: getting-started.md
   - The FMUs: fmus.md
   - FMI 3.0 and platforms: fmi3-and-platforms.md
@@ -64,6 +65,7 @@ nav:
   - Scenarios and the baseline: scenarios.md
   - Running, results and exit codes: running.md
   - Command-line reference: cli.md
+  - Command-line notes: cli-notes.md
   - Python API:
       - Overview: api.md
       - Reference: api-reference.md
