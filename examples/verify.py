@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
-from auvcosim.analysis.verify import run_verification, write_report
+from auvcosim.analysis.verify import VerifyOptions, run_verification, write_report
 
 out = Path(sys.argv[1] if len(sys.argv) > 1 else "build/verify-example")
-v = run_verification(stop_time=2.0)  # no system: the packaged one
+v = run_verification(None, VerifyOptions(stop_time=2.0))  # no system: the packaged one
 data, html = write_report(v, out)
 
 ed, ly = v.report["error_dynamics"], v.report["lyapunov"]

@@ -367,16 +367,23 @@ def cmd_pack(args) -> int:
     return 0
 
 
+def verify_options(args: argparse.Namespace) -> Any:
+    """The :class:`~auvcosim.analysis.verify.VerifyOptions` of ``verify``'s arguments, one field
+    per option."""
+    from .analysis.verify import VerifyOptions
+
+    return VerifyOptions(
+        settings=args.settings, parameter_sets=_parameter_sets(args.parameter_set),
+        q_diag=args.q_diag, q_scale=args.q_scale, stop_time=args.stop_time,
+        tail_start=args.tail_start, te_bound=args.te_bound, current_bound=args.current_bound)
+
+
 def cmd_verify(args) -> int:
     from .analysis.verify import verify
 
     out = _output_dir(args.output_dir)
     args.on_interrupt = f"no report written ({out} is as it was)"
-    return verify(_system(args.system), settings=args.settings,
-                  parameter_sets=_parameter_sets(args.parameter_set),
-                  output_dir=out, q_diag=args.q_diag, q_scale=args.q_scale,
-                  stop_time=args.stop_time, tail_start=args.tail_start,
-                  te_bound=args.te_bound, current_bound=args.current_bound)
+    return verify(_system(args.system), verify_options(args), output_dir=out)
 
 
 def cmd_reproduce(args) -> int:

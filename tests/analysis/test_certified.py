@@ -23,6 +23,8 @@ BOX = {"M11": (90.0, 110.0), "D11": (1.0, 20.0), "M22": (100.0, 120.0),
        "D22": (390.0, 410.0), "M33": (115.0, 135.0), "D33": (1.0, 20.0),
        "M44": (20.0, 40.0), "D44": (1.0, 3.0)}
 REF = cb.Reference()
+#: The paper's gains at its 1 ms step.
+LAW = cb.ControlLaw(25.0, 625.0, 1e-3)
 #: The simulations' floor: a position of 10 m moves by at most h |e_d| per step, which rounds
 #: away below ulp(10) / 2, so the error settles at up to ulp(10) L1 / (2 h L2) ~ 1e-13..1e-12.
 RND = 1e-11
@@ -68,7 +70,8 @@ def test_fourier_coefficients_match_quadrature(amp, C):
 
 
 def _loop(i, Mh, Dh, h, M=PLANT_M, D=PLANT_D, dist=None):
-    return cb.dof_loops(M, D, Mh, Dh, 25.0, 625.0, h, REF, dist or cb.Disturbance())[i]
+    return cb.dof_loops(cb.Plant(M, D), cb.Candidate(Mh, Dh), cb.ControlLaw(25.0, 625.0, h), REF,
+                        dist or cb.Disturbance())[i]
 
 
 def _hybrid_reference(loop, t_end, x0):
@@ -133,7 +136,7 @@ def test_periodic_response_matches_solve_ivp_to_its_stated_error(i, h):
 
 @pytest.mark.parametrize("current", [None, (0.5, 0.3, 0.1)])
 def test_simulate_fixed_agrees_with_the_native_engine(tmp_path, current):
-    from auvcosim.simulation import simulate
+    from auvcosim.simulation import RunOptions, simulate
 
     Mh = np.array([102.0, 113.0, 121.0, 25.0])
     Dh = np.array([12.0, 401.0, 9.0, 1.5])
@@ -143,14 +146,14 @@ def test_simulate_fixed_agrees_with_the_native_engine(tmp_path, current):
                     + "\n")
     extra = [] if current is None else [f"plant.vc_{d}={v}" for d, v in zip("xyz", current,
                                                                           strict=True)]
-    res = simulate(ROOT / "ssp", engine="native", stop_time=1.0,
-                   settings=[f"supervisor.bank_file={bank}", "supervisor.n_candidates=1",
-                             *extra])
+    res = simulate(ROOT / "ssp", RunOptions(
+        engine="native", stop_time=1.0,
+        settings=[f"supervisor.bank_file={bank}", "supervisor.n_candidates=1", *extra]))
     d = res.data
     eta0 = np.array([1.0, 1.0, 0.5, 0.1])
-    t, e, ed = cb.simulate_fixed(PLANT_M, PLANT_D, Mh, Dh, 25.0, 625.0, 1e-3, 1.0, REF, eta0,
-                                 np.zeros(4), current=None if current is None
-                                 else np.array([*current, 0.0]))
+    t, e, ed = cb.simulate_fixed(cb.Plant(PLANT_M, PLANT_D), cb.Candidate(Mh, Dh), LAW, REF,
+                                 cb.FixedRun(1.0, eta0, np.zeros(4)),
+                                 current=None if current is None else np.array([*current, 0.0]))
     e_native = np.column_stack([d[f"trajectory.{x}_des"] - d[f"plant.{x}"]
                                 for x in ("x", "y", "z", "psi")])
     assert len(t) == len(d)
@@ -180,12 +183,14 @@ def test_bound_holds_for_random_plants_and_candidates(h):
     # start on the reference with a small offset: the trapping condition must hold from it
     pos, vel = REF.state(0.0)
     offset = np.array([0.02, -0.02, 0.01, 0.01])
-    t, e, ed = cb.simulate_fixed(M, D, Mh, Dh, 25.0, 625.0, h, t_end, REF, pos - offset, vel,
-                                 record_from=t_tail)
+    law = cb.ControlLaw(25.0, 625.0, h)
+    t, e, ed = cb.simulate_fixed(cb.Plant(M, D), cb.Candidate(Mh, Dh), law, REF,
+                                 cb.FixedRun(t_end, pos - offset, vel, record_from=t_tail))
     z0 = np.concatenate([offset, np.zeros(4)])
     certified = 0
     for j in range(len(pairs)):
-        loops = cb.dof_loops(M[j], D[j], Mh[j], Dh[j], 25.0, 625.0, h, REF, cb.Disturbance())
+        loops = cb.dof_loops(cb.Plant(M[j], D[j]), cb.Candidate(Mh[j], Dh[j]), law, REF,
+                             cb.Disturbance())
         st = cb.certify_loop(loops, [(z0, 0.0, t_tail)])
         for i, b in enumerate(st.dofs):  # (RND: the floor of floating-point rounding)
             if not b.certified:
@@ -213,12 +218,12 @@ def test_constant_disturbance_and_its_bound_hold():
     Dh = np.array([8.0, 395.0, 12.0, 2.5])
     te = np.array([50.0, -40.0, 30.0, 2.0])
     pos, vel = REF.state(0.0)
-    t, e, ed = cb.simulate_fixed(PLANT_M, PLANT_D, Mh, Dh, 25.0, 625.0, 1e-3, 3.0, REF, pos,
-                                 vel, te=te, record_from=1.5)
+    t, e, ed = cb.simulate_fixed(cb.Plant(PLANT_M, PLANT_D), cb.Candidate(Mh, Dh), LAW, REF,
+                                 cb.FixedRun(3.0, pos, vel, record_from=1.5), te=te)
     z0 = np.zeros(8)
     for dist in (cb.Disturbance(te0=te),  # known: in the periodic part
                  cb.Disturbance(te_bound=np.abs(te))):  # unknown, bounded: in the remainder
-        loops = cb.dof_loops(PLANT_M, PLANT_D, Mh, Dh, 25.0, 625.0, 1e-3, REF, dist)
+        loops = cb.dof_loops(cb.Plant(PLANT_M, PLANT_D), cb.Candidate(Mh, Dh), LAW, REF, dist)
         st = cb.certify_loop(loops, [(z0, 0.0, 1.5)])
         assert st.certified
         for i, b in enumerate(st.dofs):
@@ -228,7 +233,7 @@ def test_constant_disturbance_and_its_bound_hold():
 
 def test_a_candidate_that_loses_trapping_gets_no_number():
     Mh = np.array([100.0, 2.0, 125.0, 28.8])  # k = 0.018 in y: a 9 m error stays large
-    loops = cb.dof_loops(PLANT_M, PLANT_D, Mh, PLANT_D, 25.0, 625.0, 1e-3, REF,
+    loops = cb.dof_loops(cb.Plant(PLANT_M, PLANT_D), cb.Candidate(Mh, PLANT_D), LAW, REF,
                          cb.Disturbance())
     pos, vel = REF.state(0.0)
     z0 = np.concatenate([pos - np.array([1.0, 1.0, 0.5, 0.1]), vel])
@@ -254,7 +259,7 @@ def test_docs_state_each_assumption():
 
 @pytest.fixture(scope="module")
 def reports():
-    from auvcosim.analysis.verify import run_verification
+    from auvcosim.analysis.verify import VerifyOptions, run_verification
 
     out = {}
     for name, system, kw in (
@@ -262,7 +267,7 @@ def reports():
                                   "te_bound": "5"}),
             ("current", ROOT / "ssp" / "current.ssd", {}),
             ("waves", ROOT / "ssp" / "waves.ssd", {})):
-        out[name] = run_verification(system, stop_time=6.0, **kw)
+        out[name] = run_verification(system, VerifyOptions(stop_time=6.0, **kw))
     return out
 
 

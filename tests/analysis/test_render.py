@@ -77,7 +77,7 @@ def reports(tmp_path_factory) -> dict[str, Path]:
     from auvcosim.analysis import report
     from auvcosim.analysis.beyond import beyond
     from auvcosim.analysis.reproduce import reproduce
-    from auvcosim.analysis.verify import run_verification, write_report
+    from auvcosim.analysis.verify import VerifyOptions, run_verification, write_report
     from auvcosim.cli import main
 
     root = tmp_path_factory.mktemp("reports")
@@ -94,7 +94,7 @@ def reports(tmp_path_factory) -> dict[str, Path]:
     title, body = beyond(system, root / "beyond", stop_time=0.6, forgetting_rates=(0.0, 3.0),
                          t_change=0.3)
     (root / "beyond" / "index.html").write_text(report.html_page(title, [(title, body)]))
-    write_report(run_verification(system, stop_time=2.0), root / "verify")
+    write_report(run_verification(system, VerifyOptions(stop_time=2.0)), root / "verify")
     assert main(["study", "--quick", "--stop-time", "0.3", "--seeds", "2", "--workers", "1",
                  "--quiet", "--output-dir", str(root / "study")]) == 0
     return {name: root / name / "index.html"

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from auvcosim.analysis import verify as verify_module
-from auvcosim.analysis.verify import run_verification, verify, write_report
+from auvcosim.analysis.verify import VerifyOptions, run_verification, verify, write_report
 from auvcosim.analysis.verify_claims import (
     claims_section,
     costs_section,
@@ -42,13 +42,13 @@ SSP = Path(__file__).resolve().parents[2] / "ssp"  # tests run in an empty folde
 
 @pytest.fixture(scope="module")
 def ver():
-    return run_verification(SSP, stop_time=STOP)
+    return run_verification(SSP, VerifyOptions(stop_time=STOP))
 
 
 @pytest.fixture(scope="module")
 def ver_disturbed():
-    return run_verification(SSP, settings=["plant.TEx=50", "plant.TEpsi=-5"],
-                            q_diag=[2.0, 0.5], stop_time=2.0)
+    return run_verification(SSP, VerifyOptions(settings=["plant.TEx=50", "plant.TEpsi=-5"],
+                                               q_diag=[2.0, 0.5], stop_time=2.0))
 
 
 def _cols(data, fmt):
@@ -242,7 +242,7 @@ def test_cli_bad_input_exits_2_with_one_line(args, match, tmp_path, capsys):
 ])
 def test_bad_q_and_times_raise_one_line_input_errors(kwargs, match, tmp_path):
     with pytest.raises(InputError, match=match) as exc:
-        verify(SSP, output_dir=tmp_path, **kwargs)
+        verify(SSP, VerifyOptions(**kwargs), output_dir=tmp_path)
     assert "\n" not in str(exc.value)
     if "q_diag" in kwargs or "q_scale" in kwargs:
         assert isinstance(exc.value, WeightError)
@@ -258,20 +258,20 @@ def test_ssp_archive_and_ssd_file_are_accepted(tmp_path):
             if f.is_file():
                 z.write(f, f.relative_to(ssp))
     for system in (archive, ssp / "SystemStructure.ssd"):
-        v = run_verification(system, stop_time=1.2, tail_start=1.0)
+        v = run_verification(system, VerifyOptions(stop_time=1.2, tail_start=1.0))
         assert v.report["system"] == str(system)
         assert v.report["error_dynamics"]["hurwitz"]
 
 
 def test_a_run_too_short_for_a_tail_fails_verification_and_bad_tail_is_input_error(tmp_path,
                                                                                   capsys):
-    assert verify(SSP, stop_time=0.5, output_dir=tmp_path) == 1
+    assert verify(SSP, VerifyOptions(stop_time=0.5), output_dir=tmp_path) == 1
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "no tail" in err
     rep = json.loads((tmp_path / "verification.json").read_text())
     assert all(b["held"] is None for b in rep["bounds"]["entries"])
     with pytest.raises(InputError, match="tail start"):
-        verify(SSP, stop_time=0.5, tail_start=0.6, output_dir=tmp_path)
+        verify(SSP, VerifyOptions(stop_time=0.5, tail_start=0.6), output_dir=tmp_path)
 
 
 def test_supervisor_step_longer_than_the_base_step(tmp_path):
@@ -279,7 +279,7 @@ def test_supervisor_step_longer_than_the_base_step(tmp_path):
 
     write_system_folder(tmp_path)
     write_ssd(tmp_path / "SystemStructure.ssd", steps={"supervisor": 0.005})
-    v = run_verification(tmp_path, stop_time=1.5, tail_start=1.0)
+    v = run_verification(tmp_path, VerifyOptions(stop_time=1.5, tail_start=1.0))
     assert v.report["simulation"]["steps"]["supervisor"] == 0.005
     # the cost is held between the supervisor's points, and eq. 17 holds at its points
     J = v.arrays["J"]
@@ -335,7 +335,8 @@ def test_sections_do_not_change_their_inputs_and_repeat_exactly():
     """Every section, chained as in the orchestrator, leaves the records it is given as they
     were and returns the same record when called again."""
     spec = load_system(SSP)
-    setup = verify_module._setup(spec, ["plant.TEx=20"], [2.0, 0.5], 1.0, 1.5, 1.0)
+    setup = verify_module._setup(spec, VerifyOptions(settings=["plant.TEx=20"], q_diag=[2.0, 0.5],
+                                                     q_scale=1.0, stop_time=1.5, tail_start=1.0))
     sim = verify_module._simulate(spec, setup)
     run = run_columns(sim.result.data, setup.components, sim.recorder)
     ac = _pure(error_dynamics_section, setup.lambda1, setup.lambda2)
@@ -353,7 +354,7 @@ def test_sections_do_not_change_their_inputs_and_repeat_exactly():
 
 
 def test_a_run_too_short_to_analyse_fails_verification_with_a_reason(tmp_path, capsys):
-    assert verify(SSP, stop_time=0.001, output_dir=tmp_path) == 1
+    assert verify(SSP, VerifyOptions(stop_time=0.001), output_dir=tmp_path) == 1
     err = capsys.readouterr().err
     assert "too short to analyse" in err and len(err.strip().splitlines()) == 1
     report = json.loads((tmp_path / "verification.json").read_text())

@@ -619,10 +619,10 @@ def test_verify_checks_the_candidate_in_the_loop_per_dof():
     """With continuous per-DOF selection the frozen-time check follows the parameters actually
     in the loop (no bank row): its per-DOF real parts are the closed-form roots; with the
     paper's joint selection it is the selected bank candidate's check."""
-    from auvcosim.analysis.verify import run_verification
+    from auvcosim.analysis.verify import VerifyOptions, run_verification
 
-    v = run_verification(REPO / "ssp", stop_time=2.0,
-                         settings=[GRAM, PER_DOF, CONTINUOUS, "supervisor.alpha=0"])
+    v = run_verification(REPO / "ssp", VerifyOptions(
+        stop_time=2.0, settings=[GRAM, PER_DOF, CONTINUOUS, "supervisor.alpha=0"]))
     li = v.report["linearization"]["in_loop"]
     data, t = v.result.data, v.result.data["time"]
     for j, tj in enumerate(v.report["linearization"]["t"]):
@@ -635,7 +635,7 @@ def test_verify_checks_the_candidate_in_the_loop_per_dof():
     assert (np.asarray(li["rows_per_dof"])[-1] == -1).all()
     assert li["hurwitz_all"]
 
-    joint = run_verification(REPO / "ssp", stop_time=1.0).report["linearization"]
+    joint = run_verification(REPO / "ssp", VerifyOptions(stop_time=1.0)).report["linearization"]
     sel = joint["selected_at_points"]
     np.testing.assert_allclose(joint["in_loop"]["max_real_part"],
                                [joint["candidates_max_real_part"][s][j]

@@ -93,6 +93,9 @@ __all__ = [
     "rate_gains",
     "schur_radius",
     "homogeneous_amplitudes",
+    "Plant",
+    "Candidate",
+    "ControlLaw",
     "dof_loops",
     "Start",
     "DofBound",
@@ -101,6 +104,7 @@ __all__ = [
     "certify_loop",
     "box_statement",
     "cross_check",
+    "FixedRun",
     "simulate_fixed",
     "NoBound",
 ]
@@ -1062,12 +1066,41 @@ def _combine(name: str, bounds: list[DofBound], periodic_zeta: float, t0: float,
                      periodic_zeta, time.perf_counter() - t0, extra or {})
 
 
-def dof_loops(M: np.ndarray, D: np.ndarray, Mh: np.ndarray, Dh: np.ndarray, lambda1: float,
-              lambda2: float, h: float, ref: Reference, dist: Disturbance) -> list[DofLoop]:
+@dataclass(frozen=True)
+class Plant:
+    """The true plant's diagonal mass ``M`` and damping ``D``: shape (4,) for one loop, (B, 4)
+    for a batch of rows (:func:`simulate_fixed`)."""
+
+    M: np.ndarray
+    D: np.ndarray
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """The controller's model: the candidate's diagonal mass ``Mh`` and damping ``Dh``, shaped
+    like :class:`Plant`'s."""
+
+    Mh: np.ndarray
+    Dh: np.ndarray
+
+
+@dataclass(frozen=True)
+class ControlLaw:
+    """The computed-torque law's gains ``lambda1``, ``lambda2`` and the step ``h`` over which
+    its force is held."""
+
+    lambda1: float
+    lambda2: float
+    h: float
+
+
+def dof_loops(plant: Plant, candidate: Candidate, law: ControlLaw, ref: Reference,
+              dist: Disturbance) -> list[DofLoop]:
     """The four :class:`DofLoop` of a loop."""
     AB = ref.velocity_coefficients()
+    M, D, Mh, Dh = plant.M, plant.D, candidate.Mh, candidate.Dh
     return [DofLoop(M=float(M[i]), D=float(D[i]), Mh=float(Mh[i]), Dh=float(Dh[i]),
-                    lambda1=lambda1, lambda2=lambda2, h=h, A=float(AB[i, 0]),
+                    lambda1=law.lambda1, lambda2=law.lambda2, h=law.h, A=float(AB[i, 0]),
                     B=float(AB[i, 1]), omega=ref.omega, te0=float(dist.te0[i]),
                     te_bound=float(dist.te_bound[i]), current_mean=float(dist.current_mean[i]),
                     current_bound=float(dist.current_bound[i]),
@@ -1234,21 +1267,38 @@ def cross_check(loop: DofLoop, n_theta: int = 4096) -> tuple[float, float]:
 # ------------------------------------------------------------- the loop, simulated fast
 
 
-def simulate_fixed(M: np.ndarray, D: np.ndarray, Mh: np.ndarray, Dh: np.ndarray,
-                   lambda1: float, lambda2: float, h: float, stop_time: float, ref: Reference,
-                   eta0: np.ndarray, eta_d0: np.ndarray, n_int: int = 1,
-                   te: np.ndarray | None = None, record_from: float = 0.0, start: int = 0,
+@dataclass(frozen=True)
+class FixedRun:
+    """What :func:`simulate_fixed` simulates: until ``stop_time`` from ``(eta0, eta_d0)`` at
+    ``t = start h``, recording from ``record_from``, with ``n_int`` RK4 steps per
+    communication step."""
+
+    stop_time: float
+    eta0: np.ndarray
+    eta_d0: np.ndarray
+    start: int = 0
+    record_from: float = 0.0
+    n_int: int = 1
+
+
+def simulate_fixed(plant: Plant, candidate: Candidate, law: ControlLaw, ref: Reference,
+                   run: FixedRun, *, te: np.ndarray | None = None,
                    current: np.ndarray | None = None
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The loop with one fixed candidate per row, for a batch of rows (``M, D, Mh, Dh`` of
-    shape (B, 4)): the computed torque at each ``t_k = k h`` held over the step, the plant
-    integrated with ``n_int`` RK4 steps per communication step (the plant core's scheme).
+    """The loop with one fixed candidate per row, for a batch of rows (``plant`` and
+    ``candidate`` of shape (B, 4)): the computed torque at each ``t_k = k h`` held over the
+    step, the plant integrated with ``run.n_int`` RK4 steps per communication step (the plant
+    core's scheme).
 
-    The run starts at ``t = start h`` from ``(eta0, eta_d0)``; ``te`` (4,) is a constant
-    disturbance, ``current`` (4,) a constant current (the damping acts on ``eta_d - current``,
-    the plant core's ``|v - c| (v - c)``). Returns ``(t, e, e_d)`` for
-    ``t >= record_from`` (``e``, ``e_d`` of shape (N, B, 4))."""
-    M, D, Mh, Dh = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (M, D, Mh, Dh))
+    The run starts at ``t = run.start h`` from ``(run.eta0, run.eta_d0)``; ``te`` (4,) is a
+    constant disturbance, ``current`` (4,) a constant current (the damping acts on
+    ``eta_d - current``, the plant core's ``|v - c| (v - c)``). Returns ``(t, e, e_d)`` for
+    ``t >= run.record_from`` (``e``, ``e_d`` of shape (N, B, 4))."""
+    lambda1, lambda2, h = law.lambda1, law.lambda2, law.h
+    stop_time, eta0, eta_d0 = run.stop_time, run.eta0, run.eta_d0
+    n_int, record_from, start = run.n_int, run.record_from, run.start
+    M, D, Mh, Dh = (np.atleast_2d(np.asarray(x, dtype=float))
+                    for x in (plant.M, plant.D, candidate.Mh, candidate.Dh))
     nb = M.shape[0]
     eta = np.broadcast_to(np.asarray(eta0, dtype=float), (nb, 4)).copy()
     vel = np.broadcast_to(np.asarray(eta_d0, dtype=float), (nb, 4)).copy()

@@ -64,7 +64,7 @@ from . import stability as stab
 from .bank import BankRecorder
 from .certified import Reference
 from .claims import PAPER_CONVERGENCE_TIME
-from .verify_certified import certified_section, disturbance_from
+from .verify_certified import LoopInputs, certified_section, disturbance_from
 from .verify_claims import (
     Costs,
     Linearization,
@@ -109,6 +109,7 @@ __all__ = [
     "LYAPUNOV_RTOL",
     "PAPER_CONVERGENCE_TIME",
     "Verification",
+    "VerifyOptions",
     "run_verification",
     "write_report",
     "verify",
@@ -119,6 +120,42 @@ _UNANALYSABLE = ("chi", "bounds", "linearization", "claims")
 _NOT_SIMULATED = {"simulated": False,
                   "reason": "A_C is not Hurwitz: nothing to simulate (the supervisor refuses "
                             "gains <= 0)"}
+
+
+@dataclass(frozen=True)
+class VerifyOptions:
+    """How :func:`run_verification` analyses and simulates a system (``auvcosim verify``'s
+    options, one field each).
+
+    Attributes
+    ----------
+    settings : iterable of str or mapping
+        ``COMPONENT.NAME=VALUE`` overrides (as ``--set``).
+    parameter_sets : mapping, optional
+        Component -> ``.ssv`` file applied on top of the SSD's bindings.
+    q_diag, q_scale
+        The Lyapunov weight ``Q`` (see :func:`auvcosim.analysis.stability.weight_matrix`; default
+        identity).
+    stop_time : float, optional
+        Simulated time (default: the SSD's stop time).
+    tail_start : float, optional
+        Start of the tail on which ultimate bounds are tested (default: see
+        :func:`auvcosim.analysis.verify_sections.tail_section`).
+    te_bound, current_bound : float, str or sequence, optional
+        Bounds for the certified section: ``|T_E - T_E0| <= te_bound`` per DOF (N; 1 or 4
+        values) and ``|v_c - mean| <= current_bound`` (m/s; 1 or 3 values). By default they are
+        read from the Environment's parameters (waves: the sum of the components' amplitudes;
+        current: :data:`~auvcosim.analysis.verify_certified.N_SIGMA` standard deviations).
+    """
+
+    settings: Iterable[str] | Mapping[str, Mapping[str, object]] = ()
+    parameter_sets: Mapping[str, str | Path] | None = None
+    q_diag: Any = None
+    q_scale: float = 1.0
+    stop_time: float | None = None
+    tail_start: float | None = None
+    te_bound: Any = None
+    current_bound: Any = None
 
 
 # ------------------------------------------------------------------------------- inputs
@@ -159,11 +196,9 @@ def _bound_vector(name: str, value: Any, n: int) -> np.ndarray | None:
     return out
 
 
-def _setup(spec: SystemSpec, settings: Iterable[str] | Mapping[str, Mapping[str, object]],
-           q_diag: Any, q_scale: float, stop_time: float | None,
-           tail_start: float | None, te_bound: Any = None,
-           current_bound: Any = None) -> Setup:
+def _setup(spec: SystemSpec, options: VerifyOptions) -> Setup:
     """The gains, the true plant, ``T_E``, ``Q`` and the times, checked (``InputError``)."""
+    settings = options.settings
     overrides = settings if isinstance(settings, Mapping) else parse_assignments(settings)
     typed = split_settings(spec, overrides)
     names = Components(plant=_component(spec, PLANT.model, "plant"),
@@ -182,9 +217,9 @@ def _setup(spec: SystemSpec, settings: Iterable[str] | Mapping[str, Mapping[str,
     t_e = np.array([check_finite(f"TE{d}", plant_set.get(f"TE{d}", 0.0)) for d in DOF])
     l1 = check_finite("Lambda1", sup["Lambda1"])
     l2 = check_finite("Lambda2", sup["Lambda2"])
-    Q = stab.weight_matrix(q_diag, q_scale)
-    stop = _check_time("stop time", stop_time)
-    tail = _check_time("tail start", tail_start)
+    Q = stab.weight_matrix(options.q_diag, options.q_scale)
+    stop = _check_time("stop time", options.stop_time)
+    tail = _check_time("tail start", options.tail_start)
     run_end = stop if stop is not None else spec.stop_time
     if tail is not None and tail >= run_end:
         raise SettingError(f"tail start {tail:g}: must be before the end of the run "
@@ -204,8 +239,8 @@ def _setup(spec: SystemSpec, settings: Iterable[str] | Mapping[str, Mapping[str,
     return Setup(components=names, overrides=overrides, plant=plant, t_e=t_e, lambda1=l1,
                  lambda2=l2, Q=Q, supervisor=sup, stop_time=stop, tail_start=tail,
                  plant_inputs={**plant_all, **dict(plant_set)}, trajectory=traj,
-                 environment=env, te_bound=_bound_vector("--te-bound", te_bound, 4),
-                 current_bound=_bound_vector("--current-bound", current_bound, 3),
+                 environment=env, te_bound=_bound_vector("--te-bound", options.te_bound, 4),
+                 current_bound=_bound_vector("--current-bound", options.current_bound, 3),
                  te_connected=te_conn, current_connected=vc_conn)
 
 
@@ -307,9 +342,9 @@ def _certified(setup: Setup, run: RunColumns, signals: Signals, tail: Any,
         comp = env[0].rsplit(".", 1)[0]
         current = np.column_stack([np.asarray(r.data[f"{comp}.vc_{d}"], dtype=float)
                                    for d in ("x", "y", "z")])
-    return certified_section(setup, run, signals, tail, h=h, algorithm=r.algorithm,
-                             steps=steps, reference=ref, dist=dist, saturates=sat,
-                             current=current)
+    return certified_section(setup, run, signals, tail,
+                             LoopInputs(h=h, algorithm=r.algorithm, steps=steps, reference=ref,
+                                        dist=dist, saturates=sat, current=current))
 
 
 def _arrays(run: RunColumns, signals: Signals, chi: Chi, gain: Gain, envelope: Envelope,
@@ -333,18 +368,8 @@ def _finalize(report: Mapping[str, Any], failures: list[str], *, result: object 
                         arrays=arrays or {}, result=result, failures=failures)
 
 
-def run_verification(
-    system: str | Path | None = None,
-    *,
-    settings: Iterable[str] | Mapping[str, Mapping[str, object]] = (),
-    parameter_sets: Mapping[str, str | Path] | None = None,
-    q_diag: Any = None,
-    q_scale: float = 1.0,
-    stop_time: float | None = None,
-    tail_start: float | None = None,
-    te_bound: Any = None,
-    current_bound: Any = None,
-) -> Verification:
+def run_verification(system: str | Path | None = None,
+                     options: VerifyOptions | None = None) -> Verification:
     """Analyse and simulate; return a :class:`Verification` (nothing is written).
 
     Parameters
@@ -352,23 +377,9 @@ def run_verification(
     system : str or Path, optional
         ``.ssp`` archive, ``.ssd`` file or a folder with ``SystemStructure.ssd`` (default: the
         packaged system, :func:`auvcosim.packaged.system`).
-    settings : iterable of str or mapping
-        ``COMPONENT.NAME=VALUE`` overrides (as ``--set``).
-    parameter_sets : mapping, optional
-        Component -> ``.ssv`` file applied on top of the SSD's bindings.
-    q_diag, q_scale
-        The Lyapunov weight ``Q`` (see :func:`auvcosim.analysis.stability.weight_matrix`; default
-        identity).
-    stop_time : float, optional
-        Simulated time (default: the SSD's stop time).
-    tail_start : float, optional
-        Start of the tail on which ultimate bounds are tested (default: see
-        :func:`auvcosim.analysis.verify_sections.tail_section`).
-    te_bound, current_bound : float, str or sequence, optional
-        Bounds for the certified section: ``|T_E - T_E0| <= te_bound`` per DOF (N; 1 or 4
-        values) and ``|v_c - mean| <= current_bound`` (m/s; 1 or 3 values). By default they are
-        read from the Environment's parameters (waves: the sum of the components' amplitudes;
-        current: :data:`~auvcosim.analysis.verify_certified.N_SIGMA` standard deviations).
+    options : VerifyOptions, optional
+        The overrides, parameter sets, ``Q``, times and disturbance bounds (default:
+        ``VerifyOptions()``).
 
     Raises
     ------
@@ -379,27 +390,21 @@ def run_verification(
         system = packaged.system()
     spec = load_system(system)
     try:
-        return _run(spec, system, settings, parameter_sets, q_diag, q_scale, stop_time,
-                    tail_start, te_bound, current_bound)
+        return _run(spec, system, options or VerifyOptions())
     finally:
         tmp = getattr(spec, "_tmp", None)  # an extracted .ssp archive
         if tmp is not None:
             tmp.cleanup()
 
 
-def _run(spec: SystemSpec, system: str | Path,
-         settings: Iterable[str] | Mapping[str, Mapping[str, object]],
-         parameter_sets: Mapping[str, str | Path] | None, q_diag: Any, q_scale: float,
-         stop_time: float | None, tail_start: float | None, te_bound: Any = None,
-         current_bound: Any = None) -> Verification:
+def _run(spec: SystemSpec, system: str | Path, options: VerifyOptions) -> Verification:
     """A_C and Lyapunov first; simulate only a Hurwitz A_C; then the data sections."""
-    spec = apply_parameter_sets(spec, parameter_sets)
-    setup = _setup(spec, settings, q_diag, q_scale, stop_time, tail_start, te_bound,
-                   current_bound)
+    spec = apply_parameter_sets(spec, options.parameter_sets)
+    setup = _setup(spec, options)
     ac = error_dynamics_section(setup.lambda1, setup.lambda2)
     ly = lyapunov_section(ac.A, setup.Q, setup.lambda1, setup.lambda2)
-    report = {**_header(spec, system, setup, parameter_sets), "error_dynamics": ac.to_json(),
-              "lyapunov": ly.to_json()}
+    report = {**_header(spec, system, setup, options.parameter_sets),
+              "error_dynamics": ac.to_json(), "lyapunov": ly.to_json()}
     if not ac.hurwitz:
         return _finalize({**report, "simulation": dict(_NOT_SIMULATED)},
                          ac.failures + ly.failures)
@@ -433,28 +438,14 @@ def write_report(v: Verification, output_dir: Path) -> tuple[Path, Path]:
     return j, h
 
 
-def verify(
-    system: str | Path | None = None,
-    *,
-    settings: Iterable[str] = (),
-    parameter_sets: Mapping[str, str | Path] | None = None,
-    output_dir: Path = Path("build/verify"),
-    q_diag: Any = None,
-    q_scale: float = 1.0,
-    stop_time: float | None = None,
-    tail_start: float | None = None,
-    te_bound: Any = None,
-    current_bound: Any = None,
-) -> int:
+def verify(system: str | Path | None = None, options: VerifyOptions | None = None, *,
+           output_dir: Path = Path("build/verify")) -> int:
     """Run :func:`run_verification`, write the report and return the exit code (0 or 1).
 
     Bad input raises :class:`auvcosim.errors.InputError` (the CLI's exit code 2). On a failed
     verification a one-line reason is printed to stderr; otherwise one summary line to stdout.
     """
-    v = run_verification(system, settings=settings,
-                         parameter_sets=parameter_sets, q_diag=q_diag, q_scale=q_scale,
-                         stop_time=stop_time, tail_start=tail_start, te_bound=te_bound,
-                         current_bound=current_bound)
+    v = run_verification(system, options)
     j, h = write_report(v, output_dir)
     if v.failures:
         print(f"auvcosim verify: verification failed: {v.failures[0]}"

@@ -24,7 +24,7 @@ from . import certified as cb
 from .verify_records import RunColumns, Setup
 from .verify_sections import Signals, Tail
 
-__all__ = ["TARGETS", "Certified", "certified_section", "N_SIGMA", "N_HOLDER",
+__all__ = ["TARGETS", "Certified", "LoopInputs", "certified_section", "N_SIGMA", "N_HOLDER",
            "disturbance_from", "current_check"]
 
 #: The current's deviation bound, in standard deviations of the Gauss-Markov current.
@@ -181,15 +181,36 @@ def _starts(run: RunColumns, signals: Signals, tail: Tail, omega: float,
     return out
 
 
-def certified_section(setup: Setup, run: RunColumns, signals: Signals, tail: Tail, *,
-                      h: float, algorithm: str, steps: dict[str, float],
-                      reference: cb.Reference, dist: cb.Disturbance,
-                      saturates: bool, corners: bool = True,
-                      current: np.ndarray | None = None) -> Certified:
-    """Certify statements 1-3 and the cross-check; compare with the run and the corners."""
-    M, D = vector(setup.plant, "M"), vector(setup.plant, "D")
+@dataclass(frozen=True)
+class LoopInputs:
+    """What the certified section reads of the run besides its columns: the supervisor's step
+    ``h``, the run's ``algorithm`` and components' ``steps``, the ``reference``, the
+    disturbance bounds ``dist``, whether the plant ``saturates`` (thruster limits) and the
+    Environment's current ``(N, 3)`` when it is connected (``None``: not)."""
+
+    h: float
+    algorithm: str
+    steps: dict[str, float]
+    reference: cb.Reference
+    dist: cb.Disturbance
+    saturates: bool
+    current: np.ndarray | None = None
+
+
+def _nominal(setup: Setup, run: RunColumns) -> tuple[cb.Plant, cb.Candidate]:
+    """The true plant and the candidate in the loop at the end of the run."""
     phi = run.phi_hat[-1]
-    Mh, Dh = phi[0::2], phi[1::2]
+    return (cb.Plant(M=vector(setup.plant, "M"), D=vector(setup.plant, "D")),
+            cb.Candidate(Mh=phi[0::2], Dh=phi[1::2]))
+
+
+def certified_section(setup: Setup, run: RunColumns, signals: Signals, tail: Tail,
+                      inputs: LoopInputs, *, corners: bool = True) -> Certified:
+    """Certify statements 1-3 and the cross-check; compare with the run and the corners."""
+    h, algorithm, steps = inputs.h, inputs.algorithm, inputs.steps
+    reference, dist, current = inputs.reference, inputs.dist, inputs.current
+    plant, candidate = _nominal(setup, run)
+    phi = run.phi_hat[-1]
     last = tail.last_switch
     k_start = int(np.searchsorted(run.t, last - 1e-12))
     base = {
@@ -220,12 +241,13 @@ def certified_section(setup: Setup, run: RunColumns, signals: Signals, tail: Tai
                        "the force at t_k from the state at t_k)")
     if len(set(steps.values())) > 1:
         covered.append(f"the components' steps differ ({steps}): the bound assumes one step")
-    if saturates:
+    if inputs.saturates:
         covered.append("the plant has thruster limits (the bound assumes none)")
     if covered:
         return Certified({**base, "status": "not covered", "reasons": covered,
                           "statements": []})
-    loops = cb.dof_loops(M, D, Mh, Dh, setup.lambda1, setup.lambda2, h, reference, dist)
+    loops = cb.dof_loops(plant, candidate, cb.ControlLaw(setup.lambda1, setup.lambda2, h),
+                         reference, dist)
     starts = _starts(run, signals, tail, reference.omega, k_start)
     t0 = time.perf_counter()
     s1 = cb.certify_loop(loops, starts, "1: the candidate in the loop")
@@ -256,8 +278,7 @@ def certified_section(setup: Setup, run: RunColumns, signals: Signals, tail: Tai
         if corners and starts and mask.any():
             tc = time.perf_counter()
             k = int(np.searchsorted(run.t, tail.t_tail - starts[-1][2] - 1e-12))
-            ce, ced, rows = _corners(setup, M, D, Mh, Dh, which, box, h, run, k, tail,
-                                     reference, dist)
+            ce, ced, rows = _corners(setup, which, box, run, k, tail, inputs)
             corner_seconds += time.perf_counter() - tc
             ent = _entries(st, *_tail_max(ce, ced), tol)
             mean = (" with the mean current (not its deviation)"
@@ -292,12 +313,13 @@ def certified_section(setup: Setup, run: RunColumns, signals: Signals, tail: Tai
     return Certified(report, failures)
 
 
-def _corners(setup: Setup, M: np.ndarray, D: np.ndarray, Mh: np.ndarray, Dh: np.ndarray,
-             which: str, box: dict[str, tuple[float, float]], h: float, run: RunColumns,
-             k: int, tail: Tail, reference: cb.Reference, dist: cb.Disturbance
+def _corners(setup: Setup, which: str, box: dict[str, tuple[float, float]], run: RunColumns,
+             k: int, tail: Tail, inputs: LoopInputs
              ) -> tuple[np.ndarray, np.ndarray, list[dict[str, Any]]]:
     """The four corners (mass, damping) per DOF, simulated together from the run's state at
     sample ``k`` (DOFs are decoupled: row j uses corner j in every DOF)."""
+    h, dist = inputs.h, inputs.dist
+    plant, candidate = _nominal(setup, run)
     lo = {p: box[p][0] for p in PARAMETER_ORDER}
     hi = {p: box[p][1] for p in PARAMETER_ORDER}
     rows: list[dict[str, Any]] = []
@@ -311,15 +333,18 @@ def _corners(setup: Setup, M: np.ndarray, D: np.ndarray, Mh: np.ndarray, Dh: np.
     mm_a, dd_a = np.array(mm), np.array(dd)
     nb = len(rows)
     if which == "candidate":
-        args = (np.tile(M, (nb, 1)), np.tile(D, (nb, 1)), mm_a, dd_a)
+        plants = cb.Plant(M=np.tile(plant.M, (nb, 1)), D=np.tile(plant.D, (nb, 1)))
+        candidates = cb.Candidate(Mh=mm_a, Dh=dd_a)
     else:
-        args = (mm_a, dd_a, np.tile(Mh, (nb, 1)), np.tile(Dh, (nb, 1)))
+        plants = cb.Plant(M=mm_a, D=dd_a)
+        candidates = cb.Candidate(Mh=np.tile(candidate.Mh, (nb, 1)),
+                                  Dh=np.tile(candidate.Dh, (nb, 1)))
     n_int = substeps(h, float(setup.plant_inputs.get("h_int", h)))
-    t_end = float(run.t[-1])
-    te = dist.te0
-    _, e, ed = cb.simulate_fixed(*args, setup.lambda1, setup.lambda2, h, t_end, reference,
-                                 run.eta[k], run.eta_d[k], n_int=n_int, te=te,
-                                 record_from=tail.t_tail, start=k,
+    window = cb.FixedRun(stop_time=float(run.t[-1]), eta0=run.eta[k], eta_d0=run.eta_d[k],
+                         start=k, record_from=tail.t_tail, n_int=n_int)
+    _, e, ed = cb.simulate_fixed(plants, candidates,
+                                 cb.ControlLaw(setup.lambda1, setup.lambda2, h),
+                                 inputs.reference, window, te=dist.te0,
                                  current=dist.current_mean)
     for j, r in enumerate(rows):
         r["zeta_norm"] = float(np.sqrt(np.sum(e[:, j] ** 2 + ed[:, j] ** 2, axis=1)).max())
