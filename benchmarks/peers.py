@@ -170,13 +170,13 @@ def _api(ssp: Path, stop: float, contained: bool, **kw) -> tuple[float, float]:
     """One run as a campaign worker makes it: ``(whole call, stepping)`` in seconds."""
     from auvcosim.cosim.contained import scratch
     from auvcosim.results.summary import Summary
-    from auvcosim.simulation import prepare, run_prepared
+    from auvcosim.simulation import RunOptions, prepare, run_prepared
 
     t0 = time.perf_counter()
     with scratch():
-        prepared = prepare(ssp, stop_time=stop, **kw)
+        prepared = prepare(ssp, RunOptions(stop_time=stop, contained=contained, **kw))
         acc = Summary(prepared.spec.roles())
-        result = run_prepared(prepared, "fmi", consumer=acc, contained=contained)
+        result = run_prepared(prepared, consumer=acc)
         acc.result(result.wall_time_s)
     return time.perf_counter() - t0, result.wall_time_s
 

@@ -10,7 +10,7 @@ Needs the ``campaign`` extra (``pip install 'auvcosim[campaign]'``).
 import sys
 from pathlib import Path
 
-from auvcosim.campaign import run
+from auvcosim.campaign import CampaignOptions, run
 from auvcosim.packaged import system
 
 out = Path(sys.argv[1] if len(sys.argv) > 1 else "build/seeds")
@@ -24,7 +24,7 @@ stop_time = 2.0
 [grid]
 "supervisor.seed" = [1, 2, 3]
 ''')
-result = run(spec, output_dir=out / "campaign", workers=1)
+result = run(spec, CampaignOptions(workers=1), output_dir=out / "campaign")
 for row in result.rows:
     print(f"seed {row['supervisor.seed']}: {row['status']}, selected {row['selected']}, "
           f"settle(0.1 m) {row['settle_time_0_1m']} s")

@@ -10,7 +10,7 @@ choice of candidate (see the README); the default alpha = 1e-14 does not.
 import sys
 
 from auvcosim.packaged import system
-from auvcosim.simulation import simulate
+from auvcosim.simulation import RunOptions, simulate
 
 stop = float(sys.argv[1]) if len(sys.argv) > 1 else 5.0
 paper = system() / "resources" / "supervisor_paper_cost.ssv"
@@ -22,7 +22,7 @@ runs = {
 }
 print(f"{'run':30} {'selected':>8} {'M11_hat':>9} {'D22_hat':>9} {'x error (m)':>12}")
 for name, options in runs.items():
-    d = simulate(system(), engine="native", stop_time=stop, **options).data
+    d = simulate(system(), RunOptions(engine="native", stop_time=stop, **options)).data
     print(f"{name:30} {int(d['supervisor.selected'][-1]):8d} "
           f"{d['supervisor.M11_hat'][-1]:9.4g} {d['supervisor.D22_hat'][-1]:9.4g} "
           f"{abs(d['trajectory.x_des'][-1] - d['plant.x'][-1]):12.4g}")

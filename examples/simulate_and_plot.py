@@ -14,10 +14,10 @@ matplotlib.use("Agg")  # files only, no window
 import matplotlib.pyplot as plt  # noqa: E402
 
 from auvcosim.packaged import system  # noqa: E402
-from auvcosim.simulation import simulate  # noqa: E402
+from auvcosim.simulation import RunOptions, simulate  # noqa: E402
 
 out = Path(sys.argv[1] if len(sys.argv) > 1 else "tracking.png")
-res = simulate(system(), engine="native", stop_time=5.0)  # system(): the packaged ssp/
+res = simulate(system(), RunOptions(engine="native", stop_time=5.0))  # system(): the packaged ssp/
 d = res.data
 
 fig, (pos, sel) = plt.subplots(2, 1, sharex=True, figsize=(7, 5))

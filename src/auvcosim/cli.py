@@ -435,11 +435,13 @@ def cmd_build_fmus(args) -> int:
 
 def cmd_campaign(args) -> int:
     from .campaign import run
-    from .campaign.runner import DEFAULT_OUTPUT
+    from .campaign.runner import DEFAULT_OUTPUT, check_cluster, check_max_runs
     from .campaign.spec import load_spec
 
     options = campaign_options(args)
-    spec = load_spec(args.spec)
+    check_cluster(options.workers, options.scheduler)  # by arithmetic, before the spec
+    check_max_runs(options.max_runs)
+    spec = load_spec(args.spec, options.max_runs)
     out = _output_dir(args.output_dir) if args.output_dir else DEFAULT_OUTPUT / spec.path.stem
     args.on_interrupt = (f"the runs done so far are in {out / 'runs.csv'} and "
                          f"{out / 'index.html'} (--resume runs the rest)")

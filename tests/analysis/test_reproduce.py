@@ -45,10 +45,10 @@ def test_reproduce_paper_cost_claim_is_measured(tmp_path, capsys):
     # a second path to the same run: the Python API with the paper's alpha and rho, whose
     # final selection and estimates the report's paper-cost summary must give
     from auvcosim.model.parameters import PAPER_COST, PARAMETER_ORDER
-    from auvcosim.simulation import simulate
+    from auvcosim.simulation import RunOptions, simulate
 
-    direct = simulate(REPO / "ssp", engine="native",
-                      settings=[f"supervisor.{k}={v}" for k, v in PAPER_COST.items()])
+    paper_cost = [f"supervisor.{k}={v}" for k, v in PAPER_COST.items()]
+    direct = simulate(REPO / "ssp", RunOptions(engine="native", settings=paper_cost))
     paper = claims["paper_cost_summary"]
     assert paper["selected"] == direct["supervisor.selected"][-1]
     for p in PARAMETER_ORDER:

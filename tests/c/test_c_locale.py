@@ -99,10 +99,10 @@ s, vr = slave("UnfalsifiedSupervisor", {"bank_file": str(work / "good.csv")}, []
 for k in range(5):
     s.doStep(k * 0.01, 0.01)
 out["estimates"] = s.getReal([vr[n][0] for n in ("M11_hat", "D11_hat", "D22_hat")])
-from auvcosim.simulation import simulate
+from auvcosim.simulation import RunOptions, simulate
 from auvcosim.ssp.pack import pack
 ssp = pack(work / "c.ssp", fmu_dir=fmus, system=Path(sys.argv[4]))
-res = simulate(ssp, stop_time=1.0)
+res = simulate(ssp, RunOptions(stop_time=1.0))
 out["results"] = hashlib.sha256(np.ascontiguousarray(res.data).tobytes()).hexdigest()
 print(json.dumps(out))
 '''

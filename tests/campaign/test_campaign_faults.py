@@ -21,12 +21,12 @@ from pathlib import Path
 import pytest
 from conftest import REPO, assert_bad_input
 
-from auvcosim.campaign import load_spec, run
+from auvcosim.campaign import CampaignOptions, load_spec, run
 from auvcosim.campaign import spec as spec_module
 from auvcosim.campaign.lock import LOCK_NAME, hold
 from auvcosim.cli import main
 from auvcosim.model.parameters import PARAMETER_ORDER
-from auvcosim.simulation import simulate
+from auvcosim.simulation import RunOptions, simulate
 
 HEAD = f'system = "{REPO / "ssp"}"\nengine = "native"\nstop_time = 0.1\n'
 GRID = '[grid]\n"supervisor.seed" = [1, 2]\n'
@@ -52,7 +52,7 @@ def previous(tmp_path_factory) -> Path:
     """A finished campaign of two runs (read only; copy it to change it)."""
     folder = tmp_path_factory.mktemp("prev")
     out = folder / "out"
-    run(spec_file(folder), workers=1, output_dir=out)
+    run(spec_file(folder), CampaignOptions(workers=1), output_dir=out)
     return out
 
 
@@ -237,11 +237,10 @@ def test_a_bank_beside_the_ssd_is_read_by_the_runs_as_by_the_check(tmp_path):
     system = _system_with_bank(tmp_path, "bank.csv")
     path = spec_file(tmp_path, '[set]\n"supervisor.bank_file" = "bank.csv"\n' + GRID,
                      head=HEAD.replace(str(REPO / "ssp"), str(system)))
-    result = run(path, workers=1, output_dir=tmp_path / "out")
+    result = run(path, CampaignOptions(workers=1), output_dir=tmp_path / "out")
     assert [r["status"] for r in result.rows] == ["ok", "ok"], [r["message"] for r in result.rows]
-    res = simulate(system, engine="native", stop_time=0.1,
-                   settings=[f"supervisor.bank_file={system / 'bank.csv'}",
-                             "supervisor.seed=2"])
+    bank = [f"supervisor.bank_file={system / 'bank.csv'}", "supervisor.seed=2"]
+    res = simulate(system, RunOptions(engine="native", stop_time=0.1, settings=bank))
     assert result.rows[1]["est_M11"] == float(res["supervisor.M11_hat"][-1])
     assert result.rows[1]["selected"] == int(res["supervisor.selected"][-1])
     # the bank's bytes are part of what the run ids hash

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from auvcosim.model.parameters import PAPER_COST
-from auvcosim.simulation import simulate
+from auvcosim.simulation import RunOptions, simulate
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLES = REPO / "examples"
@@ -33,7 +33,7 @@ def _run(script: str, *args: str) -> str:
 
 
 def _native(stop: float, **kw) -> np.ndarray:
-    return simulate(REPO / "ssp", engine="native", stop_time=stop, **kw).data
+    return simulate(REPO / "ssp", RunOptions(engine="native", stop_time=stop, **kw)).data
 
 
 def test_every_example_has_a_test():

@@ -19,7 +19,7 @@ from auvcosim import packaged
 from auvcosim.cli import main
 from auvcosim.results.summary import read_csv
 from auvcosim.scenarios.catalogue import DEFAULT_FILE, NOMINAL_VARIANT
-from auvcosim.simulation import simulate
+from auvcosim.simulation import RunOptions, simulate
 
 
 def test_the_packaged_data_is_the_checkouts_top_level_folders():
@@ -44,7 +44,7 @@ def test_simulate_with_no_system_runs_the_packaged_one(tmp_path, capsys):
     out = tmp_path / "r.csv"
     assert main(["simulate", "--engine", "native", "--stop-time", "0.3", "--quiet",
                  "--output-file", str(out)]) == 0
-    ref = simulate(REPO / "ssp", engine="native", stop_time=0.3).data
+    ref = simulate(REPO / "ssp", RunOptions(engine="native", stop_time=0.3)).data
     got = read_csv(out)
     for name in ("plant.x", "plant.y", "supervisor.Tx"):
         assert list(got[name]) == list(ref[name]), name

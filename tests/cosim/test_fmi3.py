@@ -22,7 +22,7 @@ from conftest import assert_bad_input
 
 from auvcosim.cli import main
 from auvcosim.results.summary import read_csv
-from auvcosim.simulation import simulate
+from auvcosim.simulation import MeOptions, RunOptions, simulate
 
 SOURCES = Path(os.environ.get("AUVCOSIM_REFERENCE_FMUS",
                               Path.home() / ".cache" / "auvcosim" / "Reference-FMUs"))
@@ -104,8 +104,8 @@ def test_a_reference_fmu_runs_as_in_fmpy(ref3, tmp_path, model, outputs, h, stop
     from fmpy import simulate_fmu
 
     system = _system(tmp_path / "sys", [(model.lower(), ref3[model], [])], stop=stop)
-    ours = simulate(system, engine="fmi", stop_time=stop, steps={model.lower(): h},
-                    base_step=h)
+    ours = simulate(system, RunOptions(engine="fmi", stop_time=stop, steps={model.lower(): h},
+                                       base_step=h))
     theirs = simulate_fmu(str(ref3[model]), stop_time=stop, step_size=h, output_interval=h,
                           fmi_type="CoSimulation", output=list(outputs))
     np.testing.assert_allclose(ours["time"], theirs["time"], rtol=0, atol=1e-12)
@@ -138,8 +138,8 @@ def test_a_loop_mixes_fmi2_and_fmi3_units(ref3, ref2, tmp_path, algorithm):
         ("f", ref2["Feedthrough"], [("Float64_continuous_input", "input"),
                                     ("Float64_continuous_output", "output")])],
         [("d", "x", "f", "Float64_continuous_input")], stop=1.0)
-    res = simulate(system, engine="fmi", algorithm=algorithm, base_step=0.1,
-                   steps={"d": 0.1, "f": 0.1})
+    res = simulate(system, RunOptions(engine="fmi", algorithm=algorithm, base_step=0.1,
+                                      steps={"d": 0.1, "f": 0.1}))
     x, y = res["d.x"], res["f.Float64_continuous_output"]
     assert np.all(np.diff(x) < 0)  # x decays: the rows differ, so a lag would show
     if algorithm == "gauss-seidel":
@@ -152,10 +152,11 @@ def test_typed_outputs_of_an_fmi3_fmu_are_recorded(ref3, tmp_path):
     """The FMI 3.0 Feedthrough's outputs of every scalar type (Float32, Int8 .. UInt64, Boolean,
     Enumeration) are read with their own fmi3Get calls and recorded, each its input's start."""
     system = _system(tmp_path / "sys", [("f", ref3["Feedthrough"], [])], stop=0.2)
-    res = simulate(system, engine="fmi", base_step=0.1, steps={"f": 0.1},
-                   settings=["f.Float64_continuous_input=2.5", "f.Int32_input=-7",
-                             "f.UInt16_input=65535", "f.Boolean_input=true",
-                             "f.Enumeration_input=2", "f.Float32_continuous_input=0.5"])
+    settings = ["f.Float64_continuous_input=2.5", "f.Int32_input=-7", "f.UInt16_input=65535",
+                "f.Boolean_input=true", "f.Enumeration_input=2",
+                "f.Float32_continuous_input=0.5"]
+    res = simulate(system, RunOptions(engine="fmi", base_step=0.1, steps={"f": 0.1},
+                                      settings=settings))
     expected = {"Float64_continuous_output": 2.5, "Int32_output": -7, "UInt16_output": 65535,
                 "Boolean_output": 1, "Enumeration_output": 2, "Float32_continuous_output": 0.5}
     for name, value in expected.items():
@@ -166,8 +167,9 @@ def test_fmi3_model_exchange_with_rk4_is_rk4s_closed_form(ref3, tmp_path):
     """Dahlquist as FMI 3.0 Model Exchange, integrated by our master with RK4 at h_int = h:
     on x' = -k x one RK4 step multiplies x by 1 - kh + (kh)^2/2 - (kh)^3/6 + (kh)^4/24."""
     system = _system(tmp_path / "sys", [("d", ref3["Dahlquist"], [])], stop=2.0)
-    res = simulate(system, engine="fmi", base_step=0.05, steps={"d": 0.05}, settings=["d.k=2"],
-                   interfaces={"d": "me"}, me_h_int=0.05)
+    res = simulate(system, RunOptions(engine="fmi", base_step=0.05, steps={"d": 0.05},
+                                      settings=["d.k=2"], interfaces={"d": "me"},
+                                      me=MeOptions(h_int=0.05)))
     z = 2 * 0.05
     g = 1 - z + z**2 / 2 - z**3 / 6 + z**4 / 24
     n = np.rint(res["time"] / 0.05)
@@ -180,8 +182,9 @@ def test_fmi3_model_exchange_with_cvode_follows_solve_ivp(ref3, tmp_path):
     from scipy.integrate import solve_ivp
 
     system = _system(tmp_path / "sys", [("v", ref3["VanDerPol"], [])], stop=3.0)
-    res = simulate(system, engine="fmi", base_step=0.01, steps={"v": 0.01},
-                   interfaces={"v": "me"}, me_solver="cvode", me_rtol=1e-10)
+    res = simulate(system, RunOptions(engine="fmi", base_step=0.01, steps={"v": 0.01},
+                                      interfaces={"v": "me"},
+                                      me=MeOptions(solver="cvode", rtol=1e-10)))
     ref = solve_ivp(lambda t, x: [x[1], (1 - x[0] ** 2) * x[1] - x[0]], (0, 3.0), [2.0, 0.0],
                     t_eval=res["time"], rtol=1e-11, atol=1e-12, method="DOP853")
     np.testing.assert_allclose(res["v.x0"], ref.y[0], rtol=0, atol=1e-6)
@@ -193,8 +196,8 @@ def test_fmi3_model_exchange_state_events_bounce_the_ball(ref3, tmp_path):
     master locates the crossing by bisection, so the ball first lands at sqrt(2 h0 / g) and
     rises to e^2 h0 (energy times e^2), sampled at 10 ms (peak within g dt^2 / 8)."""
     system = _system(tmp_path / "sys", [("b", ref3["BouncingBall"], [])], stop=1.2)
-    res = simulate(system, engine="fmi", base_step=0.01, steps={"b": 0.01},
-                   interfaces={"b": "me"}, me_h_int=0.001)
+    res = simulate(system, RunOptions(engine="fmi", base_step=0.01, steps={"b": 0.01},
+                                      interfaces={"b": "me"}, me=MeOptions(h_int=0.001)))
     t, h, v = res["time"], res["b.h"], res["b.v"]
     assert np.all(h > -1e-9)
     land = np.sqrt(2 * 1.0 / 9.81)

@@ -31,7 +31,7 @@ from test_faults import (  # noqa: F401 (fixtures)
 from auvcosim.cli import main
 from auvcosim.cosim.algorithm import _MAX_CYCLE
 from auvcosim.errors import RunFailure, SettingError
-from auvcosim.simulation import simulate
+from auvcosim.simulation import MeOptions, RunOptions, simulate
 
 LOOP = ("AuvPlant", "UnfalsifiedSupervisor", "ReferenceTrajectory")
 
@@ -48,8 +48,8 @@ def c_system(c_fmus, tmp_path_factory) -> Path:
 
 def _both(system, **kw):
     """The run under each runner: ``(python result, c result)``."""
-    py = simulate(system, runner="python", **kw)
-    c = simulate(system, runner="c", **kw)
+    py = simulate(system, RunOptions(runner="python", **kw))
+    c = simulate(system, RunOptions(runner="c", **kw))
     assert py.extra["runner"] == "python" and c.extra["runner"] == "c"
     return py, c
 
@@ -94,17 +94,17 @@ def test_a_cycle_over_the_plan_caches_limit(c_system, algorithm):
 def test_the_plant_as_model_exchange_rk4_in_c(c_system):
     py, c = _both(c_system, stop_time=2.0, interfaces={"plant": "me"})
     _identical(py, c)
-    cs = simulate(c_system, stop_time=2.0, runner="python")
+    cs = simulate(c_system, RunOptions(stop_time=2.0, runner="python"))
     _identical(cs, c)  # the ME plant with RK4 at h_int is the CS plant, bit for bit
 
 
 def test_a_plant_with_a_time_event_runs_as_me_in_python_only(c_system):
     kw = dict(stop_time=0.5, interfaces={"plant": "me"}, settings=["plant.change_time=0.25",
                                                                      "plant.M11_after=400"])
-    auto = simulate(c_system, **kw)
+    auto = simulate(c_system, RunOptions(**kw))
     assert auto.extra["runner"] == "python"
     with pytest.raises(SettingError, match="--runner c: plant announces a time event"):
-        simulate(c_system, runner="c", **kw)
+        simulate(c_system, RunOptions(runner="c", **kw))
 
 
 def test_pythonfmu_loops_run_in_c_too(system_with_fmus):
@@ -115,23 +115,25 @@ def test_pythonfmu_loops_run_in_c_too(system_with_fmus):
 
 
 def test_auto_picks_c_for_fmus_and_python_for_cores(c_system):
-    assert simulate(c_system, stop_time=0.01).extra["runner"] == "c"
-    assert simulate(c_system, stop_time=0.01, engine="native").extra["runner"] == "python"
+    assert simulate(c_system, RunOptions(stop_time=0.01)).extra["runner"] == "c"
+    assert simulate(c_system, RunOptions(stop_time=0.01,
+                                         engine="native")).extra["runner"] == "python"
     seen = []
-    res = simulate(c_system, stop_time=0.01, observer=lambda k, t, u: seen.append(k))
+    res = simulate(c_system, RunOptions(stop_time=0.01), observer=lambda k, t, u: seen.append(k))
     assert res.extra["runner"] == "python" and seen == list(range(11))
 
 
 @pytest.mark.parametrize(("kw", "match"), [
     ({"engine": "native"}, "the native engine runs the cores in Python"),
     ({"observer": lambda k, t, u: None}, "an observer is called at every point"),
-    ({"interfaces": {"plant": "me"}, "me_solver": "cvode"}, "plant integrates with CVode"),
+    ({"interfaces": {"plant": "me"}, "me": MeOptions("cvode")}, "plant integrates with CVode"),
     ({"runner": "fortran"}, "--runner fortran: choose auto, c, python"),
 ])
 def test_what_the_c_runner_cannot_run_is_refused(c_system, kw, match):
     kw = {"runner": "c", **kw}
+    observer = kw.pop("observer", None)
     with pytest.raises(SettingError, match=match):
-        simulate(c_system, stop_time=0.01, **kw)
+        simulate(c_system, RunOptions(stop_time=0.01, **kw), observer=observer)
 
 
 def test_the_cli_refuses_runner_c_with_the_native_engine_in_one_line(c_system, capsys):
@@ -153,7 +155,7 @@ def test_a_status_above_warning_gives_the_same_error_and_rows(fault, call, fault
     got = {}
     for runner in ("python", "c"):
         with pytest.raises(RunFailure) as info:
-            simulate(system, runner=runner, settings=[f"faulty.fault={fault}"])
+            simulate(system, RunOptions(runner=runner, settings=[f"faulty.fault={fault}"]))
         got[runner] = info.value
     py, c = got["python"], got["c"]
     assert str(py) == str(c) and call in str(c)
@@ -188,7 +190,7 @@ def test_a_crash_and_a_hang_are_named_under_both_runners(runner, faulty_binary, 
 def test_the_api_contains_a_crash_in_the_c_runner(faulty_binary, tmp_path, tmpdir_for_runs):
     system = _faulty_system(tmp_path / "sys", "Segfault", faulty_binary)
     with pytest.raises(RunFailure, match="SIGSEGV") as info:
-        simulate(system, contained=True, timeout=60, runner="c")
+        simulate(system, RunOptions(contained=True, timeout=60, runner="c"))
     assert info.value.unit == "faulty" and info.value.time == pytest.approx(0.05)
     assert info.value.result["time"][-1] == pytest.approx(0.05)
     _only(tmpdir_for_runs)

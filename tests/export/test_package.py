@@ -29,7 +29,7 @@ import pytest
 from auvcosim import __version__
 from auvcosim.results.summary import read_csv
 from auvcosim.scenarios.catalogue import DEFAULT_FILE, NOMINAL_VARIANT
-from auvcosim.simulation import simulate
+from auvcosim.simulation import RunOptions, simulate
 
 REPO = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.slow
@@ -140,7 +140,7 @@ def test_the_installed_wheel_works_from_an_empty_folder(venv, tmp_path):
             ["binaries/linux64/AuvPlant.so"]
     _run(venv, tmp_path, "pack", "--fmu-dir", "fmus", "--out", "python.ssp")
     _run(venv, tmp_path, "pack", "--fmu-dir", "fmus-c", "--out", "c.ssp")
-    native = simulate(REPO / "ssp", engine="native", stop_time=1.0).data
+    native = simulate(REPO / "ssp", RunOptions(engine="native", stop_time=1.0)).data
     for kind in ("python", "c"):
         _run(venv, tmp_path, "simulate", f"{kind}.ssp", "--stop-time", "1", "--quiet",
              "--output-file", f"{kind}.csv")
