@@ -218,6 +218,9 @@ class FmuUnit:
         crashed or hung.
     """
 
+    #: The prefix of the FMI calls named by version (``fmi3`` in :mod:`auvcosim.cosim.fmi3`).
+    _API = "fmi2"
+
     def __init__(self, name: str, path: Path, md: Any = None,
                  settings: Mapping[str, object] | None = None,
                  interface: Interface | None = None, log_size: int = 20,
@@ -459,7 +462,7 @@ class FmuUnit:
         self._beacon_slots[Beacon.CODE] = self._code + 5
         try:
             if self._state != "instantiated" and not self._fatal:
-                self.fmu.fmi2Terminate(self._c)
+                getattr(self.fmu, f"{self._API}Terminate")(self._c)
         except Exception:  # noqa: BLE001 - still free the instance
             pass
         finally:

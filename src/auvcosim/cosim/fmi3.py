@@ -108,6 +108,8 @@ class Fmu3Unit(FmuUnit):
     """An FMI 3.0 co-simulation FMU as a unit of :mod:`auvcosim.cosim.algorithm` (the
     parameters are :class:`~auvcosim.cosim.fmi.FmuUnit`'s)."""
 
+    _API = "fmi3"
+
     # -- construction ---------------------------------------------------------------------
     def _load(self, md: Any) -> None:
         """Extract, load and instantiate the FMU (FMI 3.0 Co-Simulation, no event mode, no
@@ -213,12 +215,6 @@ class Fmu3Unit(FmuUnit):
         self._slots[id(index)] = slot
         return slot
 
-    def _fail(self, call: str, status: int) -> None:
-        if status >= _FATAL:
-            self._fatal = True
-        raise FmuCallError(f"{self.path.name}: {call} returned {fmilog.status_label(status)}"
-                           f"{_log_tail(self.log)}")
-
     def native_calls(self, h: float) -> Any:
         """Why the compiled runner does not replay this unit: it makes FMI 2.0 calls."""
         return f"{self.name} is an FMI 3.0 FMU (the compiled runner replays FMI 2.0 calls)"
@@ -276,19 +272,6 @@ class Fmu3Unit(FmuUnit):
                                f"{self._last_time.value:g} s (early return was not allowed)")
         self.time = t + h
 
-    def terminate(self) -> None:
-        """Terminate (if initialised and not fatal), free the instance, remove the extraction."""
-        if self._finalizer is None or not self._finalizer.alive:
-            return
-        self._beacon_slots[Beacon.CODE] = self._code + 5
-        try:
-            if self._state != "instantiated" and not self._fatal:
-                self.fmu.fmi3Terminate(self._c)
-        except Exception:  # noqa: BLE001 - still free the instance
-            pass
-        finally:
-            self._finalizer()
-
 
 class Me3Unit(MeUnit, Fmu3Unit):
     """An FMI 3.0 Model Exchange FMU, integrated by our master inside each communication step
@@ -300,6 +283,7 @@ class Me3Unit(MeUnit, Fmu3Unit):
     _API = "fmi3"
     _GET_DERIVATIVES = "getContinuousStateDerivatives"
     _NEW_DISCRETE_STATES = "updateDiscreteStates"
+    _FLAG = ctypes.c_bool
 
     def _open(self, md: Any, folder: str) -> Any:
         from fmpy.fmi3 import FMU3Model
@@ -307,22 +291,3 @@ class Me3Unit(MeUnit, Fmu3Unit):
         return FMU3Model(guid=md.guid, unzipDirectory=folder,
                          modelIdentifier=md.modelExchange.modelIdentifier,
                          instanceName=self.name)
-
-    def _bind_calls(self, dll: Any) -> None:
-        c_int, c_void_p, c_double, c_size_t = (ctypes.c_int, ctypes.c_void_p, ctypes.c_double,
-                                               ctypes.c_size_t)
-        vec = ctypes.POINTER(c_double)
-
-        def bind(fn: str, *argtypes: Any) -> Any:
-            return ctypes.CFUNCTYPE(c_int, c_void_p, *argtypes)((fn, dll))
-
-        self._set_time = bind("fmi3SetTime", c_double)
-        self._set_x = bind("fmi3SetContinuousStates", vec, c_size_t)
-        self._get_x = bind("fmi3GetContinuousStates", vec, c_size_t)
-        self._get_dx = bind("fmi3GetContinuousStateDerivatives", vec, c_size_t)
-        self._get_z = bind("fmi3GetEventIndicators", vec, c_size_t)
-        self._completed = bind("fmi3CompletedIntegratorStep", ctypes.c_bool,
-                               ctypes.POINTER(ctypes.c_bool), ctypes.POINTER(ctypes.c_bool))
-        self._buffers()
-        self._enter = ctypes.c_bool()
-        self._terminate = ctypes.c_bool()

@@ -212,8 +212,9 @@ class MeUnit(FmuUnit):
     """
 
     #: The FMI calls whose names differ between versions (fmpy's methods, the C functions).
-    _API = "fmi2"
     _GET_DERIVATIVES = "getDerivatives"
+    #: The type of the Boolean flags fmi2CompletedIntegratorStep answers in (fmi2Boolean).
+    _FLAG: Any = ctypes.c_int
     _NEW_DISCRETE_STATES = "newDiscreteStates"
 
     def __init__(self, name: str, path: Path, md: Any = None,
@@ -270,27 +271,21 @@ class MeUnit(FmuUnit):
                          instanceName=self.name)
 
     def _bind_calls(self, dll: Any) -> None:
-        c_int, c_void_p, c_double, c_size_t = (ctypes.c_int, ctypes.c_void_p, ctypes.c_double,
-                                               ctypes.c_size_t)
+        """The integration's calls, named by :attr:`_API` and :attr:`_GET_DERIVATIVES`."""
+        c_double, c_size_t, flag = ctypes.c_double, ctypes.c_size_t, self._FLAG
         vec = ctypes.POINTER(c_double)
 
         def bind(fn: str, *argtypes: Any) -> Any:
-            return ctypes.CFUNCTYPE(c_int, c_void_p, *argtypes)((fn, dll))
+            return ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, *argtypes)((self._API + fn,
+                                                                              dll))
 
-        self._set_time = bind("fmi2SetTime", c_double)
-        self._set_x = bind("fmi2SetContinuousStates", vec, c_size_t)
-        self._get_x = bind("fmi2GetContinuousStates", vec, c_size_t)
-        self._get_dx = bind("fmi2GetDerivatives", vec, c_size_t)
-        self._get_z = bind("fmi2GetEventIndicators", vec, c_size_t)
-        self._completed = bind("fmi2CompletedIntegratorStep", c_int,
-                               ctypes.POINTER(c_int), ctypes.POINTER(c_int))
-        self._buffers()
-        self._enter: Any = c_int()
-        self._terminate: Any = c_int()
-
-    def _buffers(self) -> None:
-        """States, derivatives and event indicators, as ctypes buffers and numpy views."""
-        c_double = ctypes.c_double
+        self._set_time = bind("SetTime", c_double)
+        self._set_x = bind("SetContinuousStates", vec, c_size_t)
+        self._get_x = bind("GetContinuousStates", vec, c_size_t)
+        self._get_dx = bind("Get" + self._GET_DERIVATIVES[3:], vec, c_size_t)
+        self._get_z = bind("GetEventIndicators", vec, c_size_t)
+        self._completed = bind("CompletedIntegratorStep", flag, ctypes.POINTER(flag),
+                               ctypes.POINTER(flag))
         n = max(self.nx, 1)
         self._xbuf = (c_double * n)()
         self._dxbuf = (c_double * n)()
@@ -298,6 +293,8 @@ class MeUnit(FmuUnit):
         self._x = np.ctypeslib.as_array(self._xbuf)[:self.nx]
         self._dx = np.ctypeslib.as_array(self._dxbuf)[:self.nx]
         self._z = np.ctypeslib.as_array(self._zbuf)[:self.nz]
+        self._enter: Any = flag()
+        self._terminate: Any = flag()
 
     # -- calls ----------------------------------------------------------------------------
     def _check(self, call: str, status: int, t: float) -> None:
