@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -41,7 +42,14 @@ def find_ecos(given: str | None) -> Path | None:
     except ImportError:
         return None
     exe = Path(ecospy.__file__).parent / "binaries" / "ecos"
-    return exe if exe.is_file() else None
+    if not exe.is_file():
+        return None
+    if not os.access(exe, os.X_OK):  # the wheel ships it without the execute bit
+        try:
+            exe.chmod(exe.stat().st_mode | 0o111)
+        except OSError:
+            return None
+    return exe
 
 
 def read_ecos_csv(path: Path) -> dict[str, np.ndarray]:

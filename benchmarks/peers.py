@@ -30,7 +30,6 @@ import datetime
 import json
 import os
 import platform
-import shutil
 import statistics
 import subprocess
 import sys
@@ -123,15 +122,12 @@ def _floor_plan(ssp: Path, fmus: dict[str, Path], where: Path, stop: float) -> P
 
 
 def _ecos() -> Path | None:
-    exe = shutil.which("ecos")
-    if exe:
-        return Path(exe)
-    try:
-        import ecospy  # type: ignore[import-not-found]
-    except ImportError:
-        return None
-    path = Path(ecospy.__file__).parent / "binaries" / "ecos"
-    return path if path.is_file() else None
+    """The ecos command line (on PATH, else the ecospy wheel's, made executable): the one
+    lookup of benchmarks/ecos.py."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from ecos import find_ecos
+
+    return find_ecos(None)
 
 
 def _tbb() -> bool:
